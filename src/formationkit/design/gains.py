@@ -1,0 +1,98 @@
+"""State-feedback gain ``K`` with ``A + B K`` Hurwitz (Algorithm 4.21, step 2).
+
+The thesis writes ``u = K v`` with ``A + BK`` Hurwitz, so the gain returned
+here is the *negative* of python-control's convention ``A - BK``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from ..errors import DesignError
+
+__all__ = ["FeedbackDesign", "feedback_gain"]
+
+
+@dataclass(frozen=True)
+class FeedbackDesign:
+    """How ``K`` was obtained and what it achieves.
+
+    Attributes
+    ----------
+    K : (p, n) array
+        Gain with ``A + B K`` Hurwitz.
+    method : str
+        ``"place"``, ``"lqr"`` or ``"given"``.
+    eigenvalues : (n,) complex array
+        Eigenvalues of ``A + B K``.
+    """
+
+    K: np.ndarray
+    method: str
+    eigenvalues: np.ndarray
+
+
+def feedback_gain(
+    A: np.ndarray,
+    B: np.ndarray,
+    *,
+    poles: np.ndarray | None = None,
+    lqr_weights: tuple[np.ndarray, np.ndarray] | None = None,
+    K: np.ndarray | None = None,
+) -> FeedbackDesign:
+    """Design ``K`` so that ``A + B K`` is Hurwitz.
+
+    Exactly one of ``poles`` (pole placement via :func:`control.place`),
+    ``lqr_weights`` (``(Qx, R)`` for :func:`control.lqr`) or an explicit ``K``
+    may be given; with none, LQR with identity weights is used.
+
+    Raises
+    ------
+    DesignError
+        If the placement fails or the resulting ``A + B K`` is not Hurwitz.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    given = sum(x is not None for x in (poles, lqr_weights, K))
+    if given > 1:
+        raise DesignError("give only one of gains.poles, gains.lqr or gains.K")
+    if K is not None:
+        method, gain = "given", np.asarray(K, float)
+        if gain.shape != (B.shape[1], A.shape[0]):
+            raise DesignError(f"gains.K has shape {gain.shape}: expected {(B.shape[1], A.shape[0])} (p x n)")
+    elif poles is not None:
+        poles = np.asarray(poles)
+        if poles.shape != (A.shape[0],):
+            raise DesignError(f"gains.poles has {poles.size} entries: expected n = {A.shape[0]}")
+        if np.any(np.real(poles) >= 0):
+            raise DesignError(f"gains.poles = {poles.tolist()}: every pole must have a negative real part")
+        try:
+            gain = -np.asarray(control.place(A, B, poles), float)
+        except Exception as exc:  # python-control raises ValueError for impossible multiplicities
+            raise DesignError(
+                f"pole placement at {poles.tolist()} failed ({exc}); a pole may not be repeated more often "
+                "than rank(B), or (A, B) is not controllable: choose distinct poles or use LQR"
+            ) from None
+        method = "place"
+    else:
+        n, p = A.shape[0], B.shape[1]
+        Qx, R = lqr_weights if lqr_weights is not None else (np.eye(n), np.eye(p))
+        try:
+            gain = -np.asarray(control.lqr(A, B, np.asarray(Qx, float), np.asarray(R, float))[0], float)
+        except Exception as exc:
+            raise DesignError(
+                f"LQR design failed ({exc}); check that (A, B) is stabilizable (Assumption 4.12), "
+                "Qx >= 0 and R > 0"
+            ) from None
+        method = "lqr"
+    eig = np.linalg.eigvals(A + B @ gain)
+    if np.max(eig.real) >= 0:
+        raise DesignError(
+            f"A + B K is not Hurwitz (eigenvalues {np.round(eig, 6).tolist()}; method {method}): "
+            "choose a stabilizing K (Algorithm 4.21, step 2)"
+        )
+    gain.setflags(write=False)
+    return FeedbackDesign(K=gain, method=method, eigenvalues=eig)

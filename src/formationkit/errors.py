@@ -1,0 +1,31 @@
+"""Exception hierarchy of formationkit.
+
+Every error says what was wrong *and* what to do about it; the CLI prints the
+message and exits non-zero.  Catch :class:`FormationError` to catch them all.
+"""
+
+from __future__ import annotations
+
+
+class FormationError(Exception):
+    """Base class of every error raised by formationkit on purpose."""
+
+
+class ScenarioError(FormationError, ValueError):
+    """A scenario file or value is malformed (names the key, value and expectation)."""
+
+
+class TopologyError(FormationError, ValueError):
+    """A graph is malformed (bad node ids, negative weights, self loops)."""
+
+
+class AssumptionError(FormationError):
+    """A theorem's assumption (4.12)-(4.14), (4.17), (4.25) or (4.5) does not hold."""
+
+
+class DesignError(FormationError):
+    """A gain design failed (infeasible LMI, non-Hurwitz closed loop)."""
+
+
+class SimulationError(FormationError):
+    """The simulation could not be carried out as configured."""

@@ -1,0 +1,135 @@
+"""``evaluate(trajectory) -> Metrics``: numbers only (figures live in :mod:`formationkit.plotting`)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import xarray as xr
+
+from .scenarios.schema import MetricsOptions
+from .sim.trajectory import Trajectory
+
+__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time"]
+
+
+def settling_time(t: np.ndarray, error: np.ndarray, band: float) -> float | None:
+    """First time after which ``error`` stays within ``band`` for good; None if it never settles.
+
+    Parameters
+    ----------
+    t : (T,) array
+    error : (T,) array of non-negative errors
+    band : float
+    """
+    outside = np.flatnonzero(~(error <= band))
+    if outside.size == 0:
+        return float(t[0])
+    last = outside[-1]
+    return None if last == t.size - 1 else float(t[last + 1])
+
+
+@dataclass(frozen=True)
+class FollowerMetrics:
+    """Per-follower tracking metrics (Definition 4.10, (4.13)).
+
+    Errors are Euclidean norms: output error ``||y_i - y_0 - C h_i||`` and
+    state error ``||x_i - x_0 - h_i||``.
+    """
+
+    id: int
+    output_error_final: float
+    output_error_max: float
+    output_error_mean: float
+    output_error_rms: float
+    state_error_final: float
+    state_error_max: float
+    settling_time: float | None
+    coupling_final: float | None
+    control_effort: float
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Summary of a run; ``to_dict()`` is ``metrics.json``."""
+
+    status: dict
+    summary: dict
+    followers: tuple[FollowerMetrics, ...]
+
+    def to_dict(self) -> dict:
+        return {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
+                "followers": [asdict(f) for f in self.followers]}
+
+
+def _trapezoid(values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    if t.size < 2:
+        return np.zeros(values.shape[1:])
+    return np.trapezoid(values, t, axis=0)
+
+
+def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float) -> tuple[np.ndarray | None, bool | None]:
+    """Final coupling weights per follower and whether they settled.
+
+    Settled: over the last 10 % of the run no weight changes by more than
+    ``rtol`` relative to its final value.  For edge weights, the follower's
+    value is the mean over its in-edges.
+    """
+    if "c" in ds:
+        c = ds["c"].values[:, 1:]
+    elif "c_edge" in ds:
+        tgt = ds["edge_target"].values
+        N = ds.sizes["agent"] - 1
+        counts = np.bincount(tgt - 1, minlength=N)
+        ce = ds["c_edge"].values
+        c = np.stack([np.bincount(tgt - 1, weights=row, minlength=N) for row in ce]) / np.maximum(counts, 1)
+    else:
+        return None, None
+    if t.size < 2:
+        return c[-1], False
+    tail = t >= t[-1] - 0.1 * (t[-1] - t[0])
+    window = c[tail]
+    change = (window.max(axis=0) - window.min(axis=0)) / np.maximum(np.abs(c[-1]), 1e-12)
+    return c[-1], bool(np.all(change <= rtol))
+
+
+def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+    """Tracking errors, settling, coupling weights, effort and exchanged floats of a run."""
+    options = options or MetricsOptions()
+    ds = trajectory.dataset
+    t = ds["time"].values
+    ey = np.linalg.norm(ds["output_error"].values[:, 1:, :], axis=-1)   # (T, N)
+    ex = np.linalg.norm(ds["state_error"].values[:, 1:, :], axis=-1)
+    u = ds["u"].values[:, 1:, :]
+    effort = _trapezoid(np.sum(u ** 2, axis=-1), t)
+    c_final, settled = _coupling(ds, t, options.coupling_rtol)
+    followers = []
+    for k in range(ey.shape[1]):
+        followers.append(FollowerMetrics(
+            id=k + 1,
+            output_error_final=float(ey[-1, k]),
+            output_error_max=float(ey[:, k].max()),
+            output_error_mean=float(ey[:, k].mean()),
+            output_error_rms=float(np.sqrt(np.mean(ey[:, k] ** 2))),
+            state_error_final=float(ex[-1, k]),
+            state_error_max=float(ex[:, k].max()),
+            settling_time=settling_time(t, ey[:, k], options.settling_band),
+            coupling_final=None if c_final is None else float(c_final[k]),
+            control_effort=float(effort[k]),
+        ))
+    settle = [f.settling_time for f in followers]
+    summary = {
+        "t_end": float(t[-1]) if t.size else 0.0,
+        "output_error_final_max": float(ey[-1].max()),
+        "output_error_final_mean": float(ey[-1].mean()),
+        "output_error_max": float(ey.max()),
+        "state_error_final_max": float(ex[-1].max()),
+        "settling_band": options.settling_band,
+        "settling_time_max": None if any(s is None for s in settle) else float(max(settle)),
+        "coupling_settled": settled,
+        "coupling_final_max": None if c_final is None else float(np.max(c_final)),
+        "control_effort_total": float(effort.sum()),
+        "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
+        "floats_received_per_agent_step": float(ds.attrs.get("floats_received_per_agent_step", 0.0)),
+    }
+    return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers))

@@ -1,0 +1,59 @@
+"""What each agent receives from its in-neighbours.
+
+The channel is the only place where the graph meets the protocols: it turns
+what every node transmitted (``(N+1, size)`` arrays, row 0 the leader) into
+what each follower receives (:class:`~formationkit.protocols.base.Received`).
+The combination ``sum_j a_ij (m_i - m_j)`` is one sparse product with the
+follower rows ``[L2 L1]`` of the Laplacian (4.8), so no Python loop runs over
+agents or edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..graphs import Topology
+from ..protocols.base import Protocol, Received
+
+__all__ = ["PerfectChannel"]
+
+
+class PerfectChannel:
+    """A fixed topology without delay or loss (the network assumed in chapter 4).
+
+    Parameters
+    ----------
+    topology : Topology
+    protocol : Protocol
+        Decides which views of the messages are built.
+    """
+
+    def __init__(self, topology: Topology, protocol: Protocol) -> None:
+        self.topology = topology
+        self._rows = topology.follower_rows
+        self._needs_edges = protocol.needs_edges
+        self._needs_leader = protocol.needs_leader_difference
+        if self._needs_edges:
+            self._src = topology.sources
+            self._dst = topology.targets
+            self._weights = topology.weights
+            n, e = topology.n_followers, topology.n_edges
+            self._gather = sp.csr_matrix((np.ones(e), (self._dst - 1, np.arange(e))), shape=(n, e))
+        if self._needs_leader:
+            hears = topology.leader_weights > 0
+            self._leader_mask = np.where(hears, 1.0, np.nan)[:, None]
+
+    def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
+        """Deliver ``sent`` (name -> ``(N+1, size)``) to every follower."""
+        relative = {name: self._rows @ m for name, m in sent.items()}
+        if not (self._needs_edges or self._needs_leader):
+            return Received(relative)
+        kwargs = {}
+        if self._needs_edges:
+            kwargs["edge_difference"] = {name: m[self._dst] - m[self._src] for name, m in sent.items()}
+            kwargs["edge_weights"] = self._weights
+            kwargs["gather"] = self._gather
+        if self._needs_leader:
+            kwargs["from_leader"] = {name: (m[1:] - m[0]) * self._leader_mask for name, m in sent.items()}
+        return Received(relative, **kwargs)

@@ -1,0 +1,272 @@
+"""PNG figures of a simulated time-varying formation (TVF) tracking run.
+
+The figures mirror those of A. Allam (2021), chapter 4, Figs. 4.7-4.12:
+agent trajectories, TVF tracking errors, distributed observer states,
+local-observer errors, adaptive coupling weights and control inputs.
+
+The module depends only on numpy, xarray and matplotlib.  It builds
+:class:`matplotlib.figure.Figure` objects directly (rendered by Agg when
+saved), so no global pyplot state or interactive backend is involved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pathlib
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from matplotlib.axes import Axes
+from matplotlib.colors import to_rgba_array
+from matplotlib.figure import Figure
+
+__all__ = ["plot_run"]
+
+MAX_LINES = 50
+"""Most followers (or edges) drawn in one figure; more are evenly subsampled."""
+MAX_LEGEND = 12
+"""A legend is drawn only when at most this many lines are shown."""
+MAX_SAMPLES = 5000
+"""Longer runs are thinned in time (the final sample is always kept)."""
+DPI = 120
+
+
+@dataclass(frozen=True)
+class _View:
+    """What every figure needs: the (thinned) run and the followers shown."""
+
+    ds: xr.Dataset
+    t: np.ndarray
+    pick: np.ndarray  # positions along ``agent`` of the followers drawn
+    labels: list[str]
+    note: str  # e.g. "50 of 10000 followers shown", or ""
+
+
+def _pick(count: int) -> np.ndarray:
+    """Return at most `MAX_LINES` evenly spread positions in ``range(count)``."""
+    if count <= MAX_LINES:
+        return np.arange(count)
+    return np.unique(np.linspace(0, count - 1, MAX_LINES).round().astype(int))
+
+
+def _note(shown: int, count: int, what: str) -> str:
+    return f"{shown} of {count} {what} shown, evenly chosen" if shown < count else ""
+
+
+def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
+    """Return `da` as floats with axes ordered as `dims`; non-finite -> NaN."""
+    a = np.asarray(da.transpose(*dims).values, dtype=float)
+    return np.where(np.isfinite(a), a, np.nan)
+
+
+def _view(ds: xr.Dataset) -> _View:
+    steps = ds.sizes["time"]
+    if steps > MAX_SAMPLES:
+        keep = np.unique(np.r_[np.arange(0, steps, -(-steps // MAX_SAMPLES)), steps - 1])
+        ds = ds.isel(time=keep)
+    followers = ds.sizes["agent"] - 1
+    pick = 1 + _pick(followers)
+    agents = ds["agent"].values
+    return _View(
+        ds=ds,
+        t=np.asarray(ds["time"].values, dtype=float),
+        pick=pick,
+        labels=[f"agent {a}" for a in agents[pick]],
+        note=_note(len(pick), followers, "followers"),
+    )
+
+
+def _figure(v: _View, title: str, rows: int, width: float = 8.0, note: str | None = None) -> Figure:
+    """Create a figure whose title names the figure, the run and any subsampling."""
+    attrs = v.ds.attrs
+    run = f"{attrs.get('scenario', '')}, protocol {attrs.get('protocol', '?')}, {attrs.get('status', '?')}"
+    note = v.note if note is None else note
+    fig = Figure(figsize=(width, 1.2 + 2.2 * rows), layout="constrained")
+    fig.suptitle(f"{title}\n{run}" + (f" ({note})" if note else ""))
+    return fig
+
+
+def _lines(ax: Axes, x: np.ndarray, y: np.ndarray, labels: list[str]) -> list:
+    """Draw one line per column of `y` (against `x`, 1-D or column-matched 2-D)."""
+    lines = ax.plot(x, y, lw=0.8 if len(labels) > MAX_LEGEND else 1.3)
+    for line, label in zip(lines, labels):
+        line.set_label(label)
+    return lines
+
+
+def _legend(ax: Axes, shown: int, loc: str = "upper right") -> None:
+    if shown <= MAX_LEGEND:
+        ax.legend(loc=loc, fontsize="small", ncol=min(4, 1 + shown // 4))
+
+
+def _component_figure(
+    v: _View, name: str, title: str, symbol: str, *, leader: bool = False, extra: int = 0
+) -> Figure:
+    """One subplot per component of ``name(time, agent, *)``, one line per follower.
+
+    `extra` further (empty) subplots are appended below for the caller to fill.
+    """
+    da = v.ds[name]
+    (dim,) = (d for d in da.dims if d not in ("time", "agent"))
+    vals = _values(da, "time", "agent", dim)
+    count = vals.shape[2]
+    fig = _figure(v, title, count + extra)
+    axes = fig.subplots(count + extra, 1, sharex=True, squeeze=False)[:, 0]
+    for j, ax in enumerate(axes[:count]):
+        _lines(ax, v.t, vals[:, v.pick, j], v.labels)
+        if leader:
+            ax.plot(v.t, vals[:, 0, j], "k--", lw=2, label="leader 0")
+        ax.set_ylabel(f"${symbol}[{j}]$ [SI]")
+        ax.grid(alpha=0.3)
+    _legend(axes[0], len(v.pick))
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def _endpoints(ax: Axes, paths: np.ndarray, colors: np.ndarray) -> None:
+    """Mark start (circle) and end (square) of ``paths(time, line, coordinate)``."""
+    ax.scatter(*paths[0].T, c=colors, marker="o", s=25, zorder=3, label="start")
+    ax.scatter(*paths[-1].T, c=colors, marker="s", s=25, zorder=3, label="end")
+
+
+def _formation(ax: Axes, points: np.ndarray, colors: np.ndarray) -> None:
+    """Draw desired positions ``points(follower, coordinate)`` as a closed polygon."""
+    ax.plot(*np.vstack([points, points[:1]]).T, ":", color="0.35", lw=1.2, label="desired formation at $t_f$")
+    ax.scatter(*points.T, facecolors="none", edgecolors=colors, marker="o", s=80, lw=1.5, zorder=4)
+
+
+def _trajectories(v: _View) -> Figure:
+    ds, pick = v.ds, v.pick
+    three_d = ds.sizes["component"] == 3
+    fig = _figure(v, "Agent trajectories (cf. Fig. 4.7)", 2, width=14.0 if three_d else 8.0)
+    ax = fig.add_subplot(1, 2 if three_d else 1, 1)
+    y = _values(ds["y"], "time", "agent", "output")
+    desired = y[-1, pick] - _values(ds["output_error"], "time", "agent", "output")[-1, pick]
+    if y.shape[2] >= 2:
+        colors = to_rgba_array([line.get_color() for line in _lines(ax, y[:, pick, 0], y[:, pick, 1], v.labels)])
+        ax.plot(y[:, 0, 0], y[:, 0, 1], "k-", lw=2.5, label="leader 0")
+        _endpoints(ax, y[:, [0, *pick], :2], np.vstack([to_rgba_array("k"), colors]))
+        _formation(ax, desired[:, :2], colors)
+        ax.set(xlabel="$y_i[0]$ [SI]", ylabel="$y_i[1]$ [SI]", title="outputs $y_i$ in the output plane")
+        ax.set_aspect("equal", adjustable="datalim")
+    else:
+        colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, pick, 0], v.labels)])
+        ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader 0")
+        ax.scatter(np.full(len(pick), v.t[-1]), desired[:, 0], facecolors="none", edgecolors=colors,
+                   s=80, lw=1.5, zorder=4, label="desired $y_0 + C h_i$ at $t_f$")
+        ax.set(xlabel="time [s]", ylabel="$y_i$ [SI]", title="outputs $y_i$")
+    ax.grid(alpha=0.3)
+    _legend(ax, len(pick), loc="best")
+    if three_d:
+        ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+        x = _values(ds["x"], "time", "agent", "component")
+        for k, color in zip(pick, colors):
+            ax3.plot(*x[:, k].T, color=color, lw=1.0)
+        ax3.plot(*x[:, 0].T, "k-", lw=2.5)
+        _endpoints(ax3, x[:, [0, *pick]], np.vstack([to_rgba_array("k"), colors]))
+        _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, pick], colors)
+        ax3.set(xlabel="$x_i[0]$ [SI]", ylabel="$x_i[1]$ [SI]", zlabel="$x_i[2]$ [SI]", title="states $x_i$")
+    return fig
+
+
+def _tracking_errors(v: _View) -> Figure:
+    fig = _component_figure(v, "state_error", "TVF tracking errors $x_i - x_0 - h_i$ (cf. Fig. 4.8)", "e_i", extra=1)
+    ax = fig.axes[-1]
+    err = _values(v.ds["output_error"], "time", "agent", "output")[:, v.pick]
+    norm = np.sqrt(np.sum(err**2, axis=2))  # NaN stays NaN
+    norm[~(norm > 0)] = np.nan  # log axis: drop zeros and NaN alike
+    _lines(ax, v.t, norm, v.labels)
+    ax.set_ylabel(r"$\|y_i - y_0 - C h_i\|$ [SI]")
+    if np.isfinite(norm).any():
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    return fig
+
+
+def _coupling(v: _View) -> Figure:
+    ds = v.ds
+    if "c" in ds:
+        fig = _figure(v, "Adaptive coupling weights $c_i$ (cf. Fig. 4.11)", 1)
+        ax = fig.subplots()
+        _lines(ax, v.t, _values(ds["c"], "time", "agent")[:, v.pick], v.labels)
+        ax.set_ylabel("$c_i$ [-]")
+        shown = len(v.pick)
+    else:
+        count = ds.sizes["edge"]
+        pick = _pick(count)
+        src = ds["edge_source"].values[pick] if "edge_source" in ds.coords else pick
+        dst = ds["edge_target"].values[pick] if "edge_target" in ds.coords else pick
+        labels = [f"edge {s}\u2192{d}" for s, d in zip(src, dst)]
+        fig = _figure(v, "Adaptive edge coupling weights $c_{ij}$ (cf. Fig. 4.11)", 1,
+                      note=_note(len(pick), count, "edges"))
+        ax = fig.subplots()
+        _lines(ax, v.t, _values(ds["c_edge"], "time", "edge")[:, pick], labels)
+        ax.set_ylabel("$c_{ij}$ [-]")
+        shown = len(pick)
+    ax.set_xlabel("time [s]")
+    ax.grid(alpha=0.3)
+    _legend(ax, shown)
+    return fig
+
+
+def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
+    """Write `fig` to a temporary file next to `path`, then move it into place."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        fig.savefig(tmp, format="png", dpi=DPI)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        fig.clear()
+    return path
+
+
+def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+    """Write the PNG figures of one simulation run.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Run results with dimensions ``time``, ``agent`` (0 = leader),
+        ``component``, ``output``, ``input`` (and optionally ``edge``); data
+        variables ``x``, ``y``, ``h``, ``u``, ``output_error``, ``state_error``
+        and, depending on the protocol, ``v``, ``local_observer_error``, ``c``
+        or ``c_edge``; attributes ``scenario``, ``protocol`` and ``status``.
+    directory : pathlib.Path or str
+        Output directory; created if missing.  Existing files are replaced
+        atomically.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files, a subset (in this order) of ``trajectories.png``,
+        ``tracking_errors.png``, ``observer.png``, ``local_observer.png``,
+        ``coupling.png`` and ``inputs.png``; figures whose data are absent
+        are skipped.
+
+    Notes
+    -----
+    With more than `MAX_LINES` followers (or edges) only that many, evenly
+    chosen, are drawn, and the figure title says so.  Runs longer than
+    `MAX_SAMPLES` time steps are thinned in time for drawing.
+    """
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    v = _view(ds)
+    figures = [
+        ("trajectories", True, lambda: _trajectories(v)),
+        ("tracking_errors", True, lambda: _tracking_errors(v)),
+        ("observer", "v" in ds,
+         lambda: _component_figure(v, "v", "Distributed observer states $v_i$ (cf. Fig. 4.9)", "v_i")),
+        ("local_observer", "local_observer_error" in ds,
+         lambda: _component_figure(v, "local_observer_error", "Local-observer errors $w_i - q_i$ (cf. Fig. 4.10)",
+                            "(w_i - q_i)")),
+        ("coupling", "c" in ds or "c_edge" in ds, lambda: _coupling(v)),
+        ("inputs", True,
+         lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
+    ]
+    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]

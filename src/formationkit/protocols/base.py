@@ -1,0 +1,166 @@
+"""What a protocol is: declared messages, declared states, and a local update.
+
+A protocol never sees the graph.  Each step the engine hands it
+
+* ``own``: the agent's own measurements (:class:`Measurements`), batched with
+  one row per node (row 0 is the leader, whose protocol states are zero and
+  whose offset is ``h_0 = 0``);
+* ``z``: its own protocol states (observer ``v_i``, coupling ``c_i``, ...);
+* ``received``: what its in-neighbours transmitted, already combined by the
+  network as ``sum_j a_ij (m_i - m_j)`` (:class:`Received`).
+
+and gets back the control input ``u_i`` and the state derivative.  Every
+operation is row-wise, so agent i's update depends only on row i of ``own``
+and ``z`` and on row i of ``received``: locality by construction, checked by
+the tests that perturb non-neighbours.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Protocol as TypingProtocol
+
+import numpy as np
+
+__all__ = ["Message", "Field", "Measurements", "Received", "Protocol", "switching_unit"]
+
+
+@dataclass(frozen=True)
+class Message:
+    """One signal an agent transmits to its out-neighbours every step.
+
+    Attributes
+    ----------
+    name : str
+    size : int
+        Number of floats per agent per step.
+    description : str
+        What it is, in the thesis's symbols (``"C(v_j + h_j) - y_j"``).
+    """
+
+    name: str
+    size: int
+    description: str
+
+
+@dataclass(frozen=True)
+class Field:
+    """A protocol state held by each agent (or each in-edge): name and size."""
+
+    name: str
+    size: int
+    description: str
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """What an agent measures of itself, batched over nodes ``0..N``.
+
+    Attributes
+    ----------
+    y : (N+1, q) array
+        Outputs ``y_i = C x_i``.
+    h : (N+1, n) array
+        Formation offsets ``h_i(t)`` (row 0: zero).
+    u_r : (N, p) array
+        Reference inputs of (4.5), ``u_{i,r} = B^+ (h_i' - A h_i)``, followers only.
+    x : (N+1, n) array or None
+        Full states; ``None`` unless the protocol declares ``uses_state``.
+    """
+
+    y: np.ndarray
+    h: np.ndarray
+    u_r: np.ndarray
+    x: np.ndarray | None = None
+
+
+class Received:
+    """Messages of in-neighbours, as the network delivers them to each follower.
+
+    Attributes
+    ----------
+    relative : mapping of name to (N, size) arrays
+        ``sum_{j in N_i, leader included} a_ij (m_i - m_j)`` for each message.
+    edge_difference : mapping of name to (E, size) arrays
+        ``m_i - m_j`` for every in-edge ``j -> i`` (edge-based protocols only).
+    edge_weights : (E,) array or None
+        ``a_ij`` of those edges, as each receiver knows its own in-links.
+    from_leader : mapping of name to (N, size) arrays
+        ``m_i - m_0`` for followers that hear the leader (NaN for the others).
+    """
+
+    __slots__ = ("relative", "edge_difference", "edge_weights", "from_leader", "_gather")
+
+    def __init__(self, relative: Mapping, *, edge_difference: Mapping | None = None,
+                 edge_weights: np.ndarray | None = None, gather=None, from_leader: Mapping | None = None) -> None:
+        self.relative = relative
+        self.edge_difference = edge_difference or {}
+        self.edge_weights = edge_weights
+        self.from_leader = from_leader or {}
+        self._gather = gather
+
+    def sum_into_followers(self, per_edge: np.ndarray) -> np.ndarray:
+        """Sum ``(E, k)`` per-in-edge values into their receiving followers, ``(N, k)``."""
+        return self._gather @ per_edge
+
+
+class Protocol(TypingProtocol):
+    """Interface every protocol implements (see module docstring).
+
+    Attributes
+    ----------
+    equation : str
+        Thesis equation number, e.g. ``"(4.34)"``.
+    messages : tuple of Message
+    fields : tuple of Field
+        Per-agent protocol states, in storage order.
+    edge_fields : tuple of Field
+        Per-in-edge protocol states (edge-based protocols only).
+    uses_state : bool
+        True if the protocol reads full states (not output-only).
+    needs_edges, needs_leader_difference : bool
+        Which views of :class:`Received` the protocol reads.
+    smooth : bool
+        False if the right-hand side has discontinuous terms (held over a step).
+    """
+
+    equation: str
+    messages: tuple[Message, ...]
+    fields: tuple[Field, ...]
+    edge_fields: tuple[Field, ...]
+    uses_state: bool
+    needs_edges: bool
+    needs_leader_difference: bool
+    smooth: bool
+
+    def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        """What every node (leader row 0 included) sends: name -> (N+1, size)."""
+
+    def hold(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received) -> object:
+        """Terms evaluated once at the start of a step and held constant within it."""
+
+    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received,
+                   held: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(u (N, p), dz (N, width), dze (E, edge_width))`` for the followers."""
+
+
+def switching_unit(z: np.ndarray, epsilon: float) -> np.ndarray:
+    """Row-wise unit vector of (4.58): ``X(z) = z / ||z||`` (0 at 0).
+
+    With ``epsilon > 0`` the boundary-layer version ``z / (||z|| + epsilon)``,
+    which is continuous and removes chattering at the price of a residual
+    error of order ``epsilon``.
+
+    Parameters
+    ----------
+    z : (m, p) array
+    epsilon : float
+        0 for the discontinuous function of (4.58).
+    """
+    norm = np.sqrt(np.einsum("ij,ij->i", z, z))[:, None]
+    if epsilon > 0:
+        return z / (norm + epsilon)
+    out = np.zeros_like(z)
+    np.divide(z, norm, out=out, where=norm > 0)
+    return out

@@ -1,0 +1,77 @@
+"""Protocol (4.11): edge-based adaptive TVF tracking on an undirected follower graph (Theorem 4.16)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Field, Measurements, Message, Received
+from .common import ObserverGains
+
+__all__ = ["EdgeAdaptiveProtocol"]
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeAdaptiveProtocol:
+    """Protocol (4.11): one adaptive coupling weight per communication link.
+
+    For follower ``i`` and each in-edge ``j -> i`` (the leader edge ``0 -> i``
+    carries the weight ``c_i``)::
+
+        u_i    = u_{i,r} + K v_i
+        v_i'   = (A + BK) v_i + F sum_j a_ij c_ij (cbar_ij - y_ij)
+        c_ij'  = k a_ij (cbar_ij - y_ij)^T Gamma (cbar_ij - y_ij)      (Gamma = I)
+
+    with ``cbar_i = C(v_i + h_i)`` (4.12).  Each agent transmits
+    ``s_j = C(v_j + h_j) - y_j`` (``q`` floats), so ``cbar_ij - y_ij = s_i - s_j``.
+    On an undirected follower graph with ``c_ij(0) = c_ji(0)`` the two copies
+    of a link's weight stay equal (proof of Theorem 4.16); the graph check in
+    :func:`formationkit.design` refuses a directed follower graph.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+        ``F = -P C^T`` with ``P^-1`` from LMI (4.15).
+    k : float
+        Adaptation gain ``k_ij = k_i = k > 0``.
+    """
+
+    gains: ObserverGains
+    k: float = 1.0
+
+    equation = "(4.11)"
+    uses_state = False
+    needs_edges = True
+    needs_leader_difference = False
+    smooth = True
+
+    @property
+    def messages(self) -> tuple[Message, ...]:
+        return (Message("s", self.gains.agent.q, "C(v_j + h_j) - y_j (leader: -y_0)"),)
+
+    @property
+    def fields(self) -> tuple[Field, ...]:
+        return (Field("v", self.gains.agent.n, "distributed observer of the TVF error"),)
+
+    @property
+    def edge_fields(self) -> tuple[Field, ...]:
+        return (Field("c_edge", 1, "adaptive coupling weight c_ij of in-edge j -> i"),)
+
+    def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        v = z[:, : self.gains.agent.n]
+        return {"s": self.gains.agent.output(v + own.h) - own.y}
+
+    def hold(self, own, z, ze, received):
+        return None
+
+    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        g = self.gains
+        v = z
+        d = received.edge_difference["s"]                 # (E, q): s_i - s_j on edge j -> i
+        a = received.edge_weights                         # (E,)
+        c = ze[:, 0]
+        drive = received.sum_into_followers((a * c)[:, None] * d)
+        dv = g.observer_rate(v, None, drive)
+        dce = (self.k * a * np.einsum("ij,ij->i", d, d))[:, None]
+        return own.u_r + v @ g.KT, dv, dce

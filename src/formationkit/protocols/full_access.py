@@ -1,0 +1,87 @@
+"""Protocol (4.25): directed graph, every follower hears the leader (Theorem 4.18)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Field, Measurements, Message, Received
+from .common import ObserverGains, quadratic_form
+
+__all__ = ["FullAccessProtocol"]
+
+
+@dataclass(frozen=True, eq=False)
+class FullAccessProtocol:
+    """Protocol (4.25) with ``mu_i = e_i^T P^-1 e_i`` made implementable.
+
+    For follower ``i``::
+
+        u_i  = u_{i,r} + K v_i
+        v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i
+        c_i' = pi_i^T pi_i
+        pi_i = sum_j a_ij (cbar_ij - y_ij) + a_i0 (cbar_i - y_i0)     (4.12)
+
+    Theorem 4.18 takes ``mu_i = e_i^T P^-1 e_i`` with ``e_i = x_tilde_i - v_i``,
+    which no agent can compute from outputs.  Because *every* follower hears
+    the leader here, ``C x_tilde_i = y_i - y_0 - C h_i`` is measured, so each
+    follower runs a Luenberger observer of its own TVF error::
+
+        xhat_i' = A xhat_i + B (u_i - u_{i,r}) + F (C xhat_i - (y_i - y_0 - C h_i))
+
+    (``A + F C`` Hurwitz by (4.55)) and uses ``mu_i = (xhat_i - v_i)^T P^-1 (xhat_i - v_i)``.
+    As Remark 4.19 says, agents exchange the observer state ``v_j`` (``n``
+    floats) and ``y_j - C h_j`` (``q`` floats).
+
+    Parameters
+    ----------
+    gains : ObserverGains
+        ``Q = P^-1`` from LMI (4.15), ``F = -P C^T``.
+    """
+
+    gains: ObserverGains
+
+    equation = "(4.25)"
+    uses_state = False
+    needs_edges = False
+    needs_leader_difference = True
+    smooth = True
+    edge_fields = ()
+
+    @property
+    def messages(self) -> tuple[Message, ...]:
+        a = self.gains.agent
+        return (
+            Message("v", a.n, "distributed observer state v_j (leader: 0)"),
+            Message("yh", a.q, "y_j - C h_j (leader: y_0)"),
+        )
+
+    @property
+    def fields(self) -> tuple[Field, ...]:
+        n = self.gains.agent.n
+        return (
+            Field("v", n, "distributed observer of the TVF error"),
+            Field("xhat", n, "local observer of the own TVF error x_i - x_0 - h_i"),
+            Field("c", 1, "adaptive coupling weight c_i"),
+        )
+
+    def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        a = self.gains.agent
+        return {"v": z[:, : a.n], "yh": own.y - a.output(own.h)}
+
+    def hold(self, own, z, ze, received):
+        return None
+
+    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        g = self.gains
+        a = g.agent
+        n = a.n
+        v, xhat, c = z[:, :n], z[:, n:2 * n], z[:, 2 * n]
+        pi = a.output(received.relative["v"]) - received.relative["yh"]
+        mu = quadratic_form(xhat - v, g.Q)
+        du = v @ g.KT
+        dv = g.observer_rate(v, c + mu, pi)
+        dxhat = xhat @ a._At + du @ a._Bt + (a.output(xhat) - received.from_leader["yh"]) @ g.FT
+        dc = np.einsum("ij,ij->i", pi, pi)
+        return own.u_r + du, np.column_stack([dv, dxhat, dc]), ze

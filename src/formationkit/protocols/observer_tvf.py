@@ -1,0 +1,182 @@
+"""Observer-type TVF tracking protocols with reduced information exchange.
+
+* :class:`ObserverProtocol`: protocol (4.34) with the local observer (4.53),
+  leader input zero (Theorem 4.22);
+* :class:`LeaderInputProtocol`: protocol (4.56) for a leader with bounded,
+  unknown input (Theorem 4.27), with the switching function (4.58) or its
+  boundary-layer approximation.
+
+Both transmit one ``q``-vector per agent, ``s_j = C(v_j + h_j) - y_j``; the
+leader's is ``s_0 = -y_0``.  The network's relative sum of ``s`` is exactly
+the signal ``pi_i = vbar_i - ybar_i`` of (4.35)-(4.37)::
+
+    pi_i = sum_j a_ij [C(v_i - v_j) - ((y_i - C h_i) - (y_j - C h_j))]
+           + a_i0 [C v_i - (y_i - y_0 - C h_i)]
+
+Note: (4.37) as printed has ``y_i + C h_i``; the sign of ``h`` must be minus
+for ``ybar = (L1 (x) C) x_tilde`` (4.39) to hold, and that is what is used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Field, Measurements, Message, Received, switching_unit
+from .common import ObserverGains, quadratic_form
+
+__all__ = ["ObserverProtocol", "LeaderInputProtocol"]
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverProtocol:
+    """Protocol (4.34) with local observer (4.53) (Algorithm 4.21, Theorem 4.22).
+
+    For follower ``i``::
+
+        u_i  = u_{i,r} + K v_i                          (u_{i,r} = K_h h_i under (4.6))
+        v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i
+        c_i' = pi_i^T pi_i                              (Gamma = I)
+        w_i' = A w_i + B (u_i - u_{i,r}) + F (C w_i - pi_i)   (4.53)
+        mu_i = w_i^T Q w_i                              (Step 4, with w_i estimating q_i)
+
+    ``w_i`` is the local observer of the signal ``q_i`` (4.38) of which only
+    ``C q_i = pi_i`` is available (Remark 4.23).  Output-feedback only: an
+    agent transmits ``q`` floats per step and reads no state.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+    """
+
+    gains: ObserverGains
+
+    equation = "(4.34)"
+    uses_state = False
+    needs_edges = False
+    needs_leader_difference = False
+    smooth = True
+    edge_fields = ()
+
+    @property
+    def messages(self) -> tuple[Message, ...]:
+        return (Message("s", self.gains.agent.q, "C(v_j + h_j) - y_j (leader: -y_0)"),)
+
+    @property
+    def fields(self) -> tuple[Field, ...]:
+        n = self.gains.agent.n
+        return (
+            Field("v", n, "distributed observer of the TVF error x_i - x_0 - h_i"),
+            Field("w", n, "local observer of q_i (4.53)"),
+            Field("c", 1, "adaptive coupling weight c_i"),
+        )
+
+    def _split(self, z: np.ndarray):
+        n = self.gains.agent.n
+        return z[:, :n], z[:, n:2 * n], z[:, 2 * n]
+
+    def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        v = z[:, : self.gains.agent.n]
+        return {"s": self.gains.agent.output(v + own.h) - own.y}
+
+    def hold(self, own, z, ze, received):
+        return None
+
+    def _rates(self, own: Measurements, z: np.ndarray, pi: np.ndarray, du: np.ndarray):
+        """Shared right-hand side given ``du = u_i - u_{i,r}`` without the observer's extra term."""
+        g = self.gains
+        a = g.agent
+        v, w, c = self._split(z)
+        mu = quadratic_form(w, g.Q)
+        dv = g.observer_rate(v, c + mu, pi)
+        dw = w @ a._At + du @ a._Bt + (a.output(w) - pi) @ g.FT
+        dc = np.einsum("ij,ij->i", pi, pi)
+        return dv, dw, dc
+
+    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        g = self.gains
+        pi = received.relative["s"]
+        du = z[:, : g.agent.n] @ g.KT
+        dv, dw, dc = self._rates(own, z, pi, du)
+        return own.u_r + du, np.column_stack([dv, dw, dc]), ze
+
+
+@dataclass(frozen=True, eq=False)
+class LeaderInputProtocol(ObserverProtocol):
+    """Protocol (4.56) for a leader with bounded unknown input (Theorem 4.27).
+
+    For follower ``i``::
+
+        u_i  = u_{i,r} + K v_i - alpha X(B^T S zeta_i)
+        v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i - alpha B [X(B^T S zeta_i) - X(B^T Q w_i)]
+        c_i' = pi_i^T pi_i,   c_i(0) >= 1
+        zeta_i = sum_j a_ij [(x_i - h_i) - (x_j - h_j)] + a_i0 (x_i - x_0 - h_i)      (4.57)
+
+    with ``w_i``, ``mu_i`` as in (4.34) and ``X`` the unit vector (4.58).  The
+    ``P`` printed in ``X(B^T P q_i)`` is the ``Q`` of (4.41) (the proof uses
+    ``mu_i = q_i^T Q q_i`` with ``mu_i' = 2 q_i^T P q_i'``), and ``q_i`` is
+    replaced by its local estimate ``w_i``.
+
+    **This protocol is not output-only**: ``zeta_i`` (4.57) is built from
+    relative *states*, so every agent also transmits ``x_j - h_j`` (``n``
+    floats; the leader its state ``x_0``) besides ``s_j``.  It is counted.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+    S : (n, n) array
+        Solution of LMI (4.59).
+    alpha : float
+        Gain of the switching term, ``alpha >= sup ||u_0(t)||`` (Assumption 4.25).
+    epsilon : float
+        0 for the discontinuous ``X(z) = z/||z||`` (held constant over each
+        integration step); ``> 0`` for the boundary layer ``z/(||z|| + epsilon)``.
+    """
+
+    S: np.ndarray = None
+    alpha: float = 0.0
+    epsilon: float = 0.0
+
+    equation = "(4.56)"
+    uses_state = True
+
+    def __post_init__(self) -> None:
+        B = self.gains.agent.B
+        object.__setattr__(self, "_SB", np.ascontiguousarray(self.S @ B))
+        object.__setattr__(self, "_QB", np.ascontiguousarray(self.gains.Q @ B))
+
+    @property
+    def smooth(self) -> bool:  # type: ignore[override]
+        return self.epsilon > 0
+
+    @property
+    def messages(self) -> tuple[Message, ...]:
+        a = self.gains.agent
+        return (
+            Message("s", a.q, "C(v_j + h_j) - y_j (leader: -y_0)"),
+            Message("xh", a.n, "x_j - h_j (leader: x_0), for zeta_i of (4.57): relative states"),
+        )
+
+    def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        out = super().transmit(own, z)
+        out["xh"] = own.x - own.h
+        return out
+
+    def _switching(self, z: np.ndarray, received: Received) -> tuple[np.ndarray, np.ndarray]:
+        n = self.gains.agent.n
+        zeta = received.relative["xh"]
+        w = z[:, n:2 * n]
+        return switching_unit(zeta @ self._SB, self.epsilon), switching_unit(w @ self._QB, self.epsilon)
+
+    def hold(self, own, z, ze, received):
+        return None if self.smooth else self._switching(z, received)
+
+    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        g = self.gains
+        x_zeta, x_w = held if held is not None else self._switching(z, received)
+        pi = received.relative["s"]
+        du = z[:, : g.agent.n] @ g.KT - self.alpha * x_zeta
+        dv, dw, dc = self._rates(own, z, pi, du)
+        dv -= self.alpha * (x_zeta - x_w) @ g.agent._Bt
+        return own.u_r + du, np.column_stack([dv, dw, dc]), ze

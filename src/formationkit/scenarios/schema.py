@@ -1,0 +1,159 @@
+"""The scenario file format (TOML), validated by pydantic.
+
+Every table forbids unknown keys, so a typo is an error, not a silent default.
+Expressions are strings in named symbols (see :mod:`formationkit.expressions`):
+``t`` (time [s]) for time-varying quantities, ``i`` (1-based follower index)
+and ``eta`` (one seeded uniform sample in [0, 1) per follower) for initial values.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+
+from ..sim.integrators import Integrator
+
+__all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
+
+Number = float | int
+Expr = Union[str, float, int]
+Matrix = list[list[float]]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ProtocolKind(str, Enum):
+    """Protocol families of chapter 4."""
+
+    EDGE_ADAPTIVE = "edge-adaptive"          # (4.11)
+    FULL_ACCESS = "full-access"              # (4.25)
+    OBSERVER = "observer"                    # (4.34) + (4.53)
+    LEADER_INPUT = "observer-leader-input"   # (4.56)
+
+
+class SwitchingKind(str, Enum):
+    """Switching function of (4.56)."""
+
+    SIGN = "sign"                    # X(z) = z / ||z||, (4.58)
+    BOUNDARY_LAYER = "boundary-layer"  # z / (||z|| + epsilon)
+
+
+class Agents(_Strict):
+    kind: Literal["linear"] = "linear"
+    A: Matrix
+    B: Matrix
+    C: Matrix
+
+
+class Graph(_Strict):
+    """Edges ``[source, target]`` or ``[source, target, weight]``: the target hears the source; node 0 is the leader."""
+
+    followers: int = Field(ge=1)
+    edges: list[list[Number]] | None = None
+    adjacency: Matrix | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        if (self.edges is None) == (self.adjacency is None):
+            raise ValueError("give exactly one of graph.edges or graph.adjacency")
+        return self
+
+
+class Leader(_Strict):
+    x0: list[Number]
+    input: list[Expr] | None = Field(default=None, description="u_0(t): p expressions in t; omitted means zero")
+
+
+class Phase(_Strict):
+    """One phase of the formation schedule, valid until ``until`` (the last one: for ever)."""
+
+    until: PositiveFloat | None = None
+    h: list[Expr] | None = Field(default=None, description="h_i(t): n expressions in t and i")
+    groups: str | list[list[int]] | None = Field(
+        default=None, description="polygon: anchor ids per follower, or 'triangle'/'parallelogram'/'hexagon'/'polygon'"
+    )
+    scale: Expr = 1.0
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if (self.h is None) == (self.groups is None):
+            raise ValueError("give exactly one of h (explicit offsets) or groups (polygon)")
+        return self
+
+
+class Formation(_Strict):
+    anchor: list[str] = Field(default_factory=lambda: ["cos(theta)", "sin(theta)"],
+                              description="polygon curve a(theta) in output space")
+    n_anchors: int | None = Field(default=None, ge=1, description="default: number of followers")
+    omega: Expr = 0.0
+    phases: list[Phase] = Field(min_length=1)
+
+
+class Protocol(_Strict):
+    kind: ProtocolKind = ProtocolKind.OBSERVER
+    c0: Expr = Field(default=1.0, description="c_i(0): expression in i and eta (edge-adaptive: a number)")
+    k: PositiveFloat = Field(default=1.0, description="adaptation gain k_ij of (4.11)")
+    alpha: PositiveFloat | Literal["auto"] = Field(default="auto", description="(4.56): alpha >= sup ||u_0||")
+    alpha_margin: PositiveFloat = Field(default=1.05, description="alpha = margin * sup ||u_0|| when 'auto'")
+    switching: SwitchingKind = SwitchingKind.SIGN
+    epsilon: PositiveFloat = Field(default=0.01, description="boundary-layer width of X(z)")
+
+
+class Lqr(_Strict):
+    Q: Matrix
+    R: Matrix
+
+
+class Gains(_Strict):
+    poles: list[float] | None = None
+    lqr: Lqr | None = None
+    K: Matrix | None = None
+
+    @model_validator(mode="after")
+    def _at_most_one(self):
+        if sum(x is not None for x in (self.poles, self.lqr, self.K)) > 1:
+            raise ValueError("give at most one of gains.poles, gains.lqr, gains.K")
+        return self
+
+
+class Initial(_Strict):
+    x: list[Expr] = Field(description="x_i(0): n expressions in i and eta")
+
+
+class Simulation(_Strict):
+    t_end: PositiveFloat
+    dt: PositiveFloat
+    save_every: PositiveFloat | None = Field(default=None, description="default: dt")
+    integrator: Integrator = Integrator.RK4
+    rtol: PositiveFloat = 1e-6
+    atol: PositiveFloat = 1e-9
+    divergence_limit: PositiveFloat = 1e8
+
+
+class MetricsOptions(_Strict):
+    settling_band: PositiveFloat = Field(default=0.05, description="output error band for settling time [m]")
+    coupling_rtol: PositiveFloat = Field(
+        default=1e-3, description="coupling weights count as settled when they change by less than this "
+                                  "(relative) over the last 10% of the run"
+    )
+
+
+class Scenario(_Strict):
+    """A complete, validated scenario; see the built-in files for examples."""
+
+    name: str
+    description: str = ""
+    seed: int = 0
+    agents: Agents
+    graph: Graph
+    leader: Leader
+    formation: Formation
+    protocol: Protocol = Protocol()
+    gains: Gains = Gains()
+    initial: Initial
+    simulation: Simulation
+    metrics: MetricsOptions = MetricsOptions()

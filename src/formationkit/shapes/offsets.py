@@ -1,0 +1,322 @@
+"""Time-varying formation references ``h_i(t)`` (Definition 4.8, (4.5)-(4.6), Example 4.11).
+
+A :class:`Formation` is a schedule of phases; in each phase every follower
+``i`` has an offset ``h_i(t)`` in state space, with an exact time derivative.
+Offsets jump at phase boundaries (``h`` is piecewise continuously
+differentiable, Definition 4.8).  Two kinds of phase exist:
+
+* :class:`ExpressionOffsets`: ``h_i(t)`` written out as ``n`` expressions in
+  ``t`` and the follower index ``i`` (Example-1 of section 4.6).
+* :class:`PolygonOffsets`: a rotating, scaled polygon in output space
+  (Example 4.11).  ``n_anchors`` anchor points ``r(t) a(phi(t) + 2 pi (k-1)/n_anchors)``
+  lie on the curve ``a(theta)``, ``phi(t) = int_0^t omega``; follower ``i`` sits
+  at the mean of a group of anchors (a vertex, or the midpoint of an edge).
+  The state offset is the output offset and its derivatives,
+  ``h = [p, p', p'', ...]``, which is compatible with chains of integrators
+  such as the double integrator of Example 4.11.
+
+Compatibility (4.5), ``h' = A h + B u_r``, is checked by :func:`check_compatibility`,
+which also fits the constant ``K_h`` of (4.6) and reports both residuals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import sympy
+
+from ..errors import AssumptionError, ScenarioError
+from ..expressions import ExpressionVector, parse
+
+__all__ = [
+    "ExpressionOffsets",
+    "PolygonOffsets",
+    "FormationPhase",
+    "Formation",
+    "PhaseCompatibility",
+    "check_compatibility",
+    "NAMED_GROUPS",
+]
+
+#: Named anchor groups of Example 4.11 (6 followers on 6 anchors), with the
+#: printed typos corrected: the thesis lists the parallelogram first and the
+#: triangle second, and repeats h6 in the hexagon.  Checked by the tests: each
+#: set sums to zero (the leader lies inside) and has the named shape.
+NAMED_GROUPS: dict[str, tuple[tuple[int, ...], ...]] = {
+    "triangle": ((1,), (1, 3), (3,), (3, 5), (5,), (5, 1)),
+    "parallelogram": ((1,), (1, 3), (3,), (4,), (4, 6), (6,)),
+    "hexagon": ((1,), (2,), (3,), (4,), (5,), (6,)),
+}
+
+
+class OffsetFunction:
+    """Interface: ``evaluate(t) -> (h, hdot)``, each ``(N, n)``."""
+
+    n_followers: int
+    n: int
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class ExpressionOffsets(OffsetFunction):
+    """``h_i(t)`` given as ``n`` expressions in ``t`` and ``i`` (1-based follower index).
+
+    Examples
+    --------
+    Example-1 of section 4.6 (``omega = 1``)::
+
+        ExpressionOffsets.from_strings(8, ["2*sin(t+(i-1)*pi/4) - 2*cos(t+(i-1)*pi/4)",
+                                           "-2*cos(t+(i-1)*pi/4)", "2*sin(t+(i-1)*pi/4)"])
+    """
+
+    n_followers: int
+    h: ExpressionVector
+    hdot: ExpressionVector = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hdot", self.h.diff("t"))
+        object.__setattr__(self, "_both", self.h + self.hdot)
+        object.__setattr__(self, "_i", np.arange(1, self.n_followers + 1, dtype=float))
+
+    @classmethod
+    def from_strings(cls, n_followers: int, texts: Sequence[str], *, where: str = "formation.h") -> ExpressionOffsets:
+        return cls(n_followers, ExpressionVector.from_strings(texts, symbols=("t", "i"), where=where))
+
+    @property
+    def n(self) -> int:
+        return len(self.h)
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        both = self._both(t, self._i)
+        return both[:, : self.n], both[:, self.n:]
+
+
+@dataclass(frozen=True, eq=False)
+class PolygonOffsets(OffsetFunction):
+    """A rotating polygon of scale ``r(t)`` (Example 4.11), lifted to state space.
+
+    Parameters
+    ----------
+    anchor : sequence of str
+        The curve ``a(theta)`` in output space (``q`` expressions in ``theta``);
+        Example 4.11 uses ``["sin(theta) - cos(theta)", "2*sin(theta)"]``.
+    n_anchors : int
+        Number of anchor points, at ``theta_k = phi(t) + 2 pi (k - 1) / n_anchors``.
+    groups : sequence of sequences of int
+        For each follower, the anchors (1-based) whose mean is its position.
+    scale : str
+        ``r(t)`` [m].
+    omega : str
+        Rotation rate ``omega(t)`` [rad/s]; ``phi(t) = int_0^t omega``.
+    order : int
+        Number of stacked derivatives in the state, ``n = order * q``.
+    """
+
+    anchor: tuple[str, ...]
+    n_anchors: int
+    groups: tuple[tuple[int, ...], ...]
+    scale: str
+    omega: str
+    order: int
+    where: str = "formation"
+
+    def __post_init__(self) -> None:
+        where = self.where
+        if self.n_anchors < 1:
+            raise ScenarioError(f"{where}.n_anchors = {self.n_anchors}: expected >= 1")
+        if self.order < 1:
+            raise ScenarioError(f"{where}: the agent state must stack at least the output (order >= 1)")
+        for i, g in enumerate(self.groups):
+            if not g or any((not isinstance(k, int)) or k < 1 or k > self.n_anchors for k in g):
+                raise ScenarioError(
+                    f"{where}.groups[{i}] = {list(g)!r}: expected a non-empty list of anchor ids in 1..{self.n_anchors}"
+                )
+        t, theta, beta = (sympy.Symbol(s, real=True) for s in ("t", "theta", "beta"))
+        r = parse(self.scale, allowed=("t",), where=f"{where}.scale")
+        w = parse(self.omega, allowed=("t",), where=f"{where}.omega")
+        tau = sympy.Symbol("tau", real=True)
+        phi = sympy.integrate(w.subs(t, tau), (tau, 0, t))
+        curve = [parse(a, allowed=("theta",), where=f"{where}.anchor[{k}]") for k, a in enumerate(self.anchor)]
+        # p(t, beta) = r(t) a(phi(t) + beta) and its time derivatives 0..order
+        base = [r * a.subs(theta, phi + beta) for a in curve]
+        derivs = [base]
+        for _ in range(self.order):
+            derivs.append([sympy.diff(e, t) for e in derivs[-1]])
+        stacked = ExpressionVector(tuple(e for d in derivs for e in d), ("t", "beta"))
+        rows = np.repeat(np.arange(len(self.groups)), [len(g) for g in self.groups])
+        cols = np.array([k - 1 for g in self.groups for k in g], dtype=np.int64)
+        vals = np.concatenate([np.full(len(g), 1.0 / len(g)) for g in self.groups])
+        W = sp.csr_matrix((vals, (rows, cols)), shape=(len(self.groups), self.n_anchors))
+        object.__setattr__(self, "_stacked", stacked)
+        object.__setattr__(self, "_W", W)
+        object.__setattr__(self, "_beta", 2 * np.pi * np.arange(self.n_anchors) / self.n_anchors)
+
+    @property
+    def n_followers(self) -> int:
+        return len(self.groups)
+
+    @property
+    def q(self) -> int:
+        return len(self.anchor)
+
+    @property
+    def n(self) -> int:
+        return self.order * self.q
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        # columns: p, p', ..., p^(order), each q wide; anchors first, then follower means
+        d = self._W @ self._stacked(t, self._beta)
+        return d[:, : self.n], d[:, self.q:]
+
+
+@dataclass(frozen=True)
+class FormationPhase:
+    """Offsets valid on ``[start, end)``."""
+
+    start: float
+    end: float
+    offsets: OffsetFunction
+
+
+@dataclass(frozen=True, eq=False)
+class Formation:
+    """A schedule of offset phases covering ``[0, inf)``.
+
+    ``h(t)`` uses the phase with ``start <= t < end``; the last phase extends
+    to infinity.  Results for the last queried time are cached because a
+    Runge-Kutta step asks for the same stage time twice.
+    """
+
+    phases: tuple[FormationPhase, ...]
+
+    def __post_init__(self) -> None:
+        if not self.phases:
+            raise ScenarioError("formation.phases is empty: give at least one phase")
+        sizes = {(p.offsets.n_followers, p.offsets.n) for p in self.phases}
+        if len(sizes) != 1:
+            raise ScenarioError(f"formation phases disagree on (followers, state size): {sorted(sizes)}")
+        object.__setattr__(self, "_ends", np.array([p.end for p in self.phases[:-1]]))
+        object.__setattr__(self, "_cache", [None, None])
+
+    @property
+    def n_followers(self) -> int:
+        return self.phases[0].offsets.n_followers
+
+    @property
+    def n(self) -> int:
+        return self.phases[0].offsets.n
+
+    @property
+    def switch_times(self) -> tuple[float, ...]:
+        return tuple(float(e) for e in self._ends)
+
+    def phase_index(self, t: float) -> int:
+        return int(np.searchsorted(self._ends, t, side="right"))
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(h(t), h'(t))``, each ``(N, n)``."""
+        cache = self._cache
+        if cache[0] == t:
+            return cache[1]
+        out = self.phases[self.phase_index(t)].offsets.evaluate(t)
+        cache[0], cache[1] = t, out
+        return out
+
+
+@dataclass(frozen=True)
+class PhaseCompatibility:
+    """Result of (4.5)/(4.6) for one phase.
+
+    Attributes
+    ----------
+    start, end : float
+    residual : float
+        ``max ||h' - A h - B u_r||`` with the least-squares ``u_r = B^+ (h' - A h)``
+        over the sampled times and followers; zero iff (4.5) holds.
+    relative_residual : float
+        ``residual / max(1, max ||h'||)``.
+    K_h : (p, n) array
+        Least-squares constant gain with ``u_r ~ K_h h`` (4.6).
+    K_h_residual : float
+        ``max ||h' - (A + B K_h) h||``: zero iff (4.6) holds with a constant ``K_h``.
+    """
+
+    start: float
+    end: float
+    residual: float
+    relative_residual: float
+    K_h: np.ndarray
+    K_h_residual: float
+
+    def to_dict(self) -> dict:
+        return {
+            "start": self.start,
+            "end": None if np.isinf(self.end) else self.end,
+            "residual": self.residual,
+            "relative_residual": self.relative_residual,
+            "K_h": self.K_h.tolist(),
+            "K_h_residual": self.K_h_residual,
+        }
+
+
+def check_compatibility(
+    formation: Formation,
+    A: np.ndarray,
+    B: np.ndarray,
+    *,
+    horizon: float,
+    samples: int = 64,
+    rtol: float = 1e-6,
+) -> tuple[PhaseCompatibility, ...]:
+    """Check (4.5) ``h_i' = A h_i + B u_{i,r}`` on every phase and fit ``K_h`` of (4.6).
+
+    Each phase is sampled at ``samples`` interior times (the last phase up to
+    ``horizon``).
+
+    Raises
+    ------
+    AssumptionError
+        If some phase violates (4.5) by more than ``rtol`` (relative); the
+        message gives the residual, the phase and the follower.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    if formation.n != A.shape[0]:
+        raise ScenarioError(
+            f"formation offsets have {formation.n} components: expected n = {A.shape[0]} (the agent state size)"
+        )
+    Bp = np.linalg.pinv(B)
+    reports = []
+    for k, phase in enumerate(formation.phases):
+        start = phase.start
+        end = min(phase.end, horizon) if np.isfinite(phase.end) else max(horizon, start + 1.0)
+        if end <= start:
+            end = start + 1.0
+        ts = start + (end - start) * (np.arange(samples) + 0.5) / samples
+        H, D = zip(*(phase.offsets.evaluate(float(t)) for t in ts))
+        H = np.concatenate(H)
+        D = np.concatenate(D)
+        rhs = D - H @ A.T
+        ur = rhs @ Bp.T
+        res = np.linalg.norm(rhs - ur @ B.T, axis=1)
+        worst = int(np.argmax(res))
+        residual = float(res[worst])
+        scale = max(1.0, float(np.linalg.norm(D, axis=1).max()))
+        Kh = np.linalg.lstsq(H, ur, rcond=None)[0].T if np.any(H) else np.zeros((B.shape[1], A.shape[0]))
+        kh_res = float(np.linalg.norm(D - H @ (A + B @ Kh).T, axis=1).max())
+        report = PhaseCompatibility(float(start), float(phase.end), residual, residual / scale, Kh, kh_res)
+        if report.relative_residual > rtol:
+            n_f = formation.n_followers
+            raise AssumptionError(
+                f"formation phase {k} (t in [{start:g}, {phase.end:g})) is not compatible with the agent "
+                f"dynamics (4.5): ||h' - A h - B u_r|| reaches {residual:.3g} (relative {report.relative_residual:.3g}) "
+                f"for follower {worst % n_f + 1} at t = {ts[worst // n_f]:.4g}; the offset must satisfy "
+                "h' = A h + B u_r for some u_r (e.g. velocity components equal to the derivative of positions)"
+            )
+        reports.append(report)
+    return tuple(reports)

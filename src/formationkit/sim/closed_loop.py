@@ -1,0 +1,154 @@
+"""The networked closed loop as one right-hand side over a flat state vector.
+
+State layout (one contiguous float64 vector, so that Runge-Kutta updates are
+single NumPy operations and SciPy's ``solve_ivp`` can take it as is)::
+
+    X = [ nodes.ravel() | edges.ravel() ]
+    nodes : (N+1, n + width_z)   row 0 the leader; columns [x | protocol fields]
+    edges : (E, width_e)         per-in-edge protocol states (edge-based protocols)
+
+The leader's protocol columns stay zero: with ``h_0 = 0`` the protocols'
+messages then give exactly the leader terms ``a_i0 (...)`` of the thesis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..dynamics.linear import LinearAgent
+from ..expressions import ExpressionVector
+from ..graphs import Topology
+from ..network.channel import PerfectChannel
+from ..protocols.base import Measurements, Protocol
+from ..shapes.offsets import Formation
+
+__all__ = ["ClosedLoop", "Evaluation"]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of the closed loop: the derivative and the inputs applied."""
+
+    dX: np.ndarray
+    u: np.ndarray        # (N, p) follower inputs
+    u0: np.ndarray       # (p,) leader input
+    held: object
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """Agents (4.4), formation (4.5), protocol and network, closed.
+
+    Parameters
+    ----------
+    agent : LinearAgent
+    topology : Topology
+    formation : Formation
+    protocol : Protocol
+    leader_input : ExpressionVector or None
+        ``u_0(t)`` (``p`` expressions in ``t``); None for ``u_0 = 0``.
+    channel : PerfectChannel, optional
+        Built from ``topology`` when omitted.
+    """
+
+    agent: LinearAgent
+    topology: Topology
+    formation: Formation
+    protocol: Protocol
+    leader_input: ExpressionVector | None = None
+    channel: PerfectChannel | None = None
+    n_nodes: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        a = self.agent
+        if self.channel is None:
+            object.__setattr__(self, "channel", PerfectChannel(self.topology, self.protocol))
+        n_nodes = self.topology.n_nodes
+        width_z = sum(f.size for f in self.protocol.fields)
+        width_e = sum(f.size for f in self.protocol.edge_fields)
+        n_edges = self.topology.n_edges if width_e else 0
+        object.__setattr__(self, "n_nodes", n_nodes)
+        object.__setattr__(self, "width", a.n + width_z)
+        object.__setattr__(self, "width_z", width_z)
+        object.__setattr__(self, "width_e", width_e)
+        object.__setattr__(self, "n_edge_states", n_edges)
+        object.__setattr__(self, "node_size", n_nodes * (a.n + width_z))
+        object.__setattr__(self, "size", n_nodes * (a.n + width_z) + n_edges * width_e)
+        object.__setattr__(self, "_Bpinv_T", np.ascontiguousarray(np.linalg.pinv(a.B).T))
+        object.__setattr__(self, "_h_full", np.zeros((n_nodes, a.n)))
+        object.__setattr__(self, "_ref_cache", [None, None])
+        object.__setattr__(self, "_zero_u0", np.zeros(a.p))
+
+    # ------------------------------------------------------------------ layout
+    def views(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(nodes (N+1, width), edges (E, width_e))`` views into the flat state."""
+        nodes = X[: self.node_size].reshape(self.n_nodes, self.width)
+        edges = X[self.node_size:].reshape(self.n_edge_states, self.width_e)
+        return nodes, edges
+
+    def pack(self, x: np.ndarray, z: np.ndarray, ze: np.ndarray | None = None) -> np.ndarray:
+        """Flat state from ``x (N+1, n)``, follower protocol states ``z (N, width_z)`` and ``ze``."""
+        X = np.zeros(self.size)
+        nodes, edges = self.views(X)
+        nodes[:, : self.agent.n] = x
+        nodes[1:, self.agent.n:] = z
+        if self.width_e:
+            edges[:] = ze
+        return X
+
+    def field_slices(self) -> dict[str, slice]:
+        """Column slices of each protocol field within the node block."""
+        out, start = {}, self.agent.n
+        for f in self.protocol.fields:
+            out[f.name] = slice(start, start + f.size)
+            start += f.size
+        return out
+
+    # ------------------------------------------------------------------ references
+    def references(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(h (N+1, n) with h_0 = 0, u_r (N, p))`` at ``t``; ``u_r = B^+ (h' - A h)`` (4.5)."""
+        cache = self._ref_cache
+        if cache[0] != t:
+            h, hdot = self.formation.evaluate(t)
+            self._h_full[1:] = h
+            cache[0], cache[1] = t, (self._h_full.copy(), (hdot - h @ self.agent._At) @ self._Bpinv_T)
+        return cache[1]
+
+    def leader_u(self, t: float) -> np.ndarray:
+        return self._zero_u0 if self.leader_input is None else self.leader_input(t)
+
+    # ------------------------------------------------------------------ dynamics
+    def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+        """The closed-loop derivative at ``(t, X)``.
+
+        ``held`` carries the discontinuous terms evaluated at the start of
+        the current step (computed here when None and the protocol is not smooth).
+        """
+        a = self.agent
+        n = a.n
+        proto = self.protocol
+        nodes, ze = self.views(X)
+        x = nodes[:, :n]
+        z = nodes[:, n:]
+        h, u_r = self.references(t)
+        y = a.output(x)
+        uses_state = proto.uses_state
+        own = Measurements(y=y, h=h, u_r=u_r, x=x if uses_state else None)
+        received = self.channel.receive(t, proto.transmit(own, z))
+        own_f = Measurements(y=y[1:], h=h[1:], u_r=u_r, x=x[1:] if uses_state else None)
+        zf = z[1:]
+        if held is None and not proto.smooth:
+            held = proto.hold(own_f, zf, ze, received)
+        u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
+        u0 = self.leader_u(t)
+        dX = np.empty_like(X)
+        dnodes, dedges = self.views(dX)
+        dnodes[0, :n] = a.A @ x[0] + a.B @ u0
+        dnodes[0, n:] = 0.0
+        dnodes[1:, :n] = a.derivative(x[1:], u)
+        dnodes[1:, n:] = dz
+        if self.width_e:
+            dedges[:] = dze
+        return Evaluation(dX, u, u0, held)

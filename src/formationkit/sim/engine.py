@@ -1,0 +1,214 @@
+"""The simulation loop: integrate a :class:`ClosedLoop`, record at a save interval, report status."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..errors import SimulationError
+from .closed_loop import ClosedLoop
+from .integrators import Integrator, euler_step, rk4_step
+
+__all__ = ["Status", "RunStatus", "SimulationSettings", "Recording", "integrate"]
+
+
+class Status(str, Enum):
+    FINISHED = "finished"
+    DIVERGED = "diverged"
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """How a run ended.
+
+    Attributes
+    ----------
+    status : Status
+    time : float or None
+        Time at which divergence was detected [s].
+    agent : int or None
+        Node (0 = leader) whose state first became non-finite or exploded.
+    message : str
+        Human-readable explanation with a hint.
+    """
+
+    status: Status
+    time: float | None = None
+    agent: int | None = None
+    message: str = "finished"
+
+    def to_dict(self) -> dict:
+        return {"status": self.status.value, "time": self.time, "agent": self.agent, "message": self.message}
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Time span, step and recording.
+
+    Attributes
+    ----------
+    t_end : float
+        Final time [s].
+    dt : float
+        Fixed step [s] (RK4, Euler); the initial step hint for the adaptive scheme.
+    save_every : float
+        Recording interval [s], a multiple of ``dt``.
+    integrator : Integrator
+    rtol, atol : float
+        Tolerances of the adaptive scheme (RK45, ``scipy.integrate.solve_ivp``).
+    divergence_limit : float
+        A state component beyond this magnitude counts as divergence.
+    """
+
+    t_end: float
+    dt: float
+    save_every: float
+    integrator: Integrator = Integrator.RK4
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    divergence_limit: float = 1e8
+
+    def __post_init__(self) -> None:
+        if not (self.t_end > 0 and np.isfinite(self.t_end)):
+            raise SimulationError(f"simulation.t_end = {self.t_end!r}: expected a finite time > 0 [s]")
+        if not (0 < self.dt <= self.t_end):
+            raise SimulationError(f"simulation.dt = {self.dt!r}: expected 0 < dt <= t_end = {self.t_end}")
+        if abs(self.n_steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
+            raise SimulationError(
+                f"simulation.t_end = {self.t_end} is not a multiple of dt = {self.dt}: choose t_end = "
+                f"{self.n_steps * self.dt:g} or a dt that divides it"
+            )
+        if abs(self.save_stride * self.dt - self.save_every) > 1e-9 * max(1.0, self.save_every) or self.save_stride < 1:
+            raise SimulationError(
+                f"simulation.save_every = {self.save_every} is not a positive multiple of dt = {self.dt}: "
+                f"choose e.g. {max(1, self.save_stride) * self.dt:g}"
+            )
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_end / self.dt))
+
+    @property
+    def save_stride(self) -> int:
+        return int(round(self.save_every / self.dt))
+
+    @property
+    def save_times(self) -> np.ndarray:
+        return np.arange(0, self.n_steps + 1, self.save_stride) * self.dt
+
+
+@dataclass
+class Recording:
+    """What a run recorded, before it becomes a :class:`~formationkit.sim.trajectory.Trajectory`."""
+
+    times: list[float] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
+    inputs: list[np.ndarray] = field(default_factory=list)       # (N+1, p), row 0 = u_0
+    status: RunStatus = field(default_factory=lambda: RunStatus(Status.FINISHED))
+
+    def add(self, t: float, X: np.ndarray, u: np.ndarray, u0: np.ndarray) -> None:
+        self.times.append(float(t))
+        self.states.append(X.copy())
+        self.inputs.append(np.vstack([u0[None, :], u]))
+
+
+def _divergence(loop: ClosedLoop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
+    nodes, edges = loop.views(X)
+    bad_nodes = ~np.isfinite(nodes) | (np.abs(np.nan_to_num(nodes, nan=np.inf)) > limit)
+    rows = np.flatnonzero(bad_nodes.any(axis=1))
+    if rows.size:
+        agent = int(rows[0])
+    else:
+        bad_edges = ~np.isfinite(edges) | (np.abs(np.nan_to_num(edges, nan=np.inf)) > limit)
+        agent = int(loop.topology.targets[np.flatnonzero(bad_edges.any(axis=1))[0]])
+    hint = (
+        "reduce simulation.dt or use simulation.integrator = 'adaptive'"
+        if scheme != Integrator.ADAPTIVE
+        else "the closed loop itself is unstable: check the gains, alpha and the initial coupling weights"
+    )
+    return RunStatus(
+        Status.DIVERGED, float(t), agent,
+        f"state of agent {agent} exceeded {limit:g} or became non-finite at t = {t:.6g} s "
+        f"(adaptive coupling weights can grow fast from poor initial conditions); {hint}",
+    )
+
+
+def integrate(
+    loop: ClosedLoop,
+    X0: np.ndarray,
+    settings: SimulationSettings,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> Recording:
+    """Integrate ``loop`` from ``X0`` over ``[0, t_end]`` and record every ``save_every``.
+
+    On a non-finite state or one beyond ``divergence_limit`` the run stops and
+    the recording ends at the last good save, with status ``diverged``.
+    """
+    if settings.integrator == Integrator.ADAPTIVE:
+        if not loop.protocol.smooth:
+            raise SimulationError(
+                "simulation.integrator = 'adaptive' needs a smooth right-hand side, but protocol "
+                f"{loop.protocol.equation} uses the discontinuous switching function (4.58): use 'rk4', "
+                "or set protocol.switching = 'boundary-layer'"
+            )
+        return _integrate_adaptive(loop, X0, settings, progress)
+    step = rk4_step if settings.integrator == Integrator.RK4 else euler_step
+    f = loop.evaluate
+    dt = settings.dt
+    stride = settings.save_stride
+    limit = settings.divergence_limit
+    report_every = max(1, settings.n_steps // 200)
+    rec = Recording()
+    X = np.array(X0, dtype=float)
+    for k in range(settings.n_steps + 1):
+        t = k * dt
+        first = f(t, X, None)
+        if k % stride == 0:
+            rec.add(t, X, first.u, first.u0)
+        if k == settings.n_steps:
+            break
+        X = step(f, t, X, dt, first)
+        if not np.max(np.abs(X)) < limit:  # also catches NaN
+            rec.status = _divergence(loop, X, t + dt, limit, settings.integrator)
+            break
+        if progress is not None and k % report_every == 0:
+            progress(t + dt)
+    if progress is not None:
+        progress(settings.t_end if rec.status.status == Status.FINISHED else rec.status.time)
+    return rec
+
+
+def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
+    limit = settings.divergence_limit
+
+    def rhs(t, X):
+        if progress is not None:
+            progress(t)
+        return loop.evaluate(t, X, None).dX
+
+    def exploded(t, X):
+        m = np.max(np.abs(X))
+        return limit - m if np.isfinite(m) else -1.0
+
+    exploded.terminal = True
+    times = settings.save_times
+    sol = solve_ivp(rhs, (0.0, settings.t_end), np.asarray(X0, float), method="RK45", t_eval=times,
+                    rtol=settings.rtol, atol=settings.atol, first_step=settings.dt, events=exploded)
+    rec = Recording()
+    for t, X in zip(sol.t, sol.y.T):
+        ev = loop.evaluate(float(t), X, None)
+        rec.add(float(t), X, ev.u, ev.u0)
+    if sol.status == 1 or not sol.success:
+        t_bad = float(sol.t_events[0][0]) if sol.status == 1 and sol.t_events[0].size else float(sol.t[-1] if sol.t.size else 0)
+        X_bad = sol.y_events[0][0] if sol.status == 1 and sol.y_events[0].size else sol.y[:, -1]
+        rec.status = _divergence(loop, X_bad, t_bad, limit, Integrator.ADAPTIVE)
+        if not sol.success and sol.status != 1:
+            rec.status = RunStatus(Status.DIVERGED, t_bad, rec.status.agent, f"adaptive integrator failed: {sol.message}")
+    if progress is not None:
+        progress(rec.times[-1] if rec.times else 0.0)
+    return rec
