@@ -186,3 +186,49 @@ def run(
 
 def main() -> None:  # pragma: no cover
     app()
+
+
+def _load_benchmarks():
+    """Import ``benchmarks/bench_engine.py`` of the source checkout this package was installed from."""
+    import importlib
+
+    root = Path(__file__).resolve().parents[2] / "benchmarks"
+    if not (root / "bench_engine.py").is_file():
+        raise FormationError(
+            f"formationkit bench needs the source checkout's benchmarks/ directory (looked in {root}); "
+            "run it from an editable install (make install)"
+        )
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return importlib.import_module("bench_engine")
+
+
+@app.command()
+def bench(
+    json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+    sizes: Annotated[str, typer.Option(help="comma-separated fleet sizes")] = "10,100,1000,10000",
+    min_seconds: Annotated[float, typer.Option(help="minimum timing per measurement [s]")] = 0.5,
+) -> None:
+    """Agent-steps per second of protocol (4.34) (RK4) against a naive per-agent loop, same run."""
+    try:
+        ns = [int(s) for s in sizes.split(",") if s.strip()]
+        if not ns or min(ns) < 1:
+            raise ValueError
+    except ValueError:
+        _fail(FormationError(f"--sizes = {sizes!r}: expected comma-separated positive integers, e.g. 10,100"))
+    try:
+        module = _load_benchmarks()
+    except FormationError as exc:
+        _fail(exc)
+    table = Table(title="protocol (4.34), RK4, 2-D double integrators, mean in-degree ~4")
+    for col in ("N", "agent-steps/s", "naive agent-steps/s", "ratio"):
+        table.add_column(col, justify="right")
+    rows = module.run_bench(ns, min_seconds=min_seconds,
+                            progress=None if json_output else (lambda r: err.print(f"N = {r['n']}: done")))
+    if json_output:
+        sys.stdout.write(json.dumps(rows, indent=2) + "\n")
+        return
+    for r in rows:
+        table.add_row(str(r["n"]), f"{r['agent_steps_per_s']:.3g}", f"{r['naive_agent_steps_per_s']:.3g}",
+                      f"{r['ratio']:.1f}")
+    out.print(table)

@@ -38,10 +38,9 @@ DPI = 120
 class _View:
     """What every figure needs: the (thinned) run and the followers shown."""
 
-    ds: xr.Dataset
+    ds: xr.Dataset  # the leader (position 0 along ``agent``) and the followers drawn
     t: np.ndarray
-    pick: np.ndarray  # positions along ``agent`` of the followers drawn
-    labels: list[str]
+    labels: list[str]  # one per follower drawn
     note: str  # e.g. "50 of 10000 followers shown", or ""
 
 
@@ -68,14 +67,13 @@ def _view(ds: xr.Dataset) -> _View:
         keep = np.unique(np.r_[np.arange(0, steps, -(-steps // MAX_SAMPLES)), steps - 1])
         ds = ds.isel(time=keep)
     followers = ds.sizes["agent"] - 1
-    pick = 1 + _pick(followers)
-    agents = ds["agent"].values
+    shown = 1 + _pick(followers)
+    ds = ds.isel(agent=np.r_[0, shown])  # leader + drawn followers: keeps large runs cheap
     return _View(
         ds=ds,
         t=np.asarray(ds["time"].values, dtype=float),
-        pick=pick,
-        labels=[f"agent {a}" for a in agents[pick]],
-        note=_note(len(pick), followers, "followers"),
+        labels=[f"agent {a}" for a in ds["agent"].values[1:]],
+        note=_note(shown.size, followers, "followers"),
     )
 
 
@@ -116,12 +114,12 @@ def _component_figure(
     fig = _figure(v, title, count + extra)
     axes = fig.subplots(count + extra, 1, sharex=True, squeeze=False)[:, 0]
     for j, ax in enumerate(axes[:count]):
-        _lines(ax, v.t, vals[:, v.pick, j], v.labels)
+        _lines(ax, v.t, vals[:, 1:, j], v.labels)
         if leader:
-            ax.plot(v.t, vals[:, 0, j], "k--", lw=2, label="leader 0")
+            ax.plot(v.t, vals[:, 0, j], "k--", lw=2, label="leader")
         ax.set_ylabel(f"${symbol}[{j}]$ [SI]")
         ax.grid(alpha=0.3)
-    _legend(axes[0], len(v.pick))
+    _legend(axes[0], len(v.labels))
     axes[-1].set_xlabel("time [s]")
     return fig
 
@@ -139,35 +137,35 @@ def _formation(ax: Axes, points: np.ndarray, colors: np.ndarray) -> None:
 
 
 def _trajectories(v: _View) -> Figure:
-    ds, pick = v.ds, v.pick
+    ds = v.ds
     three_d = ds.sizes["component"] == 3
     fig = _figure(v, "Agent trajectories (cf. Fig. 4.7)", 2, width=14.0 if three_d else 8.0)
     ax = fig.add_subplot(1, 2 if three_d else 1, 1)
     y = _values(ds["y"], "time", "agent", "output")
-    desired = y[-1, pick] - _values(ds["output_error"], "time", "agent", "output")[-1, pick]
+    desired = y[-1, 1:] - _values(ds["output_error"], "time", "agent", "output")[-1, 1:]  # y_0 + C h_i
     if y.shape[2] >= 2:
-        colors = to_rgba_array([line.get_color() for line in _lines(ax, y[:, pick, 0], y[:, pick, 1], v.labels)])
-        ax.plot(y[:, 0, 0], y[:, 0, 1], "k-", lw=2.5, label="leader 0")
-        _endpoints(ax, y[:, [0, *pick], :2], np.vstack([to_rgba_array("k"), colors]))
+        colors = to_rgba_array([line.get_color() for line in _lines(ax, y[:, 1:, 0], y[:, 1:, 1], v.labels)])
+        ax.plot(y[:, 0, 0], y[:, 0, 1], "k-", lw=2.5, label="leader")
+        _endpoints(ax, y[:, :, :2], np.vstack([to_rgba_array("k"), colors]))
         _formation(ax, desired[:, :2], colors)
         ax.set(xlabel="$y_i[0]$ [SI]", ylabel="$y_i[1]$ [SI]", title="outputs $y_i$ in the output plane")
         ax.set_aspect("equal", adjustable="datalim")
     else:
-        colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, pick, 0], v.labels)])
-        ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader 0")
-        ax.scatter(np.full(len(pick), v.t[-1]), desired[:, 0], facecolors="none", edgecolors=colors,
+        colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, 1:, 0], v.labels)])
+        ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader")
+        ax.scatter(np.full(len(v.labels), v.t[-1]), desired[:, 0], facecolors="none", edgecolors=colors,
                    s=80, lw=1.5, zorder=4, label="desired $y_0 + C h_i$ at $t_f$")
         ax.set(xlabel="time [s]", ylabel="$y_i$ [SI]", title="outputs $y_i$")
     ax.grid(alpha=0.3)
-    _legend(ax, len(pick), loc="best")
+    _legend(ax, len(v.labels), loc="best")
     if three_d:
         ax3 = fig.add_subplot(1, 2, 2, projection="3d")
         x = _values(ds["x"], "time", "agent", "component")
-        for k, color in zip(pick, colors):
+        for k, color in enumerate(colors, start=1):
             ax3.plot(*x[:, k].T, color=color, lw=1.0)
         ax3.plot(*x[:, 0].T, "k-", lw=2.5)
-        _endpoints(ax3, x[:, [0, *pick]], np.vstack([to_rgba_array("k"), colors]))
-        _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, pick], colors)
+        _endpoints(ax3, x, np.vstack([to_rgba_array("k"), colors]))
+        _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, 1:], colors)  # x_0 + h_i
         ax3.set(xlabel="$x_i[0]$ [SI]", ylabel="$x_i[1]$ [SI]", zlabel="$x_i[2]$ [SI]", title="states $x_i$")
     return fig
 
@@ -175,7 +173,7 @@ def _trajectories(v: _View) -> Figure:
 def _tracking_errors(v: _View) -> Figure:
     fig = _component_figure(v, "state_error", "TVF tracking errors $x_i - x_0 - h_i$ (cf. Fig. 4.8)", "e_i", extra=1)
     ax = fig.axes[-1]
-    err = _values(v.ds["output_error"], "time", "agent", "output")[:, v.pick]
+    err = _values(v.ds["output_error"], "time", "agent", "output")[:, 1:]
     norm = np.sqrt(np.sum(err**2, axis=2))  # NaN stays NaN
     norm[~(norm > 0)] = np.nan  # log axis: drop zeros and NaN alike
     _lines(ax, v.t, norm, v.labels)
@@ -191,9 +189,9 @@ def _coupling(v: _View) -> Figure:
     if "c" in ds:
         fig = _figure(v, "Adaptive coupling weights $c_i$ (cf. Fig. 4.11)", 1)
         ax = fig.subplots()
-        _lines(ax, v.t, _values(ds["c"], "time", "agent")[:, v.pick], v.labels)
+        _lines(ax, v.t, _values(ds["c"], "time", "agent")[:, 1:], v.labels)
         ax.set_ylabel("$c_i$ [-]")
-        shown = len(v.pick)
+        shown = len(v.labels)
     else:
         count = ds.sizes["edge"]
         pick = _pick(count)
@@ -263,8 +261,8 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
         ("observer", "v" in ds,
          lambda: _component_figure(v, "v", "Distributed observer states $v_i$ (cf. Fig. 4.9)", "v_i")),
         ("local_observer", "local_observer_error" in ds,
-         lambda: _component_figure(v, "local_observer_error", "Local-observer errors $w_i - q_i$ (cf. Fig. 4.10)",
-                            "(w_i - q_i)")),
+         lambda: _component_figure(v, "local_observer_error",
+                                   "Local-observer errors $w_i - q_i$ (cf. Fig. 4.10)", "(w_i - q_i)")),
         ("coupling", "c" in ds or "c_edge" in ds, lambda: _coupling(v)),
         ("inputs", True,
          lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),

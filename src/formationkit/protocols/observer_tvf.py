@@ -83,23 +83,37 @@ class ObserverProtocol:
     def hold(self, own, z, ze, received):
         return None
 
-    def _rates(self, own: Measurements, z: np.ndarray, pi: np.ndarray, du: np.ndarray):
-        """Shared right-hand side given ``du = u_i - u_{i,r}`` without the observer's extra term."""
+    def __post_init__(self) -> None:
+        # [v w] @ M gives the linear parts of v' and w' in one product:
+        #   v' = v (A+BK)^T + ...,  w' = w (A+FC)^T + v (BK)^T + ...
         g = self.gains
         a = g.agent
-        v, w, c = self._split(z)
-        mu = quadratic_form(w, g.Q)
-        dv = g.observer_rate(v, c + mu, pi)
-        dw = w @ a._At + du @ a._Bt + (a.output(w) - pi) @ g.FT
-        dc = np.einsum("ij,ij->i", pi, pi)
-        return dv, dw, dc
+        n = a.n
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = g.AclT
+        M[:n, n:] = (a.B @ g.K).T
+        M[n:, n:] = (a.A + g.F @ a.C).T
+        object.__setattr__(self, "_M", M)
+
+    def _rates(self, z: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """``[v', w', c']`` of (4.34)/(4.53) for ``u_i - u_{i,r} = K v_i``, as one ``(N, 2n+1)`` array."""
+        g = self.gains
+        n = g.agent.n
+        w = z[:, n:2 * n]
+        gain = z[:, 2 * n] + quadratic_form(w, g.Q)          # c_i + mu_i
+        piF = pi @ g.FT
+        out = np.empty((z.shape[0], 2 * n + 1))
+        rates = out[:, : 2 * n]
+        np.matmul(z[:, : 2 * n], self._M, out=rates)
+        rates[:, :n] += gain[:, None] * piF
+        rates[:, n:] -= piF
+        out[:, 2 * n] = np.einsum("ij,ij->i", pi, pi)
+        return out
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
         g = self.gains
         pi = received.relative["s"]
-        du = z[:, : g.agent.n] @ g.KT
-        dv, dw, dc = self._rates(own, z, pi, du)
-        return own.u_r + du, np.column_stack([dv, dw, dc]), ze
+        return own.u_r + z[:, : g.agent.n] @ g.KT, self._rates(z, pi), ze
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,11 +123,18 @@ class LeaderInputProtocol(ObserverProtocol):
     For follower ``i``::
 
         u_i  = u_{i,r} + K v_i - alpha X(B^T S zeta_i)
-        v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i - alpha B [X(B^T S zeta_i) - X(B^T Q w_i)]
+        v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i - alpha B [X(B^T S zeta_i) + X(B^T Q w_i)]
         c_i' = pi_i^T pi_i,   c_i(0) >= 1
         zeta_i = sum_j a_ij [(x_i - h_i) - (x_j - h_j)] + a_i0 (x_i - x_0 - h_i)      (4.57)
 
-    with ``w_i``, ``mu_i`` as in (4.34) and ``X`` the unit vector (4.58).  The
+    with ``w_i``, ``mu_i`` as in (4.34) and ``X`` the unit vector (4.58).
+
+    **Sign correction.**  (4.56) prints ``- alpha B [X(B^T S zeta_i) - X(B^T P q_i)]``
+    in ``v_i'``.  Its own proof, (4.62), needs ``v' - x_tilde'`` to contain
+    ``- alpha B X(B^T P q_i)``; since ``x_tilde'`` contains ``- alpha B X(B^T S zeta_i)``
+    (from ``u_i``), the bracket must be ``X(B^T S zeta_i) + X(B^T P q_i)``.  With the
+    printed sign the switching term pushes ``q`` away from zero and a steady
+    error of the order of the formation size remains (checked by a test).  The
     ``P`` printed in ``X(B^T P q_i)`` is the ``Q`` of (4.41) (the proof uses
     ``mu_i = q_i^T Q q_i`` with ``mu_i' = 2 q_i^T P q_i'``), and ``q_i`` is
     replaced by its local estimate ``w_i``.
@@ -142,6 +163,7 @@ class LeaderInputProtocol(ObserverProtocol):
     uses_state = True
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         B = self.gains.agent.B
         object.__setattr__(self, "_SB", np.ascontiguousarray(self.S @ B))
         object.__setattr__(self, "_QB", np.ascontiguousarray(self.gains.Q @ B))
@@ -174,9 +196,11 @@ class LeaderInputProtocol(ObserverProtocol):
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
         g = self.gains
+        n = g.agent.n
         x_zeta, x_w = held if held is not None else self._switching(z, received)
-        pi = received.relative["s"]
-        du = z[:, : g.agent.n] @ g.KT - self.alpha * x_zeta
-        dv, dw, dc = self._rates(own, z, pi, du)
-        dv -= self.alpha * (x_zeta - x_w) @ g.agent._Bt
-        return own.u_r + du, np.column_stack([dv, dw, dc]), ze
+        rates = self._rates(z, received.relative["s"])
+        # the switching terms: u_i - u_{i,r} = K v_i - alpha X_zeta enters w' through B (u_i - u_{i,r}),
+        # and v' gets -alpha B [X_zeta + X_w] (sign corrected, see the class docstring)
+        rates[:, :n] -= (self.alpha * (x_zeta + x_w)) @ g.agent._Bt
+        rates[:, n:2 * n] -= (self.alpha * x_zeta) @ g.agent._Bt
+        return own.u_r + z[:, :n] @ g.KT - self.alpha * x_zeta, rates, ze

@@ -1,0 +1,66 @@
+"""Naive reference for protocol (4.34): a Python loop over agents and in-neighbours.
+
+This is the straightforward implementation the batched engine is measured
+against (``formationkit bench``) and cross-checked with (``tests/test_reference.py``):
+same equations, same RK4, one agent at a time.  It is deliberately not
+vectorized over agents; it is not used by formationkit itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
+    """Integrate ``loop`` (a ClosedLoop running ObserverProtocol, u_0 = 0) with RK4, agent by agent.
+
+    Returns the final flat state in the engine's layout.
+    """
+    a = loop.agent
+    A, B, C = a.A, a.B, a.C
+    g = loop.protocol.gains
+    K, F, Q = g.K, g.F, g.Q
+    Acl = A + B @ K
+    n = a.n
+    N = loop.topology.n_followers
+    Bp = np.linalg.pinv(B)
+    in_nbrs = [[] for _ in range(N + 1)]
+    for j, i, w in zip(loop.topology.sources, loop.topology.targets, loop.topology.weights):
+        in_nbrs[int(i)].append((int(j), float(w)))
+
+    def unpack(X):
+        nodes = X[: loop.node_size].reshape(N + 1, loop.width)
+        return [nodes[i, :n] for i in range(N + 1)], [nodes[i, n:2 * n] for i in range(N + 1)], \
+               [nodes[i, 2 * n:3 * n] for i in range(N + 1)], [nodes[i, 3 * n] for i in range(N + 1)]
+
+    def rhs(t, X):
+        x, v, w, c = unpack(X)
+        h, hdot = loop.formation.evaluate(t)
+        s = [-(C @ x[0])]
+        for i in range(1, N + 1):
+            s.append(C @ (v[i] + h[i - 1]) - C @ x[i])
+        dX = np.zeros_like(X)
+        d = dX[: loop.node_size].reshape(N + 1, loop.width)
+        d[0, :n] = A @ x[0]
+        for i in range(1, N + 1):
+            pi = np.zeros(C.shape[0])
+            for j, aij in in_nbrs[i]:
+                pi += aij * (s[i] - s[j])
+            mu = w[i] @ Q @ w[i]
+            u_r = Bp @ (hdot[i - 1] - A @ h[i - 1])
+            u = u_r + K @ v[i]
+            d[i, :n] = A @ x[i] + B @ u
+            d[i, n:2 * n] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
+            d[i, 2 * n:3 * n] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
+            d[i, 3 * n] = pi @ pi
+        return dX
+
+    X = np.array(X0, dtype=float)
+    for k in range(n_steps):
+        t = k * dt
+        k1 = rhs(t, X)
+        k2 = rhs(t + dt / 2, X + dt / 2 * k1)
+        k3 = rhs(t + dt / 2, X + dt / 2 * k2)
+        k4 = rhs(t + dt, X + dt * k3)
+        X = X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return X
