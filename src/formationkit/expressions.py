@@ -114,6 +114,8 @@ class ExpressionVector:
             shape = np.broadcast_shapes(*(np.shape(a) for a in args)) if args else ()
             return np.broadcast_to(self._value, shape + (len(self.exprs),))
         values = self._func(*args)
+        if all(isinstance(a, (float, int)) for a in args):
+            return np.array(values, dtype=float)
         shape = np.broadcast_shapes(*(np.shape(a) for a in args))
         out = np.empty(shape + (len(self.exprs),))
         for k, value in enumerate(values):

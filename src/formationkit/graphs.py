@@ -272,7 +272,7 @@ class Topology:
                     )
 
     def require_full_leader_access(self) -> None:
-        missing = [i + 1 for i in np.flatnonzero(self.leader_weights <= 0)]
+        missing = [int(i) + 1 for i in np.flatnonzero(self.leader_weights <= 0)]
         if missing:
             raise AssumptionError(
                 f"followers {missing} do not hear the leader; protocol (4.25) needs a_i0 > 0 for every "

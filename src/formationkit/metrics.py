@@ -68,12 +68,12 @@ def _trapezoid(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.trapezoid(values, t, axis=0)
 
 
-def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float) -> tuple[np.ndarray | None, bool | None]:
+def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float, finished: bool) -> tuple[np.ndarray | None, bool | None]:
     """Final coupling weights per follower and whether they settled.
 
-    Settled: over the last 10 % of the run no weight changes by more than
-    ``rtol`` relative to its final value.  For edge weights, the follower's
-    value is the mean over its in-edges.
+    Settled: the run finished and, over the last 10 % of it (at least three
+    samples), no weight changes by more than ``rtol`` relative to its final
+    value.  For edge weights, the follower's value is the mean over its in-edges.
     """
     if "c" in ds:
         c = ds["c"].values[:, 1:]
@@ -85,9 +85,9 @@ def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float) -> tuple[np.ndarray | 
         c = np.stack([np.bincount(tgt - 1, weights=row, minlength=N) for row in ce]) / np.maximum(counts, 1)
     else:
         return None, None
-    if t.size < 2:
-        return c[-1], False
     tail = t >= t[-1] - 0.1 * (t[-1] - t[0])
+    if tail.sum() < 3 or not finished:
+        return c[-1], False
     window = c[tail]
     change = (window.max(axis=0) - window.min(axis=0)) / np.maximum(np.abs(c[-1]), 1e-12)
     return c[-1], bool(np.all(change <= rtol))
@@ -102,7 +102,8 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     ex = np.linalg.norm(ds["state_error"].values[:, 1:, :], axis=-1)
     u = ds["u"].values[:, 1:, :]
     effort = _trapezoid(np.sum(u ** 2, axis=-1), t)
-    c_final, settled = _coupling(ds, t, options.coupling_rtol)
+    finished = trajectory.status.status.value == "finished"
+    c_final, settled = _coupling(ds, t, options.coupling_rtol, finished)
     followers = []
     for k in range(ey.shape[1]):
         followers.append(FollowerMetrics(

@@ -3,9 +3,11 @@
 The channel is the only place where the graph meets the protocols: it turns
 what every node transmitted (``(N+1, size)`` arrays, row 0 the leader) into
 what each follower receives (:class:`~formationkit.protocols.base.Received`).
-The combination ``sum_j a_ij (m_i - m_j)`` is one sparse product with the
-follower rows ``[L2 L1]`` of the Laplacian (4.8), so no Python loop runs over
-agents or edges.
+The combination ``sum_j a_ij (m_i - m_j)`` is one product with the follower
+rows ``[L2 L1]`` of the Laplacian (4.8), for all messages at once, so no
+Python loop runs over agents or edges.  Small fleets use a dense copy of those
+rows (a sparse product costs tens of microseconds of fixed overhead, which
+dominates a 10-agent step); large fleets use CSR.
 """
 
 from __future__ import annotations
@@ -29,9 +31,16 @@ class PerfectChannel:
         Decides which views of the messages are built.
     """
 
+    #: Fleets up to this many nodes use dense Laplacian rows.
+    DENSE_LIMIT = 256
+
     def __init__(self, topology: Topology, protocol: Protocol) -> None:
         self.topology = topology
-        self._rows = topology.follower_rows
+        rows = topology.follower_rows
+        self._rows = rows.toarray() if topology.n_nodes <= self.DENSE_LIMIT else rows
+        sizes = [m.size for m in protocol.messages]
+        self._names = [m.name for m in protocol.messages]
+        self._splits = np.cumsum(sizes)[:-1]
         self._needs_edges = protocol.needs_edges
         self._needs_leader = protocol.needs_leader_difference
         if self._needs_edges:
@@ -46,7 +55,12 @@ class PerfectChannel:
 
     def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
         """Deliver ``sent`` (name -> ``(N+1, size)``) to every follower."""
-        relative = {name: self._rows @ m for name, m in sent.items()}
+        if len(self._names) == 1:
+            name = self._names[0]
+            relative = {name: self._rows @ sent[name]}
+        else:
+            stacked = self._rows @ np.hstack([sent[name] for name in self._names])
+            relative = dict(zip(self._names, np.hsplit(stacked, self._splits)))
         if not (self._needs_edges or self._needs_leader):
             return Received(relative)
         kwargs = {}

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 from typing import Protocol as TypingProtocol
 
 import numpy as np
@@ -53,8 +54,7 @@ class Field:
     description: str
 
 
-@dataclass(frozen=True)
-class Measurements:
+class Measurements(NamedTuple):
     """What an agent measures of itself, batched over nodes ``0..N``.
 
     Attributes

@@ -136,25 +136,37 @@ class PolygonOffsets(OffsetFunction):
                 raise ScenarioError(
                     f"{where}.groups[{i}] = {list(g)!r}: expected a non-empty list of anchor ids in 1..{self.n_anchors}"
                 )
-        t, theta, beta = (sympy.Symbol(s, real=True) for s in ("t", "theta", "beta"))
+        t, theta = sympy.Symbol("t", real=True), sympy.Symbol("theta", real=True)
         r = parse(self.scale, allowed=("t",), where=f"{where}.scale")
         w = parse(self.omega, allowed=("t",), where=f"{where}.omega")
         tau = sympy.Symbol("tau", real=True)
         phi = sympy.integrate(w.subs(t, tau), (tau, 0, t))
         curve = [parse(a, allowed=("theta",), where=f"{where}.anchor[{k}]") for k, a in enumerate(self.anchor)]
-        # p(t, beta) = r(t) a(phi(t) + beta) and its time derivatives 0..order
-        base = [r * a.subs(theta, phi + beta) for a in curve]
-        derivs = [base]
+        # p(t) = r(t) a(theta(t)), theta = phi(t) + beta.  By the chain rule every time
+        # derivative is p^(m) = sum_k C[m][k](t) a^(k)(theta): scalar coefficients of t
+        # times curve derivatives in theta, so the per-anchor arrays are evaluated once.
+        coeffs = [[r]]
         for _ in range(self.order):
-            derivs.append([sympy.diff(e, t) for e in derivs[-1]])
-        stacked = ExpressionVector(tuple(e for d in derivs for e in d), ("t", "beta"))
+            prev = coeffs[-1]
+            nxt = [sympy.Integer(0)] * (len(prev) + 1)
+            for k, c in enumerate(prev):
+                nxt[k] += sympy.diff(c, t)
+                nxt[k + 1] += c * sympy.diff(phi, t)
+            coeffs.append(nxt)
+        curve_derivs = [curve]
+        for _ in range(self.order):
+            curve_derivs.append([sympy.diff(e, theta) for e in curve_derivs[-1]])
+        flat = [sympy.simplify(c) for row in coeffs for c in row]
+        object.__setattr__(self, "_coeffs", ExpressionVector(tuple([phi] + flat), ("t",)))
+        object.__setattr__(self, "_curve", ExpressionVector(tuple(e for d in curve_derivs for e in d), ("theta",)))
         rows = np.repeat(np.arange(len(self.groups)), [len(g) for g in self.groups])
         cols = np.array([k - 1 for g in self.groups for k in g], dtype=np.int64)
         vals = np.concatenate([np.full(len(g), 1.0 / len(g)) for g in self.groups])
-        W = sp.csr_matrix((vals, (rows, cols)), shape=(len(self.groups), self.n_anchors))
-        object.__setattr__(self, "_stacked", stacked)
+        identity = len(self.groups) == self.n_anchors and all(g == (i + 1,) for i, g in enumerate(self.groups))
+        W = None if identity else sp.csr_matrix((vals, (rows, cols)), shape=(len(self.groups), self.n_anchors))
         object.__setattr__(self, "_W", W)
         object.__setattr__(self, "_beta", 2 * np.pi * np.arange(self.n_anchors) / self.n_anchors)
+        object.__setattr__(self, "_tril", np.tril_indices(self.order + 1))
 
     @property
     def n_followers(self) -> int:
@@ -169,9 +181,15 @@ class PolygonOffsets(OffsetFunction):
         return self.order * self.q
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        # columns: p, p', ..., p^(order), each q wide; anchors first, then follower means
-        d = self._W @ self._stacked(t, self._beta)
-        return d[:, : self.n], d[:, self.q:]
+        q, K = self.q, self.order + 1
+        c = self._coeffs(float(t))
+        C = np.zeros((K, K))
+        C[self._tril] = c[1:]                                        # C[m, k] of p^(m) = sum_k C[m,k] a^(k)
+        a = self._curve(c[0] + self._beta).reshape(-1, K, q)        # (anchors, k, q)
+        d = np.matmul(C, a).reshape(self.n_anchors, K * q)            # (anchors, m, q) -> columns p, p', ...
+        if self._W is not None:
+            d = self._W @ d
+        return d[:, : self.n], d[:, q:]
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ messages then give exactly the leader terms ``a_i0 (...)`` of the thesis.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,8 +28,7 @@ from ..shapes.offsets import Formation
 __all__ = ["ClosedLoop", "Evaluation"]
 
 
-@dataclass(frozen=True)
-class Evaluation:
+class Evaluation(NamedTuple):
     """One evaluation of the closed loop: the derivative and the inputs applied."""
 
     dX: np.ndarray
@@ -80,6 +80,7 @@ class ClosedLoop:
         object.__setattr__(self, "_h_full", np.zeros((n_nodes, a.n)))
         object.__setattr__(self, "_ref_cache", [None, None])
         object.__setattr__(self, "_zero_u0", np.zeros(a.p))
+        object.__setattr__(self, "_u0_cache", [None, None])
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +118,13 @@ class ClosedLoop:
         return cache[1]
 
     def leader_u(self, t: float) -> np.ndarray:
-        return self._zero_u0 if self.leader_input is None else self.leader_input(t)
+        """``u_0(t)``, ``(p,)`` (cached for the repeated stage time of RK4)."""
+        if self.leader_input is None:
+            return self._zero_u0
+        cache = self._u0_cache
+        if cache[0] != t:
+            cache[0], cache[1] = t, self.leader_input(t)
+        return cache[1]
 
     # ------------------------------------------------------------------ dynamics
     def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
