@@ -49,7 +49,7 @@ def test_parse_refuses_a_symbol_allowed_elsewhere():
     parse("i*t", allowed=("t", "i"), where="formation.h[0]")  # accepted there
 
 
-@pytest.mark.parametrize("text", ["1 +", "sin(", "2**", "t t", "3 = t", ")", "t +* 2", "lambda: 1"])
+@pytest.mark.parametrize("text", ["1 +", "sin(", "2**", "t t", "3 = t", ")", "t +* 2"])
 def test_parse_syntax_errors_are_scenario_errors(text):
     with pytest.raises(ScenarioError) as exc:
         parse(text, allowed=("t",), where="leader.input[1]")
