@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import re
 import tomllib
 from importlib import resources
 
@@ -36,11 +35,6 @@ B2 = np.vstack([np.zeros((2, 2)), np.eye(2)])
 C2 = np.hstack([np.eye(2), np.zeros((2, 2))])
 
 SYSTEMS = {"ch4-ex1": (A1, B1, C1), "double-integrator": (A2, B2, C2)}
-
-
-def _plain(msg: str) -> str:
-    """Undo NumPy 2 scalar reprs (``np.int64(2)`` -> ``2``)."""
-    return re.sub(r"np\.\w+\(([^()]*)\)", r"\1", msg)
 
 
 def _raw(name: str) -> dict:
@@ -347,7 +341,7 @@ def test_design_full_access_refuses_missing_leader_edges():
     data["protocol"]["kind"] = "full-access"
     with pytest.raises(AssumptionError) as exc:
         _design_dict(data)
-    assert "followers [2, 3, 4, 5, 6, 7, 8] do not hear the leader" in _plain(str(exc.value))
+    assert "followers [2, 3, 4, 5, 6, 7, 8] do not hear the leader" in str(exc.value)
 
 
 def test_design_full_access_accepts_full_leader_access():

@@ -76,23 +76,11 @@ def test_parse_refuses_non_scalar_results():
         parse("(1, 2)", allowed=("t",), where="k")
 
 
-@pytest.mark.xfail(
-    reason="parse lets SymPy's global names through: 'I' is the imaginary unit, so '2*I*t' is accepted and "
-    "ExpressionVector then silently drops the imaginary part (evaluates to 0.0 with a ComplexWarning); "
-    "a constant 'I' raises a raw TypeError instead of a ScenarioError",
-    strict=True,
-)
 def test_parse_refuses_the_imaginary_unit():
     with pytest.raises(ScenarioError):
         parse("2*I*t", allowed=("t",), where="leader.input[0]")
 
 
-@pytest.mark.xfail(
-    reason="the module docstring says expressions are 'never' parsed by eval, but sympy.parse_expr evaluates "
-    "the text with Python's eval, so a scenario string runs arbitrary code before any check (here it sets an "
-    "environment variable)",
-    strict=True,
-)
 def test_parse_does_not_execute_code(monkeypatch):
     monkeypatch.delenv("FORMATIONKIT_TEST_EVAL", raising=False)
     with pytest.raises(ScenarioError):

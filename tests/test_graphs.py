@@ -328,32 +328,18 @@ def test_n_followers_must_be_positive():
         Topology.from_edges(0, [])
 
 
-@pytest.mark.xfail(
-    reason="Topology.from_edges truncates non-integer node ids with int() (0.5 -> 0, 1.5 -> 1) instead of "
-    "refusing them; scenario edges are list[float | int], so [1.5, 2] silently becomes the edge 1 -> 2",
-    strict=True,
-)
 def test_fractional_node_id_is_refused():
     with pytest.raises(TopologyError):
         Topology.from_edges(2, [(0, 1), (1.5, 2)])
 
 
-@pytest.mark.xfail(
-    reason="require_full_leader_access formats NumPy integers into the message: under NumPy 2 it reads "
-    "'followers [np.int64(2), np.int64(4)] do not hear the leader' instead of 'followers [2, 4] ...'",
-    strict=True,
-)
 def test_full_leader_access_message_lists_plain_follower_ids():
+    # no NumPy scalar reprs ('np.int64(2)') in the message
     topo = Topology.from_edges(4, [(0, 1), (0, 3), (1, 2), (3, 4)])
     with pytest.raises(AssumptionError, match=r"followers \[2, 4\] do not hear the leader"):
         topo.require_full_leader_access()
 
 
-@pytest.mark.xfail(
-    reason="the bad-weight TopologyError formats the weight with {w[k]!r} of a NumPy scalar: under NumPy 2 it "
-    "reads 'has weight np.float64(-2.0)' instead of 'has weight -2.0'",
-    strict=True,
-)
 def test_bad_weight_message_shows_plain_number():
     with pytest.raises(TopologyError, match=r"edge 1 \(1 -> 3\) has weight -2\.0:"):
         Topology.from_edges(3, [(0, 1), (1, 3, -2.0)])

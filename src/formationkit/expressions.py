@@ -1,9 +1,11 @@
 """Scalar expressions from scenario files (``"3 + 3*exp(-0.18*(t-15))"``), compiled once.
 
 Scenario files describe time-varying quantities (formation scale, leader
-input, initial states) as expressions in a few named symbols.  They are parsed
-by SymPy (never by ``eval``), checked to use only the allowed symbols, and
-compiled with :func:`sympy.lambdify` into NumPy functions.  Time derivatives
+input, initial states) as expressions in a few named symbols.  The text is
+first tokenized and checked against a whitelist (numbers, arithmetic
+operators, parentheses, the allowed symbols and the functions below), because
+SymPy's parser evaluates its input with Python's ``eval``; only then is it
+parsed by SymPy and compiled with :func:`sympy.lambdify` into NumPy functions.  Time derivatives
 are exact (symbolic), which (4.5) needs for ``dh/dt``.
 """
 
@@ -11,6 +13,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+import io
+import tokenize
 
 import numpy as np
 import sympy
@@ -27,6 +32,36 @@ _FUNCTIONS = {
 _FUNCTIONS.update({"abs": sympy.Abs, "pi": sympy.pi, "min": sympy.Min, "max": sympy.Max})
 _FUNCTIONS["Heaviside"] = lambda x: sympy.Heaviside(x, 1)
 _FUNCTIONS["step"] = _FUNCTIONS["Heaviside"]
+
+
+_OPERATORS = {"+", "-", "*", "/", "**", "(", ")", ","}
+_LAYOUT = {tokenize.NEWLINE, tokenize.NL, tokenize.ENDMARKER, tokenize.INDENT, tokenize.DEDENT}
+
+
+def _check_tokens(text: str, allowed: Sequence[str], where: str) -> None:
+    """Refuse anything but numbers, arithmetic, parentheses, allowed symbols and known functions."""
+    names = set(allowed) | set(_FUNCTIONS)
+    try:
+        tokens = list(tokenize.generate_tokens(io.StringIO(text).readline))
+    except (tokenize.TokenError, SyntaxError, IndentationError) as exc:
+        raise ScenarioError(f"{where} = {text!r} is not a valid expression ({exc})") from None
+    for tok in tokens:
+        if tok.type in _LAYOUT or tok.type == tokenize.NUMBER:
+            continue
+        if tok.type == tokenize.OP and tok.string in _OPERATORS:
+            continue
+        if tok.type == tokenize.NAME and tok.string in names:
+            continue
+        functions = sorted(k for k in _FUNCTIONS if k != "pi")
+        if tok.type == tokenize.NAME and tok.string.isidentifier() and not tok.string.startswith("_"):
+            raise ScenarioError(
+                f"{where} = {text!r} uses unknown symbol(s) [{tok.string!r}]: allowed are {list(allowed)} and "
+                f"functions {functions} (and the constant pi)"
+            )
+        raise ScenarioError(
+            f"{where} = {text!r} is not a valid expression: {tok.string!r} is not allowed (use numbers, "
+            f"+ - * / ** ( ), the symbols {list(allowed)} and the functions {functions})"
+        )
 
 
 def parse(text: str | float | int, *, allowed: Sequence[str], where: str) -> sympy.Expr:
@@ -53,13 +88,16 @@ def parse(text: str | float | int, *, allowed: Sequence[str], where: str) -> sym
         return sympy.Float(text) if isinstance(text, float) else sympy.Integer(text)
     if not text.strip():
         raise ScenarioError(f"{where} is an empty string: expected an expression such as '0' or 'sin(t)'")
+    _check_tokens(text, allowed, where)
     try:
         expr = parse_expr(text, local_dict={**_FUNCTIONS, **symbols}, transformations=standard_transformations,
                           evaluate=True)
     except Exception as exc:  # SymPy raises SyntaxError, TokenError, TypeError ...
         raise ScenarioError(f"{where} = {text!r} is not a valid expression ({type(exc).__name__}: {exc})") from None
-    if not isinstance(expr, sympy.Expr):
+    if not isinstance(expr, sympy.Expr) or isinstance(expr, sympy.Tuple):
         raise ScenarioError(f"{where} = {text!r} is not a scalar expression")
+    if expr.has(sympy.zoo, sympy.oo, -sympy.oo, sympy.nan):
+        raise ScenarioError(f"{where} = {text!r} is not finite (it evaluates to {expr})")
     unknown = sorted(str(s) for s in expr.free_symbols if str(s) not in allowed)
     if unknown:
         raise ScenarioError(

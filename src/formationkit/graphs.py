@@ -128,7 +128,7 @@ class Topology:
         if bad.size:
             k = int(bad[0])
             raise TopologyError(
-                f"edge {k} ({int(src[k])} -> {int(dst[k])}) has weight {w[k]!r}: expected a finite weight > 0"
+                f"edge {k} ({int(src[k])} -> {int(dst[k])}) has weight {float(w[k])!r}: expected a finite weight > 0"
             )
         pairs = dst * (n + 1) + src
         uniq, counts = np.unique(pairs, return_counts=True)
@@ -157,8 +157,11 @@ class Topology:
         for k, e in enumerate(rows):
             if len(e) not in (2, 3):
                 raise TopologyError(f"edge {k} = {list(e)!r}: expected [source, target] or [source, target, weight]")
-        src = np.array([int(e[0]) for e in rows], dtype=np.int64)
-        dst = np.array([int(e[1]) for e in rows], dtype=np.int64)
+        for k, e in enumerate(rows):
+            if any(isinstance(v, bool) or float(v) != int(float(v)) for v in e[:2]):
+                raise TopologyError(f"edge {k} = {list(e)!r}: node ids must be integers (0 is the leader)")
+        src = np.array([int(float(e[0])) for e in rows], dtype=np.int64)
+        dst = np.array([int(float(e[1])) for e in rows], dtype=np.int64)
         w = np.array([float(e[2]) if len(e) == 3 else 1.0 for e in rows], dtype=float)
         return cls(int(n_followers), src, dst, w)
 

@@ -166,7 +166,12 @@ class PolygonOffsets(OffsetFunction):
         W = None if identity else sp.csr_matrix((vals, (rows, cols)), shape=(len(self.groups), self.n_anchors))
         object.__setattr__(self, "_W", W)
         object.__setattr__(self, "_beta", 2 * np.pi * np.arange(self.n_anchors) / self.n_anchors)
-        object.__setattr__(self, "_tril", np.tril_indices(self.order + 1))
+        # index map so that M[k q + j, m q + j] = C[m, k] for the flattened lower-triangular C
+        m_idx, k_idx = np.tril_indices(self.order + 1)
+        j = np.arange(self.q)
+        object.__setattr__(self, "_mix_rows", (k_idx[:, None] * self.q + j).ravel())
+        object.__setattr__(self, "_mix_cols", (m_idx[:, None] * self.q + j).ravel())
+        object.__setattr__(self, "_mix_coeff", np.repeat(np.arange(m_idx.size), self.q))
 
     @property
     def n_followers(self) -> int:
@@ -183,10 +188,9 @@ class PolygonOffsets(OffsetFunction):
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         q, K = self.q, self.order + 1
         c = self._coeffs(float(t))
-        C = np.zeros((K, K))
-        C[self._tril] = c[1:]                                        # C[m, k] of p^(m) = sum_k C[m,k] a^(k)
-        a = self._curve(c[0] + self._beta).reshape(-1, K, q)        # (anchors, k, q)
-        d = np.matmul(C, a).reshape(self.n_anchors, K * q)            # (anchors, m, q) -> columns p, p', ...
+        M = np.zeros((K * q, K * q))
+        M[self._mix_rows, self._mix_cols] = c[1:][self._mix_coeff]   # kron(C^T, I_q), C[m, k] of the chain rule
+        d = self._curve(c[0] + self._beta) @ M                       # columns p, p', ..., p^(order)
         if self._W is not None:
             d = self._W @ d
         return d[:, : self.n], d[:, q:]
