@@ -29,19 +29,20 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
         in_nbrs[int(i)].append((int(j), float(w)))
 
     def unpack(X):
-        nodes = X[: loop.node_size].reshape(N + 1, loop.width)
-        return [nodes[i, :n] for i in range(N + 1)], [nodes[i, n:2 * n] for i in range(N + 1)], \
-               [nodes[i, 2 * n:3 * n] for i in range(N + 1)], [nodes[i, 3 * n] for i in range(N + 1)]
+        nodes = X[: loop.node_size].reshape(loop.width, N + 1)     # the engine's layout: one column per agent
+        return [nodes[:n, i] for i in range(N + 1)], [nodes[n:2 * n, i] for i in range(N + 1)], \
+               [nodes[2 * n:3 * n, i] for i in range(N + 1)], [nodes[3 * n, i] for i in range(N + 1)]
 
     def rhs(t, X):
         x, v, w, c = unpack(X)
         h, hdot = loop.formation.evaluate(t)
+        h, hdot = h.T, hdot.T                                          # one row per follower
         s = [-(C @ x[0])]
         for i in range(1, N + 1):
             s.append(C @ (v[i] + h[i - 1]) - C @ x[i])
         dX = np.zeros_like(X)
-        d = dX[: loop.node_size].reshape(N + 1, loop.width)
-        d[0, :n] = A @ x[0]
+        d = dX[: loop.node_size].reshape(loop.width, N + 1)
+        d[:n, 0] = A @ x[0]
         for i in range(1, N + 1):
             pi = np.zeros(C.shape[0])
             for j, aij in in_nbrs[i]:
@@ -49,10 +50,10 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
             mu = w[i] @ Q @ w[i]
             u_r = Bp @ (hdot[i - 1] - A @ h[i - 1])
             u = u_r + K @ v[i]
-            d[i, :n] = A @ x[i] + B @ u
-            d[i, n:2 * n] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
-            d[i, 2 * n:3 * n] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
-            d[i, 3 * n] = pi @ pi
+            d[:n, i] = A @ x[i] + B @ u
+            d[n:2 * n, i] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
+            d[2 * n:3 * n, i] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
+            d[3 * n, i] = pi @ pi
         return dX
 
     X = np.array(X0, dtype=float)

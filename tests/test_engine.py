@@ -36,7 +36,7 @@ def test_integrators_converge_at_their_order_against_expm(step, order):
     for n in (40, 80, 160):
         dt, X = 2.0 / n, X0.copy()
         for k in range(n):
-            X = step(f, k * dt, X, dt, f(k * dt, X))
+            X = step(f, k * dt, X, (k + 1) * dt, f(k * dt, X))
         errors.append(np.linalg.norm(X - exact))
     rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(np.abs(rates - order) < 0.15), rates

@@ -21,6 +21,12 @@ from formationkit.shapes.offsets import (
     check_compatibility,
 )
 
+
+def _agent_rows(offsets, t):
+    """``(h, hdot)`` with one row per follower (evaluate() is component-major: one column per follower)."""
+    h, hdot = offsets.evaluate(t)
+    return h.T, hdot.T
+
 ANCHOR = ("sin(theta) - cos(theta)", "2*sin(theta)")
 OMEGA = 0.15
 R_VAR = "3 + 3*exp(-0.18*(t - 15))"
@@ -74,7 +80,7 @@ def test_named_groups_are_the_corrected_ones():
 @pytest.mark.parametrize("t", TIMES)
 def test_offsets_sum_to_zero(name, t):
     off = polygon(name, scale=R_VAR)
-    h, hdot = off.evaluate(t)
+    h, hdot = _agent_rows(off, t)
     assert h.shape == (6, 4) and hdot.shape == (6, 4)
     # the leader lies at the centroid of the followers: sum h_i = 0 (and so do its derivatives)
     np.testing.assert_allclose(h.sum(axis=0), 0.0, atol=1e-12)
@@ -87,14 +93,14 @@ def test_vertex_followers_sit_on_the_anchors(t):
     r = 3 + 3 * np.exp(-0.18 * (t - 15))
     a = anchors(t, r)
     for name in ("triangle", "parallelogram", "hexagon"):
-        p = polygon(name, scale=R_VAR).evaluate(t)[0][:, :2]
+        p = _agent_rows(polygon(name, scale=R_VAR), t)[0][:, :2]
         for i, g in enumerate(NAMED_GROUPS[name]):
             np.testing.assert_allclose(p[i], a[[k - 1 for k in g]].mean(axis=0), atol=1e-12)
 
 
 @pytest.mark.parametrize("t", TIMES)
 def test_triangle_shape(t):
-    p = polygon("triangle").evaluate(t)[0][:, :2]
+    p = _agent_rows(polygon("triangle"), t)[0][:, :2]
     # vertices 1, 3, 5 (followers 1, 3, 5) and the edge midpoints 2, 4, 6
     for a, m, b in ((0, 1, 2), (2, 3, 4), (4, 5, 0)):
         assert cross(p[m] - p[a], p[b] - p[a]) == pytest.approx(0.0, abs=1e-12)  # on one line
@@ -107,7 +113,7 @@ def test_triangle_shape(t):
 
 @pytest.mark.parametrize("t", TIMES)
 def test_parallelogram_shape(t):
-    p = polygon("parallelogram", scale=R_VAR).evaluate(t)[0][:, :2]
+    p = _agent_rows(polygon("parallelogram", scale=R_VAR), t)[0][:, :2]
     p1, p2, p3, p4, p5, p6 = p
     # vertices in order 1, 3, 4, 6: the diagonals 1-4 and 3-6 bisect each other
     np.testing.assert_allclose(p1 + p4, p3 + p6, atol=1e-12)
@@ -125,7 +131,7 @@ def test_parallelogram_shape(t):
 
 @pytest.mark.parametrize("t", TIMES)
 def test_hexagon_shape(t):
-    p = polygon("hexagon", scale=R_VAR).evaluate(t)[0][:, :2]
+    p = _agent_rows(polygon("hexagon", scale=R_VAR), t)[0][:, :2]
     d = np.linalg.norm(p[:, None] - p[None], axis=-1)
     assert d[~np.eye(6, dtype=bool)].min() > 0.5  # 6 distinct vertices
     # centrally symmetric (opposite vertices k and k+3) and convex (consistent turning direction)
@@ -137,7 +143,7 @@ def test_hexagon_shape(t):
 def test_printed_hexagon_typo_would_repeat_a_vertex():
     # the printed hexagon lists h6 twice; the corrected one must not
     printed = ((1,), (2,), (3,), (4,), (6,), (6,))
-    p = polygon(printed).evaluate(2.0)[0][:, :2]
+    p = _agent_rows(polygon(printed), 2.0)[0][:, :2]
     np.testing.assert_allclose(p[4], p[5])
     assert np.abs(p.sum(axis=0)).max() > 0.5  # and its offsets do not sum to zero
 
@@ -152,9 +158,9 @@ def test_polygon_velocity_is_the_time_derivative(scale, omega, name):
     off = polygon(name, scale=scale, omega=omega)
     eps = 1e-5
     for t in (0.7, 16.0, 33.0):
-        h, hdot = off.evaluate(t)
-        hp, _ = off.evaluate(t + eps)
-        hm, _ = off.evaluate(t - eps)
+        h, hdot = _agent_rows(off, t)
+        hp, _ = _agent_rows(off, t + eps)
+        hm, _ = _agent_rows(off, t - eps)
         numeric = (hp - hm) / (2 * eps)
         # velocity components of h are the derivative of its position components
         np.testing.assert_allclose(h[:, 2:], numeric[:, :2], atol=1e-7)
@@ -167,7 +173,7 @@ def test_polygon_positions_with_varying_rotation_rate():
     off = polygon("hexagon", scale="2", omega="0.15 + 0.05*sin(t)")
     for t in (0.0, 2.0, 9.0):
         phi = 0.15 * t + 0.05 * (1 - np.cos(t))  # int_0^t omega
-        np.testing.assert_allclose(off.evaluate(t)[0][:, :2], anchors(t, 2.0, phi), atol=1e-12)
+        np.testing.assert_allclose(_agent_rows(off, t)[0][:, :2], anchors(t, 2.0, phi), atol=1e-12)
 
 
 def test_polygon_constant_scale_matches_printed_velocity():
@@ -176,14 +182,14 @@ def test_polygon_constant_scale_matches_printed_velocity():
     for t in (0.0, 5.0, 12.0):
         th = OMEGA * t + np.arange(6) * np.pi / 3
         v = np.stack([3 * OMEGA * (np.cos(th) + np.sin(th)), 2 * 3 * OMEGA * np.cos(th)], axis=1)
-        np.testing.assert_allclose(off.evaluate(t)[0][:, 2:], v, atol=1e-12)
+        np.testing.assert_allclose(_agent_rows(off, t)[0][:, 2:], v, atol=1e-12)
 
 
 def test_expression_offsets_derivative_is_exact():
     off = ExpressionOffsets.from_strings(8, H_EX1)
     for t in (0.0, 0.4, 3.0):
         th = t + np.arange(8) * np.pi / 4
-        h, hdot = off.evaluate(t)
+        h, hdot = _agent_rows(off, t)
         np.testing.assert_allclose(h, 2 * np.stack([np.sin(th) - np.cos(th), -np.cos(th), np.sin(th)], 1),
                                    atol=1e-12)
         np.testing.assert_allclose(hdot, 2 * np.stack([np.cos(th) + np.sin(th), np.sin(th), np.cos(th)], 1),
@@ -206,7 +212,7 @@ def test_thesis_K_h_reproduces_constant_scale_polygon():
     Kh = np.hstack([-OMEGA**2 * np.eye(2), np.zeros((2, 2))])
     off = polygon("hexagon", scale="3")
     for t in (0.0, 3.0, 11.0):
-        h, hdot = off.evaluate(t)
+        h, hdot = _agent_rows(off, t)
         np.testing.assert_allclose(hdot, h @ (A_DI + B_DI @ Kh).T, atol=1e-12)
     (rep,) = check_compatibility(single(off), A_DI, B_DI, horizon=15.0)
     assert rep.K_h_residual < 1e-10
@@ -220,7 +226,7 @@ def test_ch4_ex1_offsets_compatible_and_K_h():
     Kh = rep.K_h
     assert Kh.shape == (2, 3)
     for t in (0.1, 2.0, 7.5, 19.0):
-        h, hdot = off.evaluate(t)
+        h, hdot = _agent_rows(off, t)
         # the fitted K_h reproduces h' = (A + B K_h) h ...
         np.testing.assert_allclose(hdot, h @ (A1 + B1 @ Kh).T, atol=1e-10)
         # ... as does the thesis's K_h = [1 0 0; 0 0 0.5]; both agree on the span of the offsets
@@ -287,10 +293,10 @@ def test_formation_phase_lookup_at_boundaries():
     cases = [(0.0, 0), (14.999999, 0), (np.nextafter(15.0, 0.0), 0), (15.0, 1), (29.9, 1), (30.0, 2), (1e6, 2)]
     for t, k in cases:
         assert f.phase_index(t) == k, t
-        assert f.evaluate(t)[0][0, 0] == k + 1, t
+        assert _agent_rows(f, t)[0][0, 0] == k + 1, t
     # re-querying in reverse order is not fooled by the one-entry cache
     for t, k in reversed(cases):
-        assert f.evaluate(t)[0][0, 0] == k + 1, t
+        assert _agent_rows(f, t)[0][0, 0] == k + 1, t
 
 
 def test_builtin_schedule_switches_at_15s():
@@ -300,16 +306,16 @@ def test_builtin_schedule_switches_at_15s():
     assert f.switch_times == (15.0, 30.0) and len(f.phases) == 3
     before = np.nextafter(15.0, 0.0)
     # just before 15 s: the triangle with r = 3; follower 4 is the midpoint of anchors 3 and 5
-    p = f.evaluate(before)[0][:, :2]
+    p = _agent_rows(f, before)[0][:, :2]
     a = anchors(before, 3.0)
     np.testing.assert_allclose(p[3], 0.5 * (a[2] + a[4]), atol=1e-9)
     # at 15 s: the parallelogram with r(15) = 6; follower 4 sits on anchor 4
-    p = f.evaluate(15.0)[0][:, :2]
+    p = _agent_rows(f, 15.0)[0][:, :2]
     a = anchors(15.0, 6.0)
     np.testing.assert_allclose(p[3], a[3], atol=1e-12)
     np.testing.assert_allclose(p[1], 0.5 * (a[0] + a[2]), atol=1e-12)
     # at 30 s: the hexagon
-    np.testing.assert_allclose(f.evaluate(30.0)[0][:, :2], anchors(30.0, 3 + 3 * np.exp(-0.18 * 15)), atol=1e-12)
+    np.testing.assert_allclose(_agent_rows(f, 30.0)[0][:, :2], anchors(30.0, 3 + 3 * np.exp(-0.18 * 15)), atol=1e-12)
 
 
 def test_formation_validation():

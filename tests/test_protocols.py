@@ -105,7 +105,7 @@ class _PrintedSign(LeaderInputProtocol):
     def derivative(self, own, z, ze, received, held):
         u, rates, dze = super().derivative(own, z, ze, received, held)
         x_zeta, x_w = held if held is not None else self._switching(z, received)
-        rates[:, : self.gains.agent.n] += (2 * self.alpha * x_w) @ self.gains.agent._Bt
+        rates[: self.gains.agent.n] += self.gains.agent.B @ (2 * self.alpha * x_w)
         return u, rates, dze
 
 
@@ -158,8 +158,9 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
     loop = plan.loop
     rng = np.random.default_rng(3)
     X = rng.normal(size=loop.size)
-    nodes, edges = loop.views(X)
-    nodes[0, loop.agent.n:] = 0.0
+    nodes, edges = loop.views(X)          # (width, N+1): one column per agent
+    n = loop.agent.n
+    nodes[n:, 0] = 0.0
     if loop.width_e:
         edges[:] = np.abs(edges) + 0.5
     base = loop.evaluate(0.7, X).dX
@@ -170,18 +171,17 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
         for k in range(topo.n_nodes):
             Y = X.copy()
             ny, ey = loop.views(Y)
-            ny[k] += rng.normal(size=loop.width) * (k != 0 or 1)
+            ny[:, k] += rng.normal(size=loop.width)
             if k == 0:
-                ny[0, loop.agent.n:] = 0.0
+                ny[n:, 0] = 0.0
             if loop.width_e:                       # also perturb every link weight not into i
-                mask = topo.targets != i
-                ey[mask] += 1.0
-            d_row = loop.views(loop.evaluate(0.7, Y).dX)[0][i]
-            b_row = loop.views(base)[0][i]
+                ey[:, topo.targets != i] += 1.0
+            d_col = loop.views(loop.evaluate(0.7, Y).dX)[0][:, i]
+            b_col = loop.views(base)[0][:, i]
             if k != i and k not in hears:
-                assert np.array_equal(d_row, b_row), f"agent {i} reacts to non-neighbour {k}"
+                assert np.array_equal(d_col, b_col), f"agent {i} reacts to non-neighbour {k}"
             elif k in hears:
-                checked_changed |= not np.array_equal(d_row, b_row)
+                checked_changed |= not np.array_equal(d_col, b_col)
     assert checked_changed, "perturbing a neighbour must change the derivative (the test can fail)"
 
 

@@ -160,6 +160,18 @@ class ExpressionVector:
             out[..., k] = value
         return out
 
+    def stacked(self, *args) -> np.ndarray:
+        """Like calling, but components first: shape ``(len(exprs),) + broadcast_shape``."""
+        if self._const:
+            shape = np.broadcast_shapes(*(np.shape(a) for a in args)) if args else ()
+            return np.broadcast_to(self._value.reshape((-1,) + (1,) * len(shape)), (len(self.exprs),) + shape)
+        values = self._func(*args)
+        shape = np.broadcast_shapes(*(np.shape(a) for a in args))
+        out = np.empty((len(self.exprs),) + shape)
+        for k, value in enumerate(values):
+            out[k] = value
+        return out
+
     def __add__(self, other: ExpressionVector) -> ExpressionVector:
         """Concatenation (one compiled function evaluates both)."""
         if self.symbols != other.symbols:

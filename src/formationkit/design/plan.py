@@ -145,18 +145,18 @@ class Plan:
         N = self.topology.n_followers
         eta = rng.random(N)
         i = np.arange(1, N + 1, dtype=float)
-        x = np.empty((N + 1, self.agent.n))
-        x[0] = np.asarray(self.scenario.leader.x0, float)
-        x[1:] = x_expr(i, eta)
+        x = np.empty((self.agent.n, N + 1))
+        x[:, 0] = np.asarray(self.scenario.leader.x0, float)
+        x[:, 1:] = x_expr.stacked(i, eta)
         loop = self.loop
-        z = np.zeros((N, loop.width_z))
+        z = np.zeros((loop.width_z, N))
         ze = None
-        c0 = c_expr(i, eta)[:, 0]
+        c0 = c_expr.stacked(i, eta)[0]
         slices = loop.field_slices()
         if "c" in slices:
-            z[:, slices["c"]] = c0[:, None]
+            z[slices["c"].start - self.agent.n] = c0
         if loop.width_e:
-            ze = np.full((loop.n_edge_states, loop.width_e), float(c0[0]))
+            ze = np.full((loop.width_e, loop.n_edge_states), float(c0[0]))
         return loop.pack(x, z, ze)
 
     def to_dict(self) -> dict:

@@ -24,6 +24,16 @@ def _matrix(name: str, value, ndim: int = 2) -> np.ndarray:
     return arr
 
 
+def _selected_columns(C: np.ndarray) -> slice | np.ndarray | None:
+    """Columns picked by ``C`` if it is made of distinct rows of the identity, else None."""
+    if not np.all((C == 0) | (C == 1)) or not np.all(C.sum(axis=1) == 1) or np.any(C.sum(axis=0) > 1):
+        return None
+    cols = np.argmax(C, axis=1)
+    if np.all(np.diff(cols) == 1):
+        return slice(int(cols[0]), int(cols[-1]) + 1)
+    return cols
+
+
 @dataclass(frozen=True, eq=False)
 class LinearAgent:
     """Identical LTI agent dynamics (4.4).
@@ -36,8 +46,9 @@ class LinearAgent:
 
     Notes
     -----
-    The right-hand side is batched: ``x`` is ``(n_agents, n)``, ``u`` is
-    ``(n_agents, p)``; rows are agents, so ``x' = x A^T + u B^T``.
+    The right-hand side is batched component-major: ``x`` is ``(n, n_agents)``,
+    ``u`` is ``(p, n_agents)`` (one column per agent), so ``x' = A x + B u``
+    is one matrix product per term.
     """
 
     A: np.ndarray
@@ -56,9 +67,9 @@ class LinearAgent:
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "C", C)
-        object.__setattr__(self, "_At", np.ascontiguousarray(A.T))
-        object.__setattr__(self, "_Bt", np.ascontiguousarray(B.T))
-        object.__setattr__(self, "_Ct", np.ascontiguousarray(C.T))
+        # C = rows of the identity (outputs are states, as for the thesis's C = [I 0]):
+        # taking columns is exact and several times cheaper than a matrix product
+        object.__setattr__(self, "_C_columns", _selected_columns(C))
 
     @property
     def n(self) -> int:
@@ -73,9 +84,12 @@ class LinearAgent:
         return self.C.shape[0]
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """(4.4): ``x' = A x + B u`` for ``x (m, n)``, ``u (m, p)``; returns ``(m, n)``."""
-        return x @ self._At + u @ self._Bt
+        """(4.4): ``x' = A x + B u`` for ``x (n, m)``, ``u (p, m)``; returns ``(n, m)``."""
+        return self.A @ x + self.B @ u
 
     def output(self, x: np.ndarray) -> np.ndarray:
-        """(4.4): ``y = C x`` for ``x (m, n)``; returns ``(m, q)``."""
-        return x @ self._Ct
+        """(4.4): ``y = C x`` for ``x (n, m)``; returns ``(q, m)``."""
+        rows = self._C_columns
+        if rows is not None:
+            return x[rows] if isinstance(rows, np.ndarray) else x[rows].copy()
+        return self.C @ x

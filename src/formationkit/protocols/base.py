@@ -2,17 +2,26 @@
 
 A protocol never sees the graph.  Each step the engine hands it
 
-* ``own``: the agent's own measurements (:class:`Measurements`), batched with
-  one row per node (row 0 is the leader, whose protocol states are zero and
-  whose offset is ``h_0 = 0``);
-* ``z``: its own protocol states (observer ``v_i``, coupling ``c_i``, ...);
-* ``received``: what its in-neighbours transmitted, already combined by the
-  network as ``sum_j a_ij (m_i - m_j)`` (:class:`Received`).
+* ``own``: the agents' own measurements (:class:`Measurements`);
+* ``z``: their protocol states (observer ``v_i``, coupling ``c_i``, ...);
+* ``received``: what their in-neighbours transmitted, already combined by
+  the network as ``sum_j a_ij (m_i - m_j)`` (:class:`Received`).
 
-and gets back the control input ``u_i`` and the state derivative.  Every
-operation is row-wise, so agent i's update depends only on row i of ``own``
-and ``z`` and on row i of ``received``: locality by construction, checked by
-the tests that perturb non-neighbours.
+and gets back the control inputs ``u_i`` and the state derivatives.
+
+**Layout: component-major.**  Every batched array has the component as its
+first axis and the agent as its last: ``y`` is ``(q, N+1)``, ``v`` is
+``(n, N)``.  Column ``i`` is agent ``i`` (in :meth:`transmit`, column 0 is the
+leader, whose protocol states are zero and whose offset is ``h_0 = 0``).  An
+agent's handful of components then become a handful of contiguous rows, and
+the products with ``A``, ``B``, ``K``, ``F`` are ``(n x n) @ (n x N)`` matrix
+products: measured on this project's 2-core machine, operations on ``(N, 4)``
+slices of an agent-major state ran about ten times slower per element than
+on contiguous rows (see ``benchmarks/``).
+
+Every operation acts column by column, so agent i's update depends only on
+column i of ``own`` and ``z`` and on column i of ``received``: locality by
+construction, checked by the tests that perturb non-neighbours.
 """
 
 from __future__ import annotations
@@ -23,6 +32,8 @@ from typing import NamedTuple
 from typing import Protocol as TypingProtocol
 
 import numpy as np
+
+from .common import column_dot
 
 __all__ = ["Message", "Field", "Measurements", "Received", "Protocol", "switching_unit"]
 
@@ -57,15 +68,18 @@ class Field:
 class Measurements(NamedTuple):
     """What an agent measures of itself, batched over nodes ``0..N``.
 
+    In :meth:`Protocol.transmit` the arrays cover nodes ``0..N`` (column 0 the
+    leader); in :meth:`Protocol.derivative` the followers ``1..N`` only.
+
     Attributes
     ----------
-    y : (N+1, q) array
+    y : (q, N+1) or (q, N) array
         Outputs ``y_i = C x_i``.
-    h : (N+1, n) array
-        Formation offsets ``h_i(t)`` (row 0: zero).
-    u_r : (N, p) array
+    h : (n, N+1) or (n, N) array
+        Formation offsets ``h_i(t)`` (leader column: zero).
+    u_r : (p, N) array
         Reference inputs of (4.5), ``u_{i,r} = B^+ (h_i' - A h_i)``, followers only.
-    x : (N+1, n) array or None
+    x : (n, N+1) or (n, N) array, or None
         Full states; ``None`` unless the protocol declares ``uses_state``.
     """
 
@@ -80,13 +94,13 @@ class Received:
 
     Attributes
     ----------
-    relative : mapping of name to (N, size) arrays
+    relative : mapping of name to (size, N) arrays
         ``sum_{j in N_i, leader included} a_ij (m_i - m_j)`` for each message.
-    edge_difference : mapping of name to (E, size) arrays
+    edge_difference : mapping of name to (size, E) arrays
         ``m_i - m_j`` for every in-edge ``j -> i`` (edge-based protocols only).
     edge_weights : (E,) array or None
         ``a_ij`` of those edges, as each receiver knows its own in-links.
-    from_leader : mapping of name to (N, size) arrays
+    from_leader : mapping of name to (size, N) arrays
         ``m_i - m_0`` for followers that hear the leader (NaN for the others).
     """
 
@@ -101,8 +115,8 @@ class Received:
         self._gather = gather
 
     def sum_into_followers(self, per_edge: np.ndarray) -> np.ndarray:
-        """Sum ``(E, k)`` per-in-edge values into their receiving followers, ``(N, k)``."""
-        return self._gather @ per_edge
+        """Sum ``(k, E)`` per-in-edge values into their receiving followers, ``(k, N)``."""
+        return np.vstack([self._gather @ row for row in per_edge])
 
 
 class Protocol(TypingProtocol):
@@ -135,18 +149,18 @@ class Protocol(TypingProtocol):
     smooth: bool
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
-        """What every node (leader row 0 included) sends: name -> (N+1, size)."""
+        """What every node (leader column 0 included) sends: name -> (size, N+1)."""
 
     def hold(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received) -> object:
         """Terms evaluated once at the start of a step and held constant within it."""
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received,
                    held: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return ``(u (N, p), dz (N, width), dze (E, edge_width))`` for the followers."""
+        """Return ``(u (p, N), dz (width, N), dze (edge_width, E))`` for the followers."""
 
 
 def switching_unit(z: np.ndarray, epsilon: float) -> np.ndarray:
-    """Row-wise unit vector of (4.58): ``X(z) = z / ||z||`` (0 at 0).
+    """Per-agent unit vector of (4.58): ``X(z) = z / ||z||`` (0 at 0).
 
     With ``epsilon > 0`` the boundary-layer version ``z / (||z|| + epsilon)``,
     which is continuous and removes chattering at the price of a residual
@@ -154,11 +168,11 @@ def switching_unit(z: np.ndarray, epsilon: float) -> np.ndarray:
 
     Parameters
     ----------
-    z : (m, p) array
+    z : (p, N) array, one column per agent
     epsilon : float
         0 for the discontinuous function of (4.58).
     """
-    norm = np.sqrt(np.einsum("ij,ij->i", z, z))[:, None]
+    norm = np.sqrt(column_dot(z, z))
     if epsilon > 0:
         return z / (norm + epsilon)
     out = np.zeros_like(z)

@@ -8,12 +8,24 @@ import numpy as np
 
 from ..dynamics.linear import LinearAgent
 
-__all__ = ["ObserverGains", "quadratic_form"]
+__all__ = ["ObserverGains", "quadratic_form", "column_dot"]
+
+
+def column_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-agent ``a_i^T b_i`` for ``(k, N)`` arrays (agent = column); returns ``(N,)``.
+
+    Summed component by component over contiguous rows, which for the few
+    components of an agent is several times faster than ``einsum``.
+    """
+    out = a[0] * b[0]
+    for j in range(1, a.shape[0]):
+        out += a[j] * b[j]
+    return out
 
 
 def quadratic_form(z: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """Row-wise ``z_i^T M z_i`` for ``z (m, k)``; returns ``(m,)``."""
-    return np.einsum("ij,ij->i", z @ M, z)
+    """Per-agent ``z_i^T M z_i`` for ``z (k, N)`` and symmetric ``M``; returns ``(N,)``."""
+    return column_dot(M @ z, z)
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,12 +50,12 @@ class ObserverGains:
 
     def __post_init__(self) -> None:
         a = self.agent
-        Acl = a.A + a.B @ self.K
-        object.__setattr__(self, "AclT", np.ascontiguousarray(Acl.T))
-        object.__setattr__(self, "KT", np.ascontiguousarray(self.K.T))
-        object.__setattr__(self, "FT", np.ascontiguousarray(self.F.T))
+        object.__setattr__(self, "Acl", a.A + a.B @ self.K)
 
     def observer_rate(self, v: np.ndarray, gain: np.ndarray | None, pi: np.ndarray) -> np.ndarray:
-        """``(A + BK) v_i + F g_i pi_i`` (second line of (4.25), (4.34)); ``gain`` is ``(N,)`` or None for 1."""
-        drive = pi if gain is None else gain[:, None] * pi
-        return v @ self.AclT + drive @ self.FT
+        """``(A + BK) v_i + F g_i pi_i`` (second line of (4.25), (4.34)) for ``v (n, N)``, ``pi (q, N)``.
+
+        ``gain`` is ``(N,)``, or None for a gain of 1.
+        """
+        drive = pi if gain is None else gain * pi
+        return self.Acl @ v + self.F @ drive

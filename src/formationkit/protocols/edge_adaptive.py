@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Field, Measurements, Message, Received
-from .common import ObserverGains
+from .common import ObserverGains, column_dot
 
 __all__ = ["EdgeAdaptiveProtocol"]
 
@@ -59,7 +59,7 @@ class EdgeAdaptiveProtocol:
         return (Field("c_edge", 1, "adaptive coupling weight c_ij of in-edge j -> i"),)
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
-        v = z[:, : self.gains.agent.n]
+        v = z[: self.gains.agent.n]
         return {"s": self.gains.agent.output(v + own.h) - own.y}
 
     def hold(self, own, z, ze, received):
@@ -68,10 +68,10 @@ class EdgeAdaptiveProtocol:
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
         g = self.gains
         v = z
-        d = received.edge_difference["s"]                 # (E, q): s_i - s_j on edge j -> i
+        d = received.edge_difference["s"]                 # (q, E): s_i - s_j on edge j -> i
         a = received.edge_weights                         # (E,)
-        c = ze[:, 0]
-        drive = received.sum_into_followers((a * c)[:, None] * d)
+        c = ze[0]
+        drive = received.sum_into_followers(d * (a * c))
         dv = g.observer_rate(v, None, drive)
-        dce = (self.k * a * np.einsum("ij,ij->i", d, d))[:, None]
-        return own.u_r + v @ g.KT, dv, dce
+        dce = (self.k * a * column_dot(d, d))[None, :]
+        return own.u_r + g.K @ v, dv, dce

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Field, Measurements, Message, Received
-from .common import ObserverGains, quadratic_form
+from .common import ObserverGains, column_dot, quadratic_form
 
 __all__ = ["FullAccessProtocol"]
 
@@ -68,7 +68,7 @@ class FullAccessProtocol:
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
         a = self.gains.agent
-        return {"v": z[:, : a.n], "yh": own.y - a.output(own.h)}
+        return {"v": z[: a.n], "yh": own.y - a.output(own.h)}
 
     def hold(self, own, z, ze, received):
         return None
@@ -77,11 +77,12 @@ class FullAccessProtocol:
         g = self.gains
         a = g.agent
         n = a.n
-        v, xhat, c = z[:, :n], z[:, n:2 * n], z[:, 2 * n]
+        v, xhat, c = z[:n], z[n:2 * n], z[2 * n]
         pi = a.output(received.relative["v"]) - received.relative["yh"]
         mu = quadratic_form(xhat - v, g.Q)
-        du = v @ g.KT
-        dv = g.observer_rate(v, c + mu, pi)
-        dxhat = xhat @ a._At + du @ a._Bt + (a.output(xhat) - received.from_leader["yh"]) @ g.FT
-        dc = np.einsum("ij,ij->i", pi, pi)
-        return own.u_r + du, np.column_stack([dv, dxhat, dc]), ze
+        du = g.K @ v
+        out = np.empty_like(z)
+        out[:n] = g.observer_rate(v, c + mu, pi)
+        out[n:2 * n] = a.A @ xhat + a.B @ du + g.F @ (a.output(xhat) - received.from_leader["yh"])
+        out[2 * n] = column_dot(pi, pi)
+        return own.u_r + du, out, ze

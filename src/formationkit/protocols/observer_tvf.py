@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Field, Measurements, Message, Received, switching_unit
-from .common import ObserverGains, quadratic_form
+from .common import ObserverGains, column_dot, quadratic_form
 
 __all__ = ["ObserverProtocol", "LeaderInputProtocol"]
 
@@ -72,48 +72,44 @@ class ObserverProtocol:
             Field("c", 1, "adaptive coupling weight c_i"),
         )
 
-    def _split(self, z: np.ndarray):
-        n = self.gains.agent.n
-        return z[:, :n], z[:, n:2 * n], z[:, 2 * n]
+    def __post_init__(self) -> None:
+        # M @ [v; w] gives the linear parts of v' and w' in one product:
+        #   v' = (A+BK) v + ...,  w' = (A+FC) w + BK v + ...
+        g = self.gains
+        a = g.agent
+        n = a.n
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = g.Acl
+        M[n:, :n] = a.B @ g.K
+        M[n:, n:] = a.A + g.F @ a.C
+        object.__setattr__(self, "_M", M)
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
-        v = z[:, : self.gains.agent.n]
+        v = z[: self.gains.agent.n]
         return {"s": self.gains.agent.output(v + own.h) - own.y}
 
     def hold(self, own, z, ze, received):
         return None
 
-    def __post_init__(self) -> None:
-        # [v w] @ M gives the linear parts of v' and w' in one product:
-        #   v' = v (A+BK)^T + ...,  w' = w (A+FC)^T + v (BK)^T + ...
-        g = self.gains
-        a = g.agent
-        n = a.n
-        M = np.zeros((2 * n, 2 * n))
-        M[:n, :n] = g.AclT
-        M[:n, n:] = (a.B @ g.K).T
-        M[n:, n:] = (a.A + g.F @ a.C).T
-        object.__setattr__(self, "_M", M)
-
     def _rates(self, z: np.ndarray, pi: np.ndarray) -> np.ndarray:
-        """``[v', w', c']`` of (4.34)/(4.53) for ``u_i - u_{i,r} = K v_i``, as one ``(N, 2n+1)`` array."""
+        """``[v'; w'; c']`` of (4.34)/(4.53) for ``u_i - u_{i,r} = K v_i``, as one ``(2n+1, N)`` array."""
         g = self.gains
         n = g.agent.n
-        w = z[:, n:2 * n]
-        gain = z[:, 2 * n] + quadratic_form(w, g.Q)          # c_i + mu_i
-        piF = pi @ g.FT
-        out = np.empty((z.shape[0], 2 * n + 1))
-        rates = out[:, : 2 * n]
-        np.matmul(z[:, : 2 * n], self._M, out=rates)
-        rates[:, :n] += gain[:, None] * piF
-        rates[:, n:] -= piF
-        out[:, 2 * n] = np.einsum("ij,ij->i", pi, pi)
+        gain = z[2 * n] + quadratic_form(z[n:2 * n], g.Q)   # c_i + mu_i
+        Fpi = g.F @ pi
+        out = np.empty((2 * n + 1, z.shape[1]))
+        rates = out[: 2 * n]
+        np.matmul(self._M, z[: 2 * n], out=rates)
+        Fpi_gain = Fpi * gain
+        rates[:n] += Fpi_gain
+        rates[n:] -= Fpi
+        out[2 * n] = column_dot(pi, pi)
         return out
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
         g = self.gains
         pi = received.relative["s"]
-        return own.u_r + z[:, : g.agent.n] @ g.KT, self._rates(z, pi), ze
+        return own.u_r + g.K @ z[: g.agent.n], self._rates(z, pi), ze
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,8 +161,8 @@ class LeaderInputProtocol(ObserverProtocol):
     def __post_init__(self) -> None:
         super().__post_init__()
         B = self.gains.agent.B
-        object.__setattr__(self, "_SB", np.ascontiguousarray(self.S @ B))
-        object.__setattr__(self, "_QB", np.ascontiguousarray(self.gains.Q @ B))
+        object.__setattr__(self, "_BtS", B.T @ self.S)
+        object.__setattr__(self, "_BtQ", B.T @ self.gains.Q)
 
     @property
     def smooth(self) -> bool:  # type: ignore[override]
@@ -188,8 +184,8 @@ class LeaderInputProtocol(ObserverProtocol):
     def _switching(self, z: np.ndarray, received: Received) -> tuple[np.ndarray, np.ndarray]:
         n = self.gains.agent.n
         zeta = received.relative["xh"]
-        w = z[:, n:2 * n]
-        return switching_unit(zeta @ self._SB, self.epsilon), switching_unit(w @ self._QB, self.epsilon)
+        return (switching_unit(self._BtS @ zeta, self.epsilon),
+                switching_unit(self._BtQ @ z[n:2 * n], self.epsilon))
 
     def hold(self, own, z, ze, received):
         return None if self.smooth else self._switching(z, received)
@@ -197,10 +193,12 @@ class LeaderInputProtocol(ObserverProtocol):
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
         g = self.gains
         n = g.agent.n
+        B = g.agent.B
         x_zeta, x_w = held if held is not None else self._switching(z, received)
         rates = self._rates(z, received.relative["s"])
         # the switching terms: u_i - u_{i,r} = K v_i - alpha X_zeta enters w' through B (u_i - u_{i,r}),
         # and v' gets -alpha B [X_zeta + X_w] (sign corrected, see the class docstring)
-        rates[:, :n] -= (self.alpha * (x_zeta + x_w)) @ g.agent._Bt
-        rates[:, n:2 * n] -= (self.alpha * x_zeta) @ g.agent._Bt
-        return own.u_r + z[:, :n] @ g.KT - self.alpha * x_zeta, rates, ze
+        alpha_B_x_zeta = B @ (self.alpha * x_zeta)
+        rates[:n] -= alpha_B_x_zeta + B @ (self.alpha * x_w)
+        rates[n:2 * n] -= alpha_B_x_zeta
+        return own.u_r + g.K @ z[:n] - self.alpha * x_zeta, rates, ze

@@ -53,7 +53,7 @@ NAMED_GROUPS: dict[str, tuple[tuple[int, ...], ...]] = {
 
 
 class OffsetFunction:
-    """Interface: ``evaluate(t) -> (h, hdot)``, each ``(N, n)``."""
+    """Interface: ``evaluate(t) -> (h, hdot)``, each ``(n, N)`` (component-major, one column per follower)."""
 
     n_followers: int
     n: int
@@ -92,8 +92,8 @@ class ExpressionOffsets(OffsetFunction):
         return len(self.h)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        both = self._both(t, self._i)
-        return both[:, : self.n], both[:, self.n:]
+        both = self._both.stacked(t, self._i)
+        return both[: self.n], both[self.n:]
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,11 +189,11 @@ class PolygonOffsets(OffsetFunction):
         q, K = self.q, self.order + 1
         c = self._coeffs(float(t))
         M = np.zeros((K * q, K * q))
-        M[self._mix_rows, self._mix_cols] = c[1:][self._mix_coeff]   # kron(C^T, I_q), C[m, k] of the chain rule
-        d = self._curve(c[0] + self._beta) @ M                       # columns p, p', ..., p^(order)
+        M[self._mix_cols, self._mix_rows] = c[1:][self._mix_coeff]   # kron(C, I_q), C[m, k] of the chain rule
+        d = M @ self._curve.stacked(c[0] + self._beta)               # rows p, p', ..., p^(order); anchors
         if self._W is not None:
-            d = self._W @ d
-        return d[:, : self.n], d[:, q:]
+            d = np.ascontiguousarray((self._W @ d.T).T)              # follower = mean of its anchors
+        return d[: self.n], d[q:]
 
 
 @dataclass(frozen=True)
@@ -241,7 +241,7 @@ class Formation:
         return int(np.searchsorted(self._ends, t, side="right"))
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(h(t), h'(t))``, each ``(N, n)``."""
+        """``(h(t), h'(t))``, each ``(n, N)``."""
         cache = self._cache
         if cache[0] == t:
             return cache[1]
@@ -321,8 +321,8 @@ def check_compatibility(
             end = start + 1.0
         ts = start + (end - start) * (np.arange(samples) + 0.5) / samples
         H, D = zip(*(phase.offsets.evaluate(float(t)) for t in ts))
-        H = np.concatenate(H)
-        D = np.concatenate(D)
+        H = np.concatenate([h.T for h in H])       # (samples * N, n), rows: time-major, then follower
+        D = np.concatenate([d.T for d in D])
         rhs = D - H @ A.T
         ur = rhs @ Bp.T
         res = np.linalg.norm(rhs - ur @ B.T, axis=1)

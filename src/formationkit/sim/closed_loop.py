@@ -1,13 +1,14 @@
 """The networked closed loop as one right-hand side over a flat state vector.
 
 State layout (one contiguous float64 vector, so that Runge-Kutta updates are
-single NumPy operations and SciPy's ``solve_ivp`` can take it as is)::
+single NumPy operations and SciPy's ``solve_ivp`` can take it as is),
+component-major (see :mod:`formationkit.protocols.base` for why)::
 
     X = [ nodes.ravel() | edges.ravel() ]
-    nodes : (N+1, n + width_z)   row 0 the leader; columns [x | protocol fields]
-    edges : (E, width_e)         per-in-edge protocol states (edge-based protocols)
+    nodes : (n + width_z, N+1)   column 0 the leader; rows [x | protocol fields]
+    edges : (width_e, E)         per-in-edge protocol states (edge-based protocols)
 
-The leader's protocol columns stay zero: with ``h_0 = 0`` the protocols'
+The leader's protocol rows stay zero: with ``h_0 = 0`` the protocols'
 messages then give exactly the leader terms ``a_i0 (...)`` of the thesis.
 """
 
@@ -32,7 +33,7 @@ class Evaluation(NamedTuple):
     """One evaluation of the closed loop: the derivative and the inputs applied."""
 
     dX: np.ndarray
-    u: np.ndarray        # (N, p) follower inputs
+    u: np.ndarray        # (p, N) follower inputs
     u0: np.ndarray       # (p,) leader input
     held: object
 
@@ -76,31 +77,30 @@ class ClosedLoop:
         object.__setattr__(self, "n_edge_states", n_edges)
         object.__setattr__(self, "node_size", n_nodes * (a.n + width_z))
         object.__setattr__(self, "size", n_nodes * (a.n + width_z) + n_edges * width_e)
-        object.__setattr__(self, "_Bpinv_T", np.ascontiguousarray(np.linalg.pinv(a.B).T))
-        object.__setattr__(self, "_h_full", np.zeros((n_nodes, a.n)))
+        object.__setattr__(self, "_Bpinv", np.linalg.pinv(a.B))
         object.__setattr__(self, "_ref_cache", [None, None])
         object.__setattr__(self, "_zero_u0", np.zeros(a.p))
         object.__setattr__(self, "_u0_cache", [None, None])
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(nodes (N+1, width), edges (E, width_e))`` views into the flat state."""
-        nodes = X[: self.node_size].reshape(self.n_nodes, self.width)
-        edges = X[self.node_size:].reshape(self.n_edge_states, self.width_e)
+        """``(nodes (width, N+1), edges (width_e, E))`` views into the flat state."""
+        nodes = X[: self.node_size].reshape(self.width, self.n_nodes)
+        edges = X[self.node_size:].reshape(self.width_e, self.n_edge_states)
         return nodes, edges
 
     def pack(self, x: np.ndarray, z: np.ndarray, ze: np.ndarray | None = None) -> np.ndarray:
-        """Flat state from ``x (N+1, n)``, follower protocol states ``z (N, width_z)`` and ``ze``."""
+        """Flat state from ``x (n, N+1)``, follower protocol states ``z (width_z, N)`` and ``ze (width_e, E)``."""
         X = np.zeros(self.size)
         nodes, edges = self.views(X)
-        nodes[:, : self.agent.n] = x
-        nodes[1:, self.agent.n:] = z
+        nodes[: self.agent.n] = x
+        nodes[self.agent.n:, 1:] = z
         if self.width_e:
             edges[:] = ze
         return X
 
     def field_slices(self) -> dict[str, slice]:
-        """Column slices of each protocol field within the node block."""
+        """Row slices of each protocol field within the node block."""
         out, start = {}, self.agent.n
         for f in self.protocol.fields:
             out[f.name] = slice(start, start + f.size)
@@ -109,12 +109,13 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ references
     def references(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(h (N+1, n) with h_0 = 0, u_r (N, p))`` at ``t``; ``u_r = B^+ (h' - A h)`` (4.5)."""
+        """``(h (n, N+1) with h_0 = 0, u_r (p, N))`` at ``t``; ``u_r = B^+ (h' - A h)`` (4.5)."""
         cache = self._ref_cache
         if cache[0] != t:
             h, hdot = self.formation.evaluate(t)
-            self._h_full[1:] = h
-            cache[0], cache[1] = t, (self._h_full.copy(), (hdot - h @ self.agent._At) @ self._Bpinv_T)
+            h_full = np.zeros((self.agent.n, self.n_nodes))
+            h_full[:, 1:] = h
+            cache[0], cache[1] = t, (h_full, self._Bpinv @ (hdot - self.agent.A @ h))
         return cache[1]
 
     def leader_u(self, t: float) -> np.ndarray:
@@ -137,25 +138,27 @@ class ClosedLoop:
         n = a.n
         proto = self.protocol
         nodes, ze = self.views(X)
-        x = nodes[:, :n]
-        z = nodes[:, n:]
+        x = nodes[:n]
+        z = nodes[n:]
         h, u_r = self.references(t)
         y = a.output(x)
         uses_state = proto.uses_state
-        own = Measurements(y=y, h=h, u_r=u_r, x=x if uses_state else None)
+        own = Measurements(y, h, u_r, x if uses_state else None)
         received = self.channel.receive(t, proto.transmit(own, z))
-        own_f = Measurements(y=y[1:], h=h[1:], u_r=u_r, x=x[1:] if uses_state else None)
-        zf = z[1:]
+        own_f = Measurements(y[:, 1:], h[:, 1:], u_r, x[:, 1:] if uses_state else None)
+        zf = z[:, 1:]
         if held is None and not proto.smooth:
             held = proto.hold(own_f, zf, ze, received)
         u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u0 = self.leader_u(t)
         dX = np.empty_like(X)
         dnodes, dedges = self.views(dX)
-        dnodes[0, :n] = a.A @ x[0] + a.B @ u0
-        dnodes[0, n:] = 0.0
-        dnodes[1:, :n] = a.derivative(x[1:], u)
-        dnodes[1:, n:] = dz
+        dnodes[:n, 0] = a.A @ x[:, 0] + a.B @ u0
+        dnodes[n:, 0] = 0.0
+        dx = dnodes[:n, 1:]
+        np.matmul(a.A, x[:, 1:], out=dx)            # (4.4), written in place: x' = A x + B u
+        dx += a.B @ u
+        dnodes[n:, 1:] = dz
         if self.width_e:
             dedges[:] = dze
         return Evaluation(dX, u, u0, held)

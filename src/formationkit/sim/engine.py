@@ -107,24 +107,24 @@ class Recording:
 
     times: list[float] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
-    inputs: list[np.ndarray] = field(default_factory=list)       # (N+1, p), row 0 = u_0
+    inputs: list[np.ndarray] = field(default_factory=list)       # (p, N+1), column 0 = u_0
     status: RunStatus = field(default_factory=lambda: RunStatus(Status.FINISHED))
 
     def add(self, t: float, X: np.ndarray, u: np.ndarray, u0: np.ndarray) -> None:
         self.times.append(float(t))
         self.states.append(X.copy())
-        self.inputs.append(np.vstack([u0[None, :], u]))
+        self.inputs.append(np.hstack([u0[:, None], u]))
 
 
 def _divergence(loop: ClosedLoop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
     nodes, edges = loop.views(X)
     bad_nodes = ~np.isfinite(nodes) | (np.abs(np.nan_to_num(nodes, nan=np.inf)) > limit)
-    rows = np.flatnonzero(bad_nodes.any(axis=1))
-    if rows.size:
-        agent = int(rows[0])
+    cols = np.flatnonzero(bad_nodes.any(axis=0))
+    if cols.size:
+        agent = int(cols[0])
     else:
         bad_edges = ~np.isfinite(edges) | (np.abs(np.nan_to_num(edges, nan=np.inf)) > limit)
-        agent = int(loop.topology.targets[np.flatnonzero(bad_edges.any(axis=1))[0]])
+        agent = int(loop.topology.targets[np.flatnonzero(bad_edges.any(axis=0))[0]])
     hint = (
         "reduce simulation.dt or use simulation.integrator = 'adaptive'"
         if scheme != Integrator.ADAPTIVE
@@ -172,7 +172,7 @@ def integrate(
             rec.add(t, X, first.u, first.u0)
         if k == settings.n_steps:
             break
-        X = step(f, t, X, dt, first)
+        X = step(f, t, X, (k + 1) * dt, first)
         if not np.max(np.abs(X)) < limit:  # also catches NaN
             rec.status = _divergence(loop, X, t + dt, limit, settings.integrator)
             break

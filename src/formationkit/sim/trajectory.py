@@ -51,13 +51,14 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
     times = np.asarray(rec.times)
     T = times.size
     states = np.stack(rec.states) if T else np.zeros((0, loop.size))
-    nodes = states[:, : loop.node_size].reshape(T, N1, loop.width)
+    # the engine is component-major; the Dataset is (time, agent, component)
+    nodes = states[:, : loop.node_size].reshape(T, loop.width, N1).transpose(0, 2, 1)
     x = nodes[:, :, :n]
-    h = np.stack([loop.references(float(t))[0] for t in times]) if T else np.zeros((0, N1, n))
+    h = np.stack([loop.references(float(t))[0].T for t in times]) if T else np.zeros((0, N1, n))
     y = x @ a.C.T
     state_error = _leader_nan(x - x[:, :1, :] - h)
     output_error = _leader_nan(y - y[:, :1, :] - h @ a.C.T)
-    u = np.stack(rec.inputs) if T else np.zeros((0, N1, a.p))
+    u = np.stack(rec.inputs).transpose(0, 2, 1) if T else np.zeros((0, N1, a.p))
     coords = {"time": times, "agent": np.arange(N1), "component": np.arange(n),
               "output": np.arange(a.q), "input": np.arange(a.p)}
     data = {
@@ -81,13 +82,13 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10)
         L1 = loop.topology.follower_rows[:, 1:]
         v_minus_x = np.nan_to_num(data["v"][1][:, 1:, :]) - state_error[:, 1:, :]
-        q = np.stack([L1 @ m for m in v_minus_x]) if T else np.zeros((0, N1 - 1, n))
+        q = np.stack([L1 @ m for m in v_minus_x]) if T else np.zeros((0, N1 - 1, n))   # (4.40)
         err = np.full((T, N1, n), np.nan)
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
         data["local_observer_error"] = (("time", "agent", "component"), err,
                                         {"long_name": "local observer error w_i - q_i (4.54)"})
     if loop.width_e:
-        edges = states[:, loop.node_size:].reshape(T, loop.n_edge_states, loop.width_e)
+        edges = states[:, loop.node_size:].reshape(T, loop.width_e, loop.n_edge_states).transpose(0, 2, 1)
         coords["edge"] = np.arange(loop.n_edge_states)
         coords["edge_source"] = ("edge", loop.topology.sources)
         coords["edge_target"] = ("edge", loop.topology.targets)
