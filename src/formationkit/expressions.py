@@ -166,7 +166,7 @@ class ExpressionVector:
             shape = np.broadcast_shapes(*(np.shape(a) for a in args)) if args else ()
             return np.broadcast_to(self._value.reshape((-1,) + (1,) * len(shape)), (len(self.exprs),) + shape)
         values = self._func(*args)
-        shape = np.broadcast_shapes(*(np.shape(a) for a in args))
+        shape = np.shape(args[0]) if len(args) == 1 else np.broadcast_shapes(*(np.shape(a) for a in args))
         out = np.empty((len(self.exprs),) + shape)
         for k, value in enumerate(values):
             out[k] = value

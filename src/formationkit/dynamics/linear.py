@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -64,6 +64,10 @@ class LinearAgent:
             raise ScenarioError(f"agents.B has shape {B.shape}: expected {n} rows to match A ({n}x{n})")
         if C.shape[1] != n:
             raise ScenarioError(f"agents.C has shape {C.shape}: expected {n} columns to match A ({n}x{n})")
+        # plain attributes, not properties: they are read in every step
+        object.__setattr__(self, "n", n)
+        object.__setattr__(self, "p", B.shape[1])
+        object.__setattr__(self, "q", C.shape[0])
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "C", C)
@@ -71,17 +75,9 @@ class LinearAgent:
         # taking columns is exact and several times cheaper than a matrix product
         object.__setattr__(self, "_C_columns", _selected_columns(C))
 
-    @property
-    def n(self) -> int:
-        return self.A.shape[0]
-
-    @property
-    def p(self) -> int:
-        return self.B.shape[1]
-
-    @property
-    def q(self) -> int:
-        return self.C.shape[0]
+    n: int = field(init=False)
+    p: int = field(init=False)
+    q: int = field(init=False)
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """(4.4): ``x' = A x + B u`` for ``x (n, m)``, ``u (p, m)``; returns ``(n, m)``."""

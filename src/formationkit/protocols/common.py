@@ -14,13 +14,11 @@ __all__ = ["ObserverGains", "quadratic_form", "column_dot"]
 def column_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-agent ``a_i^T b_i`` for ``(k, N)`` arrays (agent = column); returns ``(N,)``.
 
-    Summed component by component over contiguous rows, which for the few
-    components of an agent is several times faster than ``einsum``.
+    (``einsum`` is faster for large fleets, a product and a sum for small ones.)
     """
-    out = a[0] * b[0]
-    for j in range(1, a.shape[0]):
-        out += a[j] * b[j]
-    return out
+    if a.shape[1] > 512:
+        return np.einsum("ij,ij->j", a, b)
+    return (a * b).sum(axis=0)
 
 
 def quadratic_form(z: np.ndarray, M: np.ndarray) -> np.ndarray:

@@ -245,7 +245,8 @@ class Formation:
         cache = self._cache
         if cache[0] == t:
             return cache[1]
-        out = self.phases[self.phase_index(t)].offsets.evaluate(t)
+        phases = self.phases
+        out = (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
         cache[0], cache[1] = t, out
         return out
 

@@ -137,7 +137,9 @@ class ClosedLoop:
         a = self.agent
         n = a.n
         proto = self.protocol
-        nodes, ze = self.views(X)
+        node_size = self.node_size
+        nodes = X[:node_size].reshape(self.width, self.n_nodes)
+        ze = X[node_size:].reshape(self.width_e, self.n_edge_states)
         x = nodes[:n]
         z = nodes[n:]
         h, u_r = self.references(t)
@@ -151,14 +153,14 @@ class ClosedLoop:
             held = proto.hold(own_f, zf, ze, received)
         u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u0 = self.leader_u(t)
-        dX = np.empty_like(X)
-        dnodes, dedges = self.views(dX)
-        dnodes[:n, 0] = a.A @ x[:, 0] + a.B @ u0
-        dnodes[n:, 0] = 0.0
-        dx = dnodes[:n, 1:]
-        np.matmul(a.A, x[:, 1:], out=dx)            # (4.4), written in place: x' = A x + B u
-        dx += a.B @ u
+        dX = np.zeros_like(X)                       # the leader's protocol rows stay zero
+        dnodes = dX[:node_size].reshape(self.width, self.n_nodes)
+        dx = dnodes[:n]
+        np.matmul(a.A, x, out=dx)                   # (4.4) for every node, in place: x' = A x + B u
+        dx[:, 1:] += a.B @ u
+        if self.leader_input is not None:
+            dx[:, 0] += a.B @ u0
         dnodes[n:, 1:] = dz
         if self.width_e:
-            dedges[:] = dze
+            dX[node_size:] = dze.ravel()
         return Evaluation(dX, u, u0, held)
