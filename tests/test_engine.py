@@ -110,3 +110,14 @@ def test_scenario_time_errors_are_scenario_errors(ex1_dict):
     ex1_dict["simulation"] |= {"dt": 0.3}
     with pytest.raises(ScenarioError, match="not a multiple of dt"):
         design(parse_scenario(ex1_dict, source="test"))
+
+
+def test_explicit_initial_states(ex1_dict):
+    states = [[float(i), -float(i), 0.5] for i in range(1, 9)]
+    ex1_dict["initial"]["x"] = states
+    plan = _ex1(ex1_dict, t_end=0.1, dt=0.01, save_every=0.1)
+    ds = simulate(plan).dataset
+    assert np.array_equal(ds.x.values[0, 1:, :], np.array(states))
+    ex1_dict["initial"]["x"] = states[:-1]
+    with pytest.raises(ScenarioError, match="initial.x"):
+        design(parse_scenario(ex1_dict, source="test"))

@@ -175,6 +175,16 @@ class Plan:
         }
 
 
+class _ExplicitStates:
+    """Initial follower states given one by one (``initial.x`` as an N x n list)."""
+
+    def __init__(self, states: np.ndarray) -> None:
+        self.states = states
+
+    def stacked(self, i: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        return self.states.T.copy()
+
+
 # ---------------------------------------------------------------------- builders
 def build_topology(scenario: Scenario) -> Topology:
     g = scenario.graph
@@ -293,7 +303,16 @@ def design(scenario: Scenario) -> Plan:
 
     if len(scenario.leader.x0) != agent.n:
         raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {agent.n}")
-    if len(scenario.initial.x) != agent.n:
+    explicit_x = bool(scenario.initial.x) and isinstance(scenario.initial.x[0], list)
+    N = scenario.graph.followers
+    if explicit_x:
+        shape = np.shape(np.asarray(scenario.initial.x, dtype=float))
+        if shape != (N, agent.n):
+            raise ScenarioError(
+                f"initial.x is a {shape} array of states: expected one state of n = {agent.n} entries for each "
+                f"of the {N} followers, or n expressions in i and eta"
+            )
+    elif len(scenario.initial.x) != agent.n:
         raise ScenarioError(f"initial.x has {len(scenario.initial.x)} entries: expected n = {agent.n}")
     formation = build_formation(scenario, agent)
     compatibility = check_compatibility(formation, agent.A, agent.B, horizon=settings.t_end)
@@ -358,7 +377,11 @@ def design(scenario: Scenario) -> Plan:
         else:
             protocol = ObserverProtocol(observer)
 
-    x_expr = ExpressionVector.from_strings(scenario.initial.x, symbols=("i", "eta"), where="initial.x")
+    if explicit_x:
+        states = np.asarray(scenario.initial.x, dtype=float)
+        x_expr = _ExplicitStates(states)
+    else:
+        x_expr = ExpressionVector.from_strings(scenario.initial.x, symbols=("i", "eta"), where="initial.x")
     c_expr = ExpressionVector.from_strings([pc.c0], symbols=("i", "eta"), where="protocol.c0")
     loop = ClosedLoop(agent, topology, formation, protocol, u0)
     diagnostics = Diagnostics(

@@ -121,7 +121,9 @@ class Gains(_Strict):
 
 
 class Initial(_Strict):
-    x: list[Expr] = Field(description="x_i(0): n expressions in i and eta")
+    x: list[Expr] | list[list[float]] = Field(
+        description="x_i(0): n expressions in i and eta, or an explicit list of N state vectors"
+    )
 
 
 class Simulation(_Strict):

@@ -1,0 +1,58 @@
+"""formationkit: design, check and simulate cooperative formation control (Allam 2021).
+
+The public API, in the order of the pipeline::
+
+    scenario = load_scenario("ch4-ex1")      # validated, frozen
+    plan = design(scenario)                  # assumptions checked, gains designed
+    trajectory = simulate(plan)              # xarray Dataset + status
+    metrics = evaluate(trajectory)           # numbers only
+    plot_run(trajectory.dataset, "figures")  # PNG figures
+
+Names are imported lazily (PEP 562), so ``import formationkit`` stays fast and
+the command line starts quickly.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "load_scenario": "formationkit.scenarios.load",
+    "list_scenarios": "formationkit.scenarios.load",
+    "Scenario": "formationkit.scenarios.schema",
+    "design": "formationkit.design.plan",
+    "Plan": "formationkit.design.plan",
+    "Gains": "formationkit.design.plan",
+    "Diagnostics": "formationkit.design.plan",
+    "simulate": "formationkit.sim.simulate",
+    "Trajectory": "formationkit.sim.trajectory",
+    "evaluate": "formationkit.metrics",
+    "Metrics": "formationkit.metrics",
+    "plot_run": "formationkit.plotting",
+    "Topology": "formationkit.graphs",
+    "LinearAgent": "formationkit.dynamics.linear",
+    "Formation": "formationkit.shapes.offsets",
+    "FormationError": "formationkit.errors",
+    "ScenarioError": "formationkit.errors",
+    "AssumptionError": "formationkit.errors",
+    "DesignError": "formationkit.errors",
+    "SimulationError": "formationkit.errors",
+    "TopologyError": "formationkit.errors",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'formationkit' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

@@ -1,0 +1,22 @@
+"""The public API named in formationkit.__all__ resolves, and the README's Python example runs."""
+
+from __future__ import annotations
+
+import formationkit as fk
+
+
+def test_every_public_name_resolves():
+    for name in fk.__all__:
+        assert getattr(fk, name) is not None, name
+
+
+def test_readme_pipeline(tmp_path):
+    scenario = fk.load_scenario("ch4-ex1").model_copy(
+        update={"simulation": fk.load_scenario("ch4-ex1").simulation.model_copy(update={"t_end": 1.0})})
+    plan = fk.design(scenario)
+    trajectory = fk.simulate(plan)
+    metrics = fk.evaluate(trajectory)
+    assert metrics.status["status"] == "finished"
+    assert plan.topology_report.lambda0 > 0
+    paths = fk.plot_run(trajectory.dataset, tmp_path)
+    assert paths and all(p.exists() for p in paths)
