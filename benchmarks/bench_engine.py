@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from formationkit.design.plan import design
+from formationkit.synthesis.plan import design
 from formationkit.scenarios.load import parse_scenario
 from formationkit.sim.engine import SimulationSettings, integrate
 

@@ -10,15 +10,15 @@ import control
 import numpy as np
 import pytest
 
-from formationkit.design.checks import (
+from formationkit.synthesis.checks import (
     require_detectable,
     require_stabilizable,
     uncontrollable_modes,
     unobservable_modes,
 )
-from formationkit.design.gains import feedback_gain
-from formationkit.design.lmi import solve_lyapunov_lmi, solve_observer_lmi
-from formationkit.design.plan import Plan, design
+from formationkit.synthesis.gains import feedback_gain
+from formationkit.synthesis.lmi import solve_lyapunov_lmi, solve_observer_lmi
+from formationkit.synthesis.plan import Plan, design
 from formationkit.errors import AssumptionError, DesignError
 from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from formationkit.design.plan import design
+from formationkit.synthesis.plan import design
 from formationkit.errors import ScenarioError, SimulationError
 from formationkit.metrics import evaluate
 from formationkit.scenarios.load import parse_scenario

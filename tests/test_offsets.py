@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from formationkit.design.plan import build_formation
+from formationkit.synthesis.plan import build_formation
 from formationkit.dynamics.linear import LinearAgent
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario

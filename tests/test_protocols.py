@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 
 from conftest import builtin_dict
-from formationkit.design.plan import design
+from formationkit.synthesis.plan import design
 from formationkit.metrics import evaluate
 from formationkit.protocols.observer_tvf import LeaderInputProtocol
 from formationkit.scenarios.load import parse_scenario

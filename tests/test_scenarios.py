@@ -15,7 +15,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from formationkit.design.plan import design
+from formationkit.synthesis.plan import design
 from formationkit.errors import AssumptionError, DesignError, FormationError, ScenarioError
 from formationkit.scenarios.load import (
     builtin_names,

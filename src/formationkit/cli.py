@@ -107,7 +107,7 @@ def _print_plan(plan) -> None:
 @app.command()
 def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
     """Check the theorem's assumptions, design the gains and print them."""
-    from .design.plan import design
+    from .synthesis.plan import design
     from .scenarios.load import load_scenario
 
     try:
@@ -145,7 +145,7 @@ def run(
     metrics.json and figures/*.png; it is built under a temporary name and
     renamed into place at the end.
     """
-    from .design.plan import design
+    from .synthesis.plan import design
     from .metrics import evaluate
     from .rundir import atomic_directory, write_json
     from .scenarios.load import load_scenario, scenario_to_toml

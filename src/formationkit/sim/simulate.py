@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..design.plan import Plan
+from ..synthesis.plan import Plan
 from ..network.accounting import exchange_per_step
 from .engine import integrate
 from .trajectory import Trajectory, build_dataset
