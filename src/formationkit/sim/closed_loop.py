@@ -5,8 +5,11 @@ single NumPy operations and SciPy's ``solve_ivp`` can take it as is),
 component-major (see :mod:`formationkit.protocols.base` for why)::
 
     X = [ nodes.ravel() | edges.ravel() ]
-    nodes : (n + width_z, N+1)   column 0 the leader; rows [x | protocol fields]
-    edges : (width_e, E)         per-in-edge protocol states (edge-based protocols)
+    nodes : (n_plant + width_z, N+1)   column 0 the leader; rows [plant states | protocol fields]
+    edges : (width_e, E)               per-in-edge protocol states (edge-based protocols)
+
+For linear agents the plant states are the model state ``x`` itself; other
+plants (:mod:`formationkit.dynamics.plant`) expose ``x`` as a function of theirs.
 
 The leader's protocol rows stay zero: with ``h_0 = 0`` the protocols'
 messages then give exactly the leader terms ``a_i0 (...)`` of the thesis.
@@ -20,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..dynamics.linear import LinearAgent
+from ..dynamics.plant import LinearPlant, Plant
 from ..expressions import ExpressionVector
 from ..graphs import Topology
 from ..network.channel import PerfectChannel
@@ -52,6 +56,8 @@ class ClosedLoop:
         ``u_0(t)`` (``p`` expressions in ``t``); None for ``u_0 = 0``.
     channel : PerfectChannel, optional
         Built from ``topology`` when omitted.
+    plant : Plant, optional
+        What is integrated; the linear agents themselves when omitted.
     """
 
     agent: LinearAgent
@@ -60,23 +66,28 @@ class ClosedLoop:
     protocol: Protocol
     leader_input: ExpressionVector | None = None
     channel: PerfectChannel | None = None
+    plant: Plant | None = None
     n_nodes: int = field(init=False)
 
     def __post_init__(self) -> None:
         a = self.agent
         if self.channel is None:
             object.__setattr__(self, "channel", PerfectChannel(self.topology, self.protocol))
+        if self.plant is None:
+            object.__setattr__(self, "plant", LinearPlant(a))
+        n_plant = self.plant.n_states
+        object.__setattr__(self, "n_plant", n_plant)
         n_nodes = self.topology.n_nodes
         width_z = sum(f.size for f in self.protocol.fields)
         width_e = sum(f.size for f in self.protocol.edge_fields)
         n_edges = self.topology.n_edges if width_e else 0
         object.__setattr__(self, "n_nodes", n_nodes)
-        object.__setattr__(self, "width", a.n + width_z)
+        object.__setattr__(self, "width", n_plant + width_z)
         object.__setattr__(self, "width_z", width_z)
         object.__setattr__(self, "width_e", width_e)
         object.__setattr__(self, "n_edge_states", n_edges)
-        object.__setattr__(self, "node_size", n_nodes * (a.n + width_z))
-        object.__setattr__(self, "size", n_nodes * (a.n + width_z) + n_edges * width_e)
+        object.__setattr__(self, "node_size", n_nodes * (n_plant + width_z))
+        object.__setattr__(self, "size", n_nodes * (n_plant + width_z) + n_edges * width_e)
         object.__setattr__(self, "_Bpinv", np.linalg.pinv(a.B))
         object.__setattr__(self, "_ref_cache", [None, None])
         object.__setattr__(self, "_zero_u0", np.zeros(a.p))
@@ -90,18 +101,18 @@ class ClosedLoop:
         return nodes, edges
 
     def pack(self, x: np.ndarray, z: np.ndarray, ze: np.ndarray | None = None) -> np.ndarray:
-        """Flat state from ``x (n, N+1)``, follower protocol states ``z (width_z, N)`` and ``ze (width_e, E)``."""
+        """Flat state from plant states ``x (n_plant, N+1)``, follower protocol states ``z (width_z, N)`` and ``ze (width_e, E)``."""
         X = np.zeros(self.size)
         nodes, edges = self.views(X)
-        nodes[: self.agent.n] = x
-        nodes[self.agent.n:, 1:] = z
+        nodes[: self.n_plant] = x
+        nodes[self.n_plant:, 1:] = z
         if self.width_e:
             edges[:] = ze
         return X
 
     def field_slices(self) -> dict[str, slice]:
         """Row slices of each protocol field within the node block."""
-        out, start = {}, self.agent.n
+        out, start = {}, self.n_plant
         for f in self.protocol.fields:
             out[f.name] = slice(start, start + f.size)
             start += f.size
@@ -135,13 +146,13 @@ class ClosedLoop:
         the current step (computed here when None and the protocol is not smooth).
         """
         a = self.agent
-        n = a.n
+        n_plant = self.n_plant
         proto = self.protocol
         node_size = self.node_size
         nodes = X[:node_size].reshape(self.width, self.n_nodes)
         ze = X[node_size:].reshape(self.width_e, self.n_edge_states)
-        x = nodes[:n]
-        z = nodes[n:]
+        x = self.plant.formation_state(nodes[:n_plant])
+        z = nodes[n_plant:]
         h, u_r = self.references(t)
         y = a.output(x)
         uses_state = proto.uses_state
@@ -155,12 +166,9 @@ class ClosedLoop:
         u0 = self.leader_u(t)
         dX = np.zeros_like(X)                       # the leader's protocol rows stay zero
         dnodes = dX[:node_size].reshape(self.width, self.n_nodes)
-        dx = dnodes[:n]
-        np.matmul(a.A, x, out=dx)                   # (4.4) for every node, in place: x' = A x + B u
-        dx[:, 1:] += a.B @ u
-        if self.leader_input is not None:
-            dx[:, 0] += a.B @ u0
-        dnodes[n:, 1:] = dz
+        self.plant.derivative_into(t, dnodes[:n_plant], nodes[:n_plant], u,
+                                   None if self.leader_input is None else u0)
+        dnodes[n_plant:, 1:] = dz
         if self.width_e:
             dX[node_size:] = dze.ravel()
         return Evaluation(dX, u, u0, held)

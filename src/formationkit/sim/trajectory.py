@@ -52,8 +52,10 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
     T = times.size
     states = np.stack(rec.states) if T else np.zeros((0, loop.size))
     # the engine is component-major; the Dataset is (time, agent, component)
-    nodes = states[:, : loop.node_size].reshape(T, loop.width, N1).transpose(0, 2, 1)
-    x = nodes[:, :, :n]
+    blocks = states[:, : loop.node_size].reshape(T, loop.width, N1)
+    nodes = blocks.transpose(0, 2, 1)
+    x = np.stack([loop.plant.formation_state(b[: loop.n_plant]) for b in blocks]).transpose(0, 2, 1) if T \
+        else np.zeros((0, N1, n))
     h = np.stack([loop.references(float(t))[0].T for t in times]) if T else np.zeros((0, N1, n))
     y = x @ a.C.T
     state_error = _leader_nan(x - x[:, :1, :] - h)

@@ -154,7 +154,7 @@ class Plan:
         c0 = c_expr.stacked(i, eta)[0]
         slices = loop.field_slices()
         if "c" in slices:
-            z[slices["c"].start - self.agent.n] = c0
+            z[slices["c"].start - loop.n_plant] = c0
         if loop.width_e:
             ze = np.full((loop.width_e, loop.n_edge_states), float(c0[0]))
         return loop.pack(x, z, ze)

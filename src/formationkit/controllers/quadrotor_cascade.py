@@ -1,0 +1,416 @@
+"""Cascade flight controller of Fig. 2.10, with the feedback-linearizing map (4.76).
+
+Outer loops (acceleration units, m/s^2 and rad/s^2, so that the gains do not
+depend on the vehicle's mass and inertia):
+
+* altitude PID (2.48) on ``Z_r - Z`` gives ``a_z``; thrust
+  ``u_z = M_q (g + a_z) / (cos phi cos theta)`` (gravity compensation of
+  Section 4.6);
+* yaw PID on ``psi_r - psi`` (wrapped to ``(-pi, pi]``) gives
+  ``u_psi = I_z a_psi``;
+* horizontal motion, one of two :class:`GuidanceMode`:
+
+  - ``WAYPOINT``: position PID on ``(X_r - X, Y_r - Y)`` gives virtual
+    accelerations ``(a_x, a_y)``;
+  - ``ACCELERATION``: ``(a_x, a_y) = (u_x, u_y)`` are given, the virtual
+    inputs of the double integrators (4.77) that the formation protocols
+    drive.
+
+Attitude references, one of two :class:`AttitudeMap`:
+
+* ``THRUST_DIRECTION`` (2.47): with the unit thrust direction
+  ``d = [a_x, a_y, g + a_z] / |.|``,
+  ``phi_r = asin(d_x sin psi - d_y cos psi)``,
+  ``theta_r = asin((d_x cos psi + d_y sin psi) / cos phi_r)``;
+* ``FEEDBACK_LINEARIZATION`` (4.76): ``theta_r = atan(u_x / g)``,
+  ``phi_r = atan(-u_y cos(theta_r) / g)``, with ``(u_x, u_y)`` first rotated
+  into the yaw frame by ``-psi`` (the identity at the thesis's ``psi = 0``;
+  for other yaw angles this keeps (4.77) exact instead of wrong).
+
+Both maps make ``Xdd = a_x``, ``Ydd = a_y`` exactly when the attitude equals
+its reference and drag is neglected.  Inner attitude PID loops on
+``(phi_r - phi, theta_r - theta)`` give ``u_phi = I_x a_phi``,
+``u_theta = I_y a_theta``.  The derivative terms act on the measured rates
+(``-Zd``, ``-Xd``, ``-phid``, ...), low-pass filtered, so that a jumping
+reference gives no derivative kick.  The commands go through the rotor mixer;
+the forces actually achieved feed the back-calculation anti-windup and are
+returned with the saturation mask.
+
+Controller state, component-major ``(12, m)``::
+
+    rows 0..3   position PID  [xi_x, xi_y, xf_x, xf_y]   (unused in ACCELERATION mode)
+    rows 4..5   altitude PID  [xi_z, xf_z]
+    rows 6..7   yaw PID       [xi_psi, xf_psi]
+    rows 8..11  attitude PID  [xi_phi, xi_theta, xf_phi, xf_theta]
+
+References, ``(4, m)`` or ``(6, m)``:
+
+* WAYPOINT: ``[X_r, Y_r, Z_r, psi_r]`` [m, m, m, rad];
+* ACCELERATION: ``[u_x, u_y, Z_r, psi_r]`` [m/s^2, m/s^2, m, rad];
+* optional rows 4, 5: ``Zd_r`` [m/s] and ``Zdd_r`` [m/s^2] (feed-forward of
+  a moving altitude reference; zero when absent).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from ..dynamics.quadrotor import N_STATES, Quadrotor
+from ..errors import ScenarioError
+from .pid import PidGains
+
+__all__ = [
+    "GuidanceMode",
+    "AttitudeMap",
+    "CascadeController",
+    "ControlOutput",
+    "attitude_reference_thrust_direction",
+    "attitude_reference_feedback_linearized",
+    "RK4_STABILITY_LIMIT",
+]
+
+#: ``dt |lambda|`` allowed for RK4: the real-axis limit is 2.785 and the
+#: imaginary-axis limit 2.828; 2.5 keeps every direction of the left half
+#: plane inside the stability region with a margin.
+RK4_STABILITY_LIMIT = 2.5
+
+N_CONTROLLER_STATES = 12
+_POS, _ALT, _YAW, _ATT = slice(0, 4), slice(4, 6), slice(6, 8), slice(8, 12)
+
+
+class GuidanceMode(enum.Enum):
+    """What the first two reference rows mean."""
+
+    WAYPOINT = "waypoint"
+    ACCELERATION = "acceleration"
+
+
+class AttitudeMap(enum.Enum):
+    """How the horizontal accelerations become roll and pitch references."""
+
+    THRUST_DIRECTION = "2.47"
+    FEEDBACK_LINEARIZATION = "4.76"
+
+
+class ControlOutput(NamedTuple):
+    """One evaluation of :meth:`CascadeController.control` (a tuple, fields named).
+
+    Attributes
+    ----------
+    rotor_speeds : (4, m) array
+        Clipped rotor speeds to apply [rad/s].
+    achieved : (4, m) array
+        ``[u_z, u_phi, u_theta, u_psi]`` the rotors deliver [N, N m, N m, N m].
+    saturated : (m,) bool array
+        Vehicles whose command had to be clipped.
+    dstate : (12, m) array
+        Controller-state derivative.
+    attitude_reference : (3, m) array
+        ``[phi_r, theta_r, psi_r]`` [rad].
+    commanded : (4, m) array
+        ``[u_z, u_phi, u_theta, u_psi]`` before the mixer.
+    """
+
+    rotor_speeds: np.ndarray
+    achieved: np.ndarray
+    saturated: np.ndarray
+    dstate: np.ndarray
+    attitude_reference: np.ndarray
+    commanded: np.ndarray
+
+
+def attitude_reference_thrust_direction(ax, ay, az, psi, g):
+    """(2.47): roll and pitch references from the desired thrust direction.
+
+    Parameters
+    ----------
+    ax, ay, az : (m,) arrays
+        Desired accelerations [m/s^2] (``az`` excludes gravity).
+    psi : (m,) array
+        Yaw [rad].
+    g : float
+        Gravity [m/s^2].
+
+    Returns
+    -------
+    phi_r, theta_r : (m,) arrays [rad]
+    """
+    fz = g + az
+    norm = np.sqrt(ax * ax + ay * ay + fz * fz)
+    dx, dy = ax / norm, ay / norm
+    c, s = np.cos(psi), np.sin(psi)
+    phi_r = np.arcsin(np.clip(dx * s - dy * c, -1.0, 1.0))
+    theta_r = np.arcsin(np.clip((dx * c + dy * s) / np.cos(phi_r), -1.0, 1.0))
+    return phi_r, theta_r
+
+
+def attitude_reference_feedback_linearized(ux, uy, psi, g):
+    """(4.76): ``theta_r = atan(u_x/g)``, ``phi_r = atan(-u_y cos(theta_r)/g)``.
+
+    ``(u_x, u_y)`` are first rotated into the yaw frame by ``-psi`` (identity
+    at ``psi = 0``, the thesis's case), so that (4.77) ``Xdd = u_x``,
+    ``Ydd = u_y`` holds for any yaw.
+
+    Parameters
+    ----------
+    ux, uy : (m,) arrays
+        Virtual accelerations (4.77) [m/s^2].
+    psi : (m,) array
+        Yaw [rad].
+    g : float
+
+    Returns
+    -------
+    phi_r, theta_r : (m,) arrays [rad]
+    """
+    c, s = np.cos(psi), np.sin(psi)
+    uxb = c * ux + s * uy
+    uyb = c * uy - s * ux
+    theta_r = np.arctan(uxb / g)
+    phi_r = np.arctan(-uyb * np.cos(theta_r) / g)
+    return phi_r, theta_r
+
+
+def _loop_matrix(gains: PidGains) -> np.ndarray:
+    """Linearized PID loop around a double integrator, D on the filtered measured rate.
+
+    State ``[e_int plant position, velocity, xi, xf]`` with zero reference.
+    """
+    kp, ki, kd, tau = gains.kp, gains.ki, gains.kd, gains.tau
+    if tau > 0.0:
+        return np.array(
+            [[0.0, 1.0, 0.0, 0.0], [-kp, 0.0, ki, kd], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0 / tau, 0.0, -1.0 / tau]]
+        )
+    return np.array([[0.0, 1.0, 0.0], [-kp, -kd, ki], [-1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class CascadeController:
+    """Cascade PID flight controller (Fig. 2.10, (2.47)-(2.48), (4.76)), batched over vehicles.
+
+    Parameters
+    ----------
+    quadrotor : Quadrotor
+        The model whose mass, inertia, gravity and rotor limits are used.
+    mode : GuidanceMode
+        ``WAYPOINT`` (position loop) or ``ACCELERATION`` (virtual inputs (4.77)).
+    attitude_map : AttitudeMap or None
+        None picks (2.47) in WAYPOINT mode and (4.76) in ACCELERATION mode.
+    position, altitude, yaw, attitude : PidGains
+        Loop gains in acceleration units (m/s^2 per m, rad/s^2 per rad); the
+        defaults fly the default quadrotor: attitude ``omega_n = 15 rad/s``,
+        ``zeta ~ 0.8``; altitude 2 rad/s; position 1.4 rad/s.
+    max_tilt : float
+        Bound on ``|phi_r|``, ``|theta_r|`` [rad], in ``(0, pi/2)``.
+
+    Raises
+    ------
+    ScenarioError
+        Bad gains or tilt bound.
+    """
+
+    quadrotor: Quadrotor = field(default_factory=Quadrotor)
+    mode: GuidanceMode = GuidanceMode.WAYPOINT
+    attitude_map: AttitudeMap | None = None
+    position: PidGains = field(
+        default_factory=lambda: PidGains(kp=2.0, ki=0.1, kd=2.6, tau=0.02, u_min=-4.0, u_max=4.0, name="cascade.position")
+    )
+    altitude: PidGains = field(
+        default_factory=lambda: PidGains(kp=4.0, ki=1.0, kd=4.0, tau=0.02, u_min=-6.0, u_max=8.0, name="cascade.altitude")
+    )
+    yaw: PidGains = field(
+        default_factory=lambda: PidGains(kp=16.0, ki=2.0, kd=8.0, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw")
+    )
+    attitude: PidGains = field(
+        default_factory=lambda: PidGains(
+            kp=225.0, ki=50.0, kd=24.0, tau=0.01, u_min=-120.0, u_max=120.0, name="cascade.attitude"
+        )
+    )
+    max_tilt: float = 0.6
+    n_states: int = field(init=False, default=N_CONTROLLER_STATES)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.quadrotor, Quadrotor):
+            raise ScenarioError(f"cascade.quadrotor = {self.quadrotor!r}: expected a Quadrotor")
+        if not isinstance(self.mode, GuidanceMode):
+            raise ScenarioError(f"cascade.mode = {self.mode!r}: expected one of {[m.name for m in GuidanceMode]}")
+        amap = self.attitude_map
+        if amap is None:
+            amap = AttitudeMap.THRUST_DIRECTION if self.mode is GuidanceMode.WAYPOINT else AttitudeMap.FEEDBACK_LINEARIZATION
+        if not isinstance(amap, AttitudeMap):
+            raise ScenarioError(f"cascade.attitude_map = {amap!r}: expected one of {[m.name for m in AttitudeMap]}")
+        object.__setattr__(self, "attitude_map", amap)
+        for name in ("position", "altitude", "yaw", "attitude"):
+            if not isinstance(getattr(self, name), PidGains):
+                raise ScenarioError(f"cascade.{name} = {getattr(self, name)!r}: expected PidGains")
+        try:
+            tilt = float(self.max_tilt)
+        except (TypeError, ValueError):
+            tilt = math.nan
+        if not 0.0 < tilt < 0.5 * math.pi:
+            raise ScenarioError(f"cascade.max_tilt = {self.max_tilt!r}: expected an angle in (0, pi/2) rad")
+        object.__setattr__(self, "max_tilt", tilt)
+
+    # ----------------------------------------------------------------- states
+    def initial_state(self, m: int) -> np.ndarray:
+        """Zero controller state ``(12, m)``."""
+        return np.zeros((N_CONTROLLER_STATES, int(m)))
+
+    @property
+    def n_joint(self) -> int:
+        """Rows of the joint state ``[vehicle (12); controller (12)]``."""
+        return N_STATES + N_CONTROLLER_STATES
+
+    def initial_joint_state(self, vehicle_state: np.ndarray) -> np.ndarray:
+        """``[vehicle_state; zeros]``, shape ``(24, m)``."""
+        x = np.asarray(vehicle_state, dtype=float)
+        return np.concatenate([x, self.initial_state(x.shape[1])])
+
+    # ---------------------------------------------------------------- control
+    def control(self, t: float, vehicle_state: np.ndarray, controller_state: np.ndarray, references: np.ndarray) -> ControlOutput:
+        """Rotor speeds and controller-state derivative for ``m`` vehicles.
+
+        Parameters
+        ----------
+        t : float
+            Time [s] (unused: the controller is time invariant).
+        vehicle_state : (12, m) array
+        controller_state : (12, m) array
+        references : (4, m) or (6, m) array
+            See the module docstring (meaning depends on :attr:`mode`).
+
+        Returns
+        -------
+        ControlOutput
+        """
+        quad = self.quadrotor
+        P = quad.params
+        g = P.g
+        x, z, r = vehicle_state, controller_state, references
+        psi = x[8]
+        has_ff = r.shape[0] >= 6
+
+        # altitude: a_z, then thrust with gravity compensation
+        ez = (r[2] - x[2])[None]
+        rz = ((r[4] if has_ff else 0.0) - x[5])[None]
+        az_u = self.altitude.output(ez, z[_ALT], rz)
+        az_pid = self.altitude.saturate(az_u)
+        az = az_pid + r[5] if has_ff else az_pid
+
+        # horizontal virtual accelerations
+        if self.mode is GuidanceMode.WAYPOINT:
+            exy = r[0:2] - x[0:2]
+            rxy = -x[3:5]
+            axy_u = self.position.output(exy, z[_POS], rxy)
+            axy = self.position.saturate(axy_u)
+            dpos = self.position.state_derivative(exy, z[_POS], axy_u, axy, rxy)
+        else:
+            axy = r[0:2]
+            dpos = np.zeros_like(z[_POS])
+
+        # attitude references
+        if self.attitude_map is AttitudeMap.THRUST_DIRECTION:
+            phi_r, theta_r = attitude_reference_thrust_direction(axy[0], axy[1], az[0], psi, g)
+        else:
+            phi_r, theta_r = attitude_reference_feedback_linearized(axy[0], axy[1], psi, g)
+        tilt = self.max_tilt
+        phi_r = np.clip(phi_r, -tilt, tilt)
+        theta_r = np.clip(theta_r, -tilt, tilt)
+        psi_r = r[3]
+
+        # yaw and attitude loops (D on the measured rates)
+        epsi = (np.remainder(psi_r - psi + math.pi, 2.0 * math.pi) - math.pi)[None]
+        rpsi = -x[11][None]
+        apsi_u = self.yaw.output(epsi, z[_YAW], rpsi)
+        apsi = self.yaw.saturate(apsi_u)
+        eatt = np.stack([phi_r - x[6], theta_r - x[7]])
+        ratt = -x[9:11]
+        aatt_u = self.attitude.output(eatt, z[_ATT], ratt)
+        aatt = self.attitude.saturate(aatt_u)
+
+        # generalized forces, mixer, achieved values
+        tiltcos = np.maximum(np.cos(x[6]) * np.cos(x[7]), 0.2)
+        uz = P.mass * (g + az[0]) / tiltcos
+        commanded = np.stack([uz, P.Ix * aatt[0], P.Iy * aatt[1], P.Iz * apsi[0]])
+        mixed = quad.mix(commanded)
+        ach = mixed.achieved
+        sat = mixed.saturated
+        ff = r[5] if has_ff else 0.0
+        az_ach = np.where(sat, ach[0] * tiltcos / P.mass - g - ff, az_pid[0])[None]
+        aatt_ach = np.where(sat, np.stack([ach[1] / P.Ix, ach[2] / P.Iy]), aatt)
+        apsi_ach = np.where(sat, ach[3] / P.Iz, apsi[0])[None]
+
+        dz = np.empty_like(z, dtype=float)
+        dz[_POS] = dpos
+        dz[_ALT] = self.altitude.state_derivative(ez, z[_ALT], az_u, az_ach, rz)
+        dz[_YAW] = self.yaw.state_derivative(epsi, z[_YAW], apsi_u, apsi_ach, rpsi)
+        dz[_ATT] = self.attitude.state_derivative(eatt, z[_ATT], aatt_u, aatt_ach, ratt)
+        att_ref = np.stack([phi_r, theta_r, np.broadcast_to(psi_r, phi_r.shape)])
+        return ControlOutput(mixed.rotor_speeds, ach, sat, dz, att_ref, commanded)
+
+    def closed_loop_derivative(self, t: float, joint_state: np.ndarray, references: np.ndarray) -> np.ndarray:
+        """Derivative of ``[vehicle state (12); controller state (12)]``, shape ``(24, m)``, for RK4."""
+        x = joint_state[:N_STATES]
+        z = joint_state[N_STATES:]
+        out = self.control(t, x, z, references)
+        return np.concatenate([self.quadrotor.derivative(t, x, out.rotor_speeds), out.dstate])
+
+    # ------------------------------------------------------- step-size checks
+    def attitude_loop_bandwidth(self) -> float:
+        """Fastest eigenvalue magnitude [rad/s] of the linearized roll/pitch and yaw loops.
+
+        Each loop is the PID (D on the filtered rate) around ``phidd = a_phi``
+        (``psidd = a_psi``), linearized at hover.
+        """
+        return max(float(np.max(np.abs(np.linalg.eigvals(_loop_matrix(k))))) for k in (self.attitude, self.yaw))
+
+    def linearized_eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the whole closed loop (vehicle + controller, 24 states) at hover.
+
+        Central finite differences of :meth:`closed_loop_derivative` at rest
+        at the origin with zero references (``Omega_r = 0`` there).
+        """
+        n = self.n_joint
+        x0 = np.zeros((n, 1))
+        r = np.zeros((4, 1))
+        h = 1e-6
+        J = np.empty((n, n))
+        for j in range(n):
+            e = np.zeros((n, 1))
+            e[j] = h
+            J[:, j] = ((self.closed_loop_derivative(0.0, x0 + e, r) - self.closed_loop_derivative(0.0, x0 - e, r)) / (2 * h))[:, 0]
+        return np.linalg.eigvals(J)
+
+    def max_step(self) -> float:
+        """Largest RK4 step [s]: ``RK4_STABILITY_LIMIT / |lambda|_max`` over the loops and the full linearization."""
+        lam = max(self.attitude_loop_bandwidth(), float(np.max(np.abs(self.linearized_eigenvalues()))))
+        return RK4_STABILITY_LIMIT / lam
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a step too large for RK4 to integrate the attitude loop stably.
+
+        Raises
+        ------
+        ScenarioError
+            ``dt`` not positive, or ``dt |lambda_max| > 2.5``.
+        """
+        try:
+            dt_f = float(dt)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"dt = {dt!r}: expected a step size > 0 [s]") from None
+        if not (math.isfinite(dt_f) and dt_f > 0.0):
+            raise ScenarioError(f"dt = {dt!r}: expected a step size > 0 [s]")
+        bound = self.max_step()
+        if dt_f > bound:
+            lam = RK4_STABILITY_LIMIT / bound
+            raise ScenarioError(
+                f"dt = {dt_f!r} s is too large for the quadrotor attitude loop: its fastest eigenvalue is "
+                f"|lambda| = {lam:.4g} rad/s and RK4 needs dt * |lambda| <= {RK4_STABILITY_LIMIT}, i.e. "
+                f"dt <= {bound:.4g} s; use a smaller dt, sub-step the vehicle loop, or slow the attitude "
+                f"gains (larger derivative-filter tau, smaller kp/kd)"
+            )
