@@ -56,10 +56,14 @@ class Metrics:
     status: dict
     summary: dict
     followers: tuple[FollowerMetrics, ...]
+    network: dict | None = None
 
     def to_dict(self) -> dict:
-        return {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
-                "followers": [asdict(f) for f in self.followers]}
+        out = {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
+               "followers": [asdict(f) for f in self.followers]}
+        if self.network is not None:
+            out["network"] = self.network
+        return out
 
 
 def _trapezoid(values: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -133,4 +137,5 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
         "floats_received_per_agent_step": float(ds.attrs.get("floats_received_per_agent_step", 0.0)),
     }
-    return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers))
+    return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers),
+                   network=trajectory.network)

@@ -47,3 +47,34 @@ def exchange_per_step(protocol: Protocol, topology: Topology) -> Exchange:
         links=topology.n_edges,
         floats_received_per_agent=per_msg * topology.n_edges / topology.n_followers,
     )
+
+
+def network_report(plan, recording) -> dict:
+    """What the network did during a run: cut-off intervals and the traffic, measured by the channel.
+
+    Returns a dict for ``metrics.json["network"]``: ``no_spanning_tree_intervals``
+    (a list of ``{start, end, cut_off}``), ``bytes_sent_per_agent_per_s``,
+    ``bytes_per_link_per_s`` and ``delivered_fraction``.
+    """
+    from .channel import NetworkChannel
+    from .schedule import cut_off_intervals
+
+    loop = plan.loop
+    t_end = recording.times[-1] if recording.times else 0.0
+    channel = loop.channel
+    dt = plan.settings.dt
+    ex = exchange_per_step(loop.protocol, plan.topology)
+    report = {
+        "floats_sent_per_agent_step": ex.floats_sent_per_agent,
+        "bytes_sent_per_agent_per_s": ex.bytes_sent_per_agent / dt,
+        "bytes_per_link_per_s": ex.floats_per_link * FLOAT_BYTES / dt,
+        "no_spanning_tree_intervals": [],
+        "delivered_fraction": 1.0,
+    }
+    if isinstance(channel, NetworkChannel):
+        pieces = channel.topology_pieces(t_end)
+        report["no_spanning_tree_intervals"] = [c.to_dict() for c in cut_off_intervals(pieces)]
+        if channel.link_steps:
+            report["delivered_fraction"] = channel.link_steps_delivered / channel.link_steps
+        report["topology_switches"] = max(0, len(pieces) - 1)
+    return report

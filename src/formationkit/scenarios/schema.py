@@ -11,7 +11,7 @@ from __future__ import annotations
 from enum import Enum
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
 
 from ..sim.integrators import Integrator
 
@@ -144,6 +144,108 @@ class MetricsOptions(_Strict):
     )
 
 
+class TopologyInterval(_Strict):
+    """The graph in force on ``[start, end)`` (``end`` omitted: for ever)."""
+
+    start: NonNegativeFloat
+    end: PositiveFloat | None = None
+    edges: list[list[Number]]
+
+
+class DelaySegment(_Strict):
+    """A delay [s] in force on ``[start, end)``; an expression in ``t`` (>= 0) or a number."""
+
+    start: NonNegativeFloat = 0.0
+    end: PositiveFloat | None = None
+    delay: Expr
+
+
+class RangeLinks(_Strict):
+    """Distance-based links: j -> i exists while ||y_i - y_j|| < radius (dropped beyond radius + hysteresis)."""
+
+    radius: PositiveFloat
+    hysteresis: NonNegativeFloat = 0.0
+
+
+class Loss(_Strict):
+    """Per-link packet loss; the receiver holds the last message it received."""
+
+    model: Literal["bernoulli", "gilbert-elliott"] = "bernoulli"
+    probability: float = Field(default=0.0, ge=0.0, le=1.0, description="bernoulli: loss probability per step")
+    p_good_to_bad: float = Field(default=0.0, ge=0.0, le=1.0)
+    p_bad_to_good: float = Field(default=1.0, ge=0.0, le=1.0)
+    loss_good: float = Field(default=0.0, ge=0.0, le=1.0)
+    loss_bad: float = Field(default=1.0, ge=0.0, le=1.0)
+    links: Literal["all", "leader"] = "all"
+
+
+class Fault(_Strict):
+    """From ``time`` on, a link ``[source, target]`` is cut, or an agent stops transmitting."""
+
+    time: NonNegativeFloat
+    link: list[int] | None = None
+    agent: int | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if (self.link is None) == (self.agent is None):
+            raise ValueError("give exactly one of link = [source, target] or agent = id")
+        if self.link is not None and len(self.link) != 2:
+            raise ValueError(f"link = {self.link}: expected [source, target]")
+        return self
+
+
+class Noise(_Strict):
+    """Gaussian noise on every measured output, standard deviation ``std`` [output units]."""
+
+    std: NonNegativeFloat
+
+
+def _check_intervals(items, what: str) -> None:
+    last_end = 0.0
+    for k, it in enumerate(items):
+        if it.end is not None and it.end <= it.start:
+            raise ValueError(f"{what}[{k}]: end = {it.end} must be after start = {it.start}")
+        if k and it.start < last_end:
+            raise ValueError(
+                f"{what}[{k}] starts at {it.start}, before the previous interval ends ({last_end}): intervals must be "
+                "sorted and must not overlap"
+            )
+        if k and items[k - 1].end is None:
+            raise ValueError(f"{what}[{k - 1}] has no end but is followed by another interval")
+        last_end = it.end if it.end is not None else float("inf")
+
+
+class Network(_Strict):
+    """The channel between agents (issue: switching, delays, loss, faults); omitted = a perfect network."""
+
+    schedule: list[TopologyInterval] | None = None
+    range: RangeLinks | None = None
+    output_delay: list[DelaySegment] = Field(default_factory=list)
+    input_delay: list[DelaySegment] = Field(default_factory=list)
+    loss: Loss | None = None
+    faults: list[Fault] = Field(default_factory=list)
+    noise: Noise | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.schedule is not None and self.range is not None:
+            raise ValueError("give at most one of network.schedule and network.range")
+        if self.schedule is not None:
+            if not self.schedule:
+                raise ValueError("network.schedule is empty")
+            if self.schedule[0].start != 0:
+                raise ValueError(f"network.schedule[0].start = {self.schedule[0].start}: the schedule must start at 0")
+            _check_intervals(self.schedule, "network.schedule")
+            for k, it in enumerate(self.schedule[:-1]):
+                if it.end != self.schedule[k + 1].start:
+                    raise ValueError(f"network.schedule[{k}] ends at {it.end} but the next starts at "
+                                     f"{self.schedule[k + 1].start}: leave no gap")
+        _check_intervals(self.output_delay, "network.output_delay")
+        _check_intervals(self.input_delay, "network.input_delay")
+        return self
+
+
 class Scenario(_Strict):
     """A complete, validated scenario; see the built-in files for examples."""
 
@@ -158,4 +260,5 @@ class Scenario(_Strict):
     gains: Gains = Gains()
     initial: Initial
     simulation: Simulation
+    network: Network | None = None
     metrics: MetricsOptions = MetricsOptions()

@@ -26,7 +26,8 @@ from ..dynamics.linear import LinearAgent
 from ..dynamics.plant import LinearPlant, Plant
 from ..expressions import ExpressionVector
 from ..graphs import Topology
-from ..network.channel import PerfectChannel
+from ..network.channel import NetworkChannel, PerfectChannel
+from ..network.history import History, PiecewiseDelay
 from ..protocols.base import Measurements, Protocol
 from ..shapes.offsets import Formation
 
@@ -58,6 +59,15 @@ class ClosedLoop:
         Built from ``topology`` when omitted.
     plant : Plant, optional
         What is integrated; the linear agents themselves when omitted.
+    input_delay : PiecewiseDelay, optional
+        Delay between a follower's control law and its actuators [s]:
+        the plant receives ``u_i(t - tau_c)``.
+
+    Notes
+    -----
+    With a :class:`~formationkit.network.channel.NetworkChannel` or an input
+    delay the loop has run state (history buffers, held messages): the engine
+    calls :meth:`reset` before a run and :meth:`begin_step` at every step.
     """
 
     agent: LinearAgent
@@ -67,6 +77,7 @@ class ClosedLoop:
     leader_input: ExpressionVector | None = None
     channel: PerfectChannel | None = None
     plant: Plant | None = None
+    input_delay: PiecewiseDelay | None = None
     n_nodes: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -92,6 +103,9 @@ class ClosedLoop:
         object.__setattr__(self, "_ref_cache", [None, None])
         object.__setattr__(self, "_zero_u0", np.zeros(a.p))
         object.__setattr__(self, "_u0_cache", [None, None])
+        object.__setattr__(self, "_input_history", [None, None])      # [History, commit time]
+        delayed = self.input_delay is not None and self.input_delay.active
+        object.__setattr__(self, "stepped", isinstance(self.channel, NetworkChannel) or delayed)
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,6 +152,33 @@ class ClosedLoop:
             cache[0], cache[1] = t, self.leader_input(t)
         return cache[1]
 
+    # ------------------------------------------------------------------ run state
+    def reset(self, rng: np.random.Generator, settings) -> None:
+        """Forget the run state of a previous run (network buffers, input history)."""
+        if isinstance(self.channel, NetworkChannel):
+            self.channel.reset(rng)
+        if self.input_delay is not None and self.input_delay.active:
+            horizon = self.input_delay.maximum(settings.t_end)[0]
+            self._input_history[0] = History((self.agent.p, self.topology.n_followers), horizon, settings.dt)
+        self._input_history[1] = None
+
+    def begin_step(self, t: float, X: np.ndarray) -> None:
+        """Start an integration step at ``t``: the network updates links, losses and noise."""
+        if isinstance(self.channel, NetworkChannel):
+            nodes = X[: self.node_size].reshape(self.width, self.n_nodes)
+            self.channel.begin_step(t, self.agent.output(self.plant.formation_state(nodes[: self.n_plant])))
+        self._input_history[1] = t
+
+    def _applied_input(self, t: float, u: np.ndarray) -> np.ndarray:
+        hist, commit_at = self._input_history
+        if hist is None:
+            return u
+        if commit_at == t:
+            hist.commit(t, u)
+            self._input_history[1] = None
+        tau = self.input_delay(t)
+        return u if tau <= 0 else hist.at(t - tau, t, u)
+
     # ------------------------------------------------------------------ dynamics
     def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         """The closed-loop derivative at ``(t, X)``.
@@ -155,6 +196,9 @@ class ClosedLoop:
         z = nodes[n_plant:]
         h, u_r = self.references(t)
         y = a.output(x)
+        noise = self.channel.noise
+        if noise is not None:
+            y = y + noise                           # measured outputs
         uses_state = proto.uses_state
         own = Measurements(y, h, u_r, x if uses_state else None)
         received = self.channel.receive(t, proto.transmit(own, z))
@@ -166,7 +210,7 @@ class ClosedLoop:
         u0 = self.leader_u(t)
         dX = np.zeros_like(X)                       # the leader's protocol rows stay zero
         dnodes = dX[:node_size].reshape(self.width, self.n_nodes)
-        self.plant.derivative_into(t, dnodes[:n_plant], nodes[:n_plant], u,
+        self.plant.derivative_into(t, dnodes[:n_plant], nodes[:n_plant], self._applied_input(t, u),
                                    None if self.leader_input is None else u0)
         dnodes[n_plant:, 1:] = dz
         if self.width_e:

@@ -150,6 +150,11 @@ def integrate(
     the recording ends at the last good save, with status ``diverged``.
     """
     if settings.integrator == Integrator.ADAPTIVE:
+        if loop.stepped:
+            raise SimulationError(
+                "simulation.integrator = 'adaptive' cannot run an imperfect network (switching links, delays, loss "
+                "or noise are updated once per fixed step): use 'rk4'"
+            )
         if not loop.protocol.smooth:
             raise SimulationError(
                 "simulation.integrator = 'adaptive' needs a smooth right-hand side, but protocol "
@@ -165,8 +170,11 @@ def integrate(
     report_every = max(1, settings.n_steps // 200)
     rec = Recording()
     X = np.array(X0, dtype=float)
+    begin_step = loop.begin_step if loop.stepped else None
     for k in range(settings.n_steps + 1):
         t = k * dt
+        if begin_step is not None:
+            begin_step(t, X)
         first = f(t, X, None)
         if k % stride == 0:
             rec.add(t, X, first.u, first.u0)

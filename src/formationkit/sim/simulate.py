@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..synthesis.plan import Plan
-from ..network.accounting import exchange_per_step
+from ..network.accounting import exchange_per_step, network_report
 from .engine import integrate
 from .trajectory import Trajectory, build_dataset
 
@@ -34,6 +34,7 @@ def simulate(
     """
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
     X0 = plan.initial_state(rng)
+    plan.loop.reset(rng.spawn(1)[0], plan.settings)      # network randomness: its own stream
     rec = integrate(plan.loop, X0, plan.settings, progress=progress)
     ex = exchange_per_step(plan.protocol, plan.topology)
     attrs = {
@@ -44,4 +45,5 @@ def simulate(
         "floats_sent_per_agent_step": ex.floats_sent_per_agent,
         "floats_received_per_agent_step": ex.floats_received_per_agent,
     }
-    return Trajectory(build_dataset(plan.loop, rec, attrs), rec.status)
+    network = network_report(plan, rec) if plan.scenario.network is not None else None
+    return Trajectory(build_dataset(plan.loop, rec, attrs), rec.status, network)

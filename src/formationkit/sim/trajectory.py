@@ -25,10 +25,14 @@ class Trajectory:
         Variables ``x``, ``y``, ``h``, ``u``, ``output_error``, ``state_error``
         and the protocol's states (``v``, ``w``, ``c``, ...), leader at agent 0.
     status : RunStatus
+    network : dict or None
+        What the network did (intervals without spanning tree, exchanged bytes), when the
+        scenario has a ``[network]`` table.
     """
 
     dataset: xr.Dataset
     status: RunStatus
+    network: dict | None = None
 
     def to_netcdf(self, path: str | Path) -> None:
         """Write the dataset (h5netcdf engine), atomically."""

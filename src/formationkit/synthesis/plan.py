@@ -29,6 +29,9 @@ from ..shapes.offsets import (
     PolygonOffsets,
     check_compatibility,
 )
+from ..network.channel import NetworkChannel
+from ..network.history import PiecewiseDelay
+from ..network.schedule import CutOffInterval, TopologySchedule
 from ..sim.closed_loop import ClosedLoop
 from ..sim.engine import SimulationSettings
 from .checks import require_detectable, require_stabilizable
@@ -84,6 +87,7 @@ class Diagnostics:
     lmi_4_59 : dict or None, ``max_eig`` (< 0) and ``min_eig_S`` (> 0)
     leader_input_bound : float, ``max ||u_0(t)||`` sampled over the run
     compatibility : per phase, the (4.5) residual and fitted ``K_h``
+    no_spanning_tree : intervals of the network schedule in which Assumption 4.17 fails
     warnings : conditions outside the theorem that do not stop the run
     """
 
@@ -93,6 +97,7 @@ class Diagnostics:
     lmi_4_59: dict | None
     leader_input_bound: float
     compatibility: tuple[PhaseCompatibility, ...]
+    no_spanning_tree: tuple[CutOffInterval, ...] = ()
     warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
@@ -103,6 +108,7 @@ class Diagnostics:
             "lmi_4_59": self.lmi_4_59,
             "leader_input_bound": self.leader_input_bound,
             "compatibility": [c.to_dict() for c in self.compatibility],
+            "no_spanning_tree_intervals": [c.to_dict() for c in self.no_spanning_tree],
             "warnings": list(self.warnings),
         }
 
@@ -264,6 +270,49 @@ def _input_bound(u0: ExpressionVector | None, t_end: float) -> float:
     return float(np.linalg.norm(u0(ts), axis=-1).max())
 
 
+def build_network(scenario: Scenario, topology: Topology, protocol, settings: SimulationSettings):
+    """The channel, the input delay and the cut-off intervals of a scenario's ``[network]`` table.
+
+    Returns ``(channel or None, input_delay or None, intervals)``; ``None`` for a
+    perfect network.
+    """
+    net = scenario.network
+    if net is None:
+        return None, None, ()
+    schedule = None
+    faults = [(f.time, f.link, f.agent) for f in net.faults]
+    if net.schedule is not None or faults:
+        intervals = [(it.start, it.edges) for it in net.schedule] if net.schedule is not None else \
+            [(0.0, [[int(j), int(i), float(w)] for j, i, w in zip(topology.sources, topology.targets,
+                                                                  topology.weights)])]
+        schedule = TopologySchedule.build(topology.n_followers, intervals, faults)
+    output_delay = PiecewiseDelay(net.output_delay, where="network.output_delay")
+    input_delay = PiecewiseDelay(net.input_delay, where="network.input_delay")
+    for name, d in (("output_delay", output_delay), ("input_delay", input_delay)):
+        if d.active:
+            high, low = d.maximum(settings.t_end)
+            if low < 0:
+                raise ScenarioError(f"network.{name} becomes negative ({low:g} s): a delay must be >= 0")
+    time_varying = schedule is not None or net.range is not None
+    if time_varying and protocol.edge_fields:
+        raise AssumptionError(
+            f"protocol {protocol.equation} keeps one coupling weight per link and cannot run on a time-varying "
+            "topology (network.schedule, network.range or link faults): use protocol 'observer' (4.34)"
+        )
+    loss_on = net.loss is not None
+    trivial = not (time_varying or output_delay.active or loss_on or (net.noise and net.noise.std > 0))
+    channel = None
+    if not trivial:
+        channel = NetworkChannel(
+            topology, protocol, schedule=schedule,
+            link_range=None if net.range is None else (net.range.radius, net.range.hysteresis),
+            output_delay=output_delay, loss=net.loss, noise_std=net.noise.std if net.noise else 0.0,
+            dt=settings.dt, horizon=output_delay.maximum(settings.t_end)[0] if output_delay.active else 0.0,
+        )
+    cut = tuple(schedule.no_spanning_tree(settings.t_end)) if schedule is not None else ()
+    return channel, (input_delay if input_delay.active else None), cut
+
+
 def _settings(scenario: Scenario) -> SimulationSettings:
     s = scenario.simulation
     try:
@@ -383,7 +432,15 @@ def design(scenario: Scenario) -> Plan:
     else:
         x_expr = ExpressionVector.from_strings(scenario.initial.x, symbols=("i", "eta"), where="initial.x")
     c_expr = ExpressionVector.from_strings([pc.c0], symbols=("i", "eta"), where="protocol.c0")
-    loop = ClosedLoop(agent, topology, formation, protocol, u0)
+    channel, input_delay, cut_off = build_network(scenario, topology, protocol, settings)
+    for c in cut_off:
+        end = "the end" if c.end is None else f"{c.end:g} s"
+        warnings.append(f"from {c.start:g} s to {end} the graph has no spanning tree rooted at the leader "
+                        f"(Assumption 4.17 fails): followers {list(c.cut_off)} are cut off")
+    if scenario.network is not None and scenario.network.range is not None:
+        warnings.append("links follow inter-agent distances (network.range): Assumption 4.17 is checked during the "
+                        "run and reported in metrics.json")
+    loop = ClosedLoop(agent, topology, formation, protocol, u0, channel=channel, input_delay=input_delay)
     diagnostics = Diagnostics(
         closed_loop_eigenvalues=fb.eigenvalues,
         observer_eigenvalues=np.linalg.eigvals(agent.A + F @ agent.C),
@@ -391,6 +448,7 @@ def design(scenario: Scenario) -> Plan:
         lmi_4_59=lmi59,
         leader_input_bound=e0,
         compatibility=compatibility,
+        no_spanning_tree=cut_off,
         warnings=tuple(warnings),
     )
     gains = Gains(K=fb.K, Q=Q, F=F, P=P, S=S, alpha=alpha, Gamma=np.eye(agent.q))
