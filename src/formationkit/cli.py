@@ -232,3 +232,7 @@ def bench(
         table.add_row(str(r["n"]), f"{r['agent_steps_per_s']:.3g}", f"{r['naive_agent_steps_per_s']:.3g}",
                       f"{r['ratio']:.1f}")
     out.print(table)
+
+from .shape_cli import shape_app  # noqa: E402
+
+app.add_typer(shape_app, name="shape")

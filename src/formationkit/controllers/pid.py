@@ -155,7 +155,9 @@ class PidGains:
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """``u`` clipped to ``[u_min, u_max]``."""
-        return np.clip(u, self.u_min, self.u_max)
+        if self.u_min == -math.inf and self.u_max == math.inf:
+            return u
+        return np.minimum(np.maximum(u, self.u_min), self.u_max)
 
     def state_derivative(
         self,

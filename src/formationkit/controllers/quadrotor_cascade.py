@@ -204,7 +204,10 @@ class CascadeController:
     position, altitude, yaw, attitude : PidGains
         Loop gains in acceleration units (m/s^2 per m, rad/s^2 per rad); the
         defaults fly the default quadrotor: attitude ``omega_n = 15 rad/s``,
-        ``zeta ~ 0.8``; altitude 2 rad/s; position 1.4 rad/s.
+        ``zeta = 0.8``; yaw and altitude PIDs with a triple pole at -2.5 and
+        -1.5 rad/s (``(s + a)^3``: ``kd = 3a``, ``kp = 3a^2``, ``ki = a^3``);
+        position PD ``omega_n = 1.41 rad/s``, ``zeta = 0.92`` (no integral:
+        nothing pushes a hovering vehicle sideways in the model).
     max_tilt : float
         Bound on ``|phi_r|``, ``|theta_r|`` [rad], in ``(0, pi/2)``.
 
@@ -218,13 +221,13 @@ class CascadeController:
     mode: GuidanceMode = GuidanceMode.WAYPOINT
     attitude_map: AttitudeMap | None = None
     position: PidGains = field(
-        default_factory=lambda: PidGains(kp=2.0, ki=0.1, kd=2.6, tau=0.02, u_min=-4.0, u_max=4.0, name="cascade.position")
+        default_factory=lambda: PidGains(kp=2.0, ki=0.0, kd=2.6, tau=0.02, u_min=-4.0, u_max=4.0, name="cascade.position")
     )
     altitude: PidGains = field(
-        default_factory=lambda: PidGains(kp=4.0, ki=1.0, kd=4.0, tau=0.02, u_min=-6.0, u_max=8.0, name="cascade.altitude")
+        default_factory=lambda: PidGains(kp=6.75, ki=3.375, kd=4.5, tau=0.02, u_min=-6.0, u_max=8.0, name="cascade.altitude")
     )
     yaw: PidGains = field(
-        default_factory=lambda: PidGains(kp=16.0, ki=2.0, kd=8.0, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw")
+        default_factory=lambda: PidGains(kp=18.75, ki=15.625, kd=7.5, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw")
     )
     attitude: PidGains = field(
         default_factory=lambda: PidGains(
@@ -319,8 +322,8 @@ class CascadeController:
         else:
             phi_r, theta_r = attitude_reference_feedback_linearized(axy[0], axy[1], psi, g)
         tilt = self.max_tilt
-        phi_r = np.clip(phi_r, -tilt, tilt)
-        theta_r = np.clip(theta_r, -tilt, tilt)
+        phi_r = np.minimum(np.maximum(phi_r, -tilt), tilt)
+        theta_r = np.minimum(np.maximum(theta_r, -tilt), tilt)
         psi_r = r[3]
 
         # yaw and attitude loops (D on the measured rates)
@@ -328,7 +331,9 @@ class CascadeController:
         rpsi = -x[11][None]
         apsi_u = self.yaw.output(epsi, z[_YAW], rpsi)
         apsi = self.yaw.saturate(apsi_u)
-        eatt = np.stack([phi_r - x[6], theta_r - x[7]])
+        eatt = np.empty((2,) + phi_r.shape)
+        eatt[0] = phi_r - x[6]
+        eatt[1] = theta_r - x[7]
         ratt = -x[9:11]
         aatt_u = self.attitude.output(eatt, z[_ATT], ratt)
         aatt = self.attitude.saturate(aatt_u)
@@ -336,13 +341,17 @@ class CascadeController:
         # generalized forces, mixer, achieved values
         tiltcos = np.maximum(np.cos(x[6]) * np.cos(x[7]), 0.2)
         uz = P.mass * (g + az[0]) / tiltcos
-        commanded = np.stack([uz, P.Ix * aatt[0], P.Iy * aatt[1], P.Iz * apsi[0]])
+        commanded = np.empty((4,) + uz.shape)
+        commanded[0] = uz
+        commanded[1] = P.Ix * aatt[0]
+        commanded[2] = P.Iy * aatt[1]
+        commanded[3] = P.Iz * apsi[0]
         mixed = quad.mix(commanded)
         ach = mixed.achieved
         sat = mixed.saturated
         ff = r[5] if has_ff else 0.0
         az_ach = np.where(sat, ach[0] * tiltcos / P.mass - g - ff, az_pid[0])[None]
-        aatt_ach = np.where(sat, np.stack([ach[1] / P.Ix, ach[2] / P.Iy]), aatt)
+        aatt_ach = np.where(sat, ach[1:3] / np.array([[P.Ix], [P.Iy]]), aatt)
         apsi_ach = np.where(sat, ach[3] / P.Iz, apsi[0])[None]
 
         dz = np.empty_like(z, dtype=float)
@@ -350,7 +359,10 @@ class CascadeController:
         dz[_ALT] = self.altitude.state_derivative(ez, z[_ALT], az_u, az_ach, rz)
         dz[_YAW] = self.yaw.state_derivative(epsi, z[_YAW], apsi_u, apsi_ach, rpsi)
         dz[_ATT] = self.attitude.state_derivative(eatt, z[_ATT], aatt_u, aatt_ach, ratt)
-        att_ref = np.stack([phi_r, theta_r, np.broadcast_to(psi_r, phi_r.shape)])
+        att_ref = np.empty((3,) + phi_r.shape)
+        att_ref[0] = phi_r
+        att_ref[1] = theta_r
+        att_ref[2] = psi_r
         return ControlOutput(mixed.rotor_speeds, ach, sat, dz, att_ref, commanded)
 
     def closed_loop_derivative(self, t: float, joint_state: np.ndarray, references: np.ndarray) -> np.ndarray:
@@ -358,7 +370,10 @@ class CascadeController:
         x = joint_state[:N_STATES]
         z = joint_state[N_STATES:]
         out = self.control(t, x, z, references)
-        return np.concatenate([self.quadrotor.derivative(t, x, out.rotor_speeds), out.dstate])
+        dX = np.empty(joint_state.shape)
+        dX[:N_STATES] = self.quadrotor.derivative(t, x, out.rotor_speeds)
+        dX[N_STATES:] = out.dstate
+        return dX
 
     # ------------------------------------------------------- step-size checks
     def attitude_loop_bandwidth(self) -> float:

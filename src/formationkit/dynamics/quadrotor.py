@@ -223,11 +223,15 @@ class Quadrotor:
             ``[u_z, u_phi, u_theta, u_psi]`` [N, N m, N m, N m].
         """
         P = self.params
-        s1, s2, s3, s4 = np.square(np.asarray(rotor_speeds, dtype=float))
+        w = np.asarray(rotor_speeds, dtype=float)
+        s1, s2, s3, s4 = w * w
         bl = P.b * P.arm
-        return np.stack(
-            [P.b * (s1 + s2 + s3 + s4), bl * (s3 - s4), bl * (s1 - s2), P.sigma * ((s1 + s2) - (s3 + s4))]
-        )
+        out = np.empty(w.shape)
+        out[0] = P.b * (s1 + s2 + s3 + s4)
+        out[1] = bl * (s3 - s4)
+        out[2] = bl * (s1 - s2)
+        out[3] = P.sigma * ((s1 + s2) - (s3 + s4))
+        return out
 
     @staticmethod
     def rotor_mix(rotor_speeds: np.ndarray) -> np.ndarray:
@@ -256,7 +260,8 @@ class Quadrotor:
             and the ``(m,)`` mask of vehicles whose command was not achievable.
         """
         P = self.params
-        uz, uphi, utheta, upsi = np.asarray(commands, dtype=float)
+        commands = np.asarray(commands, dtype=float)
+        uz, uphi, utheta, upsi = commands
         thrust = uz / P.b
         yaw = upsi / P.sigma
         bl = P.b * P.arm
@@ -264,10 +269,13 @@ class Quadrotor:
         s34 = 0.5 * (thrust - yaw)
         d12 = utheta / bl
         d34 = uphi / bl
-        sq = np.stack([0.5 * (s12 + d12), 0.5 * (s12 - d12), 0.5 * (s34 + d34), 0.5 * (s34 - d34)])
-        lo, hi = P.omega_min**2, P.omega_max**2
-        clipped = np.clip(sq, lo, hi)
-        saturated = np.any(clipped != sq, axis=0)
+        sq = np.empty(commands.shape)
+        sq[0] = 0.5 * (s12 + d12)
+        sq[1] = 0.5 * (s12 - d12)
+        sq[2] = 0.5 * (s34 + d34)
+        sq[3] = 0.5 * (s34 - d34)
+        clipped = np.minimum(np.maximum(sq, P.omega_min**2), P.omega_max**2)
+        saturated = (clipped != sq).any(axis=0)
         speeds = np.sqrt(clipped)
         return MixResult(speeds, self.forces(speeds), saturated)
 
@@ -284,7 +292,11 @@ class Quadrotor:
         cphi, sphi = np.cos(phi), np.sin(phi)
         cth, sth = np.cos(theta), np.sin(theta)
         cpsi, spsi = np.cos(psi), np.sin(psi)
-        return np.stack([cphi * cpsi * sth + sphi * spsi, cphi * spsi * sth - sphi * cpsi, cphi * cth])
+        out = np.empty((3,) + np.shape(phi))
+        out[0] = cphi * cpsi * sth + sphi * spsi
+        out[1] = cphi * spsi * sth - sphi * cpsi
+        out[2] = cphi * cth
+        return out
 
     def derivative_from_inputs(self, t: float, state: np.ndarray, inputs: np.ndarray, omega_r=None) -> np.ndarray:
         """Right-hand side (2.8)-(2.9) from the generalized forces.

@@ -117,8 +117,8 @@ class TopologySchedule:
     def no_spanning_tree(self, t_end: float = np.inf) -> list[CutOffInterval]:
         """Intervals (up to ``t_end``) in which Assumption 4.17 fails, with the followers cut off."""
         out = cut_off_intervals(self.pieces(t_end))
-        return [CutOffInterval(c.start, c.end if c.end is None or c.end < t_end else float(t_end), c.cut_off)
-                for c in out]
+        return [CutOffInterval(c.start, c.end if c.end is not None and c.end < t_end else
+                               (None if not np.isfinite(t_end) else float(t_end)), c.cut_off) for c in out]
 
 
 def _same_edges(a: Topology, b: Topology) -> bool:

@@ -60,14 +60,19 @@ there are any.  They are reported, not removed.
 The IPF printed in section 2.7
 ------------------------------
 For the chapter-2 shape (centre (10, 20), A = [7, 0.5], B = [3, 0],
-C = [1, 0.2], D = [7, 1]) the thesis prints a quartic ``H``.  It does *not*
-vanish on that curve: normalized the same way (mean ``||grad H||`` = 1 on the
-curve), it ranges over about [-16.4, 20.4] there, while the
-polynomial computed here vanishes to ~1e-14.  The printed coefficients are rounded to one or two
-significant digits (``-1/2600 x^3 y``, ``-0.57 x``), and a quartic in
-coordinates near (10, 20) is far too sensitive for that: the printed
-polynomial is not a usable IPF of that shape (``tests/test_implicit.py``
-records the numbers).
+C = [1, 0.2], D = [7, 1]) the thesis prints a quartic ``H``.  Scaled so that
+its ``x^4`` coefficient is the printed ``1e-3``, the polynomial computed here
+is ``1e-3 x^4 - 3.846e-4 x^3 y - 8.89e-3 x^3 + 5.18e-4 x^2 y^2 - 0.0259 x^2 y
++ 0.390 x^2 - 9.25e-5 x y^3 + 3.79e-3 x y^2 - 0.105 x y - 0.569 x
++ 5.78e-5 y^4 + 2.54e-3 y^3 - 0.0351 y^2 - 1.784 y + 27.31``: the printed
+coefficients are these, rounded (``-1/2600 = -3.846e-4`` exactly), except
+that the ``y^4`` term is missing and ``y^2`` reads ``-0.04``.  The printed
+polynomial does *not* vanish on the curve: it is negative all along it
+(from -39.6 to -2.3; normalized by its mean gradient on the curve, from
+-10.6 to -0.61), so its zero set misses the curve entirely, while the
+polynomial computed here vanishes there to ~1e-14.  (The dropped
+``5.78e-5 y^4`` alone is ~9 at y = 20.)  ``tests/test_implicit.py`` checks
+these numbers.
 """
 
 from __future__ import annotations

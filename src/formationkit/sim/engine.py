@@ -173,7 +173,7 @@ def integrate(
     begin_step = loop.begin_step if loop.stepped else None
     for k in range(settings.n_steps + 1):
         t = k * dt
-        if begin_step is not None:
+        if begin_step is not None and k < settings.n_steps:
             begin_step(t, X)
         first = f(t, X, None)
         if k % stride == 0:

@@ -1,0 +1,147 @@
+"""``formationkit shape fit | show``: EFDs and implicit polynomials of closed contours.
+
+``fit`` reads a contour (CSV, .npy, SVG), fits its elliptic Fourier
+descriptors (2.1)/(3.1) and implicitizes them (2.5), and writes ``shape.json``::
+
+    {"efd": {"center": [a0, c0], "A": [...], "B": [...], "C": [...], "D": [...],
+             "method": "arclength", "n_harmonics": 4, "reconstruction_error": 0.01},
+     "implicit": {"degree": 8, "terms": [{"i": 0, "j": 0, "coefficient": ...}, ...]}}
+
+(3-D contours: ``center`` has three entries, ``E`` and ``F`` are added and the
+terms carry ``k`` for ``z^k``.)  ``show`` draws a ``shape.json``.  Errors print
+``error: ...`` on stderr and exit with status 2; no partial output file is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from .errors import FormationError
+from .shapes.contour_io import read_contour, resample_closed, validate_contour
+from .shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
+from .shapes.implicit import ImplicitPolynomial, implicitize
+
+__all__ = ["shape_app"]
+
+shape_app = typer.Typer(add_completion=False, no_args_is_help=True,
+                        help="Elliptic Fourier descriptors and implicit polynomials of closed contours.")
+
+
+def _fail(exc: Exception | str, code: int = 2) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(code)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _implicit_with_warnings(make):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        H = make()
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    return H
+
+
+@shape_app.command("fit")
+def fit_command(
+    contour: Annotated[Path, typer.Argument(help="contour file: .csv (x,y[,z] per line), .npy or .svg")],
+    harmonics: Annotated[int, typer.Option("--harmonics", "-n", help="number of harmonics n_h")] = 4,
+    method: Annotated[FitMethod, typer.Option(help="uniform: points equally spaced in delta, (2.2) with its "
+                                                   "factor 2; arclength: Kuhl-Giardina")] = FitMethod.ARCLENGTH,
+    output: Annotated[Path, typer.Option("--output", "-o", help="shape.json to write")] = Path("shape.json"),
+    resample: Annotated[int | None, typer.Option(help="first resample to this many points equally spaced in "
+                                                      "arc length (for uneven contours with --method uniform)")] = None,
+    samples: Annotated[int, typer.Option(help="points taken along an SVG path")] = 400,
+    max_error: Annotated[float | None, typer.Option(help="instead of --harmonics, the fewest harmonics whose "
+                                                         "reconstruction error is at most this")] = None,
+) -> None:
+    """Fit EFDs (and the implicit polynomial H) to a closed contour; write shape.json."""
+    try:
+        if harmonics < 1:
+            raise FormationError(f"--harmonics = {harmonics}: expected an integer >= 1")
+        P = read_contour(contour, samples=samples)
+        P = validate_contour(P, source=str(contour), n_harmonics=1 if max_error is not None else harmonics)
+        if resample is not None:
+            P = resample_closed(P, resample)
+            P = validate_contour(P, source=f"{contour} (resampled)", n_harmonics=harmonics)
+        if P.shape[1] == 2:
+            if max_error is not None:
+                efd = choose_n_harmonics(P, max_error, method)
+            else:
+                efd = EFD.fit(P, harmonics, method)
+            H = _implicit_with_warnings(lambda: implicitize(efd))
+            doc = {"efd": efd.to_dict(), "implicit": H.to_dict()}
+        else:
+            planar = PlanarEFD3D.fit(P, harmonics, method)
+            H3 = _implicit_with_warnings(planar.implicit)
+            doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H3.to_dict()}
+        _write_atomic(output, json.dumps(doc, indent=2) + "\n")
+    except (FormationError, OSError) as exc:
+        _fail(exc)
+    e = doc["efd"]
+    typer.echo(f"wrote {output}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
+               f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}")
+
+
+def _load_shape(path: Path):
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FormationError(f"{path}: no such file (expected a shape.json from 'formationkit shape fit')") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormationError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or "efd" not in doc:
+        raise FormationError(f"{path}: no 'efd' object: expected the output of 'formationkit shape fit'")
+    e = doc["efd"]
+    if isinstance(e, dict) and len(e.get("center", [])) == 3:
+        return EFD3D.from_dict(e, where=f"{path}: efd").planar().efd, None
+    efd = EFD.from_dict(e, where=f"{path}: efd")
+    H = None
+    imp = doc.get("implicit")
+    if imp is not None:
+        if not isinstance(imp, dict) or not isinstance(imp.get("terms"), list):
+            raise FormationError(f"{path}: implicit = {imp!r}: expected {{degree, terms: [{{i, j, coefficient}}]}}")
+        radius = float(np.linalg.norm(efd.offsets(np.linspace(0, 2 * np.pi, 64)), axis=1).max())
+        H = ImplicitPolynomial.from_terms(imp["terms"], imp.get("degree"), center=efd.center, scale=radius,
+                                          where=f"{path}: implicit.terms")
+    return efd, H
+
+
+@shape_app.command("show")
+def show_command(
+    shape: Annotated[Path, typer.Argument(help="shape.json written by 'formationkit shape fit'")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="PNG to write")] = Path("shape.png"),
+    points: Annotated[Path | None, typer.Option(help="also draw the contour points of this file")] = None,
+) -> None:
+    """Draw a shape: contour, reconstruction, H as filled contours and as a surface (cf. Fig. 2.7)."""
+    from .shape_plotting import save_png, shape_figure
+
+    try:
+        efd, H = _load_shape(shape)
+        if H is None:
+            H = _implicit_with_warnings(lambda: implicitize(efd))
+        P = None if points is None else read_contour(points)[:, :2]
+        save_png(shape_figure(efd, H, P), output)
+    except (FormationError, OSError) as exc:
+        _fail(exc)
+    typer.echo(f"wrote {output}")

@@ -1,0 +1,92 @@
+"""Figures of EFD shapes: contour and reconstruction, H as a filled contour map and a 3-D surface.
+
+The analogue of Figs. 2.2 and 2.7.  Figures are :class:`matplotlib.figure.Figure`
+objects (no pyplot state); :func:`save_png` writes atomically (a temporary file in
+the same directory, then :func:`os.replace`).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .shapes.efd import EFD
+
+__all__ = ["shape_figure", "save_png"]
+
+
+def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: float = 0.4) -> Figure:
+    """Contour points, the EFD reconstruction and, when given, ``H`` as a contour map and a surface.
+
+    Parameters
+    ----------
+    efd : EFD
+        The (2-D) shape.
+    H : ImplicitPolynomial, optional
+        Its implicit polynomial (2.5).
+    points : (M, 2) array, optional
+        The original contour points.
+    grid : int
+        Grid points per side for ``H``.
+    margin : float
+        Plot range beyond the curve's bounding box, as a fraction of its size.
+    """
+    delta = np.linspace(0.0, 2.0 * np.pi, 400)
+    C = efd.points(delta)
+    ncols = 1 if H is None else 3
+    fig = Figure(figsize=(5.0 * ncols, 4.6), layout="constrained")
+    ax = fig.add_subplot(1, ncols, 1)
+    if points is not None:
+        P = np.asarray(points)
+        ax.plot(P[:, 0], P[:, 1], ".", ms=3, color="tab:blue", label="contour points")
+    ax.plot(C[:, 0], C[:, 1], "-", color="tab:red", lw=1.5, label=f"EFD, n_h = {efd.n_harmonics} (2.1)")
+    ax.plot(*efd.center, "k+", label="centre (a0, c0)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("contour and reconstruction")
+    if H is None:
+        return fig
+    lo, hi = C.min(axis=0), C.max(axis=0)
+    size = float((hi - lo).max())
+    xs = np.linspace(lo[0] - margin * size, hi[0] + margin * size, grid)
+    ys = np.linspace(lo[1] - margin * size, hi[1] + margin * size, grid)
+    X, Y = np.meshgrid(xs, ys)
+    Z = H.value(X, Y)
+    lim = float(np.percentile(np.abs(Z), 95)) or 1.0
+    ax2 = fig.add_subplot(1, 3, 2)
+    cs = ax2.contourf(X, Y, np.clip(Z, -lim, lim), levels=30, cmap="RdBu_r")
+    ax2.contour(X, Y, Z, levels=[0.0], colors="k", linewidths=1.2)
+    ax2.plot(C[:, 0], C[:, 1], "--", color="yellow", lw=0.8)
+    fig.colorbar(cs, ax=ax2, shrink=0.8, label="H(x, y)")
+    ax2.set_aspect("equal")
+    ax2.set_title(f"H (degree {H.degree}): zero set in black")
+    ax2.set_xlabel("x [m]")
+    ax3 = fig.add_subplot(1, 3, 3, projection="3d")
+    ax3.plot_surface(X, Y, np.clip(Z, -lim, lim), cmap="RdBu_r", linewidth=0, antialiased=True, alpha=0.9)
+    ax3.plot(C[:, 0], C[:, 1], np.zeros(len(C)), "k-", lw=1.5)
+    ax3.set_title("H as a surface (cf. Fig. 2.7)")
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    return fig
+
+
+def save_png(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` atomically (temporary file in the same directory, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -1,0 +1,226 @@
+"""Reading, validating and resampling closed contours (CSV, NumPy .npy, SVG).
+
+* CSV: one point per line, ``x,y`` or ``x,y,z``; an optional header line
+  (any line that is not numbers) is skipped.
+* ``.npy``: an ``(M, 2)`` or ``(M, 3)`` float array.
+* SVG: the first closed path (lines and quadratic/cubic Béziers, arcs too) of
+  the file, read with ``svgpathtools``; it is sampled densely and resampled
+  to ``samples`` points equally spaced in arc length.  Coordinates are SVG user
+  units, y pointing down as in the file (so "counter-clockwise" is meant in
+  these coordinates).
+
+A contour is closed implicitly: the last point connects back to the first
+(a repeated first point at the end is dropped).  :func:`validate_contour`
+refuses NaNs, too few points, open and self-intersecting contours, each with a
+message naming the file and what is wrong (:class:`ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ScenarioError
+
+__all__ = ["read_contour", "validate_contour", "resample_closed", "self_intersections", "read_svg"]
+
+
+def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
+    """Read the contour points of a CSV, .npy or SVG file (not validated: see :func:`validate_contour`).
+
+    Parameters
+    ----------
+    path : path-like
+    samples : int
+        Number of points taken along an SVG path.
+
+    Returns
+    -------
+    (M, 2) or (M, 3) array
+
+    Raises
+    ------
+    ScenarioError
+        Missing file, unknown extension, unreadable content.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such file (expected a contour as .csv, .npy or .svg)")
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        try:
+            P = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise ScenarioError(f"{path}: not a readable .npy array ({exc})") from None
+        P = np.asarray(P)
+        if P.ndim != 2 or P.shape[1] not in (2, 3) or not np.issubdtype(P.dtype, np.number):
+            raise ScenarioError(f"{path}: array of shape {P.shape} and dtype {P.dtype}: expected a numeric (M, 2) "
+                                "or (M, 3) array of points")
+        return P.astype(float)
+    if suffix == ".csv" or suffix == ".txt":
+        return _read_csv(path)
+    if suffix == ".svg":
+        return read_svg(path, samples=samples)
+    raise ScenarioError(f"{path}: unknown contour format {suffix!r}: expected .csv, .npy or .svg")
+
+
+def _read_csv(path: Path) -> np.ndarray:
+    rows: list[list[float]] = []
+    with path.open(newline="") as fh:
+        for lineno, row in enumerate(csv.reader(fh), start=1):
+            cells = [c.strip() for c in row if c.strip() != ""]
+            if not cells or cells[0].startswith("#"):
+                continue
+            try:
+                values = [float(c) for c in cells]
+            except ValueError:
+                if not rows and lineno == 1:  # header
+                    continue
+                raise ScenarioError(f"{path} line {lineno}: {row!r} is not numbers: expected x,y or x,y,z") from None
+            if len(values) not in (2, 3):
+                raise ScenarioError(f"{path} line {lineno}: {len(values)} values: expected x,y or x,y,z")
+            if rows and len(values) != len(rows[0]):
+                raise ScenarioError(f"{path} line {lineno}: {len(values)} values, but earlier lines have "
+                                    f"{len(rows[0])}: every point needs the same number of coordinates")
+            rows.append(values)
+    if not rows:
+        raise ScenarioError(f"{path}: no points: expected lines x,y or x,y,z")
+    return np.array(rows, dtype=float)
+
+
+def read_svg(path: str | Path, *, samples: int = 400) -> np.ndarray:
+    """``samples`` points, equally spaced in arc length, along the first closed path of an SVG file."""
+    import svgpathtools
+
+    path = Path(path)
+    try:
+        paths, _ = svgpathtools.svg2paths(str(path))
+    except Exception as exc:  # expat/parsing errors of many kinds
+        raise ScenarioError(f"{path}: not a readable SVG file ({type(exc).__name__}: {exc})") from None
+    closed = []
+    for p in paths:
+        for sub in p.continuous_subpaths():
+            if len(sub) and sub.isclosed():
+                closed.append(sub)
+    if not closed:
+        raise ScenarioError(f"{path}: no closed path: expected a <path> whose last point returns to its first "
+                            f"(end it with 'Z'); found {len(paths)} path(s), none closed")
+    sub = closed[0]
+    per_segment = max(32, 4 * samples // max(len(sub), 1))
+    t = np.linspace(0.0, 1.0, per_segment, endpoint=False)
+    pts = []
+    for seg in sub:
+        if seg.length() == 0:
+            continue
+        z = np.array([seg.point(tt) for tt in t])
+        pts.append(np.stack([z.real, z.imag], axis=1))
+    if not pts:
+        raise ScenarioError(f"{path}: the closed path has zero length")
+    return resample_closed(np.concatenate(pts), samples)
+
+
+def resample_closed(points, n: int) -> np.ndarray:
+    """``n`` points equally spaced in arc length along the closed polygon through ``points``.
+
+    The first output point is the first input point.  Use it before
+    ``--method uniform`` when the contour is unevenly spaced.
+    """
+    P = np.asarray(points, dtype=float)
+    if n < 3:
+        raise ScenarioError(f"resample to n = {n}: expected at least 3 points")
+    Q = np.vstack([P, P[:1]])
+    seg = np.linalg.norm(np.diff(Q, axis=0), axis=1)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    L = s[-1]
+    if not L > 0:
+        raise ScenarioError("contour has zero length: every point is the same")
+    target = L * np.arange(n) / n
+    return np.stack([np.interp(target, s, Q[:, k]) for k in range(P.shape[1])], axis=1)
+
+
+def _orient(a, b, c):
+    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+
+
+def self_intersections(points, block: int = 512) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)`` of non-adjacent edges of the closed polygon that cross (proper crossings)."""
+    P = np.asarray(points, dtype=float)[:, :2]
+    M = P.shape[0]
+    a, b = P, np.roll(P, -1, axis=0)
+    found: list[tuple[int, int]] = []
+    idx = np.arange(M)
+    for s in range(0, M, block):
+        i = idx[s:s + block]
+        A, B = a[i][:, None], b[i][:, None]
+        C, D = a[None], b[None]
+        o1, o2 = _orient(A, B, C), _orient(A, B, D)
+        o3, o4 = _orient(C, D, A), _orient(C, D, B)
+        cross = (o1 * o2 < 0) & (o3 * o4 < 0)
+        j = idx[None, :]
+        gap = np.abs(i[:, None] - j)
+        cross &= (gap > 1) & (gap < M - 1) & (j > i[:, None])
+        ii, jj = np.nonzero(cross)
+        found.extend((int(i[p]), int(q)) for p, q in zip(ii, jj))
+        if len(found) > 10:
+            break
+    return found
+
+
+def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, open_gap: float = 5.0) -> np.ndarray:
+    """Check a contour and return it cleaned (closing duplicate and repeated points dropped).
+
+    Parameters
+    ----------
+    points : (M, 2) or (M, 3) array
+    source : str
+        The file name, for messages.
+    n_harmonics : int
+        Needs ``M >= 2 n_harmonics + 1`` points.
+    open_gap : float
+        The contour is called open when the gap from the last point back to the
+        first exceeds ``open_gap`` times the median spacing and every other
+        segment (end a closed contour with its first point to pass any gap).
+
+    Raises
+    ------
+    ScenarioError
+        NaN/inf, wrong shape, too few points, open or self-intersecting contour.
+    """
+    P = np.asarray(points, dtype=float)
+    if P.ndim != 2 or P.shape[1] not in (2, 3):
+        raise ScenarioError(f"{source}: points of shape {P.shape}: expected (M, 2) or (M, 3)")
+    bad = ~np.isfinite(P).all(axis=1)
+    if bad.any():
+        raise ScenarioError(f"{source}: point {int(np.flatnonzero(bad)[0])} is {P[bad][0].tolist()} (NaN or "
+                            f"infinite; {int(bad.sum())} such point(s)): expected finite coordinates")
+    explicitly_closed = P.shape[0] > 1 and np.allclose(P[0], P[-1], rtol=0, atol=1e-12 * (1 + np.abs(P).max()))
+    if explicitly_closed:
+        P = P[:-1]
+    keep = np.concatenate(([True], np.linalg.norm(np.diff(P, axis=0), axis=1) > 0))
+    P = P[keep]
+    need = 2 * int(n_harmonics) + 1
+    if P.shape[0] < need:
+        raise ScenarioError(f"{source}: {P.shape[0]} distinct points, but {n_harmonics} harmonics need at least "
+                            f"2*n_h + 1 = {need}: give more points or fewer harmonics")
+    seg = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    if not explicitly_closed and P.shape[0] > 3:
+        gap, inner = seg[-1], seg[:-1]
+        median = float(np.median(inner))
+        if gap > open_gap * median and gap > inner.max():
+            raise ScenarioError(
+                f"{source}: the contour looks open: the gap from the last point back to the first is {gap:.4g}, "
+                f"{gap / median:.1f} times the median spacing {median:.4g}; if it is meant to be closed, repeat the "
+                "first point at the end"
+            )
+    if P.shape[1] == 2:
+        crossings = self_intersections(P)
+        if crossings:
+            i, j = crossings[0]
+            raise ScenarioError(
+                f"{source}: the contour intersects itself (edge {i}-{(i + 1) % len(P)} crosses edge "
+                f"{j}-{(j + 1) % len(P)}, {len(crossings)}{'+' if len(crossings) > 10 else ''} crossing(s)): "
+                "expected a simple closed curve"
+            )
+    return P
