@@ -236,3 +236,4 @@ def bench(
 from .shape_cli import shape_app  # noqa: E402
 
 app.add_typer(shape_app, name="shape")
+from . import cli_network  # noqa: E402,F401  (registers compare-protocols and delay-margin)

@@ -23,7 +23,7 @@ from matplotlib.axes import Axes
 from matplotlib.colors import to_rgba_array
 from matplotlib.figure import Figure
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "plot_delay_margin"]
 
 MAX_LINES = 50
 """Most followers (or edges) drawn in one figure; more are evenly subsampled."""
@@ -268,3 +268,34 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
          lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
     ]
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+
+
+def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path) -> pathlib.Path:
+    """Final output error against a uniform delay, one line per delay kind (``formationkit delay-margin``).
+
+    Parameters
+    ----------
+    curves : dict
+        ``{"output_delay": [(delay [s], final error, status), ...], "input_delay": [...]}``.
+    band : float
+        The error that counts as settled, drawn as a horizontal line.
+    """
+    fig = Figure(figsize=(7.0, 4.0), dpi=DPI)
+    ax = fig.add_subplot()
+    for which, points in curves.items():
+        pts = sorted(points)
+        d = np.array([p[0] for p in pts]) * 1e3
+        e = np.array([p[1] if p[2] == "finished" else np.nan for p in pts])
+        ax.semilogy(d, e, "o-", label=which.replace("_", " "))
+        bad = [p[0] * 1e3 for p in pts if p[2] != "finished"]
+        if bad:
+            ax.plot(bad, [band * 10] * len(bad), "x", color="red")
+    ax.axhline(band, color="black", ls="--", lw=1, label=f"settled band {band:g}")
+    ax.set_xlabel("delay [ms]")
+    ax.set_ylabel("final max ||y_i - y_0 - C h_i|| [SI]")
+    ax.set_title("Delay margin (x: diverged)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _save(fig, path)
