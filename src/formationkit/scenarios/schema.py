@@ -42,11 +42,42 @@ class SwitchingKind(str, Enum):
     BOUNDARY_LAYER = "boundary-layer"  # z / (||z|| + epsilon)
 
 
+class QuadrotorTable(_Strict):
+    """Overrides of the default quadrotor parameters (SI units; see formationkit.dynamics.quadrotor)."""
+
+    mass: float | None = None
+    Ix: float | None = None
+    Iy: float | None = None
+    Iz: float | None = None
+    Jr: float | None = None
+    arm: float | None = None
+    b: float | None = None
+    sigma: float | None = None
+    Kf: list[float] | None = None
+    omega_min: float | None = None
+    omega_max: float | None = None
+
+
 class Agents(_Strict):
-    kind: Literal["linear"] = "linear"
-    A: Matrix
-    B: Matrix
-    C: Matrix
+    """``kind = "linear"``: agents (4.4) with A, B, C.  ``kind = "quadrotor"``: nonlinear quadrotors whose
+    x-y motion is the double integrator of Example-2 (A, B, C are implied and must be omitted)."""
+
+    kind: Literal["linear", "quadrotor"] = "linear"
+    A: Matrix | None = None
+    B: Matrix | None = None
+    C: Matrix | None = None
+    quadrotor: QuadrotorTable | None = None
+
+    @model_validator(mode="after")
+    def _matrices(self):
+        given = [m is not None for m in (self.A, self.B, self.C)]
+        if self.kind == "linear" and not all(given):
+            raise ValueError("agents.kind = 'linear' needs A, B and C")
+        if self.kind == "quadrotor" and any(given):
+            raise ValueError("agents.kind = 'quadrotor' implies the double integrator of Example-2: omit A, B, C")
+        if self.kind == "linear" and self.quadrotor is not None:
+            raise ValueError("agents.quadrotor is only for agents.kind = 'quadrotor'")
+        return self
 
 
 class Graph(_Strict):

@@ -42,6 +42,16 @@ class Trajectory:
         os.replace(tmp, path)
 
 
+_RECORD_DIMS = {
+    "position": ("xyz", "position X, Y, Z [m]"),
+    "attitude": ("angle", "Euler angles phi, theta, psi [rad]"),
+    "attitude_error": ("angle", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16)"),
+    "thrust_torques": ("actuator", "achieved thrust F [N] and torques tau_phi, tau_theta, tau_psi [N m] (Fig. 4.19)"),
+}
+_RECORD_COORDS = {"xyz": ("X", "Y", "Z"), "angle": ("phi", "theta", "psi"),
+                  "actuator": ("thrust", "tau_phi", "tau_theta", "tau_psi")}
+
+
 def _leader_nan(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a[:, 0] = np.nan
@@ -93,6 +103,24 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
         data["local_observer_error"] = (("time", "agent", "component"), err,
                                         {"long_name": "local observer error w_i - q_i (4.54)"})
+    records = getattr(loop.plant, "records", None)
+    if records is not None and T:
+        # plant-specific signals (quadrotors: positions, attitude errors, thrust and torques, saturation)
+        per_time = []
+        for k, t in enumerate(times):
+            inputs = rec.inputs[k]
+            u0 = inputs[:, 0] if loop.leader_input is not None else None
+            per_time.append(records(float(t), blocks[k][: loop.n_plant], inputs[:, 1:], u0))
+        for name in per_time[0]:
+            values = np.stack([r[name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
+            extra_dim = _RECORD_DIMS.get(name)
+            if extra_dim is None:
+                data[name] = (("time", "agent"), values[:, :, 0], {"long_name": name.replace("_", " ")})
+            else:
+                data[name] = (("time", "agent", extra_dim[0]), values, {"long_name": extra_dim[1]})
+        for dim, labels in _RECORD_COORDS.items():
+            if any(dim in v[0] for v in data.values()):
+                coords[dim] = list(labels)
     if loop.width_e:
         edges = states[:, loop.node_size:].reshape(T, loop.width_e, loop.n_edge_states).transpose(0, 2, 1)
         coords["edge"] = np.arange(loop.n_edge_states)

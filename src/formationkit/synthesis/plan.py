@@ -11,7 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..controllers.quadrotor_cascade import CascadeController, GuidanceMode
 from ..dynamics.linear import LinearAgent
+from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorParams
+from ..dynamics.quadrotor_plant import QuadrotorPlant, altitude_profile
 from ..errors import AssumptionError, FormationError, ScenarioError, TopologyError
 from ..expressions import ExpressionVector, parse
 from ..graphs import Topology, TopologyReport
@@ -151,10 +154,12 @@ class Plan:
         N = self.topology.n_followers
         eta = rng.random(N)
         i = np.arange(1, N + 1, dtype=float)
-        x = np.empty((self.agent.n, N + 1))
-        x[:, 0] = np.asarray(self.scenario.leader.x0, float)
-        x[:, 1:] = x_expr.stacked(i, eta)
         loop = self.loop
+        vehicles = np.empty((len(self.scenario.leader.x0), N + 1))
+        vehicles[:, 0] = np.asarray(self.scenario.leader.x0, float)
+        vehicles[:, 1:] = x_expr.stacked(i, eta)
+        plant_init = getattr(loop.plant, "initial_state", None)
+        x = plant_init(vehicles) if plant_init is not None else vehicles
         z = np.zeros((loop.width_z, N))
         ze = None
         c0 = c_expr.stacked(i, eta)[0]
@@ -256,8 +261,12 @@ def _leader_input(scenario: Scenario, agent: LinearAgent) -> ExpressionVector | 
     spec = scenario.leader.input
     if spec is None:
         return None
-    if len(spec) != agent.p:
-        raise ScenarioError(f"leader.input has {len(spec)} entries: expected p = {agent.p} (one per input)")
+    quad = scenario.agents.kind == "quadrotor"
+    if quad and len(spec) in (agent.p, agent.p + 1):
+        spec = spec[: agent.p]          # the third entry is the target's vertical acceleration (build_plant)
+    elif len(spec) != agent.p:
+        raise ScenarioError(f"leader.input has {len(spec)} entries: expected p = {agent.p} (one per input)"
+                            + (" or p + 1 (with the vertical acceleration)" if quad else ""))
     u0 = ExpressionVector.from_strings(spec, symbols=("t",), where="leader.input")
     return None if u0.is_constant and not np.any(u0(0.0)) else u0
 
@@ -313,6 +322,38 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
     return channel, (input_delay if input_delay.active else None), cut
 
 
+def build_plant(scenario: Scenario, settings: SimulationSettings) -> QuadrotorPlant:
+    """Quadrotors with cascade controllers for ``agents.kind = "quadrotor"`` (Example-2).
+
+    Raises
+    ------
+    ScenarioError
+        Bad vehicle parameters (non-positive mass or inertia, rotors that cannot lift it) or a
+        ``simulation.dt`` too large for the attitude loop.
+    """
+    table = scenario.agents.quadrotor
+    overrides = {} if table is None else {k: v for k, v in table.model_dump().items() if v is not None}
+    if "Kf" in overrides:
+        overrides["Kf"] = tuple(overrides["Kf"])
+    try:
+        params = QuadrotorParams(**overrides)
+        controller = CascadeController(Quadrotor(params), mode=GuidanceMode.ACCELERATION)
+    except FormationError as exc:
+        raise ScenarioError(f"agents.quadrotor: {exc}") from None
+    try:
+        controller.check_step(settings.dt)
+    except FormationError as exc:
+        raise ScenarioError(f"simulation.dt: {exc}") from None
+    x0 = scenario.leader.x0
+    if len(x0) != N_STATES:
+        raise ScenarioError(f"leader.x0 has {len(x0)} entries: expected the {N_STATES} quadrotor states "
+                            "X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid")
+    spec = scenario.leader.input
+    vertical = spec[2] if spec is not None and len(spec) == 3 else None
+    altitude = altitude_profile(float(x0[2]), float(x0[5]), vertical, where="leader.input[2]")
+    return QuadrotorPlant(controller, altitude)
+
+
 def _settings(scenario: Scenario) -> SimulationSettings:
     s = scenario.simulation
     try:
@@ -337,7 +378,9 @@ def design(scenario: Scenario) -> Plan:
     """
     settings = _settings(scenario)
     ag = scenario.agents
-    agent = LinearAgent(ag.A, ag.B, ag.C)
+    plant = build_plant(scenario, settings) if ag.kind == "quadrotor" else None
+    agent = plant.model if plant is not None else LinearAgent(ag.A, ag.B, ag.C)
+    n_plant_state = N_STATES if plant is not None else agent.n
     require_stabilizable(agent.A, agent.B)
     require_detectable(agent.A, agent.C)
 
@@ -350,19 +393,20 @@ def design(scenario: Scenario) -> Plan:
         topology.require_full_leader_access()
     report = topology.report()
 
-    if len(scenario.leader.x0) != agent.n:
-        raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {agent.n}")
+    if len(scenario.leader.x0) != n_plant_state:
+        what = "the quadrotor states X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates" if plant else "the state"
+        raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {n_plant_state} ({what})")
     explicit_x = bool(scenario.initial.x) and isinstance(scenario.initial.x[0], list)
     N = scenario.graph.followers
     if explicit_x:
         shape = np.shape(np.asarray(scenario.initial.x, dtype=float))
-        if shape != (N, agent.n):
+        if shape != (N, n_plant_state):
             raise ScenarioError(
-                f"initial.x is a {shape} array of states: expected one state of n = {agent.n} entries for each "
-                f"of the {N} followers, or n expressions in i and eta"
+                f"initial.x is a {shape} array of states: expected one state of {n_plant_state} entries for each "
+                f"of the {N} followers, or {n_plant_state} expressions in i and eta"
             )
-    elif len(scenario.initial.x) != agent.n:
-        raise ScenarioError(f"initial.x has {len(scenario.initial.x)} entries: expected n = {agent.n}")
+    elif len(scenario.initial.x) != n_plant_state:
+        raise ScenarioError(f"initial.x has {len(scenario.initial.x)} entries: expected n = {n_plant_state}")
     formation = build_formation(scenario, agent)
     compatibility = check_compatibility(formation, agent.A, agent.B, horizon=settings.t_end)
 
@@ -440,7 +484,8 @@ def design(scenario: Scenario) -> Plan:
     if scenario.network is not None and scenario.network.range is not None:
         warnings.append("links follow inter-agent distances (network.range): Assumption 4.17 is checked during the "
                         "run and reported in metrics.json")
-    loop = ClosedLoop(agent, topology, formation, protocol, u0, channel=channel, input_delay=input_delay)
+    loop = ClosedLoop(agent, topology, formation, protocol, u0, channel=channel, input_delay=input_delay,
+                      plant=plant)
     diagnostics = Diagnostics(
         closed_loop_eigenvalues=fb.eigenvalues,
         observer_eigenvalues=np.linalg.eigvals(agent.A + F @ agent.C),

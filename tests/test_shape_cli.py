@@ -1,0 +1,156 @@
+"""End-to-end tests of ``formationkit shape fit | show``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from formationkit.shape_cli import shape_app
+from formationkit.shapes.efd import EFD
+from formationkit.shapes.implicit import ImplicitPolynomial
+
+from test_contour_io import OPEN_SVG, SVG
+
+THESIS = EFD([10, 20], [7, 0.5], [3, 0], [1, 0.2], [7, 1])
+PNG = b"\x89PNG\r\n\x1a\n"
+
+app = typer.Typer()
+app.add_typer(shape_app, name="shape")
+runner = CliRunner()
+
+
+def invoke(*args):
+    result = runner.invoke(app, [str(a) for a in args])
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result
+
+
+@pytest.fixture
+def thesis_csv(tmp_path):
+    P = THESIS.points(2 * np.pi * np.arange(50) / 50)
+    f = tmp_path / "contour.csv"
+    np.savetxt(f, P, delimiter=",", header="x,y", comments="")
+    return f, P
+
+
+def test_fit_csv_uniform_writes_documented_format(tmp_path, thesis_csv):
+    f, P = thesis_csv
+    out = tmp_path / "shape.json"
+    r = invoke("shape", "fit", f, "--harmonics", 2, "--method", "uniform", "-o", out)
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"efd", "implicit"}
+    e = doc["efd"]
+    assert set(e) == {"center", "A", "B", "C", "D", "method", "n_harmonics", "reconstruction_error"}
+    np.testing.assert_allclose(e["center"], [10, 20], atol=1e-10)
+    np.testing.assert_allclose(e["A"], [7, 0.5], atol=1e-10)
+    assert e["method"] == "uniform" and e["n_harmonics"] == 2 and e["reconstruction_error"] < 1e-10
+    imp = doc["implicit"]
+    assert imp["degree"] == 4 and all(set(t) == {"i", "j", "coefficient"} for t in imp["terms"])
+    # usable without formationkit: evaluate the world monomials on the input points
+    x, y = P.T
+    H = sum(t["coefficient"] * x ** t["i"] * y ** t["j"] for t in imp["terms"])
+    assert np.abs(H).max() < 1e-8
+    assert sum(t["coefficient"] * 10 ** t["i"] * 20 ** t["j"] for t in imp["terms"]) < 0
+
+
+def test_fit_npy_arclength_and_show(tmp_path, thesis_csv):
+    _, P = thesis_csv
+    f = tmp_path / "c.npy"
+    np.save(f, P[::-1])                              # clockwise: normalized to counter-clockwise
+    out = tmp_path / "s.json"
+    assert invoke("shape", "fit", f, "--harmonics", 4, "-o", out).exit_code == 0
+    e = EFD.from_dict(json.loads(out.read_text())["efd"])
+    assert e.method.value == "arclength" and e.is_counter_clockwise
+    png = tmp_path / "fig" / "s.png"
+    r = invoke("shape", "show", out, "-o", png, "--points", f)
+    assert r.exit_code == 0, r.output
+    assert png.read_bytes()[:8] == PNG
+    assert [p.name for p in png.parent.iterdir()] == ["s.png"]
+
+
+def test_fit_svg_and_max_error(tmp_path):
+    f = tmp_path / "d.svg"
+    f.write_text(SVG)
+    out = tmp_path / "s.json"
+    r = invoke("shape", "fit", f, "--harmonics", 6, "-o", out)
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert doc["implicit"]["degree"] == 12
+    r = invoke("shape", "fit", f, "--max-error", 2.0, "-o", out)
+    assert r.exit_code == 0
+    assert json.loads(out.read_text())["efd"]["reconstruction_error"] <= 2.0
+
+
+def test_fit_3d_points(tmp_path):
+    from formationkit.shapes.efd import PlanarEFD3D
+    R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
+    P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
+    f = tmp_path / "c3.csv"
+    np.savetxt(f, P3, delimiter=",")
+    out = tmp_path / "s3.json"
+    assert invoke("shape", "fit", f, "--harmonics", 2, "--method", "uniform", "-o", out).exit_code == 0
+    doc = json.loads(out.read_text())
+    assert len(doc["efd"]["center"]) == 3 and {"E", "F"} <= set(doc["efd"])
+    x, y, z = P3.T
+    H = sum(t["coefficient"] * x ** t["i"] * y ** t["j"] * z ** t["k"] for t in doc["implicit"]["terms"])
+    assert np.abs(H).max() < 1e-7
+    assert invoke("shape", "show", out, "-o", tmp_path / "s3.png").exit_code == 0
+
+
+@pytest.mark.parametrize("name, content, args, match", [
+    ("few.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "4"], "2\\*n_h \\+ 1 = 9"),
+    ("nan.csv", "0,0\n1,0\nnan,1\n0,1\n0.5,0.5\n", ["--harmonics", "1"], "NaN"),
+    ("bow.csv", "0,0\n1,1\n1,0\n0,1\n", ["--harmonics", "1"], "intersects itself"),
+    ("open.svg", OPEN_SVG, ["--harmonics", "1"], "no closed path"),
+    ("ok.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "0"], "--harmonics = 0"),
+])
+def test_fit_bad_input_exit_2_no_output(tmp_path, name, content, args, match):
+    f = tmp_path / name
+    f.write_text(content)
+    out = tmp_path / "out" / "shape.json"
+    r = invoke("shape", "fit", f, *args, "-o", out)
+    assert r.exit_code == 2
+    assert "error:" in r.output and match.replace("\\", "") in r.output.replace("\n", " ")
+    assert not out.exists()
+    assert not out.parent.exists() or list(out.parent.iterdir()) == []
+
+
+def test_open_csv_contour(tmp_path):
+    d = np.linspace(0, 1.5 * np.pi, 30)
+    f = tmp_path / "arc.csv"
+    np.savetxt(f, np.stack([np.cos(d), np.sin(d)], 1), delimiter=",")
+    r = invoke("shape", "fit", f, "--harmonics", 2, "-o", tmp_path / "s.json")
+    assert r.exit_code == 2 and "looks open" in r.output and str(f) in r.output.replace("\n", "")
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_show_bad_json(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    png = tmp_path / "x.png"
+    r = invoke("shape", "show", bad, "-o", png)
+    assert r.exit_code == 2 and "not valid JSON" in r.output and not png.exists()
+    bad.write_text(json.dumps({"efd": {"center": [0, 0], "A": [1]}}))
+    r = invoke("shape", "show", bad, "-o", png)
+    assert r.exit_code == 2 and "lacks" in r.output and not png.exists()
+
+
+def test_main_cli_has_shape_group():
+    from formationkit.cli import app as main_app
+    r = CliRunner().invoke(main_app, ["shape", "--help"])
+    assert r.exit_code == 0 and "fit" in r.output and "show" in r.output
+
+
+def test_terms_are_world_coordinates_for_thesis_shape(tmp_path, thesis_csv):
+    f, P = thesis_csv
+    out = tmp_path / "s.json"
+    invoke("shape", "fit", f, "-n", 2, "--method", "uniform", "-o", out)
+    imp = json.loads(out.read_text())["implicit"]
+    H = ImplicitPolynomial.from_terms(imp["terms"], imp["degree"], center=(10, 20), scale=8)
+    assert np.abs(H.value(*P.T)).max() < 1e-10
