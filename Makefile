@@ -19,6 +19,7 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/formationkit run demo -o out/demo
+	$(VENV)/bin/formationkit animate out/demo
 
 bench: $(STAMP)
 	$(VENV)/bin/formationkit bench

@@ -121,3 +121,13 @@ def test_explicit_initial_states(ex1_dict):
     ex1_dict["initial"]["x"] = states[:-1]
     with pytest.raises(ScenarioError, match="initial.x"):
         design(parse_scenario(ex1_dict, source="test"))
+
+
+def test_chattering_index_separates_switching_from_smooth_inputs():
+    from formationkit.metrics import chattering_index
+
+    t = np.arange(0, 10, 0.01)
+    smooth = np.stack([np.sin(t), 5 * np.exp(-t)], axis=-1)[:, None, :]      # (T, 1, 2)
+    chatter = smooth + 0.05 * np.sign(np.sin(np.pi * t / 0.01 + 0.5))[:, None, None]
+    assert chattering_index(t, smooth) < 0.05
+    assert chattering_index(t, chatter) > 5.0

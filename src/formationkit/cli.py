@@ -237,3 +237,26 @@ from .shape_cli import shape_app  # noqa: E402
 
 app.add_typer(shape_app, name="shape")
 from . import cli_network  # noqa: E402,F401  (registers compare-protocols and delay-margin)
+
+
+@app.command()
+def animate(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory written by 'formationkit run'")],
+    frames: Annotated[int, typer.Option(help="number of frames")] = 150,
+    fps: Annotated[int, typer.Option(help="frames per second")] = 15,
+) -> None:
+    """Animate a saved run: the fleet, the leader, the desired formation and trails (GIF; MP4 with ffmpeg)."""
+    from .animate import animate_run
+
+    if frames < 2 or fps < 1:
+        _fail(FormationError(f"--frames = {frames}, --fps = {fps}: expected frames >= 2 and fps >= 1"))
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  console=err, transient=True) as bar:
+        task = bar.add_task("rendering", total=None)
+        try:
+            paths = animate_run(run_dir, frames=frames, fps=fps,
+                                progress=lambda i, n: bar.update(task, completed=i, total=n))
+        except FormationError as exc:
+            _fail(exc)
+    for p in paths:
+        out.print(f"wrote {p}")

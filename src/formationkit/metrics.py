@@ -10,7 +10,33 @@ import xarray as xr
 from .scenarios.schema import MetricsOptions
 from .sim.trajectory import Trajectory
 
-__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time"]
+__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index"]
+
+
+def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: float = 1.0) -> float:
+    """High-frequency activity of the inputs: total variation per second of ``u - smooth(u)``.
+
+    ``smooth`` is a moving average over ``window`` seconds, so slow motion counts
+    little and switching at the step rate (chattering) counts fully.  The rate
+    is computed over consecutive ``span``-second intervals and the median is
+    taken, so the few intervals of initial convergence and formation switches
+    (steps in ``u``, not chattering) do not dominate.  Mean over followers;
+    ``u`` is ``(T, N, p)``.
+    """
+    if t.size < 3:
+        return 0.0
+    from scipy.ndimage import uniform_filter1d
+
+    step = float(np.median(np.diff(t)))
+    width = max(3, int(round(window / step)) | 1)
+    residual = u - uniform_filter1d(u, size=width, axis=0, mode="nearest")
+    tv = np.linalg.norm(np.diff(residual, axis=0), axis=-1)        # (T-1, N)
+    bins = np.floor((t[1:] - t[0]) / span).astype(int)
+    sums = np.zeros((bins.max() + 1, tv.shape[1]))
+    np.add.at(sums, bins, tv)
+    widths = np.bincount(bins) * step
+    rates = sums[widths > 0] / widths[widths > 0, None]
+    return float(np.median(rates, axis=0).mean())
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, band: float) -> float | None:
@@ -98,7 +124,15 @@ def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float, finished: bool) -> tup
 
 
 def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
-    """Tracking errors, settling, coupling weights, effort and exchanged floats of a run."""
+    """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
+
+    ``summary.chattering_index`` (:func:`chattering_index`) measures the
+    high-frequency activity of the followers' inputs at the save interval: the
+    discontinuous switching of (4.56) raises it, a boundary layer lowers it.
+    For quadrotor fleets the summary adds ``peak_tilt_rad`` (max |roll|, |pitch|),
+    ``rotor_saturation_time`` (the longest time any follower had a saturated
+    rotor, at the save interval) and the final altitude and attitude errors.
+    """
     options = options or MetricsOptions()
     ds = trajectory.dataset
     t = ds["time"].values
@@ -123,6 +157,7 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
             control_effort=float(effort[k]),
         ))
     settle = [f.settling_time for f in followers]
+    chattering = chattering_index(t, u)
     summary = {
         "t_end": float(t[-1]) if t.size else 0.0,
         "output_error_final_max": float(ey[-1].max()),
@@ -136,6 +171,18 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         "control_effort_total": float(effort.sum()),
         "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
         "floats_received_per_agent_step": float(ds.attrs.get("floats_received_per_agent_step", 0.0)),
+        "chattering_index": chattering,
     }
+    if "attitude" in ds:
+        # quadrotors: peak roll/pitch and time with a saturated rotor (sampled at the save interval)
+        att = ds["attitude"].values[:, 1:, :2]
+        summary["peak_tilt_rad"] = float(np.abs(att).max())
+        sat = ds["rotor_saturated"].values[:, 1:]
+        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        per = sat.sum(axis=0) * step
+        summary["rotor_saturation_time"] = float(per.max())
+        z_err = np.abs(ds["altitude_error"].values[:, 1:])
+        summary["altitude_error_final_max"] = float(z_err[-1].max())
+        summary["attitude_error_final_max"] = float(np.abs(ds["attitude_error"].values[-1, 1:, :]).max())
     return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers),
                    network=trajectory.network)

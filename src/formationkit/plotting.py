@@ -61,6 +61,33 @@ def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
+def _snapshots(v: _View, count: int = 4) -> Figure:
+    """3-D positions of the fleet at a few instants, with the desired formation (cf. Fig. 4.13)."""
+    pos = _values(v.ds["position"], "time", "agent", "xyz")
+    h = _values(v.ds["h"], "time", "agent", "component")
+    idx = np.unique(np.linspace(0, len(v.t) - 1, count).round().astype(int))
+    fig = _figure(v, "Position snapshots of the fleet and the target (cf. Fig. 4.13)", 1, width=4.0 * len(idx))
+    for k, ti in enumerate(idx):
+        ax = fig.add_subplot(1, len(idx), k + 1, projection="3d")
+        ax.plot(*pos[: ti + 1, 0].T, "k-", lw=1)
+        ax.scatter(*pos[ti, 0], c="k", marker="*", s=80, label="target")
+        ax.scatter(*pos[ti, 1:].T, c=_COLORS[: pos.shape[1] - 1] if pos.shape[1] - 1 <= len(_COLORS) else "C0",
+                   s=25, label="followers")
+        desired = pos[ti, 0][None, :] + np.column_stack([h[ti, 1:, :2], np.zeros(pos.shape[1] - 1)])
+        ring = np.vstack([desired, desired[:1]])
+        ax.plot(*ring.T, "k:", lw=1, label="desired")
+        ax.set_title(f"t = {v.t[ti]:.1f} s", fontsize="small")
+        ax.set_xlabel("X [m]")
+        ax.set_ylabel("Y [m]")
+        ax.set_zlabel("Z [m]")
+        if k == 0:
+            ax.legend(fontsize="x-small", loc="upper left")
+    return fig
+
+
+_COLORS = [f"C{k}" for k in range(10)]
+
+
 def _view(ds: xr.Dataset) -> _View:
     steps = ds.sizes["time"]
     if steps > MAX_SAMPLES:
@@ -69,6 +96,8 @@ def _view(ds: xr.Dataset) -> _View:
     followers = ds.sizes["agent"] - 1
     shown = 1 + _pick(followers)
     ds = ds.isel(agent=np.r_[0, shown])  # leader + drawn followers: keeps large runs cheap
+    if "altitude_error" in ds:  # one-component view, for the per-component figure
+        ds = ds.assign(altitude_error_=ds["altitude_error"].expand_dims("z", axis=-1))
     return _View(
         ds=ds,
         t=np.asarray(ds["time"].values, dtype=float),
@@ -266,6 +295,16 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
         ("coupling", "c" in ds or "c_edge" in ds, lambda: _coupling(v)),
         ("inputs", True,
          lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
+        # quadrotor fleets (Example-2)
+        ("snapshots", "position" in ds, lambda: _snapshots(v)),
+        ("altitude_errors", "altitude_error" in ds,
+         lambda: _component_figure(v, "altitude_error_", "Altitude errors $Z_i - Z_i^r$ (cf. Fig. 4.14)", "Z_i - Z_r")),
+        ("attitude_errors", "attitude_error" in ds,
+         lambda: _component_figure(v, "attitude_error", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)",
+                                   "\\tilde\\zeta_i")),
+        ("thrust_torques", "thrust_torques" in ds,
+         lambda: _component_figure(v, "thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)",
+                                   "(F, \\tau)_i", leader=True)),
     ]
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
 
