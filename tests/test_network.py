@@ -204,7 +204,15 @@ def test_losing_every_leader_packet_cuts_followers_off_without_crashing():
     tr = simulate(_plan(d))
     assert tr.status.status.value == "finished"
     assert tr.network["delivered_fraction"] < 1.0
+    # only follower 1 hears the leader in ch4-ex1: with its leader link dead, everybody is cut off
+    assert tr.network["cut_off_by_loss"] == list(range(1, 9))
     assert np.all(np.isfinite(tr.dataset["x"].values))
+
+
+def test_no_loss_cuts_nobody_off():
+    d = _short_ex1(1.0)
+    d["network"] = {"loss": {"probability": 0.2}}
+    assert simulate(_plan(d)).network["cut_off_by_loss"] == []
 
 
 def test_loss_is_seeded_and_counted():

@@ -54,7 +54,9 @@ def network_report(plan, recording) -> dict:
 
     Returns a dict for ``metrics.json["network"]``: ``no_spanning_tree_intervals``
     (a list of ``{start, end, cut_off}``), ``bytes_sent_per_agent_per_s``,
-    ``bytes_per_link_per_s`` and ``delivered_fraction``.
+    ``bytes_per_link_per_s``, ``delivered_fraction`` and ``cut_off_by_loss``
+    (followers that no message from the leader reached through links that
+    delivered at least once).
     """
     from .channel import NetworkChannel
     from .schedule import cut_off_intervals
@@ -77,4 +79,11 @@ def network_report(plan, recording) -> dict:
         if channel.link_steps:
             report["delivered_fraction"] = channel.link_steps_delivered / channel.link_steps
         report["topology_switches"] = max(0, len(pieces) - 1)
+        # followers that no message could reach: links that never delivered anything are absent
+        from ..graphs import Topology
+
+        ever = channel.links_ever_delivered()
+        reached = Topology.from_edges(plan.topology.n_followers, ever)
+        report["cut_off_by_loss"] = [i for i in reached.unreachable
+                                     if all(i not in c.cut_off for c in cut_off_intervals(pieces))]
     return report

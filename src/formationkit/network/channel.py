@@ -179,6 +179,8 @@ class NetworkChannel:
         self.floats_delivered = 0
         self.link_steps = 0
         self.link_steps_delivered = 0
+        self._delivered_links: dict[tuple[int, int], int] = {}
+        self._delivered_now = np.zeros(self.links.src.size, dtype=np.int64)
 
     def _links_for(self, topology: Topology) -> Links:
         links = self._links_cache.get(id(topology))
@@ -219,15 +221,30 @@ class NetworkChannel:
             self.noise = self.rng.normal(0.0, self.noise_std, size=y.shape)
         per_msg = sum(m.size for m in self._messages)
         delivered = n_edges if self._mask is None else int(self._mask.sum())
+        self._delivered_now += 1 if self._mask is None else self._mask
         self.link_steps += n_edges
         self.link_steps_delivered += delivered
         self.floats_sent += per_msg * self.base.n_nodes
         self.floats_delivered += per_msg * delivered
         self._commit_at = t
 
+    def _fold_deliveries(self) -> None:
+        links = self.links
+        for s_, d_, c in zip(links.src.tolist(), links.dst.tolist(), self._delivered_now.tolist()):
+            self._delivered_links[(s_, d_)] = self._delivered_links.get((s_, d_), 0) + c
+
+    def links_ever_delivered(self) -> list[tuple[int, int]]:
+        """Links that delivered at least one message during the run."""
+        self._fold_deliveries()
+        self._delivered_now[:] = 0
+        return [k for k, c in self._delivered_links.items() if c > 0]
+
     def _switch(self, topology: Topology) -> None:
         old = self.links
         new = self._links_for(topology)
+        if self.topology_log:
+            self._fold_deliveries()
+        self._delivered_now = np.zeros(new.src.size, dtype=np.int64)
         if self._held:
             key_old = {(int(s), int(d)): k for k, (s, d) in enumerate(zip(old.src, old.dst))}
             idx = np.array([key_old.get((int(s), int(d)), -1) for s, d in zip(new.src, new.dst)], dtype=np.int64)
