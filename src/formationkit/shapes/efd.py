@@ -190,6 +190,19 @@ def _area(A, B, C, D) -> float:
     return float(np.pi * np.sum(k * (A * D - B * C)))
 
 
+def _validate_coefficients(efd, dim: int, others: str) -> None:
+    """Check and freeze the centre (``dim`` entries) and the per-harmonic vectors of an EFD."""
+    object.__setattr__(efd, "center", _vector(efd.center, "center", dim))
+    A = _vector(efd.A, "A")
+    if A.size < 1:
+        raise ScenarioError("EFD A is empty: expected at least one harmonic")
+    object.__setattr__(efd, "A", A)
+    for name in others:
+        object.__setattr__(efd, name, _vector(getattr(efd, name), name, A.size))
+    if efd.method is not None:
+        object.__setattr__(efd, "method", FitMethod(efd.method))
+
+
 @dataclass(frozen=True, eq=False)
 class EFD:
     """2-D elliptic Fourier descriptors (2.1).
@@ -222,15 +235,7 @@ class EFD:
     reconstruction_error: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vector(self.center, "center", 2))
-        A = _vector(self.A, "A")
-        if A.size < 1:
-            raise ScenarioError("EFD A is empty: expected at least one harmonic")
-        object.__setattr__(self, "A", A)
-        for name in "BCD":
-            object.__setattr__(self, name, _vector(getattr(self, name), name, A.size))
-        if self.method is not None:
-            object.__setattr__(self, "method", FitMethod(self.method))
+        _validate_coefficients(self, 2, "BCD")
 
     # ----------------------------------------------------------------- basics
     @property
@@ -460,15 +465,7 @@ class EFD3D:
     reconstruction_error: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vector(self.center, "center", 3))
-        A = _vector(self.A, "A")
-        if A.size < 1:
-            raise ScenarioError("EFD A is empty: expected at least one harmonic")
-        object.__setattr__(self, "A", A)
-        for name in "BCDEF":
-            object.__setattr__(self, name, _vector(getattr(self, name), name, A.size))
-        if self.method is not None:
-            object.__setattr__(self, "method", FitMethod(self.method))
+        _validate_coefficients(self, 3, "BCDEF")
 
     @property
     def n_harmonics(self) -> int:
