@@ -167,6 +167,8 @@ class ExpressionVector:
             return np.broadcast_to(self._value.reshape((-1,) + (1,) * len(shape)), (len(self.exprs),) + shape)
         values = self._func(*args)
         shape = np.shape(args[0]) if len(args) == 1 else np.broadcast_shapes(*(np.shape(a) for a in args))
+        if all(np.shape(v) == shape for v in values):
+            return np.array(values, dtype=float)   # every component already full size: one copy
         out = np.empty((len(self.exprs),) + shape)
         for k, value in enumerate(values):
             out[k] = value

@@ -84,8 +84,16 @@ class LinearAgent:
         return self.A @ x + self.B @ u
 
     def output(self, x: np.ndarray) -> np.ndarray:
-        """(4.4): ``y = C x`` for ``x (n, m)``; returns ``(q, m)``."""
+        """(4.4): ``y = C x`` for ``x (n, m)``; returns ``(q, m)``.
+
+        When ``C`` selects consecutive states the result is a read-only view
+        into ``x`` (no copy in the hot loop).
+        """
         rows = self._C_columns
-        if rows is not None:
-            return x[rows] if isinstance(rows, np.ndarray) else x[rows].copy()
-        return self.C @ x
+        if rows is None:
+            return self.C @ x
+        if isinstance(rows, np.ndarray):
+            return x[rows]
+        view = x[rows]
+        view.flags.writeable = False
+        return view

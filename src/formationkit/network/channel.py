@@ -104,12 +104,16 @@ class PerfectChannel:
         self._splits = np.cumsum([m.size for m in protocol.messages])[:-1]
         self._needs_edges = protocol.needs_edges
         self._needs_leader = protocol.needs_leader_difference
+        self._plain_single = len(self._names) == 1 and not (self._needs_edges or self._needs_leader)
 
     noise = None
 
     def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
         """Deliver ``sent`` (name -> ``(size, N+1)``) to every follower."""
         links = self.links
+        if self._plain_single:                      # the common case, kept short: one message, sums only
+            name = self._names[0]
+            return Received({name: links.relative(sent[name])})
         relative = _relative_all(links, self._names, self._splits, sent)
         if not (self._needs_edges or self._needs_leader):
             return Received(relative)

@@ -88,6 +88,7 @@ class ClosedLoop:
             object.__setattr__(self, "plant", LinearPlant(a))
         n_plant = self.plant.n_states
         object.__setattr__(self, "n_plant", n_plant)
+        object.__setattr__(self, "_plant_is_model", isinstance(self.plant, LinearPlant))
         n_nodes = self.topology.n_nodes
         width_z = sum(f.size for f in self.protocol.fields)
         width_e = sum(f.size for f in self.protocol.edge_fields)
@@ -192,7 +193,7 @@ class ClosedLoop:
         node_size = self.node_size
         nodes = X[:node_size].reshape(self.width, self.n_nodes)
         ze = X[node_size:].reshape(self.width_e, self.n_edge_states)
-        x = self.plant.formation_state(nodes[:n_plant])
+        x = nodes[:n_plant] if self._plant_is_model else self.plant.formation_state(nodes[:n_plant])
         z = nodes[n_plant:]
         h, u_r = self.references(t)
         y = a.output(x)
@@ -208,9 +209,10 @@ class ClosedLoop:
             held = proto.hold(own_f, zf, ze, received)
         u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u0 = self.leader_u(t)
-        dX = np.zeros_like(X)                       # the leader's protocol rows stay zero
+        dX = np.zeros(X.shape)                      # the leader's protocol rows stay zero
         dnodes = dX[:node_size].reshape(self.width, self.n_nodes)
-        self.plant.derivative_into(t, dnodes[:n_plant], nodes[:n_plant], self._applied_input(t, u),
+        applied = u if self._input_history[0] is None else self._applied_input(t, u)
+        self.plant.derivative_into(t, dnodes[:n_plant], nodes[:n_plant], applied,
                                    None if self.leader_input is None else u0)
         dnodes[n_plant:, 1:] = dz
         if self.width_e:

@@ -181,7 +181,7 @@ def integrate(
         if k == settings.n_steps:
             break
         X = step(f, t, X, (k + 1) * dt, first)
-        if not np.max(np.abs(X)) < limit:  # also catches NaN
+        if not (X.max() < limit and X.min() > -limit):  # also catches NaN
             rec.status = _divergence(loop, X, t + dt, limit, settings.integrator)
             break
         if progress is not None and k % report_every == 0:
