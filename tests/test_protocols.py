@@ -75,16 +75,18 @@ def test_coupling_weights_are_non_decreasing_and_settle(converged):
     assert np.all(np.isfinite(c[-1])) and np.all(c[-1] > c[0]), name
 
 
-def test_edge_weights_stay_symmetric_on_undirected_graph(converged):
+def test_edge_weights_stay_symmetric_on_undirected_graph():
     """Proof of Theorem 4.16: c_ij(t) = c_ji(t) when k_ij = k_ji and c_ij(0) = c_ji(0)."""
-    name, plan, tr, _ = converged
-    if "c_edge" not in tr.dataset:
-        pytest.skip("not an edge-based protocol")
+    d = _undirected_followers(builtin_dict("ch4-ex1"))
+    d["simulation"]["t_end"] = 5.0
+    plan = _plan(d)
+    tr = simulate(plan)
     src, dst = plan.topology.sources, plan.topology.targets
     c = tr.dataset["c_edge"].values[-1]
     index = {(int(j), int(i)): k for k, (j, i) in enumerate(zip(src, dst))}
     pairs = [(k, index[(i, j)]) for (j, i), k in index.items() if j != 0 and (i, j) in index]
     assert pairs
+    assert np.max(c - tr.dataset["c_edge"].values[0]) > 0.1, "the weights must have adapted"
     for a, b in pairs:
         assert c[a] == pytest.approx(c[b], rel=1e-12)
 
