@@ -20,3 +20,17 @@ def test_readme_pipeline(tmp_path):
     assert plan.topology_report.lambda0 > 0
     paths = fk.plot_run(trajectory.dataset, tmp_path)
     assert paths and all(p.exists() for p in paths)
+
+
+def test_readme_scenario_example_designs():
+    """The TOML example in README.md is a valid scenario (documentation that cannot rot)."""
+    import tomllib
+    from pathlib import Path
+
+    from formationkit.scenarios.load import parse_scenario
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    plan = fk.design(parse_scenario(tomllib.loads(block), source="README.md"))
+    assert plan.scenario.network is not None
+    assert [c.cut_off for c in plan.diagnostics.no_spanning_tree] == [(4,), (2, 3, 4)]
