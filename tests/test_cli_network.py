@@ -80,3 +80,20 @@ def test_delay_margin_refuses_a_scenario_that_never_settles(tmp_path):
     res = runner.invoke(app, ["delay-margin", str(path), "--band", "1e-6"])
     assert res.exit_code == 2
     assert "does not settle" in res.output
+
+
+def test_compare_protocols_refuses_cleanly_on_an_adjacency_graph(tmp_path):
+    d = builtin_dict("ch4-ex1")
+    n = 9
+    adj = [[0.0] * n for _ in range(n)]
+    for e in d["graph"].pop("edges"):
+        adj[int(e[1])][int(e[0])] = float(e[2])
+    d["graph"]["adjacency"] = adj
+    d["simulation"] |= {"t_end": 0.5}
+    path = tmp_path / "adj.toml"
+    path.write_text(tomli_w.dumps(d))
+    res = runner.invoke(app, ["compare-protocols", str(path), "--json"])
+    assert res.exit_code == 0, res.output
+    rows = {r["protocol"]: r for r in json.loads(res.stdout)}
+    assert rows["(4.25)"]["status"] == "refused" and "graph.edges" in rows["(4.25)"]["note"]
+    assert rows["(4.34)"]["status"] == "finished"

@@ -23,7 +23,7 @@ class _Linear:
         self.M = M
 
     def __call__(self, t, X, held=None):
-        return Evaluation(self.M @ X, None, None, held)
+        return Evaluation(self.M @ X, None, None, held, None)
 
 
 @pytest.mark.parametrize("step, order", [(rk4_step, 4), (euler_step, 1)])
@@ -131,3 +131,9 @@ def test_chattering_index_separates_switching_from_smooth_inputs():
     chatter = smooth + 0.05 * np.sign(np.sin(np.pi * t / 0.01 + 0.5))[:, None, None]
     assert chattering_index(t, smooth) < 0.05
     assert chattering_index(t, chatter) > 5.0
+
+
+def test_t_end_is_recorded_even_off_the_save_grid(ex1_dict):
+    plan = _ex1(ex1_dict, t_end=1.0, dt=0.01, save_every=0.3)
+    ds = simulate(plan).dataset
+    assert np.allclose(ds.time.values, [0.0, 0.3, 0.6, 0.9, 1.0])

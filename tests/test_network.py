@@ -284,3 +284,46 @@ def test_edge_adaptive_protocol_refuses_a_switching_topology():
     d["network"] = {"schedule": [{"start": 0.0, "end": 0.5, "edges": edges}, {"start": 0.5, "edges": edges[:-1]}]}
     with pytest.raises(AssumptionError, match="time-varying topology"):
         _plan(d)
+
+
+def test_full_access_refuses_a_time_varying_network():
+    d = _short_ex1(1.0)
+    d["graph"]["edges"] += [[0, i, 1.0] for i in range(2, 9)]
+    d["protocol"] = {"kind": "full-access", "c0": 0.5}
+    d["network"] = {"faults": [{"time": 0.5, "link": [0, 6]}]}
+    with pytest.raises(AssumptionError, match="hear the leader at all times"):
+        _plan(d)
+
+
+def test_a_fault_on_a_missing_link_is_refused():
+    d = _short_ex1(1.0)
+    d["network"] = {"faults": [{"time": 0.5, "link": [8, 1]}]}
+    with pytest.raises(ScenarioError, match=r"network.faults\[0\].link = \[8, 1\]"):
+        _plan(d)
+
+
+def test_a_schedule_that_ends_before_t_end_is_refused():
+    d = _short_ex1(2.0)
+    d["network"] = {"schedule": [{"start": 0.0, "end": 1.0, "edges": _edges(d)}]}
+    with pytest.raises(ScenarioError, match="before simulation.t_end"):
+        _plan(d)
+
+
+def test_gilbert_elliott_state_survives_topology_switches():
+    from formationkit.graphs import Topology
+    from formationkit.network.channel import NetworkChannel
+
+    d = _short_ex1(1.0)
+    d["network"] = {"loss": {"model": "gilbert-elliott", "p_good_to_bad": 1.0, "p_bad_to_good": 0.0,
+                             "loss_good": 0.0, "loss_bad": 1.0}}
+    plan = _plan(d)
+    g1 = plan.topology
+    g2 = Topology.from_edges(8, _edges(d)[:-1])
+    from formationkit.network.schedule import TopologySchedule
+    ch = NetworkChannel(g1, plan.protocol, schedule=TopologySchedule((0.0, 0.05), (g1, g2)), loss=plan.scenario.network.loss,
+                        dt=0.01)
+    ch.reset(np.random.default_rng(0))
+    y = np.zeros((2, 9))
+    for k in range(10):
+        ch.begin_step(0.01 * k, y)
+    assert not ch._mask.any(), "bad is absorbing: no link may deliver after the switch either"

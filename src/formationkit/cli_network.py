@@ -92,10 +92,10 @@ def compare_protocols(
         _fail(exc)
     rows = []
     for kind, eq in PROTOCOLS:
-        data, notes = protocol_variant(base, kind)
         if not json_output:
             err.print(f"running {eq} ...")
         try:
+            data, notes = protocol_variant(base, kind)
             plan, metrics = _run(data)
         except FormationError as exc:
             rows.append({"protocol": eq, "kind": kind, "bytes_per_agent_per_s": None,

@@ -249,16 +249,18 @@ class NetworkChannel:
         if self.topology_log:
             self._fold_deliveries()
         self._delivered_now = np.zeros(new.src.size, dtype=np.int64)
+        key_old = {(int(s), int(d)): k for k, (s, d) in enumerate(zip(old.src, old.dst))}
+        idx = np.array([key_old.get((int(s), int(d)), -1) for s, d in zip(new.src, new.dst)], dtype=np.int64)
+        ok = idx >= 0
+        if self._bad_state is not None:                   # Gilbert-Elliott: persisting links keep their state
+            bad = np.zeros(new.src.size, dtype=bool)
+            bad[ok] = self._bad_state[idx[ok]]
+            self._bad_state = bad
         if self._held:
-            key_old = {(int(s), int(d)): k for k, (s, d) in enumerate(zip(old.src, old.dst))}
-            idx = np.array([key_old.get((int(s), int(d)), -1) for s, d in zip(new.src, new.dst)], dtype=np.int64)
             for name, held in self._held.items():
                 carried = np.full((held.shape[0], new.src.size), np.nan)
-                ok = idx >= 0
                 carried[:, ok] = held[:, idx[ok]]
                 self._held[name] = carried            # NaN: a new link, filled at its first reception
-        if self.loss is not None and self.loss.model == "gilbert-elliott":
-            self._bad_state = np.zeros(new.src.size, dtype=bool)
         self.links = new
 
     def _draw_loss(self, n_edges: int) -> np.ndarray:

@@ -78,11 +78,14 @@ class TopologySchedule:
             If an edge or a fault names an agent that does not exist.
         """
         n = n_followers
+        every_edge = {(int(e[0]), int(e[1])) for _, edges in intervals for e in edges}
         for k, (time, link, agent) in enumerate(faults):
             ids = list(link) if link is not None else [agent]
             bad = [v for v in ids if not (0 <= v <= n)]
             if bad:
                 raise ScenarioError(f"network.faults[{k}] names agent(s) {bad}: expected ids in 0..{n}")
+            if link is not None and (int(link[0]), int(link[1])) not in every_edge:
+                raise ScenarioError(f"network.faults[{k}].link = {list(link)}: no such link in the graph or schedule")
         breaks = sorted({float(s) for s, _ in intervals} | {float(f[0]) for f in faults})
         starts, topos = [], []
         for t in breaks:

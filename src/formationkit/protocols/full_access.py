@@ -20,8 +20,11 @@ class FullAccessProtocol:
 
         u_i  = u_{i,r} + K v_i
         v_i' = (A + BK) v_i + F (c_i + mu_i) pi_i
-        c_i' = pi_i^T pi_i
+        c_i' = (cbar_i - y_i0)^T (cbar_i - y_i0)                      (Gamma = I)
         pi_i = sum_j a_ij (cbar_ij - y_ij) + a_i0 (cbar_i - y_i0)     (4.12)
+
+    (the coupling weight adapts on the leader-relative term only, as printed in
+    (4.25); every follower hears the leader).
 
     Theorem 4.18 takes ``mu_i = e_i^T P^-1 e_i`` with ``e_i = x_tilde_i - v_i``,
     which no agent can compute from outputs.  Because *every* follower hears
@@ -84,5 +87,6 @@ class FullAccessProtocol:
         out = np.empty_like(z)
         out[:n] = g.observer_rate(v, c + mu, pi)
         out[n:2 * n] = a.A @ xhat + a.B @ du + g.F @ (a.output(xhat) - received.from_leader["yh"])
-        out[2 * n] = column_dot(pi, pi)
+        leader_term = a.output(v) - received.from_leader["yh"]        # cbar_i - y_i0 = C v_i - (y_i - C h_i - y_0)
+        out[2 * n] = column_dot(leader_term, leader_term)
         return own.u_r + du, out, ze

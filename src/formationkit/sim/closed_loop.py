@@ -38,9 +38,10 @@ class Evaluation(NamedTuple):
     """One evaluation of the closed loop: the derivative and the inputs applied."""
 
     dX: np.ndarray
-    u: np.ndarray        # (p, N) follower inputs
+    u: np.ndarray        # (p, N) follower inputs, as commanded by the protocol
     u0: np.ndarray       # (p,) leader input
     held: object
+    applied: np.ndarray  # (p, N) follower inputs as the plant receives them (input delay)
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,4 +218,4 @@ class ClosedLoop:
         dnodes[n_plant:, 1:] = dz
         if self.width_e:
             dX[node_size:] = dze.ravel()
-        return Evaluation(dX, u, u0, held)
+        return Evaluation(dX, u, u0, held, applied)

@@ -98,7 +98,11 @@ class SimulationSettings:
 
     @property
     def save_times(self) -> np.ndarray:
-        return np.arange(0, self.n_steps + 1, self.save_stride) * self.dt
+        """Recording times: every ``save_every`` from 0, and ``t_end`` always."""
+        steps = np.arange(0, self.n_steps + 1, self.save_stride)
+        if steps[-1] != self.n_steps:
+            steps = np.append(steps, self.n_steps)
+        return steps * self.dt
 
 
 @dataclass
@@ -107,13 +111,16 @@ class Recording:
 
     times: list[float] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
-    inputs: list[np.ndarray] = field(default_factory=list)       # (p, N+1), column 0 = u_0
+    inputs: list[np.ndarray] = field(default_factory=list)       # (p, N+1), column 0 = u_0 (commanded)
+    applied: list[np.ndarray] = field(default_factory=list)      # (p, N+1), as the plants receive them
     status: RunStatus = field(default_factory=lambda: RunStatus(Status.FINISHED))
 
-    def add(self, t: float, X: np.ndarray, u: np.ndarray, u0: np.ndarray) -> None:
+    def add(self, t: float, X: np.ndarray, ev) -> None:
+        """Record the state and the inputs of an evaluation ``ev`` at ``t``."""
         self.times.append(float(t))
         self.states.append(X.copy())
-        self.inputs.append(np.hstack([u0[:, None], u]))
+        self.inputs.append(np.hstack([ev.u0[:, None], ev.u]))
+        self.applied.append(np.hstack([ev.u0[:, None], ev.applied]))
 
 
 def _divergence(loop: ClosedLoop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
@@ -176,8 +183,8 @@ def integrate(
         if begin_step is not None and k < settings.n_steps:
             begin_step(t, X)
         first = f(t, X, None)
-        if k % stride == 0:
-            rec.add(t, X, first.u, first.u0)
+        if k % stride == 0 or k == settings.n_steps:     # t_end is always recorded
+            rec.add(t, X, first)
         if k == settings.n_steps:
             break
         X = step(f, t, X, (k + 1) * dt, first)
@@ -209,8 +216,7 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
                     rtol=settings.rtol, atol=settings.atol, first_step=settings.dt, events=exploded)
     rec = Recording()
     for t, X in zip(sol.t, sol.y.T):
-        ev = loop.evaluate(float(t), X, None)
-        rec.add(float(t), X, ev.u, ev.u0)
+        rec.add(float(t), X, loop.evaluate(float(t), X, None))
     if sol.status == 1 or not sol.success:
         t_bad = float(sol.t_events[0][0]) if sol.status == 1 and sol.t_events[0].size else float(sol.t[-1] if sol.t.size else 0)
         X_bad = sol.y_events[0][0] if sol.status == 1 and sol.y_events[0].size else sol.y[:, -1]

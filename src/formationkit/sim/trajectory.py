@@ -108,7 +108,7 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         # plant-specific signals (quadrotors: positions, attitude errors, thrust and torques, saturation)
         per_time = []
         for k, t in enumerate(times):
-            inputs = rec.inputs[k]
+            inputs = rec.applied[k]
             u0 = inputs[:, 0] if loop.leader_input is not None else None
             per_time.append(records(float(t), blocks[k][: loop.n_plant], inputs[:, 1:], u0))
         for name in per_time[0]:

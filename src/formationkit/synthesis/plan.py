@@ -303,6 +303,17 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
             if low < 0:
                 raise ScenarioError(f"network.{name} becomes negative ({low:g} s): a delay must be >= 0")
     time_varying = schedule is not None or net.range is not None
+    if net.schedule is not None and net.schedule[-1].end is not None and net.schedule[-1].end < settings.t_end:
+        raise ScenarioError(
+            f"network.schedule[{len(net.schedule) - 1}].end = {net.schedule[-1].end:g} is before simulation.t_end = "
+            f"{settings.t_end:g}: omit the last interval's end (it then lasts for ever) or add an interval"
+        )
+    if time_varying and protocol.needs_leader_difference:
+        raise AssumptionError(
+            f"protocol {protocol.equation} needs every follower to hear the leader at all times; a time-varying "
+            "topology (network.schedule, network.range or faults) can take leader links away: use protocol "
+            "'observer' (4.34)"
+        )
     if time_varying and protocol.edge_fields:
         raise AssumptionError(
             f"protocol {protocol.equation} keeps one coupling weight per link and cannot run on a time-varying "
