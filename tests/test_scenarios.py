@@ -332,3 +332,16 @@ def test_unknown_builtin_name_lists_builtins():
 def test_directory_is_not_a_scenario(tmp_path):
     with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario(tmp_path)
+
+
+@pytest.mark.parametrize("kind, c0, fragment", [
+    ("observer", 0.0, "> 0"),
+    ("observer", "eta - 0.5", "> 0"),
+    ("observer-leader-input", "0.5 + eta", ">= 1 (Theorem 4.27)"),
+])
+def test_initial_coupling_weights_are_checked(kind, c0, fragment):
+    data = ex1_dict()
+    data["protocol"] = {"kind": kind, "c0": c0} | ({"alpha": 0.1} if kind != "observer" else {})
+    with pytest.raises(AssumptionError) as info:
+        design(parse_scenario(data, source="test"))
+    assert fragment in str(info.value) and "protocol.c0" in str(info.value)

@@ -24,7 +24,7 @@ err = Console(stderr=True)
 ScenarioArg = Annotated[str, typer.Argument(help="built-in scenario name (see 'formationkit list') or a .toml path")]
 
 
-def _fail(exc: Exception, code: int = 2) -> None:
+def _fail(exc: Exception | str, code: int = 2) -> None:
     err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
     raise typer.Exit(code)
 
@@ -111,9 +111,13 @@ def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--js
     from .scenarios.load import load_scenario
 
     try:
-        plan = design(load_scenario(scenario))
+        sc = load_scenario(scenario)
     except FormationError as exc:
         _fail(exc)
+    try:
+        plan = design(sc)
+    except FormationError as exc:
+        _fail(f"{scenario}: {exc}")
     if json_output:
         sys.stdout.write(json.dumps(plan.to_dict(), indent=2) + "\n")
     else:
@@ -153,9 +157,12 @@ def run(
 
     try:
         sc = load_scenario(scenario)
-        plan = design(sc)
     except FormationError as exc:
         _fail(exc)
+    try:
+        plan = design(sc)
+    except FormationError as exc:
+        _fail(f"{scenario}: {exc}")
     bar = _LazyProgress(plan.settings.t_end, f"simulating {sc.name}")
     try:
         trajectory = simulate(plan, progress=bar)

@@ -154,6 +154,18 @@ class ClosedLoop:
             cache[0], cache[1] = t, self.leader_input(t)
         return cache[1]
 
+    def topology_at(self, t: float) -> Topology:
+        """The graph in force at ``t`` during the last run (the scenario's graph on a perfect network)."""
+        log = getattr(self.channel, "topology_log", None)
+        if not log:
+            return self.topology
+        current = log[0][1]
+        for start, topo in log:
+            if start > t:
+                break
+            current = topo
+        return current
+
     # ------------------------------------------------------------------ run state
     def reset(self, rng: np.random.Generator, settings) -> None:
         """Forget the run state of a previous run (network buffers, input history)."""

@@ -95,10 +95,11 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         elif f.size == n:
             data[name] = (("time", "agent", "component"), values, {"long_name": f.description})
     if {"v", "w"} <= data.keys():
-        # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10)
-        L1 = loop.topology.follower_rows[:, 1:]
+        # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10),
+        # with the graph in force at each saved time
         v_minus_x = np.nan_to_num(data["v"][1][:, 1:, :]) - state_error[:, 1:, :]
-        q = np.stack([L1 @ m for m in v_minus_x]) if T else np.zeros((0, N1 - 1, n))   # (4.40)
+        q = np.stack([loop.topology_at(float(t)).follower_rows[:, 1:] @ m
+                      for t, m in zip(times, v_minus_x)]) if T else np.zeros((0, N1 - 1, n))   # (4.40)
         err = np.full((T, N1, n), np.nan)
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
         data["local_observer_error"] = (("time", "agent", "component"), err,

@@ -333,6 +333,18 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
     return channel, (input_delay if input_delay.active else None), cut
 
 
+def _check_initial_coupling(c_expr: ExpressionVector, n_followers: int, lower: float) -> None:
+    """``c_i(0) > 0`` (Theorems 4.16, 4.18, 4.22), ``>= 1`` for (4.56) (Theorem 4.27), for every i and eta."""
+    i = np.arange(1, n_followers + 1, dtype=float)
+    values = np.concatenate([c_expr.stacked(i, np.full(i.shape, eta))[0] for eta in (0.0, 0.5, 1.0)])
+    worst = float(values.min())
+    ok = worst >= lower if lower > 0 else worst > 0
+    if not ok:
+        need = f">= {lower:g} (Theorem 4.27)" if lower > 0 else "> 0"
+        raise AssumptionError(f"protocol.c0 = {c_expr.exprs[0]} gives c_i(0) = {worst:g} for some follower: "
+                              f"the initial coupling weights must be {need}")
+
+
 def build_plant(scenario: Scenario, settings: SimulationSettings) -> QuadrotorPlant:
     """Quadrotors with cascade controllers for ``agents.kind = "quadrotor"`` (Example-2).
 
@@ -487,6 +499,7 @@ def design(scenario: Scenario) -> Plan:
     else:
         x_expr = ExpressionVector.from_strings(scenario.initial.x, symbols=("i", "eta"), where="initial.x")
     c_expr = ExpressionVector.from_strings([pc.c0], symbols=("i", "eta"), where="protocol.c0")
+    _check_initial_coupling(c_expr, scenario.graph.followers, 1.0 if kind == ProtocolKind.LEADER_INPUT else 0.0)
     channel, input_delay, cut_off = build_network(scenario, topology, protocol, settings)
     for c in cut_off:
         end = "the end" if c.end is None else f"{c.end:g} s"
