@@ -83,6 +83,7 @@ class ObserverProtocol:
         M[n:, :n] = a.B @ g.K
         M[n:, n:] = a.A + g.F @ a.C
         object.__setattr__(self, "_M", M)
+        object.__setattr__(self, "_FF", np.vstack([g.F, -g.F]))
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
         v = z[: self.gains.agent.n]
@@ -96,13 +97,12 @@ class ObserverProtocol:
         g = self.gains
         n = g.agent.n
         gain = z[2 * n] + quadratic_form(z[n:2 * n], g.Q)   # c_i + mu_i
-        Fpi = g.F @ pi
         out = np.empty((2 * n + 1, z.shape[1]))
         rates = out[: 2 * n]
         np.matmul(self._M, z[: 2 * n], out=rates)
-        Fpi_gain = Fpi * gain
-        rates[:n] += Fpi_gain
-        rates[n:] -= Fpi
+        drive = self._FF @ pi                               # [F pi; -F pi]
+        drive[:n] *= gain
+        rates += drive
         out[2 * n] = column_dot(pi, pi)
         return out
 
