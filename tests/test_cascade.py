@@ -16,7 +16,7 @@ from formationkit.controllers.quadrotor_cascade import (
     attitude_reference_thrust_direction,
 )
 from formationkit.dynamics.quadrotor import Quadrotor
-from formationkit.errors import ScenarioError
+from formationkit.errors import ModelError, ScenarioError
 
 G = 9.81
 
@@ -81,7 +81,7 @@ def test_pid_back_calculation_stops_windup():
     ],
 )
 def test_pid_bad_gains(kwargs, words):
-    with pytest.raises(ScenarioError) as info:
+    with pytest.raises(ModelError) as info:
         PidGains(**kwargs)
     for w in words:
         assert w in str(info.value)
@@ -283,7 +283,11 @@ def test_too_large_step_really_diverges():
 
 
 def test_bad_controller_settings():
-    with pytest.raises(ScenarioError, match="max_tilt"):
+    with pytest.raises(ModelError, match=r"^max_tilt = 2\.0: expected an angle in \(0, pi/2\) rad"):
         CascadeController(max_tilt=2.0)
-    with pytest.raises(ScenarioError, match="cascade.mode"):
+    with pytest.raises(ModelError, match=r"^mode = 'waypoint': expected one of"):
         CascadeController(mode="waypoint")
+    with pytest.raises(ModelError, match=r"^attitude = 1\.0: expected PidGains"):
+        CascadeController(attitude=1.0)
+    with pytest.raises(ModelError, match=r"^quadrotor = None: expected a Quadrotor"):
+        CascadeController(quadrotor=None)

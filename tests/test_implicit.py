@@ -11,7 +11,7 @@ from hypothesis import given, settings, strategies as st
 from formationkit.errors import ScenarioError
 from formationkit.shapes.contour_io import self_intersections
 from formationkit.shapes.efd import EFD, PlanarEFD3D
-from formationkit.shapes.implicit import (ExtraneousBranchWarning, ImplicitPolynomial, curve_residual,
+from formationkit.shapes.implicit import (ExtraneousBranchWarning, ImplicitPolynomial, PlanarImplicit3D, curve_residual,
                                           extraneous_branches, implicitize)
 
 THESIS = EFD([10, 20], [7, 0.5], [3, 0], [1, 0.2], [7, 1])
@@ -218,7 +218,7 @@ def test_planar_3d_implicit_function():
     Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     R = Q * np.sign(np.linalg.det(Q))
     pc = PlanarEFD3D(THESIS, R, [1.0, 2.0, 3.0])
-    H3 = pc.implicit()
+    H3 = PlanarImplicit3D.of(pc)
     d = np.linspace(0, 2 * np.pi, 500)
     C = pc.points(d)
     assert np.abs(H3.value(C)).max() < 1e-12

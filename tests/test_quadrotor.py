@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from formationkit.dynamics.quadrotor import Quadrotor, QuadrotorParams
-from formationkit.errors import ScenarioError
+from formationkit.errors import ModelError
 
 P = QuadrotorParams()
 Q = Quadrotor(P)
@@ -215,23 +215,25 @@ def test_batched_equals_single():
 @pytest.mark.parametrize(
     "changes, words",
     [
-        ({"mass": -0.5}, ["quadrotor.mass", "-0.5", "> 0"]),
-        ({"mass": 0.0}, ["quadrotor.mass", "> 0"]),
-        ({"Ix": -3e-3}, ["quadrotor.Ix", "> 0"]),
-        ({"Iz": 0.0}, ["quadrotor.Iz", "> 0"]),
-        ({"Kf": (0.0, -1.0, 0.0)}, ["quadrotor.Kfy", ">= 0"]),
-        ({"Kf": (0.0, 0.0)}, ["quadrotor.Kf", "three numbers"]),
+        ({"mass": -0.5}, ["mass = -0.5", "> 0", "[kg]"]),
+        ({"mass": 0.0}, ["mass = 0.0", "> 0"]),
+        ({"Ix": -3e-3}, ["Ix = -0.003", "> 0", "[kg m^2]"]),
+        ({"Iz": 0.0}, ["Iz = 0.0", "> 0"]),
+        ({"Kf": (0.0, -1.0, 0.0)}, ["Kf[1] = -1.0", ">= 0", "[N s/m]"]),
+        ({"Kf": (0.0, 0.0)}, ["Kf = (0.0, 0.0)", "three numbers"]),
         ({"omega_max": 150.0}, ["omega_max = 150.0", "cannot lift", "M_q g", "expected omega_max >"]),
         ({"omega_min": 300.0, "omega_max": 200.0}, ["omega_max", "omega_min < omega_max"]),
         ({"omega_min": 250.0}, ["omega_min", "never descend"]),
-        ({"mass": "heavy"}, ["quadrotor.mass", "expected a number"]),
+        ({"mass": "heavy"}, ["mass = 'heavy'", "expected a number"]),
     ],
 )
 def test_bad_parameters_refused(changes, words):
-    with pytest.raises(ScenarioError) as info:
+    with pytest.raises(ModelError) as info:
         dataclasses.replace(P, **changes)
+    msg = str(info.value)
     for w in words:
-        assert w in str(info.value)
+        assert w in msg
+    assert not msg.startswith("quadrotor.")  # the scenario layer adds the key, not the model
 
 
 def test_default_parameters_are_the_cited_set():

@@ -26,11 +26,16 @@ _EXPORTS = {
     "Plan": "formationkit.synthesis.plan",
     "Gains": "formationkit.synthesis.plan",
     "Diagnostics": "formationkit.synthesis.plan",
+    "with_network": "formationkit.synthesis.plan",
     "simulate": "formationkit.sim.simulate",
     "Trajectory": "formationkit.sim.trajectory",
-    "evaluate": "formationkit.metrics",
-    "Metrics": "formationkit.metrics",
-    "plot_run": "formationkit.plotting",
+    "evaluate": "formationkit.analysis.metrics",
+    "Metrics": "formationkit.analysis.metrics",
+    "plot_run": "formationkit.viz.plots",
+    "animate_run": "formationkit.viz.animation",
+    "register_plant": "formationkit.plants.registry",
+    "PlantEntry": "formationkit.plants.registry",
+    "Signal": "formationkit.plants.base",
     "Topology": "formationkit.graphs",
     "LinearAgent": "formationkit.dynamics.linear",
     "Formation": "formationkit.shapes.offsets",
@@ -40,6 +45,7 @@ _EXPORTS = {
     "DesignError": "formationkit.errors",
     "SimulationError": "formationkit.errors",
     "TopologyError": "formationkit.errors",
+    "ModelError": "formationkit.errors",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -15,6 +15,14 @@ class ScenarioError(FormationError, ValueError):
     """A scenario file or value is malformed (names the key, value and expectation)."""
 
 
+class ModelError(FormationError, ValueError):
+    """A model's own parameters are invalid (agent matrices, vehicle or controller parameters).
+
+    Raised by the domain classes (``LinearAgent``, ``QuadrotorParams``, ``PidGains`` ...) with
+    the parameter's own name; the scenario loader and ``design`` add the scenario key.
+    """
+
+
 class TopologyError(FormationError, ValueError):
     """A graph is malformed (bad node ids, negative weights, self loops)."""
 

@@ -135,6 +135,10 @@ class ExpressionVector:
         if self._const:
             object.__setattr__(self, "_value", np.array([float(e) for e in self.exprs]))
 
+    def __reduce__(self):
+        # the compiled function is rebuilt from the expressions: a plan pickles and ships to workers
+        return (type(self), (self.exprs, self.symbols))
+
     @classmethod
     def from_strings(cls, texts: Sequence, *, symbols: Sequence[str], where: str) -> ExpressionVector:
         exprs = tuple(parse(t, allowed=symbols, where=f"{where}[{k}]") for k, t in enumerate(texts))

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ModelError
 
 __all__ = ["PidGains"]
 
@@ -42,11 +42,11 @@ def _number(name: str, value, *, minimum: float | None = 0.0, allow_inf: bool = 
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ScenarioError(f"{name} = {value!r}: expected a number") from None
+        raise ModelError(f"{name} = {value!r}: expected a number") from None
     if math.isnan(v) or (not allow_inf and not math.isfinite(v)):
-        raise ScenarioError(f"{name} = {value!r}: expected a finite number")
+        raise ModelError(f"{name} = {value!r}: expected a finite number")
     if minimum is not None and v < minimum:
-        raise ScenarioError(f"{name} = {value!r}: expected a number >= {minimum}")
+        raise ModelError(f"{name} = {value!r}: expected a number >= {minimum}")
     return v
 
 
@@ -68,12 +68,14 @@ class PidGains:
         Back-calculation time constant ``T_t`` [s] > 0; None for
         ``sqrt(T_i T_d)`` (or ``T_i`` when ``kd == 0``).
     name : str
-        Used in error messages (``"cascade.attitude"``).
+        The loop's own label, used in error messages (``"cascade.attitude"``:
+        ``cascade.attitude.kp = -1.0: ...``); not a scenario key.
 
     Raises
     ------
-    ScenarioError
-        Negative gains or time constants, or ``u_min >= u_max``.
+    ModelError
+        Negative gains or time constants, or ``u_min >= u_max``; the message
+        names the gain (``pid.kp``, ``pid.tau`` ...).
     """
 
     kp: float
@@ -92,7 +94,7 @@ class PidGains:
         lo = _number(f"{n}.u_min", self.u_min, minimum=None, allow_inf=True)
         hi = _number(f"{n}.u_max", self.u_max, minimum=None, allow_inf=True)
         if not lo < hi:
-            raise ScenarioError(f"{n}.u_min = {lo!r}, u_max = {hi!r}: expected u_min < u_max")
+            raise ModelError(f"{n}.u_min = {lo!r}, u_max = {hi!r}: expected u_min < u_max")
         object.__setattr__(self, "u_min", lo)
         object.__setattr__(self, "u_max", hi)
         if self.tracking_tau is None:
@@ -104,7 +106,7 @@ class PidGains:
         else:
             tt = _number(f"{n}.tracking_tau", self.tracking_tau)
             if tt <= 0.0:
-                raise ScenarioError(f"{n}.tracking_tau = {self.tracking_tau!r}: expected a time constant > 0 [s]")
+                raise ModelError(f"{n}.tracking_tau = {self.tracking_tau!r}: expected a time constant > 0 [s]")
         object.__setattr__(self, "tracking_tau", tt)
 
     @classmethod
@@ -120,11 +122,16 @@ class PidGains:
             Derivative time [s] >= 0.
         **kwargs
             ``tau``, ``u_min``, ``u_max``, ``tracking_tau``, ``name``.
+
+        Raises
+        ------
+        ModelError
+            ``Ti <= 0``, ``Td < 0``, or bad gains (see :class:`PidGains`).
         """
         name = kwargs.get("name", "pid")
         Ti = _number(f"{name}.Ti", Ti, allow_inf=True)
         if Ti <= 0.0:
-            raise ScenarioError(f"{name}.Ti = {Ti!r}: expected an integral time > 0 [s] (inf for none)")
+            raise ModelError(f"{name}.Ti = {Ti!r}: expected an integral time > 0 [s] (inf for none)")
         Td = _number(f"{name}.Td", Td)
         return cls(kp=Kp, ki=(Kp / Ti if math.isfinite(Ti) else 0.0), kd=Kp * Td, **kwargs)
 
@@ -187,7 +194,7 @@ class PidGains:
             return 0.0
         if rate is None:
             if self.tau == 0.0:
-                raise ScenarioError(
+                raise ModelError(
                     f"{self.name}.tau = 0 with derivative action on the error: expected a filter time "
                     f"constant tau > 0, or pass the measured rate"
                 )

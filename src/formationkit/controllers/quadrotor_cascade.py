@@ -61,7 +61,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..dynamics.quadrotor import N_STATES, Quadrotor
-from ..errors import ScenarioError
+from ..errors import ModelError, ScenarioError
 from .pid import PidGains
 
 __all__ = [
@@ -213,8 +213,9 @@ class CascadeController:
 
     Raises
     ------
-    ScenarioError
-        Bad gains or tilt bound.
+    ModelError
+        Bad gains, mode, attitude map or tilt bound (the message names the
+        field: ``max_tilt``, ``mode`` ...); bad ``PidGains`` raise it when built.
     """
 
     quadrotor: Quadrotor = field(default_factory=Quadrotor)
@@ -239,24 +240,24 @@ class CascadeController:
 
     def __post_init__(self) -> None:
         if not isinstance(self.quadrotor, Quadrotor):
-            raise ScenarioError(f"cascade.quadrotor = {self.quadrotor!r}: expected a Quadrotor")
+            raise ModelError(f"quadrotor = {self.quadrotor!r}: expected a Quadrotor")
         if not isinstance(self.mode, GuidanceMode):
-            raise ScenarioError(f"cascade.mode = {self.mode!r}: expected one of {[m.name for m in GuidanceMode]}")
+            raise ModelError(f"mode = {self.mode!r}: expected one of {[m.name for m in GuidanceMode]}")
         amap = self.attitude_map
         if amap is None:
             amap = AttitudeMap.THRUST_DIRECTION if self.mode is GuidanceMode.WAYPOINT else AttitudeMap.FEEDBACK_LINEARIZATION
         if not isinstance(amap, AttitudeMap):
-            raise ScenarioError(f"cascade.attitude_map = {amap!r}: expected one of {[m.name for m in AttitudeMap]}")
+            raise ModelError(f"attitude_map = {amap!r}: expected one of {[m.name for m in AttitudeMap]}")
         object.__setattr__(self, "attitude_map", amap)
         for name in ("position", "altitude", "yaw", "attitude"):
             if not isinstance(getattr(self, name), PidGains):
-                raise ScenarioError(f"cascade.{name} = {getattr(self, name)!r}: expected PidGains")
+                raise ModelError(f"{name} = {getattr(self, name)!r}: expected PidGains")
         try:
             tilt = float(self.max_tilt)
         except (TypeError, ValueError):
             tilt = math.nan
         if not 0.0 < tilt < 0.5 * math.pi:
-            raise ScenarioError(f"cascade.max_tilt = {self.max_tilt!r}: expected an angle in (0, pi/2) rad")
+            raise ModelError(f"max_tilt = {self.max_tilt!r}: expected an angle in (0, pi/2) rad")
         object.__setattr__(self, "max_tilt", tilt)
 
     # ----------------------------------------------------------------- states
@@ -412,7 +413,8 @@ class CascadeController:
         Raises
         ------
         ScenarioError
-            ``dt`` not positive, or ``dt |lambda_max| > 2.5``.
+            ``dt`` not positive, or ``dt |lambda_max| > 2.5``.  ``dt`` is a run
+            setting, not a parameter of the controller, hence not a ModelError.
         """
         try:
             dt_f = float(dt)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ModelError
 
 __all__ = ["LinearAgent"]
 
@@ -15,11 +15,11 @@ def _matrix(name: str, value, ndim: int = 2) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{name} = {value!r}: expected a matrix of numbers ({exc})") from None
+        raise ModelError(f"{name} = {value!r}: expected a matrix of numbers ({exc})") from None
     if arr.ndim != ndim or 0 in arr.shape:
-        raise ScenarioError(f"{name} has shape {arr.shape}: expected a non-empty {ndim}-D matrix")
+        raise ModelError(f"{name} has shape {arr.shape}: expected a non-empty {ndim}-D matrix")
     if not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} contains non-finite entries: {arr.tolist()!r}")
+        raise ModelError(f"{name} contains non-finite entries: {arr.tolist()!r}")
     arr.setflags(write=False)
     return arr
 
@@ -44,6 +44,12 @@ class LinearAgent:
     B : (n, p) array
     C : (q, n) array
 
+    Raises
+    ------
+    ModelError
+        A matrix that is not numeric, finite and non-empty, a non-square ``A``, or ``B``, ``C``
+        whose size does not match ``A``; the message names the matrix (``A``, ``B``, ``C``).
+
     Notes
     -----
     The right-hand side is batched component-major: ``x`` is ``(n, n_agents)``,
@@ -56,14 +62,14 @@ class LinearAgent:
     C: np.ndarray
 
     def __post_init__(self) -> None:
-        A, B, C = _matrix("agents.A", self.A), _matrix("agents.B", self.B), _matrix("agents.C", self.C)
+        A, B, C = _matrix("A", self.A), _matrix("B", self.B), _matrix("C", self.C)
         n = A.shape[0]
         if A.shape != (n, n):
-            raise ScenarioError(f"agents.A has shape {A.shape}: expected a square matrix")
+            raise ModelError(f"A has shape {A.shape}: expected a square matrix")
         if B.shape[0] != n:
-            raise ScenarioError(f"agents.B has shape {B.shape}: expected {n} rows to match A ({n}x{n})")
+            raise ModelError(f"B has shape {B.shape}: expected {n} rows to match A ({n}x{n})")
         if C.shape[1] != n:
-            raise ScenarioError(f"agents.C has shape {C.shape}: expected {n} columns to match A ({n}x{n})")
+            raise ModelError(f"C has shape {C.shape}: expected {n} columns to match A ({n}x{n})")
         # plain attributes, not properties: they are read in every step
         object.__setattr__(self, "n", n)
         object.__setattr__(self, "p", B.shape[1])

@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ModelError
 
 __all__ = ["QuadrotorParams", "Quadrotor", "MixResult", "N_STATES", "N_INPUTS"]
 
@@ -48,15 +48,25 @@ N_STATES = 12
 N_INPUTS = 4
 
 
-def _positive(name: str, value, *, allow_zero: bool = False) -> float:
+#: Units of the parameters, quoted in the error messages.
+_UNITS = {
+    "mass": "kg", "Ix": "kg m^2", "Iy": "kg m^2", "Iz": "kg m^2", "Jr": "kg m^2", "arm": "m",
+    "b": "N s^2", "sigma": "N m s^2", "Kf": "N s/m", "g": "m/s^2", "omega_min": "rad/s", "omega_max": "rad/s",
+}
+
+
+def _positive(name: str, value, *, allow_zero: bool = False, unit: str | None = None) -> float:
+    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``); ``name`` is the parameter's own name."""
+    unit = _UNITS.get(name) if unit is None else unit
+    suffix = f" [{unit}]" if unit else ""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ScenarioError(f"quadrotor.{name} = {value!r}: expected a number") from None
+        raise ModelError(f"{name} = {value!r}: expected a number{suffix}") from None
     ok = (v >= 0.0) if allow_zero else (v > 0.0)
     if not (math.isfinite(v) and ok):
         what = "a finite number >= 0" if allow_zero else "a finite number > 0"
-        raise ScenarioError(f"quadrotor.{name} = {value!r}: expected {what}")
+        raise ModelError(f"{name} = {value!r}: expected {what}{suffix}")
     return v
 
 
@@ -99,9 +109,10 @@ class QuadrotorParams:
 
     Raises
     ------
-    ScenarioError
+    ModelError
         A non-positive mass, inertia, arm or coefficient, negative drag, or
-        rotor limits that cannot lift the vehicle.
+        rotor limits that cannot lift the vehicle; the message names the
+        parameter (``mass``, ``Kf[1]`` ...), without any scenario key.
     """
 
     mass: float = 0.486
@@ -124,30 +135,30 @@ class QuadrotorParams:
         try:
             kf = tuple(float(k) for k in self.Kf)
         except (TypeError, ValueError):
-            raise ScenarioError(f"quadrotor.Kf = {self.Kf!r}: expected three numbers (K_fx, K_fy, K_fz) [N s/m]") from None
+            raise ModelError(f"Kf = {self.Kf!r}: expected three numbers (K_fx, K_fy, K_fz) [N s/m]") from None
         if len(kf) != 3:
-            raise ScenarioError(f"quadrotor.Kf = {self.Kf!r}: expected three numbers (K_fx, K_fy, K_fz) [N s/m]")
-        for axis, k in zip("xyz", kf):
-            _positive(f"Kf{axis}", k, allow_zero=True)
+            raise ModelError(f"Kf = {self.Kf!r}: expected three numbers (K_fx, K_fy, K_fz) [N s/m]")
+        for i, k in enumerate(kf):
+            _positive(f"Kf[{i}]", k, allow_zero=True, unit="N s/m")
         object.__setattr__(self, "Kf", kf)
         wmin = _positive("omega_min", self.omega_min, allow_zero=True)
         wmax = _positive("omega_max", self.omega_max)
         if wmax <= wmin:
-            raise ScenarioError(
-                f"quadrotor.omega_max = {wmax!r} <= omega_min = {wmin!r}: expected omega_min < omega_max [rad/s]"
+            raise ModelError(
+                f"omega_max = {wmax!r} <= omega_min = {wmin!r}: expected omega_min < omega_max [rad/s]"
             )
         max_thrust = 4.0 * self.b * wmax**2
         weight = self.mass * self.g
         if max_thrust <= weight:
             need = math.sqrt(weight / (4.0 * self.b))
-            raise ScenarioError(
-                f"quadrotor.omega_max = {wmax!r} rad/s cannot lift the vehicle: 4 b omega_max^2 = "
+            raise ModelError(
+                f"omega_max = {wmax!r} rad/s cannot lift the vehicle: 4 b omega_max^2 = "
                 f"{max_thrust:.4g} N <= M_q g = {weight:.4g} N; expected omega_max > {need:.4g} rad/s "
                 f"(hover speed), in practice about 1.5-2 times that"
             )
         if 4.0 * self.b * wmin**2 >= weight:
-            raise ScenarioError(
-                f"quadrotor.omega_min = {wmin!r} rad/s: 4 b omega_min^2 = {4.0 * self.b * wmin**2:.4g} N "
+            raise ModelError(
+                f"omega_min = {wmin!r} rad/s: 4 b omega_min^2 = {4.0 * self.b * wmin**2:.4g} N "
                 f">= M_q g = {weight:.4g} N, the vehicle could never descend; expected a lower omega_min"
             )
         object.__setattr__(self, "omega_min", wmin)
@@ -190,6 +201,11 @@ class Quadrotor:
     ----------
     params : QuadrotorParams
 
+    Raises
+    ------
+    ModelError
+        ``params`` is not a :class:`QuadrotorParams`.
+
     Notes
     -----
     Every method acts column by column with elementwise NumPy operations (no
@@ -203,7 +219,7 @@ class Quadrotor:
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, QuadrotorParams):
-            raise ScenarioError(f"Quadrotor.params = {self.params!r}: expected a QuadrotorParams")
+            raise ModelError(f"params = {self.params!r}: expected a QuadrotorParams")
 
     # ------------------------------------------------------------------ inputs
     def forces(self, rotor_speeds: np.ndarray) -> np.ndarray:

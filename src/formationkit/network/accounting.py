@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from ..graphs import Topology
 from ..protocols.base import Protocol
 
-__all__ = ["Exchange", "exchange_per_step"]
+__all__ = ["Exchange", "exchange_per_step", "network_report"]
 
 FLOAT_BYTES = 8
 
@@ -49,23 +49,30 @@ def exchange_per_step(protocol: Protocol, topology: Topology) -> Exchange:
     )
 
 
-def network_report(plan, recording) -> dict:
+def network_report(channel, protocol: Protocol, topology: Topology, dt: float, t_end: float) -> dict:
     """What the network did during a run: cut-off intervals and the traffic, measured by the channel.
 
-    Returns a dict for ``metrics.json["network"]``: ``no_spanning_tree_intervals``
-    (a list of ``{start, end, cut_off}``), ``bytes_sent_per_agent_per_s``,
-    ``bytes_per_link_per_s``, ``delivered_fraction`` and ``cut_off_by_loss``
-    (followers that no message from the leader reached through links that
-    delivered at least once).
+    Parameters
+    ----------
+    channel : PerfectChannel or NetworkChannel
+        The run's channel, after the run.
+    protocol, topology, dt
+        The run's protocol, the scenario's graph and the step [s].
+    t_end : float
+        The last recorded time [s].
+
+    Returns
+    -------
+    dict
+        For ``metrics.json["network"]``: ``no_spanning_tree_intervals`` (a list of
+        ``{start, end, cut_off}``), ``bytes_sent_per_agent_per_s``, ``bytes_per_link_per_s``,
+        ``delivered_fraction`` and ``cut_off_by_loss`` (followers that no message from the
+        leader reached through links that delivered at least once).
     """
     from .channel import NetworkChannel
     from .schedule import cut_off_intervals
 
-    loop = plan.loop
-    t_end = recording.times[-1] if recording.times else 0.0
-    channel = loop.channel
-    dt = plan.settings.dt
-    ex = exchange_per_step(loop.protocol, plan.topology)
+    ex = exchange_per_step(protocol, topology)
     report = {
         "floats_sent_per_agent_step": ex.floats_sent_per_agent,
         "bytes_sent_per_agent_per_s": ex.bytes_sent_per_agent / dt,
@@ -80,10 +87,7 @@ def network_report(plan, recording) -> dict:
             report["delivered_fraction"] = channel.link_steps_delivered / channel.link_steps
         report["topology_switches"] = max(0, len(pieces) - 1)
         # followers that no message could reach: links that never delivered anything are absent
-        from ..graphs import Topology
-
-        ever = channel.links_ever_delivered()
-        reached = Topology.from_edges(plan.topology.n_followers, ever)
+        reached = Topology.from_edges(topology.n_followers, channel.links_ever_delivered())
         report["cut_off_by_loss"] = [i for i in reached.unreachable
                                      if all(i not in c.cut_off for c in cut_off_intervals(pieces))]
     return report

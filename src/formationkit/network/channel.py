@@ -9,7 +9,8 @@ what each follower receives (:class:`~formationkit.protocols.base.Received`).
   rows ``[L2 L1]`` of the Laplacian (4.8) for all messages at once (dense up
   to 256 nodes, where a sparse product's fixed cost would dominate; CSR
   beyond), so no Python loop runs over agents or edges.
-* :class:`NetworkChannel`: the same over an imperfect network: a topology that
+* :class:`NetworkChannel`: the same over an imperfect network (a
+  :class:`~formationkit.network.spec.NetworkSpec`): a topology that
   switches on a schedule, follows inter-agent distances or loses links and
   agents to faults; delayed messages (agent i hears at t what j sent at
   t - tau); per-link packet loss with the receiver holding the last message;
@@ -27,8 +28,8 @@ from scipy.spatial import cKDTree
 
 from ..graphs import Topology
 from ..protocols.base import Protocol, Received
-from .history import History, PiecewiseDelay
-from .schedule import TopologySchedule
+from .history import History
+from .spec import NetworkSpec
 
 __all__ = ["PerfectChannel", "NetworkChannel", "Links"]
 
@@ -128,47 +129,38 @@ class PerfectChannel:
 
 
 class NetworkChannel:
-    """An imperfect network (see the module docstring); stateful, reset per run.
+    """An imperfect network (see the module docstring); one per run, it holds that run's state.
 
     Parameters
     ----------
     base : Topology
         The scenario's graph (used when there is neither a schedule nor range links).
     protocol : Protocol
-    schedule : TopologySchedule, optional
-    link_range : tuple (radius, hysteresis), optional
-        Distance-based links between every pair of agents (and the leader).
-    output_delay : PiecewiseDelay, optional
-        Delay of every received message [s].
-    loss : scenario Loss table, optional
-    noise_std : float
-        Standard deviation of the Gaussian noise on measured outputs.
-    dt, horizon : float
-        Step [s] and longest delay [s], to size the history buffers.
+    spec : NetworkSpec
+        Schedule, range links, output delay, loss and noise.
+    dt : float
+        Step [s], to size the history buffers.
+    rng : numpy.random.Generator
+        Drives loss and noise.
     """
 
-    def __init__(self, base: Topology, protocol: Protocol, *, schedule: TopologySchedule | None = None,
-                 link_range: tuple[float, float] | None = None, output_delay: PiecewiseDelay | None = None,
-                 loss=None, noise_std: float = 0.0, dt: float, horizon: float = 0.0) -> None:
+    def __init__(self, base: Topology, protocol: Protocol, spec: NetworkSpec, *, dt: float,
+                 rng: np.random.Generator) -> None:
         self.base = base
-        self.schedule = schedule
-        self.link_range = link_range
-        self.output_delay = output_delay if output_delay is not None and output_delay.active else None
-        self.loss = loss if loss is not None and _lossy(loss) else None
-        self.noise_std = float(noise_std)
+        self.schedule = spec.schedule
+        self.link_range = spec.link_range
+        delay = spec.output_delay
+        self.output_delay = delay if delay is not None and delay.active else None
+        self.loss = spec.loss if spec.loss is not None and _lossy(spec.loss) else None
+        self.noise_std = float(spec.noise_std)
         self.dt = dt
-        self.horizon = horizon
+        self.horizon = spec.horizon
         self._messages = protocol.messages
         self._names = [m.name for m in protocol.messages]
         self._splits = np.cumsum([m.size for m in protocol.messages])[:-1]
         self._needs_edges = protocol.needs_edges
         self._needs_leader = protocol.needs_leader_difference
         self._links_cache: dict[int, Links] = {}
-        self.reset(np.random.default_rng(0))
-
-    # ------------------------------------------------------------------ run state
-    def reset(self, rng: np.random.Generator) -> None:
-        """Forget everything of a previous run; ``rng`` drives loss and noise."""
         self.rng = rng
         self.links = self._links_for(self.schedule.at(0.0) if self.schedule else self.base)
         self.topology_log: list[tuple[float, Topology]] = []

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from ..expressions import parse
+from ..expressions import ExpressionVector, parse
 
 __all__ = ["History", "PiecewiseDelay"]
 
@@ -83,14 +81,11 @@ class PiecewiseDelay:
     """
 
     def __init__(self, segments, *, where: str) -> None:
-        import sympy
-
         self.segments = []
         for k, seg in enumerate(segments):
             expr = parse(seg.delay, allowed=("t",), where=f"{where}[{k}].delay")
-            f: Callable = sympy.lambdify(sympy.Symbol("t", real=True), expr, modules="numpy")
             end = np.inf if seg.end is None else float(seg.end)
-            self.segments.append((float(seg.start), end, f))
+            self.segments.append((float(seg.start), end, ExpressionVector((expr,), ("t",))))
 
     @property
     def active(self) -> bool:
@@ -99,7 +94,7 @@ class PiecewiseDelay:
     def __call__(self, t: float) -> float:
         for start, end, f in self.segments:
             if start <= t < end:
-                return float(f(t))
+                return float(f(t)[0])
         return 0.0
 
     def maximum(self, t_end: float, samples: int = 2001) -> tuple[float, float]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import tomli_w
 from pydantic import ValidationError
 
 from ..errors import ScenarioError
+from .overrides import apply_overrides
 from .schema import Scenario
 
 __all__ = ["load_scenario", "builtin_names", "list_scenarios", "scenario_to_toml"]
@@ -57,14 +59,24 @@ def parse_scenario(data: dict, *, source: str) -> Scenario:
         raise ScenarioError(_format_validation(source, err)) from None
 
 
-def load_scenario(path_or_name: str | Path) -> Scenario:
+def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Load a scenario from a TOML file or by built-in name (``formationkit list``).
+
+    Parameters
+    ----------
+    path_or_name
+        A ``.toml`` file or the name of a built-in scenario.
+    overrides
+        ``KEY=VALUE`` strings (``--set`` on the command line), applied in order to
+        the parsed file before validation, e.g. ``["simulation.t_end=40"]``; see
+        :func:`formationkit.scenarios.overrides.parse_override` for the syntax.
 
     Raises
     ------
     ScenarioError
-        If the file is missing, is not TOML, or does not match the schema; the
-        message names the file, the key, the value and what was expected.
+        If the file is missing, is not TOML, an override is malformed, or the
+        result does not match the schema; the message names the file (and the
+        overrides), the key, the value and what was expected.
     """
     text_name = str(path_or_name)
     path = Path(path_or_name)
@@ -84,6 +96,12 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    if overrides:
+        try:
+            data = apply_overrides(data, overrides)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{source}: {exc}") from None
+        source += " with " + " ".join(f"--set {text}" for text in overrides)
     return parse_scenario(data, source=source)
 
 

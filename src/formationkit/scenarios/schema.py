@@ -9,11 +9,11 @@ and ``eta`` (one seeded uniform sample in [0, 1) per follower) for initial value
 from __future__ import annotations
 
 from enum import Enum
-from typing import Annotated, Literal, Union
+from typing import Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
 
-from ..sim.integrators import Integrator
+from ..enums import Integrator
 
 __all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
 
@@ -59,25 +59,79 @@ class QuadrotorTable(_Strict):
 
 
 class Agents(_Strict):
-    """``kind = "linear"``: agents (4.4) with A, B, C.  ``kind = "quadrotor"``: nonlinear quadrotors whose
-    x-y motion is the double integrator of Example-2 (A, B, C are implied and must be omitted)."""
+    """The fleet when every node is of one vehicle kind.
 
-    kind: Literal["linear", "quadrotor"] = "linear"
+    ``kind = "linear"``: agents (4.4) with ``A``, ``B``, ``C``.  ``kind = "quadrotor"``: nonlinear
+    quadrotors whose x-y motion is the double integrator of Example-2 (``A``, ``B``, ``C`` are implied
+    and must be omitted; ``[agents.quadrotor]`` overrides vehicle parameters).  Any other registered
+    kind (``formationkit.plants.registry``) takes its parameters from ``[agents.params]``.
+    """
+
+    kind: str = "linear"
     A: Matrix | None = None
     B: Matrix | None = None
     C: Matrix | None = None
     quadrotor: QuadrotorTable | None = None
+    params: dict[str, Any] | None = Field(default=None, description="parameters of a registered vehicle kind")
 
     @model_validator(mode="after")
     def _matrices(self):
-        given = [m is not None for m in (self.A, self.B, self.C)]
-        if self.kind == "linear" and not all(given):
-            raise ValueError("agents.kind = 'linear' needs A, B and C")
-        if self.kind == "quadrotor" and any(given):
-            raise ValueError("agents.kind = 'quadrotor' implies the double integrator of Example-2: omit A, B, C")
-        if self.kind == "linear" and self.quadrotor is not None:
-            raise ValueError("agents.quadrotor is only for agents.kind = 'quadrotor'")
+        _check_kind_tables(self, "agents")
         return self
+
+    def plant_params(self) -> dict:
+        """The parameter table the plant registry's builder of ``kind`` receives."""
+        return _plant_params(self)
+
+
+def _check_kind_tables(table, where: str) -> None:
+    given = [m is not None for m in (table.A, table.B, table.C)]
+    if table.kind == "linear" and not all(given):
+        raise ValueError(f"{where}.kind = 'linear' needs A, B and C")
+    if table.kind != "linear" and any(given):
+        raise ValueError(f"{where}.kind = {table.kind!r} implies its own model: omit A, B, C")
+    if table.kind != "quadrotor" and table.quadrotor is not None:
+        raise ValueError(f"{where}.quadrotor is only for kind = 'quadrotor'")
+    if table.kind in ("linear", "quadrotor") and table.params is not None:
+        raise ValueError(f"{where}.params is for registered vehicle kinds; kind = {table.kind!r} takes "
+                         + ("A, B, C" if table.kind == "linear" else f"a [{where}.quadrotor] table"))
+
+
+def _plant_params(table) -> dict:
+    if table.kind == "linear":
+        return {"A": table.A, "B": table.B, "C": table.C}
+    if table.kind == "quadrotor":
+        return {} if table.quadrotor is None else table.quadrotor.model_dump(exclude_none=True)
+    return dict(table.params or {})
+
+
+class Group(_Strict):
+    """One group of a team: vehicles of one kind on the given nodes (0 = the leader), batched together.
+
+    Parameters as in ``[agents]``; ``initial`` gives the initial states of the group's followers
+    (expressions in ``i``, the follower's node id, and ``eta``, or one state per follower).
+    """
+
+    name: str = Field(min_length=1)
+    kind: str = "linear"
+    nodes: list[int] = Field(min_length=1, description="node ids of the group; 0 is the leader")
+    A: Matrix | None = None
+    B: Matrix | None = None
+    C: Matrix | None = None
+    quadrotor: QuadrotorTable | None = None
+    params: dict[str, Any] | None = None
+    initial: list[Expr] | list[list[float]] | None = Field(
+        default=None, description="x_i(0) of the group's followers; default: the top-level [initial] table")
+
+    @model_validator(mode="after")
+    def _tables(self):
+        _check_kind_tables(self, f"group {self.name!r}")
+        if len(set(self.nodes)) != len(self.nodes) or min(self.nodes) < 0:
+            raise ValueError(f"group {self.name!r}: nodes = {self.nodes} must be distinct node ids >= 0")
+        return self
+
+    def plant_params(self) -> dict:
+        return _plant_params(self)
 
 
 class Graph(_Strict):
@@ -125,7 +179,9 @@ class Formation(_Strict):
 
 
 class Protocol(_Strict):
-    kind: ProtocolKind = ProtocolKind.OBSERVER
+    kind: str = Field(default=ProtocolKind.OBSERVER.value,
+                      description="a registered protocol (formationkit.synthesis.protocols): "
+                                  + ", ".join(k.value for k in ProtocolKind))
     c0: Expr = Field(default=1.0, description="c_i(0): expression in i and eta (edge-adaptive: a number)")
     k: PositiveFloat = Field(default=1.0, description="adaptation gain k_ij of (4.11)")
     alpha: PositiveFloat | Literal["auto"] = Field(default="auto", description="(4.56): alpha >= sup ||u_0||")
@@ -283,13 +339,27 @@ class Scenario(_Strict):
     name: str
     description: str = ""
     seed: int = 0
-    agents: Agents
+    agents: Agents | None = None
+    groups: list[Group] | None = Field(default=None, min_length=1,
+                                       description="a team of vehicle groups, instead of [agents]")
     graph: Graph
     leader: Leader
     formation: Formation
     protocol: Protocol = Protocol()
     gains: Gains = Gains()
-    initial: Initial
+    initial: Initial | None = None
     simulation: Simulation
     network: Network | None = None
     metrics: MetricsOptions = MetricsOptions()
+
+    @model_validator(mode="after")
+    def _one_fleet(self):
+        if (self.agents is None) == (self.groups is None):
+            raise ValueError("give exactly one of [agents] (one vehicle kind) or [[groups]] (a team of groups)")
+        if self.agents is not None and self.initial is None:
+            raise ValueError("[initial] is required with [agents]")
+        if self.groups is not None:
+            names = [g.name for g in self.groups]
+            if len(set(names)) != len(names):
+                raise ValueError(f"groups have repeated names: {names}")
+        return self

@@ -371,12 +371,6 @@ class EFD:
         return np.linalg.norm(self.points(parameter_values(P, method)) - P, axis=1)
 
     # --------------------------------------------------------------- implicit
-    def implicit(self, **kwargs):
-        """The implicit polynomial ``H`` (2.5); see :func:`formationkit.shapes.implicit.implicitize`."""
-        from .implicit import implicitize
-
-        return implicitize(self, **kwargs)
-
     # ------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
         """The ``efd`` object of ``shape.json``."""
@@ -664,12 +658,6 @@ class PlanarEFD3D:
             q = q @ flip
             efd = EFD.fit(q[:, :2], n_harmonics, method, counter_clockwise=False)
         return cls(efd, R, origin)
-
-    def implicit(self, **kwargs):
-        """The 3-D implicit function of chapter 3; see :class:`formationkit.shapes.implicit.PlanarImplicit3D`."""
-        from .implicit import PlanarImplicit3D, implicitize
-
-        return PlanarImplicit3D(implicitize(self.efd, **kwargs), self.R, self.p)
 
 
 # ========================================================= time-varying EFDs

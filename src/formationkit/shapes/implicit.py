@@ -597,6 +597,14 @@ class PlanarImplicit3D:
         p.setflags(write=False)
         object.__setattr__(self, "p", p)
 
+    @classmethod
+    def of(cls, curve, **kwargs) -> PlanarImplicit3D:
+        """The implicit function of a :class:`~formationkit.shapes.efd.PlanarEFD3D` (its in-plane EFD implicitized).
+
+        ``kwargs`` go to :func:`implicitize`.
+        """
+        return cls(implicitize(curve.efd, **kwargs), curve.R, curve.p)
+
     @property
     def normal(self) -> np.ndarray:
         """``mu``, the unit normal of the curve's plane."""

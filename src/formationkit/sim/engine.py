@@ -1,4 +1,4 @@
-"""The simulation loop: integrate a :class:`ClosedLoop`, record at a save interval, report status."""
+"""The simulation loop: integrate a :class:`~formationkit.sim.runtime.Runtime`, record at a save interval, report status."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..errors import SimulationError
-from .closed_loop import ClosedLoop
+from ..synthesis.specs import SimulationSettings
 from .integrators import Integrator, euler_step, rk4_step
+from .runtime import Runtime
 
-__all__ = ["Status", "RunStatus", "SimulationSettings", "Recording", "integrate"]
+__all__ = ["Status", "RunStatus", "Recording", "integrate"]
 
 
 class Status(str, Enum):
@@ -45,66 +46,6 @@ class RunStatus:
         return {"status": self.status.value, "time": self.time, "agent": self.agent, "message": self.message}
 
 
-@dataclass(frozen=True)
-class SimulationSettings:
-    """Time span, step and recording.
-
-    Attributes
-    ----------
-    t_end : float
-        Final time [s].
-    dt : float
-        Fixed step [s] (RK4, Euler); the initial step hint for the adaptive scheme.
-    save_every : float
-        Recording interval [s], a multiple of ``dt``.
-    integrator : Integrator
-    rtol, atol : float
-        Tolerances of the adaptive scheme (RK45, ``scipy.integrate.solve_ivp``).
-    divergence_limit : float
-        A state component beyond this magnitude counts as divergence.
-    """
-
-    t_end: float
-    dt: float
-    save_every: float
-    integrator: Integrator = Integrator.RK4
-    rtol: float = 1e-6
-    atol: float = 1e-9
-    divergence_limit: float = 1e8
-
-    def __post_init__(self) -> None:
-        if not (self.t_end > 0 and np.isfinite(self.t_end)):
-            raise SimulationError(f"simulation.t_end = {self.t_end!r}: expected a finite time > 0 [s]")
-        if not (0 < self.dt <= self.t_end):
-            raise SimulationError(f"simulation.dt = {self.dt!r}: expected 0 < dt <= t_end = {self.t_end}")
-        if abs(self.n_steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
-            raise SimulationError(
-                f"simulation.t_end = {self.t_end} is not a multiple of dt = {self.dt}: choose t_end = "
-                f"{self.n_steps * self.dt:g} or a dt that divides it"
-            )
-        if abs(self.save_stride * self.dt - self.save_every) > 1e-9 * max(1.0, self.save_every) or self.save_stride < 1:
-            raise SimulationError(
-                f"simulation.save_every = {self.save_every} is not a positive multiple of dt = {self.dt}: "
-                f"choose e.g. {max(1, self.save_stride) * self.dt:g}"
-            )
-
-    @property
-    def n_steps(self) -> int:
-        return int(round(self.t_end / self.dt))
-
-    @property
-    def save_stride(self) -> int:
-        return int(round(self.save_every / self.dt))
-
-    @property
-    def save_times(self) -> np.ndarray:
-        """Recording times: every ``save_every`` from 0, and ``t_end`` always."""
-        steps = np.arange(0, self.n_steps + 1, self.save_stride)
-        if steps[-1] != self.n_steps:
-            steps = np.append(steps, self.n_steps)
-        return steps * self.dt
-
-
 @dataclass
 class Recording:
     """What a run recorded, before it becomes a :class:`~formationkit.sim.trajectory.Trajectory`."""
@@ -123,15 +64,8 @@ class Recording:
         self.applied.append(np.hstack([ev.u0[:, None], ev.applied]))
 
 
-def _divergence(loop: ClosedLoop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
-    nodes, edges = loop.views(X)
-    bad_nodes = ~np.isfinite(nodes) | (np.abs(np.nan_to_num(nodes, nan=np.inf)) > limit)
-    cols = np.flatnonzero(bad_nodes.any(axis=0))
-    if cols.size:
-        agent = int(cols[0])
-    else:
-        bad_edges = ~np.isfinite(edges) | (np.abs(np.nan_to_num(edges, nan=np.inf)) > limit)
-        agent = int(loop.topology.targets[np.flatnonzero(bad_edges.any(axis=0))[0]])
+def _divergence(loop: Runtime, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
+    agent = loop.first_bad_node(X, limit)
     hint = (
         "reduce simulation.dt or use simulation.integrator = 'adaptive'"
         if scheme != Integrator.ADAPTIVE
@@ -145,7 +79,7 @@ def _divergence(loop: ClosedLoop, X: np.ndarray, t: float, limit: float, scheme:
 
 
 def integrate(
-    loop: ClosedLoop,
+    loop: Runtime,
     X0: np.ndarray,
     settings: SimulationSettings,
     *,

@@ -9,19 +9,12 @@ stage layout.
 from __future__ import annotations
 
 from collections.abc import Callable
-from enum import Enum
 
 import numpy as np
 
+from ..enums import Integrator
+
 __all__ = ["Integrator", "rk4_step", "euler_step"]
-
-
-class Integrator(str, Enum):
-    """Integration schemes a scenario may choose."""
-
-    RK4 = "rk4"
-    EULER = "euler"
-    ADAPTIVE = "adaptive"
 
 
 def rk4_step(f: Callable, t: float, X: np.ndarray, t_next: float, first):

@@ -1,4 +1,4 @@
-"""``simulate(plan) -> Trajectory``."""
+"""``simulate(plan) -> Trajectory``: a fresh runtime for every run."""
 
 from __future__ import annotations
 
@@ -6,12 +6,24 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..synthesis.plan import Plan
 from ..network.accounting import exchange_per_step, network_report
+from ..synthesis.plan import Plan
 from .engine import integrate
+from .runtime import Runtime
 from .trajectory import Trajectory, build_dataset
 
-__all__ = ["simulate"]
+__all__ = ["simulate", "build_runtime"]
+
+
+def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[Runtime, np.ndarray]:
+    """The runtime of one run and its initial state.
+
+    ``rng`` (default ``numpy.random.default_rng(scenario.seed)``) first draws the
+    initial-state samples ``eta``; the network's randomness gets a stream spawned from it.
+    """
+    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
+    runtime = Runtime(plan, rng.spawn(1)[0])    # spawning draws nothing: eta below is the same
+    return runtime, runtime.initial_state(rng)
 
 
 def simulate(
@@ -22,28 +34,35 @@ def simulate(
 ) -> Trajectory:
     """Integrate the designed closed loop and record it.
 
+    Nothing of the run is kept on ``plan``: every call builds its own
+    :class:`~formationkit.sim.runtime.Runtime` (network buffers, input history),
+    so one plan may be simulated from several threads or processes at once.
+
     Parameters
     ----------
     plan : Plan
         From :func:`formationkit.design`.
     rng : numpy.random.Generator, optional
-        Source of the initial-state samples ``eta``; defaults to
-        ``numpy.random.default_rng(scenario.seed)``, so a run is reproducible bit for bit.
+        Source of the initial-state samples ``eta`` and, through a spawned stream, of the
+        network's loss and noise; defaults to ``numpy.random.default_rng(scenario.seed)``,
+        so a run is reproducible bit for bit.
     progress : callable, optional
         Called with the simulated time [s] as the run advances.
     """
-    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    X0 = plan.initial_state(rng)
-    plan.loop.reset(rng.spawn(1)[0], plan.settings)      # network randomness: its own stream
-    rec = integrate(plan.loop, X0, plan.settings, progress=progress)
+    runtime, X0 = build_runtime(plan, rng)
+    rec = integrate(runtime, X0, plan.settings, progress=progress)
     ex = exchange_per_step(plan.protocol, plan.topology)
     attrs = {
         "scenario": plan.scenario.name,
+        "plan_key": plan.key,
         "protocol": plan.protocol.equation,
         "integrator": plan.settings.integrator.value,
         "dt": plan.settings.dt,
         "floats_sent_per_agent_step": ex.floats_sent_per_agent,
         "floats_received_per_agent_step": ex.floats_received_per_agent,
     }
-    network = network_report(plan, rec) if plan.scenario.network is not None else None
-    return Trajectory(build_dataset(plan.loop, rec, attrs), rec.status, network)
+    network = None
+    if plan.network is not None:
+        t_end = rec.times[-1] if rec.times else 0.0
+        network = network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
+    return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)

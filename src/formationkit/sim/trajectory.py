@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from .closed_loop import ClosedLoop
 from .engine import Recording, RunStatus
+from .runtime import Runtime
 
 __all__ = ["Trajectory", "build_dataset"]
 
@@ -34,23 +32,6 @@ class Trajectory:
     status: RunStatus
     network: dict | None = None
 
-    def to_netcdf(self, path: str | Path) -> None:
-        """Write the dataset (h5netcdf engine), atomically."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        self.dataset.to_netcdf(tmp, engine="h5netcdf")
-        os.replace(tmp, path)
-
-
-_RECORD_DIMS = {
-    "position": ("xyz", "position X, Y, Z [m]"),
-    "attitude": ("angle", "Euler angles phi, theta, psi [rad]"),
-    "attitude_error": ("angle", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16)"),
-    "thrust_torques": ("actuator", "achieved thrust F [N] and torques tau_phi, tau_theta, tau_psi [N m] (Fig. 4.19)"),
-}
-_RECORD_COORDS = {"xyz": ("X", "Y", "Z"), "angle": ("phi", "theta", "psi"),
-                  "actuator": ("thrust", "tau_phi", "tau_theta", "tau_psi")}
-
 
 def _leader_nan(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
@@ -58,25 +39,29 @@ def _leader_nan(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
-    """Assemble the Dataset from a recording (post-processing, not in the time loop)."""
+def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
+    """Assemble the Dataset from a recording (post-processing, not in the time loop).
+
+    Besides the formation-level variables every run has, each signal the
+    team's plants declare becomes a variable ``(time, agent[, dim])`` carrying
+    its declaration in its attributes (NaN for nodes whose plant lacks it);
+    ``kind`` and ``group`` label every agent.
+    """
     a = loop.agent
     n, N1 = a.n, loop.n_nodes
     times = np.asarray(rec.times)
     T = times.size
-    states = np.stack(rec.states) if T else np.zeros((0, loop.size))
-    # the engine is component-major; the Dataset is (time, agent, component)
-    blocks = states[:, : loop.node_size].reshape(T, loop.width, N1)
-    nodes = blocks.transpose(0, 2, 1)
-    x = np.stack([loop.plant.formation_state(b[: loop.n_plant]) for b in blocks]).transpose(0, 2, 1) if T \
-        else np.zeros((0, N1, n))
+    x = np.stack([loop.formation_states(X).T for X in rec.states]) if T else np.zeros((0, N1, n))
+    z = np.stack([loop.protocol_states(X).T for X in rec.states]) if T else np.zeros((0, N1, loop.width_z))
     h = np.stack([loop.references(float(t))[0].T for t in times]) if T else np.zeros((0, N1, n))
     y = x @ a.C.T
     state_error = _leader_nan(x - x[:, :1, :] - h)
     output_error = _leader_nan(y - y[:, :1, :] - h @ a.C.T)
     u = np.stack(rec.inputs).transpose(0, 2, 1) if T else np.zeros((0, N1, a.p))
+    kinds, groups = loop.node_kinds()
     coords = {"time": times, "agent": np.arange(N1), "component": np.arange(n),
-              "output": np.arange(a.q), "input": np.arange(a.p)}
+              "output": np.arange(a.q), "input": np.arange(a.p),
+              "kind": ("agent", kinds), "group": ("agent", groups)}
     data = {
         "x": (("time", "agent", "component"), x, {"long_name": "state x_i", "units": "SI"}),
         "y": (("time", "agent", "output"), y, {"long_name": "output y_i = C x_i", "units": "SI"}),
@@ -87,13 +72,12 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         "output_error": (("time", "agent", "output"), output_error,
                          {"long_name": "output TVF tracking error y_i - y_0 - C h_i (Definition 4.10)"}),
     }
-    for name, sl in loop.field_slices().items():
-        f = next(f for f in loop.protocol.fields if f.name == name)
-        values = _leader_nan(nodes[:, :, sl])
+    for f in loop.protocol.fields:
+        values = _leader_nan(z[:, :, loop.field_rows()[f.name]])
         if f.size == 1:
-            data[name] = (("time", "agent"), values[:, :, 0], {"long_name": f.description})
+            data[f.name] = (("time", "agent"), values[:, :, 0], {"long_name": f.description})
         elif f.size == n:
-            data[name] = (("time", "agent", "component"), values, {"long_name": f.description})
+            data[f.name] = (("time", "agent", "component"), values, {"long_name": f.description})
     if {"v", "w"} <= data.keys():
         # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10),
         # with the graph in force at each saved time
@@ -104,26 +88,19 @@ def build_dataset(loop: ClosedLoop, rec: Recording, attrs: dict) -> xr.Dataset:
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
         data["local_observer_error"] = (("time", "agent", "component"), err,
                                         {"long_name": "local observer error w_i - q_i (4.54)"})
-    records = getattr(loop.plant, "records", None)
-    if records is not None and T:
-        # plant-specific signals (quadrotors: positions, attitude errors, thrust and torques, saturation)
-        per_time = []
-        for k, t in enumerate(times):
-            inputs = rec.applied[k]
-            u0 = inputs[:, 0] if loop.leader_input is not None else None
-            per_time.append(records(float(t), blocks[k][: loop.n_plant], inputs[:, 1:], u0))
-        for name in per_time[0]:
-            values = np.stack([r[name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
-            extra_dim = _RECORD_DIMS.get(name)
-            if extra_dim is None:
-                data[name] = (("time", "agent"), values[:, :, 0], {"long_name": name.replace("_", " ")})
+    signals = loop.signals()
+    if signals and T:
+        per_time = [loop.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
+        for sig in signals:
+            values = np.stack([r[sig.name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
+            if sig.dim is None:
+                data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
             else:
-                data[name] = (("time", "agent", extra_dim[0]), values, {"long_name": extra_dim[1]})
-        for dim, labels in _RECORD_COORDS.items():
-            if any(dim in v[0] for v in data.values()):
-                coords[dim] = list(labels)
+                data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
+                coords[sig.dim] = list(sig.components)
     if loop.width_e:
-        edges = states[:, loop.node_size:].reshape(T, loop.width_e, loop.n_edge_states).transpose(0, 2, 1)
+        edges = np.stack([loop.edge_states(X).T for X in rec.states]) if T else \
+            np.zeros((0, loop.n_edge_states, loop.width_e))
         coords["edge"] = np.arange(loop.n_edge_states)
         coords["edge_source"] = ("edge", loop.topology.sources)
         coords["edge_target"] = ("edge", loop.topology.targets)

@@ -11,10 +11,7 @@ saved), so no global pyplot state or interactive backend is involved.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import pathlib
-import uuid
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +19,9 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.colors import to_rgba_array
 from matplotlib.figure import Figure
+
+from ..io.atomic import atomic_file
+from ..plants.base import SignalRole, declared_signals
 
 __all__ = ["plot_run", "plot_delay_margin"]
 
@@ -61,9 +61,9 @@ def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
-def _snapshots(v: _View, count: int = 4) -> Figure:
+def _snapshots(v: _View, position: str, count: int = 4) -> Figure:
     """3-D positions of the fleet at a few instants, with the desired formation (cf. Fig. 4.13)."""
-    pos = _values(v.ds["position"], "time", "agent", "xyz")
+    pos = _values(v.ds[position], "time", "agent", v.ds[position].dims[-1])
     h = _values(v.ds["h"], "time", "agent", "component")
     idx = np.unique(np.linspace(0, len(v.t) - 1, count).round().astype(int))
     fig = _figure(v, "Position snapshots of the fleet and the target (cf. Fig. 4.13)", 1, width=4.0 * len(idx))
@@ -96,8 +96,6 @@ def _view(ds: xr.Dataset) -> _View:
     followers = ds.sizes["agent"] - 1
     shown = 1 + _pick(followers)
     ds = ds.isel(agent=np.r_[0, shown])  # leader + drawn followers: keeps large runs cheap
-    if "altitude_error" in ds:  # one-component view, for the per-component figure
-        ds = ds.assign(altitude_error_=ds["altitude_error"].expand_dims("z", axis=-1))
     return _View(
         ds=ds,
         t=np.asarray(ds["time"].values, dtype=float),
@@ -137,8 +135,8 @@ def _component_figure(
     `extra` further (empty) subplots are appended below for the caller to fill.
     """
     da = v.ds[name]
-    (dim,) = (d for d in da.dims if d not in ("time", "agent"))
-    vals = _values(da, "time", "agent", dim)
+    extra = [d for d in da.dims if d not in ("time", "agent")]
+    vals = _values(da, "time", "agent", *extra) if extra else _values(da, "time", "agent")[:, :, None]
     count = vals.shape[2]
     fig = _figure(v, title, count + extra)
     axes = fig.subplots(count + extra, 1, sharex=True, squeeze=False)[:, 0]
@@ -241,13 +239,10 @@ def _coupling(v: _View) -> Figure:
 
 def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
     """Write `fig` to a temporary file next to `path`, then move it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
-        fig.savefig(tmp, format="png", dpi=DPI)
-        os.replace(tmp, path)
+        with atomic_file(path, ".png") as tmp:
+            fig.savefig(tmp, format="png", dpi=DPI)
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
         fig.clear()
     return path
 
@@ -272,8 +267,9 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     list of pathlib.Path
         The written files, a subset (in this order) of ``trajectories.png``,
         ``tracking_errors.png``, ``observer.png``, ``local_observer.png``,
-        ``coupling.png`` and ``inputs.png``; figures whose data are absent
-        are skipped.
+        ``coupling.png`` and ``inputs.png``, then the figures the plants' signals
+        declare (:class:`~formationkit.plants.base.FigureSpec`); figures whose
+        data are absent are skipped.
 
     Notes
     -----
@@ -295,17 +291,15 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
         ("coupling", "c" in ds or "c_edge" in ds, lambda: _coupling(v)),
         ("inputs", True,
          lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
-        # quadrotor fleets (Example-2)
-        ("snapshots", "position" in ds, lambda: _snapshots(v)),
-        ("altitude_errors", "altitude_error" in ds,
-         lambda: _component_figure(v, "altitude_error_", "Altitude errors $Z_i - Z_i^r$ (cf. Fig. 4.14)", "Z_i - Z_r")),
-        ("attitude_errors", "attitude_error" in ds,
-         lambda: _component_figure(v, "attitude_error", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)",
-                                   "\\tilde\\zeta_i")),
-        ("thrust_torques", "thrust_torques" in ds,
-         lambda: _component_figure(v, "thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)",
-                                   "(F, \\tau)_i", leader=True)),
     ]
+    # what the team's plants declare (quadrotors: snapshots, altitude and attitude errors, thrust and torques)
+    for signal in declared_signals(ds.data_vars):
+        if signal.role is SignalRole.POSITION:
+            figures.append(("snapshots", True, lambda name=signal.name: _snapshots(v, name)))
+        if signal.figure is not None:
+            f = signal.figure
+            figures.append((f.stem, True, lambda name=signal.name, f=f: _component_figure(
+                v, name, f.title, f.symbol, leader=f.leader)))
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
 
 

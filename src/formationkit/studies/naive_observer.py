@@ -1,7 +1,8 @@
 """Naive reference for protocol (4.34): a Python loop over agents and in-neighbours.
 
 This is the straightforward implementation the batched engine is measured
-against (``formationkit bench``) and cross-checked with (``tests/test_reference.py``):
+against (``formationkit bench``, so it ships with the package) and
+cross-checked with (``tests/test_reference.py``):
 same equations, same RK4, one agent at a time.  It is deliberately not
 vectorized over agents; it is not used by formationkit itself.
 """
@@ -12,8 +13,10 @@ import numpy as np
 
 
 def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
-    """Integrate ``loop`` (a ClosedLoop running ObserverProtocol, u_0 = 0) with RK4, agent by agent.
+    """Integrate ``loop`` (a :class:`~formationkit.sim.runtime.Runtime` of linear agents running
+    ObserverProtocol, u_0 = 0) with RK4, agent by agent.
 
+    Only the runtime's layout (where each agent's state lives in the flat vector) is borrowed.
     Returns the final flat state in the engine's layout.
     """
     a = loop.agent
@@ -29,9 +32,9 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
         in_nbrs[int(i)].append((int(j), float(w)))
 
     def unpack(X):
-        nodes = X[: loop.node_size].reshape(loop.width, N + 1)     # the engine's layout: one column per agent
-        return [nodes[:n, i] for i in range(N + 1)], [nodes[n:2 * n, i] for i in range(N + 1)], \
-               [nodes[2 * n:3 * n, i] for i in range(N + 1)], [nodes[3 * n, i] for i in range(N + 1)]
+        x, z = loop.formation_states(X), loop.protocol_states(X)     # the engine's layout: one column per agent
+        return [x[:, i] for i in range(N + 1)], [z[:n, i] for i in range(N + 1)], \
+               [z[n:2 * n, i] for i in range(N + 1)], [z[2 * n, i] for i in range(N + 1)]
 
     def rhs(t, X):
         x, v, w, c = unpack(X)
@@ -41,8 +44,8 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
         for i in range(1, N + 1):
             s.append(C @ (v[i] + h[i - 1]) - C @ x[i])
         dX = np.zeros_like(X)
-        d = dX[: loop.node_size].reshape(loop.width, N + 1)
-        d[:n, 0] = A @ x[0]
+        dx, dz = loop.formation_states(dX), loop.protocol_states(dX)
+        dx[:, 0] = A @ x[0]
         for i in range(1, N + 1):
             pi = np.zeros(C.shape[0])
             for j, aij in in_nbrs[i]:
@@ -50,10 +53,10 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
             mu = w[i] @ Q @ w[i]
             u_r = Bp @ (hdot[i - 1] - A @ h[i - 1])
             u = u_r + K @ v[i]
-            d[:n, i] = A @ x[i] + B @ u
-            d[n:2 * n, i] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
-            d[2 * n:3 * n, i] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
-            d[3 * n, i] = pi @ pi
+            dx[:, i] = A @ x[i] + B @ u
+            dz[:n, i] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
+            dz[n:2 * n, i] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
+            dz[2 * n, i] = pi @ pi
         return dX
 
     X = np.array(X0, dtype=float)

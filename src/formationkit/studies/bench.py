@@ -13,17 +13,17 @@ import time
 
 import numpy as np
 
-from formationkit.synthesis.plan import design
-from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.engine import SimulationSettings, integrate
-
-from naive_observer import simulate_naive  # noqa: E402  (benchmarks/ is on sys.path)
+from ..graphs import Topology
+from ..scenarios.load import parse_scenario
+from ..sim.engine import integrate
+from ..sim.simulate import build_runtime
+from ..synthesis.plan import design
+from ..synthesis.specs import SimulationSettings
+from .naive_observer import simulate_naive
 
 
 def bench_scenario(n_followers: int, *, seed: int = 0, mean_in_degree: float = 4.0) -> dict:
     """A scenario dictionary for the benchmark fleet of ``n_followers`` double integrators."""
-    from formationkit.graphs import Topology
-
     topo = Topology.random_spanning(n_followers, mean_in_degree, np.random.default_rng(seed))
     edges = [[int(j), int(i)] for j, i in zip(topo.sources, topo.targets)]
     return {
@@ -58,15 +58,15 @@ def run_bench(sizes=(10, 100, 1000, 10000), *, min_seconds: float = 0.5, progres
     rows = []
     for n in sizes:
         plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
-        X0 = plan.initial_state(np.random.default_rng(0))
+        loop, X0 = build_runtime(plan, np.random.default_rng(0))
         steps = int(np.clip(2e5 / n, 20, 2000)) // 10 * 10
         settings = SimulationSettings(t_end=steps * 0.01, dt=0.01, save_every=0.1)
-        status = integrate(plan.loop, X0, settings).status
+        status = integrate(loop, X0, settings).status
         if status.status.value != "finished":
             raise RuntimeError(f"benchmark run for N = {n} did not finish: {status.message}")
-        t_engine, _ = _time(lambda: integrate(plan.loop, X0, settings), min_seconds)
+        t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
         naive_steps = max(1, int(2e3 / n))
-        t_naive, _ = _time(lambda: simulate_naive(plan.loop, X0, 0.01, naive_steps), min_seconds)
+        t_naive, _ = _time(lambda: simulate_naive(loop, X0, 0.01, naive_steps), min_seconds)
         engine_rate = n * steps / t_engine
         naive_rate = n * naive_steps / t_naive
         rows.append({"n": n, "agent_steps_per_s": engine_rate, "naive_agent_steps_per_s": naive_rate,

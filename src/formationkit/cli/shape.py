@@ -15,8 +15,6 @@ terms carry ``k`` for ``z^k``.)  ``show`` draws a ``shape.json``.  Errors print
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Annotated
@@ -24,33 +22,17 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from .errors import FormationError
-from .shapes.contour_io import read_contour, resample_closed, validate_contour
-from .shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
-from .shapes.implicit import ImplicitPolynomial, implicitize
+from ..errors import FormationError
+from ..io.atomic import write_text
+from ..io.contour import read_contour, resample_closed, validate_contour
+from ..shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
+from ..shapes.implicit import ImplicitPolynomial, implicitize
+from .common import fail
 
 __all__ = ["shape_app"]
 
 shape_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Elliptic Fourier descriptors and implicit polynomials of closed contours.")
-
-
-def _fail(exc: Exception | str, code: int = 2) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(code)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _implicit_with_warnings(make):
@@ -95,9 +77,9 @@ def fit_command(
             planar = PlanarEFD3D.fit(P, harmonics, method)
             H3 = _implicit_with_warnings(planar.implicit)
             doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H3.to_dict()}
-        _write_atomic(output, json.dumps(doc, indent=2) + "\n")
+        write_text(output, json.dumps(doc, indent=2) + "\n")
     except (FormationError, OSError) as exc:
-        _fail(exc)
+        fail(exc)
     e = doc["efd"]
     typer.echo(f"wrote {output}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
                f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}")
@@ -134,7 +116,7 @@ def show_command(
     points: Annotated[Path | None, typer.Option(help="also draw the contour points of this file")] = None,
 ) -> None:
     """Draw a shape: contour, reconstruction, H as filled contours and as a surface (cf. Fig. 2.7)."""
-    from .shape_plotting import save_png, shape_figure
+    from ..viz.shapes import save_png, shape_figure
 
     try:
         efd, H = _load_shape(shape)
@@ -143,5 +125,5 @@ def show_command(
         P = None if points is None else read_contour(points)[:, :2]
         save_png(shape_figure(efd, H, P), output)
     except (FormationError, OSError) as exc:
-        _fail(exc)
+        fail(exc)
     typer.echo(f"wrote {output}")

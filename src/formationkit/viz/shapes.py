@@ -7,14 +7,13 @@ the same directory, then :func:`os.replace`).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from .shapes.efd import EFD
+from ..io.atomic import atomic_file
+from ..shapes.efd import EFD
 
 __all__ = ["shape_figure", "save_png"]
 
@@ -78,15 +77,6 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
 
 def save_png(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` to ``path`` atomically (temporary file in the same directory, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    with atomic_file(path, ".png") as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return Path(path)

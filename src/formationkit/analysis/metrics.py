@@ -1,4 +1,4 @@
-"""``evaluate(trajectory) -> Metrics``: numbers only (figures live in :mod:`formationkit.plotting`)."""
+"""``evaluate(trajectory) -> Metrics``: numbers only (figures live in :mod:`formationkit.viz`)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import xarray as xr
 
-from .scenarios.schema import MetricsOptions
-from .sim.trajectory import Trajectory
+from ..plants.base import Reduction, Summary, declared_signals
+from ..scenarios.schema import MetricsOptions
+from ..sim.trajectory import Trajectory
 
 __all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index"]
 
@@ -64,6 +65,7 @@ class FollowerMetrics:
     """
 
     id: int
+    kind: str
     output_error_final: float
     output_error_max: float
     output_error_mean: float
@@ -123,15 +125,33 @@ def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float, finished: bool) -> tup
     return c[-1], bool(np.all(change <= rtol))
 
 
+def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
+    """One declared metric of a signal ``values (time, agent[, component])`` over the followers."""
+    v = values[:, 1:]
+    if v.ndim == 2:
+        v = v[:, :, None]
+    if summary.components is not None:
+        v = v[:, :, list(summary.components)]
+    if summary.reduction is Reduction.PEAK_ABS:
+        return float(np.nanmax(np.abs(v)))
+    if summary.reduction is Reduction.FINAL_ABS_MAX:
+        return float(np.nanmax(np.abs(v[-1])))
+    step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    active = np.nan_to_num(v, nan=0.0).max(axis=2) > 0              # (time, follower)
+    return float((active.sum(axis=0) * step).max())
+
+
 def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
     """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
 
     ``summary.chattering_index`` (:func:`chattering_index`) measures the
     high-frequency activity of the followers' inputs at the save interval: the
     discontinuous switching of (4.56) raises it, a boundary layer lowers it.
-    For quadrotor fleets the summary adds ``peak_tilt_rad`` (max |roll|, |pitch|),
-    ``rotor_saturation_time`` (the longest time any follower had a saturated
-    rotor, at the save interval) and the final altitude and attitude errors.
+    The summary adds the metrics the plants declare with their signals
+    (:class:`~formationkit.plants.base.Summary`): for quadrotors ``peak_tilt_rad``
+    (max |roll|, |pitch|), ``rotor_saturation_time`` (the longest time any follower
+    had a saturated rotor, at the save interval) and the final altitude and
+    attitude errors.  Followers whose plant lacks a signal do not count.
     """
     options = options or MetricsOptions()
     ds = trajectory.dataset
@@ -142,10 +162,12 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     effort = _trapezoid(np.sum(u ** 2, axis=-1), t)
     finished = trajectory.status.status.value == "finished"
     c_final, settled = _coupling(ds, t, options.coupling_rtol, finished)
+    kinds = ds["kind"].values[1:] if "kind" in ds.coords else ["linear"] * ey.shape[1]
     followers = []
     for k in range(ey.shape[1]):
         followers.append(FollowerMetrics(
             id=k + 1,
+            kind=str(kinds[k]),
             output_error_final=float(ey[-1, k]),
             output_error_max=float(ey[:, k].max()),
             output_error_mean=float(ey[:, k].mean()),
@@ -158,6 +180,7 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         ))
     settle = [f.settling_time for f in followers]
     chattering = chattering_index(t, u)
+    summary_values: dict[str, float] = {}
     summary = {
         "t_end": float(t[-1]) if t.size else 0.0,
         "output_error_final_max": float(ey[-1].max()),
@@ -173,16 +196,10 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         "floats_received_per_agent_step": float(ds.attrs.get("floats_received_per_agent_step", 0.0)),
         "chattering_index": chattering,
     }
-    if "attitude" in ds:
-        # quadrotors: peak roll/pitch and time with a saturated rotor (sampled at the save interval)
-        att = ds["attitude"].values[:, 1:, :2]
-        summary["peak_tilt_rad"] = float(np.abs(att).max())
-        sat = ds["rotor_saturated"].values[:, 1:]
-        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-        per = sat.sum(axis=0) * step
-        summary["rotor_saturation_time"] = float(per.max())
-        z_err = np.abs(ds["altitude_error"].values[:, 1:])
-        summary["altitude_error_final_max"] = float(z_err[-1].max())
-        summary["attitude_error_final_max"] = float(np.abs(ds["attitude_error"].values[-1, 1:, :]).max())
+    for signal in declared_signals(ds.data_vars):
+        # what the plants declared (quadrotors: peak tilt, rotor saturation time, final altitude/attitude errors)
+        for declared in signal.summaries:
+            summary_values[declared.name] = _reduce(ds[signal.name].values, t, declared)
+    summary.update(summary_values)
     return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers),
                    network=trajectory.network)

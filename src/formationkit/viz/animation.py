@@ -1,14 +1,14 @@
 """Animations of a saved run: the fleet, the leader, the desired formation and trails.
 
-Reads ``trajectory.nc`` of a run directory (never re-simulates).  Quadrotor
-runs are drawn in 3-D from their recorded positions; linear agents in their
-output plane.  The view follows the leader.  Writes a GIF (Pillow, always available with matplotlib) and an
+Reads ``trajectory.nc`` of a run directory (never re-simulates).  Runs whose
+plants declare a position signal (:class:`~formationkit.plants.base.SignalRole`)
+are drawn in 3-D from it (nodes of plants without one at their output plane's
+``Z = 0``); other runs in their output plane.  The view follows the leader.  Writes a GIF (Pillow, always available with matplotlib) and an
 MP4 where ``ffmpeg`` is on the PATH, each to a temporary name first.
 """
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -18,21 +18,24 @@ import xarray as xr
 from matplotlib import animation
 from matplotlib.figure import Figure
 
-from .errors import FormationError
+from ..errors import FormationError
+from ..io.atomic import atomic_file
+from ..io.netcdf import read_dataset
+from ..plants.base import SignalRole, declared_signals
 
 __all__ = ["animate_run"]
 
 
 def _positions(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray, bool]:
     """``(positions (T, N+1, 3), desired (T, N, 3), three_d)`` from a run's Dataset."""
-    if "position" in ds:
-        pos = ds["position"].values
-        three_d = True
-    else:
-        y = ds["y"].values
-        pos = np.zeros(y.shape[:2] + (3,))
-        pos[..., : min(2, y.shape[2])] = y[..., :2]
-        three_d = False
+    y = ds["y"].values
+    pos = np.zeros(y.shape[:2] + (3,))
+    pos[..., : min(2, y.shape[2])] = y[..., :2]
+    declared = [s.name for s in declared_signals(ds.data_vars) if s.role is SignalRole.POSITION]
+    three_d = bool(declared)
+    if three_d:
+        world = ds[declared[0]].values
+        pos = np.where(np.isfinite(world), world, pos)
     offsets = ds["y"].values[:, 1:, :2] - ds["output_error"].values[:, 1:, :2] - ds["y"].values[:, :1, :2]
     desired = np.repeat(pos[:, :1, :], pos.shape[1] - 1, axis=1).copy()
     desired[..., : offsets.shape[2]] += offsets
@@ -61,8 +64,7 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
     path = run_dir / "trajectory.nc"
     if not path.is_file():
         raise FormationError(f"{run_dir}: no trajectory.nc here (run 'formationkit run SCENARIO -o {run_dir}' first)")
-    with xr.open_dataset(path, engine="h5netcdf") as ds:
-        ds = ds.load()
+    ds = read_dataset(path)
     t = ds["time"].values
     pos, desired, three_d = _positions(ds)
     idx = np.unique(np.linspace(0, t.size - 1, max(2, min(frames, t.size))).round().astype(int))
@@ -126,12 +128,7 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
         writers.append(("animation.mp4", animation.FFMpegWriter(fps=fps)))
     for name, writer in writers:
         target = run_dir / name
-        tmp = run_dir / f".{name}.tmp{target.suffix}"
-        try:
+        with atomic_file(target, target.suffix) as tmp:
             anim.save(tmp, writer=writer, progress_callback=callback)
-            os.replace(tmp, target)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
         written.append(target)
     return written

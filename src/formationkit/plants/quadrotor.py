@@ -1,0 +1,184 @@
+"""Quadrotor groups behind the double-integrator model of Example-2 ((4.74)-(4.77)).
+
+Each node is a nonlinear quadrotor (2.6)-(2.9) flown by the cascade of
+Fig. 2.10 in acceleration mode: the formation protocol's input ``u_i`` is the
+virtual x-y acceleration of (4.77), turned into roll and pitch references by
+the feedback-linearizing map (4.76); altitude and yaw are held by PID.  The
+protocol sees ``x_i = [X, Y, Xd, Yd]`` (the model of Example-2,
+``A = [[0, I], [0, 0]]``, ``B = [0; I]``, ``C = [I 0]``); the nonlinear vehicle
+and its controllers are what is integrated.
+
+Altitude: every vehicle of the group tracks the mission altitude profile
+``Z_r(t)``.  When the group carries the leader (the target of Example-2) it
+is ``Z_0(0) + int int u_{0,z}``, the z part of the leader's unknown input;
+followers fly the same profile, i.e. they enclose the target at its planned
+height (the thesis holds altitude apart by PID without saying at which
+reference).  A quadrotor group without the leader flies ``altitude`` [m]
+(an expression in ``t``), a key of its parameter table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy
+
+from ..controllers.quadrotor_cascade import CascadeController, GuidanceMode
+from ..dynamics.linear import LinearAgent
+from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorParams
+from ..errors import ModelError, ScenarioError
+from ..expressions import ExpressionVector, parse
+from .base import FigureSpec, Reduction, Signal, SignalRole, Summary
+
+__all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant"]
+
+#: Rows of the vehicle state that form the double-integrator state [X, Y, Xd, Yd].
+FORMATION_ROWS = np.array([0, 1, 3, 4])
+
+_ANGLES = ("phi", "theta", "psi")
+
+#: What a quadrotor group records, with the figures and metrics of Example-2.
+QUADROTOR_SIGNALS = (
+    Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),
+    Signal("altitude_error", "altitude error Z_i - Z_r", "m",
+           figure=FigureSpec("altitude_errors", "Altitude errors $Z_i - Z_i^r$ (cf. Fig. 4.14)", "Z_i - Z_r"),
+           summaries=(Summary("altitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
+    Signal("attitude", "Euler angles phi, theta, psi [rad]", "rad", _ANGLES, "angle",
+           summaries=(Summary("peak_tilt_rad", Reduction.PEAK_ABS, (0, 1)),)),
+    Signal("attitude_error", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16)", "rad", _ANGLES, "angle",
+           figure=FigureSpec("attitude_errors", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)",
+                             "\\tilde\\zeta_i"),
+           summaries=(Summary("attitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
+    Signal("thrust_torques", "achieved thrust F [N] and torques tau_phi, tau_theta, tau_psi [N m] (Fig. 4.19)",
+           "N, N m", ("thrust", "tau_phi", "tau_theta", "tau_psi"), "actuator",
+           figure=FigureSpec("thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)", "(F, \\tau)_i",
+                             leader=True)),
+    Signal("rotor_saturated", "1 where a rotor speed command was clipped to [omega_min, omega_max]", "1",
+           summaries=(Summary("rotor_saturation_time", Reduction.TIME_ACTIVE),)),
+)
+
+
+def double_integrator_xy() -> LinearAgent:
+    """The x-y translational model of Example-2: ``x = [X, Y, Xd, Yd]``, ``u = [u_x, u_y]``."""
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    B = np.zeros((4, 2))
+    B[2, 0] = B[3, 1] = 1.0
+    return LinearAgent(A, B, np.eye(4)[:2])
+
+
+def altitude_profile(z0: float, zdot0: float, accel: str | float | None, *, where: str) -> ExpressionVector:
+    """``[Z_r, Zd_r, Zdd_r](t)`` with ``Zdd_r = accel(t)``, ``Z_r(0) = z0``, ``Zd_r(0) = zdot0`` (exact integrals)."""
+    t, s = sympy.Symbol("t", real=True), sympy.Symbol("s", real=True)
+    a = sympy.Integer(0) if accel is None else parse(accel, allowed=("t",), where=where)
+    v = zdot0 + sympy.integrate(a.subs(t, s), (s, 0, t))
+    z = z0 + sympy.integrate(v.subs(t, s), (s, 0, t))
+    return ExpressionVector((sympy.simplify(z), sympy.simplify(v), a), ("t",))
+
+
+@dataclass(frozen=True, eq=False)
+class QuadrotorPlant:
+    """Quadrotors with cascade controllers in acceleration mode (Example-2).
+
+    Node state, component-major ``(24, m)``: rows 0-11 the vehicle
+    ``[X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid]``, rows 12-23
+    the controller (see :mod:`formationkit.controllers.quadrotor_cascade`).
+
+    Parameters
+    ----------
+    controller : CascadeController
+        In acceleration mode with the feedback-linearizing attitude map (4.76).
+    altitude : ExpressionVector
+        ``[Z_r, Zd_r, Zdd_r](t)`` (:func:`altitude_profile`).
+    """
+
+    controller: CascadeController
+    altitude: ExpressionVector
+    model: LinearAgent = field(default_factory=double_integrator_xy)
+    n_vehicle_states = N_STATES
+    leader_extra_inputs = 1
+    signals = QUADROTOR_SIGNALS
+
+    def __post_init__(self) -> None:
+        if self.controller.mode is not GuidanceMode.ACCELERATION:
+            raise ModelError("a quadrotor plant needs its cascade in acceleration mode (virtual inputs (4.77))")
+
+    @property
+    def quadrotor(self) -> Quadrotor:
+        return self.controller.quadrotor
+
+    @property
+    def n_states(self) -> int:
+        return N_STATES + self.controller.n_states
+
+    def formation_state(self, X: np.ndarray) -> np.ndarray:
+        return X[FORMATION_ROWS]
+
+    def initial_state(self, vehicles: np.ndarray) -> np.ndarray:
+        """Plant state ``(24, m)`` from vehicle states ``(12, m)`` (controllers at rest)."""
+        return self.controller.initial_joint_state(vehicles)
+
+    def references(self, t: float, u: np.ndarray) -> np.ndarray:
+        """``(6, m)`` cascade references: virtual accelerations, ``Z_r``, ``psi_r = 0``, feed-forwards."""
+        refs = np.zeros((6, u.shape[1]))
+        refs[:2] = u
+        z, zd, zdd = self.altitude(float(t))
+        refs[2], refs[4], refs[5] = z, zd, zdd
+        return refs
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a step ``dt`` [s] too large for the attitude loop (see :meth:`CascadeController.check_step`)."""
+        self.controller.check_step(dt)
+
+    def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray) -> None:
+        out[:] = self.controller.closed_loop_derivative(t, X, self.references(t, u))
+
+    def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        c = self.controller
+        refs = self.references(t, u)
+        ctrl = c.control(t, X[:N_STATES], X[N_STATES:], refs)
+        return {
+            "position": X[:3],
+            "altitude_error": (X[2] - refs[2])[None, :],
+            "attitude": X[6:9],
+            "attitude_error": X[6:9] - ctrl.attitude_reference,
+            "thrust_torques": ctrl.achieved,
+            "rotor_saturated": ctrl.saturated.astype(float)[None, :],
+        }
+
+
+def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
+    """``kind = "quadrotor"``: parameter overrides of :class:`QuadrotorParams`, and ``altitude``.
+
+    The altitude profile comes from the leader's initial state and vertical
+    input when the group carries the leader, else from ``params["altitude"]``.
+
+    Raises
+    ------
+    ModelError
+        Bad vehicle parameters, or no altitude reference.
+    ScenarioError
+        A leader state of the wrong size.
+    """
+    overrides = {k: v for k, v in params.items() if v is not None and k != "altitude"}
+    if "Kf" in overrides:
+        overrides["Kf"] = tuple(overrides["Kf"])
+    controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.ACCELERATION)
+    if context.leader_state is not None:
+        x0 = context.leader_state
+        if len(x0) != N_STATES:
+            raise ScenarioError(f"leader.x0 has {len(x0)} entries: expected the {N_STATES} quadrotor states "
+                                "X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid")
+        spec = context.leader_input
+        vertical = spec[2] if spec is not None and len(spec) == 3 else None
+        altitude = altitude_profile(float(x0[2]), float(x0[5]), vertical, where="leader.input[2]")
+    elif params.get("altitude") is not None:
+        z = parse(params["altitude"], allowed=("t",), where="altitude")
+        t = sympy.Symbol("t", real=True)
+        altitude = ExpressionVector((z, sympy.diff(z, t), sympy.diff(z, t, 2)), ("t",))
+    else:
+        raise ModelError("a quadrotor group without the leader needs its altitude reference: set "
+                         "altitude = <metres, an expression in t> in its parameters")
+    return QuadrotorPlant(controller, altitude)

@@ -1,0 +1,93 @@
+"""The plant registry: vehicle kinds a scenario can name (``agents.kind``, ``groups[k].kind``).
+
+Adding a vehicle is its model (``dynamics/``), its plant (a class with the
+:class:`~formationkit.plants.base.Plant` interface), one :func:`register_plant`
+call and tests; nothing else in formationkit names vehicle kinds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from ..errors import ScenarioError
+from .base import Plant
+from .linear import build_linear_plant
+from .quadrotor import build_quadrotor_plant
+
+__all__ = ["PlantContext", "PlantEntry", "register_plant", "unregister_plant", "plant_entry", "registered_kinds"]
+
+
+@dataclass(frozen=True)
+class PlantContext:
+    """What a plant builder may know besides its parameters.
+
+    Attributes
+    ----------
+    dt : float
+        The fixed step [s].
+    leader_state : tuple of float or None
+        ``leader.x0`` when the group carries the leader (node 0), else None.
+    leader_input : tuple or None
+        ``leader.input`` (expressions in ``t``) when the group carries the leader.
+    """
+
+    dt: float
+    leader_state: tuple | None = None
+    leader_input: tuple | None = None
+
+
+@dataclass(frozen=True)
+class PlantEntry:
+    """A registered vehicle kind.
+
+    Attributes
+    ----------
+    kind : str
+        The name scenarios use.
+    build : callable
+        ``build(params: Mapping, context: PlantContext) -> Plant``; ``params`` is the
+        group's parameter table.  Raises :class:`~formationkit.errors.FormationError`
+        subclasses; ``design`` prefixes the scenario key.
+    description : str
+        One line for ``formationkit check`` and the docs.
+    """
+
+    kind: str
+    build: Callable[[Mapping, PlantContext], Plant]
+    description: str
+
+
+_REGISTRY: dict[str, PlantEntry] = {}
+
+
+def register_plant(entry: PlantEntry, *, replace: bool = False) -> PlantEntry:
+    """Make ``entry.kind`` available to scenarios; refuses to shadow a kind unless ``replace``."""
+    if not replace and entry.kind in _REGISTRY and _REGISTRY[entry.kind] is not entry:
+        raise ValueError(f"plant kind {entry.kind!r} is already registered (pass replace=True to override it)")
+    _REGISTRY[entry.kind] = entry
+    return entry
+
+
+def unregister_plant(kind: str) -> None:
+    """Forget a kind (for tests that register their own)."""
+    _REGISTRY.pop(kind, None)
+
+
+def registered_kinds() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def plant_entry(kind: str, *, where: str) -> PlantEntry:
+    """The entry of ``kind``; a ScenarioError naming ``where`` and the registered kinds otherwise."""
+    entry = _REGISTRY.get(kind)
+    if entry is None:
+        raise ScenarioError(f"{where} = {kind!r}: unknown vehicle kind; registered kinds: {registered_kinds()} "
+                            "(formationkit.plants.registry.register_plant adds one)")
+    return entry
+
+
+register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (4.4) with A, B, C"))
+register_plant(PlantEntry("quadrotor", build_quadrotor_plant,
+                          "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
+                          "linearized to the double integrator of Example-2 (4.76)"))

@@ -1,0 +1,172 @@
+"""The protocol registry: how ``design`` turns ``[protocol]`` into a protocol and its extra gains.
+
+Each entry names the topology conditions of its theorem and builds the
+protocol from the common observer gains (``K``, ``F``, ``Q`` of Algorithm
+4.21).  Adding a protocol is its class (``protocols/``), one
+:func:`register_protocol` call and tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..dynamics.linear import LinearAgent
+from ..errors import AssumptionError, ScenarioError
+from ..expressions import parse
+from ..graphs import Topology
+from ..protocols.common import ObserverGains
+from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
+from ..protocols.full_access import FullAccessProtocol
+from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
+from ..scenarios.schema import Protocol as ProtocolTable
+from ..scenarios.schema import ProtocolKind, SwitchingKind
+from .lmi import solve_lyapunov_lmi
+
+__all__ = ["ProtocolRequest", "ProtocolDesign", "ProtocolEntry", "register_protocol", "protocol_entry",
+           "registered_protocols"]
+
+
+@dataclass(frozen=True)
+class ProtocolRequest:
+    """What a protocol builder is given.
+
+    Attributes
+    ----------
+    table : the scenario's ``[protocol]`` table
+    observer : ObserverGains
+        ``K``, ``F``, ``Q`` of Algorithm 4.21 for the team's model.
+    agent : LinearAgent
+    leader_input_bound : float
+        ``sup ||u_0(t)||`` on ``[0, t_end]`` (0 for no leader input).
+    """
+
+    table: ProtocolTable
+    observer: ObserverGains
+    agent: LinearAgent
+    leader_input_bound: float
+
+
+@dataclass(frozen=True)
+class ProtocolDesign:
+    """A built protocol with what its theorem added to the design.
+
+    Attributes
+    ----------
+    protocol : Protocol
+    S : (n, n) array or None        LMI (4.59)
+    alpha : float or None           switching gain of (4.56)
+    lmi_4_59 : dict or None         its margins
+    warnings : tuple of str
+    coupling_lower : float
+        ``c_i(0) >= coupling_lower`` (Theorem 4.27: 1); 0 means ``c_i(0) > 0``.
+    """
+
+    protocol: object
+    S: np.ndarray | None = None
+    alpha: float | None = None
+    lmi_4_59: dict | None = None
+    warnings: tuple[str, ...] = ()
+    coupling_lower: float = 0.0
+
+
+@dataclass(frozen=True)
+class ProtocolEntry:
+    """A registered protocol kind: ``check_topology(topology)`` raises when its theorem's graph conditions fail."""
+
+    kind: str
+    description: str
+    check_topology: Callable[[Topology], None]
+    build: Callable[[ProtocolRequest], ProtocolDesign]
+
+
+_REGISTRY: dict[str, ProtocolEntry] = {}
+
+
+def register_protocol(entry: ProtocolEntry, *, replace: bool = False) -> ProtocolEntry:
+    """Make ``entry.kind`` available as ``protocol.kind``; refuses to shadow a kind unless ``replace``."""
+    if not replace and entry.kind in _REGISTRY and _REGISTRY[entry.kind] is not entry:
+        raise ValueError(f"protocol kind {entry.kind!r} is already registered (pass replace=True to override it)")
+    _REGISTRY[entry.kind] = entry
+    return entry
+
+
+def registered_protocols() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def protocol_entry(kind: str) -> ProtocolEntry:
+    entry = _REGISTRY.get(str(kind))
+    if entry is None:
+        raise ScenarioError(f"protocol.kind = {kind!r}: unknown protocol; registered: {registered_protocols()}")
+    return entry
+
+
+def _zero_input_warnings(request: ProtocolRequest) -> tuple[str, ...]:
+    e0 = request.leader_input_bound
+    if e0 > 0:
+        return (f"the leader input is not zero (sup ||u_0|| = {e0:.4g}); Theorems 4.16, 4.18 and 4.22 assume "
+                "u_0 = 0, expect a residual tracking error; protocol 'observer-leader-input' (4.56) handles it",)
+    return ()
+
+
+def _any_topology(topology: Topology) -> None:
+    """Assumption 4.17 (a spanning tree from the leader) is checked for every protocol by ``design``."""
+
+
+def _edge_adaptive(request: ProtocolRequest) -> ProtocolDesign:
+    pc = request.table
+    c0 = parse(pc.c0, allowed=("i", "eta"), where="protocol.c0")
+    if not c0.is_number:
+        raise ScenarioError(
+            f"protocol.c0 = {pc.c0!r}: protocol (4.11) needs one number, c_ij(0) = c_ji(0) on every link"
+        )
+    return ProtocolDesign(EdgeAdaptiveProtocol(request.observer, k=pc.k), warnings=_zero_input_warnings(request))
+
+
+def _full_access(request: ProtocolRequest) -> ProtocolDesign:
+    return ProtocolDesign(FullAccessProtocol(request.observer), warnings=_zero_input_warnings(request))
+
+
+def _observer(request: ProtocolRequest) -> ProtocolDesign:
+    return ProtocolDesign(ObserverProtocol(request.observer), warnings=_zero_input_warnings(request))
+
+
+def _leader_input(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.56): ``S`` from LMI (4.59), ``alpha >= sup ||u_0||`` (Assumption 4.25), ``c_i(0) >= 1``."""
+    pc, agent, e0 = request.table, request.agent, request.leader_input_bound
+    sol = solve_lyapunov_lmi(agent.A + agent.B @ request.observer.K)
+    if pc.alpha == "auto":
+        if e0 == 0:
+            raise AssumptionError(
+                "protocol.alpha = 'auto' but the leader input is zero: set protocol.alpha > 0, or use "
+                "protocol.kind = 'observer' (4.34), which needs no switching term"
+            )
+        alpha = pc.alpha_margin * e0
+    else:
+        alpha = float(pc.alpha)
+        if alpha < e0:
+            raise AssumptionError(
+                f"protocol.alpha = {alpha:g} is below the leader input bound sup ||u_0(t)|| = {e0:.6g} "
+                "on [0, t_end] (Theorem 4.27 needs alpha >= e_0, Assumption 4.25): raise alpha or use 'auto'"
+            )
+    c0 = parse(pc.c0, allowed=("i", "eta"), where="protocol.c0")
+    if c0.is_number and float(c0) < 1:
+        raise AssumptionError(f"protocol.c0 = {float(c0):g}: Theorem 4.27 needs c_i(0) >= 1")
+    eps = pc.epsilon if pc.switching == SwitchingKind.BOUNDARY_LAYER else 0.0
+    protocol = LeaderInputProtocol(request.observer, S=sol.X, alpha=alpha, epsilon=eps)
+    return ProtocolDesign(protocol, S=sol.X, alpha=alpha,
+                          lmi_4_59={"max_eig": sol.lhs_max_eigenvalue, "min_eig_S": sol.min_eigenvalue},
+                          coupling_lower=1.0)
+
+
+register_protocol(ProtocolEntry(ProtocolKind.EDGE_ADAPTIVE.value, "edge-based adaptive protocol (4.11), Theorem 4.16",
+                                Topology.require_undirected_followers, _edge_adaptive))
+register_protocol(ProtocolEntry(ProtocolKind.FULL_ACCESS.value, "full leader access (4.25), Theorem 4.18",
+                                Topology.require_full_leader_access, _full_access))
+register_protocol(ProtocolEntry(ProtocolKind.OBSERVER.value, "observer-based, reduced exchange (4.34) + (4.53), "
+                                "Theorem 4.22", _any_topology, _observer))
+register_protocol(ProtocolEntry(ProtocolKind.LEADER_INPUT.value, "bounded unknown leader input (4.56), Theorem 4.27",
+                                _any_topology, _leader_input))

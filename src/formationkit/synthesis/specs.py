@@ -1,0 +1,134 @@
+"""The designed parts of a plan that are not gains: settings, the team's groups, initial states.
+
+Everything here is immutable data (frozen dataclasses of numbers, arrays,
+expressions and plant parameters): a plan pickles, ships to worker processes
+and is shared between threads; the runtime is built from it for each run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..enums import Integrator
+from ..errors import SimulationError
+from ..expressions import ExpressionVector
+from ..plants.base import Plant
+
+__all__ = ["SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates"]
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Time span, step and recording.
+
+    Attributes
+    ----------
+    t_end : float
+        Final time [s].
+    dt : float
+        Fixed step [s] (RK4, Euler); the initial step hint for the adaptive scheme.
+    save_every : float
+        Recording interval [s], a multiple of ``dt``.
+    integrator : Integrator
+    rtol, atol : float
+        Tolerances of the adaptive scheme (RK45, ``scipy.integrate.solve_ivp``).
+    divergence_limit : float
+        A state component beyond this magnitude counts as divergence.
+    """
+
+    t_end: float
+    dt: float
+    save_every: float
+    integrator: Integrator = Integrator.RK4
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    divergence_limit: float = 1e8
+
+    def __post_init__(self) -> None:
+        if not (self.t_end > 0 and np.isfinite(self.t_end)):
+            raise SimulationError(f"simulation.t_end = {self.t_end!r}: expected a finite time > 0 [s]")
+        if not (0 < self.dt <= self.t_end):
+            raise SimulationError(f"simulation.dt = {self.dt!r}: expected 0 < dt <= t_end = {self.t_end}")
+        if abs(self.n_steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
+            raise SimulationError(
+                f"simulation.t_end = {self.t_end} is not a multiple of dt = {self.dt}: choose t_end = "
+                f"{self.n_steps * self.dt:g} or a dt that divides it"
+            )
+        if abs(self.save_stride * self.dt - self.save_every) > 1e-9 * max(1.0, self.save_every) or self.save_stride < 1:
+            raise SimulationError(
+                f"simulation.save_every = {self.save_every} is not a positive multiple of dt = {self.dt}: "
+                f"choose e.g. {max(1, self.save_stride) * self.dt:g}"
+            )
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_end / self.dt))
+
+    @property
+    def save_stride(self) -> int:
+        return int(round(self.save_every / self.dt))
+
+    @property
+    def save_times(self) -> np.ndarray:
+        """Recording times: every ``save_every`` from 0, and ``t_end`` always."""
+        steps = np.arange(0, self.n_steps + 1, self.save_stride)
+        if steps[-1] != self.n_steps:
+            steps = np.append(steps, self.n_steps)
+        return steps * self.dt
+
+
+
+@dataclass(frozen=True, eq=False)
+class GroupSpec:
+    """One group of the team: a plant batched over some nodes.
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        The registered vehicle kind.
+    nodes : (m,) int array
+        Node ids (0 = the leader), increasing.
+    plant : Plant
+    """
+
+    name: str
+    kind: str
+    nodes: np.ndarray
+    plant: Plant
+
+    @property
+    def has_leader(self) -> bool:
+        return bool(self.nodes[0] == 0)
+
+
+@dataclass(frozen=True, eq=False)
+class ExplicitStates:
+    """Initial follower states given one by one: ``states (m, n_vehicle_states)``."""
+
+    states: np.ndarray
+
+    def stacked(self, i: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        return self.states.T.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class InitialStates:
+    """How the initial state is drawn: per group, expressions in ``i`` and ``eta`` (or explicit states).
+
+    Attributes
+    ----------
+    leader : (n_vehicle_states,) array
+        ``leader.x0``.
+    followers : tuple
+        Per group, an :class:`~formationkit.expressions.ExpressionVector` in ``(i, eta)`` or
+        :class:`ExplicitStates` for the group's followers (None for a group of the leader alone).
+    coupling : ExpressionVector
+        ``c_i(0)`` in ``(i, eta)``.
+    """
+
+    leader: np.ndarray
+    followers: tuple[ExpressionVector | ExplicitStates | None, ...]
+    coupling: ExpressionVector
