@@ -10,7 +10,9 @@ from typer.testing import CliRunner
 
 from conftest import builtin_dict
 from formationkit.cli import app
-from formationkit.cli_network import delay_variant, protocol_variant
+from formationkit.scenarios.schema import Network
+from formationkit.studies.compare import protocol_variant
+from formationkit.studies.delay_margin import delay_network
 
 runner = CliRunner()
 
@@ -49,14 +51,22 @@ def test_compare_protocols_json_counts_bytes(short_ex1):
         assert r["output_error_final_max"] >= 0 and r["status"] == "finished"
 
 
-def test_delay_variant_replaces_delays_only():
-    d = builtin_dict("ch4-ex3-delays")
-    v = delay_variant(d, "input_delay", 0.1)
-    assert v["network"] == {"input_delay": [{"start": 0.0, "delay": 0.1}]}
-    assert "output_delay" in d["network"]
+def test_delay_network_replaces_delays_only():
+    d = builtin_dict("ch4-ex3-switching")
+    base = Network.model_validate(d["network"] | {"output_delay": [{"start": 1.0, "delay": 0.2}]})
+    v = delay_network(base, "input_delay", 0.1)
+    assert [(s.start, s.delay) for s in v.input_delay] == [(0.0, 0.1)] and v.output_delay == []
+    assert v.schedule == base.schedule, "the rest of the network is kept"
+    assert base.output_delay[0].delay == 0.2, "the original must not be modified"
+    assert delay_network(None, "output_delay", 0.0) is None
 
 
-def test_delay_margin_json_and_plot(tmp_path):
+def test_delay_margin_json_and_plot(tmp_path, monkeypatch):
+    import formationkit.synthesis.plan as plan_module
+
+    designs = []
+    real_design = plan_module.design
+    monkeypatch.setattr(plan_module, "design", lambda sc: designs.append(sc.name) or real_design(sc))
     d = builtin_dict("ch4-ex1")
     d["simulation"] |= {"t_end": 8.0}
     path = tmp_path / "s.toml"
@@ -67,6 +77,8 @@ def test_delay_margin_json_and_plot(tmp_path):
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert 0.0 <= out["output_delay_margin"] <= 0.2 and 0.0 <= out["input_delay_margin"] <= 0.2
+    assert len(designs) == 1, "the gains are designed once; each trial delay swaps the network only"
+    assert sum(len(p) for p in out["points"].values()) >= 6
     pts = out["points"]["input_delay"]
     assert pts[0]["delay"] == 0.0 and len(pts) >= 2
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from formationkit.errors import ScenarioError
-from formationkit.shapes.contour_io import read_contour, resample_closed, self_intersections, validate_contour
+from formationkit.io.contour import read_contour, resample_closed, self_intersections, validate_contour
 
 SVG = ('<svg xmlns="http://www.w3.org/2000/svg" width="100" height="100">'
        '<path d="M 10 10 L 50 10 C 70 30 70 60 50 80 Q 20 90 10 60 Z" fill="none" stroke="black"/></svg>')

@@ -8,10 +8,10 @@ from scipy.linalg import expm
 
 from formationkit.synthesis.plan import design
 from formationkit.errors import ScenarioError, SimulationError
-from formationkit.metrics import evaluate
+from formationkit.analysis.metrics import evaluate
 from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.closed_loop import Evaluation
-from formationkit.sim.engine import SimulationSettings
+from formationkit.sim.runtime import Evaluation
+from formationkit.synthesis.specs import SimulationSettings
 from formationkit.sim.integrators import euler_step, rk4_step
 from formationkit.sim.simulate import simulate
 
@@ -124,7 +124,7 @@ def test_explicit_initial_states(ex1_dict):
 
 
 def test_chattering_index_separates_switching_from_smooth_inputs():
-    from formationkit.metrics import chattering_index
+    from formationkit.analysis.metrics import chattering_index
 
     t = np.arange(0, 10, 0.01)
     smooth = np.stack([np.sin(t), 5 * np.exp(-t)], axis=-1)[:, None, :]      # (T, 1, 2)

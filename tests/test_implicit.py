@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from formationkit.errors import ScenarioError
-from formationkit.shapes.contour_io import self_intersections
+from formationkit.io.contour import self_intersections
 from formationkit.shapes.efd import EFD, PlanarEFD3D
 from formationkit.shapes.implicit import (ExtraneousBranchWarning, ImplicitPolynomial, PlanarImplicit3D, curve_residual,
                                           extraneous_branches, implicitize)

@@ -7,8 +7,11 @@ import pytest
 import xarray as xr
 
 from conftest import builtin_dict
+from formationkit.network.spec import NetworkSpec
+from formationkit.sim.engine import integrate
+from formationkit.sim.simulate import build_runtime
 from formationkit.errors import AssumptionError, ScenarioError
-from formationkit.metrics import evaluate
+from formationkit.analysis.metrics import evaluate
 from formationkit.network.history import History
 from formationkit.scenarios.load import parse_scenario
 from formationkit.sim.simulate import simulate
@@ -30,6 +33,13 @@ def _edges(d):
 
 
 # ---------------------------------------------------------------------- exactness
+def _without_key(ds):
+    """The dataset without its plan key (the scenarios differ in their [network] table, the runs must not)."""
+    out = ds.copy()
+    out.attrs.pop("plan_key")
+    return out
+
+
 @pytest.mark.parametrize("network", [
     {},
     {"output_delay": [{"start": 0.0, "delay": 0.0}], "input_delay": [{"start": 0.0, "delay": 0}]},
@@ -40,14 +50,14 @@ def test_a_perfect_network_table_changes_nothing_bit_for_bit(network):
     d = _short_ex1()
     d["network"] = network
     with_table = simulate(_plan(d)).dataset
-    xr.testing.assert_identical(plain, with_table)
+    xr.testing.assert_identical(_without_key(plain), _without_key(with_table))
 
 
 def test_a_schedule_of_the_same_graph_changes_nothing_bit_for_bit():
     plain = simulate(_plan(_short_ex1())).dataset
     d = _short_ex1()
     d["network"] = {"schedule": [{"start": 0.0, "end": 1.0, "edges": _edges(d)}, {"start": 1.0, "edges": _edges(d)}]}
-    xr.testing.assert_identical(plain, simulate(_plan(d)).dataset)
+    xr.testing.assert_identical(_without_key(plain), _without_key(simulate(_plan(d)).dataset))
 
 
 # ---------------------------------------------------------------------- switching
@@ -103,7 +113,7 @@ def test_agent_failure_and_link_cut_are_reported():
 def test_distance_links_form_and_break_with_hysteresis():
     d = _short_ex1(1.0)
     d["network"] = {"range": {"radius": 12.0, "hysteresis": 1.0}}
-    channel = _plan(d).loop.channel
+    channel = build_runtime(_plan(d))[0].channel
     y = np.zeros((2, 9))
     y[0] = np.arange(9) * 100.0          # everyone far apart ...
     y[0, 2] = y[0, 1] + 12.5             # ... but 1 and 2 within radius + hysteresis, outside radius
@@ -150,10 +160,7 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
     tau = 0.23                                   # not a multiple of dt = 0.005
     d["network"] = {"output_delay": [{"start": 0.0, "delay": tau}]}
     plan = _plan(d)
-    loop = plan.loop
-    rng = np.random.default_rng(0)
-    X = plan.initial_state(rng)
-    loop.reset(rng, plan.settings)
+    loop, X = build_runtime(plan, np.random.default_rng(0))
     dt = plan.settings.dt
     sent_log = []
     from formationkit.sim.integrators import rk4_step
@@ -161,10 +168,8 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
         t = k * dt
         loop.begin_step(t, X)
         first = loop.evaluate(t, X)
-        nodes, _ = loop.views(X)
         h, _ = loop.references(t)
-        x = nodes[: loop.n_plant]
-        z = nodes[loop.n_plant:]
+        x, z = loop.formation_states(X), loop.protocol_states(X)
         from formationkit.protocols.base import Measurements
         own = Measurements(loop.agent.output(x), h, None, None)
         sent_log.append((t, loop.protocol.transmit(own, z)["s"].copy()))
@@ -247,8 +252,9 @@ def test_byte_counts_match_the_declared_messages(kind, floats):
     assert tr.network["bytes_sent_per_agent_per_s"] == pytest.approx(floats * 8 / plan.settings.dt)
     d["network"] = {"loss": {"probability": 0.5}}
     plan = _plan(d)
-    channel = plan.loop.channel
-    simulate(plan)
+    loop, X0 = build_runtime(plan)
+    integrate(loop, X0, plan.settings)
+    channel = loop.channel
     assert channel.floats_sent == floats * plan.topology.n_nodes * (steps + 0)
     assert channel.link_steps == plan.topology.n_edges * steps
 
@@ -320,9 +326,8 @@ def test_gilbert_elliott_state_survives_topology_switches():
     g1 = plan.topology
     g2 = Topology.from_edges(8, _edges(d)[:-1])
     from formationkit.network.schedule import TopologySchedule
-    ch = NetworkChannel(g1, plan.protocol, schedule=TopologySchedule((0.0, 0.05), (g1, g2)), loss=plan.scenario.network.loss,
-                        dt=0.01)
-    ch.reset(np.random.default_rng(0))
+    spec = NetworkSpec(schedule=TopologySchedule((0.0, 0.05), (g1, g2)), loss=plan.scenario.network.loss)
+    ch = NetworkChannel(g1, plan.protocol, spec, dt=0.01, rng=np.random.default_rng(0))
     y = np.zeros((2, 9))
     for k in range(10):
         ch.begin_step(0.01 * k, y)

@@ -8,10 +8,10 @@ import xarray as xr
 
 from conftest import builtin_dict
 from formationkit.synthesis.plan import design
-from formationkit.metrics import evaluate
+from formationkit.analysis.metrics import evaluate
 from formationkit.protocols.observer_tvf import LeaderInputProtocol
 from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.closed_loop import ClosedLoop
+from formationkit.sim.simulate import build_runtime
 from formationkit.sim.simulate import simulate
 
 
@@ -116,11 +116,10 @@ def test_leader_input_protocol_tracks_and_the_printed_sign_does_not():
     with the sign as printed in (4.56) it stalls at a large steady value."""
     plan = _plan(_leader_input_case())
     good = evaluate(simulate(plan)).summary["output_error_final_max"]
-    printed = ClosedLoop(plan.agent, plan.topology, plan.formation,
-                         _PrintedSign(plan.protocol.gains, S=plan.gains.S, alpha=plan.gains.alpha),
-                         plan.loop.leader_input)
     from dataclasses import replace
-    bad = evaluate(simulate(replace(plan, loop=printed))).summary["output_error_final_max"]
+
+    printed = replace(plan, protocol=_PrintedSign(plan.protocol.gains, S=plan.gains.S, alpha=plan.gains.alpha))
+    bad = evaluate(simulate(printed)).summary["output_error_final_max"]
     assert good < 0.05
     assert bad > 0.2
     assert good < bad / 5
@@ -153,14 +152,19 @@ LOCALITY_CASES = {
 }
 
 
+def _views(loop, X):
+    """``(nodes (width, N+1), edges)``: with one group of linear agents, plant and protocol rows of each node."""
+    return X[: loop.node_size].reshape(-1, loop.n_nodes), loop.edge_states(X)
+
+
 @pytest.mark.parametrize("case", sorted(LOCALITY_CASES))
 def test_perturbing_a_non_neighbour_changes_nothing(case):
     """Agent i's derivative depends only on itself and its in-neighbours (and their links)."""
     plan = _plan(LOCALITY_CASES[case](builtin_dict("ch4-ex1")))
-    loop = plan.loop
+    loop, _ = build_runtime(plan)
     rng = np.random.default_rng(3)
     X = rng.normal(size=loop.size)
-    nodes, edges = loop.views(X)          # (width, N+1): one column per agent
+    nodes, edges = _views(loop, X)        # (width, N+1): one column per agent
     n = loop.agent.n
     nodes[n:, 0] = 0.0
     if loop.width_e:
@@ -172,14 +176,14 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
         hears = set(topo.in_neighbours(i))
         for k in range(topo.n_nodes):
             Y = X.copy()
-            ny, ey = loop.views(Y)
-            ny[:, k] += rng.normal(size=loop.width)
+            ny, ey = _views(loop, Y)
+            ny[:, k] += rng.normal(size=ny.shape[0])
             if k == 0:
                 ny[n:, 0] = 0.0
             if loop.width_e:                       # also perturb every link weight not into i
                 ey[:, topo.targets != i] += 1.0
-            d_col = loop.views(loop.evaluate(0.7, Y).dX)[0][:, i]
-            b_col = loop.views(base)[0][:, i]
+            d_col = _views(loop, loop.evaluate(0.7, Y).dX)[0][:, i]
+            b_col = _views(loop, base)[0][:, i]
             if k != i and k not in hears:
                 assert np.array_equal(d_col, b_col), f"agent {i} reacts to non-neighbour {k}"
             elif k in hears:

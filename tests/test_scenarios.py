@@ -264,7 +264,7 @@ def test_full_access_with_every_follower_hearing_leader_designs():
     data["protocol"]["kind"] = "full-access"
     data["graph"]["edges"] += [[0, i, 1.0] for i in range(2, 9)]
     plan = design(parse_scenario(data, source="test"))
-    assert plan.scenario.protocol.kind.value == "full-access"
+    assert plan.scenario.protocol.kind == "full-access"
 
 
 def test_validation_error_names_source():

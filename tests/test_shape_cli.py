@@ -9,7 +9,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from formationkit.shape_cli import shape_app
+from formationkit.cli.shape import shape_app
 from formationkit.shapes.efd import EFD
 from formationkit.shapes.implicit import ImplicitPolynomial
 

@@ -26,7 +26,7 @@ from ..errors import FormationError
 from ..io.atomic import write_text
 from ..io.contour import read_contour, resample_closed, validate_contour
 from ..shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
-from ..shapes.implicit import ImplicitPolynomial, implicitize
+from ..shapes.implicit import ImplicitPolynomial, PlanarImplicit3D, implicitize
 from .common import fail
 
 __all__ = ["shape_app"]
@@ -75,7 +75,7 @@ def fit_command(
             doc = {"efd": efd.to_dict(), "implicit": H.to_dict()}
         else:
             planar = PlanarEFD3D.fit(P, harmonics, method)
-            H3 = _implicit_with_warnings(planar.implicit)
+            H3 = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar))
             doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H3.to_dict()}
         write_text(output, json.dumps(doc, indent=2) + "\n")
     except (FormationError, OSError) as exc:

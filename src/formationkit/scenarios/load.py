@@ -47,7 +47,11 @@ def _format_validation(source: str, err: ValidationError) -> str:
         elif e["type"] == "missing":
             shown = "(missing)"
             msg = "required key is missing"
-        lines.append(f"  {loc or '(top level)'} = {shown}: {msg}")
+        if not loc:                     # a rule over several tables: the whole document is no help
+            msg = msg.removeprefix("Value error, ")
+            lines.append(f"  {msg}")
+            continue
+        lines.append(f"  {loc} = {shown}: {msg}")
     return f"{source}: invalid scenario\n" + "\n".join(lines)
 
 

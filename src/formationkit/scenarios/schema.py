@@ -357,7 +357,7 @@ class Scenario(_Strict):
         if (self.agents is None) == (self.groups is None):
             raise ValueError("give exactly one of [agents] (one vehicle kind) or [[groups]] (a team of groups)")
         if self.agents is not None and self.initial is None:
-            raise ValueError("[initial] is required with [agents]")
+            raise ValueError("[initial] is missing: it is required with [agents]")
         if self.groups is not None:
             names = [g.name for g in self.groups]
             if len(set(names)) != len(names):

@@ -135,8 +135,8 @@ def _component_figure(
     `extra` further (empty) subplots are appended below for the caller to fill.
     """
     da = v.ds[name]
-    extra = [d for d in da.dims if d not in ("time", "agent")]
-    vals = _values(da, "time", "agent", *extra) if extra else _values(da, "time", "agent")[:, :, None]
+    dims = [d for d in da.dims if d not in ("time", "agent")]
+    vals = _values(da, "time", "agent", *dims) if dims else _values(da, "time", "agent")[:, :, None]
     count = vals.shape[2]
     fig = _figure(v, title, count + extra)
     axes = fig.subplots(count + extra, 1, sharex=True, squeeze=False)[:, 0]
