@@ -167,6 +167,9 @@ def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
         overrides["Kf"] = tuple(overrides["Kf"])
     controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.ACCELERATION)
     if context.leader_state is not None:
+        if params.get("altitude") is not None:
+            raise ModelError("altitude is set by the leader's initial state and vertical input in a group that "
+                             "carries the leader: omit it")
         x0 = context.leader_state
         if len(x0) != N_STATES:
             raise ScenarioError(f"leader.x0 has {len(x0)} entries: expected the {N_STATES} quadrotor states "

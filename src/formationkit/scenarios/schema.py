@@ -56,6 +56,8 @@ class QuadrotorTable(_Strict):
     Kf: list[float] | None = None
     omega_min: float | None = None
     omega_max: float | None = None
+    altitude: Expr | None = Field(default=None, description="Z_r(t) [m] of a quadrotor group without the leader "
+                                                             "(with the leader: set by its state and input)")
 
 
 class Agents(_Strict):

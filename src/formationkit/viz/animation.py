@@ -21,21 +21,14 @@ from matplotlib.figure import Figure
 from ..errors import FormationError
 from ..io.atomic import atomic_file
 from ..io.netcdf import read_dataset
-from ..plants.base import SignalRole, declared_signals
+from .positions import world_positions
 
 __all__ = ["animate_run"]
 
 
 def _positions(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray, bool]:
     """``(positions (T, N+1, 3), desired (T, N, 3), three_d)`` from a run's Dataset."""
-    y = ds["y"].values
-    pos = np.zeros(y.shape[:2] + (3,))
-    pos[..., : min(2, y.shape[2])] = y[..., :2]
-    declared = [s.name for s in declared_signals(ds.data_vars) if s.role is SignalRole.POSITION]
-    three_d = bool(declared)
-    if three_d:
-        world = ds[declared[0]].values
-        pos = np.where(np.isfinite(world), world, pos)
+    pos, three_d = world_positions(ds)
     offsets = ds["y"].values[:, 1:, :2] - ds["output_error"].values[:, 1:, :2] - ds["y"].values[:, :1, :2]
     desired = np.repeat(pos[:, :1, :], pos.shape[1] - 1, axis=1).copy()
     desired[..., : offsets.shape[2]] += offsets

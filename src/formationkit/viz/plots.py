@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 from ..io.atomic import atomic_file
 from ..plants.base import SignalRole, declared_signals
+from .positions import world_positions
 
 __all__ = ["plot_run", "plot_delay_margin"]
 
@@ -61,9 +62,9 @@ def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
-def _snapshots(v: _View, position: str, count: int = 4) -> Figure:
+def _snapshots(v: _View, count: int = 4) -> Figure:
     """3-D positions of the fleet at a few instants, with the desired formation (cf. Fig. 4.13)."""
-    pos = _values(v.ds[position], "time", "agent", v.ds[position].dims[-1])
+    pos, _ = world_positions(v.ds)
     h = _values(v.ds["h"], "time", "agent", "component")
     idx = np.unique(np.linspace(0, len(v.t) - 1, count).round().astype(int))
     fig = _figure(v, "Position snapshots of the fleet and the target (cf. Fig. 4.13)", 1, width=4.0 * len(idx))
@@ -295,7 +296,7 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     # what the team's plants declare (quadrotors: snapshots, altitude and attitude errors, thrust and torques)
     for signal in declared_signals(ds.data_vars):
         if signal.role is SignalRole.POSITION:
-            figures.append(("snapshots", True, lambda name=signal.name: _snapshots(v, name)))
+            figures.append(("snapshots", True, lambda: _snapshots(v)))
         if signal.figure is not None:
             f = signal.figure
             figures.append((f.stem, True, lambda name=signal.name, f=f: _component_figure(

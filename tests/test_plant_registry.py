@@ -1,0 +1,135 @@
+"""A vehicle kind defined only here runs end to end: ``run``, metrics, figures and ``animate``.
+
+The plant is a planar point mass whose acceleration lags the command by a
+first-order actuator, ``a' = (u - a) / tau``: six states per vehicle, the
+double integrator ``[X, Y, Xd, Yd]`` exposed to the protocol.  It declares one
+signal (the actuator lag ``u - a``) with a figure and a metric; nothing in
+formationkit is edited to make it work.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from conftest import builtin_dict
+from formationkit.cli import app
+from formationkit.errors import ModelError, ScenarioError
+from formationkit.io.netcdf import read_dataset
+from formationkit.plants.base import FigureSpec, Reduction, Signal, Summary
+from formationkit.plants.quadrotor import double_integrator_xy
+from formationkit.plants.registry import PlantEntry, register_plant, registered_kinds, unregister_plant
+from formationkit.scenarios.load import parse_scenario
+from formationkit.synthesis.plan import design
+
+LAG = Signal("actuator_lag", "commanded minus achieved acceleration u_i - a_i", "m/s^2", ("x", "y"), "axis",
+             figure=FigureSpec("actuator_lag", "Actuator lag $u_i - a_i$", "u_i - a_i"),
+             summaries=(Summary("actuator_lag_peak", Reduction.PEAK_ABS),))
+
+
+@dataclass(frozen=True, eq=False)
+class LaggedPoint:
+    tau: float
+    n_states = 6
+    n_vehicle_states = 4
+    leader_extra_inputs = 0
+    signals = (LAG,)
+
+    def __post_init__(self) -> None:
+        if not self.tau > 0:
+            raise ModelError(f"tau = {self.tau!r}: expected an actuator time constant > 0 [s]")
+        object.__setattr__(self, "model", double_integrator_xy())
+
+    def check_step(self, dt: float) -> None:
+        if dt > self.tau / 2:
+            raise ModelError(f"dt = {dt} is too large for the actuator lag tau = {self.tau} s: use dt <= tau / 2")
+
+    def initial_state(self, vehicles):
+        return np.vstack([vehicles, np.zeros((2, vehicles.shape[1]))])
+
+    def formation_state(self, X):
+        return X[:4]
+
+    def derivative_into(self, t, out, X, u):
+        out[:2] = X[2:4]
+        out[2:4] = X[4:6]
+        out[4:6] = (u - X[4:6]) / self.tau
+
+    def records(self, t, X, u):
+        return {"actuator_lag": u - X[4:6]}
+
+
+def build_lagged_point(params: Mapping, context) -> LaggedPoint:
+    return LaggedPoint(float(params.get("tau", 0.05)))
+
+
+@pytest.fixture
+def lagged_kind():
+    entry = register_plant(PlantEntry("lagged-point", build_lagged_point, "point mass with actuator lag (test)"))
+    yield entry
+    unregister_plant("lagged-point")
+
+
+def _scenario(tau: float = 0.05) -> dict:
+    d = builtin_dict("double-integrator-leader-input")
+    d["agents"] = {"kind": "lagged-point", "params": {"tau": tau}}
+    d["simulation"] |= {"t_end": 8.0, "save_every": 0.05}
+    return d
+
+
+def test_a_registered_plant_runs_end_to_end(lagged_kind, tmp_path):
+    assert "lagged-point" in registered_kinds()
+    path = tmp_path / "lagged.toml"
+    path.write_text(tomli_w.dumps(_scenario()))
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", str(path), "-o", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert {f["kind"] for f in metrics["followers"]} == {"lagged-point"}
+    # the declared metric is reduced from the declared signal, which the run recorded with its declaration
+    ds = read_dataset(tmp_path / "run" / "trajectory.nc")
+    assert ds["actuator_lag"].attrs["units"] == "m/s^2" and list(ds["axis"].values) == ["x", "y"]
+    lag = np.abs(ds["actuator_lag"].values[:, 1:])
+    assert metrics["summary"]["actuator_lag_peak"] == pytest.approx(lag.max())
+    # a first-order lag from rest: 0 < |u - a| <= 2 max |u|
+    assert 0 < lag.max() <= 2 * np.abs(ds["u"].values[:, 1:]).max()
+    assert (tmp_path / "run" / "figures" / "actuator_lag.png").is_file()
+    plan = json.loads((tmp_path / "run" / "plan.json").read_text())
+    assert plan["team"] == [{"name": "lagged-point", "kind": "lagged-point", "nodes": list(range(7))}]
+    res = runner.invoke(app, ["animate", str(tmp_path / "run"), "--frames", "4"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "run" / "animation.gif").stat().st_size > 0
+
+
+def test_a_slower_actuator_lags_more(lagged_kind):
+    from formationkit import evaluate, simulate
+
+    peaks = [evaluate(simulate(design(parse_scenario(_scenario(tau), source="t")))).summary["actuator_lag_peak"]
+             for tau in (0.02, 0.1)]
+    assert peaks[1] > 2 * peaks[0]
+
+
+def test_registered_plant_errors_get_the_scenario_key(lagged_kind):
+    with pytest.raises(ScenarioError, match=r"^agents\.params\.tau = -1\.0: expected an actuator time constant"):
+        design(parse_scenario(_scenario(tau=-1.0), source="t"))
+    d = _scenario(tau=0.005)
+    with pytest.raises(ScenarioError, match=r"^simulation\.dt: dt = 0\.005 is too large"):
+        design(parse_scenario(d, source="t"))
+
+
+def test_an_unknown_kind_names_the_registered_ones():
+    d = _scenario()
+    with pytest.raises(ScenarioError, match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered kinds: "
+                                            r"\['linear', 'quadrotor'\]"):
+        design(parse_scenario(d, source="t"))
+
+
+def test_a_kind_cannot_be_registered_twice(lagged_kind):
+    with pytest.raises(ValueError, match="already registered"):
+        register_plant(PlantEntry("lagged-point", build_lagged_point, "again"))
