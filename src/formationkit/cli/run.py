@@ -32,12 +32,26 @@ def _matrix(name: str, M) -> str:
     return f"{name} =\n" + "\n".join("    " + r for r in rows)
 
 
+def _ranges(nodes: list[int]) -> str:
+    """``[0, 1, 2, 3, 5]`` as ``0-3, 5``."""
+    parts, start = [], None
+    for k, i in enumerate(nodes):
+        if start is None:
+            start = i
+        if k + 1 == len(nodes) or nodes[k + 1] != i + 1:
+            parts.append(str(start) if start == i else f"{start}-{i}")
+            start = None
+    return ", ".join(parts)
+
+
 def _print_plan(plan) -> None:
     d = plan.to_dict()
     topo, diag, gains, proto = d["topology"], d["diagnostics"], d["gains"], d["protocol"]
     ok = "[green]ok[/]"
     out.print(f"[bold]{plan.scenario.name}[/]: protocol {proto['equation']} ({proto['kind']}), "
               f"{topo['followers']} followers, {topo['edges']} edges")
+    team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
+    out.print(f"  team: {team}", highlight=False)
     out.print(f"  Assumption 4.12 (A, B) stabilizable ........ {ok}")
     out.print(f"  Assumption 4.13 (A, C) detectable .......... {ok}")
     out.print(f"  Assumption 4.17 spanning tree from leader .. {ok}")

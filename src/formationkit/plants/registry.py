@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from ..errors import ScenarioError
+from ..registry import Registry
 from .base import Plant
 from .linear import build_linear_plant
 from .quadrotor import build_quadrotor_plant
@@ -58,33 +58,26 @@ class PlantEntry:
     description: str
 
 
-_REGISTRY: dict[str, PlantEntry] = {}
+_PLANTS: Registry[PlantEntry] = Registry("vehicle kind", "formationkit.plants.registry.register_plant")
 
 
 def register_plant(entry: PlantEntry, *, replace: bool = False) -> PlantEntry:
     """Make ``entry.kind`` available to scenarios; refuses to shadow a kind unless ``replace``."""
-    if not replace and entry.kind in _REGISTRY and _REGISTRY[entry.kind] is not entry:
-        raise ValueError(f"plant kind {entry.kind!r} is already registered (pass replace=True to override it)")
-    _REGISTRY[entry.kind] = entry
-    return entry
+    return _PLANTS.register(entry, replace=replace)
 
 
 def unregister_plant(kind: str) -> None:
     """Forget a kind (for tests that register their own)."""
-    _REGISTRY.pop(kind, None)
+    _PLANTS.unregister(kind)
 
 
 def registered_kinds() -> list[str]:
-    return sorted(_REGISTRY)
+    return _PLANTS.kinds()
 
 
 def plant_entry(kind: str, *, where: str) -> PlantEntry:
     """The entry of ``kind``; a ScenarioError naming ``where`` and the registered kinds otherwise."""
-    entry = _REGISTRY.get(kind)
-    if entry is None:
-        raise ScenarioError(f"{where} = {kind!r}: unknown vehicle kind; registered kinds: {registered_kinds()} "
-                            "(formationkit.plants.registry.register_plant adds one)")
-    return entry
+    return _PLANTS.get(kind, where=where)
 
 
 register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (4.4) with A, B, C"))

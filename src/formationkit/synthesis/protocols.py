@@ -18,6 +18,7 @@ from ..errors import AssumptionError, ScenarioError
 from ..expressions import parse
 from ..graphs import Topology
 from ..protocols.common import ObserverGains
+from ..registry import Registry
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
 from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
@@ -82,26 +83,21 @@ class ProtocolEntry:
     build: Callable[[ProtocolRequest], ProtocolDesign]
 
 
-_REGISTRY: dict[str, ProtocolEntry] = {}
+_PROTOCOLS: Registry[ProtocolEntry] = Registry("protocol", "formationkit.synthesis.protocols.register_protocol")
 
 
 def register_protocol(entry: ProtocolEntry, *, replace: bool = False) -> ProtocolEntry:
     """Make ``entry.kind`` available as ``protocol.kind``; refuses to shadow a kind unless ``replace``."""
-    if not replace and entry.kind in _REGISTRY and _REGISTRY[entry.kind] is not entry:
-        raise ValueError(f"protocol kind {entry.kind!r} is already registered (pass replace=True to override it)")
-    _REGISTRY[entry.kind] = entry
-    return entry
+    return _PROTOCOLS.register(entry, replace=replace)
 
 
 def registered_protocols() -> list[str]:
-    return sorted(_REGISTRY)
+    return _PROTOCOLS.kinds()
 
 
 def protocol_entry(kind: str) -> ProtocolEntry:
-    entry = _REGISTRY.get(str(kind))
-    if entry is None:
-        raise ScenarioError(f"protocol.kind = {kind!r}: unknown protocol; registered: {registered_protocols()}")
-    return entry
+    """The entry of ``protocol.kind``; a ScenarioError listing the registered kinds otherwise."""
+    return _PROTOCOLS.get(kind, where="protocol.kind")
 
 
 def _zero_input_warnings(request: ProtocolRequest) -> tuple[str, ...]:
