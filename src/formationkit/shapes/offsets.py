@@ -210,8 +210,8 @@ class Formation:
     """A schedule of offset phases covering ``[0, inf)``.
 
     ``h(t)`` uses the phase with ``start <= t < end``; the last phase extends
-    to infinity.  Results for the last queried time are cached because a
-    Runge-Kutta step asks for the same stage time twice.
+    to infinity.  A formation is pure data (no cache: one plan's formation is
+    shared by every run and thread; the runtime caches per run).
     """
 
     phases: tuple[FormationPhase, ...]
@@ -223,7 +223,6 @@ class Formation:
         if len(sizes) != 1:
             raise ScenarioError(f"formation phases disagree on (followers, state size): {sorted(sizes)}")
         object.__setattr__(self, "_ends", np.array([p.end for p in self.phases[:-1]]))
-        object.__setattr__(self, "_cache", [None, None])
 
     @property
     def n_followers(self) -> int:
@@ -242,13 +241,8 @@ class Formation:
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(h(t), h'(t))``, each ``(n, N)``."""
-        cache = self._cache
-        if cache[0] == t:
-            return cache[1]
         phases = self.phases
-        out = (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
-        cache[0], cache[1] = t, out
-        return out
+        return (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
 
 
 @dataclass(frozen=True)

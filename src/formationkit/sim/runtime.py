@@ -168,7 +168,7 @@ class Runtime:
             plant = b.plant
             vehicles = np.empty((plant.n_vehicle_states, b.nodes.size))
             followers = b.nodes > 0
-            if not followers.all():
+            if b.group.has_leader:
                 vehicles[:, 0] = init.leader
             if followers.any():
                 ids = b.nodes[followers]

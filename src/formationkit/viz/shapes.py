@@ -1,8 +1,7 @@
 """Figures of EFD shapes: contour and reconstruction, H as a filled contour map and a 3-D surface.
 
 The analogue of Figs. 2.2 and 2.7.  Figures are :class:`matplotlib.figure.Figure`
-objects (no pyplot state); :func:`save_png` writes atomically (a temporary file in
-the same directory, then :func:`os.replace`).
+objects (no pyplot state); :func:`save_png` writes atomically (:mod:`formationkit.io.atomic`).
 """
 
 from __future__ import annotations
