@@ -15,7 +15,7 @@ import pytest
 
 #: Lowest to highest; ``formationkit.X.Y`` belongs to the layer of ``formationkit.X``.
 LAYERS: list[list[str]] = [
-    ["errors", "enums", "expressions", "graphs", "registry"],
+    ["errors", "enums", "expressions", "graphs", "registry", "params"],
     ["shapes"], ["dynamics"], ["controllers"], ["plants"], ["protocols"], ["network"],
     ["scenarios"], ["synthesis"], ["sim"], ["analysis"], ["io"], ["viz"], ["studies"],
     ["cli"],

@@ -10,8 +10,9 @@ depend on the vehicle's mass and inertia):
   ``u_psi = I_z a_psi``;
 * horizontal motion, one of two :class:`GuidanceMode`:
 
-  - ``WAYPOINT``: position PID on ``(X_r - X, Y_r - Y)`` gives virtual
-    accelerations ``(a_x, a_y)``;
+  - ``WAYPOINT``: position PID (2.48) on ``e_p = (X_r - X, Y_r - Y)`` gives
+    virtual accelerations ``a_xy = [Xdd_r, Ydd_r] + PID(e_p)`` (reference
+    acceleration feed-forward; zero when the rows are absent);
   - ``ACCELERATION``: ``(a_x, a_y) = (u_x, u_y)`` are given, the virtual
     inputs of the double integrators (4.77) that the formation protocols
     drive.
@@ -32,7 +33,14 @@ its reference and drag is neglected.  Inner attitude PID loops on
 ``(phi_r - phi, theta_r - theta)`` give ``u_phi = I_x a_phi``,
 ``u_theta = I_y a_theta``.  The derivative terms act on the measured rates
 (``-Zd``, ``-Xd``, ``-phid``, ...), low-pass filtered, so that a jumping
-reference gives no derivative kick.  The commands go through the rotor mixer;
+reference gives no derivative kick; where a reference carries its own rate
+(``Zd_r``, ``Xd_r``, ``Yd_r``, ``psid_r``) they act on the filtered rate
+error (``Zd_r - Zd``, ``Xd_r - Xd``, ...) instead, still with no derivative
+of the position reference, and the reference acceleration (``Zdd_r``,
+``Xdd_r``, ``psidd_r``, ...) is added to the loop's saturated PID output:
+with perfect inner loops the tracking error then obeys the homogeneous
+``e'' + kd e' + kp e = 0`` (plus the integral) instead of being driven by
+the reference's motion.  The commands go through the rotor mixer;
 the forces actually achieved feed the back-calculation anti-windup and are
 returned with the saturation mask.
 
@@ -43,12 +51,28 @@ Controller state, component-major ``(12, m)``::
     rows 6..7   yaw PID       [xi_psi, xf_psi]
     rows 8..11  attitude PID  [xi_phi, xi_theta, xf_phi, xf_theta]
 
-References, ``(4, m)`` or ``(6, m)``:
+References, component-major ``(n, m)`` with ``n`` one of
+:data:`REFERENCE_SIZES` ``= (4, 6, 10, 12)``; each longer layout extends the
+shorter ones, and absent rows mean zero feed-forward (the row numbers are
+named by :class:`ReferenceRow`)::
 
-* WAYPOINT: ``[X_r, Y_r, Z_r, psi_r]`` [m, m, m, rad];
-* ACCELERATION: ``[u_x, u_y, Z_r, psi_r]`` [m/s^2, m/s^2, m, rad];
-* optional rows 4, 5: ``Zd_r`` [m/s] and ``Zdd_r`` [m/s^2] (feed-forward of
-  a moving altitude reference; zero when absent).
+    rows 0..3   [X_r, Y_r, Z_r, psi_r]       [m, m, m, rad]            (n >= 4)
+                ACCELERATION: [u_x, u_y, Z_r, psi_r]  [m/s^2, m/s^2, m, rad]
+    rows 4..5   [Zd_r, Zdd_r]                [m/s, m/s^2]              (n >= 6)
+    rows 6..9   [Xd_r, Yd_r, Xdd_r, Ydd_r]   [m/s, m/s, m/s^2, m/s^2]  (n >= 10)
+    rows 10..11 [psid_r, psidd_r]            [rad/s, rad/s^2]          (n == 12)
+
+* rows 4, 5: feed-forward of a moving altitude reference;
+* rows 6..9: feed-forward of a moving horizontal reference, WAYPOINT mode
+  only (ignored in ACCELERATION mode, where ``(u_x, u_y)`` already are the
+  accelerations); a reference velocity turns the position loop's derivative
+  term from ``-Xd`` into ``Xd_r - Xd``;
+* rows 10, 11: feed-forward of a moving yaw reference (both modes), e.g. the
+  ramp ``psi_r = 0.26 (tau - 4)`` of the chapter-2 leader (Table 2.1) has
+  ``psid_r = 0.26 rad/s``, ``psidd_r = 0``.
+
+Zero feed-forward rows give exactly (bit for bit) the behaviour of the
+shorter layout.
 """
 
 from __future__ import annotations
@@ -66,6 +90,8 @@ from .pid import PidGains
 
 __all__ = [
     "GuidanceMode",
+    "ReferenceRow",
+    "REFERENCE_SIZES",
     "AttitudeMap",
     "CascadeController",
     "ControlOutput",
@@ -81,6 +107,35 @@ RK4_STABILITY_LIMIT = 2.5
 
 N_CONTROLLER_STATES = 12
 _POS, _ALT, _YAW, _ATT = slice(0, 4), slice(4, 6), slice(6, 8), slice(8, 12)
+
+
+class ReferenceRow(enum.IntEnum):
+    """Row of each reference signal in the ``(n, m)`` reference array (module docstring).
+
+    ``X`` and ``Y`` hold ``X_r``, ``Y_r`` [m] in WAYPOINT mode and the virtual
+    accelerations ``u_x``, ``u_y`` [m/s^2] in ACCELERATION mode.
+    """
+
+    X = 0
+    Y = 1
+    Z = 2
+    PSI = 3
+    ZD = 4
+    ZDD = 5
+    XD = 6
+    YD = 7
+    XDD = 8
+    YDD = 9
+    PSID = 10
+    PSIDD = 11
+
+
+#: Allowed numbers of reference rows: base, + altitude rates, + horizontal
+#: rates, + yaw rates (each layout extends the previous one).
+REFERENCE_SIZES = (4, 6, 10, 12)
+
+_R = ReferenceRow
+_XY, _XYD, _XYDD = slice(_R.X, _R.Y + 1), slice(_R.XD, _R.YD + 1), slice(_R.XDD, _R.YDD + 1)
 
 
 class GuidanceMode(enum.Enum):
@@ -285,19 +340,34 @@ class CascadeController:
             Time [s] (unused: the controller is time invariant).
         vehicle_state : (12, m) array
         controller_state : (12, m) array
-        references : (4, m) or (6, m) array
-            See the module docstring (meaning depends on :attr:`mode`).
+        references : (n, m) array, n in :data:`REFERENCE_SIZES` (4, 6, 10, 12)
+            See the module docstring and :class:`ReferenceRow` (the meaning
+            of rows 0, 1 depends on :attr:`mode`; rows 4.. are optional
+            feed-forwards).
 
         Returns
         -------
         ControlOutput
+
+        Raises
+        ------
+        ScenarioError
+            ``references`` with a number of rows not in :data:`REFERENCE_SIZES`.
         """
         quad = self.quadrotor
         P = quad.params
         g = P.g
         x, z, r = vehicle_state, controller_state, references
         psi = x[8]
-        has_ff = r.shape[0] >= 6
+        n_ref = r.shape[0]
+        if n_ref not in REFERENCE_SIZES:
+            raise ScenarioError(
+                f"references have {n_ref} rows: expected one of {REFERENCE_SIZES} "
+                f"([X_r, Y_r, Z_r, psi_r], + [Zd_r, Zdd_r], + [Xd_r, Yd_r, Xdd_r, Ydd_r], + [psid_r, psidd_r])"
+            )
+        has_ff = n_ref >= 6
+        has_xy_ff = n_ref >= 10
+        has_yaw_ff = n_ref >= 12
 
         # altitude: a_z, then thrust with gravity compensation
         ez = (r[2] - x[2])[None]
@@ -308,11 +378,13 @@ class CascadeController:
 
         # horizontal virtual accelerations
         if self.mode is GuidanceMode.WAYPOINT:
-            exy = r[0:2] - x[0:2]
-            rxy = -x[3:5]
+            # (2.48) on e_p, D on the filtered velocity error; a_xy = Xdd_r + sat(PID)
+            exy = r[_XY] - x[0:2]
+            rxy = r[_XYD] - x[3:5] if has_xy_ff else -x[3:5]
             axy_u = self.position.output(exy, z[_POS], rxy)
-            axy = self.position.saturate(axy_u)
-            dpos = self.position.state_derivative(exy, z[_POS], axy_u, axy, rxy)
+            axy_pid = self.position.saturate(axy_u)
+            dpos = self.position.state_derivative(exy, z[_POS], axy_u, axy_pid, rxy)
+            axy = axy_pid + r[_XYDD] if has_xy_ff else axy_pid
         else:
             axy = r[0:2]
             dpos = np.zeros_like(z[_POS])
@@ -329,9 +401,10 @@ class CascadeController:
 
         # yaw and attitude loops (D on the measured rates)
         epsi = (np.remainder(psi_r - psi + math.pi, 2.0 * math.pi) - math.pi)[None]
-        rpsi = -x[11][None]
+        rpsi = ((r[_R.PSID] - x[11]) if has_yaw_ff else -x[11])[None]
         apsi_u = self.yaw.output(epsi, z[_YAW], rpsi)
-        apsi = self.yaw.saturate(apsi_u)
+        apsi_pid = self.yaw.saturate(apsi_u)
+        apsi = apsi_pid + r[_R.PSIDD] if has_yaw_ff else apsi_pid
         eatt = np.empty((2,) + phi_r.shape)
         eatt[0] = phi_r - x[6]
         eatt[1] = theta_r - x[7]
@@ -353,7 +426,10 @@ class CascadeController:
         ff = r[5] if has_ff else 0.0
         az_ach = np.where(sat, ach[0] * tiltcos / P.mass - g - ff, az_pid[0])[None]
         aatt_ach = np.where(sat, ach[1:3] / np.array([[P.Ix], [P.Iy]]), aatt)
-        apsi_ach = np.where(sat, ach[3] / P.Iz, apsi[0])[None]
+        if has_yaw_ff:
+            apsi_ach = np.where(sat, ach[3] / P.Iz - r[_R.PSIDD], apsi_pid[0])[None]
+        else:
+            apsi_ach = np.where(sat, ach[3] / P.Iz, apsi[0])[None]
 
         dz = np.empty_like(z, dtype=float)
         dz[_POS] = dpos

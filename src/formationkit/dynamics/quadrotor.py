@@ -41,6 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import ModelError
+from ..params import positive
 
 __all__ = ["QuadrotorParams", "Quadrotor", "MixResult", "N_STATES", "N_INPUTS"]
 
@@ -56,18 +57,8 @@ _UNITS = {
 
 
 def _positive(name: str, value, *, allow_zero: bool = False, unit: str | None = None) -> float:
-    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``); ``name`` is the parameter's own name."""
-    unit = _UNITS.get(name) if unit is None else unit
-    suffix = f" [{unit}]" if unit else ""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f"{name} = {value!r}: expected a number{suffix}") from None
-    ok = (v >= 0.0) if allow_zero else (v > 0.0)
-    if not (math.isfinite(v) and ok):
-        what = "a finite number >= 0" if allow_zero else "a finite number > 0"
-        raise ModelError(f"{name} = {value!r}: expected {what}{suffix}")
-    return v
+    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``) with the unit of the parameter ``name``."""
+    return positive(name, value, unit=_UNITS.get(name) if unit is None else unit, allow_zero=allow_zero)
 
 
 @dataclass(frozen=True)

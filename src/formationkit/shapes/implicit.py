@@ -95,6 +95,11 @@ __all__ = [
     "implicitize",
     "extraneous_branches",
     "curve_residual",
+    "CriticalPoint",
+    "AcnodeWarning",
+    "critical_points",
+    "acnodes",
+    "warn_acnodes",
 ]
 
 _CHUNK = 1 << 15
@@ -102,6 +107,10 @@ _CHUNK = 1 << 15
 
 class ExtraneousBranchWarning(UserWarning):
     """The zero set of H has branches away from the curve (a controller descending H may stop there)."""
+
+
+class AcnodeWarning(UserWarning):
+    """H has isolated real zeros (acnodes) off the curve: the deployment flow (2.22) can converge to them."""
 
 
 def _cheb_basis(u: np.ndarray, d: int, with_derivative: bool):
@@ -121,6 +130,15 @@ def _cheb_basis(u: np.ndarray, d: int, with_derivative: bool):
     for k in range(1, d):
         dT[k + 1] = 2.0 * T[k] + 2.0 * u * dT[k] - dT[k - 1]
     return T, dT
+
+
+def _cheb_basis2(u: np.ndarray, d: int):
+    """T_k, T_k' and T_k'' at u (each shape (d+1,) + u.shape): differentiate the recurrence twice."""
+    T, dT = _cheb_basis(u, d, True)
+    d2T = np.zeros_like(T)
+    for k in range(1, d):
+        d2T[k + 1] = 4.0 * dT[k] + 2.0 * u * d2T[k] - d2T[k - 1]
+    return T, dT, d2T
 
 
 def _cheb_to_power(d: int) -> np.ndarray:
@@ -272,6 +290,58 @@ class ImplicitPolynomial:
     def gradient(self, x, y) -> np.ndarray:
         """``grad H`` at broadcastable arrays: shape ``broadcast + (2,)``."""
         return self.value_and_gradient(x, y)[1]
+
+    def _scaled_derivatives(self, u: np.ndarray, v: np.ndarray):
+        """At flat arrays of *scaled* coordinates: ``H``, ``(H_u, H_v)`` (n, 2), the Hessian in u, v (n, 2, 2)
+        and ``sum |c_ij T_i(u) T_j(v)|`` (the magnitude of the terms that cancel where ``H`` is ~0)."""
+        n = u.size
+        H = np.empty(n)
+        G = np.empty((n, 2))
+        K = np.empty((n, 2, 2))
+        mag = np.empty(n)
+        c = self.chebyshev
+        cT = c.T
+        d = self.degree
+        for s in range(0, n, _CHUNK):
+            sl = slice(s, s + _CHUNK)
+            Tu, dTu, d2Tu = _cheb_basis2(u[sl], d)
+            Tv, dTv, d2Tv = _cheb_basis2(v[sl], d)
+            W, Wu, Wuu = cT @ Tu, cT @ dTu, cT @ d2Tu
+            H[sl] = np.einsum("jn,jn->n", W, Tv)
+            G[sl, 0] = np.einsum("jn,jn->n", Wu, Tv)
+            G[sl, 1] = np.einsum("jn,jn->n", W, dTv)
+            K[sl, 0, 0] = np.einsum("jn,jn->n", Wuu, Tv)
+            K[sl, 0, 1] = K[sl, 1, 0] = np.einsum("jn,jn->n", Wu, dTv)
+            K[sl, 1, 1] = np.einsum("jn,jn->n", W, d2Tv)
+            mag[sl] = np.einsum("jn,jn->n", np.abs(cT) @ np.abs(Tu), np.abs(Tv))
+        return H, G, K, mag
+
+    def value_gradient_hessian(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``H``, ``grad H`` and the Hessian of ``H`` in one pass (world coordinates).
+
+        Parameters
+        ----------
+        x, y : array_like, broadcastable
+            World coordinates [m].
+
+        Returns
+        -------
+        H : array, broadcast shape
+        grad : array, broadcast shape + (2,)
+            ``(dH/dx, dH/dy)`` [1/m times the unit of H].
+        hessian : array, broadcast shape + (2, 2)
+            ``[[H_xx, H_xy], [H_xy, H_yy]]`` (symmetric).
+        """
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        shape = x.shape
+        u = ((x - self.center[0]) / self.scale).reshape(-1)
+        v = ((y - self.center[1]) / self.scale).reshape(-1)
+        H, G, K, _ = self._scaled_derivatives(u, v)
+        return H.reshape(shape), (G / self.scale).reshape(shape + (2,)), (K / self.scale**2).reshape(shape + (2, 2))
+
+    def hessian(self, x, y) -> np.ndarray:
+        """Hessian of ``H`` at broadcastable arrays: shape ``broadcast + (2, 2)``."""
+        return self.value_gradient_hessian(x, y)[2]
 
     def __call__(self, x, y) -> np.ndarray:
         return self.value(x, y)
@@ -654,3 +724,300 @@ class PlanarImplicit3D:
 
     def to_dict(self) -> dict:
         return {"degree": self.degree, "terms": self.terms()}
+
+
+# ------------------------------------------------------------------ critical points and acnodes
+@dataclass(frozen=True, eq=False)
+class CriticalPoint:
+    """A real critical point of an implicit polynomial ``H`` (2.5): ``grad H = 0``.
+
+    Parameters
+    ----------
+    position : (2,) or (3,) array
+        World position [m] (3 entries for a planar 3-D shape: the in-plane point mapped by (3.2)).
+    value : float
+        ``H`` there (``H`` is normalized so that it is about the signed distance near the curve).
+    gradient_norm : float
+        ``||grad H||`` there (~0: the residual of the solver).
+    hessian_eigenvalues : (2,) array
+        Eigenvalues of the (in-plane) Hessian of ``H``, ascending [unit of H / m^2].
+    distance_to_curve : float
+        Euclidean distance to the nearest point of the curve [m].
+    kind : str
+        ``"minimum"``, ``"maximum"``, ``"saddle"`` or ``"degenerate"`` (an eigenvalue ~0 relative to the other).
+    """
+
+    position: np.ndarray
+    value: float
+    gradient_norm: float
+    hessian_eigenvalues: np.ndarray
+    distance_to_curve: float
+    kind: str
+
+    def __post_init__(self) -> None:
+        for name in ("position", "hessian_eigenvalues"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        for name in ("value", "gradient_norm", "distance_to_curve"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    @property
+    def is_extremum(self) -> bool:
+        """True for a local minimum or maximum (definite Hessian)."""
+        return self.kind in ("minimum", "maximum")
+
+    def to_dict(self) -> dict:
+        """``{"position": [...], "distance_to_curve": d}``: an entry of ``implicit.acnodes`` in ``shape.json``."""
+        return {"position": [float(c) for c in self.position], "distance_to_curve": self.distance_to_curve}
+
+
+def _classify(eig: np.ndarray, degenerate_tol: float) -> str:
+    lo, hi = float(eig[0]), float(eig[1])
+    big = max(abs(lo), abs(hi))
+    if big == 0.0 or min(abs(lo), abs(hi)) <= degenerate_tol * big:
+        return "degenerate"
+    if lo > 0:
+        return "minimum"
+    if hi < 0:
+        return "maximum"
+    return "saddle"
+
+
+def _newton_direction(G: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Newton step ``-K^{-1} G`` for grad = 0 (vectorized 2x2 solve); where K is ~singular, the Cauchy step
+    of ``|G|^2 / 2`` along ``-K G`` instead (a descent direction for the merit function)."""
+    a, b, c = K[:, 0, 0], K[:, 0, 1], K[:, 1, 1]
+    det = a * c - b * b
+    knorm2 = a * a + 2 * b * b + c * c
+    ok = np.abs(det) > 1e-13 * knorm2
+    safe = np.where(ok, det, 1.0)
+    step = -np.stack([c * G[:, 0] - b * G[:, 1], a * G[:, 1] - b * G[:, 0]], axis=1) / safe[:, None]
+    KG = np.einsum("nij,nj->ni", K, G)
+    kg2 = np.einsum("ni,ni->n", KG, KG)
+    cauchy = -KG * (np.einsum("ni,ni->n", G, G) / np.where(kg2 > 0, kg2, 1.0))[:, None]
+    return np.where(ok[:, None], step, cauchy)
+
+
+def _curve_distance(efd: EFD, Q: np.ndarray, samples: int | None = None) -> np.ndarray:
+    """Distance from points Q (K, 2) to the curve: nearest of dense samples, then Newton on the parameter."""
+    if Q.shape[0] == 0:
+        return np.zeros(0)
+    m = int(samples) if samples is not None else max(4096, 2048 * efd.n_harmonics)
+    delta = 2.0 * np.pi * np.arange(m) / m
+    C = efd.points(delta)
+    d2 = ((Q[:, None, :] - C[None, :, :]) ** 2).sum(axis=-1)
+    t = delta[np.argmin(d2, axis=1)]
+    for _ in range(4):
+        r = efd.points(t) - Q
+        d1, dd = efd.derivative(t, 1), efd.derivative(t, 2)
+        f = np.einsum("ni,ni->n", r, d1)
+        fp = np.einsum("ni,ni->n", d1, d1) + np.einsum("ni,ni->n", r, dd)
+        t = t - np.where(fp > 0, f / np.where(fp > 0, fp, 1.0), 0.0)
+    refined = np.linalg.norm(efd.points(t) - Q, axis=1)
+    return np.minimum(refined, np.sqrt(d2.min(axis=1)))
+
+
+def _planar_parts(H, efd):
+    """(2-D H, 2-D EFD, lift) where lift maps (K, 2) plane points to world positions."""
+    if isinstance(H, PlanarImplicit3D):
+        curve = efd
+        if not (hasattr(curve, "efd") and hasattr(curve, "R") and hasattr(curve, "p")):
+            raise ScenarioError("critical points of a PlanarImplicit3D need its PlanarEFD3D curve "
+                                f"(got {type(efd).__name__}): pass the curve given to PlanarImplicit3D.of")
+        R, p = H.R, H.p
+        return H.planar, curve.efd, (lambda uv: uv @ R[:, :2].T + p)
+    if not isinstance(H, ImplicitPolynomial):
+        raise ScenarioError(f"critical points need an ImplicitPolynomial or PlanarImplicit3D, got {type(H).__name__}")
+    if not isinstance(efd, EFD):
+        raise ScenarioError(f"critical points of a 2-D implicit polynomial need its 2-D EFD, got {type(efd).__name__}")
+    return H, efd, (lambda uv: uv)
+
+
+def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: int = 200,
+                    step_tol: float = 1e-10, merge_tol: float = 1e-6,
+                    degenerate_tol: float = 1e-9) -> tuple[CriticalPoint, ...]:
+    """The real critical points (``grad H = 0``) of the implicit polynomial ``H`` (2.5) in a box around the curve.
+
+    Damped Newton on ``grad H = 0`` (Jacobian: the Hessian of ``H``) from a ``starts x starts`` grid over
+    the box, all starts iterated at once (vectorized); each step is halved up to 8 times until
+    ``||grad H||`` decreases and is capped at a quarter of the box.  Converged points (relative Newton
+    step ``<= step_tol``) inside the box are merged (``merge_tol``) and polished.  ``H`` of degree ``d``
+    has at most ``(d - 1)^2`` isolated critical points (Bezout), so a fine grid of starts finds all of
+    those in the box in practice; this is not a proof of completeness.
+
+    Why: at an isolated real zero of ``H`` (an acnode, :func:`acnodes`) the deployment flow (2.22),
+    ``dp/dt = -lambda H grad H / ||grad H||^2``, has an attracting equilibrium off the curve.
+
+    Parameters
+    ----------
+    H : ImplicitPolynomial or PlanarImplicit3D
+        From :func:`implicitize` (or :meth:`PlanarImplicit3D.of`: the search is then in the curve's
+        plane and positions are mapped to 3-D by (3.2)).
+    efd : EFD or PlanarEFD3D
+        The curve of ``H`` (its size sets the box, and distances are measured to it).
+    margin : float
+        The box is the curve's bounding box enlarged on each side by ``margin`` times the curve's size
+        (largest bounding-box side).  Acnodes of the thesis's chapter-2/3 shapes lie 16-55 m from curves
+        of size ~10-15 m (3.6 sizes for the chapter-2 shape), hence the default 8.
+    starts : int
+        Newton starts per side of the box.
+    max_iter : int
+        Newton iterations.
+    step_tol : float
+        Convergence: Newton step ``<= step_tol (1 + |q|)`` in the scaled coordinates ``q`` of ``H``.
+    merge_tol : float
+        Points closer than ``merge_tol`` times the curve size are the same critical point.
+    degenerate_tol : float
+        A Hessian eigenvalue below ``degenerate_tol`` times the other (in magnitude) makes the point "degenerate".
+
+    Returns
+    -------
+    tuple of CriticalPoint
+        Sorted by distance to the curve, nearest first.
+
+    Raises
+    ------
+    ScenarioError
+        If a parameter is out of range (``margin >= 0``, ``starts >= 2``, ``max_iter >= 1``), or
+        ``H`` / ``efd`` are not a matching pair.
+
+    Examples
+    --------
+    >>> circle = EFD([1.0, 2.0], [3.0], [0.0], [0.0], [3.0])
+    >>> [(cp.position.round(9).tolist(), cp.kind) for cp in critical_points(implicitize(circle), circle)]
+    [([1.0, 2.0], 'minimum')]
+    """
+    H2, curve, lift = _planar_parts(H, efd)
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ScenarioError(f"critical_points: margin = {margin!r}: expected a number >= 0 (curve sizes)")
+    if int(starts) < 2 or int(max_iter) < 1:
+        raise ScenarioError(f"critical_points: starts = {starts!r}, max_iter = {max_iter!r}: expected "
+                            "starts >= 2 and max_iter >= 1")
+    m = max(2000, 1000 * curve.n_harmonics)
+    C = curve.points(2.0 * np.pi * np.arange(m) / m)
+    lo, hi = C.min(axis=0), C.max(axis=0)
+    size = float((hi - lo).max())
+    if not size > 0:
+        raise ScenarioError("critical_points: the curve has no extent")
+    s, c0 = H2.scale, H2.center
+    blo = (lo - margin * size - c0) / s          # box in scaled coordinates
+    bhi = (hi + margin * size - c0) / s
+    width = float((bhi - blo).max())
+    n = int(starts)
+    gu, gv = np.meshgrid(np.linspace(blo[0], bhi[0], n), np.linspace(blo[1], bhi[1], n), indexing="xy")
+    Z = np.stack([gu.ravel(), gv.ravel()], axis=1)
+    active = np.ones(Z.shape[0], dtype=bool)
+    alphas = 0.5 ** np.arange(9)
+    max_step = 0.25 * width
+    for _ in range(int(max_iter)):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        z = Z[idx]
+        _, G, K, _ = H2._scaled_derivatives(z[:, 0], z[:, 1])
+        step = _newton_direction(G, K)
+        norm = np.linalg.norm(step, axis=1)
+        step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))[:, None]
+        small = np.linalg.norm(step, axis=1) <= step_tol * (1.0 + np.linalg.norm(z, axis=1))
+        # backtracking on ||grad||^2, all trial lengths at once
+        trial = z[None, :, :] + alphas[:, None, None] * step[None, :, :]
+        _, Gt = H2.value_and_gradient(trial[..., 0] * s + c0[0], trial[..., 1] * s + c0[1])
+        phi = (Gt**2).sum(axis=-1) * s * s
+        better = phi < (G**2).sum(axis=1)[None, :]
+        first = np.where(better.any(axis=0), better.argmax(axis=0), alphas.size - 1)
+        Z[idx] = z + alphas[first][:, None] * step
+        far = np.linalg.norm(Z[idx] - 0.5 * (blo + bhi), axis=1) > 2.0 * width
+        active[idx[small | far]] = False
+    # final full Newton step: converged where it is tiny
+    _, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
+    step = _newton_direction(G, K)
+    ok = np.linalg.norm(step, axis=1) <= 1e3 * step_tol * (1.0 + np.linalg.norm(Z, axis=1))
+    ok &= np.all((Z >= blo - 1e-9 * width) & (Z <= bhi + 1e-9 * width), axis=1)
+    Z = Z[ok]
+    reps = []
+    tol = merge_tol * size / s
+    while Z.shape[0]:
+        close = np.linalg.norm(Z - Z[0], axis=1) <= tol
+        reps.append(Z[close].mean(axis=0))
+        Z = Z[~close]
+    if not reps:
+        return ()
+    Z = np.array(reps)
+    for _ in range(3):                                   # polish
+        _, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
+        Z = Z + _newton_direction(G, K)
+    Hv, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
+    world = Z * s + c0
+    dist = _curve_distance(curve, world)
+    eig = np.linalg.eigvalsh(K) / s**2
+    out = [CriticalPoint(lift(world[k]), Hv[k], np.linalg.norm(G[k]) / s, eig[k], dist[k],
+                         _classify(eig[k], degenerate_tol)) for k in range(world.shape[0])]
+    return tuple(sorted(out, key=lambda cp: cp.distance_to_curve))
+
+
+def acnodes(H, efd, *, radius_tol: float = 1e-4, on_curve_tol: float = 1e-3,
+            points: Sequence[CriticalPoint] | None = None, **search) -> tuple[CriticalPoint, ...]:
+    """Isolated real zeros of ``H`` off the curve (acnodes): attracting equilibria of the deployment flow (2.22).
+
+    An acnode is a real point where ``H = 0`` and ``grad H = 0`` with a definite Hessian, so ``H`` has a
+    local extremum 0 there and the point is an isolated point of the zero set of (2.5).  A generic
+    2-harmonic (quartic) EFD curve is rational, so it has 3 double points counting complex ones and those
+    at infinity; real ones off a simple closed curve are acnodes.  The flow ``dp/dt = -lambda H grad H /
+    ||grad H||^2`` of (2.22) converges to them from nearby, and :func:`extraneous_branches` (a sign
+    test) cannot see them.
+
+    A critical point (from :func:`critical_points`) with value ``h`` and Hessian eigenvalues
+    ``lambda_1 <= lambda_2`` counts as an acnode when it is a local extremum, farther than
+    ``on_curve_tol`` curve sizes from the curve, and ``sqrt(2 |h| / min |lambda_i|) <= radius_tol``
+    curve sizes: the level ``H = 0`` passes (or would pass, after a change of ``H`` of ``|h|``) within
+    that radius of the point.  This test is scale-free and does not depend on how large ``H``'s terms
+    are far from the curve.
+
+    Parameters
+    ----------
+    H : ImplicitPolynomial or PlanarImplicit3D
+    efd : EFD or PlanarEFD3D
+        The curve of ``H``.
+    radius_tol : float
+        See above, as a fraction of the curve size.
+    on_curve_tol : float
+        Critical points nearer than this fraction of the curve size are singular points of the curve
+        itself, not acnodes.
+    points : sequence of CriticalPoint, optional
+        Critical points already computed by :func:`critical_points` (else they are computed with ``search``).
+    **search
+        Options of :func:`critical_points` (``margin``, ``starts``, ...).
+
+    Returns
+    -------
+    tuple of CriticalPoint
+        Sorted by distance to the curve.  Empty for a circle or an ellipse (the only critical point
+        is the centre, where ``H < 0``).
+    """
+    H2, curve, _ = _planar_parts(H, efd)
+    if points is None:
+        points = critical_points(H, efd, **search)
+    m = max(2000, 1000 * curve.n_harmonics)
+    C = curve.points(2.0 * np.pi * np.arange(m) / m)
+    size = float((C.max(axis=0) - C.min(axis=0)).max())
+    found = []
+    for cp in points:
+        if not cp.is_extremum or cp.distance_to_curve <= on_curve_tol * size:
+            continue
+        lam = float(np.abs(cp.hessian_eigenvalues).min())
+        if math.sqrt(2.0 * abs(cp.value) / lam) <= radius_tol * size:
+            found.append(cp)
+    return tuple(found)
+
+
+def warn_acnodes(found: Sequence[CriticalPoint], *, stacklevel: int = 2) -> None:
+    """Issue one :class:`AcnodeWarning` per acnode (position and distance to the curve)."""
+    for cp in found:
+        warnings.warn(
+            f"the implicit polynomial H has an isolated real zero (acnode) at "
+            f"{np.round(cp.position, 4).tolist()}, {cp.distance_to_curve:.4g} m from the curve: the deployment "
+            "flow (2.22) converges to it from nearby; start the robots near the curve (closer than the acnode) "
+            "or change the shape",
+            AcnodeWarning, stacklevel=stacklevel + 1,
+        )
