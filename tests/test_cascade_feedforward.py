@@ -246,7 +246,8 @@ def test_acceleration_mode_ignores_the_horizontal_feedforward_rows():
 # ------------------------------------------------------------ batched vs single
 def test_batched_feedforward_equals_single():
     c = CascadeController()
-    radius, w, zr, phase = np.array([1.0, 0.5, 2.0]), np.array([0.8, -0.5, 0.3]), np.array([1.0, 2.0, 0.5]), np.array([0.0, 1.0, -2.0])
+    radius, w = np.array([1.0, 0.5, 2.0]), np.array([0.8, -0.5, 0.3])
+    zr, phase = np.array([1.0, 2.0, 0.5]), np.array([0.0, 1.0, -2.0])
     yaw_rate = np.array([0.26, 0.0, -0.4])
     rng = np.random.default_rng(7)
     m = 3

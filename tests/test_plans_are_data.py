@@ -19,6 +19,7 @@ from conftest import builtin_dict
 from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 from formationkit.scenarios.schema import Network
 from formationkit.sim.simulate import simulate
+from formationkit.synthesis.mission import MissionPlan
 from formationkit.synthesis.plan import design, scenario_key, with_network
 
 
@@ -46,6 +47,13 @@ def test_every_builtin_plan_pickles(name):
     assert copy.key == plan.key
     assert [(g.name, g.kind, g.nodes.tolist()) for g in copy.team] == [(g.name, g.kind, g.nodes.tolist())
                                                                        for g in plan.team]
+    if isinstance(plan, MissionPlan):
+        np.testing.assert_array_equal(copy.law.H.chebyshev, plan.law.H.chebyshev)
+        for t in (0.0, 3.3, 12.0, 19.5):                  # the path and the moving shape are rebuilt alike
+            np.testing.assert_array_equal(copy.path.references(t), plan.path.references(t))
+            np.testing.assert_array_equal(copy.law.shape.offsets_dt2(np.linspace(0, 6, 7), t),
+                                          plan.law.shape.offsets_dt2(np.linspace(0, 6, 7), t))
+        return
     for field in ("K", "F", "Q"):
         np.testing.assert_array_equal(getattr(copy.gains, field), getattr(plan.gains, field))
     # the compiled expressions are rebuilt and give the same values

@@ -50,7 +50,7 @@ class LaggedPoint:
         if dt > self.tau / 2:
             raise ModelError(f"dt = {dt} is too large for the actuator lag tau = {self.tau} s: use dt <= tau / 2")
 
-    def initial_state(self, vehicles):
+    def initial_state(self, vehicles, eta):
         return np.vstack([vehicles, np.zeros((2, vehicles.shape[1]))])
 
     def formation_state(self, X):
@@ -126,7 +126,7 @@ def test_registered_plant_errors_get_the_scenario_key(lagged_kind):
 def test_an_unknown_kind_names_the_registered_ones():
     d = _scenario()
     with pytest.raises(ScenarioError, match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered: "
-                                            r"\['linear', 'quadrotor'\]"):
+                                            r"\['linear', 'quadrotor', 'unicycle'\]"):
         design(parse_scenario(d, source="t"))
 
 

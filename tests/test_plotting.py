@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from formationkit.viz.plots import plot_run
+from formationkit.viz.figures import plot_run
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ALL = {"trajectories", "tracking_errors", "observer", "local_observer", "coupling", "inputs"}

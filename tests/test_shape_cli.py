@@ -154,3 +154,22 @@ def test_terms_are_world_coordinates_for_thesis_shape(tmp_path, thesis_csv):
     imp = json.loads(out.read_text())["implicit"]
     H = ImplicitPolynomial.from_terms(imp["terms"], imp["degree"], center=(10, 20), scale=8)
     assert np.abs(H.value(*P.T)).max() < 1e-10
+
+
+def test_fit_and_show_3d_report_acnodes_in_world_coordinates(tmp_path):
+    from formationkit.shapes.efd import PlanarEFD3D
+    R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
+    P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
+    f = tmp_path / "c3.csv"
+    np.savetxt(f, P3, delimiter=",")
+    out = tmp_path / "s3.json"
+    r = invoke("shape", "fit", f, "--harmonics", 2, "--method", "uniform", "-o", out)
+    assert r.exit_code == 0 and "acnode" in r.stderr
+    (a,) = json.loads(out.read_text())["implicit"]["acnodes"]
+    assert len(a["position"]) == 3
+    # the chapter-2 acnode (-3.632, -41.790) of the plane, mapped by (3.2)
+    np.testing.assert_allclose(a["position"], R[:, :2] @ [-3.6318676, -41.7895153] + [0, 0, 5], atol=1e-5)
+    np.testing.assert_allclose(a["distance_to_curve"], 55.51720, atol=1e-4)
+    r = invoke("shape", "show", out, "-o", tmp_path / "s3.png")
+    shown = [float(v) for v in r.stderr.split("acnode) at [")[1].split("]")[0].split(",")]
+    np.testing.assert_allclose(shown, a["position"], atol=1e-4)

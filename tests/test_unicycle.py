@@ -176,7 +176,7 @@ def test_virtual_unicycle_on_a_circle_and_at_rest():
     pd = np.array([[-math.sin(t)], [math.cos(t)]]) * 2.0
     pdd = np.array([[-math.cos(t)], [-math.sin(t)]]) * 2.0
     th, v, w = virtual_unicycle(pd, pdd, np.zeros(1))
-    np.testing.assert_allclose([th[0], v[0], w[0]], [t + math.pi / 2, 2.0, 1.0])
+    np.testing.assert_allclose([th[0], v[0], w[0]], [t + math.pi / 2, 2.0, 1.0], rtol=1e-6)   # v_0 = 1 mm/s
     th, v, w = virtual_unicycle(np.zeros((2, 1)), np.ones((2, 1)), np.array([0.3]))
     assert (th[0], v[0], w[0]) == (0.3, 0.0, 0.0)
 

@@ -31,7 +31,7 @@ _EXPORTS = {
     "Trajectory": "formationkit.sim.trajectory",
     "evaluate": "formationkit.analysis.metrics",
     "Metrics": "formationkit.analysis.metrics",
-    "plot_run": "formationkit.viz.plots",
+    "plot_run": "formationkit.viz.figures",
     "animate_run": "formationkit.viz.animation",
     "register_plant": "formationkit.plants.registry",
     "PlantEntry": "formationkit.plants.registry",

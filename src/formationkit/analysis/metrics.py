@@ -10,6 +10,7 @@ import xarray as xr
 from ..plants.base import Reduction, Summary, declared_signals
 from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
+from .mission import MissionMetrics, evaluate_mission
 
 __all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index"]
 
@@ -141,7 +142,7 @@ def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
     return float((active.sum(axis=0) * step).max())
 
 
-def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics | MissionMetrics:
     """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
 
     ``summary.chattering_index`` (:func:`chattering_index`) measures the
@@ -153,8 +154,10 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     had a saturated rotor, at the save interval) and the final altitude and
     attitude errors.  Followers whose plant lacks a signal do not count.
     """
-    options = options or MetricsOptions()
     ds = trajectory.dataset
+    if ds.attrs.get("mission"):                        # chapter 2: deployment and TVF tracking metrics
+        return evaluate_mission(trajectory)
+    options = options or MetricsOptions()
     t = ds["time"].values
     ey = np.linalg.norm(ds["output_error"].values[:, 1:, :], axis=-1)   # (T, N)
     ex = np.linalg.norm(ds["state_error"].values[:, 1:, :], axis=-1)

@@ -44,7 +44,30 @@ def _ranges(nodes: list[int]) -> str:
     return ", ".join(parts)
 
 
+def _print_mission(plan) -> None:
+    d = plan.to_dict()
+    team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
+    out.print(f"[bold]{plan.scenario.name}[/]: chapter-2 mission {d['mission']}, laws {d['protocol']['equation']}")
+    out.print(f"  team: {team}", highlight=False)
+    out.print("  Assumption 1 every robot hears the leader ... [green]ok[/]")
+    out.print("  Assumption 5 gamma > disturbance bound ..... [green]ok[/]")
+    out.print(f"  shape: {plan.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
+              f"max |H| on the curve {d['implicit']['curve_residual']:.2e}")
+    g = d["gains"]
+    out.print(f"  gains: Kx {g['Kx']:g}, Ky {g['Ky']:g}, Ktheta {g['Ktheta']:g}, Kv {g['Kv']:g}, lambda1 "
+              f"{g['lambda1']:g} 1/s, filter {g['filter_time']:g} s; task 2 from {g['switch_time']:g} s", highlight=False)
+    msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
+    out.print(f"  the leader broadcasts per step: {msgs}; the robots send nothing", highlight=False)
+    for w in d["diagnostics"]["warnings"]:
+        out.print(f"  [yellow]warning:[/] {w}")
+
+
 def _print_plan(plan) -> None:
+    from ..synthesis.mission import MissionPlan
+
+    if isinstance(plan, MissionPlan):
+        _print_mission(plan)
+        return
     d = plan.to_dict()
     topo, diag, gains, proto = d["topology"], d["diagnostics"], d["gains"], d["protocol"]
     ok = "[green]ok[/]"
@@ -96,6 +119,34 @@ def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--js
         sys.stdout.write(json.dumps(plan.to_dict(), indent=2) + "\n")
     else:
         _print_plan(plan)
+
+
+def _mission_table(metrics) -> Table:
+    table = Table(title="UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23) (cf. Table 2.2)")
+    for col in ("robot", "ln|H| slope [1/s]", "error at switch [m]", "mean |e_x| [m]", "mean |e_y| [m]",
+                "e_x overshoot [m]", "e_y overshoot [m]"):
+        table.add_column(col, justify="right")
+
+    def num(v, fmt=".3g"):
+        return "-" if v is None else format(v, fmt)
+
+    for r in metrics.followers[:30]:
+        table.add_row(str(r.id), num(r.deployment["ipf_log_slope"]), num(r.deployment["error_at_switch"]),
+                      num(r.tvf["mean_abs_ex"]), num(r.tvf["mean_abs_ey"]), num(r.tvf["ex_overshoot"]),
+                      num(r.tvf["ey_overshoot"]))
+    return table
+
+
+def _print_metrics(metrics) -> None:
+    s = metrics.summary
+    if "switch_time" in s:
+        out.print(_mission_table(metrics))
+        out.print(f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
+                  f"per step: {s['floats_sent_by_leader_step']}")
+        return
+    out.print(_metrics_table(metrics))
+    out.print(f"max final output error {s['output_error_final_max']:.3e}; coupling settled: {s['coupling_settled']}; "
+              f"floats sent per agent per step: {s['floats_sent_per_agent_step']}")
 
 
 def _metrics_table(metrics) -> Table:
@@ -150,13 +201,10 @@ def run(
         write_dataset(trajectory.dataset, tmp / "trajectory.nc")
         write_json(tmp / "metrics.json", metrics.to_dict())
         if figures:
-            from ..viz.plots import plot_run
+            from ..viz.figures import plot_run
 
             plot_run(trajectory.dataset, tmp / "figures")
-    out.print(_metrics_table(metrics))
-    s = metrics.summary
-    out.print(f"max final output error {s['output_error_final_max']:.3e}; coupling settled: {s['coupling_settled']}; "
-              f"floats sent per agent per step: {s['floats_sent_per_agent_step']}")
+    _print_metrics(metrics)
     out.print(f"wrote {output}/")
     if trajectory.status.status.value != "finished":
         err.print(f"[bold red]run {trajectory.status.status.value}:[/] {trajectory.status.message}")

@@ -5,15 +5,23 @@ descriptors (2.1)/(3.1) and implicitizes them (2.5), and writes ``shape.json``::
 
     {"efd": {"center": [a0, c0], "A": [...], "B": [...], "C": [...], "D": [...],
              "method": "arclength", "n_harmonics": 4, "reconstruction_error": 0.01},
-     "implicit": {"degree": 8, "terms": [{"i": 0, "j": 0, "coefficient": ...}, ...]}}
+     "implicit": {"degree": 8, "terms": [{"i": 0, "j": 0, "coefficient": ...}, ...],
+                  "acnodes": [{"position": [x, y], "distance_to_curve": d}, ...]}}
 
-(3-D contours: ``center`` has three entries, ``E`` and ``F`` are added and the
-terms carry ``k`` for ``z^k``.)  ``show`` draws a ``shape.json``.  Errors print
-``error: ...`` on stderr and exit with status 2; no partial output file is left.
+(3-D contours: ``center`` has three entries, ``E`` and ``F`` are added, the
+terms carry ``k`` for ``z^k`` and acnode positions have three entries: the
+in-plane point mapped by (3.2).)  ``implicit.acnodes`` lists the isolated real
+zeros of ``H`` off the curve (:func:`~formationkit.shapes.implicit.acnodes`),
+attracting equilibria of the deployment flow (2.22); it is ``[]`` when there
+are none.  ``fit`` and ``show`` print each one, and any extraneous zero-set
+branch, as ``warning: ...`` on stderr; ``show`` marks them on the figure.
+``show`` draws a ``shape.json``.  Errors print ``error: ...`` on stderr and
+exit with status 2; no partial output file is left.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from pathlib import Path
@@ -26,7 +34,7 @@ from ..errors import FormationError
 from ..io.atomic import write_text
 from ..io.contour import read_contour, resample_closed, validate_contour
 from ..shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
-from ..shapes.implicit import ImplicitPolynomial, PlanarImplicit3D, implicitize
+from ..shapes.implicit import ImplicitPolynomial, PlanarImplicit3D, acnodes, implicitize, warn_acnodes
 from .common import fail
 
 __all__ = ["shape_app"]
@@ -35,13 +43,20 @@ shape_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Elliptic Fourier descriptors and implicit polynomials of closed contours.")
 
 
-def _implicit_with_warnings(make):
+def _implicit_with_warnings(make, curve, lift=None):
+    """``H = make()`` and its acnodes on ``curve``; warnings (extraneous branches, acnodes) echoed to stderr.
+
+    ``lift`` (optional) maps the acnodes to the positions printed (e.g. plane to world for a 3-D shape);
+    the returned acnodes are not lifted.
+    """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         H = make()
+        found = acnodes(H, curve)
+        warn_acnodes(found if lift is None else [lift(cp) for cp in found])
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
-    return H
+    return H, found
 
 
 @shape_app.command("fit")
@@ -71,21 +86,25 @@ def fit_command(
                 efd = choose_n_harmonics(P, max_error, method)
             else:
                 efd = EFD.fit(P, harmonics, method)
-            H = _implicit_with_warnings(lambda: implicitize(efd))
+            H, found = _implicit_with_warnings(lambda: implicitize(efd), efd)
             doc = {"efd": efd.to_dict(), "implicit": H.to_dict()}
         else:
             planar = PlanarEFD3D.fit(P, harmonics, method)
-            H3 = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar))
-            doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H3.to_dict()}
+            H, found = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar), planar)
+            doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H.to_dict()}
+        doc["implicit"]["acnodes"] = [cp.to_dict() for cp in found]
         write_text(output, json.dumps(doc, indent=2) + "\n")
     except (FormationError, OSError) as exc:
         fail(exc)
     e = doc["efd"]
     typer.echo(f"wrote {output}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
-               f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}")
+               f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}, "
+               f"{len(found)} acnode(s)")
 
 
 def _load_shape(path: Path):
+    """``(efd, H, planar)``: the 2-D (in-plane) EFD, ``H`` from ``implicit.terms`` (2-D only, else None) and
+    the :class:`PlanarEFD3D` of a 3-D shape (else None)."""
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
@@ -96,7 +115,8 @@ def _load_shape(path: Path):
         raise FormationError(f"{path}: no 'efd' object: expected the output of 'formationkit shape fit'")
     e = doc["efd"]
     if isinstance(e, dict) and len(e.get("center", [])) == 3:
-        return EFD3D.from_dict(e, where=f"{path}: efd").planar().efd, None
+        planar = EFD3D.from_dict(e, where=f"{path}: efd").planar()
+        return planar.efd, None, planar
     efd = EFD.from_dict(e, where=f"{path}: efd")
     H = None
     imp = doc.get("implicit")
@@ -106,7 +126,7 @@ def _load_shape(path: Path):
         radius = float(np.linalg.norm(efd.offsets(np.linspace(0, 2 * np.pi, 64)), axis=1).max())
         H = ImplicitPolynomial.from_terms(imp["terms"], imp.get("degree"), center=efd.center, scale=radius,
                                           where=f"{path}: implicit.terms")
-    return efd, H
+    return efd, H, None
 
 
 @shape_app.command("show")
@@ -119,11 +139,15 @@ def show_command(
     from ..viz.shapes import save_png, shape_figure
 
     try:
-        efd, H = _load_shape(shape)
-        if H is None:
-            H = _implicit_with_warnings(lambda: implicitize(efd))
+        efd, H, planar = _load_shape(shape)
+        lift = None
+        if planar is not None:     # the figure is drawn in the plane; warnings give world positions
+            def lift(cp):
+                return dataclasses.replace(cp, position=planar.R[:, :2] @ cp.position + planar.p)
+        make = (lambda: implicitize(efd)) if H is None else (lambda loaded=H: loaded)
+        H, found = _implicit_with_warnings(make, efd, lift)
         P = None if points is None else read_contour(points)[:, :2]
-        save_png(shape_figure(efd, H, P), output)
+        save_png(shape_figure(efd, H, P, acnodes=found), output)
     except (FormationError, OSError) as exc:
         fail(exc)
     typer.echo(f"wrote {output}")

@@ -399,7 +399,7 @@ class CascadeController:
         theta_r = np.minimum(np.maximum(theta_r, -tilt), tilt)
         psi_r = r[3]
 
-        # yaw and attitude loops (D on the measured rates)
+        # yaw and attitude loops (D on the measured rates; yaw: on psid_r - psid with its feed-forward)
         epsi = (np.remainder(psi_r - psi + math.pi, 2.0 * math.pi) - math.pi)[None]
         rpsi = ((r[_R.PSID] - x[11]) if has_yaw_ff else -x[11])[None]
         apsi_u = self.yaw.output(epsi, z[_YAW], rpsi)

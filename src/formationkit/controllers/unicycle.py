@@ -21,8 +21,8 @@ from ..dynamics.unicycle import Unicycle, apply2
 from ..errors import ModelError
 from ..params import positive
 
-__all__ = ["TrackingGains", "TorqueGains", "robot_frame_error", "virtual_unicycle", "kinematic_command",
-           "tvf_reference", "tvf_command", "robust_torque", "velocity_servo_torque"]
+__all__ = ["TrackingGains", "TorqueGains", "robot_frame_error", "virtual_unicycle", "turn_rate", "REST_SPEED", "kinematic_command",
+           "tvf_reference", "tvf_command", "robust_torque", "torque_switch", "velocity_servo_torque"]
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -102,21 +102,35 @@ def robot_frame_error(q: np.ndarray, q_r: np.ndarray) -> np.ndarray:
     return e
 
 
+#: Reference speed [m/s] below which the turn rate of (2.18) is faded out (spec A3).
+REST_SPEED = 1e-3
+
+
+def turn_rate(pdot: np.ndarray, pddot: np.ndarray) -> np.ndarray:
+    """``(x' y'' - y' x'') / (x'^2 + y'^2 + v_0^2)``: the heading rate of a moving reference, ``(m,)`` [rad/s].
+
+    ``v_0 =`` :data:`REST_SPEED` fades it to 0 as the reference comes to rest, where the heading is
+    undefined (the deployment's filtered reference starts at rest): without it the rate jumps from
+    the rest value 0 to the flow's turning rate within the first instant.  Above a few ``v_0`` it is
+    (2.18) to within ``(v_0 / |p'|)^2``.
+    """
+    speed2 = pdot[0] ** 2 + pdot[1] ** 2
+    return (pdot[0] * pddot[1] - pdot[1] * pddot[0]) / (speed2 + REST_SPEED ** 2)
+
+
 def virtual_unicycle(pdot: np.ndarray, pddot: np.ndarray, fallback_heading: np.ndarray):
     """(2.17)-(2.18), corrected (E4): heading, speed and turn rate of a reference point moving at ``pdot``.
 
-    Where the reference is at rest (``|p'| = 0``), the heading is ``fallback_heading`` and the turn rate 0
-    (the limit direction at the start of the deployment, spec A3).
+    Where the reference is at rest (``|p'| = 0``), the heading is ``fallback_heading`` (the limit
+    direction at the start of the deployment, spec A3); the turn rate is :func:`turn_rate`.
 
     Returns
     -------
     theta_r, v_r, w_r : (m,) arrays   [rad, m/s, rad/s]
     """
     speed2 = pdot[0] ** 2 + pdot[1] ** 2
-    moving = speed2 > 0
-    theta_r = np.where(moving, np.arctan2(pdot[1], pdot[0]), fallback_heading)
-    w_r = np.divide(pdot[0] * pddot[1] - pdot[1] * pddot[0], speed2, out=np.zeros_like(speed2), where=moving)
-    return theta_r, np.sqrt(speed2), w_r
+    theta_r = np.where(speed2 > 0, np.arctan2(pdot[1], pdot[0]), fallback_heading)
+    return theta_r, np.sqrt(speed2), turn_rate(pdot, pddot)
 
 
 def kinematic_command(e: np.ndarray, v_r: np.ndarray, w_r: np.ndarray, gains: TrackingGains) -> np.ndarray:
@@ -179,7 +193,7 @@ def tvf_command(q: np.ndarray, e: np.ndarray, pdot_r: np.ndarray, thetadot_r: np
 
 
 def robust_torque(model: Unicycle, v: np.ndarray, v_c: np.ndarray, vdot_c: np.ndarray, friction: np.ndarray,
-                  gains: TorqueGains) -> np.ndarray:
+                  gains: TorqueGains, switch: np.ndarray | None = None) -> np.ndarray:
     """(2.39)-(2.45), sign corrected (E11): wheel torques ``[tau_R, tau_L]`` [N m], ``(2, m)``::
 
         e_v = v_c - v,   f = M v_c' + V_m(theta') v_c + F(v)          (2.39), (2.41)
@@ -187,13 +201,20 @@ def robust_torque(model: Unicycle, v: np.ndarray, v_c: np.ndarray, vdot_c: np.nd
 
     so that ``M e_v' = -(M K_4 + V_m) e_v + tau_d - gamma (.) sign(e_v)`` (2.46).  With
     ``gains.boundary_layer`` the sign is ``sat(e_v / phi)``.  ``friction`` is ``F(v)``, known to
-    the controller (spec A10); ``vdot_c`` the exact derivative of the velocity command.
+    the controller (spec A10); ``vdot_c`` the exact derivative of the velocity command.  ``switch``
+    overrides ``sign(e_v)`` (:func:`torque_switch` at the start of a step, held over its stages).
     """
     e_v = v_c - v
     f = apply2(model.M, vdot_c) + model.coriolis(v, v_c) + friction
-    phi = gains.boundary_layer
-    switch = np.sign(e_v) if phi is None else np.clip(e_v / phi[:, None], -1.0, 1.0)
+    switch = torque_switch(v, v_c, gains) if switch is None else switch
     return apply2(model.B_inv, apply2(model.M, gains.K4[:, None] * e_v) + f + gains.gamma[:, None] * switch)
+
+
+def torque_switch(v: np.ndarray, v_c: np.ndarray, gains: TorqueGains) -> np.ndarray:
+    """The discontinuous term of (2.45): ``sign(v_c - v)``, or ``sat((v_c - v) / phi)`` with a boundary layer."""
+    e_v = v_c - v
+    phi = gains.boundary_layer
+    return np.sign(e_v) if phi is None else np.clip(e_v / phi[:, None], -1.0, 1.0)
 
 
 def velocity_servo_torque(model: Unicycle, v: np.ndarray, v_c: np.ndarray, gains: TorqueGains) -> np.ndarray:

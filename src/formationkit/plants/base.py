@@ -168,8 +168,12 @@ class Plant(TypingProtocol):
     leader_extra_inputs: int
     signals: tuple[Signal, ...]
 
-    def initial_state(self, vehicles: np.ndarray) -> np.ndarray:
-        """Plant states ``(n_states, m)`` from scenario initial states ``(n_vehicle_states, m)``."""
+    def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        """Plant states ``(n_states, m)`` from scenario initial states ``(n_vehicle_states, m)``.
+
+        ``eta (m,)`` is each node's seeded U[0, 1) sample (NaN for the leader), the same that
+        initial-state expressions see; plants with per-vehicle random parameters draw them from it.
+        """
 
     def check_step(self, dt: float) -> None:
         """Raise :class:`~formationkit.errors.ModelError` if the fixed step ``dt`` [s] is too large for the plant."""

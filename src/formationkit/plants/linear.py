@@ -29,7 +29,7 @@ class LinearPlant:
     def n_vehicle_states(self) -> int:
         return self.model.n
 
-    def initial_state(self, vehicles: np.ndarray) -> np.ndarray:
+    def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
         return vehicles
 
     def formation_state(self, X: np.ndarray) -> np.ndarray:

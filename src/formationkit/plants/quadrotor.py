@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy
 
+from ..controllers.path import PiecewisePath
 from ..controllers.quadrotor_cascade import CascadeController, GuidanceMode
 from ..dynamics.linear import LinearAgent
 from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorParams
@@ -32,7 +33,8 @@ from ..errors import ModelError, ScenarioError
 from ..expressions import ExpressionVector, parse
 from .base import FigureSpec, Reduction, Signal, SignalRole, Summary
 
-__all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant"]
+__all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant",
+           "path_quadrotor_plant"]
 
 #: Rows of the vehicle state that form the double-integrator state [X, Y, Xd, Yd].
 FORMATION_ROWS = np.array([0, 1, 3, 4])
@@ -95,15 +97,19 @@ class QuadrotorPlant:
     """
 
     controller: CascadeController
-    altitude: ExpressionVector
+    altitude: ExpressionVector | None
     model: LinearAgent = field(default_factory=double_integrator_xy)
+    path: PiecewisePath | None = None
+    path_start: float = 0.0
     n_vehicle_states = N_STATES
     leader_extra_inputs = 1
     signals = QUADROTOR_SIGNALS
 
     def __post_init__(self) -> None:
-        if self.controller.mode is not GuidanceMode.ACCELERATION:
-            raise ModelError("a quadrotor plant needs its cascade in acceleration mode (virtual inputs (4.77))")
+        mode = GuidanceMode.WAYPOINT if self.path is not None else GuidanceMode.ACCELERATION
+        if self.controller.mode is not mode:
+            raise ModelError(f"a quadrotor plant {'on a path' if self.path is not None else 'driven by a protocol'} "
+                             f"needs its cascade in {mode.name.lower()} mode")
 
     @property
     def quadrotor(self) -> Quadrotor:
@@ -116,12 +122,16 @@ class QuadrotorPlant:
     def formation_state(self, X: np.ndarray) -> np.ndarray:
         return X[FORMATION_ROWS]
 
-    def initial_state(self, vehicles: np.ndarray) -> np.ndarray:
+    def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """Plant state ``(24, m)`` from vehicle states ``(12, m)`` (controllers at rest)."""
         return self.controller.initial_joint_state(vehicles)
 
     def references(self, t: float, u: np.ndarray) -> np.ndarray:
-        """``(6, m)`` cascade references: virtual accelerations, ``Z_r``, ``psi_r = 0``, feed-forwards."""
+        """Cascade references: on a path, the path's ``(12, m)`` waypoints with feed-forward at
+        ``tau = t - path_start``; else ``(6, m)``: virtual accelerations ``u``, ``Z_r``, ``psi_r = 0``,
+        the altitude feed-forwards."""
+        if self.path is not None:
+            return np.repeat(self.path.references(t - self.path_start)[:, None], u.shape[1], axis=1)
         refs = np.zeros((6, u.shape[1]))
         refs[:2] = u
         z, zd, zdd = self.altitude(float(t))
@@ -147,6 +157,20 @@ class QuadrotorPlant:
             "thrust_torques": ctrl.achieved,
             "rotor_saturated": ctrl.saturated.astype(float)[None, :],
         }
+
+
+def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> QuadrotorPlant:
+    """A quadrotor flying ``path`` (from ``tau = t - start``) in waypoint mode with feed-forward (Table 2.1).
+
+    ``params`` as for :func:`build_quadrotor_plant` (vehicle overrides; no ``altitude``: the path has it).
+    """
+    overrides = {k: v for k, v in params.items() if v is not None}
+    if "altitude" in overrides:
+        raise ModelError("altitude is given by the leader's path (z): omit it")
+    if "Kf" in overrides:
+        overrides["Kf"] = tuple(overrides["Kf"])
+    controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.WAYPOINT)
+    return QuadrotorPlant(controller, None, path=path, path_start=float(start))
 
 
 def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:

@@ -14,6 +14,7 @@ from ..registry import Registry
 from .base import Plant
 from .linear import build_linear_plant
 from .quadrotor import build_quadrotor_plant
+from .unicycle import build_unicycle_plant
 
 __all__ = ["PlantContext", "PlantEntry", "register_plant", "unregister_plant", "plant_entry", "registered_kinds"]
 
@@ -84,3 +85,5 @@ register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (
 register_plant(PlantEntry("quadrotor", build_quadrotor_plant,
                           "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
                           "linearized to the double integrator of Example-2 (4.76)"))
+register_plant(PlantEntry("unicycle", build_unicycle_plant,
+                          "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)"))

@@ -335,6 +335,64 @@ class Network(_Strict):
         return self
 
 
+class PathPiece(_Strict):
+    """One piece of the leader's reference path, valid until ``until`` (the last piece: for ever).
+
+    Expressions in ``t``, the task-2 time ``tau = t - switch_time`` [s] (before task 2 the leader
+    holds the path's start, at rest): positions [m] and heading ``psi`` [rad].
+    """
+
+    until: PositiveFloat | None = None
+    x: Expr
+    y: Expr
+    z: Expr
+    psi: Expr = 0.0
+
+
+class TvfTable(_Strict):
+    """Time-varying EFD vectors of task 2 (2.3): per harmonic, expressions in the task-2 time ``t``.
+
+    A vector left out keeps its task-1 value; in the expression of ``B`` the symbol ``B1`` is the
+    task-1 value of the same harmonic (``B = "B1 - 3*sin(0.05*pi*t)"``).
+    """
+
+    A: list[Expr] | Expr | None = None
+    B: list[Expr] | Expr | None = None
+    C: list[Expr] | Expr | None = None
+    D: list[Expr] | Expr | None = None
+
+
+class ShapeTable(_Strict):
+    """A closed formation curve by its elliptic Fourier descriptors (2.1), harmonics 1..n_h [m]."""
+
+    center: list[float] = Field(min_length=2, max_length=2, description="(a_0, c_0): the task-1 centre [m]")
+    A: list[float] = Field(min_length=1)
+    B: list[float] = Field(min_length=1)
+    C: list[float] = Field(min_length=1)
+    D: list[float] = Field(min_length=1)
+    tvf: TvfTable | None = None
+
+
+class Mission(_Strict):
+    """Chapter 2: ground robots deploy onto a curve around a quadrotor leader (task 1), then track the
+    time-varying formation it carries (task 2).  Gains as in the thesis (L771-789); the robots' torque
+    loop (case 1 or 2 of section 2.5) is their group's (``[groups.params] loop``)."""
+
+    kind: Literal["uav-ugv"] = "uav-ugv"
+    switch_time: PositiveFloat = Field(description="T_d: end of the deployment, start of task 2 [s]")
+    lambda1: PositiveFloat = Field(default=0.5, description="decay rate of H in the deployment (2.22) [1/s]")
+    filter_time: PositiveFloat = Field(default=0.2, description="low-pass filter of the reference particle [s]")
+    epsilon: NonNegativeFloat = Field(default=1e-6, description="regularization of |grad H|^2 in (2.22)")
+    Kx: PositiveFloat = 1.2
+    Ky: PositiveFloat = 1.2
+    Ktheta: PositiveFloat = 1.5
+    Kv: PositiveFloat = 5.0
+    robustifier: bool = Field(default=True, description="the term xi_w of (2.33)")
+    curve_parameter: Literal["nearest", "polar"] = "nearest"
+    shape: ShapeTable
+    path: list[PathPiece] = Field(min_length=1)
+
+
 class Scenario(_Strict):
     """A complete, validated scenario; see the built-in files for examples."""
 
@@ -346,7 +404,8 @@ class Scenario(_Strict):
                                        description="a team of vehicle groups, instead of [agents]")
     graph: Graph
     leader: Leader
-    formation: Formation
+    formation: Formation | None = None
+    mission: Mission | None = None
     protocol: Protocol = Protocol()
     gains: Gains = Gains()
     initial: Initial | None = None
@@ -358,6 +417,8 @@ class Scenario(_Strict):
     def _one_fleet(self):
         if (self.agents is None) == (self.groups is None):
             raise ValueError("give exactly one of [agents] (one vehicle kind) or [[groups]] (a team of groups)")
+        if (self.formation is None) == (self.mission is None):
+            raise ValueError("give exactly one of [formation] (chapter 4) or [mission] (chapter 2)")
         if self.agents is not None and self.initial is None:
             raise ValueError("[initial] is missing: it is required with [agents]")
         if self.groups is not None:

@@ -179,7 +179,11 @@ def _series(center: np.ndarray, cos_c: np.ndarray, sin_c: np.ndarray, delta, ord
     m = order % 4
     cc, ss = [(c, s), (-s, c), (-c, -s), (s, -c)][m]
     w = k**order
-    out = (cc * w) @ cos_c + (ss * w) @ sin_c
+    # term by term over the few harmonics (not a BLAS product): each point's rounding is then
+    # independent of how many points are evaluated together
+    out = (cc[..., :1] * w[0]) * cos_c[0] + (ss[..., :1] * w[0]) * sin_c[0]
+    for j in range(1, n):
+        out = out + (cc[..., j:j + 1] * w[j]) * cos_c[j] + (ss[..., j:j + 1] * w[j]) * sin_c[j]
     if order == 0:
         out = out + center
     return out
@@ -685,6 +689,7 @@ class DynamicEFD:
     n_harmonics: int
     dim: int = 2
     _dt: ExpressionVector | None = field(default=None, repr=False)
+    _dt2: ExpressionVector | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -700,6 +705,7 @@ class DynamicEFD:
         if tuple(self.coefficients.symbols) != ("t",):
             raise ScenarioError(f"DynamicEFD coefficients use symbols {self.coefficients.symbols}: expected ('t',)")
         object.__setattr__(self, "_dt", self.coefficients.diff("t"))
+        object.__setattr__(self, "_dt2", self._dt.diff("t"))
 
     @classmethod
     def from_strings(cls, center: Sequence, where: str = "shape", base: EFD | EFD3D | None = None,
@@ -802,4 +808,9 @@ class DynamicEFD:
     def offsets_dt(self, delta, t: float) -> np.ndarray:
         """Exact ``d/dt`` of :meth:`offsets`."""
         _, cc, sc = self._split(self.coefficients_dt(t))
+        return _series(np.zeros(self.dim), cc, sc, delta, 0)
+
+    def offsets_dt2(self, delta, t: float) -> np.ndarray:
+        """Exact ``d^2/dt^2`` of :meth:`offsets` (the ``o''`` of (2.27))."""
+        _, cc, sc = self._split(np.asarray(self._dt2(float(t)), dtype=float))
         return _series(np.zeros(self.dim), cc, sc, delta, 0)

@@ -57,6 +57,24 @@ returns grid points where ``H`` changes sign farther than a tolerance from
 the curve; :func:`implicitize` warns (:class:`ExtraneousBranchWarning`) when
 there are any.  They are reported, not removed.
 
+Acnodes (isolated real zeros)
+-----------------------------
+``H`` may also vanish at isolated real points off the curve, where
+``grad H = 0`` too and ``H`` has a local extremum 0 (acnodes).  The exact
+quartic of a generic 2-harmonic curve is rational (genus 0), so it has 3
+double points counting complex ones and those at infinity; a real one off a
+simple closed curve is an acnode.  They attract the deployment flow (2.22),
+``dp/dt = -lambda H grad H / ||grad H||^2``, and a sign test cannot see them.
+:func:`critical_points` finds the real critical points of ``H`` in a wide box
+(damped Newton on ``grad H = 0`` from a grid of starts, vectorized) and
+:func:`acnodes` keeps the local extrema where ``H`` vanishes, off the curve,
+with their distance to it.  ``implicitize(..., check_acnodes=True)`` warns
+(:class:`AcnodeWarning`) with each position and distance.  The chapter-2
+shape has one, at (-3.6319, -41.7895), 55.5 m from the curve (its other two
+double points are a complex-conjugate pair); ``tests/test_acnodes.py`` checks
+it against an exact resultant and against the parametrization (a real point
+``x(a + ib)`` with ``b != 0`` is reached by the conjugate parameters too).
+
 The IPF printed in section 2.7
 ------------------------------
 For the chapter-2 shape (centre (10, 20), A = [7, 0.5], B = [3, 0],
@@ -111,6 +129,26 @@ class ExtraneousBranchWarning(UserWarning):
 
 class AcnodeWarning(UserWarning):
     """H has isolated real zeros (acnodes) off the curve: the deployment flow (2.22) can converge to them."""
+
+
+def _combine(M: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``M @ T`` for a small ``M (k, d+1)`` and ``T (d+1, n)``, summed term by term in a fixed order.
+
+    Unlike a BLAS product, every column's rounding is then independent of ``n``: a fleet evaluated
+    together gets exactly what each robot would get alone (the chapter-2 laws are tested bit for bit).
+    """
+    out = M[:, :1] * T[0]
+    for i in range(1, T.shape[0]):
+        out = out + M[:, i:i + 1] * T[i]
+    return out
+
+
+def _dot_rows(W: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``sum_j W[j] T[j]`` per column, term by term in a fixed order (see :func:`_combine`)."""
+    out = W[0] * T[0]
+    for j in range(1, W.shape[0]):
+        out = out + W[j] * T[j]
+    return out
 
 
 def _cheb_basis(u: np.ndarray, d: int, with_derivative: bool):
@@ -264,11 +302,11 @@ class ImplicitPolynomial:
             sl = slice(s, s + _CHUNK)
             Tu, dTu = _cheb_basis(u[sl], d, True)
             Tv, dTv = _cheb_basis(v[sl], d, True)
-            W = cT @ Tu            # W[j] = sum_i c_ij T_i(u)
-            Wu = cT @ dTu
-            H[sl] = np.einsum("jn,jn->n", W, Tv)
-            G[sl, 0] = np.einsum("jn,jn->n", Wu, Tv)
-            G[sl, 1] = np.einsum("jn,jn->n", W, dTv)
+            W = _combine(cT, Tu)            # W[j] = sum_i c_ij T_i(u)
+            Wu = _combine(cT, dTu)
+            H[sl] = _dot_rows(W, Tv)
+            G[sl, 0] = _dot_rows(Wu, Tv)
+            G[sl, 1] = _dot_rows(W, dTv)
         G /= self.scale
         return H.reshape(shape), G.reshape(shape + (2,))
 
@@ -488,7 +526,7 @@ def _distance_like_member(efd: EFD, P, dP, speed, center, scale, cols, norms, N,
 
 
 def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-12,
-                samples: int | None = None) -> ImplicitPolynomial:
+                samples: int | None = None, check_acnodes: bool = False) -> ImplicitPolynomial:
     """The implicit polynomial ``H`` of degree ``2 n_h`` of an EFD curve, normalized (see module docstring).
 
     Parameters
@@ -501,6 +539,9 @@ def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-1
     samples : int, optional
         Number of curve points in the monomial matrix (default: enough for exactness, several times the
         number of coefficients).
+    check_acnodes : bool
+        Also look for isolated real zeros of ``H`` off the curve (:func:`acnodes`, default options) and warn
+        (:class:`AcnodeWarning`) for each.  Off by default (it costs a Newton search, ~10-200 ms).
 
     Returns
     -------
@@ -582,6 +623,8 @@ def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-1
                 "branches; fewer harmonics or a smoother contour usually removes them",
                 ExtraneousBranchWarning, stacklevel=2,
             )
+    if check_acnodes:
+        warn_acnodes(acnodes(H, efd), stacklevel=2)
     return H
 
 
@@ -839,8 +882,10 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
                     degenerate_tol: float = 1e-9) -> tuple[CriticalPoint, ...]:
     """The real critical points (``grad H = 0``) of the implicit polynomial ``H`` (2.5) in a box around the curve.
 
-    Damped Newton on ``grad H = 0`` (Jacobian: the Hessian of ``H``) from a ``starts x starts`` grid over
-    the box, all starts iterated at once (vectorized); each step is halved up to 8 times until
+    Damped Newton on ``grad H = 0`` (Jacobian: the Hessian of ``H``) from two grids of starts,
+    ``starts x starts`` over the box and ``(2 starts - 1)^2`` over the curve's bounding box enlarged by
+    half its size (where critical points crowd), all starts iterated at once (vectorized); each step is
+    halved up to 8 times until
     ``||grad H||`` decreases and is capped at a quarter of the box.  Converged points (relative Newton
     step ``<= step_tol``) inside the box are merged (``merge_tol``) and polished.  ``H`` of degree ``d``
     has at most ``(d - 1)^2`` isolated critical points (Bezout), so a fine grid of starts finds all of
@@ -861,7 +906,7 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
         (largest bounding-box side).  Acnodes of the thesis's chapter-2/3 shapes lie 16-55 m from curves
         of size ~10-15 m (3.6 sizes for the chapter-2 shape), hence the default 8.
     starts : int
-        Newton starts per side of the box.
+        Newton starts per side of the box (twice as dense near the curve).
     max_iter : int
         Newton iterations.
     step_tol : float
@@ -905,8 +950,13 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
     bhi = (hi + margin * size - c0) / s
     width = float((bhi - blo).max())
     n = int(starts)
-    gu, gv = np.meshgrid(np.linspace(blo[0], bhi[0], n), np.linspace(blo[1], bhi[1], n), indexing="xy")
-    Z = np.stack([gu.ravel(), gv.ravel()], axis=1)
+    # two grids of starts: the whole box, and the curve's bounding box enlarged by half its size on each
+    # side, where critical points (interior extrema, saddles, acnodes near the curve) crowd
+    grids = []
+    for g_lo, g_hi, m_g in ((blo, bhi, n), ((lo - 0.5 * size - c0) / s, (hi + 0.5 * size - c0) / s, 2 * n - 1)):
+        gu, gv = np.meshgrid(np.linspace(g_lo[0], g_hi[0], m_g), np.linspace(g_lo[1], g_hi[1], m_g), indexing="xy")
+        grids.append(np.stack([gu.ravel(), gv.ravel()], axis=1))
+    Z = np.concatenate(grids)
     active = np.ones(Z.shape[0], dtype=bool)
     alphas = 0.5 ** np.arange(9)
     max_step = 0.25 * width
@@ -920,15 +970,22 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
         norm = np.linalg.norm(step, axis=1)
         step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))[:, None]
         small = np.linalg.norm(step, axis=1) <= step_tol * (1.0 + np.linalg.norm(z, axis=1))
-        # backtracking on ||grad||^2, all trial lengths at once
-        trial = z[None, :, :] + alphas[:, None, None] * step[None, :, :]
-        _, Gt = H2.value_and_gradient(trial[..., 0] * s + c0[0], trial[..., 1] * s + c0[1])
-        phi = (Gt**2).sum(axis=-1) * s * s
-        better = phi < (G**2).sum(axis=1)[None, :]
-        first = np.where(better.any(axis=0), better.argmax(axis=0), alphas.size - 1)
-        Z[idx] = z + alphas[first][:, None] * step
+        # backtracking on ||grad||^2: halve the step of the starts whose merit did not decrease
+        phi0 = (G**2).sum(axis=1)
+        alpha = np.ones(idx.size)
+        todo = np.arange(idx.size)
+        for k, a in enumerate(alphas):
+            trial = z[todo] + a * step[todo]
+            _, Gt = H2.value_and_gradient(trial[:, 0] * s + c0[0], trial[:, 1] * s + c0[1])
+            alpha[todo] = a
+            todo = todo[(Gt**2).sum(axis=1) * s * s >= phi0[todo]]
+            if todo.size == 0:
+                break
+        Z[idx] = z + alpha[:, None] * step
+        stalled = np.zeros(idx.size, dtype=bool)
+        stalled[todo] = True                      # no step length decreased ||grad||: a false local minimum
         far = np.linalg.norm(Z[idx] - 0.5 * (blo + bhi), axis=1) > 2.0 * width
-        active[idx[small | far]] = False
+        active[idx[small | far | stalled]] = False
     # final full Newton step: converged where it is tiny
     _, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
     step = _newton_direction(G, K)
@@ -956,7 +1013,7 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
     return tuple(sorted(out, key=lambda cp: cp.distance_to_curve))
 
 
-def acnodes(H, efd, *, radius_tol: float = 1e-4, on_curve_tol: float = 1e-3,
+def acnodes(H, efd, *, radius_tol: float = 1e-3, on_curve_tol: float = 1e-3,
             points: Sequence[CriticalPoint] | None = None, **search) -> tuple[CriticalPoint, ...]:
     """Isolated real zeros of ``H`` off the curve (acnodes): attracting equilibria of the deployment flow (2.22).
 

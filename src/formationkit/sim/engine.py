@@ -96,11 +96,10 @@ def integrate(
                 "simulation.integrator = 'adaptive' cannot run an imperfect network (switching links, delays, loss "
                 "or noise are updated once per fixed step): use 'rk4'"
             )
-        if not loop.protocol.smooth:
+        if not loop.smooth:
             raise SimulationError(
-                "simulation.integrator = 'adaptive' needs a smooth right-hand side, but protocol "
-                f"{loop.protocol.equation} uses the discontinuous switching function (4.58): use 'rk4', "
-                "or set protocol.switching = 'boundary-layer'"
+                "simulation.integrator = 'adaptive' needs a smooth right-hand side, but "
+                f"{loop.discontinuity} is discontinuous: use 'rk4', or its boundary-layer option"
             )
         return _integrate_adaptive(loop, X0, settings, progress)
     step = rk4_step if settings.integrator == Integrator.RK4 else euler_step

@@ -120,6 +120,8 @@ class Runtime:
         if self.input_delay is not None:
             self._input_history = History((a.p, plan.topology.n_followers), spec.input_horizon, dt)
         self.stepped = isinstance(self.channel, NetworkChannel) or self._input_history is not None
+        self.smooth = proto.smooth
+        self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
 
     # ------------------------------------------------------------------ layout
     def formation_states(self, X: np.ndarray) -> np.ndarray:
@@ -167,13 +169,15 @@ class Runtime:
         for b, states in zip(self.blocks, init.followers):
             plant = b.plant
             vehicles = np.empty((plant.n_vehicle_states, b.nodes.size))
+            node_eta = np.full(b.nodes.size, np.nan)
             followers = b.nodes > 0
             if b.group.has_leader:
                 vehicles[:, 0] = init.leader
             if followers.any():
                 ids = b.nodes[followers]
-                vehicles[:, followers] = states.stacked(ids.astype(float), eta[ids - 1])
-            b.view(X)[:] = plant.initial_state(vehicles)
+                node_eta[followers] = eta[ids - 1]
+                vehicles[:, followers] = states.stacked(ids.astype(float), node_eta[followers])
+            b.view(X)[:] = plant.initial_state(vehicles, node_eta)
         c0 = init.coupling.stacked(np.arange(1, N + 1, dtype=float), eta)[0]
         rows = self.field_rows()
         if "c" in rows:

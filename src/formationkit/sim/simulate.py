@@ -7,8 +7,10 @@ from collections.abc import Callable
 import numpy as np
 
 from ..network.accounting import exchange_per_step, network_report
+from ..synthesis.mission import MissionPlan
 from ..synthesis.plan import Plan
 from .engine import integrate
+from .mission import MissionRuntime, build_mission_dataset
 from .runtime import Runtime
 from .trajectory import Trajectory, build_dataset
 
@@ -27,7 +29,7 @@ def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[R
 
 
 def simulate(
-    plan: Plan,
+    plan: Plan | MissionPlan,
     *,
     rng: np.random.Generator | None = None,
     progress: Callable[[float], None] | None = None,
@@ -49,6 +51,8 @@ def simulate(
     progress : callable, optional
         Called with the simulated time [s] as the run advances.
     """
+    if isinstance(plan, MissionPlan):
+        return _simulate_mission(plan, rng, progress)
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
     ex = exchange_per_step(plan.protocol, plan.topology)
@@ -66,3 +70,25 @@ def simulate(
         t_end = rec.times[-1] if rec.times else 0.0
         network = network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
+
+
+def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progress) -> Trajectory:
+    """A chapter-2 mission: the robots' ``eta`` (friction and disturbance) are drawn from ``rng``."""
+    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
+    runtime = MissionRuntime(plan)
+    rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
+    floats = sum(m.size for m in plan.law.messages)
+    attrs = {
+        "scenario": plan.scenario.name,
+        "plan_key": plan.key,
+        "mission": plan.scenario.mission.kind,
+        "protocol": plan.law.equation,
+        "integrator": plan.settings.integrator.value,
+        "dt": plan.settings.dt,
+        "switch_time": plan.law.switch_time,
+        "lambda1": plan.law.lambda1,
+        "floats_sent_by_leader_step": floats,
+        "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
+        "floats_received_per_agent_step": floats,
+    }
+    return Trajectory(build_mission_dataset(runtime, rec, attrs), rec.status, None)

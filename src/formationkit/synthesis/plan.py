@@ -9,8 +9,6 @@ from it afresh for every run.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -39,7 +37,8 @@ from .checks import require_detectable, require_stabilizable
 from .gains import feedback_gain
 from .lmi import solve_observer_lmi
 from .protocols import ProtocolRequest, protocol_entry
-from .specs import GroupSpec, InitialStates, SimulationSettings
+from .mission import MissionPlan, design_mission
+from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["Gains", "Diagnostics", "Plan", "design", "with_network", "scenario_key"]
 
@@ -116,12 +115,6 @@ class Diagnostics:
         }
 
 
-def scenario_key(scenario: Scenario) -> str:
-    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in)."""
-    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 @dataclass(frozen=True, eq=False)
 class Plan:
     """A checked design, ready to simulate: pure data (the analogue of SciPy's ``place_poles`` result).
@@ -195,7 +188,7 @@ def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | No
 
 
 # ---------------------------------------------------------------------- design
-def design(scenario: Scenario) -> Plan:
+def design(scenario: Scenario) -> Plan | MissionPlan:
     """Check the assumptions of the chosen protocol's theorem and design its gains.
 
     Steps: the team's plants and their common model, PBH tests (Assumptions
@@ -204,10 +197,15 @@ def design(scenario: Scenario) -> Plan:
     ``K``; LMI (4.41) giving ``Q``, ``F``; the protocol's extra design (LMI
     (4.59) and ``alpha >= sup ||u_0||`` for (4.56), Assumption 4.25); the network.
 
+    A scenario with a ``[mission]`` (chapter 2) gives a
+    :class:`~formationkit.synthesis.mission.MissionPlan` instead.
+
     Raises
     ------
     ScenarioError, AssumptionError, DesignError
     """
+    if scenario.mission is not None:
+        return design_mission(scenario)
     settings = build_settings(scenario)
     team, agent = build_team(scenario, settings)
     require_stabilizable(agent.A, agent.B)

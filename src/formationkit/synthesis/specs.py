@@ -7,6 +7,8 @@ and is shared between threads; the runtime is built from it for each run.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +18,13 @@ from ..errors import SimulationError
 from ..expressions import ExpressionVector
 from ..plants.base import Plant
 
-__all__ = ["SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates"]
+__all__ = ["SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates", "scenario_key"]
+
+
+def scenario_key(scenario) -> str:
+    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in)."""
+    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 @dataclass(frozen=True)

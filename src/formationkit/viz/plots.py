@@ -24,7 +24,7 @@ from ..io.atomic import atomic_file
 from ..plants.base import SignalRole, declared_signals
 from .positions import world_positions
 
-__all__ = ["plot_run", "plot_delay_margin"]
+__all__ = ["plot_tvf_run", "plot_delay_margin", "declared_figures"]
 
 MAX_LINES = 50
 """Most followers (or edges) drawn in one figure; more are evenly subsampled."""
@@ -248,7 +248,7 @@ def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
     """Write the PNG figures of one simulation run.
 
     Parameters
@@ -293,15 +293,21 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
         ("inputs", True,
          lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
     ]
-    # what the team's plants declare (quadrotors: snapshots, altitude and attitude errors, thrust and torques)
-    for signal in declared_signals(ds.data_vars):
-        if signal.role is SignalRole.POSITION:
+    figures += declared_figures(v)
+    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+
+
+def declared_figures(v: _View) -> list:
+    """``(stem, present, make)`` of the figures the plants' signals declare (snapshots for a position)."""
+    figures = []
+    for signal in declared_signals(v.ds.data_vars):
+        if signal.role is SignalRole.POSITION and "h" in v.ds:
             figures.append(("snapshots", True, lambda: _snapshots(v)))
         if signal.figure is not None:
             f = signal.figure
             figures.append((f.stem, True, lambda name=signal.name, f=f: _component_figure(
                 v, name, f.title, f.symbol, leader=f.leader)))
-    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+    return figures
 
 
 def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path) -> pathlib.Path:

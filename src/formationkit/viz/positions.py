@@ -15,12 +15,13 @@ def world_positions(ds: xr.Dataset) -> tuple[np.ndarray, bool]:
 
     A signal with role ``POSITION`` gives the world position of the nodes whose
     plant declares it; every other node is drawn at its first two outputs
-    ``y_i`` with ``Z = 0`` (planar agents, ground robots).  ``three_d`` is True
+    ``y_i`` with ``Z = 0`` (planar agents), or at the origin for a run without outputs.  ``three_d`` is True
     when any plant declares a position.
     """
-    y = np.asarray(ds["y"].values, dtype=float)
-    pos = np.zeros(y.shape[:2] + (3,))
-    pos[..., : min(2, y.shape[2])] = y[..., :2]
+    pos = np.zeros((ds.sizes["time"], ds.sizes["agent"], 3))
+    if "y" in ds:
+        y = np.asarray(ds["y"].values, dtype=float)
+        pos[..., : min(2, y.shape[2])] = y[..., :2]
     declared = [s.name for s in declared_signals(ds.data_vars) if s.role is SignalRole.POSITION]
     if not declared:
         return pos, False

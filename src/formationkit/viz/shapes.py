@@ -17,7 +17,8 @@ from ..shapes.efd import EFD
 __all__ = ["shape_figure", "save_png"]
 
 
-def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: float = 0.4) -> Figure:
+def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: float = 0.4,
+                 acnodes=()) -> Figure:
     """Contour points, the EFD reconstruction and, when given, ``H`` as a contour map and a surface.
 
     Parameters
@@ -32,6 +33,10 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
         Grid points per side for ``H``.
     margin : float
         Plot range beyond the curve's bounding box, as a fraction of its size.
+    acnodes : sequence of CriticalPoint
+        Isolated real zeros of ``H`` (:func:`formationkit.shapes.implicit.acnodes`, in the figure's
+        coordinates), marked on the map of ``H``: at their position when inside the plotted range, else
+        on its border in their direction, labelled with position and distance to the curve.
     """
     delta = np.linspace(0.0, 2.0 * np.pi, 400)
     C = efd.points(delta)
@@ -62,6 +67,7 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
     ax2.contour(X, Y, Z, levels=[0.0], colors="k", linewidths=1.2)
     ax2.plot(C[:, 0], C[:, 1], "--", color="yellow", lw=0.8)
     fig.colorbar(cs, ax=ax2, shrink=0.8, label="H(x, y)")
+    _mark_acnodes(ax2, acnodes, xs, ys)
     ax2.set_aspect("equal")
     ax2.set_title(f"H (degree {H.degree}): zero set in black")
     ax2.set_xlabel("x [m]")
@@ -72,6 +78,33 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
     return fig
+
+
+def _mark_acnodes(ax, acnodes, xs, ys) -> None:
+    """Magenta X at each acnode; one outside the range: a triangle on the border pointing at it; labelled."""
+    if not acnodes:
+        return
+    lo = np.array([xs[0], ys[0]])
+    hi = np.array([xs[-1], ys[-1]])
+    mid = 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo)
+    for k, cp in enumerate(acnodes):
+        q = np.asarray(cp.position, dtype=float)[:2]
+        r = q - mid
+        t = float(np.max(np.abs(r) / half))
+        inside = t <= 1.0
+        shown = q if inside else mid + r / t * 0.97
+        marker = "X" if inside else (3, 0, float(np.degrees(np.arctan2(r[1], r[0]))) - 90.0)  # points at it
+        ax.plot(*shown, marker=marker, ls="none", color="magenta", ms=8, mec="k", mew=0.6,
+                label="acnode (H = 0, grad H = 0)" if k == 0 else None)
+        text = (f"acnode ({q[0]:.3g}, {q[1]:.3g}){'' if inside else ', off view'}\n"
+                f"{cp.distance_to_curve:.3g} m from curve")
+        offset = (0.0, 14.0) if inside else tuple(-42.0 * r / max(float(np.linalg.norm(r)), 1e-300))
+        ax.annotate(text, shown, xytext=offset, textcoords="offset points", fontsize=7, color="magenta",
+                    ha="center", va="center", bbox={"boxstyle": "round", "fc": "white", "alpha": 0.75, "lw": 0})
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(ys[0], ys[-1])
+    ax.legend(loc="upper right", fontsize=7)
 
 
 def save_png(fig: Figure, path: str | Path, dpi: int = 120) -> Path:

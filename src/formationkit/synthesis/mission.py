@@ -1,0 +1,205 @@
+"""``design`` for chapter 2's missions: a quadrotor leader on a path, ground robots on its curve.
+
+The plan is pure data like a chapter-4 :class:`~formationkit.synthesis.plan.Plan`:
+the team (the leader's quadrotor in waypoint mode on its path, the robots'
+unicycle plants with their torque loop), the robots' law
+(:class:`~formationkit.protocols.uav_ugv.UavUgvLaw`), the shape, the settings
+and the initial states, with the checks of the chapter: every robot hears the
+leader (Assumption 1), the torque gain exceeds the disturbance bound
+(Assumption 5), the path's jumps (Table 2.1 as printed, erratum E10), and the
+implicit polynomial vanishes on its curve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controllers.path import PathJump, PiecewisePath
+from ..controllers.unicycle import TrackingGains
+from ..errors import AssumptionError, FormationError, ScenarioError
+from ..expressions import ExpressionVector
+from ..graphs import Topology
+from ..plants.quadrotor import path_quadrotor_plant
+from ..plants.registry import PlantContext, plant_entry
+from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
+from ..scenarios.schema import Scenario
+from ..shapes.efd import EFD, DynamicEFD
+from ..shapes.implicit import curve_residual, implicitize
+from .builders import _keyed, build_initial_states, build_settings, build_topology
+from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
+
+__all__ = ["MissionPlan", "design_mission"]
+
+
+@dataclass(frozen=True, eq=False)
+class MissionPlan:
+    """A checked chapter-2 mission, ready to simulate (pure data).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    key : str
+    team : (GroupSpec, GroupSpec)
+        The leader (node 0, a quadrotor on its path) and the robots (nodes 1..N).
+    topology : Topology
+        Who hears the leader's broadcast.
+    law : UavUgvLaw
+    path : PiecewisePath
+    efd : EFD
+        The task-1 curve (world coordinates).
+    settings : SimulationSettings
+    initial : InitialStates
+    path_jumps : tuple of PathJump
+    warnings : tuple of str
+    """
+
+    scenario: Scenario
+    key: str
+    team: tuple[GroupSpec, ...]
+    topology: Topology
+    law: UavUgvLaw
+    path: PiecewisePath
+    efd: EFD
+    settings: SimulationSettings
+    initial: InitialStates
+    path_jumps: tuple[PathJump, ...]
+    warnings: tuple[str, ...]
+
+    @property
+    def protocol(self) -> UavUgvLaw:
+        return self.law
+
+    def to_dict(self) -> dict:
+        """``plan.json`` / ``check --json``."""
+        g = self.law.gains
+        return {
+            "scenario": self.scenario.name,
+            "key": self.key,
+            "mission": self.scenario.mission.kind,
+            "team": [{"name": t.name, "kind": t.kind, "nodes": t.nodes.tolist()} for t in self.team],
+            "protocol": {"equation": self.law.equation,
+                         "messages": [{"name": m.name, "floats": m.size, "content": m.description}
+                                      for m in self.law.messages]},
+            "gains": {"Kx": g.Kx, "Ky": g.Ky, "Ktheta": g.Ktheta, "Kv": g.Kv, "lambda1": self.law.lambda1,
+                      "filter_time": self.law.filter_time, "switch_time": self.law.switch_time},
+            "shape": self.efd.to_dict(),
+            "implicit": {"degree": self.law.H.degree, "curve_residual": curve_residual(self.law.H, self.efd)},
+            "diagnostics": {"path_jumps": [j.to_dict() for j in self.path_jumps], "warnings": list(self.warnings)},
+        }
+
+
+def _path(scenario: Scenario) -> PiecewisePath:
+    pieces, ends, last = [], [], 0.0
+    path = scenario.mission.path
+    for k, piece in enumerate(path):
+        where = f"mission.path[{k}]"
+        if piece.until is None and k != len(path) - 1:
+            raise ScenarioError(f"{where}.until is missing: only the last piece may run for ever")
+        if piece.until is not None:
+            if piece.until <= last:
+                raise ScenarioError(f"{where}.until = {piece.until:g}: expected pieces in increasing time (> {last:g})")
+            last = float(piece.until)
+            if k != len(path) - 1:
+                ends.append(last)
+        pieces.append(ExpressionVector.from_strings([piece.x, piece.y, piece.z, piece.psi], symbols=("t",),
+                                                    where=where))
+    return PiecewisePath(tuple(ends), tuple(pieces))
+
+
+def _shape(scenario: Scenario) -> tuple[EFD, DynamicEFD]:
+    sh = scenario.mission.shape
+    sizes = {len(sh.A), len(sh.B), len(sh.C), len(sh.D)}
+    if len(sizes) != 1:
+        raise ScenarioError(f"mission.shape: A, B, C, D have {len(sh.A)}, {len(sh.B)}, {len(sh.C)}, {len(sh.D)} "
+                            "entries: expected one per harmonic, the same number for each")
+    try:
+        efd = EFD(sh.center, sh.A, sh.B, sh.C, sh.D)
+    except FormationError as exc:
+        raise ScenarioError(f"mission.shape: {exc}") from None
+    tvf = {} if sh.tvf is None else sh.tvf.model_dump(exclude_none=True)
+    dynamic = DynamicEFD.from_strings(list(sh.center), where="mission.shape.tvf", base=efd, **tvf)
+    return efd, dynamic
+
+
+def design_mission(scenario: Scenario) -> MissionPlan:
+    """Check a chapter-2 scenario and build its plan.
+
+    Raises
+    ------
+    ScenarioError
+        Bad tables, a team that is not one quadrotor leader and a group of unicycles, bad gains.
+    AssumptionError
+        A robot that does not hear the leader (Assumption 1).
+    """
+    settings: SimulationSettings = build_settings(scenario)
+    ms = scenario.mission
+    if scenario.network is not None:
+        raise ScenarioError("a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
+                            "not supported for chapter-2 missions yet")
+    if scenario.groups is None or len(scenario.groups) != 2:
+        raise ScenarioError("a [mission] needs two [[groups]]: the leader (nodes = [0], kind = 'quadrotor') and "
+                            "the ground robots (every other node, kind = 'unicycle')")
+    leader_table, robots_table = sorted(scenario.groups, key=lambda g: min(g.nodes))
+    N = scenario.graph.followers
+    if leader_table.nodes != [0] or leader_table.kind != "quadrotor":
+        raise ScenarioError(f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor "
+                            f"(got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})")
+    if sorted(robots_table.nodes) != list(range(1, N + 1)) or robots_table.kind != "unicycle":
+        raise ScenarioError(f"group {robots_table.name!r}: the ground robots are nodes 1..{N}, kind = 'unicycle' "
+                            f"(got kind = {robots_table.kind!r}, nodes = {robots_table.nodes})")
+    topology = build_topology(scenario)
+    deaf = [i for i in range(1, N + 1) if topology.leader_weights[i - 1] <= 0]
+    if deaf:
+        raise AssumptionError(f"followers {deaf} do not hear the leader: chapter 2's robots need its broadcast "
+                              f"(Assumption 1); add edges [0, i] for i in {deaf}")
+    k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
+    path = _path(scenario)
+    try:
+        leader_plant = path_quadrotor_plant(leader_table.plant_params(), path, ms.switch_time)
+    except FormationError as exc:
+        raise _keyed(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
+    try:
+        robots_plant = plant_entry("unicycle", where=f"{k_robots}.kind").build(
+            robots_table.plant_params(), PlantContext(dt=settings.dt))
+    except FormationError as exc:
+        raise _keyed(f"{k_robots}.params", robots_table.plant_params(), exc) from None
+    for where, plant in ((k_leader, leader_plant), (k_robots, robots_plant)):
+        try:
+            plant.check_step(settings.dt)
+        except FormationError as exc:
+            raise ScenarioError(f"simulation.dt: {exc} ({where})") from None
+    team = (GroupSpec(leader_table.name, "quadrotor", np.array([0]), leader_plant),
+            GroupSpec(robots_table.name, "unicycle", np.arange(1, N + 1), robots_plant))
+    if len(scenario.leader.x0) != leader_plant.n_vehicle_states:
+        raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
+                            f"{leader_plant.n_vehicle_states} quadrotor states")
+    efd, dynamic = _shape(scenario)
+    H = implicitize(efd)
+    try:
+        gains = TrackingGains(ms.Kx, ms.Ky, ms.Ktheta, ms.Kv, ms.robustifier)
+    except FormationError as exc:
+        raise ScenarioError(f"mission: {exc}") from None
+    if ms.filter_time < 2 * settings.dt:
+        raise ScenarioError(f"mission.filter_time = {ms.filter_time:g} s is too small for simulation.dt = "
+                            f"{settings.dt:g} s: expected filter_time >= 2 dt")
+    law = UavUgvLaw(H, dynamic, gains, ms.lambda1, ms.filter_time, ms.epsilon, ms.switch_time,
+                    robots_plant.model.params.offset, CurveParameter(ms.curve_parameter))
+    jumps = tuple(path.jumps())
+    warnings = [f"the leader's path jumps at tau = {j.time:g} s by (x, y, z, psi) = "
+                f"({', '.join(f'{v:.3g}' for v in j.jump)}) [m, m, m, rad]: the cascade will see a step (Table 2.1 "
+                "as printed has such jumps; erratum E10)" for j in jumps]
+    start = path.evaluate(0.0)[0]
+    x0 = np.asarray(scenario.leader.x0, float)
+    if np.hypot(*(x0[:2] - start[:2])) > 1e-6:
+        warnings.append(f"leader.x0 ({x0[0]:g}, {x0[1]:g}) is not at the path's start ({start[0]:g}, {start[1]:g}): "
+                        "it flies there during the deployment")
+    if np.hypot(*(start[:2] - efd.center)) > 1e-6:
+        warnings.append("the task-1 curve is not centred on the leader's hover point: the robots deploy around "
+                        f"({efd.center[0]:g}, {efd.center[1]:g}), the leader waits at ({start[0]:g}, {start[1]:g})")
+    followers = build_initial_states(scenario, team)
+    coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
+    initial = InitialStates(x0, followers, coupling)
+    return MissionPlan(scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps,
+                       tuple(warnings))

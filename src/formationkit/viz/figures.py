@@ -1,0 +1,23 @@
+"""``plot_run``: the figures of any run, chosen by what the run is (chapter 4's TVF tracking, chapter 2's mission)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import xarray as xr
+
+from .mission import plot_mission
+from .plots import plot_tvf_run
+
+__all__ = ["plot_run"]
+
+
+def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+    """Write the PNG figures of one run into ``directory`` and return their paths.
+
+    A chapter-2 mission (``ds.attrs["mission"]``) gets :func:`~formationkit.viz.mission.plot_mission`, every
+    other run :func:`~formationkit.viz.plots.plot_tvf_run`.
+    """
+    if ds.attrs.get("mission"):
+        return plot_mission(ds, directory)
+    return plot_tvf_run(ds, directory)

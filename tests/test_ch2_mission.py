@@ -1,0 +1,129 @@
+"""Chapter 2 end to end: a quadrotor leads three ground robots onto its curve, then along a TVF (issue 9).
+
+The two built-ins are the thesis's simulation, case 2 (robust torque law (2.45)) and case 1 (a velocity servo
+that ignores the dynamics), both on the dynamic, disturbed robots.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from formationkit import evaluate, simulate
+from formationkit.cli import app
+from formationkit.errors import AssumptionError, ScenarioError
+from formationkit.scenarios.load import load_scenario
+from formationkit.sim.mission import MissionRuntime
+from formationkit.synthesis.plan import design
+
+
+@pytest.fixture(scope="module")
+def cases():
+    out = {}
+    for name in ("ch2-uav-ugv", "ch2-case1"):
+        trajectory = simulate(design(load_scenario(name)))
+        out[name] = (trajectory, evaluate(trajectory))
+    return out
+
+
+def test_both_cases_finish_and_end_on_the_moving_curve(cases):
+    for name, (trajectory, metrics) in cases.items():
+        assert metrics.status["status"] == "finished", name
+        assert [r.kind for r in metrics.followers] == ["unicycle"] * 3
+    assert cases["ch2-uav-ugv"][1].summary["tvf_final_error_max"] < 0.01        # [m]
+    ds = cases["ch2-uav-ugv"][0].dataset
+    assert list(ds["task"].values[[0, -1]]) == [1, 2]
+    # the leader flew Table 2.1 (corrected): it ends near (10, 50) heading -x, at 6 m
+    np.testing.assert_allclose(ds["pose"].values[-1, 0, :2], [10.0, 50.0], atol=0.5)
+    assert abs(ds["position"].values[-1, 0, 2] - 6.0) < 0.1     # 4 s after the 1 m altitude step of Table 2.1
+
+
+def test_case_2_beats_case_1_for_every_robot(cases):
+    """Table 2.2's claim: the robust torque loop lowers mean |e_x| and mean |e_y| of every robot."""
+    c2, c1 = cases["ch2-uav-ugv"][1].followers, cases["ch2-case1"][1].followers
+    for r2, r1 in zip(c2, c1):
+        assert r2.tvf["mean_abs_ex"] < 0.5 * r1.tvf["mean_abs_ex"], r2.id
+        assert r2.tvf["mean_abs_ey"] < 0.5 * r1.tvf["mean_abs_ey"], r2.id
+
+
+def test_the_robots_H_decays_at_the_flows_rate(cases):
+    """During task 1 ln|H| at each robot follows the slope -lambda_1 of the reference flow (2.22)."""
+    for r in cases["ch2-uav-ugv"][1].followers:
+        assert r.deployment["ipf_log_slope"] == pytest.approx(-0.5, abs=0.02)
+    ds = cases["ch2-uav-ugv"][0].dataset
+    H = np.abs(ds["ipf"].values[:, 1:])
+    task1 = ds["task"].values == 1
+    assert np.all(H[task1][-1] < 0.15 * H[0])          # exp(-0.5 * 4.9) = 0.086 for the particle
+
+
+def test_case_2_is_insensitive_to_the_disturbance_seed():
+    means = []
+    for seed in (1, 2, 3):
+        m = evaluate(simulate(design(load_scenario("ch2-uav-ugv", overrides=[f"seed={seed}"]))))
+        means.append([r.tvf["mean_abs_ex"] for r in m.followers] + [r.tvf["mean_abs_ey"] for r in m.followers])
+    means = np.array(means)
+    assert np.all(np.ptp(means, axis=0) < 0.1 * means.mean(axis=0) + 1e-3)
+
+
+def test_a_fleet_equals_robots_run_alone_bit_for_bit():
+    base = ["simulation.t_end=6", "groups[1].params.disturbed=false"]
+    fleet = simulate(design(load_scenario("ch2-uav-ugv", overrides=base))).dataset
+    starts = [[-5.4, 15.96, 0.0], [4.76, 30.71, 0.05], [11.52, 7.36, 1.58]]
+    for j, q0 in enumerate(starts, start=1):
+        alone = simulate(design(load_scenario("ch2-uav-ugv", overrides=base + [
+            "graph.followers=1", "graph.edges=[[0, 1]]", "groups[1].nodes=[1]", f"groups[1].initial=[{q0}]"]))).dataset
+        np.testing.assert_array_equal(fleet["pose"].values[:, j], alone["pose"].values[:, 1])
+        np.testing.assert_array_equal(fleet["wheel_torque"].values[:, j], alone["wheel_torque"].values[:, 1])
+
+
+@pytest.mark.parametrize("t", [1.0, 7.0])          # task 1 and task 2
+def test_a_robot_does_not_react_to_another_robot(t):
+    plan = design(load_scenario("ch2-uav-ugv"))
+    loop = MissionRuntime(plan)
+    X = loop.initial_state(np.random.default_rng(0))
+    if plan.law.in_task2(t):
+        loop.begin_step(t, X)
+    base = loop.evaluate(t, X).dX
+    Y = X.copy()
+    _, R, z = loop.views(Y)
+    R[:3, 1] += [0.7, -0.3, 0.2]                       # move robot 2 ...
+    z[:, 1] += 0.5
+    d = loop.evaluate(t, Y).dX
+    for j in (0, 2):                                   # ... robots 1 and 3 do not notice
+        np.testing.assert_array_equal(loop.views(d)[1][:, j], loop.views(base)[1][:, j])
+        np.testing.assert_array_equal(loop.views(d)[2][:, j], loop.views(base)[2][:, j])
+    assert not np.array_equal(loop.views(d)[1][:, 1], loop.views(base)[1][:, 1])
+
+
+def test_check_and_run_through_the_cli(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["check", "ch2-uav-ugv"])
+    assert res.exit_code == 0, res.output
+    assert "Assumption 5" in res.output and "path jumps" in res.output
+    res = runner.invoke(app, ["run", "ch2-uav-ugv", "-o", str(tmp_path / "run"), "--set", "simulation.t_end=6"])
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert set(metrics["followers"][0]["tvf"]) >= {"mean_abs_ex", "mean_abs_ey", "ex_overshoot", "ey_overshoot"}
+    assert set(metrics["followers"][0]["deployment"]) == {"ipf_log_slope", "error_at_switch"}
+    figures = {p.stem for p in (tmp_path / "run" / "figures").iterdir()}
+    assert {"paths", "ipf", "tracking_errors", "ugv_velocities", "ugv_torques", "thrust_torques"} <= figures
+    res = runner.invoke(app, ["animate", str(tmp_path / "run"), "--frames", "3"])
+    assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize("overrides, error, fragment", [
+    (["groups[1].params.gamma=[0.9, 0.435]"], ScenarioError, "gamma[0] = 0.9 does not exceed the disturbance bound 1"),
+    (["mission.Kx=-1"], ScenarioError, "mission.Kx"),
+    (["mission.filter_time=0.01"], ScenarioError, "mission.filter_time = 0.01 s is too small for simulation.dt"),
+    (["graph.edges=[[0, 1], [0, 2], [2, 3]]"], AssumptionError, "followers [3] do not hear the leader"),
+    (["groups[1].params.wheel_radius=0"], ScenarioError, "wheel_radius = 0"),
+    (["groups[1].params.omni={wheel_radius = -1, centre_distance = 0.13}"], ScenarioError, "wheel_radius = -1"),
+    (["groups[1].params.K4=[80, 80]"], ScenarioError, "simulation.dt: dt = 0.02 s is too large for the velocity loop"),
+])
+def test_bad_missions_are_refused_with_the_key(overrides, error, fragment):
+    with pytest.raises(error) as info:
+        design(load_scenario("ch2-uav-ugv", overrides=overrides))
+    assert fragment in str(info.value)
