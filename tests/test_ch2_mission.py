@@ -127,3 +127,33 @@ def test_bad_missions_are_refused_with_the_key(overrides, error, fragment):
     with pytest.raises(error) as info:
         design(load_scenario("ch2-uav-ugv", overrides=overrides))
     assert fragment in str(info.value)
+
+
+def test_a_robot_that_would_deploy_onto_an_acnode_is_refused():
+    """The thesis's task-1 shape has an acnode at (-3.632, -41.790), 55.5 m from the curve (spec 1.1)."""
+    starts = "[[-3.63, -41.5, 0], [4.76, 30.71, 0.05], [11.52, 7.36, 1.58]]"
+    with pytest.raises(AssumptionError, match=r"robot 1 starting at \(-3.63, -41.5\) would deploy to "
+                                              r"\(-3.632, -41.79\), 55.5 m from the curve"):
+        design(load_scenario("ch2-uav-ugv", overrides=[f"groups[1].initial={starts}"]))
+
+
+def test_a_shape_that_starts_crossing_itself_is_refused_with_the_time():
+    with pytest.raises(ScenarioError, match=r"mission.shape.tvf: the curve starts crossing itself at task time 1.25 s"):
+        design(load_scenario("ch2-uav-ugv", overrides=['mission.shape.tvf.B="B1 - 30*sin(0.05*pi*t)"']))
+    with pytest.raises(ScenarioError, match="mission.shape: the EFD curve crosses itself"):
+        design(load_scenario("ch2-uav-ugv", overrides=["mission.shape.B=[3, 9]", "mission.shape.D=[0.5, 1]"]))
+
+
+#: The IPF printed in section 2.7 (L761), term by term.
+PRINTED_IPF = [(4, 0, 1e-3), (3, 1, -1 / 2600), (3, 0, -9e-3), (2, 2, 5e-4), (2, 1, -0.026), (2, 0, 0.39),
+               (1, 3, -1e-4), (1, 2, 4e-3), (1, 1, -0.1), (1, 0, -0.57), (0, 3, 2.5e-3), (0, 2, -0.04),
+               (0, 1, -1.8), (0, 0, 27.3)]
+
+
+def test_the_printed_ipf_is_reported_as_not_vanishing_on_its_curve():
+    terms = ", ".join(f"{{i = {i}, j = {j}, coefficient = {c!r}}}" for i, j, c in PRINTED_IPF)
+    plan = design(load_scenario("ch2-uav-ugv", overrides=[f"mission.shape.implicit=[{terms}]"]))
+    (warning,) = [w for w in plan.warnings if "does not vanish on its curve" in w]
+    assert "erratum E12" in warning
+    far = [float(x.split(" m")[0]) for x in warning.split("ending ")[1].split(", ")]
+    assert max(far) > 1.0                                # metres off the true curve, as the spec measured

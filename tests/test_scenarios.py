@@ -59,6 +59,9 @@ def test_builtin_loads_and_designs(name):
     assert isinstance(sc, Scenario)
     assert sc.name == name
     plan = design(sc)
+    if sc.mission is not None:                      # chapter 2: checked by tests/test_ch2_mission.py
+        assert plan.team[1].kind == "unicycle" and plan.law.switch_time == sc.mission.switch_time
+        return
     n = plan.agent.n
     assert plan.gains.K.shape == (plan.agent.p, n)
     assert plan.gains.F.shape == (n, plan.agent.q)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from .bench import bench
+from .compare import compare_runs_command
 from .run import animate, check, list_command, run
 from .shape import shape_app
 from .studies import compare_protocols, delay_margin
@@ -23,6 +24,7 @@ app.command()(run)
 app.command()(bench)
 app.command("compare-protocols")(compare_protocols)
 app.command("delay-margin")(delay_margin)
+app.command("compare")(compare_runs_command)
 app.command()(animate)
 app.add_typer(shape_app, name="shape")
 

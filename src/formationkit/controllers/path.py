@@ -57,7 +57,7 @@ class PiecewisePath:
 
     def evaluate(self, tau: float) -> np.ndarray:
         """``(3, 4)``: rows value, first and second derivative of ``[x, y, z, psi]`` at ``tau`` (held before 0)."""
-        values = np.asarray(self._derivatives[self._piece(max(tau, 0.0))](max(float(tau), 0.0)), dtype=float)
+        values = np.array(self._derivatives[self._piece(max(tau, 0.0))](max(float(tau), 0.0)), dtype=float)
         out = values.reshape(3, 4)
         if tau < 0:
             out[1:] = 0.0

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScenarioError
+from ..shapes.geometry import self_intersections
 
 __all__ = ["read_contour", "validate_contour", "resample_closed", "self_intersections", "read_svg"]
 
@@ -138,34 +139,6 @@ def resample_closed(points, n: int) -> np.ndarray:
         raise ScenarioError("contour has zero length: every point is the same")
     target = L * np.arange(n) / n
     return np.stack([np.interp(target, s, Q[:, k]) for k in range(P.shape[1])], axis=1)
-
-
-def _orient(a, b, c):
-    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
-
-
-def self_intersections(points, block: int = 512) -> list[tuple[int, int]]:
-    """Pairs ``(i, j)`` of non-adjacent edges of the closed polygon that cross (proper crossings)."""
-    P = np.asarray(points, dtype=float)[:, :2]
-    M = P.shape[0]
-    a, b = P, np.roll(P, -1, axis=0)
-    found: list[tuple[int, int]] = []
-    idx = np.arange(M)
-    for s in range(0, M, block):
-        i = idx[s:s + block]
-        A, B = a[i][:, None], b[i][:, None]
-        C, D = a[None], b[None]
-        o1, o2 = _orient(A, B, C), _orient(A, B, D)
-        o3, o4 = _orient(C, D, A), _orient(C, D, B)
-        cross = (o1 * o2 < 0) & (o3 * o4 < 0)
-        j = idx[None, :]
-        gap = np.abs(i[:, None] - j)
-        cross &= (gap > 1) & (gap < M - 1) & (j > i[:, None])
-        ii, jj = np.nonzero(cross)
-        found.extend((int(i[p]), int(q)) for p, q in zip(ii, jj))
-        if len(found) > 10:
-            break
-    return found
 
 
 def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, open_gap: float = 5.0) -> np.ndarray:

@@ -138,6 +138,11 @@ class QuadrotorPlant:
         refs[2], refs[4], refs[5] = z, zd, zdd
         return refs
 
+    def broadcast(self, X: np.ndarray, dX: np.ndarray) -> np.ndarray:
+        """What a leading quadrotor broadcasts (Assumption 2): ``[X, Y, psi, X', Y', psi', X'', Y'', psi'']``,
+        the accelerations from its model (2.8)-(2.9) and inputs, of node column 0."""
+        return np.array([X[0, 0], X[1, 0], X[8, 0], X[3, 0], X[4, 0], X[11, 0], dX[3, 0], dX[4, 0], dX[11, 0]])
+
     def check_step(self, dt: float) -> None:
         """Refuse a step ``dt`` [s] too large for the attitude loop (see :meth:`CascadeController.check_step`)."""
         self.controller.check_step(dt)

@@ -362,8 +362,21 @@ class TvfTable(_Strict):
     D: list[Expr] | Expr | None = None
 
 
+class ImplicitTerm(_Strict):
+    """One term ``coefficient x^i y^j`` of an implicit polynomial (2.5), in world coordinates [m]."""
+
+    i: int = Field(ge=0)
+    j: int = Field(ge=0)
+    coefficient: float
+
+
 class ShapeTable(_Strict):
-    """A closed formation curve by its elliptic Fourier descriptors (2.1), harmonics 1..n_h [m]."""
+    """A closed formation curve by its elliptic Fourier descriptors (2.1), harmonics 1..n_h [m].
+
+    ``implicit`` replaces the exact implicit polynomial of the curve by given terms (e.g. the
+    thesis's printed IPF of section 2.7, to see erratum E12); design reports how far it is from
+    vanishing on the curve.
+    """
 
     center: list[float] = Field(min_length=2, max_length=2, description="(a_0, c_0): the task-1 centre [m]")
     A: list[float] = Field(min_length=1)
@@ -371,6 +384,7 @@ class ShapeTable(_Strict):
     C: list[float] = Field(min_length=1)
     D: list[float] = Field(min_length=1)
     tvf: TvfTable | None = None
+    implicit: list[ImplicitTerm] | None = None
 
 
 class Mission(_Strict):

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["deployment_velocity"]
+__all__ = ["deployment_velocity", "flow_endpoints"]
 
 
 def deployment_velocity(H, points: np.ndarray, lambda1: float, epsilon: float = 0.0):
@@ -44,3 +44,23 @@ def deployment_velocity(H, points: np.ndarray, lambda1: float, epsilon: float = 
     norm2 = grad[0] ** 2 + grad[1] ** 2
     F = -lambda1 * np.asarray(value, dtype=float).reshape(-1) / (norm2 + epsilon) * grad
     return F, norm2 < 10.0 * epsilon
+
+
+def flow_endpoints(H, starts: np.ndarray, lambda1: float, epsilon: float = 0.0, *, decades: float = 8.0,
+                   steps: int = 400) -> np.ndarray:
+    """Where the flow (2.22) takes particles started at ``starts (2, m)``: RK4 over ``t = decades ln 10 / lambda_1``.
+
+    Along the exact flow ``|H|`` falls by ``decades`` orders of magnitude in that time; a particle that
+    ends off the curve was caught by a critical point of ``H`` where it vanishes (an acnode), the only
+    place other than the curve where the flow can stop with ``H = 0``.
+    """
+    p = np.array(starts, dtype=float)
+    dt = decades * np.log(10.0) / lambda1 / steps
+    f = lambda x: deployment_velocity(H, x, lambda1, epsilon)[0]      # noqa: E731
+    for _ in range(steps):
+        k1 = f(p)
+        k2 = f(p + 0.5 * dt * k1)
+        k3 = f(p + 0.5 * dt * k2)
+        k4 = f(p + dt * k3)
+        p = p + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return p

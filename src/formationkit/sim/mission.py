@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ..shapes.deployment import deployment_velocity
 from ..synthesis.mission import MissionPlan
 from .engine import Recording, RunStatus
 from .runtime import Evaluation
@@ -74,8 +75,7 @@ class MissionRuntime:
     def _leader(self, t: float, L: np.ndarray):
         dL = np.empty_like(L)
         self.leader.derivative_into(t, dL, L, self._zero[:, :1])
-        b = np.array([L[0, 0], L[1, 0], L[8, 0], L[3, 0], L[4, 0], L[11, 0], dL[3, 0], dL[4, 0], dL[11, 0]])
-        return dL, b
+        return dL, self.leader.broadcast(L, dL)
 
     def broadcast(self, t: float, X: np.ndarray) -> np.ndarray:
         """The leader's broadcast ``(9,)`` at ``(t, X)`` (see :data:`~formationkit.protocols.uav_ugv.LEADER_BROADCAST`)."""
@@ -139,6 +139,7 @@ class MissionRuntime:
         self._delta_at(t, X)
         b = self.broadcast(t, X)
         vc, _, ref, e = self.command(t, R[:3], z, b)
+        _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
         H = self.law.H.value(R[0], R[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
         if self.law.in_task2(t):
@@ -147,12 +148,13 @@ class MissionRuntime:
             curve = np.vstack([b[0] + c * o[0] - s_ * o[1], b[1] + s_ * o[0] + c * o[1]])
         else:
             curve = self.plan.efd.points(grid).T
-        out = {"pose": np.column_stack([[L[0, 0], L[1, 0], L[8, 0]], R[:3]]),
+        out = {"pose": np.column_stack([b[:3], R[:3]]),
                "reference": np.column_stack([np.full(3, np.nan), ref]),
                "tracking_error": np.column_stack([np.full(3, np.nan), e]),
-               "ipf": np.concatenate([[np.nan], H])[None, :], "curve": curve}
+               "ipf": np.concatenate([[np.nan], H])[None, :], "curve": curve,
+               "regularized": np.concatenate([[np.nan], regularized & ~self.law.in_task2(t)])[None, :]}
         out["tracking_error"][2] = np.remainder(out["tracking_error"][2] + np.pi, 2 * np.pi) - np.pi
-        for group, plant, block, inputs in ((self.leader_group, self.leader, L, np.zeros((2, 1))),
+        for group, plant, block, inputs in ((self.leader_group, self.leader, L, self._zero),
                                             (self.robot_group, self.robots, R, u)):
             for name, values in plant.records(t, block, inputs).items():
                 full = out.setdefault(name, np.full((values.shape[0], self.n_nodes), np.nan))
@@ -174,6 +176,8 @@ _MISSION_VARS = {
     "tracking_error": ("error", ("e_x", "e_y", "e_theta"), "m, m, rad",
                        "robot-frame tracking error (2.23), e_theta wrapped to (-pi, pi]"),
     "ipf": (None, (), "m", "H at the robot, the deployment error (2.16) (H ~ signed distance near the curve)"),
+    "regularized": (None, (), "1", "1 while the robot's reference particle is where |grad H|^2 < 10 epsilon: "
+                                   "the force (2.22) is regularized there (near a critical point of H)"),
 }
 
 
@@ -182,7 +186,7 @@ def build_mission_dataset(loop: MissionRuntime, rec: Recording, attrs: dict) -> 
     times = np.asarray(rec.times)
     snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
     coords = {"time": times, "agent": np.arange(loop.n_nodes),
-              "kind": ("agent", np.array(["quadrotor"] + ["unicycle"] * loop.N)),
+              "kind": ("agent", np.array([loop.leader_group.kind] + [loop.robot_group.kind] * loop.N)),
               "group": ("agent", np.array([loop.leader_group.name] + [loop.robot_group.name] * loop.N))}
     data = {}
     for name, (dim, labels, units, text) in _MISSION_VARS.items():

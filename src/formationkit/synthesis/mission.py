@@ -23,10 +23,13 @@ from ..expressions import ExpressionVector
 from ..graphs import Topology
 from ..plants.quadrotor import path_quadrotor_plant
 from ..plants.registry import PlantContext, plant_entry
+from ..plants.virtual import VirtualLeader
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
 from ..shapes.efd import EFD, DynamicEFD
-from ..shapes.implicit import curve_residual, implicitize
+from ..shapes.deployment import flow_endpoints
+from ..shapes.geometry import self_intersections
+from ..shapes.implicit import ImplicitPolynomial, curve_residual, implicitize
 from .builders import _keyed, build_initial_states, build_settings, build_topology
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
@@ -123,6 +126,46 @@ def _shape(scenario: Scenario) -> tuple[EFD, DynamicEFD]:
     return efd, dynamic
 
 
+def _size(efd: EFD) -> float:
+    pts = efd.points(np.linspace(0, 2 * np.pi, 512, endpoint=False))
+    return float(np.ptp(pts, axis=0).max())
+
+
+def _implicit(scenario: Scenario, efd: EFD):
+    """The exact implicit polynomial of the curve, or the one the scenario gives (``mission.shape.implicit``)."""
+    given = scenario.mission.shape.implicit
+    if given is None:
+        return implicitize(efd)
+    try:
+        return ImplicitPolynomial.from_terms([t.model_dump() for t in given], center=efd.center,
+                                             scale=0.5 * _size(efd), where="mission.shape.implicit")
+    except FormationError as exc:
+        raise ScenarioError(f"mission.shape.implicit: {exc}") from None
+
+
+def _check_simple(efd: EFD, dynamic: DynamicEFD, horizon: float, samples: int = 256) -> None:
+    """The curve must not cross itself: the task-1 curve, and the moving one every 0.25 s of task 2."""
+    grid = np.linspace(0, 2 * np.pi, samples, endpoint=False)
+    if self_intersections(efd.points(grid)):
+        raise ScenarioError("mission.shape: the EFD curve crosses itself: the deployment needs a simple closed curve "
+                            "(its implicit polynomial has a branch through the crossing); change A, B, C, D")
+    for tau in np.arange(0.0, max(horizon, 0.0) + 1e-9, 0.25):
+        if self_intersections(dynamic.offsets(grid, float(tau))):
+            raise ScenarioError(f"mission.shape.tvf: the curve starts crossing itself at task time {tau:g} s "
+                                f"(t = {tau:g} s after switch_time): change the time-varying vectors or shorten the run")
+
+
+def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: float):
+    """Where every robot's deployment flow (2.22) ends, and how far that is from the curve [m]."""
+    _, grad = H.value_and_gradient(starts[0], starts[1])
+    for j in np.flatnonzero(np.hypot(grad[:, 0], grad[:, 1]) < 1e-9):
+        raise ScenarioError(f"robot {j + 1} starts at ({starts[0, j]:g}, {starts[1, j]:g}), where grad H vanishes: "
+                            "the deployment force (2.22) is undefined there; move it")
+    ends = flow_endpoints(H, starts, lambda1, epsilon)
+    curve = efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
+    return ends, np.sqrt(((ends.T[:, None, :] - curve[None]) ** 2).sum(axis=2)).min(axis=1)
+
+
 def design_mission(scenario: Scenario) -> MissionPlan:
     """Check a chapter-2 scenario and build its plan.
 
@@ -143,9 +186,9 @@ def design_mission(scenario: Scenario) -> MissionPlan:
                             "the ground robots (every other node, kind = 'unicycle')")
     leader_table, robots_table = sorted(scenario.groups, key=lambda g: min(g.nodes))
     N = scenario.graph.followers
-    if leader_table.nodes != [0] or leader_table.kind != "quadrotor":
-        raise ScenarioError(f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor "
-                            f"(got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})")
+    if leader_table.nodes != [0] or leader_table.kind not in ("quadrotor", "virtual"):
+        raise ScenarioError(f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor or a "
+                            f"virtual leader (got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})")
     if sorted(robots_table.nodes) != list(range(1, N + 1)) or robots_table.kind != "unicycle":
         raise ScenarioError(f"group {robots_table.name!r}: the ground robots are nodes 1..{N}, kind = 'unicycle' "
                             f"(got kind = {robots_table.kind!r}, nodes = {robots_table.nodes})")
@@ -156,10 +199,13 @@ def design_mission(scenario: Scenario) -> MissionPlan:
                               f"(Assumption 1); add edges [0, i] for i in {deaf}")
     k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
     path = _path(scenario)
-    try:
-        leader_plant = path_quadrotor_plant(leader_table.plant_params(), path, ms.switch_time)
-    except FormationError as exc:
-        raise _keyed(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
+    if leader_table.kind == "virtual":
+        leader_plant = VirtualLeader(path, ms.switch_time)
+    else:
+        try:
+            leader_plant = path_quadrotor_plant(leader_table.plant_params(), path, ms.switch_time)
+        except FormationError as exc:
+            raise _keyed(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
     try:
         robots_plant = plant_entry("unicycle", where=f"{k_robots}.kind").build(
             robots_table.plant_params(), PlantContext(dt=settings.dt))
@@ -170,13 +216,16 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             plant.check_step(settings.dt)
         except FormationError as exc:
             raise ScenarioError(f"simulation.dt: {exc} ({where})") from None
-    team = (GroupSpec(leader_table.name, "quadrotor", np.array([0]), leader_plant),
+    team = (GroupSpec(leader_table.name, leader_table.kind, np.array([0]), leader_plant),
             GroupSpec(robots_table.name, "unicycle", np.arange(1, N + 1), robots_plant))
     if len(scenario.leader.x0) != leader_plant.n_vehicle_states:
+        what = ("X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates" if leader_table.kind == "quadrotor"
+                else "x, y, z, psi and their rates")
         raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
-                            f"{leader_plant.n_vehicle_states} quadrotor states")
+                            f"{leader_plant.n_vehicle_states} states {what}")
     efd, dynamic = _shape(scenario)
-    H = implicitize(efd)
+    _check_simple(efd, dynamic, settings.t_end - ms.switch_time)
+    H = _implicit(scenario, efd)
     try:
         gains = TrackingGains(ms.Kx, ms.Ky, ms.Ktheta, ms.Kv, ms.robustifier)
     except FormationError as exc:
@@ -199,6 +248,22 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         warnings.append("the task-1 curve is not centred on the leader's hover point: the robots deploy around "
                         f"({efd.center[0]:g}, {efd.center[1]:g}), the leader waits at ({start[0]:g}, {start[1]:g})")
     followers = build_initial_states(scenario, team)
+    starts = followers[1].stacked(np.arange(1, N + 1, dtype=float), np.full(N, 0.5))[:2]
+    ends, dist = _deployment_ends(H, efd, starts, ms.lambda1, ms.epsilon)
+    size = _size(efd)
+    residual = curve_residual(H, efd)
+    if residual > 1e-6 * size:              # a given polynomial (mission.shape.implicit): say what it does
+        warnings.append(f"the implicit polynomial does not vanish on its curve: max |H| = {residual:.3g} on the EFD "
+                        "curve (the printed IPF of section 2.7 lacks the y^4 term and is rounded, erratum E12): the "
+                        "robots deploy onto its zero set, ending "
+                        + ", ".join(f"{d:.2g} m" for d in dist) + " from the curve")
+    else:
+        for j in np.flatnonzero(dist > 1e-3 * size):
+            raise AssumptionError(
+                f"robot {j + 1} starting at ({starts[0, j]:g}, {starts[1, j]:g}) would deploy to "
+                f"({ends[0, j]:.4g}, {ends[1, j]:.4g}), {dist[j]:.3g} m from the curve (the flow (2.22) stops at a "
+                "point where H and grad H vanish, an acnode of the implicit polynomial): start it elsewhere or "
+                "change the shape")
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
     return MissionPlan(scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps,

@@ -1,0 +1,50 @@
+"""A virtual leader: a reference point that moves exactly along its path (the Robotino experiments, L855-863).
+
+State ``(8, 1)``: ``[x, y, z, psi, x', y', z', psi']`` [m, rad, m/s, rad/s], whose
+derivative is the path's velocity and acceleration, so the state is the path
+itself (to the integrator's accuracy) and the broadcast is exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controllers.path import PiecewisePath
+from .base import Signal, SignalRole
+
+__all__ = ["VirtualLeader"]
+
+
+@dataclass(frozen=True, eq=False)
+class VirtualLeader:
+    """A point on ``path`` from ``tau = t - path_start`` (before: the path's start, at rest)."""
+
+    path: PiecewisePath
+    path_start: float = 0.0
+    n_states = 8
+    n_vehicle_states = 8
+    leader_extra_inputs = 0
+    signals = (Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),)
+
+    def check_step(self, dt: float) -> None:
+        """Any step: the state is the path's integral."""
+
+    def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        return vehicles
+
+    def formation_state(self, X: np.ndarray) -> np.ndarray:
+        return X[[0, 1, 4, 5]]
+
+    def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray) -> None:
+        _, v, a = self.path.evaluate(t - self.path_start)
+        out[:4] = v[:, None]
+        out[4:] = a[:, None]
+
+    def broadcast(self, X: np.ndarray, dX: np.ndarray) -> np.ndarray:
+        """``[x, y, psi, x', y', psi', x'', y'', psi'']`` (see ``protocols/uav_ugv.LEADER_BROADCAST``)."""
+        return np.array([X[0, 0], X[1, 0], X[3, 0], X[4, 0], X[5, 0], X[7, 0], dX[4, 0], dX[5, 0], dX[7, 0]])
+
+    def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        return {"position": X[:3]}
