@@ -47,7 +47,7 @@ def deployment_velocity(H, points: np.ndarray, lambda1: float, epsilon: float = 
 
 
 def flow_endpoints(H, starts: np.ndarray, lambda1: float, epsilon: float = 0.0, *, decades: float = 8.0,
-                   steps: int = 400) -> np.ndarray:
+                   steps: int = 160) -> np.ndarray:
     """Where the flow (2.22) takes particles started at ``starts (2, m)``: RK4 over ``t = decades ln 10 / lambda_1``.
 
     Along the exact flow ``|H|`` falls by ``decades`` orders of magnitude in that time; a particle that

@@ -23,7 +23,7 @@ from ..scenarios.schema import Scenario
 from ..shapes.offsets import NAMED_GROUPS, ExpressionOffsets, Formation, FormationPhase, PolygonOffsets
 from .specs import ExplicitStates, GroupSpec, SimulationSettings
 
-__all__ = ["build_settings", "build_team", "build_topology", "build_formation", "build_leader_input",
+__all__ = ["keyed_error", "build_settings", "build_team", "build_topology", "build_formation", "build_leader_input",
            "input_bound", "build_network", "build_initial_states", "check_initial_coupling"]
 
 
@@ -36,7 +36,7 @@ def build_settings(scenario: Scenario) -> SimulationSettings:
         raise ScenarioError(str(exc)) from None
 
 
-def _keyed(where: str, params: dict, exc: Exception) -> ScenarioError:
+def keyed_error(where: str, params: dict, exc: Exception) -> ScenarioError:
     """A model's error with its scenario key: ``agents.A has shape ...``, ``agents.quadrotor: ...``."""
     text = str(exc)
     first = re.match(r"([A-Za-z_]\w*)(\[\d+\])?\b", text)
@@ -96,7 +96,7 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
         except ScenarioError:
             raise
         except FormationError as exc:
-            raise _keyed(params_where, params, exc) from None
+            raise keyed_error(params_where, params, exc) from None
         try:
             plant.check_step(settings.dt)
         except FormationError as exc:

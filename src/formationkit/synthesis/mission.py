@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..controllers.path import PathJump, PiecewisePath
 from ..controllers.unicycle import TrackingGains
@@ -30,7 +31,7 @@ from ..shapes.efd import EFD, DynamicEFD
 from ..shapes.deployment import flow_endpoints
 from ..shapes.geometry import self_intersections
 from ..shapes.implicit import ImplicitPolynomial, curve_residual, implicitize
-from .builders import _keyed, build_initial_states, build_settings, build_topology
+from .builders import keyed_error, build_initial_states, build_settings, build_topology
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["MissionPlan", "design_mission"]
@@ -162,8 +163,8 @@ def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: f
         raise ScenarioError(f"robot {j + 1} starts at ({starts[0, j]:g}, {starts[1, j]:g}), where grad H vanishes: "
                             "the deployment force (2.22) is undefined there; move it")
     ends = flow_endpoints(H, starts, lambda1, epsilon)
-    curve = efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
-    return ends, np.sqrt(((ends.T[:, None, :] - curve[None]) ** 2).sum(axis=2)).min(axis=1)
+    curve = cKDTree(efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False)))
+    return ends, curve.query(ends.T)[0]
 
 
 def design_mission(scenario: Scenario) -> MissionPlan:
@@ -205,12 +206,12 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         try:
             leader_plant = path_quadrotor_plant(leader_table.plant_params(), path, ms.switch_time)
         except FormationError as exc:
-            raise _keyed(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
+            raise keyed_error(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
     try:
         robots_plant = plant_entry("unicycle", where=f"{k_robots}.kind").build(
             robots_table.plant_params(), PlantContext(dt=settings.dt))
     except FormationError as exc:
-        raise _keyed(f"{k_robots}.params", robots_table.plant_params(), exc) from None
+        raise keyed_error(f"{k_robots}.params", robots_table.plant_params(), exc) from None
     for where, plant in ((k_leader, leader_plant), (k_robots, robots_plant)):
         try:
             plant.check_step(settings.dt)
