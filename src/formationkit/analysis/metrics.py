@@ -11,6 +11,7 @@ from ..plants.base import Reduction, Summary, declared_signals
 from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
 from .mission import MissionMetrics, evaluate_mission
+from .space import SpaceMetrics, evaluate_space
 
 __all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index"]
 
@@ -142,7 +143,7 @@ def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
     return float((active.sum(axis=0) * step).max())
 
 
-def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics | MissionMetrics:
+def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics | MissionMetrics | SpaceMetrics:
     """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
 
     ``summary.chattering_index`` (:func:`chattering_index`) measures the
@@ -155,6 +156,8 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     attitude errors.  Followers whose plant lacks a signal do not count.
     """
     ds = trajectory.dataset
+    if ds.attrs.get("mission") == "space-curve":       # chapter 3: distances to the curve, separations
+        return evaluate_space(trajectory)
     if ds.attrs.get("mission"):                        # chapter 2: deployment and TVF tracking metrics
         return evaluate_mission(trajectory)
     options = options or MetricsOptions()

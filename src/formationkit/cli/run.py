@@ -62,11 +62,32 @@ def _print_mission(plan) -> None:
         out.print(f"  [yellow]warning:[/] {w}")
 
 
+def _print_space(plan) -> None:
+    d = plan.to_dict()
+    team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
+    c, g = d["curve"], d["gains"]
+    out.print(f"[bold]{plan.scenario.name}[/]: chapter-3 deployment onto a planar curve in space, {d['protocol']['equation']}")
+    out.print(f"  team: {team}; node 0 is the curve's centre (virtual)", highlight=False)
+    out.print(f"  plane: normal {np.round(c['normal'], 4).tolist()}, through {np.round(c['origin'], 4).tolist()}, "
+              f"planarity residual {c['planarity_residual']:.2e}", highlight=False)
+    out.print(f"  gains: lambda1 {g['lambda1']:g}, lambda2 {g['lambda2']:g} 1/s; springs to {g['neighbours']} nearest "
+              f"neighbours ({g['spring']}), D_s {g['secure_distance']:g} m, K_rr {g['Krr_near']:g} / {g['Krr_far']:g} "
+              f"(|H| < / >= {g['H0']:g})", highlight=False)
+    msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
+    out.print(f"  each robot transmits per step: {msgs}", highlight=False)
+    for w in d["diagnostics"]["warnings"]:
+        out.print(f"  [yellow]warning:[/] {w}")
+
+
 def _print_plan(plan) -> None:
     from ..synthesis.mission import MissionPlan
+    from ..synthesis.space import SpacePlan
 
     if isinstance(plan, MissionPlan):
         _print_mission(plan)
+        return
+    if isinstance(plan, SpacePlan):
+        _print_space(plan)
         return
     d = plan.to_dict()
     topo, diag, gains, proto = d["topology"], d["diagnostics"], d["gains"], d["protocol"]
@@ -137,8 +158,29 @@ def _mission_table(metrics) -> Table:
     return table
 
 
+def _space_table(metrics) -> Table:
+    table = Table(title="Deployment onto the space curve (3.5)-(3.13)")
+    for col in ("robot", "distance to curve [m]", "plane distance [m]", "time to curve [s]", "position error [m]",
+                "attitude error [rad]"):
+        table.add_column(col, justify="right")
+
+    def num(v, fmt=".3g"):
+        return "-" if v is None else format(v, fmt)
+
+    for a in metrics.followers[:30]:
+        table.add_row(str(a.id), num(a.distance_to_curve_final), num(a.plane_distance_final), num(a.time_to_curve),
+                      num(a.position_error_final), num(a.attitude_error_final))
+    return table
+
+
 def _print_metrics(metrics) -> None:
     s = metrics.summary
+    if "min_separation" in s:
+        out.print(_space_table(metrics))
+        out.print(f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
+                  f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
+                  f"{100 * s['coordination_active_fraction']:.1f} % of the time")
+        return
     if "switch_time" in s:
         out.print(_mission_table(metrics))
         out.print(f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "

@@ -26,7 +26,8 @@ import numpy as np
 import sympy
 
 from ..controllers.path import PiecewisePath
-from ..controllers.quadrotor_cascade import CascadeController, GuidanceMode
+from ..controllers.pid import PidGains
+from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
 from ..dynamics.linear import LinearAgent
 from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorParams
 from ..errors import ModelError, ScenarioError
@@ -34,7 +35,7 @@ from ..expressions import ExpressionVector, parse
 from .base import FigureSpec, Reduction, Signal, SignalRole, Summary
 
 __all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant",
-           "path_quadrotor_plant"]
+           "path_quadrotor_plant", "tracking_quadrotor_plant"]
 
 #: Rows of the vehicle state that form the double-integrator state [X, Y, Xd, Yd].
 FORMATION_ROWS = np.array([0, 1, 3, 4])
@@ -106,10 +107,11 @@ class QuadrotorPlant:
     signals = QUADROTOR_SIGNALS
 
     def __post_init__(self) -> None:
-        mode = GuidanceMode.WAYPOINT if self.path is not None else GuidanceMode.ACCELERATION
-        if self.controller.mode is not mode:
-            raise ModelError(f"a quadrotor plant {'on a path' if self.path is not None else 'driven by a protocol'} "
-                             f"needs its cascade in {mode.name.lower()} mode")
+        waypoint = self.controller.mode is GuidanceMode.WAYPOINT
+        if self.path is not None and not waypoint:
+            raise ModelError("a quadrotor plant on a path needs its cascade in waypoint mode")
+        if not waypoint and self.altitude is None:
+            raise ModelError("a quadrotor plant driven by virtual accelerations (4.77) needs its altitude profile")
 
     @property
     def quadrotor(self) -> Quadrotor:
@@ -128,10 +130,13 @@ class QuadrotorPlant:
 
     def references(self, t: float, u: np.ndarray) -> np.ndarray:
         """Cascade references: on a path, the path's ``(12, m)`` waypoints with feed-forward at
-        ``tau = t - path_start``; else ``(6, m)``: virtual accelerations ``u``, ``Z_r``, ``psi_r = 0``,
-        the altitude feed-forwards."""
+        ``tau = t - path_start``; in waypoint mode without a path, ``u`` itself (the rows of
+        ``ReferenceRow``: a reference particle and its rate, chapter 3); else ``(6, m)``: virtual
+        accelerations ``u``, ``Z_r``, ``psi_r = 0``, the altitude feed-forwards."""
         if self.path is not None:
             return np.repeat(self.path.references(t - self.path_start)[:, None], u.shape[1], axis=1)
+        if self.controller.mode is GuidanceMode.WAYPOINT:
+            return u                                # the input is the references themselves (chapter 3)
         refs = np.zeros((6, u.shape[1]))
         refs[:2] = u
         z, zd, zdd = self.altitude(float(t))
@@ -176,6 +181,25 @@ def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> 
         overrides["Kf"] = tuple(overrides["Kf"])
     controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.WAYPOINT)
     return QuadrotorPlant(controller, None, path=path, path_start=float(start))
+
+
+def tracking_quadrotor_plant(params: Mapping, KP: float, KD: float, max_tilt: float) -> QuadrotorPlant:
+    """Quadrotors tracking reference particles (3.16)-(3.17), corrected: PD ``a = K_P e + K_D e'`` on the
+    position error in every axis, the thrust-direction attitude map (2.47) with a tilt limit.
+
+    The plant's input is its references ``[X_r, Y_r, Z_r, psi_r, Zd_r, Zdd_r, Xd_r, Yd_r, Xdd_r, Ydd_r]``.
+    """
+    overrides = {k: v for k, v in params.items() if v is not None}
+    if "altitude" in overrides:
+        raise ModelError("altitude is given by the reference particles: omit it")
+    if "Kf" in overrides:
+        overrides["Kf"] = tuple(overrides["Kf"])
+    pd = dict(kp=KP, ki=0.0, kd=KD, tau=0.02)
+    controller = CascadeController(
+        Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.WAYPOINT, attitude_map=AttitudeMap.THRUST_DIRECTION,
+        position=PidGains(**pd, u_min=-6.0, u_max=6.0, name="cascade.position"),
+        altitude=PidGains(**pd, u_min=-6.0, u_max=8.0, name="cascade.altitude"), max_tilt=max_tilt)
+    return QuadrotorPlant(controller, None)
 
 
 def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from ..registry import Registry
 from .base import Plant
+from .holonomic import build_holonomic_plant
 from .linear import build_linear_plant
 from .quadrotor import build_quadrotor_plant
 from .unicycle import build_unicycle_plant
@@ -87,3 +88,4 @@ register_plant(PlantEntry("quadrotor", build_quadrotor_plant,
                           "linearized to the double integrator of Example-2 (4.76)"))
 register_plant(PlantEntry("unicycle", build_unicycle_plant,
                           "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)"))
+register_plant(PlantEntry("holonomic", build_holonomic_plant, "holonomic point robots in space (3.4): p' = u"))

@@ -9,9 +9,9 @@ and ``eta`` (one seeded uniform sample in [0, 1) per follower) for initial value
 from __future__ import annotations
 
 from enum import Enum
-from typing import Any, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, PositiveFloat, Tag, model_validator
 
 from ..enums import Integrator
 
@@ -407,6 +407,63 @@ class Mission(_Strict):
     path: list[PathPiece] = Field(min_length=1)
 
 
+class Shape3DTable(_Strict):
+    """A planar closed curve in space by its 3-D EFD vectors (3.1), harmonics 1..n_h [m].
+
+    The vectors must lie in one plane (Remark 3.1): ``planarity_tol`` (relative) accepts coefficients
+    rounded to two decimals, as the thesis prints them.
+    """
+
+    center: list[float] = Field(min_length=3, max_length=3, description="(a_0, c_0, e_0) [m]")
+    A: list[float] = Field(min_length=1)
+    B: list[float] = Field(min_length=1)
+    C: list[float] = Field(min_length=1)
+    D: list[float] = Field(min_length=1)
+    E: list[float] = Field(min_length=1)
+    F: list[float] = Field(min_length=1)
+    planarity_tol: PositiveFloat = 2e-3
+
+
+class CurveMotion(_Strict):
+    """A rigid motion of the curve (section 3.1's moving centre, not in the thesis's examples).
+
+    ``center``: the centre's position, three expressions in ``t`` [m] (default: fixed);
+    ``spin``: the rotation angle about the plane's normal, an expression in ``t`` [rad].
+    """
+
+    center: list[Expr] | None = Field(default=None, min_length=3, max_length=3)
+    spin: Expr = 0.0
+    feedforward: bool = Field(default=True, description="dH/dt and the plane's motion in (3.11)-(3.12) (spec A8)")
+
+
+class SpaceMission(_Strict):
+    """Chapter 3: robots deploy onto a planar curve in space: (3.11) on the cylinder through the curve,
+    (3.12) onto its plane, (3.13) springs between nearest neighbours (Examples 1 and 2, L1096-1142)."""
+
+    kind: Literal["space-curve"]
+    lambda1: PositiveFloat = Field(description="decay rate of H (3.11) [1/s]")
+    lambda2: PositiveFloat = Field(description="decay rate of the plane distance (3.12) [1/s]")
+    secure_distance: PositiveFloat = Field(description="D_s of (3.13) [m]")
+    neighbours: int = Field(default=2, ge=1, description="nearest neighbours of (3.13), recomputed every step")
+    spring: Literal["one-sided", "printed", "unit"] = Field(
+        default="one-sided", description="reading of (3.13) (spec A5): repel below D_s; as printed; unit-vector")
+    Krr_near: PositiveFloat = Field(default=2.0, description="spring gain where |H| < H0")
+    Krr_far: PositiveFloat = Field(default=6.0, description="spring gain where |H| >= H0")
+    H0: PositiveFloat = Field(description="threshold of the adaptive spring gain, in H's normalization "
+                                          "(unit mean gradient on the curve: H ~ distance near it) [m]")
+    epsilon: NonNegativeFloat = Field(default=1e-6, description="regularization of |grad H|^2 in (3.11)")
+    KP: PositiveFloat = Field(default=1.0, description="quadrotors: PD (3.16) position gain [1/s^2]")
+    KD: PositiveFloat = Field(default=2.0, description="quadrotors: PD (3.16) velocity gain [1/s]")
+    max_tilt: PositiveFloat = Field(default=0.5236, description="quadrotors: tilt limit [rad] (30 deg, spec M3)")
+    shape: Shape3DTable
+    motion: CurveMotion | None = None
+
+
+def _mission_kind(value) -> str:
+    kind = value.get("kind", "uav-ugv") if isinstance(value, dict) else getattr(value, "kind", "uav-ugv")
+    return kind if kind in ("uav-ugv", "space-curve") else "uav-ugv"
+
+
 class Scenario(_Strict):
     """A complete, validated scenario; see the built-in files for examples."""
 
@@ -419,7 +476,8 @@ class Scenario(_Strict):
     graph: Graph
     leader: Leader
     formation: Formation | None = None
-    mission: Mission | None = None
+    mission: Annotated[Annotated[Mission, Tag("uav-ugv")] | Annotated[SpaceMission, Tag("space-curve")],
+                       Discriminator(_mission_kind)] | None = None
     protocol: Protocol = Protocol()
     gains: Gains = Gains()
     initial: Initial | None = None

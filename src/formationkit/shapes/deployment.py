@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["deployment_velocity", "flow_endpoints"]
+__all__ = ["deployment_velocity", "flow_endpoints", "integrate_flow"]
 
 
 def deployment_velocity(H, points: np.ndarray, lambda1: float, epsilon: float = 0.0):
@@ -46,21 +46,26 @@ def deployment_velocity(H, points: np.ndarray, lambda1: float, epsilon: float = 
     return F, norm2 < 10.0 * epsilon
 
 
+def integrate_flow(velocity, starts: np.ndarray, duration: float, steps: int = 160) -> np.ndarray:
+    """Where ``p' = velocity(p)`` takes ``starts (d, m)`` in ``duration`` [s] (RK4, ``steps`` steps)."""
+    p = np.array(starts, dtype=float)
+    dt = duration / steps
+    for _ in range(steps):
+        k1 = velocity(p)
+        k2 = velocity(p + 0.5 * dt * k1)
+        k3 = velocity(p + 0.5 * dt * k2)
+        k4 = velocity(p + dt * k3)
+        p = p + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return p
+
+
 def flow_endpoints(H, starts: np.ndarray, lambda1: float, epsilon: float = 0.0, *, decades: float = 8.0,
                    steps: int = 160) -> np.ndarray:
-    """Where the flow (2.22) takes particles started at ``starts (2, m)``: RK4 over ``t = decades ln 10 / lambda_1``.
+    """Where the flow (2.22) takes particles started at ``starts (2, m)``: over ``t = decades ln 10 / lambda_1``.
 
     Along the exact flow ``|H|`` falls by ``decades`` orders of magnitude in that time; a particle that
     ends off the curve was caught by a critical point of ``H`` where it vanishes (an acnode), the only
     place other than the curve where the flow can stop with ``H = 0``.
     """
-    p = np.array(starts, dtype=float)
-    dt = decades * np.log(10.0) / lambda1 / steps
-    f = lambda x: deployment_velocity(H, x, lambda1, epsilon)[0]      # noqa: E731
-    for _ in range(steps):
-        k1 = f(p)
-        k2 = f(p + 0.5 * dt * k1)
-        k3 = f(p + 0.5 * dt * k2)
-        k4 = f(p + dt * k3)
-        p = p + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return p
+    return integrate_flow(lambda x: deployment_velocity(H, x, lambda1, epsilon)[0], starts,
+                          decades * np.log(10.0) / lambda1, steps)

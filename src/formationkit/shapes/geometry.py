@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["self_intersections"]
+__all__ = ["self_intersections", "distance_to_closed_curve"]
 
 
 def _orient(a, b, c):
@@ -33,3 +33,25 @@ def self_intersections(points, block: int = 512) -> list[tuple[int, int]]:
         if len(found) > 10:
             break
     return found
+
+
+def distance_to_closed_curve(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """Euclidean distance of ``points (m, d)`` to the closed polyline through ``curve (k, d)`` [m].
+
+    The nearest vertex is found with a KD-tree, then the two segments at it are measured exactly, so
+    the error is the polyline's sagitta (about ``L^2 / (8 R)`` for segments of length ``L`` on a radius
+    ``R``), not half the vertex spacing.
+    """
+    from scipy.spatial import cKDTree
+
+    curve = np.asarray(curve, dtype=float)
+    points = np.asarray(points, dtype=float)
+    k = curve.shape[0]
+    _, idx = cKDTree(curve).query(points)
+    best = np.full(points.shape[0], np.inf)
+    for a, b in ((idx - 1) % k, idx), (idx, (idx + 1) % k):
+        A, B = curve[a], curve[b]
+        AB = B - A
+        s = np.clip(((points - A) * AB).sum(axis=1) / np.maximum((AB * AB).sum(axis=1), 1e-300), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (A + s[:, None] * AB), axis=1))
+    return best

@@ -728,7 +728,9 @@ class PlanarImplicit3D:
         return self.planar.degree
 
     def _uvw(self, points) -> np.ndarray:
-        return (np.asarray(points, dtype=float) - self.p) @ self.R
+        d = np.asarray(points, dtype=float) - self.p
+        R = self.R        # (d @ R) term by term: each point's rounding independent of the batch (see _combine)
+        return np.stack([d[..., 0] * R[0, k] + d[..., 1] * R[1, k] + d[..., 2] * R[2, k] for k in range(3)], axis=-1)
 
     def value(self, points) -> np.ndarray:
         """``H(x, y, z)`` at points (..., 3)."""
@@ -743,7 +745,8 @@ class PlanarImplicit3D:
         """``H`` and its world gradient (..., 3) (``grad H`` lies in the plane)."""
         q = self._uvw(points)
         H, g = self.planar.value_and_gradient(q[..., 0], q[..., 1])
-        return H, g @ self.R[:, :2].T
+        R = self.R
+        return H, np.stack([g[..., 0] * R[k, 0] + g[..., 1] * R[k, 1] for k in range(3)], axis=-1)
 
     def potential(self, points, lambda2: float) -> tuple[np.ndarray, np.ndarray]:
         """(3.7): ``F = H + lambda2/2 ||D^{RP} mu||^2`` and its gradient ``grad H + lambda2 D^{RP} mu``."""

@@ -9,8 +9,10 @@ import numpy as np
 from ..network.accounting import exchange_per_step, network_report
 from ..synthesis.mission import MissionPlan
 from ..synthesis.plan import Plan
+from ..synthesis.space import SpacePlan
 from .engine import integrate
 from .mission import MissionRuntime, build_mission_dataset
+from .space import SpaceRuntime, build_space_dataset
 from .runtime import Runtime
 from .trajectory import Trajectory, build_dataset
 
@@ -29,7 +31,7 @@ def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[R
 
 
 def simulate(
-    plan: Plan | MissionPlan,
+    plan: Plan | MissionPlan | SpacePlan,
     *,
     rng: np.random.Generator | None = None,
     progress: Callable[[float], None] | None = None,
@@ -53,6 +55,8 @@ def simulate(
     """
     if isinstance(plan, MissionPlan):
         return _simulate_mission(plan, rng, progress)
+    if isinstance(plan, SpacePlan):
+        return _simulate_space(plan, rng, progress)
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
     ex = exchange_per_step(plan.protocol, plan.topology)
@@ -92,3 +96,19 @@ def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progre
         "floats_received_per_agent_step": floats,
     }
     return Trajectory(build_mission_dataset(runtime, rec, attrs), rec.status, None)
+
+
+def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) -> Trajectory:
+    """A chapter-3 deployment; ``rng`` draws the ``eta`` the initial-state expressions may use."""
+    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
+    runtime = SpaceRuntime(plan)
+    rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
+    floats = sum(m.size for m in plan.law.messages)
+    attrs = {
+        "scenario": plan.scenario.name, "plan_key": plan.key, "mission": "space-curve",
+        "protocol": plan.law.equation, "integrator": plan.settings.integrator.value, "dt": plan.settings.dt,
+        "lambda1": plan.law.lambda1, "lambda2": plan.law.lambda2, "secure_distance": plan.law.secure_distance,
+        "floats_sent_per_agent_step": floats,
+        "floats_received_per_agent_step": floats * plan.law.neighbours,
+    }
+    return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, None)

@@ -45,8 +45,11 @@ def keyed_error(where: str, params: dict, exc: Exception) -> ScenarioError:
     return ScenarioError(f"{where}: {text}")
 
 
-def _fleet_tables(scenario: Scenario) -> list[tuple[str, str, object, list[int], object]]:
-    """``(where, name, table, nodes, initial)`` per group; ``[agents]`` is one group over every node."""
+def _fleet_tables(scenario: Scenario, virtual_leader: bool = False) -> list[tuple[str, str, object, list[int], object]]:
+    """``(where, name, table, nodes, initial)`` per group; ``[agents]`` is one group over every node.
+
+    With ``virtual_leader`` node 0 belongs to no group (chapter 3: the curve's centre).
+    """
     N = scenario.graph.followers
     if scenario.agents is not None:
         return [("agents", scenario.agents.kind, scenario.agents, list(range(N + 1)), scenario.initial.x)]
@@ -63,7 +66,7 @@ def _fleet_tables(scenario: Scenario) -> list[tuple[str, str, object, list[int],
             if i in owner:
                 raise ScenarioError(f"node {i} is in two groups, {owner[i]!r} and {name!r}: give each node one group")
             owner[i] = name
-    missing = sorted(set(range(N + 1)) - owner.keys())
+    missing = sorted(set(range(1 if virtual_leader else 0, N + 1)) - owner.keys())
     if missing:
         raise ScenarioError(f"nodes {missing} are in no group: every node 0..{N} needs one (groups[k].nodes)")
     return out
@@ -116,9 +119,10 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
     return tuple(groups), model
 
 
-def build_initial_states(scenario: Scenario, team: tuple[GroupSpec, ...]):
+def build_initial_states(scenario: Scenario, team: tuple[GroupSpec, ...], *, virtual_leader: bool = False):
     """Per group, the initial follower states: expressions in ``(i, eta)`` or explicit states."""
-    tables = {name: (where, nodes, initial) for where, name, _, nodes, initial in _fleet_tables(scenario)}
+    tables = {name: (where, nodes, initial) for where, name, _, nodes, initial in
+              _fleet_tables(scenario, virtual_leader)}
     out = []
     for g in team:
         where, nodes, initial = tables[g.name]

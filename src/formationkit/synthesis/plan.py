@@ -38,6 +38,7 @@ from .gains import feedback_gain
 from .lmi import solve_observer_lmi
 from .protocols import ProtocolRequest, protocol_entry
 from .mission import MissionPlan, design_mission
+from .space import SpacePlan, design_space
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["Gains", "Diagnostics", "Plan", "design", "with_network", "scenario_key"]
@@ -188,7 +189,7 @@ def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | No
 
 
 # ---------------------------------------------------------------------- design
-def design(scenario: Scenario) -> Plan | MissionPlan:
+def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     """Check the assumptions of the chosen protocol's theorem and design its gains.
 
     Steps: the team's plants and their common model, PBH tests (Assumptions
@@ -197,15 +198,16 @@ def design(scenario: Scenario) -> Plan | MissionPlan:
     ``K``; LMI (4.41) giving ``Q``, ``F``; the protocol's extra design (LMI
     (4.59) and ``alpha >= sup ||u_0||`` for (4.56), Assumption 4.25); the network.
 
-    A scenario with a ``[mission]`` (chapter 2) gives a
-    :class:`~formationkit.synthesis.mission.MissionPlan` instead.
+    A scenario with a ``[mission]`` gives a :class:`~formationkit.synthesis.mission.MissionPlan`
+    (chapter 2) or, with ``kind = "space-curve"``, a :class:`~formationkit.synthesis.space.SpacePlan`
+    (chapter 3) instead.
 
     Raises
     ------
     ScenarioError, AssumptionError, DesignError
     """
     if scenario.mission is not None:
-        return design_mission(scenario)
+        return design_space(scenario) if scenario.mission.kind == "space-curve" else design_mission(scenario)
     settings = build_settings(scenario)
     team, agent = build_team(scenario, settings)
     require_stabilizable(agent.A, agent.B)

@@ -8,6 +8,7 @@ import xarray as xr
 
 from .mission import plot_mission
 from .plots import plot_tvf_run
+from .space import plot_space
 
 __all__ = ["plot_run"]
 
@@ -18,6 +19,8 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     A chapter-2 mission (``ds.attrs["mission"]``) gets :func:`~formationkit.viz.mission.plot_mission`, every
     other run :func:`~formationkit.viz.plots.plot_tvf_run`.
     """
+    if ds.attrs.get("mission") == "space-curve":
+        return plot_space(ds, directory)
     if ds.attrs.get("mission"):
         return plot_mission(ds, directory)
     return plot_tvf_run(ds, directory)

@@ -1,0 +1,179 @@
+"""The runtime of a chapter-3 deployment: robots flowing onto a planar curve in space.
+
+State (flat, component-major): holonomic robots ``X = [p (3, N)]``; quadrotors
+``X = [vehicles and cascades (24, N) | reference particles chi^r (3, N)]``.  For quadrotors every term
+of (3.5)-(3.13) is evaluated at the reference particles (spec A7): ``chi^r' = u(chi^r)``, and the
+vehicles track ``chi^r`` with the PD (3.16) of their cascade.  Run state: each robot's nearest
+neighbours, recomputed at the start of every step (their positions are what they transmit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from ..plants.holonomic import HolonomicPlant
+from ..shapes.geometry import distance_to_closed_curve
+from ..synthesis.space import SpacePlan
+from .engine import Recording, RunStatus
+from .runtime import Evaluation
+
+__all__ = ["SpaceRuntime", "build_space_dataset"]
+
+CURVE_POINTS = 96
+"""Points of the curve in force recorded at every saved time (figures, animation)."""
+_DENSE = np.linspace(0, 2 * np.pi, 4096, endpoint=False)   # polyline for distances to the curve (sagitta ~1e-5 m)
+
+
+class SpaceRuntime:
+    """A chapter-3 plan ready to integrate, with fresh run state."""
+
+    def __init__(self, plan: SpacePlan) -> None:
+        self.plan = plan
+        self.law = plan.law
+        (self.group,) = plan.team
+        self.plant = self.group.plant
+        self.N = N = plan.topology.n_followers
+        self.n_nodes = N + 1
+        self.holonomic = isinstance(self.plant, HolonomicPlant)
+        self._nv = self.plant.n_states * N
+        self.size = self._nv + (0 if self.holonomic else 3 * N)
+        self.neighbours: np.ndarray | None = None
+        self.stepped = True
+        self.smooth = True
+        self.discontinuity = ""
+
+    def views(self, X: np.ndarray):
+        """``(vehicles (n_states, N), reference particles (3, N) or the positions)``."""
+        V = X[: self._nv].reshape(self.plant.n_states, self.N)
+        return V, (V[:3] if self.holonomic else X[self._nv:].reshape(3, self.N))
+
+    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        eta = rng.random(self.N)
+        X = np.zeros(self.size)
+        V, P = self.views(X)
+        vehicles = self.plan.initial.followers[0].stacked(np.arange(1, self.N + 1, dtype=float), eta)
+        V[:] = self.plant.initial_state(vehicles, eta)
+        if not self.holonomic:
+            P[:] = V[:3]
+        return X
+
+    def begin_step(self, t: float, X: np.ndarray) -> None:
+        """The nearest neighbours of every robot (of its reference particle, for quadrotors), for this step."""
+        self.neighbours = self.law.nearest(self.views(X)[1])
+
+    def _neighbours(self, X: np.ndarray) -> np.ndarray:
+        if self.neighbours is None:
+            self.begin_step(0.0, X)
+        return self.neighbours
+
+    def rates(self, t: float, X: np.ndarray):
+        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the positions or reference particles."""
+        P = self.views(X)[1]
+        u_par, u_nor, u_coo, H = self.law.terms(t, P, self._neighbours(X), P)
+        return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H
+
+    def references(self, P: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Cascade references ``(10, N)``: the particles, psi_r = 0, and their rates as feed-forward."""
+        refs = np.zeros((10, self.N))
+        refs[:3] = P
+        refs[4] = u[2]
+        refs[6:8] = u[:2]
+        return refs
+
+    def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+        V, P = self.views(X)
+        u, _, _ = self.rates(t, X)
+        dX = np.empty_like(X)
+        dV, dP = self.views(dX)
+        if self.holonomic:
+            self.plant.derivative_into(t, dV, V, u)
+            return Evaluation(dX, u, np.zeros(3), None, u)
+        refs = self.references(P, u)
+        self.plant.derivative_into(t, dV, V, refs)
+        dP[:] = u
+        return Evaluation(dX, refs, np.zeros(10), None, refs)
+
+    def first_bad_node(self, X: np.ndarray, limit: float) -> int:
+        bad = np.zeros(self.N, dtype=bool)
+        for block in self.views(X):
+            bad |= (~np.isfinite(block) | (np.abs(np.nan_to_num(block, nan=np.inf)) > limit)).any(axis=0)
+        return int(np.flatnonzero(bad)[0]) + 1
+
+    # ------------------------------------------------------------------ recording
+    def centre(self, t: float) -> np.ndarray:
+        f = self.law.frame
+        return self.law.H.p.copy() if f.center is None else np.asarray(f.center(float(t)), dtype=float)
+
+    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray) -> dict[str, np.ndarray]:
+        V, P = self.views(X)
+        _, (u_par, u_nor, u_coo), _ = self.rates(t, X)
+        pos = V[:3]
+
+        def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
+            out = np.full((values.shape[0], self.n_nodes), np.nan)
+            out[:, 0] = leader
+            out[:, 1:] = values
+            return out
+
+        out = {
+            "ipf": nodes(self.law.ipf(pos, t)[None, :]),
+            "plane_distance": nodes(self.law.plane_distance(pos, t)[None, :]),
+            "u_parallel": nodes(u_par), "u_normal": nodes(u_nor), "u_coordination": nodes(u_coo),
+            "reference": nodes(P),
+            "distance_to_curve": nodes(distance_to_closed_curve(
+                pos.T, self.law.curve_points(t, _DENSE, self.plan.curve).T)[None, :]),
+            "curve": self.law.curve_points(t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False),
+                                           self.plan.curve),
+        }
+        records = self.plant.records(t, V, applied)
+        for name, values in records.items():
+            out[name] = nodes(values)
+        out["position"][:, 0] = self.centre(t)
+        return out
+
+    def signals(self):
+        return list(self.plant.signals)
+
+
+_VARS = {
+    "ipf": (None, "m", "H at the robot (3.3): the in-plane implicit polynomial, ~ distance to the cylinder"),
+    "plane_distance": (None, "m", "signed distance D^RP to the curve's plane (3.12)"),
+    "u_parallel": ("axis", "m/s", "parallel term u^DP (3.11)"),
+    "u_normal": ("axis", "m/s", "normal term u^DN (3.12)"),
+    "u_coordination": ("axis", "m/s", "coordination term u^C (3.13)"),
+    "reference": ("axis", "m", "reference particle chi^r (3.15) (holonomic robots: the position)"),
+    "distance_to_curve": (None, "m", "Euclidean distance to the curve in force (not |H|: H also vanishes at acnodes)"),
+}
+
+
+def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
+    """The Dataset of a chapter-3 run: H, plane distances, the three terms, the curve in force, the signals."""
+    times = np.asarray(rec.times)
+    snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
+    coords = {"time": times, "agent": np.arange(loop.n_nodes),
+              "kind": ("agent", np.array(["virtual"] + [loop.group.kind] * loop.N)),
+              "group": ("agent", np.array(["centre"] + [loop.group.name] * loop.N)),
+              "axis": ["x", "y", "z"], "xyz": ["X", "Y", "Z"]}
+    data = {}
+    for name, (dim, units, text) in _VARS.items():
+        values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
+        data[name] = (("time", "agent") if dim is None else ("time", "agent", dim),
+                      values[:, :, 0] if dim is None else values, {"long_name": text, "units": units})
+    data["curve"] = (("time", "curve_point", "xyz"), np.stack([s["curve"].T for s in snaps]),
+                     {"long_name": "the desired curve in force (3.1)", "units": "m"})
+    for sig in loop.signals():
+        values = np.stack([s[sig.name] for s in snaps]).transpose(0, 2, 1)
+        if sig.dim is None:
+            data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
+        else:
+            data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
+            coords[sig.dim] = list(sig.components)
+    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
+    ds.time.attrs["units"] = "s"
+    ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
+    st: RunStatus = rec.status
+    ds.attrs.update({"status": st.status.value, "status_message": st.message,
+                     "status_time": np.nan if st.time is None else st.time,
+                     "status_agent": -1 if st.agent is None else st.agent})
+    return ds

@@ -1,0 +1,206 @@
+"""``design`` for chapter 3: robots deploying onto a planar curve in space (pure data, like the other plans).
+
+Checks: the 3-D EFD vectors are planar to the stated tolerance (the plane and its in-plane 2-D EFD
+derived, the residual reported); every robot's deployment flow (3.11)-(3.12) ends on the curve (not
+at an acnode of the in-plane polynomial); no two robots start at one point; ``k`` is below the
+number of other robots; explicit Euler's decay ``1 - lambda dt`` stays in (0, 1); the printed
+two-sided spring's growth ``K_rr D dt`` is estimated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..enums import Integrator
+from ..errors import AssumptionError, FormationError, ScenarioError
+from ..expressions import ExpressionVector
+from ..graphs import Topology
+from ..plants.holonomic import HolonomicPlant
+from ..plants.quadrotor import tracking_quadrotor_plant
+from ..protocols.space_deployment import CurveFrame, SpaceDeploymentLaw, Spring
+from ..scenarios.schema import Scenario
+from ..shapes.deployment import integrate_flow
+from ..shapes.efd import EFD3D, PlanarEFD3D
+from ..shapes.geometry import distance_to_closed_curve
+from ..shapes.implicit import PlanarImplicit3D, acnodes
+from .builders import build_initial_states, build_settings, build_topology, keyed_error
+from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
+
+__all__ = ["SpacePlan", "design_space"]
+
+
+@dataclass(frozen=True, eq=False)
+class SpacePlan:
+    """A checked chapter-3 deployment (pure data).
+
+    Attributes
+    ----------
+    scenario, key
+    team : (GroupSpec,)
+        The robots (nodes 1..N), holonomic or quadrotors; node 0 is the virtual leader, the curve's centre.
+    topology : Topology
+        The shape broadcast (0 -> every robot); neighbour links follow distances during the run.
+    law : SpaceDeploymentLaw
+    curve : PlanarEFD3D
+    planarity_residual : float
+        Third over first singular value of the coefficient vectors (0 for an exactly planar curve).
+    settings, initial, warnings
+    """
+
+    scenario: Scenario
+    key: str
+    team: tuple[GroupSpec, ...]
+    topology: Topology
+    law: SpaceDeploymentLaw
+    curve: PlanarEFD3D
+    planarity_residual: float
+    settings: SimulationSettings
+    initial: InitialStates
+    warnings: tuple[str, ...]
+
+    @property
+    def protocol(self) -> SpaceDeploymentLaw:
+        return self.law
+
+    def to_dict(self) -> dict:
+        law = self.law
+        return {
+            "scenario": self.scenario.name, "key": self.key, "mission": "space-curve",
+            "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
+            "protocol": {"equation": law.equation,
+                         "messages": [{"name": m.name, "floats": m.size, "content": m.description}
+                                      for m in law.messages]},
+            "gains": {"lambda1": law.lambda1, "lambda2": law.lambda2, "secure_distance": law.secure_distance,
+                      "neighbours": law.neighbours, "spring": law.spring.value, "Krr_near": law.Krr_near,
+                      "Krr_far": law.Krr_far, "H0": law.H0},
+            "curve": {"normal": self.curve.normal.tolist(), "origin": self.curve.p.tolist(),
+                      "planarity_residual": self.planarity_residual, "in_plane_efd": self.curve.efd.to_dict()},
+            "diagnostics": {"warnings": list(self.warnings)},
+        }
+
+
+def _curve(scenario: Scenario) -> tuple[PlanarEFD3D, float]:
+    sh = scenario.mission.shape
+    sizes = {len(getattr(sh, k)) for k in "ABCDEF"}
+    if len(sizes) != 1:
+        raise ScenarioError(f"mission.shape: A..F have {[len(getattr(sh, k)) for k in 'ABCDEF']} entries: expected "
+                            "one per harmonic, the same number for each")
+    efd = EFD3D(sh.center, sh.A, sh.B, sh.C, sh.D, sh.E, sh.F)
+    M = np.vstack([efd.cos_coefficients, efd.sin_coefficients])
+    s = np.linalg.svd(M - 0.0, compute_uv=False)
+    residual = float(s[2] / s[0]) if s.size >= 3 and s[0] > 0 else 0.0
+    try:
+        return efd.planar(tol=sh.planarity_tol), residual
+    except FormationError as exc:
+        raise ScenarioError(f"mission.shape: {exc} (planarity residual {residual:.3g} > mission.shape.planarity_tol "
+                            f"= {sh.planarity_tol:g})") from None
+
+
+def _frame(scenario: Scenario) -> tuple[CurveFrame, bool]:
+    m = scenario.mission.motion
+    if m is None:
+        return CurveFrame(), True
+    center = None if m.center is None else ExpressionVector.from_strings(m.center, symbols=("t",),
+                                                                          where="mission.motion.center")
+    spin = ExpressionVector.from_strings([m.spin], symbols=("t",), where="mission.motion.spin")
+    return CurveFrame(center, None if spin.is_constant and not np.any(spin(0.0)) else spin), m.feedforward
+
+
+def design_space(scenario: Scenario) -> SpacePlan:
+    """Check a chapter-3 scenario and build its plan (see the module docstring).
+
+    Raises
+    ------
+    ScenarioError, AssumptionError
+    """
+    settings = build_settings(scenario)
+    ms = scenario.mission
+    if scenario.network is not None:
+        raise ScenarioError("chapter-3 deployments run on distance-based neighbours: [network] is not supported")
+    if scenario.groups is None or len(scenario.groups) != 1:
+        raise ScenarioError("a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, kind "
+                            "'holonomic' or 'quadrotor' (node 0, the curve's centre, is virtual)")
+    (table,) = scenario.groups
+    N = scenario.graph.followers
+    if sorted(table.nodes) != list(range(1, N + 1)) or table.kind not in ("holonomic", "quadrotor"):
+        raise ScenarioError(f"groups[0]: the robots are nodes 1..{N}, kind 'holonomic' or 'quadrotor' (got kind = "
+                            f"{table.kind!r}, nodes = {table.nodes})")
+    if ms.neighbours > N - 1:
+        raise ScenarioError(f"mission.neighbours = {ms.neighbours}: expected at most {N - 1} (the other robots)")
+    if settings.integrator is Integrator.EULER:
+        for name in ("lambda1", "lambda2"):
+            lam = getattr(ms, name)
+            if lam * settings.dt >= 1:
+                raise ScenarioError(f"mission.{name} = {lam:g} with simulation.dt = {settings.dt:g}: explicit Euler's "
+                                    f"decay factor 1 - {name} dt = {1 - lam * settings.dt:.3g} is not in (0, 1), the "
+                                    "decay would overshoot or oscillate; reduce dt below 1/lambda")
+    topology = build_topology(scenario)
+    try:
+        if table.kind == "holonomic":
+            plant = HolonomicPlant()
+            if table.plant_params():
+                raise FormationError(f"{sorted(table.plant_params())[0]} is not a holonomic-robot parameter")
+        else:
+            plant = tracking_quadrotor_plant(table.plant_params(), ms.KP, ms.KD, ms.max_tilt)
+        plant.check_step(settings.dt)
+    except FormationError as exc:
+        raise keyed_error("groups[0].quadrotor" if table.kind == "quadrotor" else "groups[0].params",
+                          table.plant_params(), exc) from None
+    team = (GroupSpec(table.name, table.kind, np.arange(1, N + 1), plant),)
+    curve, residual = _curve(scenario)
+    H = PlanarImplicit3D.of(curve)
+    frame, feedforward = _frame(scenario)
+    law = SpaceDeploymentLaw(H, ms.lambda1, ms.lambda2, ms.secure_distance, ms.neighbours, Spring(ms.spring),
+                             ms.Krr_near, ms.Krr_far, ms.H0, ms.epsilon, frame, feedforward)
+    followers = build_initial_states(scenario, team, virtual_leader=True)
+    starts = followers[0].stacked(np.arange(1, N + 1, dtype=float), np.full(N, 0.5))[:3]
+    warnings = [f"the 3-D EFD vectors are planar to {residual:.2g} (relative): the plane through them is used"
+                ] if residual > 1e-12 else []
+    _check_starts(starts, law, curve, ms, settings, warnings)
+    initial = InitialStates(np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"),
+                                                                                  where="mission"))
+    return SpacePlan(scenario, scenario_key(scenario), team, topology, law, curve, residual, settings, initial,
+                     tuple(warnings))
+
+
+def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3D, ms, settings, warnings) -> None:
+    N = starts.shape[1]
+    tree = cKDTree(starts.T)
+    pairs = sorted(tree.query_pairs(1e-9))
+    if pairs:
+        i, j = pairs[0]
+        raise ScenarioError(f"robots {i + 1} and {j + 1} start at the same point {starts[:, i].tolist()}: the "
+                            "coordination term (3.13) has no direction there; move one")
+    if ms.spring == "printed":
+        spread = float(np.max(np.ptp(starts, axis=1))) if N > 1 else 0.0
+        estimate = ms.Krr_far * spread * settings.dt
+        message = (f"the printed two-sided spring (3.13) grows like K_rr D: K_rr_far D_max dt = {ms.Krr_far:g} x "
+                   f"{spread:.3g} m x {settings.dt:g} s = {estimate:.3g}")
+        if estimate >= 1:
+            raise ScenarioError(message + " >= 1: the step would explode (spec A5: it diverges within 0.04 s); use "
+                                "spring = 'one-sided' or 'unit', or a much smaller dt")
+        if estimate > 0.1:
+            warnings.append(message + ": close to the explicit step's limit")
+    # the deployment flow without coordination, onto the curve at rest, ends on it, not at an acnode (spec 1.5)
+    lam = min(ms.lambda1, ms.lambda2)
+    none = np.zeros((N, 0), dtype=np.int64)
+    still = replace(law, frame=CurveFrame())
+    ends = integrate_flow(lambda p: (lambda a, b, c, _: a + b)(*still.terms(0.0, p, none, p)), starts,
+                          8 * np.log(10.0) / lam)
+    points = curve.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
+    size = float(np.ptp(points, axis=0).max())
+    dist = distance_to_closed_curve(ends.T, points)
+    found = acnodes(law.H, curve)
+    for j in np.flatnonzero(dist > 1e-3 * size):
+        near = min(found, key=lambda a: np.linalg.norm(np.asarray(a.position) - ends[:, j]), default=None)
+        where = "" if near is None else f" (the acnode at {np.round(near.position, 3).tolist()})"
+        raise AssumptionError(f"robot {j + 1} starting at {np.round(starts[:, j], 3).tolist()} would deploy to "
+                              f"{np.round(ends[:, j], 3).tolist()}, {dist[j]:.3g} m from the curve{where}: the flow "
+                              "(3.11) stops where H and grad H vanish; start it elsewhere or change the shape")
+    for a in found:
+        warnings.append(f"the in-plane implicit polynomial has an acnode at {np.round(a.position, 3).tolist()}, "
+                        f"{a.distance_to_curve:.3g} m from the curve: it attracts the deployment flow (no robot "
+                        "starts in its basin)")
