@@ -20,6 +20,7 @@ from formationkit.scenarios.load import builtin_names, load_scenario, parse_scen
 from formationkit.scenarios.schema import Network
 from formationkit.sim.simulate import simulate
 from formationkit.synthesis.mission import MissionPlan
+from formationkit.synthesis.space import SpacePlan
 from formationkit.synthesis.plan import design, scenario_key, with_network
 
 
@@ -47,6 +48,13 @@ def test_every_builtin_plan_pickles(name):
     assert copy.key == plan.key
     assert [(g.name, g.kind, g.nodes.tolist()) for g in copy.team] == [(g.name, g.kind, g.nodes.tolist())
                                                                        for g in plan.team]
+    if isinstance(plan, SpacePlan):
+        np.testing.assert_array_equal(copy.law.H.planar.chebyshev, plan.law.H.planar.chebyshev)
+        delta = np.linspace(0, 6, 7)
+        for t in (0.0, 3.3, 12.0):                        # the moving curve is rebuilt alike
+            np.testing.assert_array_equal(copy.law.curve_points(t, delta, copy.curve),
+                                          plan.law.curve_points(t, delta, plan.curve))
+        return
     if isinstance(plan, MissionPlan):
         np.testing.assert_array_equal(copy.law.H.chebyshev, plan.law.H.chebyshev)
         for t in (0.0, 3.3, 12.0, 19.5):                  # the path and the moving shape are rebuilt alike

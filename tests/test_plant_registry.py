@@ -126,7 +126,7 @@ def test_registered_plant_errors_get_the_scenario_key(lagged_kind):
 def test_an_unknown_kind_names_the_registered_ones():
     d = _scenario()
     with pytest.raises(ScenarioError, match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered: "
-                                            r"\['linear', 'quadrotor', 'unicycle'\]"):
+                                            r"\['holonomic', 'linear', 'quadrotor', 'unicycle'\]"):
         design(parse_scenario(d, source="t"))
 
 

@@ -59,8 +59,8 @@ def test_builtin_loads_and_designs(name):
     assert isinstance(sc, Scenario)
     assert sc.name == name
     plan = design(sc)
-    if sc.mission is not None:                      # chapter 2: checked by tests/test_ch2_mission.py
-        assert plan.team[1].kind == "unicycle" and plan.law.switch_time == sc.mission.switch_time
+    if sc.mission is not None:                      # chapters 2 and 3: tests/test_ch2_mission.py, test_ch3_space.py
+        assert plan.to_dict()["mission"] == sc.mission.kind and plan.key
         return
     n = plan.agent.n
     assert plan.gains.K.shape == (plan.agent.p, n)

@@ -142,15 +142,16 @@ def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--js
         _print_plan(plan)
 
 
+def num(v, fmt: str = ".3g") -> str:
+    """A number for a table cell, ``-`` for none."""
+    return "-" if v is None else format(v, fmt)
+
+
 def _mission_table(metrics) -> Table:
     table = Table(title="UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23) (cf. Table 2.2)")
     for col in ("robot", "ln|H| slope [1/s]", "error at switch [m]", "mean |e_x| [m]", "mean |e_y| [m]",
                 "e_x overshoot [m]", "e_y overshoot [m]"):
         table.add_column(col, justify="right")
-
-    def num(v, fmt=".3g"):
-        return "-" if v is None else format(v, fmt)
-
     for r in metrics.followers[:30]:
         table.add_row(str(r.id), num(r.deployment["ipf_log_slope"]), num(r.deployment["error_at_switch"]),
                       num(r.tvf["mean_abs_ex"]), num(r.tvf["mean_abs_ey"]), num(r.tvf["ex_overshoot"]),
@@ -163,10 +164,6 @@ def _space_table(metrics) -> Table:
     for col in ("robot", "distance to curve [m]", "plane distance [m]", "time to curve [s]", "position error [m]",
                 "attitude error [rad]"):
         table.add_column(col, justify="right")
-
-    def num(v, fmt=".3g"):
-        return "-" if v is None else format(v, fmt)
-
     for a in metrics.followers[:30]:
         table.add_row(str(a.id), num(a.distance_to_curve_final), num(a.plane_distance_final), num(a.time_to_curve),
                       num(a.position_error_final), num(a.attitude_error_final))

@@ -23,8 +23,9 @@ import xarray as xr
 
 from ..shapes.deployment import deployment_velocity
 from ..synthesis.mission import MissionPlan
-from .engine import Recording, RunStatus
+from .engine import Recording
 from .runtime import Evaluation
+from .trajectory import add_signals, assemble_dataset
 
 __all__ = ["MissionRuntime", "build_mission_dataset"]
 
@@ -210,18 +211,5 @@ def build_mission_dataset(loop: MissionRuntime, rec: Recording, attrs: dict) -> 
     if loop.delta is not None:
         delta[1:] = loop.delta
     data["curve_parameter"] = (("agent",), delta, {"long_name": "delta_j held in task 2", "units": "rad"})
-    for sig in loop.signals():
-        values = np.stack([s[sig.name] for s in snaps]).transpose(0, 2, 1)
-        if sig.dim is None:
-            data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
-        else:
-            data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
-            coords[sig.dim] = list(sig.components)
-    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
-    ds.time.attrs["units"] = "s"
-    ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
-    st: RunStatus = rec.status
-    ds.attrs.update({"status": st.status.value, "status_message": st.message,
-                     "status_time": np.nan if st.time is None else st.time,
-                     "status_agent": -1 if st.agent is None else st.agent})
-    return ds
+    add_signals(data, coords, loop.signals(), snaps)
+    return assemble_dataset(data, coords, attrs, rec.status)

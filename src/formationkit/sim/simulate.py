@@ -76,23 +76,20 @@ def simulate(
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
 
 
+def _base_attrs(plan) -> dict:
+    return {"scenario": plan.scenario.name, "plan_key": plan.key, "protocol": plan.law.equation,
+            "integrator": plan.settings.integrator.value, "dt": plan.settings.dt}
+
+
 def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progress) -> Trajectory:
     """A chapter-2 mission: the robots' ``eta`` (friction and disturbance) are drawn from ``rng``."""
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
     runtime = MissionRuntime(plan)
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
-    attrs = {
-        "scenario": plan.scenario.name,
-        "plan_key": plan.key,
-        "mission": plan.scenario.mission.kind,
-        "protocol": plan.law.equation,
-        "integrator": plan.settings.integrator.value,
-        "dt": plan.settings.dt,
-        "switch_time": plan.law.switch_time,
-        "lambda1": plan.law.lambda1,
-        "floats_sent_by_leader_step": floats,
-        "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
+    attrs = _base_attrs(plan) | {
+        "mission": plan.scenario.mission.kind, "switch_time": plan.law.switch_time, "lambda1": plan.law.lambda1,
+        "floats_sent_by_leader_step": floats, "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
         "floats_received_per_agent_step": floats,
     }
     return Trajectory(build_mission_dataset(runtime, rec, attrs), rec.status, None)
@@ -104,11 +101,9 @@ def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) 
     runtime = SpaceRuntime(plan)
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
-    attrs = {
-        "scenario": plan.scenario.name, "plan_key": plan.key, "mission": "space-curve",
-        "protocol": plan.law.equation, "integrator": plan.settings.integrator.value, "dt": plan.settings.dt,
-        "lambda1": plan.law.lambda1, "lambda2": plan.law.lambda2, "secure_distance": plan.law.secure_distance,
-        "floats_sent_per_agent_step": floats,
+    attrs = _base_attrs(plan) | {
+        "mission": "space-curve", "lambda1": plan.law.lambda1, "lambda2": plan.law.lambda2,
+        "secure_distance": plan.law.secure_distance, "floats_sent_per_agent_step": floats,
         "floats_received_per_agent_step": floats * plan.law.neighbours,
     }
     return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, None)

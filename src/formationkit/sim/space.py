@@ -15,8 +15,9 @@ import xarray as xr
 from ..plants.holonomic import HolonomicPlant
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.space import SpacePlan
-from .engine import Recording, RunStatus
+from .engine import Recording
 from .runtime import Evaluation
+from .trajectory import add_signals, assemble_dataset
 
 __all__ = ["SpaceRuntime", "build_space_dataset"]
 
@@ -162,18 +163,5 @@ def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.D
                       values[:, :, 0] if dim is None else values, {"long_name": text, "units": units})
     data["curve"] = (("time", "curve_point", "xyz"), np.stack([s["curve"].T for s in snaps]),
                      {"long_name": "the desired curve in force (3.1)", "units": "m"})
-    for sig in loop.signals():
-        values = np.stack([s[sig.name] for s in snaps]).transpose(0, 2, 1)
-        if sig.dim is None:
-            data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
-        else:
-            data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
-            coords[sig.dim] = list(sig.components)
-    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
-    ds.time.attrs["units"] = "s"
-    ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
-    st: RunStatus = rec.status
-    ds.attrs.update({"status": st.status.value, "status_message": st.message,
-                     "status_time": np.nan if st.time is None else st.time,
-                     "status_agent": -1 if st.agent is None else st.agent})
-    return ds
+    add_signals(data, coords, loop.signals(), snaps)
+    return assemble_dataset(data, coords, attrs, rec.status)

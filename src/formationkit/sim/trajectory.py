@@ -10,7 +10,7 @@ import xarray as xr
 from .engine import Recording, RunStatus
 from .runtime import Runtime
 
-__all__ = ["Trajectory", "build_dataset"]
+__all__ = ["Trajectory", "build_dataset", "add_signals", "assemble_dataset"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,13 +91,7 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
     signals = loop.signals()
     if signals and T:
         per_time = [loop.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
-        for sig in signals:
-            values = np.stack([r[sig.name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
-            if sig.dim is None:
-                data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
-            else:
-                data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
-                coords[sig.dim] = list(sig.components)
+        add_signals(data, coords, signals, per_time)
     if loop.width_e:
         edges = np.stack([loop.edge_states(X).T for X in rec.states]) if T else \
             np.zeros((0, loop.n_edge_states, loop.width_e))
@@ -106,11 +100,26 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
         coords["edge_target"] = ("edge", loop.topology.targets)
         for k, f in enumerate(loop.protocol.edge_fields):
             data[f.name] = (("time", "edge"), edges[:, :, k], {"long_name": f.description})
+    return assemble_dataset(data, coords, attrs, rec.status)
+
+
+def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None:
+    """Add each declared signal as ``(time, agent[, dim])`` from per-saved-time ``{name: (size, N+1)}`` dicts."""
+    for sig in signals:
+        values = np.stack([r[sig.name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
+        if sig.dim is None:
+            data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
+        else:
+            data[sig.name] = (("time", "agent", sig.dim), values, sig.to_attrs())
+            coords[sig.dim] = list(sig.components)
+
+
+def assemble_dataset(data: dict, coords: dict, attrs: dict, status: RunStatus) -> xr.Dataset:
+    """The Dataset of ``{name: (dims, values, attrs)}`` with the run's attributes and its status."""
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
     ds.time.attrs["units"] = "s"
     ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
-    st: RunStatus = rec.status
-    ds.attrs.update({"status": st.status.value, "status_message": st.message,
-                     "status_time": np.nan if st.time is None else st.time,
-                     "status_agent": -1 if st.agent is None else st.agent})
+    ds.attrs.update({"status": status.status.value, "status_message": status.message,
+                     "status_time": np.nan if status.time is None else status.time,
+                     "status_agent": -1 if status.agent is None else status.agent})
     return ds

@@ -30,12 +30,14 @@ def _positions(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray, bool]:
     """``(positions (T, N+1, 3), desired (T, k, 3), three_d)`` from a run's Dataset.
 
     ``desired`` is the desired formation drawn as a closed ring: the leader plus ``h_i`` (chapter 4), or
-    the desired curve itself (a chapter-2 mission, ``curve``), at ``Z = 0``.
+    the desired curve itself (``curve``: chapter 2's at ``Z = 0``, chapter 3's in space).
     """
     pos, three_d = world_positions(ds)
     if "curve" in ds:
         curve = ds["curve"].values
-        return pos, np.concatenate([curve, np.zeros(curve.shape[:2] + (1,))], axis=2), three_d
+        if curve.shape[2] == 2:                      # a curve in the ground plane (chapter 2)
+            curve = np.concatenate([curve, np.zeros(curve.shape[:2] + (1,))], axis=2)
+        return pos, curve, three_d
     offsets = ds["y"].values[:, 1:, :2] - ds["output_error"].values[:, 1:, :2] - ds["y"].values[:, :1, :2]
     desired = np.repeat(pos[:, :1, :], pos.shape[1] - 1, axis=1).copy()
     desired[..., : offsets.shape[2]] += offsets
