@@ -17,16 +17,19 @@ __all__ = ["bench"]
 _TITLES = {
     "observer-4.34": "protocol (4.34), RK4, 2-D double integrators, mean in-degree ~4",
     "unicycles-deployment": "deployment (2.22)-(2.24), RK4, kinematic unicycles, dt = 0.02 s (task 1)",
+    "space-deployment": "deployment in space (3.5)-(3.13), explicit Euler, holonomic robots, springs to the 2 "
+                        "nearest neighbours (KD-tree; naive: brute-force scan), dt = 0.01 s",
 }
 
 
-def _sizes(option: str, text: str) -> list[int]:
+def _sizes(option: str, text: str, minimum: int = 1) -> list[int]:
     try:
         ns = [int(s) for s in text.split(",") if s.strip()]
-        if ns and min(ns) < 1:
+        if ns and min(ns) < minimum:
             raise ValueError
     except ValueError:
-        fail(FormationError(f"{option} = {text!r}: expected comma-separated positive integers, e.g. 10,100 "
+        what = "positive integers" if minimum == 1 else f"integers >= {minimum}"
+        fail(FormationError(f"{option} = {text!r}: expected comma-separated {what}, e.g. 10,100 "
                             "(or '' to skip the entry)"))
     return ns
 
@@ -35,27 +38,34 @@ def bench(
     json_output: Annotated[bool, typer.Option("--json", help="print JSON (a list of rows)")] = False,
     sizes: Annotated[str | None, typer.Option(
         help="comma-separated fleet sizes of protocol (4.34), '' to skip it (default: 10,100,1000,10000; "
-             "none when only --unicycle-sizes is given)", show_default=False)] = None,
+             "none when only other entries' sizes are given)", show_default=False)] = None,
     unicycle_sizes: Annotated[str | None, typer.Option(
         help="comma-separated fleet sizes of the unicycles' deployment, '' to skip it (default: 10000; "
-             "none when only --sizes is given)", show_default=False)] = None,
+             "none when only other entries' sizes are given)", show_default=False)] = None,
+    space_sizes: Annotated[str | None, typer.Option(
+        help="comma-separated fleet sizes (>= 2) of chapter 3's deployment in space, '' to skip it (default: "
+             "10000; none when only other entries' sizes are given)", show_default=False)] = None,
     min_seconds: Annotated[float, typer.Option(help="minimum timing per measurement [s]")] = 0.5,
 ) -> None:
     """Agent-steps per second of the batched engine against a naive per-agent loop, same run.
 
-    Two entries: protocol (4.34) on double integrators, and chapter 2's deployment of kinematic unicycles.
+    Three entries: protocol (4.34) on double integrators, chapter 2's deployment of kinematic unicycles,
+    and chapter 3's deployment of holonomic robots in space (with the seconds ``design`` took and the
+    neighbour search's share of the engine's run).
 
-    Naming the sizes of one entry only measures that entry.
+    Naming the sizes of some entries only measures those entries.
     """
-    from ..studies.bench import OBSERVER_SIZES, UNICYCLE_SIZES, run_bench
+    from ..studies.bench import OBSERVER_SIZES, SPACE_SIZES, UNICYCLE_SIZES, run_bench
 
-    if sizes is None and unicycle_sizes is None:
-        sizes, unicycle_sizes = ",".join(map(str, OBSERVER_SIZES)), ",".join(map(str, UNICYCLE_SIZES))
+    if sizes is None and unicycle_sizes is None and space_sizes is None:
+        sizes, unicycle_sizes, space_sizes = (",".join(map(str, d)) for d in (OBSERVER_SIZES, UNICYCLE_SIZES,
+                                                                                SPACE_SIZES))
     ns = _sizes("--sizes", sizes or "")
     us = _sizes("--unicycle-sizes", unicycle_sizes or "")
-    if not ns and not us:
-        fail(FormationError("nothing to measure: --sizes and --unicycle-sizes are both empty"))
-    rows = run_bench(ns, unicycle_sizes=us, min_seconds=min_seconds,
+    ss = _sizes("--space-sizes", space_sizes or "", minimum=2)
+    if not ns and not us and not ss:
+        fail(FormationError("nothing to measure: --sizes, --unicycle-sizes and --space-sizes are all empty"))
+    rows = run_bench(ns, unicycle_sizes=us, space_sizes=ss, min_seconds=min_seconds,
                      progress=None if json_output else (lambda r: err.print(f"{r['case']}, N = {r['n']}: done")))
     if json_output:
         sys.stdout.write(json.dumps(rows, indent=2) + "\n")
@@ -65,9 +75,14 @@ def bench(
         if not case_rows:
             continue
         table = Table(title=title)
-        for col in ("N", "agent-steps/s", "naive agent-steps/s", "ratio"):
+        extra = "design_s" in case_rows[0]
+        for col in ("N", "agent-steps/s", "naive agent-steps/s", "ratio") + (
+                ("design (s)", "neighbour search") if extra else ()):
             table.add_column(col, justify="right")
         for r in case_rows:
-            table.add_row(str(r["n"]), f"{r['agent_steps_per_s']:.3g}", f"{r['naive_agent_steps_per_s']:.3g}",
-                          f"{r['ratio']:.1f}")
+            cells = [str(r["n"]), f"{r['agent_steps_per_s']:.3g}", f"{r['naive_agent_steps_per_s']:.3g}",
+                     f"{r['ratio']:.1f}"]
+            if extra:
+                cells += [f"{r['design_s']:.2g}", f"{r['neighbour_share']:.0%}"]
+            table.add_row(*cells)
         out.print(table)

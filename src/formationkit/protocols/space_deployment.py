@@ -163,7 +163,9 @@ class SpaceDeploymentLaw:
         """Each robot's ``k`` nearest other robots by current distance, ``(m, k)`` (a KD-tree: O(m log m))."""
         from scipy.spatial import cKDTree
 
-        _, idx = cKDTree(positions.T).query(positions.T, k=self.neighbours + 1)
+        # an unbalanced, non-compacted tree builds faster and queries as fast for points that move a little
+        tree = cKDTree(positions.T, balanced_tree=False, compact_nodes=False)
+        _, idx = tree.query(positions.T, k=self.neighbours + 1, workers=-1)
         idx = np.atleast_2d(idx)
         own = np.arange(positions.shape[1])[:, None]
         # drop each robot itself (the first hit, or wherever a tie put it)

@@ -1,6 +1,6 @@
 """``formationkit bench``: agent-steps per second of the batched engine against the naive loop.
 
-Two entries (the ``case`` of each row), both timed against their naive
+Three entries (the ``case`` of each row), each timed against its naive
 reference in the same process, so every ratio is meaningful on any machine:
 
 * ``observer-4.34``: protocol (4.34) with RK4 on 2-D double integrators, a
@@ -10,9 +10,17 @@ reference in the same process, so every ratio is meaningful on any machine:
 * ``unicycles-deployment``: chapter 2's task 1 with RK4, a fleet of kinematic
   unicycles deploying onto the thesis's curve around a hovering quadrotor,
   ``dt = 0.02`` s, recording every 10 steps (:func:`bench_unicycle_scenario`,
-  naive loop :mod:`.naive_unicycles`).
+  naive loop :mod:`.naive_unicycles`);
+* ``space-deployment``: chapter 3's deployment (3.5)-(3.13) with explicit Euler, a fleet of
+  holonomic robots flowing onto Example 1's planar curve in space, scaled to the fleet, with the
+  coordination springs (3.13) to each robot's 2 nearest neighbours, found through a KD-tree every
+  step (O(N log N), not an N^2 loop), ``dt = 0.01`` s, recording every 10 steps
+  (:func:`bench_space_scenario`, naive loop :mod:`.naive_space`, whose neighbours come from a
+  brute-force O(N) scan per robot).  Its rows also give ``design_s``, the seconds ``design`` took
+  (its start check integrates every robot's flow), and ``neighbour_share``, the fraction of the
+  engine's run spent finding the neighbours.
 
-Either way the engine runs exactly as users run it (``design``, the runtime,
+In each the engine runs exactly as users run it (``design``, the runtime,
 ``integrate``).
 """
 
@@ -24,28 +32,43 @@ import numpy as np
 
 from ..graphs import Topology
 from ..scenarios.load import parse_scenario
-from ..shapes.efd import EFD
+from ..shapes.efd import EFD, EFD3D
 from ..sim.engine import integrate
 from ..sim.mission import MissionRuntime
 from ..sim.simulate import build_runtime
+from ..sim.space import SpaceRuntime
 from ..synthesis.plan import design
 from ..synthesis.specs import SimulationSettings
 from .naive_observer import simulate_naive
+from .naive_space import simulate_naive_space
 from .naive_unicycles import simulate_naive_unicycles
 
-__all__ = ["OBSERVER_CASE", "UNICYCLE_CASE", "OBSERVER_SIZES", "UNICYCLE_SIZES", "bench_scenario",
-           "bench_unicycle_scenario", "run_bench"]
+__all__ = ["OBSERVER_CASE", "UNICYCLE_CASE", "SPACE_CASE", "OBSERVER_SIZES", "UNICYCLE_SIZES", "SPACE_SIZES",
+           "bench_scenario", "bench_unicycle_scenario", "bench_space_scenario", "run_bench"]
 
 OBSERVER_CASE = "observer-4.34"
 UNICYCLE_CASE = "unicycles-deployment"
 OBSERVER_SIZES = (10, 100, 1000, 10000)
+SPACE_CASE = "space-deployment"
 UNICYCLE_SIZES = (10000,)
+SPACE_SIZES = (10000,)
 
 #: The thesis's task-1 curve (L757), centred on the leader's hover point.
 UNICYCLE_SHAPE = {"center": [10.0, 20.0], "A": [7.0, 0.5], "B": [3.0, 0.0], "C": [1.0, 0.2], "D": [7.0, 1.0]}
 UNICYCLE_DT = 0.02
 #: ``switch_time`` of the unicycle benchmark [s]: far beyond any of its runs, which are all task 1.
 UNICYCLE_SWITCH_TIME = 1000.0
+
+#: Chapter 3's Example-1 curve (``ch3-ex1``: the 3-D EFD vectors of L1105-1107, centred at the origin).
+SPACE_SHAPE = {"center": [0.0, 0.0, 0.0], "A": [16.21, -0.89], "B": [4.22, 0.54], "C": [-2.39, -2.85],
+               "D": [8.56, -1.74], "E": [1.38, 1.65], "F": [-4.94, 1.0]}
+#: Example 1's gains (``ch3-ex1``, L1111-1115), but for the secure distance.
+SPACE_GAINS = {"lambda1": 1.4, "lambda2": 1.1, "spring": "one-sided", "Krr_near": 2.0, "Krr_far": 6.0, "H0": 15.0}
+#: D_s of the benchmark [m]; Example 1's 25 m makes the one-sided spring push at up to K D_s^2 / 4 = 312 m/s.
+SPACE_SECURE_DISTANCE = 5.0
+#: Example 1's robots and secure distance [m]: the benchmark's curve is Example 1's scaled by N D_s / (3 x 25 m).
+SPACE_EXAMPLE_ROBOTS, SPACE_EXAMPLE_SECURE_DISTANCE = 3, 25.0
+SPACE_DT = 0.01
 
 
 def bench_scenario(n_followers: int, *, seed: int = 0, mean_in_degree: float = 4.0) -> dict:
@@ -118,6 +141,41 @@ def bench_unicycle_scenario(n_robots: int, seed: int = 0, *, distance: tuple[flo
     }
 
 
+def bench_space_scenario(n_robots: int, seed: int = 0, *, noise: float = 1.5, integrator: str = "euler") -> dict:
+    """A scenario dictionary for the benchmark fleet of ``n_robots`` holonomic robots deploying in space.
+
+    Example 1 of chapter 3 (``ch3-ex1``) grown to ``n_robots``: its EFD vectors scaled by
+    ``n_robots D_s / (3 x 25 m)``, so that every robot has as much curve, in units of the secure
+    distance, as Example 1's three robots have (30.4 m each for D_s = 25 m: the curve is 1.2 N D_s
+    long); D_s = 5 m (:data:`SPACE_SECURE_DISTANCE`), Example 1's other gains, the springs to the 2
+    nearest neighbours (1 for two robots).  Robot j starts at a random point of the curve (uniform
+    in its parameter) plus Gaussian noise of ``noise`` [m] on each axis: near the curve, so no start
+    is in an acnode's basin, and crowded enough along it that the one-sided springs act on about
+    70 % of the robots at the start (and on most of them after 1 s).  All from
+    ``numpy.random.default_rng(seed)``.  Explicit Euler (Example 1's integrator, spec A10; or
+    ``integrator = "rk4"``) at ``dt = 0.01`` s, recording every 10 steps.
+    """
+    if n_robots < 2:
+        raise ValueError(f"n_robots = {n_robots}: the coordination term needs at least 2 robots")
+    rng = np.random.default_rng(seed)
+    scale = (n_robots * SPACE_SECURE_DISTANCE) / (SPACE_EXAMPLE_ROBOTS * SPACE_EXAMPLE_SECURE_DISTANCE)
+    shape = {"center": list(SPACE_SHAPE["center"]),
+             **{k: [scale * a for a in SPACE_SHAPE[k]] for k in "ABCDEF"}}
+    efd = EFD3D(shape["center"], *(shape[k] for k in "ABCDEF"))
+    starts = efd.points(rng.uniform(0.0, 2 * np.pi, n_robots)) + rng.normal(0.0, noise, (n_robots, 3))
+    return {
+        "name": f"bench-space-{n_robots}",
+        "seed": seed,
+        "groups": [{"name": "robots", "kind": "holonomic", "nodes": list(range(1, n_robots + 1)),
+                    "initial": starts.tolist()}],
+        "graph": {"followers": n_robots, "edges": [[0, i] for i in range(1, n_robots + 1)]},
+        "leader": {"x0": [0.0, 0.0, 0.0]},
+        "mission": {"kind": "space-curve", **SPACE_GAINS, "secure_distance": SPACE_SECURE_DISTANCE,
+                    "neighbours": min(2, n_robots - 1), "shape": shape},
+        "simulation": {"t_end": 1.0, "dt": SPACE_DT, "save_every": 10 * SPACE_DT, "integrator": integrator},
+    }
+
+
 def _row(case: str, n: int, engine_rate: float, naive_rate: float) -> dict:
     return {"case": case, "n": n, "agent_steps_per_s": engine_rate, "naive_agent_steps_per_s": naive_rate,
             "ratio": engine_rate / naive_rate}
@@ -153,8 +211,41 @@ def _unicycle_row(n: int, min_seconds: float) -> dict:
     return _row(UNICYCLE_CASE, n, n * steps / t_engine, n * naive_steps / t_naive)
 
 
-def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, min_seconds: float = 0.5,
-              progress=None) -> list[dict]:
+def _space_row(n: int, min_seconds: float) -> dict:
+    start = time.perf_counter()
+    plan = design(parse_scenario(bench_space_scenario(n), source=f"bench-space-{n}"))
+    design_s = time.perf_counter() - start
+    runtime = SpaceRuntime(plan)
+    X0 = runtime.initial_state(np.random.default_rng(0))
+    dt = SPACE_DT
+    steps = int(np.clip(5e5 / n, 20, 200)) // 10 * 10
+    settings = SimulationSettings(t_end=steps * dt, dt=dt, save_every=10 * dt, integrator=plan.settings.integrator)
+    # one run with the neighbour search timed (apart from the timed runs: the wrapper's clock calls stay out of them)
+    searching, begin_step = [0.0], runtime.begin_step
+
+    def timed_begin_step(t, X):
+        t0 = time.perf_counter()
+        begin_step(t, X)
+        searching[0] += time.perf_counter() - t0
+
+    runtime.begin_step = timed_begin_step
+    try:
+        t0 = time.perf_counter()
+        status = integrate(runtime, X0, settings).status
+        share = searching[0] / (time.perf_counter() - t0)
+    finally:
+        del runtime.begin_step                         # back to the class's method
+    if status.status.value != "finished":
+        raise RuntimeError(f"space benchmark run for N = {n} did not finish: {status.message}")
+    t_engine, _ = _time(lambda: integrate(runtime, X0, settings), min_seconds)
+    naive_steps = max(1, int(200 / n))
+    t_naive, _ = _time(lambda: simulate_naive_space(runtime, X0, dt, naive_steps), min_seconds)
+    return {**_row(SPACE_CASE, n, n * steps / t_engine, n * naive_steps / t_naive), "design_s": design_s,
+            "neighbour_share": share}
+
+
+def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_sizes=(),
+              min_seconds: float = 0.5, progress=None) -> list[dict]:
     """Measure the engine and the naive loop for each fleet size; see the module docstring.
 
     Parameters
@@ -163,6 +254,10 @@ def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, min_second
         Fleet sizes of the ``observer-4.34`` entry (empty: skip it).
     unicycle_sizes : iterable of int
         Fleet sizes of the ``unicycles-deployment`` entry (empty: skip it).
+    space_sizes : iterable of int
+        Fleet sizes of the ``space-deployment`` entry, at least 2 robots each.  Empty by default, so
+        that calls written before the entry existed get the rows they did; ``formationkit bench``
+        passes :data:`SPACE_SIZES` unless other entries' sizes are named.
     min_seconds : float
         Minimum timing of each measurement [s] (repeated calls until then).
     progress : callable, optional
@@ -172,10 +267,11 @@ def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, min_second
     -------
     list of dict
         One row per case and size: ``case``, ``n``, ``agent_steps_per_s`` (engine),
-        ``naive_agent_steps_per_s`` and their ``ratio``; the observer rows first.
+        ``naive_agent_steps_per_s`` and their ``ratio`` (the ``space-deployment`` rows also
+        ``design_s`` and ``neighbour_share``); the observer rows first, then the unicycles, then space.
     """
     rows = []
-    for ns, measure in ((sizes, _observer_row), (unicycle_sizes, _unicycle_row)):
+    for ns, measure in ((sizes, _observer_row), (unicycle_sizes, _unicycle_row), (space_sizes, _space_row)):
         for n in ns:
             rows.append(measure(int(n), min_seconds))
             if progress is not None:
