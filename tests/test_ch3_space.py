@@ -10,7 +10,6 @@ import pytest
 from formationkit import evaluate, simulate
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
-from formationkit.sim.space import SpaceRuntime
 from formationkit.synthesis.plan import design
 
 QUIET = ["mission.secure_distance=1e-6", "mission.epsilon=0"]   # no springs, no regularization: exact decay laws
