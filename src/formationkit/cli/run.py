@@ -120,6 +120,9 @@ def _print_plan(plan) -> None:
     for name in ("K", "F", "Q", "S"):
         if gains[name] is not None:
             out.print(_matrix(name, gains[name]), highlight=False)
+    if gains["given"]:
+        out.print(f"  gains given by the scenario (each verified): {', '.join(gains['given'])}; designed: "
+                  f"{', '.join(gains['designed']) or 'none'}", highlight=False)
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats: {m['content']})" for m in proto["messages"])
     out.print(f"  transmits per agent and step: {msgs}; output-only: {proto['output_only']}", highlight=False)
     for w in diag["warnings"]:

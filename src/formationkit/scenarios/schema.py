@@ -198,14 +198,24 @@ class Lqr(_Strict):
 
 
 class Gains(_Strict):
+    """``K`` by poles, LQR or given; ``Q`` (LMI (4.41)), ``F = -Q^-1 C^T`` and ``S`` (LMI (4.59), protocol
+    (4.56)) designed unless given, and every given one verified."""
+
     poles: list[float] | None = None
     lqr: Lqr | None = None
     K: Matrix | None = None
+    Q: Matrix | None = None
+    F: Matrix | None = None
+    S: Matrix | None = None
+    F_rtol: PositiveFloat = Field(default=5e-3, description="relative tolerance of a given F against -Q^-1 C^T "
+                                                             "(printed gains are rounded)")
 
     @model_validator(mode="after")
     def _at_most_one(self):
         if sum(x is not None for x in (self.poles, self.lqr, self.K)) > 1:
             raise ValueError("give at most one of gains.poles, gains.lqr, gains.K")
+        if self.F is not None and self.Q is None:
+            raise ValueError("gains.F needs gains.Q: F = -Q^-1 C^T is checked against it")
         return self
 
 

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from ..errors import DesignError
+from ..errors import AssumptionError, DesignError
 
-__all__ = ["LmiSolution", "solve_observer_lmi", "solve_lyapunov_lmi"]
+__all__ = ["LmiSolution", "solve_observer_lmi", "solve_lyapunov_lmi", "verify_observer_lmi", "verify_lyapunov_lmi"]
 
 
 @dataclass(frozen=True)
@@ -124,3 +124,49 @@ def solve_lyapunov_lmi(Acl: np.ndarray) -> LmiSolution:
     if not (lhs < 0 and smin > 0):
         raise DesignError(f"LMI (4.59) is not strictly feasible (max eig = {lhs:.3g}, min eig S = {smin:.3g})")
     return LmiSolution(Sv, lhs, smin)
+
+
+def _spd(X, name: str) -> np.ndarray:
+    X = np.asarray(X, float)
+    if X.ndim != 2 or X.shape[0] != X.shape[1]:
+        raise AssumptionError(f"gains.{name} has shape {X.shape}: expected a square matrix")
+    asym = float(np.abs(X - X.T).max())
+    if asym > 1e-9 * max(1.0, float(np.abs(X).max())):
+        raise AssumptionError(f"gains.{name} is not symmetric (max |{name} - {name}^T| = {asym:.3g})")
+    X = _sym(X)
+    low = float(np.linalg.eigvalsh(X).min())
+    if not low > 0:
+        raise AssumptionError(f"gains.{name} is not positive definite: its smallest eigenvalue is {low:.4g}")
+    return X
+
+
+def verify_observer_lmi(A: np.ndarray, C: np.ndarray, Q) -> LmiSolution:
+    """Check a given ``Q`` against LMI (4.41): ``Q > 0`` and ``Q A + A^T Q - 2 C^T C < 0``.
+
+    Raises
+    ------
+    AssumptionError
+        Naming the violated eigenvalue.
+    """
+    A, C = np.asarray(A, float), np.asarray(C, float)
+    Q = _spd(Q, "Q")
+    if Q.shape != A.shape:
+        raise AssumptionError(f"gains.Q is {Q.shape[0]}x{Q.shape[1]}: expected {A.shape[0]}x{A.shape[0]} (n x n)")
+    lhs = float(np.linalg.eigvalsh(Q @ A + A.T @ Q - 2 * C.T @ C).max())
+    if not lhs < 0:
+        raise AssumptionError(f"gains.Q fails LMI (4.41): the largest eigenvalue of Q A + A^T Q - 2 C^T C is "
+                              f"{lhs:.4g}, not < 0")
+    return LmiSolution(Q, lhs, float(np.linalg.eigvalsh(Q).min()))
+
+
+def verify_lyapunov_lmi(Acl: np.ndarray, S) -> LmiSolution:
+    """Check a given ``S`` against LMI (4.59): ``S > 0`` and ``S Acl + Acl^T S < 0``."""
+    Acl = np.asarray(Acl, float)
+    S = _spd(S, "S")
+    if S.shape != Acl.shape:
+        raise AssumptionError(f"gains.S is {S.shape[0]}x{S.shape[1]}: expected {Acl.shape[0]}x{Acl.shape[0]}")
+    lhs = float(np.linalg.eigvalsh(S @ Acl + Acl.T @ S).max())
+    if not lhs < 0:
+        raise AssumptionError(f"gains.S fails LMI (4.59): the largest eigenvalue of S (A + BK) + (A + BK)^T S is "
+                              f"{lhs:.4g}, not < 0")
+    return LmiSolution(S, lhs, float(np.linalg.eigvalsh(S).min()))

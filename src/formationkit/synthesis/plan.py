@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..dynamics.linear import LinearAgent
-from ..errors import ScenarioError
+from ..errors import AssumptionError, ScenarioError
 from ..expressions import ExpressionVector
 from ..graphs import Topology, TopologyReport
 from ..network.schedule import CutOffInterval
@@ -35,7 +35,7 @@ from .builders import (
 )
 from .checks import require_detectable, require_stabilizable
 from .gains import feedback_gain
-from .lmi import solve_observer_lmi
+from .lmi import solve_observer_lmi, verify_observer_lmi
 from .protocols import ProtocolRequest, protocol_entry
 from .mission import MissionPlan, design_mission
 from .space import SpacePlan, design_space
@@ -57,6 +57,8 @@ class Gains:
     S : (n, n) array or None   LMI (4.59), protocol (4.56) only
     alpha : float or None      switching gain of (4.56)
     Gamma : (q, q) array  ``I_q``
+    given : tuple of str
+        The gains the scenario gave (verified, not designed), e.g. ``("K", "Q", "F", "S", "alpha")``.
     """
 
     K: np.ndarray
@@ -66,11 +68,15 @@ class Gains:
     S: np.ndarray | None
     alpha: float | None
     Gamma: np.ndarray
+    given: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         out = {k: (None if v is None else np.asarray(v).tolist()) for k, v in
                (("K", self.K), ("F", self.F), ("Q", self.Q), ("P", self.P), ("S", self.S), ("Gamma", self.Gamma))}
         out["alpha"] = self.alpha
+        out["given"] = list(self.given)
+        out["designed"] = [k for k in ("K", "Q", "F", "S", "alpha") if k not in self.given
+                           and (k not in ("S", "alpha") or out[k] is not None)]
         return out
 
 
@@ -176,6 +182,19 @@ class Plan:
         }
 
 
+def _given_F(F: np.ndarray, expected: np.ndarray, rtol: float) -> np.ndarray:
+    """A given ``F`` must be ``-Q^-1 C^T`` (Algorithm 4.21, step 3) to ``rtol`` (printed values are rounded)."""
+    if F.shape != expected.shape:
+        raise ScenarioError(f"gains.F has shape {F.shape}: expected {expected.shape} (n x q)")
+    gap = float(np.abs(F - expected).max())
+    scale = float(np.abs(expected).max())
+    if gap > rtol * scale:
+        raise AssumptionError(f"gains.F is not -Q^-1 C^T for the given Q: they differ by up to {gap:.4g} "
+                              f"({gap / scale:.3g} relative, above gains.F_rtol = {rtol:g}); -Q^-1 C^T = "
+                              f"{np.round(expected, 4).tolist()}")
+    return F
+
+
 def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | None) -> list[str]:
     warnings = []
     for c in cut_off:
@@ -235,15 +254,21 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
         lqr_weights=None if g.lqr is None else (np.asarray(g.lqr.Q, float), np.asarray(g.lqr.R, float)),
         K=None if g.K is None else np.asarray(g.K, float),
     )
-    lmi = solve_observer_lmi(agent.A, agent.C)
+    lmi = solve_observer_lmi(agent.A, agent.C) if g.Q is None else verify_observer_lmi(agent.A, agent.C, g.Q)
     Q = lmi.X
     P = np.linalg.inv(Q)
     F = -P @ agent.C.T
+    if g.F is not None:
+        F = _given_F(np.asarray(g.F, float), F, g.F_rtol)
     observer = ObserverGains(agent, fb.K, F, Q)
 
     u0 = build_leader_input(scenario, agent, leader_group.plant.leader_extra_inputs)
     e0 = input_bound(u0, settings.t_end)
-    built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0))
+    if g.S is not None and scenario.protocol.kind != "observer-leader-input":
+        raise ScenarioError(f"gains.S is the S of LMI (4.59), used by protocol (4.56) only; protocol.kind = "
+                            f"{scenario.protocol.kind!r}: omit it")
+    S_given = None if g.S is None else np.asarray(g.S, float)
+    built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0, S_given))
     protocol = built.protocol
     coupling = ExpressionVector.from_strings([scenario.protocol.c0], symbols=("i", "eta"), where="protocol.c0")
     check_initial_coupling(coupling, scenario.graph.followers, built.coupling_lower)
@@ -258,7 +283,9 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
         no_spanning_tree=cut_off,
         warnings=tuple(built.warnings) + tuple(_cut_off_warnings(cut_off, scenario.network)),
     )
-    gains = Gains(K=fb.K, Q=Q, F=F, P=P, S=built.S, alpha=built.alpha, Gamma=np.eye(agent.q))
+    given = tuple(k for k, v in (("K", g.K), ("Q", g.Q), ("F", g.F), ("S", g.S)) if v is not None) + (
+        ("alpha",) if built.alpha is not None and scenario.protocol.alpha != "auto" else ())
+    gains = Gains(K=fb.K, Q=Q, F=F, P=P, S=built.S, alpha=built.alpha, Gamma=np.eye(agent.q), given=given)
     initial = InitialStates(np.asarray(scenario.leader.x0, float), followers, coupling)
     return Plan(scenario, scenario_key(scenario), agent, team, topology, report, formation, protocol, u0,
                 network, gains, diagnostics, settings, initial)

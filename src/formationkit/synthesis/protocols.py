@@ -24,7 +24,7 @@ from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
 from ..scenarios.schema import Protocol as ProtocolTable
 from ..scenarios.schema import ProtocolKind, SwitchingKind
-from .lmi import solve_lyapunov_lmi
+from .lmi import solve_lyapunov_lmi, verify_lyapunov_lmi
 
 __all__ = ["ProtocolRequest", "ProtocolDesign", "ProtocolEntry", "register_protocol", "protocol_entry",
            "registered_protocols"]
@@ -42,12 +42,15 @@ class ProtocolRequest:
     agent : LinearAgent
     leader_input_bound : float
         ``sup ||u_0(t)||`` on ``[0, t_end]`` (0 for no leader input).
+    S : (n, n) array or None
+        A given ``S`` of LMI (4.59) (verified instead of designed).
     """
 
     table: ProtocolTable
     observer: ObserverGains
     agent: LinearAgent
     leader_input_bound: float
+    S: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -133,7 +136,8 @@ def _observer(request: ProtocolRequest) -> ProtocolDesign:
 def _leader_input(request: ProtocolRequest) -> ProtocolDesign:
     """(4.56): ``S`` from LMI (4.59), ``alpha >= sup ||u_0||`` (Assumption 4.25), ``c_i(0) >= 1``."""
     pc, agent, e0 = request.table, request.agent, request.leader_input_bound
-    sol = solve_lyapunov_lmi(agent.A + agent.B @ request.observer.K)
+    Acl = agent.A + agent.B @ request.observer.K
+    sol = solve_lyapunov_lmi(Acl) if request.S is None else verify_lyapunov_lmi(Acl, request.S)
     if pc.alpha == "auto":
         if e0 == 0:
             raise AssumptionError(
