@@ -20,11 +20,11 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def ex2_runs(tmp_path_factory):
-    """ch4-ex2 through the CLI, with the discontinuous switching (4.58) and with the boundary layer."""
+    """ch4-ex2-designed through the CLI, with the discontinuous switching (4.58) and with the boundary layer."""
     root = tmp_path_factory.mktemp("ex2")
     results = {}
     for switching in ("sign", "boundary-layer"):
-        d = builtin_dict("ch4-ex2")
+        d = builtin_dict("ch4-ex2-designed")
         d["protocol"]["switching"] = switching
         path = root / f"{switching}.toml"
         path.write_text(tomli_w.dumps(d))
@@ -114,3 +114,22 @@ def test_alpha_covers_the_xy_part_of_the_target_input():
     xy = np.hypot(2 / 50, 3 / 50 - np.exp(-0.2 * t) / 10)
     assert plan.diagnostics.leader_input_bound == pytest.approx(xy.max(), abs=1e-6)
     assert plan.gains.alpha >= plan.diagnostics.leader_input_bound
+
+
+def test_the_thesis_exact_example_2_uses_the_printed_gains_and_tracks(tmp_path):
+    """ch4-ex2: the printed K, Q (the printed P, typo corrected), F, S and alpha = 0.08, each verified; tracking
+    starts after the climb (protocol.start = 7 s): no virtual input before it."""
+    res = runner.invoke(app, ["check", "ch4-ex2", "--json"])
+    assert res.exit_code == 0, res.output
+    gains = json.loads(res.stdout)["gains"]
+    assert gains["given"] == ["K", "Q", "F", "S", "alpha"] and gains["alpha"] == 0.08
+    assert gains["S"][0][0] == 42.8006 and gains["Q"][0][3] == 0.0
+    res = runner.invoke(app, ["run", "ch4-ex2", "-o", str(tmp_path / "run"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    s = json.loads((tmp_path / "run" / "metrics.json").read_text())["summary"]
+    assert s["output_error_final_max"] < 0.05 and s["altitude_error_final_max"] < 0.01
+    from formationkit.io.netcdf import read_dataset
+
+    ds = read_dataset(tmp_path / "run" / "trajectory.nc")
+    before = ds["time"].values < 7.0
+    assert np.all(ds["u"].values[before, 1:] == 0.0) and np.any(ds["u"].values[~before, 1:] != 0.0)

@@ -40,9 +40,9 @@ def test_mixed_fleet_finishes_and_encloses_the_target(mixed_run):
 
 def test_followers_that_do_not_hear_another_group_are_unaffected_by_it():
     """In mixed-fleet, followers 1-3 hear only the target and each other (3 -> 5 feeds the second cycle, nothing
-    comes back), so they must evolve exactly as in ch4-ex2, where 4-6 are quadrotors too."""
+    comes back), so they must evolve exactly as in ch4-ex2-designed (the same gains), where 4-6 are quadrotors too."""
     runs = []
-    for name in ("mixed-fleet", "ch4-ex2"):
+    for name in ("mixed-fleet", "ch4-ex2-designed"):
         sc = load_scenario(name, overrides=["simulation.t_end=6", "simulation.save_every=0.05"])
         runs.append(simulate(design(sc)).dataset)
     mixed, quads = runs

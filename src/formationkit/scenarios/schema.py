@@ -190,6 +190,9 @@ class Protocol(_Strict):
     alpha_margin: PositiveFloat = Field(default=1.05, description="alpha = margin * sup ||u_0|| when 'auto'")
     switching: SwitchingKind = SwitchingKind.SIGN
     epsilon: PositiveFloat = Field(default=0.01, description="boundary-layer width of X(z)")
+    start: NonNegativeFloat = Field(default=0.0, description="formation tracking starts at this time [s]; before it "
+                                    "the followers' model inputs are zero (quadrotors climb and hover) and the "
+                                    "protocol's states rest")
 
 
 class Lqr(_Strict):

@@ -120,6 +120,7 @@ class Runtime:
         if self.input_delay is not None:
             self._input_history = History((a.p, plan.topology.n_followers), spec.input_horizon, dt)
         self.stepped = isinstance(self.channel, NetworkChannel) or self._input_history is not None
+        self.start = float(plan.scenario.protocol.start)
         self.smooth = proto.smooth
         self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
 
@@ -262,9 +263,12 @@ class Runtime:
         received = self.channel.receive(t, proto.transmit(own, z))
         own_f = Measurements(y[:, 1:], h[:, 1:], u_r, x[:, 1:] if uses_state else None)
         zf = z[:, 1:]
-        if held is None and not proto.smooth:
-            held = proto.hold(own_f, zf, ze, received)
-        u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
+        if t < self.start:                           # before protocol.start: no input, the protocol at rest
+            u, dz, dze = np.zeros((a.p, zf.shape[1])), np.zeros_like(zf), np.zeros_like(ze)
+        else:
+            if held is None and not proto.smooth:
+                held = proto.hold(own_f, zf, ze, received)
+            u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u0 = self.leader_u(t)
         dX = np.zeros(X.shape)                      # the leader's protocol rows stay zero
         applied = u if self._input_history is None else self._applied_input(t, u)
