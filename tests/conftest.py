@@ -17,4 +17,4 @@ def builtin_dict(name: str) -> dict:
 
 @pytest.fixture
 def ex1_dict() -> dict:
-    return builtin_dict("ch4-ex1")
+    return builtin_dict("ch4-ex1-designed")

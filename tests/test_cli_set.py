@@ -31,7 +31,7 @@ def test_check_refuses_a_bad_override_with_the_key(tmp_path):
 
 
 def test_an_override_changes_the_design(tmp_path):
-    res = runner.invoke(app, ["check", "ch4-ex1", "--json", "--set", "gains.poles=[-2, -3, -4]"])
+    res = runner.invoke(app, ["check", "ch4-ex1-designed", "--json", "--set", "gains.poles=[-2, -3, -4]"])
     assert res.exit_code == 0, res.output
     import json
 

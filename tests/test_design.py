@@ -234,7 +234,7 @@ def test_builtin_names():
     assert {"ch4-ex1", "double-integrator-leader-input"} <= set(builtin_names())
 
 
-@pytest.mark.parametrize("name", ["ch4-ex1", "double-integrator-leader-input"])
+@pytest.mark.parametrize("name", ["ch4-ex1-designed", "double-integrator-leader-input"])
 def test_design_diagnostics_agree_with_the_facts(plans, name):
     plan = plans[name]
     A, B, C = plan.agent.A, plan.agent.B, plan.agent.C

@@ -20,13 +20,13 @@ def _matrix(M) -> str:
 
 @pytest.fixture(scope="module")
 def designed():
-    return design(load_scenario("ch4-ex2"))
+    return design(load_scenario("ch4-ex2-designed"))
 
 
 def test_given_gains_equal_to_the_designed_ones_are_accepted_and_reported(designed):
     g = designed.gains
     table = ", ".join(f"{k} = {_matrix(v)}" for k, v in (("K", g.K), ("Q", g.Q), ("F", g.F), ("S", g.S)))
-    res = CliRunner().invoke(app, ["check", "ch4-ex2", "--json", "--set", "protocol.alpha=0.08",
+    res = CliRunner().invoke(app, ["check", "ch4-ex2-designed", "--json", "--set", "protocol.alpha=0.08",
                                    "--set", f"gains={{{table}}}"])
     assert res.exit_code == 0, res.output
     gains = json.loads(res.stdout)["gains"]
@@ -37,7 +37,7 @@ def test_given_gains_equal_to_the_designed_ones_are_accepted_and_reported(design
 
 def _with_gains(**gains):
     table = ", ".join(f"{k} = {_matrix(v)}" for k, v in gains.items())
-    return load_scenario("ch4-ex2", overrides=[f"gains={{{table}}}"])
+    return load_scenario("ch4-ex2-designed", overrides=[f"gains={{{table}}}"])
 
 
 def test_a_given_Q_is_checked_against_lmi_4_41(designed):
@@ -68,6 +68,6 @@ def test_a_given_S_is_checked_against_lmi_4_59(designed):
 
 
 def test_check_says_which_gains_were_given(designed):
-    res = CliRunner().invoke(app, ["check", "ch4-ex2", "--set", f"gains.S={_matrix(designed.gains.S)}"])
+    res = CliRunner().invoke(app, ["check", "ch4-ex2-designed", "--set", f"gains.S={_matrix(designed.gains.S)}"])
     assert res.exit_code == 0, res.output
     assert "gains given by the scenario (each verified): S; designed: K, Q, F, alpha" in res.output

@@ -33,8 +33,8 @@ THESIS_K = np.array([[-0.875, 2.25, -2.75], [1.875, -2.75, 0.75]])
 
 
 def ex1_dict() -> dict:
-    """A fresh parsed copy of the built-in ch4-ex1 TOML."""
-    raw = resources.files("formationkit.scenarios.builtin").joinpath("ch4-ex1.toml").read_text("utf-8")
+    """A fresh parsed copy of the built-in ch4-ex1-designed TOML (gains designed, so tests can change them)."""
+    raw = resources.files("formationkit.scenarios.builtin").joinpath("ch4-ex1-designed.toml").read_text("utf-8")
     return tomllib.loads(raw)
 
 
