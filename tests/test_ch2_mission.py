@@ -157,3 +157,17 @@ def test_the_printed_ipf_is_reported_as_not_vanishing_on_its_curve():
     assert "erratum E12" in warning
     far = [float(x.split(" m")[0]) for x in warning.split("ending ")[1].split(", ")]
     assert max(far) > 1.0                                # metres off the true curve, as the spec measured
+
+
+def test_remark_2_8_cross_coupling_is_off_by_default_and_moves_the_leader_when_on():
+    base = ["simulation.t_end=10"]
+    off = simulate(design(load_scenario("ch2-uav-ugv", overrides=base))).dataset
+    on = simulate(design(load_scenario("ch2-uav-ugv", overrides=base + ["mission.cross_coupling=0.5"]))).dataset
+    task1 = off["task"].values == 1
+    # identical during task 1, and the leader deviates from its path in task 2 to reduce the robots' errors
+    np.testing.assert_array_equal(on["pose"].values[task1], off["pose"].values[task1])
+    assert not np.array_equal(on["pose"].values[~task1, 0], off["pose"].values[~task1, 0])
+    err = lambda ds: np.linalg.norm(ds["tracking_error"].values[~task1, 1:, :2], axis=-1).mean()   # noqa: E731
+    assert err(on) < err(off)
+    with pytest.raises(ScenarioError, match="a virtual leader has none"):
+        design(load_scenario("ch2-robotino-tvf", overrides=["mission.cross_coupling=0.5"]))

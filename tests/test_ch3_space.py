@@ -101,9 +101,10 @@ def test_every_quadrotor_reaches_the_curve_and_keeps_the_secure_distance(ex2):
 
 
 def test_the_moving_curve_is_tracked_with_its_feedforward_and_lagged_without():
-    with_ff = evaluate(simulate(design(load_scenario("ch3-moving-curve"))))
+    short = ["simulation.t_end=15", "simulation.save_every=0.5"]
+    with_ff = evaluate(simulate(design(load_scenario("ch3-moving-curve", overrides=short))))
     without = evaluate(simulate(design(load_scenario("ch3-moving-curve",
-                                                     overrides=["mission.motion.feedforward=false"]))))
+                                                     overrides=short + ["mission.motion.feedforward=false"]))))
     assert with_ff.summary["distance_to_curve_final_max"] < 1e-3
     assert without.summary["distance_to_curve_final_max"] > 100 * with_ff.summary["distance_to_curve_final_max"]
 

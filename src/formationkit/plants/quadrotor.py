@@ -130,11 +130,13 @@ class QuadrotorPlant:
 
     def references(self, t: float, u: np.ndarray) -> np.ndarray:
         """Cascade references: on a path, the path's ``(12, m)`` waypoints with feed-forward at
-        ``tau = t - path_start``; in waypoint mode without a path, ``u`` itself (the rows of
+        ``tau = t - path_start``, ``u`` added to the acceleration feed-forward; in waypoint mode without a path, ``u`` itself (the rows of
         ``ReferenceRow``: a reference particle and its rate, chapter 3); else ``(6, m)``: virtual
         accelerations ``u``, ``Z_r``, ``psi_r = 0``, the altitude feed-forwards."""
         if self.path is not None:
-            return np.repeat(self.path.references(t - self.path_start)[:, None], u.shape[1], axis=1)
+            refs = np.repeat(self.path.references(t - self.path_start)[:, None], u.shape[1], axis=1)
+            refs[8:10] += u[:2]                     # an acceleration feed-forward (Remark 2.8); zero by default
+            return refs
         if self.controller.mode is GuidanceMode.WAYPOINT:
             return u                                # the input is the references themselves (chapter 3)
         refs = np.zeros((6, u.shape[1]))

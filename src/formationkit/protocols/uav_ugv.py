@@ -84,6 +84,7 @@ class UavUgvLaw:
     switch_time: float
     offset: float
     curve_parameter: CurveParameter = CurveParameter.NEAREST
+    cross_coupling: float = 0.0
 
     equation = "(2.22)-(2.33)"
     fields = (Field("p_r", 2, "deployment reference particle (2.22) [m]"),
@@ -129,6 +130,20 @@ class UavUgvLaw:
         ref = np.vstack([p_r, theta_r])
         e = robot_frame_error(q, ref)
         return tvf_command(q, e, pdot_r, thetadot_r, leader, o, od, self.offset, self.gains), ref, e
+
+    def leader_feedforward(self, tau: float, q: np.ndarray, leader: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Remark 2.8: ``-k [sum_j e_x |e_x|, sum_j e_y |e_y|]`` [m/s^2] in world axes, the robots' squared
+        position errors (with their signs, so that the leader moves to reduce them) fed into its
+        acceleration loop; ``(2, 1)``, zero when ``cross_coupling = 0``.
+
+        Only the pose and velocities of ``leader`` are used (its accelerations are not yet known).
+        """
+        if self.cross_coupling == 0.0:
+            return np.zeros((2, 1))
+        o, od, odd = self.offsets(tau, delta)
+        p_r, _, _ = tvf_reference(leader, o, od, odd)
+        e = p_r - q[:2]
+        return (-self.cross_coupling * (e * np.abs(e)).sum(axis=1))[:, None]
 
     def curve_parameters(self, q: np.ndarray, leader: np.ndarray, samples: int = 4096) -> np.ndarray:
         """``delta_j`` at the switch, from each robot's position and the leader's pose (spec A6)."""

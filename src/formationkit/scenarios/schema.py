@@ -415,6 +415,9 @@ class Mission(_Strict):
     Ktheta: PositiveFloat = 1.5
     Kv: PositiveFloat = 5.0
     robustifier: bool = Field(default=True, description="the term xi_w of (2.33)")
+    cross_coupling: NonNegativeFloat = Field(
+        default=0.0, description="Remark 2.8: gain [1/(m s^2)] feeding the robots' squared errors (signed, world "
+                                 "axes) into the leader's roll and pitch loops during task 2; 0 = off")
     curve_parameter: Literal["nearest", "polar"] = "nearest"
     shape: ShapeTable
     path: list[PathPiece] = Field(min_length=1)

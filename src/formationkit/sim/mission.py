@@ -73,14 +73,25 @@ class MissionRuntime:
         return X
 
     # ------------------------------------------------------------------ the leader
-    def _leader(self, t: float, L: np.ndarray):
+    def _leader_input(self, t: float, L: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """The leader's acceleration feed-forward ``(2, 1)``: Remark 2.8's term from the robots' errors in task 2
+        (computed from its pose and velocities), else zero."""
+        if not (self.law.cross_coupling and self.law.in_task2(t) and self.delta is not None):
+            return self._zero
         dL = np.empty_like(L)
-        self.leader.derivative_into(t, dL, L, self._zero[:, :1])
+        self.leader.derivative_into(t, dL, L, self._zero)
+        return self.law.leader_feedforward(t - self.law.switch_time, R[:3], self.leader.broadcast(L, dL), self.delta)
+
+    def _leader(self, t: float, L: np.ndarray, R: np.ndarray):
+        """The leader's derivative and its broadcast (the accelerations from its model and inputs)."""
+        dL = np.empty_like(L)
+        self.leader.derivative_into(t, dL, L, self._leader_input(t, L, R))
         return dL, self.leader.broadcast(L, dL)
 
     def broadcast(self, t: float, X: np.ndarray) -> np.ndarray:
         """The leader's broadcast ``(9,)`` at ``(t, X)`` (see :data:`~formationkit.protocols.uav_ugv.LEADER_BROADCAST`)."""
-        return self._leader(t, self.views(X)[0])[1]
+        L, R, _ = self.views(X)
+        return self._leader(t, L, R)[1]
 
     # ------------------------------------------------------------------ the robots' law
     def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray):
@@ -104,7 +115,7 @@ class MissionRuntime:
     def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         L, R, z = self.views(X)
         self._delta_at(t, X)
-        dL, b = self._leader(t, L)
+        dL, b = self._leader(t, L, R)
         q = R[:3]
         vc, dz, _, _ = self.command(t, q, z, b)
         # the command's rate along the flow, on the side of t that stays in the same task
@@ -155,7 +166,7 @@ class MissionRuntime:
                "ipf": np.concatenate([[np.nan], H])[None, :], "curve": curve,
                "regularized": np.concatenate([[np.nan], regularized & ~self.law.in_task2(t)])[None, :]}
         out["tracking_error"][2] = np.remainder(out["tracking_error"][2] + np.pi, 2 * np.pi) - np.pi
-        for group, plant, block, inputs in ((self.leader_group, self.leader, L, self._zero),
+        for group, plant, block, inputs in ((self.leader_group, self.leader, L, self._leader_input(t, L, R)),
                                             (self.robot_group, self.robots, R, u)):
             for name, values in plant.records(t, block, inputs).items():
                 full = out.setdefault(name, np.full((values.shape[0], self.n_nodes), np.nan))

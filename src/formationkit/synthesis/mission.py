@@ -201,6 +201,9 @@ def design_mission(scenario: Scenario) -> MissionPlan:
     k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
     path = _path(scenario)
     if leader_table.kind == "virtual":
+        if ms.cross_coupling:
+            raise ScenarioError("mission.cross_coupling (Remark 2.8) feeds the robots' errors into a quadrotor "
+                                "leader's roll and pitch loops: a virtual leader has none; set it to 0")
         leader_plant = VirtualLeader(path, ms.switch_time)
     else:
         try:
@@ -235,7 +238,7 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         raise ScenarioError(f"mission.filter_time = {ms.filter_time:g} s is too small for simulation.dt = "
                             f"{settings.dt:g} s: expected filter_time >= 2 dt")
     law = UavUgvLaw(H, dynamic, gains, ms.lambda1, ms.filter_time, ms.epsilon, ms.switch_time,
-                    robots_plant.model.params.offset, CurveParameter(ms.curve_parameter))
+                    robots_plant.model.params.offset, CurveParameter(ms.curve_parameter), ms.cross_coupling)
     jumps = tuple(path.jumps())
     warnings = [f"the leader's path jumps at tau = {j.time:g} s by (x, y, z, psi) = "
                 f"({', '.join(f'{v:.3g}' for v in j.jump)}) [m, m, m, rad]: the cascade will see a step (Table 2.1 "
