@@ -24,20 +24,9 @@ from formationkit.controllers.quadrotor_cascade import (
 from formationkit.dynamics.quadrotor import Quadrotor, QuadrotorParams
 from formationkit.errors import ScenarioError
 
+from test_cascade import _rk4  # noqa: E402  (the same fixed-step RK4 as the cascade's own tests)
+
 R = ReferenceRow
-
-
-def _rk4(f, x, t0, dt, n, record=None):
-    for k in range(n):
-        t = t0 + k * dt
-        k1 = f(t, x)
-        k2 = f(t + dt / 2, x + dt / 2 * k1)
-        k3 = f(t + dt / 2, x + dt / 2 * k2)
-        k4 = f(t + dt, x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        if record is not None:
-            record(t + dt, x)
-    return x
 
 
 def _circle(t, radius, w, z, *, phase=0.0, centre=(0.0, 0.0), feedforward=True, yaw_rate=None):
