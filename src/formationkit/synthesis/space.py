@@ -90,7 +90,7 @@ def _curve(scenario: Scenario) -> tuple[PlanarEFD3D, float]:
                             "one per harmonic, the same number for each")
     efd = EFD3D(sh.center, sh.A, sh.B, sh.C, sh.D, sh.E, sh.F)
     M = np.vstack([efd.cos_coefficients, efd.sin_coefficients])
-    s = np.linalg.svd(M - 0.0, compute_uv=False)
+    s = np.linalg.svd(M, compute_uv=False)
     residual = float(s[2] / s[0]) if s.size >= 3 and s[0] > 0 else 0.0
     try:
         return efd.planar(tol=sh.planarity_tol), residual
@@ -188,8 +188,12 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
     lam = min(ms.lambda1, ms.lambda2)
     none = np.zeros((N, 0), dtype=np.int64)
     still = replace(law, frame=CurveFrame())
-    ends = integrate_flow(lambda p: (lambda a, b, c, _: a + b)(*still.terms(0.0, p, none, p)), starts,
-                          8 * np.log(10.0) / lam)
+
+    def deployment(p: np.ndarray) -> np.ndarray:            # u^DP + u^DN: the flow without springs
+        u_par, u_nor, _, _ = still.terms(0.0, p, none, p)
+        return u_par + u_nor
+
+    ends = integrate_flow(deployment, starts, 8 * np.log(10.0) / lam)
     points = curve.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
     size = float(np.ptp(points, axis=0).max())
     dist = distance_to_closed_curve(ends.T, points)
