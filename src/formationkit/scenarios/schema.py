@@ -56,6 +56,12 @@ class QuadrotorTable(_Strict):
     Kf: list[float] | None = None
     omega_min: float | None = None
     omega_max: float | None = None
+    model: Literal["thesis", "rigid-body"] = Field(
+        default="thesis", description="'thesis': (2.9) with Euler-angle rates as body rates (the thesis's form); "
+                                      "'rigid-body': (2.6)-(2.7) integrated exactly with body rates")
+    plant: Literal["formationkit", "rotorpy"] = Field(
+        default="formationkit", description="'rotorpy': fly each vehicle on RotorPy's Multirotor "
+                                            "(pip install formationkit[rotorpy])")
     altitude: Expr | None = Field(default=None, description="Z_r(t) [m] of a quadrotor group without the leader "
                                                              "(with the leader: set by its state and input)")
 
