@@ -24,8 +24,12 @@ test: $(STAMP) chromium
 	$(PY) -m pytest
 
 demo: $(STAMP)
-	$(VENV)/bin/formationkit run demo -o out/demo
-	$(VENV)/bin/formationkit animate out/demo
+	$(VENV)/bin/formationkit run demo -o out/demo --overwrite
+	$(VENV)/bin/formationkit animate out/demo --overwrite
+	$(VENV)/bin/formationkit view out/demo --overwrite
+	$(VENV)/bin/formationkit report out/demo --overwrite
+	$(PY) -m formationkit.viz.browser out/demo/viewer.html out/demo/viewer.png --time 25 --select 2 \
+	  || echo "out/demo/viewer.png not written (the screenshot needs Chromium and Playwright)"
 
 bench: $(STAMP)
 	$(VENV)/bin/formationkit bench

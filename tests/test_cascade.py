@@ -182,16 +182,18 @@ def test_feedback_linearized_xy_loop_tracks_double_integrator():
 
     mismatch = []
 
+    nj = c.n_joint
+
     def f(t, S):
-        J, D = S[:24], S[24:]
+        J, D = S[:nj], S[nj:]
         u = law(t, J[0:2], J[3:5])
         r = np.concatenate([u, [[Zr], [0.0]]])
         dJ = c.closed_loop_derivative(t, J, r)
         mismatch.append((t, np.abs(dJ[3:5, 0] - u[:, 0]).max()))
         out = np.empty_like(S)
-        out[:24] = dJ
-        out[24:26] = D[2:4]
-        out[26:28] = law(t, D[0:2], D[2:4])
+        out[:nj] = dJ
+        out[nj:nj + 2] = D[2:4]
+        out[nj + 2:nj + 4] = law(t, D[0:2], D[2:4])
         return out
 
     x0 = np.zeros((12, 1))
@@ -204,7 +206,7 @@ def test_feedback_linearized_xy_loop_tracks_double_integrator():
     k = [0]
 
     def record(t, s):
-        err[k[0]] = np.abs(s[0:2, 0] - s[24:26, 0]).max()
+        err[k[0]] = np.abs(s[0:2, 0] - s[nj:nj + 2, 0]).max()
         k[0] += 1
 
     S = _rk4(f, S, 0.0, dt, n, record)
@@ -243,10 +245,10 @@ def test_attitude_bandwidth_and_step_bound():
     lam = c.attitude_loop_bandwidth()
     assert 15.0 < lam < 200.0  # faster than omega_n = 15 rad/s because of the rate filter pole
     eig = c.linearized_eigenvalues()
-    # the linearized cascade at hover is stable; the two zero eigenvalues are the
-    # position integrators, inert with the default ki = 0
-    assert c.position.ki == 0.0
-    assert np.sum(np.abs(eig) < 1e-9) == 2
+    # the linearized cascade at hover is stable; the five zero eigenvalues are the
+    # position and attitude integrators, inert with the default ki = 0, and the saturation clock
+    assert c.position.ki == 0.0 and c.attitude.ki == 0.0
+    assert np.sum(np.abs(eig) < 1e-9) == 5
     assert np.all(eig.real[np.abs(eig) >= 1e-9] < -0.1)
     bound = c.max_step()
     assert bound == pytest.approx(2.5 / max(lam, np.abs(eig).max()))

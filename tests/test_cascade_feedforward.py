@@ -121,7 +121,7 @@ def test_feedforward_velocity_makes_the_d_term_act_on_the_velocity_error():
     m = 4
     x = np.zeros((12, m))
     x[0:6] = rng.normal(size=(6, m))
-    z = rng.normal(scale=0.1, size=(12, m))
+    z = rng.normal(scale=0.1, size=(c.n_states, m))
     r = np.zeros((10, m))
     r[0:4] = rng.normal(size=(4, m))
     r[R.XD : R.YD + 1] = rng.normal(size=(2, m))
@@ -143,7 +143,7 @@ def test_feedforward_acceleration_is_added_to_the_pid_output():
     x = np.zeros((12, 1))
     x[0:2, 0] = [0.3, -0.2]
     x[3:5, 0] = [0.5, 0.1]
-    z = np.zeros((12, 1))  # derivative filter at its steady value for a zero velocity error
+    z = c.initial_state(1)  # derivative filter at its steady value for a zero velocity error
     r = np.zeros((10, 1))
     r[[R.X, R.Y], 0] = x[0:2, 0]
     r[[R.XD, R.YD], 0] = x[3:5, 0]
@@ -225,7 +225,7 @@ def test_acceleration_mode_ignores_the_horizontal_feedforward_rows():
     c = CascadeController(mode=GuidanceMode.ACCELERATION)
     rng = np.random.default_rng(2)
     x = rng.normal(scale=0.1, size=(12, 2))
-    z = rng.normal(scale=0.1, size=(12, 2))
+    z = rng.normal(scale=0.1, size=(c.n_states, 2))
     r6 = rng.normal(scale=0.5, size=(6, 2))
     r10 = np.concatenate([r6, rng.normal(size=(4, 2))])
     for a, b in zip(c.control(0.0, x, z, r6), c.control(0.0, x, z, r10)):
@@ -261,4 +261,4 @@ def test_batched_feedforward_equals_single():
 def test_bad_reference_rows_refused(n_rows):
     c = CascadeController()
     with pytest.raises(ScenarioError, match=rf"^references have {n_rows} rows: expected one of \(4, 6, 10, 12\)"):
-        c.control(0.0, np.zeros((12, 1)), np.zeros((12, 1)), np.zeros((n_rows, 1)))
+        c.control(0.0, np.zeros((12, 1)), c.initial_state(1), np.zeros((n_rows, 1)))

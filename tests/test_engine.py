@@ -61,7 +61,8 @@ def test_recording_happens_at_the_save_interval(ex1_dict):
     plan = _ex1(ex1_dict, t_end=2.0, dt=0.01, save_every=0.25)
     ds = simulate(plan).dataset
     assert np.allclose(ds.time.values, np.arange(9) * 0.25)
-    assert ds.sizes == {"time": 9, "agent": 9, "component": 3, "output": 2, "input": 2}
+    links = len(ex1_dict["graph"]["edges"])          # link_state (time, link): one column per edge of the graph
+    assert ds.sizes == {"time": 9, "agent": 9, "component": 3, "output": 2, "input": 2, "link": links}
 
 
 def test_divergence_is_reported_with_time_agent_and_hint(ex1_dict):

@@ -50,4 +50,9 @@ def test_builtin_matches_recorded_results(name):
             np.testing.assert_allclose(new_summary[key], value, rtol=1e-10, atol=1e-12, err_msg=f"{name}: {key}")
         else:
             assert new_summary[key] == value, f"{name}: summary.{key}"
-    assert new["metrics"]["status"] == ref["metrics"]["status"]
+    # the engine's outcome is unchanged; since issue 13 a finished run whose network lost its spanning tree
+    # (the two switching scenarios, 30-40 s) is reported "degraded", with the reasons
+    assert new["metrics"]["status_detail"] == ref["metrics"]["status_detail"]
+    degraded = bool(ref["metrics"].get("network", {}).get("no_spanning_tree_intervals"))
+    assert new["metrics"]["status"] == ("degraded" if degraded else ref["metrics"]["status"])
+    assert bool(new["metrics"].get("degraded_reasons")) == degraded

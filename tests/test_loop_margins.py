@@ -67,3 +67,15 @@ def test_unstable_or_wrong_sign_loops_are_refused():
         delay_margin_of(1 / (s - 1) ** 2)
     with pytest.raises(ModelError, match="never crosses unit gain"):
         delay_margin_of(0.1 / (s + 1))
+
+
+def test_example_3_delay_sits_between_the_two_loop_margins():
+    """ch4-ex3-delays flies Example-2's printed gains; its 90 ms input delay is inside the formation loop's
+    margin and beyond the attitude loop's (the README's explanation of Example-3, scenario 2)."""
+    from formationkit.scenarios.load import load_scenario
+
+    ex3, ex2 = load_scenario("ch4-ex3-delays"), load_scenario("ch4-ex2")
+    assert ex3.gains == ex2.gains and ex3.protocol == ex2.protocol
+    (segment,) = ex3.network.input_delay
+    m = loop_delay_margins(np.asarray(ex3.gains.K), CascadeController().attitude)
+    assert m.attitude < segment.delay < m.formation

@@ -24,7 +24,9 @@ def _plan(d):
 
 def _short_ex1(t_end=2.0):
     d = builtin_dict("ch4-ex1")
-    d["simulation"] |= {"t_end": t_end}
+    # the NumPy engine for every run here: a plain ch4-ex1 would otherwise run on the compiled kernel, which
+    # agrees with the reference to rounding (tests/test_compiled.py), and these tests compare runs bit for bit
+    d["simulation"] |= {"t_end": t_end, "engine": "numpy"}
     return d
 
 

@@ -333,7 +333,7 @@ def test_unknown_builtin_name_lists_builtins():
 
 
 def test_directory_is_not_a_scenario(tmp_path):
-    with pytest.raises(ScenarioError, match="no such scenario file"):
+    with pytest.raises(ScenarioError, match="is a directory; expected a scenario .toml file"):
         load_scenario(tmp_path)
 
 

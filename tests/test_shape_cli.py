@@ -82,7 +82,7 @@ def test_fit_svg_and_max_error(tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads(out.read_text())
     assert doc["implicit"]["degree"] == 12
-    r = invoke("shape", "fit", f, "--max-error", 2.0, "-o", out)
+    r = invoke("shape", "fit", f, "--max-error", 2.0, "-o", out, "--overwrite")     # issue 13: replace when asked
     assert r.exit_code == 0
     assert json.loads(out.read_text())["efd"]["reconstruction_error"] <= 2.0
 

@@ -37,3 +37,16 @@ class DesignError(FormationError):
 
 class SimulationError(FormationError):
     """The simulation could not be carried out as configured."""
+
+
+class OutputError(FormationError):
+    """An output path cannot be written, or writing it would replace something not asked to be replaced.
+
+    Raised before any work is done where possible (``formationkit run`` checks its
+    output directory before simulating); the message names the path and what to do
+    (``--overwrite``, another path, fix the permissions).
+    """
+
+
+class InputFileError(FormationError):
+    """An input file (scenario, contour, shape, run directory) cannot be read or is not what it claims to be."""

@@ -13,7 +13,13 @@ from ..sim.trajectory import Trajectory
 from .mission import MissionMetrics, evaluate_mission
 from .space import SpaceMetrics, evaluate_space
 
-__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index"]
+__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index", "degradation",
+           "MIN_DELIVERED_FRACTION", "MAX_SATURATION_FRACTION"]
+
+#: A finished run is ``degraded`` when its network delivered less than this fraction of the link-steps.
+MIN_DELIVERED_FRACTION = 0.5
+#: ... or when some follower had a saturated rotor for more than this fraction of the run.
+MAX_SATURATION_FRACTION = 0.1
 
 
 def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: float = 1.0) -> float:
@@ -79,18 +85,97 @@ class FollowerMetrics:
     control_effort: float
 
 
+def _spans(seconds: float) -> str:
+    return f"{seconds:.3g} s"
+
+
+def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str, ...]:
+    """Why a run that finished was nevertheless degraded (empty: it was not).
+
+    A finished run is degraded when
+
+    * its network had no directed spanning tree rooted at the leader for a while
+      (Assumption 4.17 failed on an interval: the cut-off followers cannot track, Theorem 4.19
+      does not apply there);
+    * the network delivered less than :data:`MIN_DELIVERED_FRACTION` of its link-steps
+      (``network.delivered_fraction``), or nothing at all, or some followers never heard the
+      leader through links that delivered (``network.cut_off_by_loss``);
+    * some follower had a saturated rotor (``rotor_saturation_time``) for more than
+      :data:`MAX_SATURATION_FRACTION` of the run: the feedback linearization (4.76) behind
+      the protocol's double integrator did not hold.
+
+    Parameters
+    ----------
+    status : dict
+        The engine's status (``RunStatus.to_dict()``); only ``"finished"`` runs can be degraded.
+    summary : dict
+        The run's summary metrics (``t_end``, optional ``rotor_saturation_time``).
+    network : dict or None
+        ``metrics.json["network"]`` (:func:`formationkit.network.accounting.network_report`).
+
+    Returns
+    -------
+    tuple of str
+        One sentence per reason, each naming the metric and its value.
+    """
+    if status.get("status") != "finished":
+        return ()
+    reasons = []
+    t_end = float(summary.get("t_end") or 0.0)
+    if network:
+        intervals = network.get("no_spanning_tree_intervals") or []
+        if intervals:
+            total = sum((t_end if iv.get("end") is None else min(iv["end"], t_end)) - iv["start"] for iv in intervals)
+            shown = "; ".join(
+                f"{iv['start']:g}-{'end' if iv.get('end') is None else format(iv['end'], 'g')} s "
+                f"(cut off: {', '.join(map(str, iv.get('cut_off', [])))})" for iv in intervals[:5])
+            more = f"; {len(intervals) - 5} more" if len(intervals) > 5 else ""
+            reasons.append(f"the network had no spanning tree rooted at the leader for {_spans(total)} of "
+                           f"{_spans(t_end)} (Assumption 4.17): {shown}{more} "
+                           "(network.no_spanning_tree_intervals)")
+        delivered = network.get("delivered_fraction")
+        if delivered is not None and delivered == 0.0:
+            reasons.append("the network delivered no message at all (network.delivered_fraction = 0)")
+        elif delivered is not None and delivered < MIN_DELIVERED_FRACTION:
+            reasons.append(f"the network delivered {100 * delivered:.1f} % of its messages, less than "
+                           f"{100 * MIN_DELIVERED_FRACTION:.0f} % (network.delivered_fraction)")
+        cut = network.get("cut_off_by_loss") or []
+        if cut and delivered != 0.0:
+            reasons.append(f"followers {', '.join(map(str, cut))} never heard the leader through the links that "
+                           "delivered (network.cut_off_by_loss)")
+    saturated = summary.get("rotor_saturation_time")
+    if saturated is not None and t_end > 0 and saturated > MAX_SATURATION_FRACTION * t_end:
+        reasons.append(f"a follower's rotors were saturated for {_spans(saturated)} of {_spans(t_end)}, more than "
+                       f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
+                       "feedback linearization (4.76) did not hold")
+    return tuple(reasons)
+
+
 @dataclass(frozen=True)
 class Metrics:
-    """Summary of a run; ``to_dict()`` is ``metrics.json``."""
+    """Summary of a run; ``to_dict()`` is ``metrics.json``.
+
+    ``status`` is the engine's outcome (``finished`` or ``diverged``, with time, agent and
+    message); ``degraded`` lists why a finished run was degraded (:func:`degradation`).
+    ``metrics.json["status"]`` is ``"degraded"`` when it is not empty.
+    """
 
     status: dict
     summary: dict
     followers: tuple[FollowerMetrics, ...]
     network: dict | None = None
+    degraded: tuple[str, ...] = ()
+
+    @property
+    def outcome(self) -> str:
+        """``finished``, ``degraded`` or ``diverged``: ``metrics.json["status"]``."""
+        return "degraded" if self.degraded else self.status["status"]
 
     def to_dict(self) -> dict:
-        out = {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
+        out = {"status": self.outcome, "status_detail": self.status, "summary": self.summary,
                "followers": [asdict(f) for f in self.followers]}
+        if self.degraded:
+            out["degraded_reasons"] = list(self.degraded)
         if self.network is not None:
             out["network"] = self.network
         return out
@@ -152,8 +237,11 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     The summary adds the metrics the plants declare with their signals
     (:class:`~formationkit.plants.base.Summary`): for quadrotors ``peak_tilt_rad``
     (max |roll|, |pitch|), ``rotor_saturation_time`` (the longest time any follower
-    had a saturated rotor, at the save interval) and the final altitude and
+    had a saturated rotor, integrated on the step grid: never more than the run) and the final altitude and
     attitude errors.  Followers whose plant lacks a signal do not count.
+
+    A run that finished but lost its spanning tree, most of its messages or its rotors'
+    authority is ``degraded`` (:func:`degradation`; ``Metrics.degraded`` holds the reasons).
     """
     ds = trajectory.dataset
     if ds.attrs.get("mission") == "space-curve":       # chapter 3: distances to the curve, separations
@@ -207,5 +295,6 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         for declared in signal.summaries:
             summary_values[declared.name] = _reduce(ds[signal.name].values, t, declared)
     summary.update(summary_values)
-    return Metrics(status=trajectory.status.to_dict(), summary=summary, followers=tuple(followers),
-                   network=trajectory.network)
+    status = trajectory.status.to_dict()
+    return Metrics(status=status, summary=summary, followers=tuple(followers), network=trajectory.network,
+                   degraded=degradation(status, summary, trajectory.network))

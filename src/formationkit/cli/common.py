@@ -1,17 +1,57 @@
-"""What every command shares: consoles, failing cleanly, progress bars, scenario arguments and ``--set``."""
+"""What every command shares: consoles, the one error path, progress, output checks, scenario arguments.
+
+This module is imported on every start (``formationkit --help`` included), so it imports
+only Typer and Rich's console at module level; everything heavier is imported where used.
+
+The error path
+--------------
+Every command runs inside :class:`FormationGroup`, which turns whatever ends a command
+into one message on stderr and an exit code:
+
+==========================  ====  ===================================================
+what ended the command      code  printed
+==========================  ====  ===================================================
+success                     0
+a run diverged or degraded  1     the metrics, then ``run diverged: ...`` or warnings
+bad input (``FormationError``, 2     ``error: <message>`` naming the file, key, value
+an unreadable input, an
+unwritable output)
+Ctrl-C                      130   ``interrupted``; every temporary is removed
+a bug in formationkit       3     ``internal error: ...`` and how to see the traceback
+==========================  ====  ===================================================
+
+``--debug`` (before the command: ``formationkit --debug run ...``) or
+``FORMATIONKIT_DEBUG=1`` prints the traceback as well.  Messages are printed with
+Rich markup escaped, so ``[nan, 1.0]`` in a message is shown as written.
+"""
 
 from __future__ import annotations
 
+import errno
+import os
+import sys
+import threading
 import time
+import traceback
+from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.markup import escape
+from typer.core import TyperGroup
 
 from ..errors import FormationError
 
-__all__ = ["out", "err", "ScenarioArg", "SetOption", "fail", "LazyProgress", "load"]
+__all__ = ["out", "err", "ScenarioArg", "SetOption", "OverwriteOption", "fail", "warn", "LazyProgress", "Busy",
+           "load", "FormationGroup", "EXIT_BAD_INPUT", "EXIT_DEGRADED", "EXIT_INTERNAL", "EXIT_INTERRUPTED",
+           "output_directory", "output_file", "escape", "debug_enabled", "set_debug"]
+
+#: Exit codes (also in README's "When something goes wrong").
+EXIT_DEGRADED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
 
 out = Console()
 err = Console(stderr=True)
@@ -21,43 +61,216 @@ SetOption = Annotated[list[str] | None, typer.Option(
     "--set", metavar="KEY=VALUE",
     help="override a scenario key, e.g. --set simulation.t_end=40 (repeatable; the value is TOML, "
          "a bare word is a string)")]
+OverwriteOption = Annotated[bool, typer.Option(
+    "--overwrite", help="replace an existing output (atomically, once the new one is complete)")]
+
+_debug = {"on": os.environ.get("FORMATIONKIT_DEBUG", "") not in ("", "0")}
 
 
-def fail(exc: Exception | str, code: int = 2) -> None:
-    """Print ``error: <message>`` on stderr and exit with ``code`` (2: bad input)."""
-    err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
+def set_debug(on: bool) -> None:
+    """Turn tracebacks on or off for the rest of the process (``--debug``)."""
+    _debug["on"] = bool(on) or _debug["on"]
+
+
+def debug_enabled() -> bool:
+    return _debug["on"]
+
+
+def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
+    """Print ``error: <message>`` once on stderr (markup escaped) and exit with ``code`` (2: bad input)."""
+    if debug_enabled():
+        if isinstance(exc, BaseException) and exc.__traceback__ is not None:
+            traceback.print_exception(exc, file=sys.stderr)
+        elif sys.exc_info()[1] is not None:          # called while handling the error it reports
+            traceback.print_exc(file=sys.stderr)
+    err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
+def warn(text: str) -> None:
+    """Print ``warning: <text>`` on stderr (markup escaped)."""
+    err.print(f"[yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
+
+def _os_message(exc: OSError) -> str:
+    """Raw errno text as a sentence naming the path: ``[Errno 21] Is a directory: 'x'`` -> ``x: is a directory``."""
+    what = exc.strerror or str(exc)
+    what = what[:1].lower() + what[1:]
+    if exc.filename is None:
+        return what
+    name = os.fsdecode(exc.filename)
+    if exc.errno == errno.EISDIR:
+        return f"{name} is a directory; expected a file"
+    if exc.errno == errno.ENOENT:
+        return f"{name}: no such file or directory"
+    return f"{name}: {what}"
+
+
+class FormationGroup(TyperGroup):
+    """The root command group: every exception that ends a command goes through :meth:`invoke`."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except Exception as exc:              # click's own usage errors pass through unchanged
+            from click.exceptions import ClickException
+
+            if isinstance(exc, ClickException):
+                raise
+            _report(exc)
+        except KeyboardInterrupt:
+            if debug_enabled():
+                traceback.print_exc(file=sys.stderr)
+            err.print("[bold red]interrupted[/] (nothing partial was left behind)", highlight=False)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def _report(exc: Exception) -> None:
+    if debug_enabled():
+        traceback.print_exception(exc, file=sys.stderr)
+    if isinstance(exc, FormationError):
+        message, code = str(exc), EXIT_BAD_INPUT
+    elif isinstance(exc, OSError):
+        message, code = _os_message(exc), EXIT_BAD_INPUT
+    elif isinstance(exc, MemoryError):
+        message = ("out of memory; shorten the run (simulation.t_end), save less often (simulation.save_every) "
+                   "or use fewer agents")
+        code = EXIT_BAD_INPUT
+    else:
+        text = f"{type(exc).__name__}: {exc}"
+        hint = "" if debug_enabled() else "; rerun with 'formationkit --debug ...' to see the traceback"
+        err.print(f"[bold red]internal error[/] (a bug in formationkit, please report it): {escape(text)}{hint}",
+                  highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_INTERNAL) from None
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code) from None
+
+
+def output_directory(path: str | Path, overwrite: bool, option: str = "-o") -> Path:
+    """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`)."""
+    from ..io.atomic import check_output
+
+    return check_output(path, overwrite=overwrite, directory=True, option=option)
+
+
+def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: str = "output") -> Path:
+    """A file to write, checked before any work (:func:`formationkit.io.atomic.check_output`); ``default``
+    is the file name suggested when a directory is given."""
+    from ..io.atomic import check_output
+
+    return check_output(path, overwrite=overwrite, directory=False, option=option, file_name=Path(default).name)
+
+
 def load(scenario: str, sets: list[str] | None):
-    """The scenario with its ``--set`` overrides, or a clean exit with the loader's message."""
+    """The scenario with its ``--set`` overrides; a loader error ends the command (exit 2)."""
     from ..scenarios.load import load_scenario
 
-    try:
-        return load_scenario(scenario, overrides=tuple(sets or ()))
-    except FormationError as exc:
-        fail(exc)
+    return load_scenario(scenario, overrides=tuple(sets or ()))
+
+
+def _fmt_seconds(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
 
 
 class LazyProgress:
-    """A Rich progress bar that appears only once a run has taken more than a second."""
+    """Progress of a long computation in simulated time ``t`` out of ``total``.
 
-    def __init__(self, total: float, label: str) -> None:
-        self.total, self.label = total, label
+    On a terminal: a Rich bar that appears once the work has taken more than a second.
+    Otherwise (a pipe, a log file, CI): a plain line on stderr after ``first`` seconds and
+    then every ``interval`` seconds, e.g. ``simulating demo: t = 12.0 of 40 s (30 %), 6 s
+    elapsed, about 14 s left``; ``unit`` formats ``done`` and ``total`` (default: simulated
+    seconds).  Calling it with ``total`` updates the total.  Use as a context manager, or
+    call :meth:`close`.
+    """
+
+    def __init__(self, total: float, label: str, *, first: float = 2.0, interval: float = 10.0,
+                 terminal: bool | None = None, unit: str = "t = {done:.4g} of {total:g} s") -> None:
+        self.total, self.label, self.unit = float(total), label, unit
         self.start = time.perf_counter()
-        self.bar: Progress | None = None
+        self.first, self.interval = first, interval
+        self.terminal = err.is_terminal if terminal is None else terminal
+        self.next_line = self.start + first
+        self.bar = None
         self.task = None
 
-    def __call__(self, t: float) -> None:
+    def __call__(self, t: float, total: float | None = None) -> None:
+        if total is not None:
+            self.total = float(total)
+        now = time.perf_counter()
+        if not self.terminal:
+            if now >= self.next_line:
+                self.next_line = now + self.interval
+                elapsed = now - self.start
+                frac = min(max(t / self.total, 0.0), 1.0) if self.total > 0 else 1.0
+                left = f", about {_fmt_seconds(elapsed * (1 - frac) / frac)} left" if 0 < frac < 1 else ""
+                print(f"{self.label}: {self.unit.format(done=t, total=self.total)} ({100 * frac:.0f} %), "
+                      f"{_fmt_seconds(elapsed)} elapsed{left}", file=sys.stderr, flush=True)
+            return
         if self.bar is None:
-            if time.perf_counter() - self.start < 1.0:
+            if now - self.start < 1.0:
                 return
+            from rich.progress import (
+                BarColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
             self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("t = {task.completed:.2f} s"),
                                 TimeRemainingColumn(), console=err, transient=True)
             self.bar.start()
-            self.task = self.bar.add_task(self.label, total=self.total)
+            self.task = self.bar.add_task(escape(self.label), total=self.total)
         self.bar.update(self.task, completed=min(t, self.total))
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.stop()
+            self.bar = None
+
+    def __enter__(self) -> LazyProgress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class Busy:
+    """Work without a measure of progress (one long SymPy call): say it is still going.
+
+    On a terminal a Rich spinner; otherwise a plain line on stderr after ``first`` seconds
+    and every ``interval`` seconds (``fitting shape.json: still working, 12 s``).
+    """
+
+    def __init__(self, label: str, *, first: float = 2.0, interval: float = 10.0,
+                 terminal: bool | None = None) -> None:
+        self.label, self.first, self.interval = label, first, interval
+        self.terminal = err.is_terminal if terminal is None else terminal
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._status = None
+
+    def _tick(self) -> None:
+        start = time.perf_counter()
+        wait = self.first
+        while not self._stop.wait(wait):
+            print(f"{self.label}: still working, {_fmt_seconds(time.perf_counter() - start)}", file=sys.stderr,
+                  flush=True)
+            wait = self.interval
+
+    def __enter__(self) -> Busy:
+        if self.terminal:
+            self._status = err.status(escape(self.label))
+            self._status.start()
+        else:
+            self._thread = threading.Thread(target=self._tick, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self._status is not None:
+            self._status.stop()

@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 
 from ..errors import FormationError
-from .common import fail, out
+from .common import escape, fail, out
 
 __all__ = ["compare_runs_command"]
 
@@ -69,7 +69,8 @@ def compare_runs_command(
     family = {"mission": "chapter-2 missions", "chapter4": "chapter-4 runs"}.get(cmp["family"], "runs")
     for tag in ("a", "b"):
         s = cmp[tag]
-        out.print(f"[bold]{tag.upper()}[/]: {cmp['run_' + tag]} (status {s['status']}, {s['followers']} followers)",
+        out.print(f"[bold]{tag.upper()}[/]: {escape(cmp['run_' + tag])} (status {s['status']}, "
+                  f"{s['followers']} followers)",
                   highlight=False)
     followers = cmp["followers"]
     table = _table(f"{family}: per-follower metrics, B against A (ratio of magnitudes |B| / |A|)", "follower")
@@ -100,6 +101,6 @@ def compare_runs_command(
     only_a = sorted({m for f in followers for m in f["only_in_a"]} | set(cmp["summary_only_in_a"]))
     only_b = sorted({m for f in followers for m in f["only_in_b"]} | set(cmp["summary_only_in_b"]))
     if only_a:
-        out.print(f"[yellow]note:[/] metrics only in A (not compared): {', '.join(only_a)}", highlight=False)
+        out.print(f"[yellow]note:[/] metrics only in A (not compared): {escape(', '.join(only_a))}", highlight=False)
     if only_b:
-        out.print(f"[yellow]note:[/] metrics only in B (not compared): {', '.join(only_b)}", highlight=False)
+        out.print(f"[yellow]note:[/] metrics only in B (not compared): {escape(', '.join(only_b))}", highlight=False)

@@ -7,13 +7,23 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.progress import BarColumn, Progress, TextColumn
-from rich.table import Table
 
-from ..errors import FormationError
-from .common import LazyProgress, ScenarioArg, SetOption, err, fail, load, out
+from ..errors import FormationError, OutputError
+from .common import (
+    EXIT_DEGRADED,
+    LazyProgress,
+    OverwriteOption,
+    ScenarioArg,
+    SetOption,
+    err,
+    escape,
+    fail,
+    load,
+    out,
+    output_directory,
+    output_file,
+)
 
 __all__ = ["list_command", "check", "run", "animate"]
 
@@ -23,10 +33,12 @@ def list_command() -> None:
     from ..scenarios.load import list_scenarios
 
     for name, desc in list_scenarios():
-        out.print(f"[bold]{name}[/]  {desc}", highlight=False)
+        out.print(f"[bold]{escape(name)}[/]  {escape(desc)}", highlight=False)
 
 
 def _matrix(name: str, M) -> str:
+    import numpy as np
+
     M = np.atleast_2d(np.asarray(M, float))
     rows = ["  ".join(f"{v:10.4f}" for v in row) for row in M]
     return f"{name} =\n" + "\n".join("    " + r for r in rows)
@@ -47,8 +59,8 @@ def _ranges(nodes: list[int]) -> str:
 def _print_mission(plan) -> None:
     d = plan.to_dict()
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
-    out.print(f"[bold]{plan.scenario.name}[/]: chapter-2 mission {d['mission']}, laws {d['protocol']['equation']}")
-    out.print(f"  team: {team}", highlight=False)
+    out.print(f"[bold]{escape(plan.scenario.name)}[/]: chapter-2 mission {d['mission']}, laws {d['protocol']['equation']}")
+    out.print(f"  team: {escape(team)}", highlight=False)
     out.print("  Assumption 1 every robot hears the leader ... [green]ok[/]")
     out.print("  Assumption 5 gamma > disturbance bound ..... [green]ok[/]")
     out.print(f"  shape: {plan.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
@@ -59,15 +71,17 @@ def _print_mission(plan) -> None:
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
     out.print(f"  the leader broadcasts per step: {msgs}; the robots send nothing", highlight=False)
     for w in d["diagnostics"]["warnings"]:
-        out.print(f"  [yellow]warning:[/] {w}")
+        out.print(f"  [yellow]warning:[/] {escape(w)}")
 
 
 def _print_space(plan) -> None:
+    import numpy as np
+
     d = plan.to_dict()
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
     c, g = d["curve"], d["gains"]
-    out.print(f"[bold]{plan.scenario.name}[/]: chapter-3 deployment onto a planar curve in space, {d['protocol']['equation']}")
-    out.print(f"  team: {team}; node 0 is the curve's centre (virtual)", highlight=False)
+    out.print(f"[bold]{escape(plan.scenario.name)}[/]: chapter-3 deployment onto a planar curve in space, {d['protocol']['equation']}")
+    out.print(f"  team: {escape(team)}; node 0 is the curve's centre (virtual)", highlight=False)
     out.print(f"  plane: normal {np.round(c['normal'], 4).tolist()}, through {np.round(c['origin'], 4).tolist()}, "
               f"planarity residual {c['planarity_residual']:.2e}", highlight=False)
     out.print(f"  gains: lambda1 {g['lambda1']:g}, lambda2 {g['lambda2']:g} 1/s; springs to {g['neighbours']} nearest "
@@ -76,7 +90,7 @@ def _print_space(plan) -> None:
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
     out.print(f"  each robot transmits per step: {msgs}", highlight=False)
     for w in d["diagnostics"]["warnings"]:
-        out.print(f"  [yellow]warning:[/] {w}")
+        out.print(f"  [yellow]warning:[/] {escape(w)}")
 
 
 def _print_plan(plan) -> None:
@@ -89,13 +103,15 @@ def _print_plan(plan) -> None:
     if isinstance(plan, SpacePlan):
         _print_space(plan)
         return
+    import numpy as np
+
     d = plan.to_dict()
     topo, diag, gains, proto = d["topology"], d["diagnostics"], d["gains"], d["protocol"]
     ok = "[green]ok[/]"
-    out.print(f"[bold]{plan.scenario.name}[/]: protocol {proto['equation']} ({proto['kind']}), "
+    out.print(f"[bold]{escape(plan.scenario.name)}[/]: protocol {proto['equation']} ({proto['kind']}), "
               f"{topo['followers']} followers, {topo['edges']} edges")
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
-    out.print(f"  team: {team}", highlight=False)
+    out.print(f"  team: {escape(team)}", highlight=False)
     out.print(f"  Assumption 4.12 (A, B) stabilizable ........ {ok}")
     out.print(f"  Assumption 4.13 (A, C) detectable .......... {ok}")
     out.print(f"  Assumption 4.17 spanning tree from leader .. {ok}")
@@ -126,15 +142,15 @@ def _print_plan(plan) -> None:
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats: {m['content']})" for m in proto["messages"])
     out.print(f"  transmits per agent and step: {msgs}; output-only: {proto['output_only']}", highlight=False)
     for w in diag["warnings"]:
-        out.print(f"  [yellow]warning:[/] {w}")
+        out.print(f"  [yellow]warning:[/] {escape(w)}")
 
 
 def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
           sets: SetOption = None) -> None:
     """Check the theorem's assumptions, design the gains and print them."""
+    sc = load(scenario, sets)
     from ..synthesis.plan import design
 
-    sc = load(scenario, sets)
     try:
         plan = design(sc)
     except FormationError as exc:
@@ -150,72 +166,111 @@ def num(v, fmt: str = ".3g") -> str:
     return "-" if v is None else format(v, fmt)
 
 
-def _mission_table(metrics) -> Table:
-    table = Table(title="UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23) (cf. Table 2.2)")
-    for col in ("robot", "ln|H| slope [1/s]", "error at switch [m]", "mean |e_x| [m]", "mean |e_y| [m]",
-                "e_x overshoot [m]", "e_y overshoot [m]"):
-        table.add_column(col, justify="right")
-    for r in metrics.followers[:30]:
+def _table(title: str, columns: tuple[str, ...]):
+    """A right-justified table that fits 80 columns (headers wrap on their spaces)."""
+    from rich.table import Table
+
+    table = Table(title=escape(title), title_justify="left", pad_edge=False)
+    for col in columns:
+        table.add_column(escape(col), justify="right", overflow="fold")      # "[m]" is not markup
+    return table
+
+
+#: Followers shown in the tables (all of them are in metrics.json).
+MAX_ROWS = 30
+
+
+def _mission_table(metrics):
+    table = _table("UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23), cf. Table 2.2",
+                   ("robot", "ln|H| slope [1/s]", "error at switch [m]", "mean |e_x| [m]", "mean |e_y| [m]",
+                    "e_x peak [m]", "e_y peak [m]"))
+    for r in metrics.followers[:MAX_ROWS]:
         table.add_row(str(r.id), num(r.deployment["ipf_log_slope"]), num(r.deployment["error_at_switch"]),
                       num(r.tvf["mean_abs_ex"]), num(r.tvf["mean_abs_ey"]), num(r.tvf["ex_overshoot"]),
                       num(r.tvf["ey_overshoot"]))
     return table
 
 
-def _space_table(metrics) -> Table:
-    table = Table(title="Deployment onto the space curve (3.5)-(3.13)")
-    for col in ("robot", "distance to curve [m]", "plane distance [m]", "time to curve [s]", "position error [m]",
-                "attitude error [rad]"):
-        table.add_column(col, justify="right")
-    for a in metrics.followers[:30]:
+def _space_table(metrics):
+    table = _table("Deployment onto the space curve (3.5)-(3.13)",
+                   ("robot", "distance to curve [m]", "plane distance [m]", "time to curve [s]",
+                    "position error [m]", "attitude error [rad]"))
+    for a in metrics.followers[:MAX_ROWS]:
         table.add_row(str(a.id), num(a.distance_to_curve_final), num(a.plane_distance_final), num(a.time_to_curve),
                       num(a.position_error_final), num(a.attitude_error_final))
     return table
 
 
-def _print_metrics(metrics) -> None:
-    s = metrics.summary
-    if "min_separation" in s:
-        out.print(_space_table(metrics))
-        out.print(f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
-                  f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
-                  f"{100 * s['coordination_active_fraction']:.1f} % of the time")
-        return
-    if "switch_time" in s:
-        out.print(_mission_table(metrics))
-        out.print(f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
-                  f"per step: {s['floats_sent_by_leader_step']}")
-        return
-    out.print(_metrics_table(metrics))
-    out.print(f"max final output error {s['output_error_final_max']:.3e}; coupling settled: {s['coupling_settled']}; "
-              f"floats sent per agent per step: {s['floats_sent_per_agent_step']}")
-
-
-def _metrics_table(metrics) -> Table:
-    table = Table(title="TVF tracking (errors are norms, Definition 4.10)")
-    for col in ("follower", "||e_y|| final", "||e_y|| max", "RMS", "settling [s]", "c_i final"):
-        table.add_column(col, justify="right")
-    for f in metrics.followers[:30]:
+def _metrics_table(metrics):
+    table = _table("TVF tracking (errors are norms, Definition 4.10)",
+                   ("follower", "||e_y|| final", "||e_y|| max", "RMS", "settling [s]", "c_i final"))
+    for f in metrics.followers[:MAX_ROWS]:
         table.add_row(str(f.id), f"{f.output_error_final:.3e}", f"{f.output_error_max:.3g}",
                       f"{f.output_error_rms:.3g}", "-" if f.settling_time is None else f"{f.settling_time:.2f}",
                       "-" if f.coupling_final is None else f"{f.coupling_final:.4g}")
-    if len(metrics.followers) > 30:
+    if len(metrics.followers) > MAX_ROWS:
         table.add_row("...", "", "", "", "", "")
     return table
 
 
+def _print_metrics(metrics) -> None:
+    s = metrics.summary
+    more = len(metrics.followers) - MAX_ROWS
+    if "min_separation" in s:
+        out.print(_space_table(metrics))
+        out.print(f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
+                  f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
+                  f"{100 * s['coordination_active_fraction']:.1f} % of the time", highlight=False)
+        if any(a.time_to_curve is None for a in metrics.followers):
+            out.print("time to curve '-': the robot was not within 0.05 m of the curve for good by the end of the "
+                      "run", highlight=False)
+    elif "switch_time" in s:
+        out.print(_mission_table(metrics))
+        out.print(f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
+                  f"per step: {s['floats_sent_by_leader_step']}", highlight=False)
+        if any(r.tvf["mean_abs_ex"] is None for r in metrics.followers):
+            out.print(f"'-': task 2 (TVF tracking) had not begun by the end of the run (it begins at "
+                      f"{s['switch_time']:g} s, mission.switch_time)", highlight=False)
+    else:
+        out.print(_metrics_table(metrics))
+        out.print(f"max final output error {s['output_error_final_max']:.3e}; coupling settled: "
+                  f"{s['coupling_settled']}; floats sent per agent per step: {s['floats_sent_per_agent_step']}",
+                  highlight=False)
+        unsettled = [f.id for f in metrics.followers if f.settling_time is None]
+        if unsettled:
+            out.print(f"settling '-': ||e_y|| had not stayed within the settling band "
+                      f"({s['settling_band']:g}, metrics.settling_band) for good by the end of the run "
+                      f"(followers {', '.join(map(str, unsettled[:12]))}{', ...' if len(unsettled) > 12 else ''}); "
+                      "a longer simulation.t_end or a wider band would show when", highlight=False)
+    if more > 0:
+        out.print(f"({more} more followers in metrics.json)", highlight=False)
+
+
+def _print_degraded(metrics_dict: dict) -> None:
+    """The warning block of a run that finished but was degraded (network, saturation)."""
+    reasons = metrics_dict.get("degraded_reasons") or []
+    err.print("[bold yellow]run degraded:[/] it finished, but", highlight=False)
+    for r in reasons:
+        err.print(f"  - {escape(r)}", highlight=False, soft_wrap=True)
+    err.print("  (status = \"degraded\" in metrics.json; exit code 1)", highlight=False)
+
+
 def run(
     scenario: ScenarioArg,
-    output: Annotated[Path, typer.Option("-o", "--output", help="run directory to write")] = Path("out/run"),
+    output: Annotated[str, typer.Option("-o", "--output", help="run directory to write")] = "out/run",
     figures: Annotated[bool, typer.Option(help="write figures/*.png")] = True,
+    overwrite: OverwriteOption = False,
     sets: SetOption = None,
 ) -> None:
     """Simulate a scenario, print its metrics and write a run directory.
 
     The directory holds scenario.resolved.toml, plan.json, trajectory.nc,
-    metrics.json and figures/*.png; it is built under a temporary name and
-    renamed into place at the end.
+    metrics.json and figures/*.png.  An existing non-empty directory (or file)
+    is refused unless --overwrite; the output is checked before simulating,
+    built under a temporary name and renamed into place at the end.  Exit
+    code 1 when the run diverged or was degraded, 2 on bad input.
     """
+    sc = load(scenario, sets)
     from ..analysis.metrics import evaluate
     from ..io.atomic import atomic_directory, write_json
     from ..io.netcdf import write_dataset
@@ -223,53 +278,71 @@ def run(
     from ..sim.simulate import simulate
     from ..synthesis.plan import design
 
-    sc = load(scenario, sets)
     try:
         plan = design(sc)
     except FormationError as exc:
         fail(f"{scenario}: {exc}")
-    bar = LazyProgress(plan.settings.t_end, f"simulating {sc.name}")
-    try:
-        trajectory = simulate(plan, progress=bar)
-    except FormationError as exc:
-        bar.close()
-        fail(exc)
-    finally:
-        bar.close()
-    metrics = evaluate(trajectory, sc.metrics)
-    with atomic_directory(output) as tmp:
+    target = output_directory(output, overwrite)        # before the simulation, after the input's errors
+    source = Path(scenario)
+    if overwrite and source.is_file() and target.is_dir() and source.resolve().is_relative_to(target.resolve()):
+        fail(OutputError(f"{target} holds the scenario being run ({scenario}); --overwrite would delete it with "
+                         "the directory: write the run elsewhere"))
+    with atomic_directory(target, overwrite=overwrite) as tmp:
+        with LazyProgress(plan.settings.t_end, f"simulating {sc.name}") as bar:
+            trajectory = simulate(plan, progress=bar)
+        metrics = evaluate(trajectory, sc.metrics)
+        doc = metrics.to_dict()
         (tmp / "scenario.resolved.toml").write_text(scenario_to_toml(sc))
         write_json(tmp / "plan.json", plan.to_dict())
         write_dataset(trajectory.dataset, tmp / "trajectory.nc")
-        write_json(tmp / "metrics.json", metrics.to_dict())
+        write_json(tmp / "metrics.json", doc)
         if figures:
             from ..viz.figures import plot_run
 
             plot_run(trajectory.dataset, tmp / "figures")
     _print_metrics(metrics)
-    out.print(f"wrote {output}/")
+    out.print(f"wrote {escape(str(target))}/", highlight=False)
     if trajectory.status.status.value != "finished":
-        err.print(f"[bold red]run {trajectory.status.status.value}:[/] {trajectory.status.message}")
-        raise typer.Exit(1)
+        err.print(f"[bold red]run {trajectory.status.status.value}:[/] {escape(trajectory.status.message)}",
+                  highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_DEGRADED)
+    if doc.get("status") == "degraded":
+        _print_degraded(doc)
+        raise typer.Exit(EXIT_DEGRADED)
 
 
 def animate(
     run_dir: Annotated[Path, typer.Argument(help="a run directory written by 'formationkit run'")],
     frames: Annotated[int, typer.Option(help="number of frames")] = 150,
     fps: Annotated[int, typer.Option(help="frames per second")] = 15,
+    mp4: Annotated[bool, typer.Option(help="also write animation.mp4 (ffmpeg from imageio-ffmpeg)")] = True,
+    overwrite: OverwriteOption = False,
 ) -> None:
-    """Animate a saved run: the fleet, the leader, the desired formation and trails (GIF; MP4 with ffmpeg)."""
-    from ..viz.animation import animate_run
+    """Animate a saved run: the fleet, the leader, the desired formation and trails.
 
+    Writes RUN_DIR/animation.gif and RUN_DIR/animation.mp4 (the ffmpeg shipped
+    with imageio-ffmpeg); existing ones are refused unless --overwrite.
+    """
     if frames < 2 or fps < 1:
         fail(FormationError(f"--frames = {frames}, --fps = {fps}: expected frames >= 2 and fps >= 1"))
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  console=err, transient=True) as bar:
-        task = bar.add_task("rendering", total=None)
-        try:
-            paths = animate_run(run_dir, frames=frames, fps=fps,
+    if not (run_dir / "trajectory.nc").is_file():
+        what = "is not a directory" if run_dir.exists() and not run_dir.is_dir() else "holds no trajectory.nc"
+        fail(FormationError(f"{run_dir} {what}; make a run directory first: formationkit run SCENARIO -o {run_dir}"))
+    names = ("animation.gif", "animation.mp4") if mp4 else ("animation.gif",)
+    for name in names:
+        output_file(run_dir / name, overwrite)
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    from ..viz.animation import animate_run
+
+    if err.is_terminal:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      console=err, transient=True) as bar:
+            task = bar.add_task("rendering", total=None)
+            paths = animate_run(run_dir, frames=frames, fps=fps, mp4=mp4, overwrite=overwrite,
                                 progress=lambda i, n: bar.update(task, completed=i, total=n))
-        except FormationError as exc:
-            fail(exc)
+    else:
+        with LazyProgress(frames, f"rendering {run_dir}", unit="frame {done:.0f} of {total:.0f}") as bar:
+            paths = animate_run(run_dir, frames=frames, fps=fps, mp4=mp4, overwrite=overwrite, progress=bar)
     for p in paths:
-        out.print(f"wrote {p}")
+        out.print(f"wrote {escape(str(p))}", highlight=False)

@@ -16,30 +16,34 @@ attracting equilibria of the deployment flow (2.22); it is ``[]`` when there
 are none.  ``fit`` and ``show`` print each one, and any extraneous zero-set
 branch, as ``warning: ...`` on stderr; ``show`` marks them on the figure.
 ``show`` draws a ``shape.json``.  Errors print ``error: ...`` on stderr and
-exit with status 2; no partial output file is left.
+exit with status 2; no partial output file is left, and an existing output is
+refused unless ``--overwrite``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import warnings
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
-from ..errors import FormationError
-from ..io.atomic import write_text
-from ..io.contour import read_contour, resample_closed, validate_contour
-from ..shapes.efd import EFD, EFD3D, FitMethod, PlanarEFD3D, choose_n_harmonics
-from ..shapes.implicit import ImplicitPolynomial, PlanarImplicit3D, acnodes, implicitize, warn_acnodes
-from .common import fail
+from ..errors import FormationError, InputFileError
+from .common import Busy, FormationGroup, OverwriteOption, fail, output_file, warn
 
 __all__ = ["shape_app"]
 
-shape_app = typer.Typer(add_completion=False, no_args_is_help=True,
+class Method(str, enum.Enum):
+    """The choices of :class:`formationkit.shapes.efd.FitMethod`, here so that the start does not import SymPy."""
+
+    UNIFORM = "uniform"
+    ARCLENGTH = "arclength"
+
+
+shape_app = typer.Typer(cls=FormationGroup, add_completion=False, no_args_is_help=True,
                         help="Elliptic Fourier descriptors and implicit polynomials of closed contours.")
 
 
@@ -49,13 +53,15 @@ def _implicit_with_warnings(make, curve, lift=None):
     ``lift`` (optional) maps the acnodes to the positions printed (e.g. plane to world for a 3-D shape);
     the returned acnodes are not lifted.
     """
+    from ..shapes.implicit import acnodes, warn_acnodes
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         H = make()
         found = acnodes(H, curve)
         warn_acnodes(found if lift is None else [lift(cp) for cp in found])
     for w in caught:
-        typer.echo(f"warning: {w.message}", err=True)
+        warn(str(w.message))
     return H, found
 
 
@@ -63,41 +69,58 @@ def _implicit_with_warnings(make, curve, lift=None):
 def fit_command(
     contour: Annotated[Path, typer.Argument(help="contour file: .csv (x,y[,z] per line), .npy or .svg")],
     harmonics: Annotated[int, typer.Option("--harmonics", "-n", help="number of harmonics n_h")] = 4,
-    method: Annotated[FitMethod, typer.Option(help="uniform: points equally spaced in delta, (2.2) with its "
-                                                   "factor 2; arclength: Kuhl-Giardina")] = FitMethod.ARCLENGTH,
-    output: Annotated[Path, typer.Option("--output", "-o", help="shape.json to write")] = Path("shape.json"),
+    method: Annotated[Method, typer.Option(help="uniform: points equally spaced in delta, (2.2) with its "
+                                                "factor 2; arclength: Kuhl-Giardina")] = Method.ARCLENGTH,
+    output: Annotated[str, typer.Option("--output", "-o", help="shape.json to write")] = "shape.json",
     resample: Annotated[int | None, typer.Option(help="first resample to this many points equally spaced in "
                                                       "arc length (for uneven contours with --method uniform)")] = None,
     samples: Annotated[int, typer.Option(help="points taken along an SVG path")] = 400,
     max_error: Annotated[float | None, typer.Option(help="instead of --harmonics, the fewest harmonics whose "
                                                          "reconstruction error is at most this")] = None,
+    overwrite: OverwriteOption = False,
 ) -> None:
-    """Fit EFDs (and the implicit polynomial H) to a closed contour; write shape.json."""
+    """Fit EFDs (and the implicit polynomial H) to a closed contour; write shape.json.
+
+    An existing output file is refused unless --overwrite.
+    """
+    if harmonics < 1:
+        fail(FormationError(f"--harmonics = {harmonics}: expected an integer >= 1"))
+    if samples < 3:
+        fail(FormationError(f"--samples = {samples}: expected an integer >= 3"))
+    if max_error is not None and not max_error > 0:
+        fail(FormationError(f"--max-error = {max_error}: expected a positive number"))
+    target = output_file(output, overwrite, default="shape.json")
+    from ..io.atomic import write_text
+    from ..io.contour import read_contour, resample_closed, validate_contour
+    from ..shapes.efd import EFD, FitMethod, PlanarEFD3D, choose_n_harmonics
+    from ..shapes.implicit import PlanarImplicit3D, implicitize
+
+    method = FitMethod(method.value)
     try:
-        if harmonics < 1:
-            raise FormationError(f"--harmonics = {harmonics}: expected an integer >= 1")
         P = read_contour(contour, samples=samples)
         P = validate_contour(P, source=str(contour), n_harmonics=1 if max_error is not None else harmonics)
         if resample is not None:
             P = resample_closed(P, resample)
             P = validate_contour(P, source=f"{contour} (resampled)", n_harmonics=harmonics)
-        if P.shape[1] == 2:
-            if max_error is not None:
-                efd = choose_n_harmonics(P, max_error, method)
+        degree = "" if max_error is not None else f" (degree {2 * harmonics})"
+        with Busy(f"fitting {contour} and implicitizing{degree}"):
+            if P.shape[1] == 2:
+                if max_error is not None:
+                    efd = choose_n_harmonics(P, max_error, method)
+                else:
+                    efd = EFD.fit(P, harmonics, method)
+                H, found = _implicit_with_warnings(lambda: implicitize(efd), efd)
+                doc = {"efd": efd.to_dict(), "implicit": H.to_dict()}
             else:
-                efd = EFD.fit(P, harmonics, method)
-            H, found = _implicit_with_warnings(lambda: implicitize(efd), efd)
-            doc = {"efd": efd.to_dict(), "implicit": H.to_dict()}
-        else:
-            planar = PlanarEFD3D.fit(P, harmonics, method)
-            H, found = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar), planar)
-            doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H.to_dict()}
+                planar = PlanarEFD3D.fit(P, harmonics, method)
+                H, found = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar), planar)
+                doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H.to_dict()}
         doc["implicit"]["acnodes"] = [cp.to_dict() for cp in found]
-        write_text(output, json.dumps(doc, indent=2) + "\n")
-    except (FormationError, OSError) as exc:
-        fail(exc)
+        write_text(target, json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
+    except IsADirectoryError:
+        fail(InputFileError(f"{contour} is a directory; expected a contour file (.csv, .npy or .svg)"))
     e = doc["efd"]
-    typer.echo(f"wrote {output}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
+    typer.echo(f"wrote {target}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
                f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}, "
                f"{len(found)} acnode(s)")
 
@@ -105,6 +128,13 @@ def fit_command(
 def _load_shape(path: Path):
     """``(efd, H, planar)``: the 2-D (in-plane) EFD, ``H`` from ``implicit.terms`` (2-D only, else None) and
     the :class:`PlanarEFD3D` of a 3-D shape (else None)."""
+    import numpy as np
+
+    from ..shapes.efd import EFD, EFD3D
+    from ..shapes.implicit import ImplicitPolynomial
+
+    if path.is_dir():
+        raise InputFileError(f"{path} is a directory; expected a shape.json from 'formationkit shape fit'")
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
@@ -132,22 +162,26 @@ def _load_shape(path: Path):
 @shape_app.command("show")
 def show_command(
     shape: Annotated[Path, typer.Argument(help="shape.json written by 'formationkit shape fit'")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="PNG to write")] = Path("shape.png"),
+    output: Annotated[str, typer.Option("--output", "-o", help="PNG to write")] = "shape.png",
     points: Annotated[Path | None, typer.Option(help="also draw the contour points of this file")] = None,
+    overwrite: OverwriteOption = False,
 ) -> None:
-    """Draw a shape: contour, reconstruction, H as filled contours and as a surface (cf. Fig. 2.7)."""
+    """Draw a shape: contour, reconstruction, H as filled contours and as a surface (cf. Fig. 2.7).
+
+    An existing output file is refused unless --overwrite.
+    """
+    target = output_file(output, overwrite, default="shape.png")
+    from ..io.contour import read_contour
+    from ..shapes.implicit import implicitize
     from ..viz.shapes import save_png, shape_figure
 
-    try:
-        efd, H, planar = _load_shape(shape)
-        lift = None
-        if planar is not None:     # the figure is drawn in the plane; warnings give world positions
-            def lift(cp):
-                return dataclasses.replace(cp, position=planar.R[:, :2] @ cp.position + planar.p)
-        make = (lambda: implicitize(efd)) if H is None else (lambda loaded=H: loaded)
-        H, found = _implicit_with_warnings(make, efd, lift)
-        P = None if points is None else read_contour(points)[:, :2]
-        save_png(shape_figure(efd, H, P, acnodes=found), output)
-    except (FormationError, OSError) as exc:
-        fail(exc)
-    typer.echo(f"wrote {output}")
+    efd, H, planar = _load_shape(shape)
+    lift = None
+    if planar is not None:     # the figure is drawn in the plane; warnings give world positions
+        def lift(cp):
+            return dataclasses.replace(cp, position=planar.R[:, :2] @ cp.position + planar.p)
+    make = (lambda: implicitize(efd)) if H is None else (lambda loaded=H: loaded)
+    H, found = _implicit_with_warnings(make, efd, lift)
+    P = None if points is None else read_contour(points)[:, :2]
+    save_png(shape_figure(efd, H, P, acnodes=found), target, overwrite=overwrite)
+    typer.echo(f"wrote {target}")

@@ -29,9 +29,20 @@ Attitude references, one of two :class:`AttitudeMap`:
   for other yaw angles this keeps (4.77) exact instead of wrong).
 
 Both maps make ``Xdd = a_x``, ``Ydd = a_y`` exactly when the attitude equals
-its reference and drag is neglected.  Inner attitude PID loops on
+its reference and drag is neglected.  The references are clipped to
+``+-(max_tilt - tilt_margin)``: ``max_tilt`` bounds the vehicle's attitude,
+and the margin absorbs what the models' coupling terms add to the attitude
+loop's (monotone) response.  Inner attitude loops on
 ``(phi_r - phi, theta_r - theta)`` give ``u_phi = I_x a_phi``,
-``u_theta = I_y a_theta``.  The derivative terms act on the measured rates
+``u_theta = I_y a_theta`` on the thesis model (2.9); on the rigid body the
+body torques whose roll and pitch Euler-angle accelerations, through the
+kinematics (2.7), are ``a_phi`` and ``a_theta``, with the yaw axis commanded
+in the body frame, ``u_psi = I_z a_psi`` ("tilt first",
+:meth:`~formationkit.dynamics.quadrotor.QuadrotorBase.torques`).  The
+attitude loops are PD by default (``T_i = inf`` in (2.48)), tuned for real
+closed-loop poles, so that the attitude's step response is monotone and the
+tilt limit on the reference bounds the attitude itself (see
+:data:`DEFAULT_ATTITUDE_GAINS`).  The derivative terms act on the measured rates
 (``-Zd``, ``-Xd``, ``-phid``, ...), low-pass filtered, so that a jumping
 reference gives no derivative kick; where a reference carries its own rate
 (``Zd_r``, ``Xd_r``, ``Yd_r``, ``psid_r``) they act on the filtered rate
@@ -44,12 +55,22 @@ the reference's motion.  The commands go through the rotor mixer;
 the forces actually achieved feed the back-calculation anti-windup and are
 returned with the saturation mask.
 
-Controller state, component-major ``(12, m)``::
+Controller state, component-major ``(13, m)``::
 
     rows 0..3   position PID  [xi_x, xi_y, xf_x, xf_y]   (unused in ACCELERATION mode)
     rows 4..5   altitude PID  [xi_z, xf_z]
     rows 6..7   yaw PID       [xi_psi, xf_psi]
     rows 8..11  attitude PID  [xi_phi, xi_theta, xf_phi, xf_theta]
+    row  12     saturation clock: the time [s] the mixer has clipped a rotor
+                speed, integrated on the step grid with the loops (its rate
+                is 1 while the mixer saturates, else 0: it grows by at most
+                ``dt`` per step and never exceeds the time flown)
+
+Vehicle models: the controller measures the *Euler view* of any
+:class:`~formationkit.dynamics.quadrotor.QuadrotorBase` (angles and their
+rates (2.7)) and outputs thrust and body torques ``[u_z, u_phi, u_theta,
+u_psi]``, through the rotor mixer; the thesis model (2.9) and the rigid body
+(2.6)-(2.7) are flown by the same law (:meth:`CascadeController.closed_loop_derivative`).
 
 References, component-major ``(n, m)`` with ``n`` one of
 :data:`REFERENCE_SIZES` ``= (4, 6, 10, 12)``; each longer layout extends the
@@ -84,7 +105,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..dynamics.quadrotor import N_STATES, Quadrotor
+from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorBase
 from ..errors import ModelError, ScenarioError
 from .pid import PidGains
 
@@ -98,6 +119,8 @@ __all__ = [
     "attitude_reference_thrust_direction",
     "attitude_reference_feedback_linearized",
     "RK4_STABILITY_LIMIT",
+    "DEFAULT_ATTITUDE_GAINS",
+    "SATURATION_CLOCK_ROW",
 ]
 
 #: ``dt |lambda|`` allowed for RK4: the real-axis limit is 2.785 and the
@@ -105,8 +128,22 @@ __all__ = [
 #: plane inside the stability region with a margin.
 RK4_STABILITY_LIMIT = 2.5
 
-N_CONTROLLER_STATES = 12
+N_CONTROLLER_STATES = 13
 _POS, _ALT, _YAW, _ATT = slice(0, 4), slice(4, 6), slice(6, 8), slice(8, 12)
+#: Row of the controller state that integrates the time the mixer saturated [s].
+SATURATION_CLOCK_ROW = 12
+
+#: Default roll and pitch loop (acceleration units, rad/s^2 per rad): PD with the derivative on the
+#: measured rate through a filter ``tau = 0.01 s``.  The closed loop around ``phidd = a_phi`` is
+#: ``phi / phi_r = kp (tau s + 1) / (tau s^3 + s^2 + (kd + kp tau) s + kp)``, with these gains
+#: ``(s + 15)(s + 25)(s + 60)``: real poles, the zero at -1/tau left of them all, so a step of
+#: the reference is approached from below without overshoot and the tilt limit on the reference
+#: bounds the attitude.  An integral term cannot do that: around a double integrator it makes the
+#: loop type 3, the error of any reference step then integrates to zero and the attitude must
+#: overshoot (the former ``ki = 50`` overshot the clipped reference of ch4-ex2 by 2.3 %,
+#: 0.614 rad for a 0.6 rad limit).  Nothing in the models exerts a constant torque, so the PD
+#: loop has no offset to integrate away.
+DEFAULT_ATTITUDE_GAINS = dict(kp=225.0, ki=0.0, kd=25.5, tau=0.01, u_min=-120.0, u_max=120.0)
 
 
 class ReferenceRow(enum.IntEnum):
@@ -163,8 +200,8 @@ class ControlOutput(NamedTuple):
         ``[u_z, u_phi, u_theta, u_psi]`` the rotors deliver [N, N m, N m, N m].
     saturated : (m,) bool array
         Vehicles whose command had to be clipped.
-    dstate : (12, m) array
-        Controller-state derivative.
+    dstate : (13, m) array
+        Controller-state derivative (13 rows, the saturation clock last).
     attitude_reference : (3, m) array
         ``[phi_r, theta_r, psi_r]`` [rad].
     commanded : (4, m) array
@@ -250,21 +287,30 @@ class CascadeController:
 
     Parameters
     ----------
-    quadrotor : Quadrotor
-        The model whose mass, inertia, gravity and rotor limits are used.
+    quadrotor : QuadrotorBase
+        The vehicle model (:class:`~formationkit.dynamics.quadrotor.Quadrotor`, the thesis's (2.9),
+        or :class:`~formationkit.dynamics.quadrotor.RigidBodyQuadrotor`); its mass, inertia,
+        gravity and rotor limits are used, and it is what :meth:`closed_loop_derivative` integrates.
     mode : GuidanceMode
         ``WAYPOINT`` (position loop) or ``ACCELERATION`` (virtual inputs (4.77)).
     attitude_map : AttitudeMap or None
         None picks (2.47) in WAYPOINT mode and (4.76) in ACCELERATION mode.
     position, altitude, yaw, attitude : PidGains
         Loop gains in acceleration units (m/s^2 per m, rad/s^2 per rad); the
-        defaults fly the default quadrotor: attitude ``omega_n = 15 rad/s``,
-        ``zeta = 0.8``; yaw and altitude PIDs with a triple pole at -2.5 and
+        defaults fly the default quadrotor: attitude PD with closed-loop poles
+        -15, -25, -60 rad/s (:data:`DEFAULT_ATTITUDE_GAINS`); yaw and altitude PIDs with a triple pole at -2.5 and
         -1.5 rad/s (``(s + a)^3``: ``kd = 3a``, ``kp = 3a^2``, ``ki = a^3``);
         position PD ``omega_n = 1.41 rad/s``, ``zeta = 0.92`` (no integral:
         nothing pushes a hovering vehicle sideways in the model).
     max_tilt : float
-        Bound on ``|phi_r|``, ``|theta_r|`` [rad], in ``(0, pi/2)``.
+        Bound on the attitude ``|phi|``, ``|theta|`` [rad], in ``(0, pi/2)``.
+    tilt_margin : float
+        The references are clipped to ``|phi_r|, |theta_r| <= max_tilt - tilt_margin`` [rad],
+        ``0 <= tilt_margin < max_tilt``.  The default attitude loop approaches a reference step
+        from below (:data:`DEFAULT_ATTITUDE_GAINS`), so the margin only has to cover the coupling
+        terms of the vehicle model (Coriolis, gyroscopic, the kinematics (2.7) at large roll and
+        pitch): in ``ch4-ex2``, whose protocol start steps both references to the limit, they add
+        at most 5e-4 rad; the default 0.01 rad is twenty times that.
 
     Raises
     ------
@@ -273,7 +319,7 @@ class CascadeController:
         field: ``max_tilt``, ``mode`` ...); bad ``PidGains`` raise it when built.
     """
 
-    quadrotor: Quadrotor = field(default_factory=Quadrotor)
+    quadrotor: QuadrotorBase = field(default_factory=Quadrotor)
     mode: GuidanceMode = GuidanceMode.WAYPOINT
     attitude_map: AttitudeMap | None = None
     position: PidGains = field(
@@ -285,17 +331,14 @@ class CascadeController:
     yaw: PidGains = field(
         default_factory=lambda: PidGains(kp=18.75, ki=15.625, kd=7.5, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw")
     )
-    attitude: PidGains = field(
-        default_factory=lambda: PidGains(
-            kp=225.0, ki=50.0, kd=24.0, tau=0.01, u_min=-120.0, u_max=120.0, name="cascade.attitude"
-        )
-    )
+    attitude: PidGains = field(default_factory=lambda: PidGains(**DEFAULT_ATTITUDE_GAINS, name="cascade.attitude"))
     max_tilt: float = 0.6
+    tilt_margin: float = 0.01
     n_states: int = field(init=False, default=N_CONTROLLER_STATES)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.quadrotor, Quadrotor):
-            raise ModelError(f"quadrotor = {self.quadrotor!r}: expected a Quadrotor")
+        if not isinstance(self.quadrotor, QuadrotorBase):
+            raise ModelError(f"quadrotor = {self.quadrotor!r}: expected a Quadrotor or RigidBodyQuadrotor")
         if not isinstance(self.mode, GuidanceMode):
             raise ModelError(f"mode = {self.mode!r}: expected one of {[m.name for m in GuidanceMode]}")
         amap = self.attitude_map
@@ -314,20 +357,41 @@ class CascadeController:
         if not 0.0 < tilt < 0.5 * math.pi:
             raise ModelError(f"max_tilt = {self.max_tilt!r}: expected an angle in (0, pi/2) rad")
         object.__setattr__(self, "max_tilt", tilt)
+        try:
+            margin = float(self.tilt_margin)
+        except (TypeError, ValueError):
+            margin = math.nan
+        if not 0.0 <= margin < tilt:
+            raise ModelError(f"tilt_margin = {self.tilt_margin!r}: expected an angle in [0, max_tilt = {tilt!r}) rad")
+        object.__setattr__(self, "tilt_margin", margin)
+
+    @property
+    def reference_tilt(self) -> float:
+        """The bound ``max_tilt - tilt_margin`` [rad] on ``|phi_r|``, ``|theta_r|``."""
+        return self.max_tilt - self.tilt_margin
 
     # ----------------------------------------------------------------- states
     def initial_state(self, m: int) -> np.ndarray:
-        """Zero controller state ``(12, m)``."""
+        """Zero controller state ``(13, m)`` (the saturation clock at 0 s)."""
         return np.zeros((N_CONTROLLER_STATES, int(m)))
 
     @property
+    def n_vehicle(self) -> int:
+        """Rows of the vehicle model's own state (12 for the thesis model, 13 for the rigid body)."""
+        return self.quadrotor.n
+
+    @property
     def n_joint(self) -> int:
-        """Rows of the joint state ``[vehicle (12); controller (12)]``."""
-        return N_STATES + N_CONTROLLER_STATES
+        """Rows of the joint state ``[vehicle (n_vehicle); controller (13)]``."""
+        return self.quadrotor.n + N_CONTROLLER_STATES
 
     def initial_joint_state(self, vehicle_state: np.ndarray) -> np.ndarray:
-        """``[vehicle_state; zeros]``, shape ``(24, m)``."""
-        x = np.asarray(vehicle_state, dtype=float)
+        """``[model state of vehicle_state; zeros]``, shape ``(n_joint, m)``.
+
+        ``vehicle_state`` ``(12, m)`` is the Euler view (the scenario layout), converted to the
+        model's own state (:meth:`QuadrotorBase.from_euler_state`).
+        """
+        x = self.quadrotor.from_euler_state(np.asarray(vehicle_state, dtype=float))
         return np.concatenate([x, self.initial_state(x.shape[1])])
 
     # ---------------------------------------------------------------- control
@@ -339,7 +403,8 @@ class CascadeController:
         t : float
             Time [s] (unused: the controller is time invariant).
         vehicle_state : (12, m) array
-        controller_state : (12, m) array
+            The Euler view of the vehicles (:meth:`QuadrotorBase.euler_state`).
+        controller_state : (13, m) array
         references : (n, m) array, n in :data:`REFERENCE_SIZES` (4, 6, 10, 12)
             See the module docstring and :class:`ReferenceRow` (the meaning
             of rows 0, 1 depends on :attr:`mode`; rows 4.. are optional
@@ -394,7 +459,7 @@ class CascadeController:
             phi_r, theta_r = attitude_reference_thrust_direction(axy[0], axy[1], az[0], psi, g)
         else:
             phi_r, theta_r = attitude_reference_feedback_linearized(axy[0], axy[1], psi, g)
-        tilt = self.max_tilt
+        tilt = self.reference_tilt
         phi_r = np.minimum(np.maximum(phi_r, -tilt), tilt)
         theta_r = np.minimum(np.maximum(theta_r, -tilt), tilt)
         psi_r = r[3]
@@ -417,25 +482,31 @@ class CascadeController:
         uz = P.mass * (g + az[0]) / tiltcos
         commanded = np.empty((4,) + uz.shape)
         commanded[0] = uz
-        commanded[1] = P.Ix * aatt[0]
-        commanded[2] = P.Iy * aatt[1]
-        commanded[3] = P.Iz * apsi[0]
+        # torques that give the Euler-angle accelerations [a_phi, a_theta, a_psi]: I a for (2.9),
+        # through the kinematics (2.7) for the rigid body (QuadrotorBase.torques)
+        a_euler = np.empty((3,) + uz.shape)
+        a_euler[0] = aatt[0]
+        a_euler[1] = aatt[1]
+        a_euler[2] = apsi[0]
+        commanded[1:4] = quad.torques(x, a_euler)
         mixed = quad.mix(commanded)
         ach = mixed.achieved
         sat = mixed.saturated
         ff = r[5] if has_ff else 0.0
         az_ach = np.where(sat, ach[0] * tiltcos / P.mass - g - ff, az_pid[0])[None]
-        aatt_ach = np.where(sat, ach[1:3] / np.array([[P.Ix], [P.Iy]]), aatt)
+        a_ach = quad.euler_accelerations(x, ach[1:4])
+        aatt_ach = np.where(sat, a_ach[0:2], aatt)
         if has_yaw_ff:
-            apsi_ach = np.where(sat, ach[3] / P.Iz - r[_R.PSIDD], apsi_pid[0])[None]
+            apsi_ach = np.where(sat, a_ach[2] - r[_R.PSIDD], apsi_pid[0])[None]
         else:
-            apsi_ach = np.where(sat, ach[3] / P.Iz, apsi[0])[None]
+            apsi_ach = np.where(sat, a_ach[2], apsi[0])[None]
 
         dz = np.empty_like(z, dtype=float)
         dz[_POS] = dpos
         dz[_ALT] = self.altitude.state_derivative(ez, z[_ALT], az_u, az_ach, rz)
         dz[_YAW] = self.yaw.state_derivative(epsi, z[_YAW], apsi_u, apsi_ach, rpsi)
         dz[_ATT] = self.attitude.state_derivative(eatt, z[_ATT], aatt_u, aatt_ach, ratt)
+        dz[SATURATION_CLOCK_ROW] = sat
         att_ref = np.empty((3,) + phi_r.shape)
         att_ref[0] = phi_r
         att_ref[1] = theta_r
@@ -443,13 +514,18 @@ class CascadeController:
         return ControlOutput(mixed.rotor_speeds, ach, sat, dz, att_ref, commanded)
 
     def closed_loop_derivative(self, t: float, joint_state: np.ndarray, references: np.ndarray) -> np.ndarray:
-        """Derivative of ``[vehicle state (12); controller state (12)]``, shape ``(24, m)``, for RK4."""
-        x = joint_state[:N_STATES]
-        z = joint_state[N_STATES:]
-        out = self.control(t, x, z, references)
+        """Derivative of ``[vehicle model state (n_vehicle); controller state (13)]``, ``(n_joint, m)``, for RK4.
+
+        The controller sees the vehicle's Euler view; the model integrates the rotor speeds
+        (clipped by the model too) with its own equations.
+        """
+        n = self.quadrotor.n
+        x = joint_state[:n]
+        z = joint_state[n:]
+        out = self.control(t, self.quadrotor.euler_state(x), z, references)
         dX = np.empty(joint_state.shape)
-        dX[:N_STATES] = self.quadrotor.derivative(t, x, out.rotor_speeds)
-        dX[N_STATES:] = out.dstate
+        dX[:n] = self.quadrotor.derivative(t, x, out.rotor_speeds)
+        dX[n:] = out.dstate
         return dX
 
     # ------------------------------------------------------- step-size checks
@@ -462,13 +538,15 @@ class CascadeController:
         return max(float(np.max(np.abs(np.linalg.eigvals(_loop_matrix(k))))) for k in (self.attitude, self.yaw))
 
     def linearized_eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of the whole closed loop (vehicle + controller, 24 states) at hover.
+        """Eigenvalues of the whole closed loop (vehicle + controller, ``n_joint`` states) at hover.
 
         Central finite differences of :meth:`closed_loop_derivative` at rest
-        at the origin with zero references (``Omega_r = 0`` there).
+        at the origin with zero references (``Omega_r = 0`` there).  The saturation
+        clock (and, for the rigid body, the quaternion's norm) adds eigenvalues 0
+        (``-2 k``) that do not limit the step.
         """
         n = self.n_joint
-        x0 = np.zeros((n, 1))
+        x0 = self.initial_joint_state(np.zeros((N_STATES, 1)))
         r = np.zeros((4, 1))
         h = 1e-6
         J = np.empty((n, n))

@@ -47,21 +47,34 @@ def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
         Missing file, unknown extension, unreadable content.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path} is a directory; expected a contour file (.csv, .npy or .svg)")
     if not path.is_file():
         raise ScenarioError(f"{path}: no such file (expected a contour as .csv, .npy or .svg)")
     suffix = path.suffix.lower()
     if suffix == ".npy":
+        with path.open("rb") as fh:
+            magic = fh.read(6)
+        if magic != b"\x93NUMPY":
+            raise ScenarioError(f"{path}: not a NumPy .npy file (it does not start with the .npy header); write "
+                                "it with numpy.save, or give the points as .csv (x,y per line)")
         try:
             P = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise ScenarioError(f"{path}: not a readable .npy array ({exc})") from None
+        except Exception as exc:    # a damaged header or body: ValueError, EOFError, tokenize.TokenError, ...
+            raise ScenarioError(f"{path}: not a readable .npy array ({type(exc).__name__}: {exc})") from None
         P = np.asarray(P)
+        if np.iscomplexobj(P):
+            raise ScenarioError(f"{path}: array of dtype {P.dtype}: expected real coordinates (a float (M, 2) or "
+                                "(M, 3) array)")
         if P.ndim != 2 or P.shape[1] not in (2, 3) or not np.issubdtype(P.dtype, np.number):
             raise ScenarioError(f"{path}: array of shape {P.shape} and dtype {P.dtype}: expected a numeric (M, 2) "
                                 "or (M, 3) array of points")
         return P.astype(float)
     if suffix == ".csv" or suffix == ".txt":
-        return _read_csv(path)
+        try:
+            return _read_csv(path)
+        except UnicodeDecodeError:
+            raise ScenarioError(f"{path}: not a text file (not UTF-8); expected lines x,y or x,y,z") from None
     if suffix == ".svg":
         return read_svg(path, samples=samples)
     raise ScenarioError(f"{path}: unknown contour format {suffix!r}: expected .csv, .npy or .svg")
@@ -69,7 +82,7 @@ def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
 
 def _read_csv(path: Path) -> np.ndarray:
     rows: list[list[float]] = []
-    with path.open(newline="") as fh:
+    with path.open(newline="", encoding="utf-8") as fh:
         for lineno, row in enumerate(csv.reader(fh), start=1):
             cells = [c.strip() for c in row if c.strip() != ""]
             if not cells or cells[0].startswith("#"):
@@ -112,33 +125,65 @@ def read_svg(path: str | Path, *, samples: int = 400) -> np.ndarray:
     per_segment = max(32, 4 * samples // max(len(sub), 1))
     t = np.linspace(0.0, 1.0, per_segment, endpoint=False)
     pts = []
-    for seg in sub:
-        if seg.length() == 0:
-            continue
-        z = np.array([seg.point(tt) for tt in t])
-        pts.append(np.stack([z.real, z.imag], axis=1))
+    try:
+        with np.errstate(all="ignore"):
+            for seg in sub:
+                length = seg.length()
+                if not np.isfinite(length):
+                    raise ScenarioError(f"{path}: a segment of the closed path has length {length}: expected finite "
+                                        "coordinates of a sensible size (rescale the drawing)")
+                if length == 0:
+                    continue
+                z = np.array([seg.point(tt) for tt in t])
+                pts.append(np.stack([z.real, z.imag], axis=1))
+    except (ArithmeticError, ValueError, TypeError, IndexError) as exc:   # svgpathtools on degenerate segments
+        raise ScenarioError(f"{path}: the closed path cannot be sampled ({type(exc).__name__}: {exc})") from None
     if not pts:
         raise ScenarioError(f"{path}: the closed path has zero length")
-    return resample_closed(np.concatenate(pts), samples)
+    return resample_closed(np.concatenate(pts), samples, source=str(path))
 
 
-def resample_closed(points, n: int) -> np.ndarray:
+def resample_closed(points, n: int, *, source: str = "contour") -> np.ndarray:
     """``n`` points equally spaced in arc length along the closed polygon through ``points``.
 
     The first output point is the first input point.  Use it before
     ``--method uniform`` when the contour is unevenly spaced.
+
+    Raises
+    ------
+    ScenarioError
+        Fewer than 3 output points, non-finite or too large coordinates, a contour of zero length.
     """
     P = np.asarray(points, dtype=float)
     if n < 3:
         raise ScenarioError(f"resample to n = {n}: expected at least 3 points")
+    _require_sized(P, source)
     Q = np.vstack([P, P[:1]])
     seg = np.linalg.norm(np.diff(Q, axis=0), axis=1)
     s = np.concatenate(([0.0], np.cumsum(seg)))
     L = s[-1]
     if not L > 0:
-        raise ScenarioError("contour has zero length: every point is the same")
+        raise ScenarioError(f"{source} has zero length: every point is the same")
     target = L * np.arange(n) / n
     return np.stack([np.interp(target, s, Q[:, k]) for k in range(P.shape[1])], axis=1)
+
+
+#: Largest coordinate magnitude accepted: distances and areas of larger ones overflow doubles.
+MAX_COORDINATE = 1e100
+
+
+def _require_sized(P: np.ndarray, source: str) -> None:
+    """Finite coordinates of at most :data:`MAX_COORDINATE` in magnitude."""
+    if P.ndim != 2 or P.shape[1] not in (2, 3):
+        raise ScenarioError(f"{source}: points of shape {P.shape}: expected (M, 2) or (M, 3)")
+    bad = ~np.isfinite(P).all(axis=1)
+    if bad.any():
+        raise ScenarioError(f"{source}: point {int(np.flatnonzero(bad)[0])} is {P[bad][0].tolist()} (NaN or "
+                            f"infinite; {int(bad.sum())} such point(s)): expected finite coordinates")
+    if P.size and float(np.abs(P).max()) > MAX_COORDINATE:
+        k = int(np.argmax(np.abs(P).max(axis=1)))
+        raise ScenarioError(f"{source}: point {k} is {P[k].tolist()}: coordinates beyond {MAX_COORDINATE:g} overflow "
+                            "the contour's lengths and areas; rescale it")
 
 
 def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, open_gap: float = 5.0) -> np.ndarray:
@@ -164,10 +209,9 @@ def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, o
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] not in (2, 3):
         raise ScenarioError(f"{source}: points of shape {P.shape}: expected (M, 2) or (M, 3)")
-    bad = ~np.isfinite(P).all(axis=1)
-    if bad.any():
-        raise ScenarioError(f"{source}: point {int(np.flatnonzero(bad)[0])} is {P[bad][0].tolist()} (NaN or "
-                            f"infinite; {int(bad.sum())} such point(s)): expected finite coordinates")
+    _require_sized(P, source)
+    if P.shape[0] == 0:
+        raise ScenarioError(f"{source}: no points: expected a closed contour of at least {2 * int(n_harmonics) + 1}")
     explicitly_closed = P.shape[0] > 1 and np.allclose(P[0], P[-1], rtol=0, atol=1e-12 * (1 + np.abs(P).max()))
     if explicitly_closed:
         P = P[:-1]

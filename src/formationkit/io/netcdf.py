@@ -9,13 +9,38 @@ import xarray as xr
 from ..errors import FormationError
 from .atomic import atomic_file
 
-__all__ = ["write_dataset", "read_dataset"]
+__all__ = ["CHUNK_BYTES", "COMPRESS_MIN_BYTES", "encoding_of", "read_dataset", "write_dataset"]
+
+#: Numeric variables of at least this many bytes are written chunked and compressed.
+COMPRESS_MIN_BYTES = 1 << 20
+#: Target size of one chunk [bytes]: whole saved times, about 1 MiB of them.
+CHUNK_BYTES = 1 << 20
+
+
+def encoding_of(ds: xr.Dataset) -> dict:
+    """The netCDF encoding of a run's Dataset: large numeric variables chunked along time and compressed.
+
+    Chunks hold whole saved times (every agent and component of a time in one chunk), about
+    :data:`CHUNK_BYTES` each, so reading a time window reads only its chunks; compression is
+    deflate level 1 after the byte shuffle, lossless (values read back bit for bit), and several
+    times smaller on trajectories whose agents move smoothly.  Small variables stay contiguous.
+    """
+    encoding = {}
+    for name, var in ds.variables.items():
+        if var.dtype.kind not in "fiu" or var.nbytes < COMPRESS_MIN_BYTES or var.ndim == 0:
+            continue
+        per_first = max(1, var.nbytes // max(1, var.shape[0]))
+        first = int(min(var.shape[0], max(1, CHUNK_BYTES // per_first)))
+        encoding[name] = {"zlib": True, "complevel": 1, "shuffle": True,
+                          "chunksizes": (first,) + tuple(int(d) for d in var.shape[1:])}
+    return encoding
 
 
 def write_dataset(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write a run's Dataset to ``path`` (``trajectory.nc``), atomically."""
+    """Write a run's Dataset to ``path`` (``trajectory.nc``), atomically, large variables chunked and
+    compressed (:func:`encoding_of`)."""
     with atomic_file(path, ".nc") as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+        ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding_of(ds))
     return Path(path)
 
 

@@ -1,7 +1,11 @@
 """Quadrotor groups behind the double-integrator model of Example-2 ((4.74)-(4.77)).
 
-Each node is a nonlinear quadrotor (2.6)-(2.9) flown by the cascade of
-Fig. 2.10 in acceleration mode: the formation protocol's input ``u_i`` is the
+Each node is a nonlinear quadrotor flown by the cascade of Fig. 2.10 in
+acceleration mode; its rotational model is the thesis's (2.9) or the exact
+rigid body (2.6)-(2.7) (``model = "thesis"`` or ``"rigid-body"`` in the
+group's quadrotor table, :func:`quadrotor_model`).  Whatever the model, the
+plant exposes and records the same signals (attitude as Z-Y-X Euler angles,
+the model's Euler view).  In acceleration mode the formation protocol's input ``u_i`` is the
 virtual x-y acceleration of (4.77), turned into roll and pitch references by
 the feedback-linearizing map (4.76); altitude and yaw are held by PID.  The
 protocol sees ``x_i = [X, Y, Xd, Yd]`` (the model of Example-2,
@@ -19,6 +23,7 @@ reference).  A quadrotor group without the leader flies ``altitude`` [m]
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -27,15 +32,23 @@ import sympy
 
 from ..controllers.path import PiecewisePath
 from ..controllers.pid import PidGains
-from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
+from ..controllers.quadrotor_cascade import SATURATION_CLOCK_ROW, AttitudeMap, CascadeController, GuidanceMode
 from ..dynamics.linear import LinearAgent
-from ..dynamics.quadrotor import N_STATES, Quadrotor, QuadrotorParams
+from ..dynamics.quadrotor import (
+    N_STATES,
+    QuadrotorBase,
+    QuadrotorParams,
+    RotationalModel,
+    check_rigid_body_inertia,
+    make_quadrotor,
+    rotational_model,
+)
 from ..errors import ModelError, ScenarioError
 from ..expressions import ExpressionVector, parse
 from .base import FigureSpec, Reduction, Signal, SignalRole, Summary
 
 __all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant",
-           "path_quadrotor_plant", "tracking_quadrotor_plant"]
+           "path_quadrotor_plant", "tracking_quadrotor_plant", "quadrotor_model"]
 
 #: Rows of the vehicle state that form the double-integrator state [X, Y, Xd, Yd].
 FORMATION_ROWS = np.array([0, 1, 3, 4])
@@ -50,7 +63,8 @@ QUADROTOR_SIGNALS = (
            summaries=(Summary("altitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
     Signal("attitude", "Euler angles phi, theta, psi [rad]", "rad", _ANGLES, "angle",
            summaries=(Summary("peak_tilt_rad", Reduction.PEAK_ABS, (0, 1)),)),
-    Signal("attitude_error", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16)", "rad", _ANGLES, "angle",
+    Signal("attitude_error", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16), yaw wrapped to [-pi, pi)",
+           "rad", _ANGLES, "angle",
            figure=FigureSpec("attitude_errors", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)",
                              "\\tilde\\zeta_i"),
            summaries=(Summary("attitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
@@ -58,9 +72,36 @@ QUADROTOR_SIGNALS = (
            "N, N m", ("thrust", "tau_phi", "tau_theta", "tau_psi"), "actuator",
            figure=FigureSpec("thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)", "(F, \\tau)_i",
                              leader=True)),
-    Signal("rotor_saturated", "1 where a rotor speed command was clipped to [omega_min, omega_max]", "1",
-           summaries=(Summary("rotor_saturation_time", Reduction.TIME_ACTIVE),)),
+    Signal("rotor_saturated", "1 where a rotor speed command was clipped to [omega_min, omega_max]", "1"),
+    Signal("rotor_saturation_time", "time [s] a rotor speed command has been clipped so far, integrated on the "
+                                    "step grid (at most dt per step: never more than the time flown)", "s",
+           summaries=(Summary("rotor_saturation_time", Reduction.FINAL_ABS_MAX),)),
 )
+
+#: Keys of a quadrotor table that are not :class:`QuadrotorParams` fields.
+_NOT_PARAMS = ("altitude", "model", "plant")
+
+
+def quadrotor_model(params: Mapping) -> QuadrotorBase:
+    """The vehicle model of a quadrotor table: ``model`` (``"thesis"``, default, or ``"rigid-body"``)
+    with the :class:`QuadrotorParams` overrides of the table.
+
+    ``altitude`` and ``plant`` are read by the plant builders, not here.
+
+    Raises
+    ------
+    ModelError
+        Bad parameters (named: ``mass = -1.0: expected a finite number > 0 [kg]``), a rigid body
+        whose inertia is not positive definite (``Ix = -1.0: the rigid body's inertia diag(Ix, Iy,
+        Iz) must be positive definite ...``) or an unknown ``model``.
+    """
+    overrides = {k: v for k, v in params.items() if v is not None and k not in _NOT_PARAMS}
+    if "Kf" in overrides:
+        overrides["Kf"] = tuple(overrides["Kf"])
+    model = rotational_model(params.get("model") or RotationalModel.THESIS)
+    if model is RotationalModel.RIGID_BODY:      # said as the rigid body's condition, before the generic check
+        check_rigid_body_inertia(*(overrides.get(k, getattr(QuadrotorParams, k)) for k in ("Ix", "Iy", "Iz")))
+    return make_quadrotor(model, QuadrotorParams(**overrides))
 
 
 def double_integrator_xy() -> LinearAgent:
@@ -78,16 +119,27 @@ def altitude_profile(z0: float, zdot0: float, accel: str | float | None, *, wher
     a = sympy.Integer(0) if accel is None else parse(accel, allowed=("t",), where=where)
     v = zdot0 + sympy.integrate(a.subs(t, s), (s, 0, t))
     z = z0 + sympy.integrate(v.subs(t, s), (s, 0, t))
-    return ExpressionVector((sympy.simplify(z), sympy.simplify(v), a), ("t",))
+    return ExpressionVector((_simplified(z), _simplified(v), a), ("t",))
+
+
+def _simplified(e: sympy.Expr) -> sympy.Expr:
+    """``sympy.simplify``, except for numbers far from 1 (|x| outside [1e-100, 1e100]), on which its exact
+    rational arithmetic runs for minutes (``leader.x0`` of 1e-300 m): those stay as they are."""
+    extreme = any(not 1e-100 <= abs(float(f)) <= 1e100 for f in e.atoms(sympy.Float) if f != 0)
+    return e if extreme else sympy.simplify(e)
 
 
 @dataclass(frozen=True, eq=False)
 class QuadrotorPlant:
     """Quadrotors with cascade controllers in acceleration mode (Example-2).
 
-    Node state, component-major ``(24, m)``: rows 0-11 the vehicle
-    ``[X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid]``, rows 12-23
-    the controller (see :mod:`formationkit.controllers.quadrotor_cascade`).
+    Node state, component-major ``(n + 13, m)``: rows ``0..n-1`` the vehicle model's
+    own state (thesis model, ``n = 12``:
+    ``[X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid]``; rigid body,
+    ``n = 13``: ``[X, Y, Z, Xd, Yd, Zd, q_w, q_x, q_y, q_z, p, q, r]``), then the
+    13 controller rows (see :mod:`formationkit.controllers.quadrotor_cascade`;
+    the last is the rotor-saturation clock).  Initial states are given in the
+    12-row Euler layout for both models (:attr:`n_vehicle_states`).
 
     Parameters
     ----------
@@ -114,18 +166,22 @@ class QuadrotorPlant:
             raise ModelError("a quadrotor plant driven by virtual accelerations (4.77) needs its altitude profile")
 
     @property
-    def quadrotor(self) -> Quadrotor:
+    def quadrotor(self) -> QuadrotorBase:
         return self.controller.quadrotor
 
     @property
     def n_states(self) -> int:
-        return N_STATES + self.controller.n_states
+        return self.controller.n_joint
 
     def formation_state(self, X: np.ndarray) -> np.ndarray:
-        return X[FORMATION_ROWS]
+        return X[FORMATION_ROWS]            # position and velocity lead every model's state
+
+    def euler_view(self, X: np.ndarray) -> np.ndarray:
+        """The vehicles' 12-row Euler view ``(12, m)`` of plant states ``X``."""
+        return self.quadrotor.euler_state(X[:self.quadrotor.n])
 
     def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
-        """Plant state ``(24, m)`` from vehicle states ``(12, m)`` (controllers at rest)."""
+        """Plant state ``(n_states, m)`` from vehicle states ``(12, m)`` (Euler layout; controllers at rest)."""
         return self.controller.initial_joint_state(vehicles)
 
     def references(self, t: float, u: np.ndarray) -> np.ndarray:
@@ -147,8 +203,11 @@ class QuadrotorPlant:
 
     def broadcast(self, X: np.ndarray, dX: np.ndarray) -> np.ndarray:
         """What a leading quadrotor broadcasts (Assumption 2): ``[X, Y, psi, X', Y', psi', X'', Y'', psi'']``,
-        the accelerations from its model (2.8)-(2.9) and inputs, of node column 0."""
-        return np.array([X[0, 0], X[1, 0], X[8, 0], X[3, 0], X[4, 0], X[11, 0], dX[3, 0], dX[4, 0], dX[11, 0]])
+        the accelerations from its model and inputs, of node column 0 (Euler view: ``psi`` and its rates)."""
+        n = self.quadrotor.n
+        E = self.quadrotor.euler_state(X[:n])
+        dE = self.quadrotor.euler_derivative(X[:n], dX[:n])
+        return np.array([E[0, 0], E[1, 0], E[8, 0], E[3, 0], E[4, 0], E[11, 0], dE[3, 0], dE[4, 0], dE[11, 0]])
 
     def check_step(self, dt: float) -> None:
         """Refuse a step ``dt`` [s] too large for the attitude loop (see :meth:`CascadeController.check_step`)."""
@@ -159,16 +218,31 @@ class QuadrotorPlant:
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         c = self.controller
+        n = self.quadrotor.n
         refs = self.references(t, u)
-        ctrl = c.control(t, X[:N_STATES], X[N_STATES:], refs)
+        E = self.euler_view(X)
+        ctrl = c.control(t, E, X[n:], refs)
+        attitude_error = E[6:9] - ctrl.attitude_reference
+        # the yaw error wrapped to [-pi, pi), as the yaw loop sees it: the rigid body's yaw is reported
+        # in (-pi, pi] while a yaw reference may ramp past pi (the chapter-2 leader)
+        attitude_error[2] = np.remainder(attitude_error[2] + math.pi, 2.0 * math.pi) - math.pi
         return {
             "position": X[:3],
             "altitude_error": (X[2] - refs[2])[None, :],
-            "attitude": X[6:9],
-            "attitude_error": X[6:9] - ctrl.attitude_reference,
+            "attitude": E[6:9],
+            "attitude_error": attitude_error,
             "thrust_torques": ctrl.achieved,
             "rotor_saturated": ctrl.saturated.astype(float)[None, :],
+            "rotor_saturation_time": X[n + SATURATION_CLOCK_ROW][None, :],
         }
+
+
+def _require_builtin_plant(params: Mapping, role: str) -> None:
+    """Refuse ``plant = "rotorpy"`` where only the built-in plant exists (waypoint-mode missions)."""
+    plant = params.get("plant", "formationkit")
+    if plant != "formationkit":
+        raise ModelError(f"plant = {plant!r}: {role} flies only formationkit's own model; RotorPy is offered for "
+                         "chapter-4 quadrotor groups; omit plant (or set plant = 'formationkit')")
 
 
 def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> QuadrotorPlant:
@@ -176,12 +250,10 @@ def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> 
 
     ``params`` as for :func:`build_quadrotor_plant` (vehicle overrides; no ``altitude``: the path has it).
     """
-    overrides = {k: v for k, v in params.items() if v is not None}
-    if "altitude" in overrides:
+    if params.get("altitude") is not None:
         raise ModelError("altitude is given by the leader's path (z): omit it")
-    if "Kf" in overrides:
-        overrides["Kf"] = tuple(overrides["Kf"])
-    controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.WAYPOINT)
+    _require_builtin_plant(params, "a chapter-2 leader on its path")
+    controller = CascadeController(quadrotor_model(params), mode=GuidanceMode.WAYPOINT)
     return QuadrotorPlant(controller, None, path=path, path_start=float(start))
 
 
@@ -191,21 +263,23 @@ def tracking_quadrotor_plant(params: Mapping, KP: float, KD: float, max_tilt: fl
 
     The plant's input is its references ``[X_r, Y_r, Z_r, psi_r, Zd_r, Zdd_r, Xd_r, Yd_r, Xdd_r, Ydd_r]``.
     """
-    overrides = {k: v for k, v in params.items() if v is not None}
-    if "altitude" in overrides:
+    if params.get("altitude") is not None:
         raise ModelError("altitude is given by the reference particles: omit it")
-    if "Kf" in overrides:
-        overrides["Kf"] = tuple(overrides["Kf"])
+    _require_builtin_plant(params, "a chapter-3 quadrotor tracking its reference particle")
     pd = dict(kp=KP, ki=0.0, kd=KD, tau=0.02)
     controller = CascadeController(
-        Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.WAYPOINT, attitude_map=AttitudeMap.THRUST_DIRECTION,
+        quadrotor_model(params), mode=GuidanceMode.WAYPOINT, attitude_map=AttitudeMap.THRUST_DIRECTION,
         position=PidGains(**pd, u_min=-6.0, u_max=6.0, name="cascade.position"),
         altitude=PidGains(**pd, u_min=-6.0, u_max=8.0, name="cascade.altitude"), max_tilt=max_tilt)
     return QuadrotorPlant(controller, None)
 
 
 def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
-    """``kind = "quadrotor"``: parameter overrides of :class:`QuadrotorParams`, and ``altitude``.
+    """``kind = "quadrotor"``: parameter overrides of :class:`QuadrotorParams`, ``model`` and ``altitude``.
+
+    ``model = "thesis"`` (default) flies (2.9), ``"rigid-body"`` the exact rigid body
+    (2.6)-(2.7) (:func:`quadrotor_model`); ``plant`` is for the registry's builder
+    (``"rotorpy"``), not read here.
 
     The altitude profile comes from the leader's initial state and vertical
     input when the group carries the leader, else from ``params["altitude"]``.
@@ -213,14 +287,12 @@ def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
     Raises
     ------
     ModelError
-        Bad vehicle parameters, or no altitude reference.
+        Bad vehicle parameters (a rigid body's inertia that is not positive definite among them),
+        an unknown ``model``, or no altitude reference.
     ScenarioError
         A leader state of the wrong size.
     """
-    overrides = {k: v for k, v in params.items() if v is not None and k != "altitude"}
-    if "Kf" in overrides:
-        overrides["Kf"] = tuple(overrides["Kf"])
-    controller = CascadeController(Quadrotor(QuadrotorParams(**overrides)), mode=GuidanceMode.ACCELERATION)
+    controller = CascadeController(quadrotor_model(params), mode=GuidanceMode.ACCELERATION)
     if context.leader_state is not None:
         if params.get("altitude") is not None:
             raise ModelError("altitude is set by the leader's initial state and vertical input in a group that "

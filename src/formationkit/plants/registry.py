@@ -10,11 +10,13 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from ..errors import ModelError
 from ..registry import Registry
 from .base import Plant
 from .holonomic import build_holonomic_plant
 from .linear import build_linear_plant
 from .quadrotor import build_quadrotor_plant
+from .rotorpy import rotorpy_plant
 from .unicycle import build_unicycle_plant
 
 __all__ = ["PlantContext", "PlantEntry", "register_plant", "unregister_plant", "plant_entry", "registered_kinds"]
@@ -82,10 +84,33 @@ def plant_entry(kind: str, *, where: str) -> PlantEntry:
     return _PLANTS.get(kind, where=where)
 
 
+def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
+    """``kind = "quadrotor"``: the built-in plant, or on ``plant = "rotorpy"`` the same cascade flying
+    RotorPy's vehicle (:mod:`formationkit.plants.rotorpy`; ``model`` then picks the cascade's torque law).
+
+    The choice is made here, not in :func:`build_quadrotor_plant`, because the RotorPy plant wraps the
+    built-in one (an import of it from ``plants.quadrotor`` would be a cycle).
+
+    Raises
+    ------
+    ModelError
+        ``plant`` not one of ``formationkit``, ``rotorpy``; RotorPy not installed; as :func:`build_quadrotor_plant`.
+    """
+    params = dict(params)
+    plant = params.pop("plant", "formationkit")
+    if plant == "formationkit":
+        return build_quadrotor_plant(params, context)
+    if plant == "rotorpy":
+        return rotorpy_plant(build_quadrotor_plant(params, context))
+    raise ModelError(f"plant = {plant!r}: expected 'formationkit' (the built-in model) or 'rotorpy' "
+                     "(RotorPy's Multirotor, pip install formationkit[rotorpy])")
+
+
 register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (4.4) with A, B, C"))
-register_plant(PlantEntry("quadrotor", build_quadrotor_plant,
+register_plant(PlantEntry("quadrotor", build_quadrotor_group,
                           "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
-                          "linearized to the double integrator of Example-2 (4.76)"))
+                          "linearized to the double integrator of Example-2 (4.76); plant = 'rotorpy': "
+                          "RotorPy's Multirotor behind the same cascade"))
 register_plant(PlantEntry("unicycle", build_unicycle_plant,
                           "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)"))
 register_plant(PlantEntry("holonomic", build_holonomic_plant, "holonomic point robots in space (3.4): p' = u"))

@@ -167,7 +167,12 @@ def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
         loop = InnerLoop(p.get("loop", "robust"))
     except ValueError:
         raise ModelError(f"loop = {p.get('loop')!r}: expected one of {[m.value for m in InnerLoop]}") from None
+    for k in ("K4", "gamma", "boundary_layer"):
+        if p.get(k) is not None and not isinstance(p[k], (list, tuple)):
+            raise ModelError(f"{k} = {p[k]!r}: expected a list of two gains (linear, angular)")
     gains = TorqueGains(**{k: tuple(p[k]) for k in ("K4", "gamma", "boundary_layer") if p.get(k) is not None})
     omni = p.get("omni")
+    if omni is not None and (not isinstance(omni, Mapping) or set(omni) - {"wheel_radius", "centre_distance"}):
+        raise ModelError(f"omni = {omni!r}: expected a table {{wheel_radius = ..., centre_distance = ...}} [m]")
     return UnicyclePlant(Unicycle(UnicycleParams(**{k: v for k, v in p.items() if k in known})), loop, gains,
                          bool(p.get("disturbed", True)), None if omni is None else OmniWheels(**omni))

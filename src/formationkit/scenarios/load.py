@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
 from collections.abc import Sequence
 from importlib import resources
@@ -33,10 +35,17 @@ def list_scenarios() -> list[tuple[str, str]]:
     return out
 
 
+#: Location parts pydantic adds for the members of a union (``leader.x0[1].float``): not scenario keys.
+_UNION_MEMBER = re.compile(r"(float|int|str|bool|uav-ugv|space-curve|(list|dict|union|literal|nullable|tagged-union|"
+                           r"function-[a-z]+|constrained-[a-z]+|json-or-python)\[.*\]|function-[a-z]+)")
+
+
 def _format_validation(source: str, err: ValidationError) -> str:
-    lines = []
+    lines: dict[str, list[str]] = {}
+    shown_at: dict[str, str] = {}
     for e in err.errors():
-        loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in e["loc"]).replace(".[", "[")
+        parts = [p for p in e["loc"] if isinstance(p, int) or not _UNION_MEMBER.fullmatch(str(p))]
+        loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in parts).replace(".[", "[")
         value = e.get("input")
         shown = repr(value)
         if len(shown) > 80:
@@ -47,12 +56,21 @@ def _format_validation(source: str, err: ValidationError) -> str:
         elif e["type"] == "missing":
             shown = "(missing)"
             msg = "required key is missing"
+        elif isinstance(value, float) and not math.isfinite(value):
+            msg = "not finite: expected a finite number (NaN and infinities are refused)"
+        msg = msg.removeprefix("Value error, ")
+        shown_at.setdefault(loc, shown)
+        if msg not in lines.setdefault(loc, []):
+            lines[loc].append(msg)
+    out = []
+    for loc, msgs in lines.items():
+        if any(m.startswith("not finite") for m in msgs):
+            msgs = [m for m in msgs if m.startswith("not finite")]
         if not loc:                     # a rule over several tables: the whole document is no help
-            msg = msg.removeprefix("Value error, ")
-            lines.append(f"  {msg}")
+            out.extend(f"  {m}" for m in msgs)
             continue
-        lines.append(f"  {loc} = {shown}: {msg}")
-    return f"{source}: invalid scenario\n" + "\n".join(lines)
+        out.append(f"  {loc} = {shown_at[loc]}: {'; or '.join(msgs)}")
+    return f"{source}: invalid scenario\n" + "\n".join(out)
 
 
 def parse_scenario(data: dict, *, source: str) -> Scenario:
@@ -85,9 +103,18 @@ def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Sc
     text_name = str(path_or_name)
     path = Path(path_or_name)
     if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
+        if path.is_dir():
+            raise ScenarioError(f"{path} is a directory; expected a scenario .toml file or a built-in name")
+        if path.exists() and not path.is_file():
+            raise ScenarioError(f"{path} is not a regular file (a device or pipe); expected a scenario .toml file")
+        if not path.exists():
             raise ScenarioError(f"{path}: no such scenario file (built-in names: {', '.join(builtin_names())})")
-        source, raw = str(path), path.read_bytes()
+        try:
+            source, raw = str(path), path.read_bytes()
+        except OSError as exc:
+            raise ScenarioError(f"{path}: cannot read the scenario file ({(exc.strerror or str(exc)).lower()})") from None
+        if not raw.strip():
+            raise ScenarioError(f"{path} is empty; expected a scenario (see 'formationkit list' for examples)")
     elif text_name in builtin_names():
         source = f"built-in scenario {text_name!r}"
         raw = resources.files(_BUILTIN).joinpath(f"{text_name}.toml").read_bytes()

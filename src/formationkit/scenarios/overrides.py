@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 from ..errors import ScenarioError
 
-__all__ = ["parse_override", "apply_overrides", "format_key"]
+__all__ = ["parse_override", "apply_overrides", "apply_values", "format_key"]
 
 Key = tuple[str | int, ...]
 
@@ -193,4 +193,22 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
     out = copy.deepcopy(data)
     for text, key, value in parsed:
         _set(out, text, key, value)
+    return out
+
+
+def apply_values(data: dict, values: Sequence[tuple[str, object]]) -> dict:
+    """Apply ``(KEY, value)`` pairs whose values are already parsed (a sweep's axes), like :func:`apply_overrides`.
+
+    ``KEY`` is the dotted key of ``--set``; the value is used as is (a number, string, list or table),
+    so no TOML text is formatted and re-parsed.  Messages name ``KEY=value``.
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`apply_overrides`.
+    """
+    out = copy.deepcopy(data)
+    for key_text, value in values:
+        text = f"{key_text}={value!r}"
+        _set(out, text, _parse_key(text, key_text), copy.deepcopy(value))
     return out

@@ -8,22 +8,92 @@ and ``eta`` (one seeded uniform sample in [0, 1) per follower) for initial value
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, PositiveFloat, Tag, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
-from ..enums import Integrator
+from ..enums import Engine, Integrator
 
 __all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
 
 Number = float | int
 Expr = Union[str, float, int]
-Matrix = list[list[float]]
+
+
+#: Largest magnitude of a matrix entry: squares and products of a few such entries stay finite.
+MAX_MATRIX_ENTRY = 1e100
+
+
+def _rectangular(rows: list[list[float]]) -> list[list[float]]:
+    if not rows or not rows[0]:
+        raise ValueError("expected a non-empty matrix: a list of rows, each a list of numbers")
+    widths = sorted({len(r) for r in rows})
+    if len(widths) != 1:
+        raise ValueError(f"rows have {widths} entries: every row of a matrix needs the same number of entries")
+    big = max(abs(x) for r in rows for x in r)
+    if big > MAX_MATRIX_ENTRY:
+        raise ValueError(f"an entry of magnitude {big:g} exceeds {MAX_MATRIX_ENTRY:g}: products in the design "
+                         "(LMIs, Riccati equations) would overflow; rescale the model")
+    return rows
+
+
+def _edge_rows(edges: list[list[float | int]]) -> list[list[float | int]]:
+    for k, e in enumerate(edges):
+        if len(e) not in (2, 3):
+            raise ValueError(f"edge [{k}] = {e}: expected [source, target] or [source, target, weight]")
+        for v in e[:2]:
+            if isinstance(v, bool) or not (float(v).is_integer() and 0 <= v < 2 ** 31):
+                raise ValueError(f"edge [{k}] = {e}: node ids must be integers >= 0 (0 is the leader)")
+    return edges
+
+
+#: A list of rows of equal length (NaN and infinities refused, as everywhere).
+Matrix = Annotated[list[list[float]], AfterValidator(_rectangular)]
+#: ``[source, target]`` or ``[source, target, weight]`` rows.
+Edges = Annotated[list[list[Number]], AfterValidator(_edge_rows)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # NaN and infinities are refused in every float, list and matrix (TOML has nan and inf literals)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _nonfinite_path(value: Any, path: str = "") -> str | None:
+    """The first key path (``.a[2]``) under ``value`` holding a NaN or infinite float, or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else path
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return None
+    for k, v in items:
+        found = _nonfinite_path(v, f"{path}[{k}]" if isinstance(k, int) else f"{path}.{k}")
+        if found is not None:
+            return found
+    return None
+
+
+def _finite_params(value: dict[str, Any] | None, where: str) -> dict[str, Any] | None:
+    """``[agents.params]`` tables are free-form: refuse NaN and infinities in them too."""
+    bad = None if value is None else _nonfinite_path(value)
+    if bad is not None:
+        raise ValueError(f"{where}{bad} is not finite: expected a finite number")
+    return value
 
 
 class ProtocolKind(str, Enum):
@@ -82,6 +152,11 @@ class Agents(_Strict):
     quadrotor: QuadrotorTable | None = None
     params: dict[str, Any] | None = Field(default=None, description="parameters of a registered vehicle kind")
 
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, value):
+        return _finite_params(value, "params")
+
     @model_validator(mode="after")
     def _matrices(self):
         _check_kind_tables(self, "agents")
@@ -128,8 +203,13 @@ class Group(_Strict):
     C: Matrix | None = None
     quadrotor: QuadrotorTable | None = None
     params: dict[str, Any] | None = None
-    initial: list[Expr] | list[list[float]] | None = Field(
+    initial: list[Expr] | Matrix | None = Field(
         default=None, description="x_i(0) of the group's followers; default: the top-level [initial] table")
+
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, value):
+        return _finite_params(value, "params")
 
     @model_validator(mode="after")
     def _tables(self):
@@ -146,7 +226,7 @@ class Graph(_Strict):
     """Edges ``[source, target]`` or ``[source, target, weight]``: the target hears the source; node 0 is the leader."""
 
     followers: int = Field(ge=1)
-    edges: list[list[Number]] | None = None
+    edges: Edges | None = None
     adjacency: Matrix | None = None
 
     @model_validator(mode="after")
@@ -229,7 +309,7 @@ class Gains(_Strict):
 
 
 class Initial(_Strict):
-    x: list[Expr] | list[list[float]] = Field(
+    x: list[Expr] | Matrix = Field(
         description="x_i(0): n expressions in i and eta, or an explicit list of N state vectors"
     )
 
@@ -242,6 +322,7 @@ class Simulation(_Strict):
     rtol: PositiveFloat = 1e-6
     atol: PositiveFloat = 1e-9
     divergence_limit: PositiveFloat = 1e8
+    engine: Engine = Field(default=Engine.AUTO, description="auto | numpy (reference) | compiled (numba kernel)")
 
 
 class MetricsOptions(_Strict):
@@ -257,7 +338,7 @@ class TopologyInterval(_Strict):
 
     start: NonNegativeFloat
     end: PositiveFloat | None = None
-    edges: list[list[Number]]
+    edges: Edges
 
 
 class DelaySegment(_Strict):
@@ -413,7 +494,7 @@ class Mission(_Strict):
 
     kind: Literal["uav-ugv"] = "uav-ugv"
     switch_time: PositiveFloat = Field(description="T_d: end of the deployment, start of task 2 [s]")
-    lambda1: PositiveFloat = Field(default=0.5, description="decay rate of H in the deployment (2.22) [1/s]")
+    lambda1: PositiveFloat = Field(default=0.5, ge=1e-9, description="decay rate of H in the deployment (2.22) [1/s]")
     filter_time: PositiveFloat = Field(default=0.2, description="low-pass filter of the reference particle [s]")
     epsilon: NonNegativeFloat = Field(default=1e-6, description="regularization of |grad H|^2 in (2.22)")
     Kx: PositiveFloat = 1.2
@@ -463,8 +544,8 @@ class SpaceMission(_Strict):
     (3.12) onto its plane, (3.13) springs between nearest neighbours (Examples 1 and 2, L1096-1142)."""
 
     kind: Literal["space-curve"]
-    lambda1: PositiveFloat = Field(description="decay rate of H (3.11) [1/s]")
-    lambda2: PositiveFloat = Field(description="decay rate of the plane distance (3.12) [1/s]")
+    lambda1: PositiveFloat = Field(ge=1e-9, description="decay rate of H (3.11) [1/s]")
+    lambda2: PositiveFloat = Field(ge=1e-9, description="decay rate of the plane distance (3.12) [1/s]")
     secure_distance: PositiveFloat = Field(description="D_s of (3.13) [m]")
     neighbours: int = Field(default=2, ge=1, description="nearest neighbours of (3.13), recomputed every step")
     spring: Literal["one-sided", "printed", "unit"] = Field(
@@ -491,7 +572,7 @@ class Scenario(_Strict):
 
     name: str
     description: str = ""
-    seed: int = 0
+    seed: int = Field(default=0, ge=0, description="seeds numpy.random.default_rng (a non-negative integer)")
     agents: Agents | None = None
     groups: list[Group] | None = Field(default=None, min_length=1,
                                        description="a team of vehicle groups, instead of [agents]")

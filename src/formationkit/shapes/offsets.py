@@ -61,6 +61,19 @@ class OffsetFunction:
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, hdot)`` at every time of ``times (T,)``, each ``(T, n, N)``.
+
+        Every entry is computed elementwise (no reduction whose order depends on ``T``), so the
+        value at a time does not depend on which other times are evaluated with it: the compiled
+        engine evaluates a run's references in chunks, and an ensemble's member equals its run alone.
+        This default evaluates time by time; the offsets below vectorize over time.
+        """
+        pairs = [self.evaluate(float(t)) for t in np.asarray(times, dtype=float)]
+        if not pairs:
+            return np.zeros((0, self.n, self.n_followers)), np.zeros((0, self.n, self.n_followers))
+        return np.stack([h for h, _ in pairs]), np.stack([d for _, d in pairs])
+
 
 @dataclass(frozen=True, eq=False)
 class ExpressionOffsets(OffsetFunction):
@@ -94,6 +107,13 @@ class ExpressionOffsets(OffsetFunction):
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         both = self._both.stacked(t, self._i)
         return both[: self.n], both[self.n:]
+
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        times = np.asarray(times, dtype=float)
+        both = np.broadcast_to(self._both.stacked(times[:, None], self._i[None, :]),
+                               (2 * self.n, times.size, self.n_followers))
+        both = both.transpose(1, 0, 2)                                  # (T, 2n, N)
+        return np.ascontiguousarray(both[:, : self.n]), np.ascontiguousarray(both[:, self.n:])
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +215,24 @@ class PolygonOffsets(OffsetFunction):
             d = np.ascontiguousarray((self._W @ d.T).T)              # follower = mean of its anchors
         return d[: self.n], d[q:]
 
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # as evaluate, with the chain-rule mix written as a sum of elementwise products (see the base class)
+        times = np.asarray(times, dtype=float)
+        q, K, T = self.q, self.order + 1, times.size
+        c = np.broadcast_to(self._coeffs.stacked(times), (len(self._coeffs), T))
+        M = np.zeros((K * q, K * q, T))
+        M[self._mix_cols, self._mix_rows] = c[1:][self._mix_coeff]
+        curve = np.broadcast_to(self._curve.stacked(c[0][:, None] + self._beta[None, :]),
+                                (K * q, T, self.n_anchors))
+        d = np.zeros((K * q, T, self.n_anchors))
+        for a, b in zip(*np.nonzero(M.any(axis=2))):
+            d[a] += M[a, b][:, None] * curve[b]
+        if self._W is not None:                                       # follower = mean of its anchors
+            d = (self._W @ d.transpose(2, 0, 1).reshape(self.n_anchors, -1)).reshape(
+                len(self.groups), K * q, T).transpose(1, 2, 0)
+        d = d.transpose(1, 0, 2)                                      # (T, K q, N)
+        return np.ascontiguousarray(d[:, : self.n]), np.ascontiguousarray(d[:, q:])
+
 
 @dataclass(frozen=True)
 class FormationPhase:
@@ -243,6 +281,19 @@ class Formation:
         """``(h(t), h'(t))``, each ``(n, N)``."""
         phases = self.phases
         return (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
+
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, h')`` at every time of ``times (T,)``, each ``(T, n, N)`` (see :meth:`OffsetFunction.evaluate_many`)."""
+        times = np.asarray(times, dtype=float)
+        if len(self.phases) == 1:
+            return self.phases[0].offsets.evaluate_many(times)
+        index = np.searchsorted(self._ends, times, side="right")
+        h = np.empty((times.size, self.n, self.n_followers))
+        hdot = np.empty_like(h)
+        for k in np.unique(index):
+            at = index == k
+            h[at], hdot[at] = self.phases[k].offsets.evaluate_many(times[at])
+        return h, hdot
 
 
 @dataclass(frozen=True)

@@ -3,79 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..enums import Engine
 from ..errors import SimulationError
 from ..synthesis.specs import SimulationSettings
+from .compiled import compiled_support, integrate_compiled, uses_compiled
 from .integrators import Integrator, euler_step, rk4_step
+from .recording import Recording, RunStatus, Status
+from .recording import divergence_status as _divergence
 from .runtime import Runtime
 
-__all__ = ["Status", "RunStatus", "Recording", "integrate"]
-
-
-class Status(str, Enum):
-    FINISHED = "finished"
-    DIVERGED = "diverged"
-
-
-@dataclass(frozen=True)
-class RunStatus:
-    """How a run ended.
-
-    Attributes
-    ----------
-    status : Status
-    time : float or None
-        Time at which divergence was detected [s].
-    agent : int or None
-        Node (0 = leader) whose state first became non-finite or exploded.
-    message : str
-        Human-readable explanation with a hint.
-    """
-
-    status: Status
-    time: float | None = None
-    agent: int | None = None
-    message: str = "finished"
-
-    def to_dict(self) -> dict:
-        return {"status": self.status.value, "time": self.time, "agent": self.agent, "message": self.message}
-
-
-@dataclass
-class Recording:
-    """What a run recorded, before it becomes a :class:`~formationkit.sim.trajectory.Trajectory`."""
-
-    times: list[float] = field(default_factory=list)
-    states: list[np.ndarray] = field(default_factory=list)
-    inputs: list[np.ndarray] = field(default_factory=list)       # (p, N+1), column 0 = u_0 (commanded)
-    applied: list[np.ndarray] = field(default_factory=list)      # (p, N+1), as the plants receive them
-    status: RunStatus = field(default_factory=lambda: RunStatus(Status.FINISHED))
-
-    def add(self, t: float, X: np.ndarray, ev) -> None:
-        """Record the state and the inputs of an evaluation ``ev`` at ``t``."""
-        self.times.append(float(t))
-        self.states.append(X.copy())
-        self.inputs.append(np.hstack([ev.u0[:, None], ev.u]))
-        self.applied.append(np.hstack([ev.u0[:, None], ev.applied]))
-
-
-def _divergence(loop: Runtime, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:
-    agent = loop.first_bad_node(X, limit)
-    hint = (
-        "reduce simulation.dt or use simulation.integrator = 'adaptive'"
-        if scheme != Integrator.ADAPTIVE
-        else "the closed loop itself is unstable: check the gains, alpha and the initial coupling weights"
-    )
-    return RunStatus(
-        Status.DIVERGED, float(t), agent,
-        f"state of agent {agent} exceeded {limit:g} or became non-finite at t = {t:.6g} s "
-        f"(adaptive coupling weights can grow fast from poor initial conditions); {hint}",
-    )
+__all__ = ["Recording", "RunStatus", "Status", "integrate"]
 
 
 def integrate(
@@ -89,7 +30,24 @@ def integrate(
 
     On a non-finite state or one beyond ``divergence_limit`` the run stops and
     the recording ends at the last good save, with status ``diverged``.
+
+    ``settings.engine`` picks the implementation: the compiled kernel (:mod:`.compiled`) where it
+    applies (``auto``, ``compiled``), else this module's NumPy loop, the reference.
+
+    Raises
+    ------
+    SimulationError
+        ``engine = 'compiled'`` for a run the kernel does not cover (the message says why), or the
+        adaptive integrator on an imperfect network or a discontinuous protocol.
     """
+    engine = settings.engine
+    if engine != Engine.NUMPY:
+        reason = compiled_support(loop, settings)
+        if engine == Engine.COMPILED and reason is not None:
+            raise SimulationError(f"simulation.engine = 'compiled' cannot run this scenario: {reason}; "
+                                  "use 'auto' or 'numpy'")
+        if reason is None and uses_compiled(loop.plan, settings):
+            return integrate_compiled(loop, X0, settings, progress=progress)
     if settings.integrator == Integrator.ADAPTIVE:
         if loop.stepped:
             raise SimulationError(
@@ -108,7 +66,7 @@ def integrate(
     stride = settings.save_stride
     limit = settings.divergence_limit
     report_every = max(1, settings.n_steps // 200)
-    rec = Recording()
+    rec = Recording(settings.save_times.size)
     X = np.array(X0, dtype=float)
     begin_step = loop.begin_step if loop.stepped else None
     for k in range(settings.n_steps + 1):
@@ -147,7 +105,7 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
     times = settings.save_times
     sol = solve_ivp(rhs, (0.0, settings.t_end), np.asarray(X0, float), method="RK45", t_eval=times,
                     rtol=settings.rtol, atol=settings.atol, first_step=settings.dt, events=exploded)
-    rec = Recording()
+    rec = Recording(max(1, sol.t.size))
     for t, X in zip(sol.t, sol.y.T):
         rec.add(float(t), X, loop.evaluate(float(t), X, None))
     if sol.status == 1 or not sol.success:
@@ -157,5 +115,5 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
         if not sol.success and sol.status != 1:
             rec.status = RunStatus(Status.DIVERGED, t_bad, rec.status.agent, f"adaptive integrator failed: {sol.message}")
     if progress is not None:
-        progress(rec.times[-1] if rec.times else 0.0)
+        progress(float(rec.times[-1]) if rec.times.size else 0.0)
     return rec

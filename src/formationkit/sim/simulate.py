@@ -10,13 +10,13 @@ from ..network.accounting import exchange_per_step, network_report
 from ..synthesis.mission import MissionPlan
 from ..synthesis.plan import Plan
 from ..synthesis.space import SpacePlan
-from .engine import integrate
+from .engine import Recording, integrate
 from .mission import MissionRuntime, build_mission_dataset
 from .space import SpaceRuntime, build_space_dataset
 from .runtime import Runtime
 from .trajectory import Trajectory, build_dataset
 
-__all__ = ["simulate", "build_runtime"]
+__all__ = ["simulate", "build_runtime", "trajectory_of"]
 
 
 def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[Runtime, np.ndarray]:
@@ -59,6 +59,11 @@ def simulate(
         return _simulate_space(plan, rng, progress)
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
+    return trajectory_of(plan, runtime, rec)
+
+
+def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
+    """The :class:`Trajectory` of a chapter-4 run from its runtime and recording (shared with ensembles)."""
     ex = exchange_per_step(plan.protocol, plan.topology)
     attrs = {
         "scenario": plan.scenario.name,
@@ -71,7 +76,7 @@ def simulate(
     }
     network = None
     if plan.network is not None:
-        t_end = rec.times[-1] if rec.times else 0.0
+        t_end = float(rec.times[-1]) if rec.times.size else 0.0
         network = network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
 

@@ -100,7 +100,24 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
         coords["edge_target"] = ("edge", loop.topology.targets)
         for k, f in enumerate(loop.protocol.edge_fields):
             data[f.name] = (("time", "edge"), edges[:, :, k], {"long_name": f.description})
+    links, link_coords = _link_record(loop, times).to_variables()
+    data.update(links)
+    coords.update(link_coords)
     return assemble_dataset(data, coords, attrs, rec.status)
+
+
+def _link_record(loop: Runtime, times: np.ndarray):
+    """Every link's :class:`~formationkit.network.links.LinkState` at the saved times (what the viewer draws)."""
+    from ..network.channel import NetworkChannel
+    from ..network.links import link_states
+
+    channel = loop.channel
+    if not isinstance(channel, NetworkChannel) or not channel.topology_log:
+        return link_states(times, [(0.0, np.inf, loop.topology)], loop.topology)
+    pieces = channel.topology_pieces(float(times[-1]) if times.size else 0.0)
+    return link_states(times, pieces, loop.topology, faults=loop.plan.scenario.network.faults,
+                       ranged=channel.schedule is None and channel.link_range is not None,
+                       loss=channel.loss, delay=channel.output_delay)
 
 
 def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None:

@@ -21,30 +21,61 @@ reference in the same process, so every ratio is meaningful on any machine:
   engine's run spent finding the neighbours.
 
 In each the engine runs exactly as users run it (``design``, the runtime,
-``integrate``).
+``integrate``).  The ``observer-4.34`` rows run on the compiled kernel (``simulation.engine =
+"compiled"``) and also give ``numpy_agent_steps_per_s``, the NumPy reference engine on the same runs
+(``engine = "auto"`` takes the faster of the two: the kernel up to
+:data:`~formationkit.sim.compiled.AUTO_MAX_NODES` nodes).
+
+One more entry, ``kind = "ensemble"`` (:func:`bench_ensemble`): ``runs`` copies of the 10-agent
+observer scenario, each with its own seed (initial states), integrated as one batch by the compiled
+engine, against the same runs integrated one after the other by the NumPy reference
+(``sequential_agent_steps_per_s``, timed on a sample of the runs) and by the compiled engine
+(``sequential_compiled_agent_steps_per_s``); ``end_to_end_speedup`` compares
+:func:`~formationkit.sim.ensemble.simulate_ensemble` with one :func:`~formationkit.simulate` per run
+(NumPy engine), trajectories (xarray Datasets) included.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from ..enums import Engine
 from ..graphs import Topology
 from ..scenarios.load import parse_scenario
 from ..shapes.efd import EFD, EFD3D
+from ..sim.compiled import CompiledBatch
 from ..sim.engine import integrate
+from ..sim.ensemble import simulate_ensemble
 from ..sim.mission import MissionRuntime
-from ..sim.simulate import build_runtime
+from ..sim.simulate import build_runtime, simulate
 from ..sim.space import SpaceRuntime
 from ..synthesis.plan import design
-from ..synthesis.specs import SimulationSettings
+from ..synthesis.specs import SimulationSettings, scenario_key
 from .naive_observer import simulate_naive
 from .naive_space import simulate_naive_space
 from .naive_unicycles import simulate_naive_unicycles
 
-__all__ = ["OBSERVER_CASE", "UNICYCLE_CASE", "SPACE_CASE", "OBSERVER_SIZES", "UNICYCLE_SIZES", "SPACE_SIZES",
-           "bench_scenario", "bench_unicycle_scenario", "bench_space_scenario", "run_bench"]
+__all__ = [
+    "ENSEMBLE_RUNS",
+    "OBSERVER_CASE",
+    "OBSERVER_SIZES",
+    "QUADROTOR_CASE",
+    "QUADROTOR_SIZES",
+    "SPACE_CASE",
+    "SPACE_SIZES",
+    "UNICYCLE_CASE",
+    "UNICYCLE_SIZES",
+    "bench_ensemble",
+    "bench_quadrotor_scenario",
+    "bench_scenario",
+    "bench_space_scenario",
+    "bench_unicycle_scenario",
+    "run_bench",
+    "seed_variants",
+]
 
 OBSERVER_CASE = "observer-4.34"
 UNICYCLE_CASE = "unicycles-deployment"
@@ -69,6 +100,11 @@ SPACE_SECURE_DISTANCE = 5.0
 #: Example 1's robots and secure distance [m]: the benchmark's curve is Example 1's scaled by N D_s / (3 x 25 m).
 SPACE_EXAMPLE_ROBOTS, SPACE_EXAMPLE_SECURE_DISTANCE = 3, 25.0
 SPACE_DT = 0.01
+QUADROTOR_CASE = "quadrotor-fleet"
+QUADROTOR_SIZES = (6, 6000)
+QUADROTOR_DT = 0.005
+#: Runs of the ``ensemble`` entry (copies of the 10-agent observer scenario, one seed each).
+ENSEMBLE_RUNS = 1000
 
 
 def bench_scenario(n_followers: int, *, seed: int = 0, mean_in_degree: float = 4.0) -> dict:
@@ -185,14 +221,120 @@ def _observer_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
     steps = int(np.clip(2e5 / n, 20, 2000)) // 10 * 10
-    settings = SimulationSettings(t_end=steps * 0.01, dt=0.01, save_every=0.1)
+    settings = SimulationSettings(t_end=steps * 0.01, dt=0.01, save_every=0.1, engine=Engine.COMPILED)
     status = integrate(loop, X0, settings).status
     if status.status.value != "finished":
         raise RuntimeError(f"benchmark run for N = {n} did not finish: {status.message}")
     t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
     naive_steps = max(1, int(2e3 / n))
     t_naive, _ = _time(lambda: simulate_naive(loop, X0, 0.01, naive_steps), min_seconds)
-    return _row(OBSERVER_CASE, n, n * steps / t_engine, n * naive_steps / t_naive)
+    numpy_steps = max(10, int(np.clip(2e4 / n, 10, 200)) // 10 * 10)
+    reference = SimulationSettings(t_end=numpy_steps * 0.01, dt=0.01, save_every=0.1, engine=Engine.NUMPY)
+    t_numpy, _ = _time(lambda: integrate(loop, X0, reference), min_seconds)
+    numpy_rate = n * numpy_steps / t_numpy
+    row = _row(OBSERVER_CASE, n, n * steps / t_engine, n * naive_steps / t_naive)
+    return {**row, "numpy_agent_steps_per_s": numpy_rate, "ratio_to_numpy": row["agent_steps_per_s"] / numpy_rate}
+
+
+def bench_quadrotor_scenario(n_followers: int, seed: int = 0) -> dict:
+    """A scenario dictionary for the quadrotor-fleet benchmark: ``ch4-ex2-designed`` grown to ``n_followers``.
+
+    Example-2's vehicles, cascade, target input and designed gains, protocol (4.56) with the boundary
+    layer ``epsilon = 0.01``, RK4 at 5 ms; for ``n_followers != 6`` a random graph with a spanning tree
+    (mean in-degree about 4) and a fixed circle of radius ``n / 2`` m around the target, the vehicles
+    starting on it within 0.5 m.
+    """
+    from ..scenarios.load import load_scenario
+
+    d = load_scenario("ch4-ex2-designed").model_dump(mode="json", exclude_none=True)
+    d["name"] = f"bench-quadrotors-{n_followers}"
+    d["seed"] = seed
+    if n_followers != 6:
+        topo = Topology.random_spanning(n_followers, 4.0, np.random.default_rng(seed))
+        d["graph"] = {"followers": n_followers, "edges": [[int(j), int(i)] for j, i in zip(topo.sources, topo.targets)]}
+        r = 0.5 * n_followers
+        d["formation"] = {"anchor": ["cos(theta)", "sin(theta)"], "omega": 0.0,
+                          "phases": [{"groups": "polygon", "scale": r}]}
+        d["initial"]["x"][0] = f"3 + {r}*cos(2*pi*(i-1)/{n_followers}) + 0.5 - eta"
+        d["initial"]["x"][1] = f"4 + {r}*sin(2*pi*(i-1)/{n_followers}) + 0.5 - eta"
+    d["protocol"].update(switching="boundary-layer", epsilon=0.01)
+    d["simulation"].update(t_end=1.0, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT)
+    return d
+
+
+def _quadrotor_row(n: int, min_seconds: float) -> dict:
+    """Vehicle-steps per second of a quadrotor fleet (NumPy engine: the quadrotor kernel is not built yet)."""
+    plan = design(parse_scenario(bench_quadrotor_scenario(n), source=f"bench-quadrotors-{n}"))
+    loop, X0 = build_runtime(plan, np.random.default_rng(0))
+    steps = int(np.clip(2e4 / n, 20, 400)) // 10 * 10
+    settings = SimulationSettings(t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT)
+    status = integrate(loop, X0, settings).status
+    if status.status.value != "finished":
+        raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
+    t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
+    return {"kind": "quadrotor-fleet", "case": QUADROTOR_CASE, "n": n, "vehicle_steps_per_s": n * steps / t_engine,
+            "engine": "numpy", "compiled_vehicle_steps_per_s": None}
+
+
+def seed_variants(plan, seeds):
+    """Copies of ``plan`` that differ only in the scenario's top-level seed (the initial-state draws).
+
+    A plan's gains do not depend on the seed, so the design is reused; each copy has its own content key.
+    """
+    out = []
+    for seed in seeds:
+        scenario = plan.scenario.model_copy(update={"seed": int(seed)})
+        out.append(dataclasses.replace(plan, scenario=scenario, key=scenario_key(scenario)))
+    return out
+
+
+def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float = 0.5, sample: int = 20) -> dict:
+    """The ``ensemble`` entry: ``runs`` seeds of the ``n``-agent observer scenario, batched and one by one.
+
+    Each run is 100 RK4 steps (``t_end = 1 s``, ``dt = 0.01 s``, recording every 0.1 s).  The batch is
+    timed once (runtimes built beforehand, as for the other entries); the sequential baselines on
+    ``sample`` of the runs (the NumPy reference) and ``5 * sample`` (the compiled engine alone).
+    """
+    plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
+    plans = seed_variants(plan, range(runs))
+    steps = plan.settings.n_steps
+    agent_steps = runs * n * steps
+    members = [build_runtime(p) for p in plans]
+    CompiledBatch(members[:2], plan.settings).run()                      # load the kernel
+    start = time.perf_counter()
+    recordings = CompiledBatch(members, plan.settings).run()
+    t_batch = time.perf_counter() - start
+    bad = [r.status.message for r in recordings if r.status.status.value != "finished"]
+    if bad:
+        raise RuntimeError(f"ensemble benchmark: {len(bad)} runs did not finish: {bad[0]}")
+    numpy_settings = dataclasses.replace(plan.settings, engine=Engine.NUMPY)
+
+    def sequential(settings, count):
+        for loop, X0 in members[:count]:
+            integrate(loop, X0, settings)
+
+    k = min(sample, runs)
+    t_numpy, _ = _time(lambda: sequential(numpy_settings, k), min_seconds)
+    kc = min(5 * sample, runs)
+    t_compiled, _ = _time(lambda: sequential(plan.settings, kc), min_seconds)
+    numpy_rate = k * n * steps / t_numpy
+    rate = agent_steps / t_batch
+    # end to end: trajectories included, on a tenth of the runs (each one's Dataset dominates a short run)
+    m = max(1, runs // 10)
+    start = time.perf_counter()
+    simulate_ensemble(plans[:m])
+    t_ens = (time.perf_counter() - start) / m
+    numpy_plans = [dataclasses.replace(p, settings=numpy_settings) for p in plans[:k]]
+    start = time.perf_counter()
+    for p in numpy_plans:
+        simulate(p)
+    t_seq = (time.perf_counter() - start) / k
+    return {"kind": "ensemble", "case": "ensemble-observer-4.34", "runs": runs, "n": n, "steps": steps,
+            "agent_steps_per_s": rate, "sequential_agent_steps_per_s": numpy_rate, "speedup": rate / numpy_rate,
+            "sequential_compiled_agent_steps_per_s": kc * n * steps / t_compiled,
+            "speedup_over_compiled": rate / (kc * n * steps / t_compiled),
+            "end_to_end_s_per_run": t_ens, "sequential_end_to_end_s_per_run": t_seq,
+            "end_to_end_speedup": t_seq / t_ens}
 
 
 def _unicycle_row(n: int, min_seconds: float) -> dict:
@@ -244,8 +386,8 @@ def _space_row(n: int, min_seconds: float) -> dict:
             "neighbour_share": share}
 
 
-def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_sizes=(),
-              min_seconds: float = 0.5, progress=None) -> list[dict]:
+def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_sizes=(), ensemble_runs: int = 0,
+              quadrotor_sizes=(), min_seconds: float = 0.5, progress=None) -> list[dict]:
     """Measure the engine and the naive loop for each fleet size; see the module docstring.
 
     Parameters
@@ -258,6 +400,10 @@ def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_size
         Fleet sizes of the ``space-deployment`` entry, at least 2 robots each.  Empty by default, so
         that calls written before the entry existed get the rows they did; ``formationkit bench``
         passes :data:`SPACE_SIZES` unless other entries' sizes are named.
+    ensemble_runs : int
+        Runs of the ``ensemble`` entry (:func:`bench_ensemble`); 0 (the default) skips it.
+    quadrotor_sizes : iterable of int
+        Fleet sizes of the ``quadrotor-fleet`` entry (:func:`bench_quadrotor_scenario`); empty by default.
     min_seconds : float
         Minimum timing of each measurement [s] (repeated calls until then).
     progress : callable, optional
@@ -271,9 +417,14 @@ def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_size
         ``design_s`` and ``neighbour_share``); the observer rows first, then the unicycles, then space.
     """
     rows = []
-    for ns, measure in ((sizes, _observer_row), (unicycle_sizes, _unicycle_row), (space_sizes, _space_row)):
+    for ns, measure in ((sizes, _observer_row), (unicycle_sizes, _unicycle_row), (space_sizes, _space_row),
+                        (quadrotor_sizes, _quadrotor_row)):
         for n in ns:
             rows.append(measure(int(n), min_seconds))
             if progress is not None:
                 progress(rows[-1])
+    if ensemble_runs:
+        rows.append(bench_ensemble(int(ensemble_runs), min_seconds=min_seconds))
+        if progress is not None:
+            progress(rows[-1])
     return rows

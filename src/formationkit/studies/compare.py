@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 
-from ..analysis.metrics import Metrics, evaluate
 from ..errors import FormationError
 from ..scenarios.load import parse_scenario
-from ..sim.simulate import simulate
-from ..synthesis.plan import Plan, design
+from ..synthesis.specs import scenario_key
+from .runs import InProcessPool, Pool, RowStore, RunTask, SweepProgress, execute
 
-__all__ = ["PROTOCOLS", "protocol_variant", "run_variant", "compare_protocols"]
+__all__ = ["PROTOCOLS", "protocol_variant", "protocol_tasks", "compare_protocols"]
 
 PROTOCOLS = (("full-access", "(4.25)"), ("observer", "(4.34)"), ("observer-leader-input", "(4.56)"))
-
-
-def run_variant(data: dict) -> tuple[Plan, Metrics]:
-    """Design and simulate a scenario dictionary; return (plan, metrics)."""
-    plan = design(parse_scenario(data, source=f"variant of {data['name']}"))
-    return plan, evaluate(simulate(plan), plan.scenario.metrics)
 
 
 def protocol_variant(data: dict, kind: str) -> tuple[dict, list[str]]:
@@ -57,30 +51,52 @@ def protocol_variant(data: dict, kind: str) -> tuple[dict, list[str]]:
     return d, notes
 
 
-def compare_protocols(data: dict, progress=None) -> list[dict]:
+def protocol_tasks(data: dict) -> tuple[list[RunTask], dict[str, dict]]:
+    """One run per protocol of :data:`PROTOCOLS`, and the rows of the protocols refused before running.
+
+    A variant that cannot be built or validated is refused at once (``{kind: row}``); the others
+    are :class:`~formationkit.studies.runs.RunTask` labelled ``protocol``, ``kind`` and ``note``.
+    """
+    tasks, refused = [], {}
+    for kind, eq in PROTOCOLS:
+        try:
+            variant, notes = protocol_variant(data, kind)
+            scenario = parse_scenario(variant, source=f"{kind} variant of {data['name']}")
+        except FormationError as exc:
+            refused[kind] = _refused(eq, kind, str(exc))
+            continue
+        tasks.append(RunTask(key=scenario_key(scenario), label=f"{eq} {kind}", scenario=scenario,
+                             values={"protocol": eq, "kind": kind, "note": "; ".join(notes)}))
+    return tasks, refused
+
+
+def _refused(eq: str, kind: str, note: str) -> dict:
+    return {"protocol": eq, "kind": kind, "bytes_per_agent_per_s": None, "output_error_final_max": None,
+            "status": "refused", "note": note}
+
+
+def compare_protocols(data: dict, progress: Callable[[SweepProgress], None] | None = None,
+                      pool: Pool | None = None, store: RowStore | None = None) -> list[dict]:
     """One row per protocol of :data:`PROTOCOLS`: floats and bytes sent per agent, final error, status, notes.
 
     A protocol whose assumptions fail even on its nearest variant is reported as ``refused``
-    with the reason.
+    with the reason.  The runs go through :func:`~formationkit.studies.runs.execute` (``pool``:
+    in this process by default; ``store``: resumption from a directory).
     """
+    tasks, refused = protocol_tasks(data)
+    done = {row["kind"]: row for row in execute(tasks, pool or InProcessPool(), store, progress)}
+    dt = {t.values["kind"]: t.scenario.simulation.dt for t in tasks}
     rows = []
     for kind, eq in PROTOCOLS:
-        if progress is not None:
-            progress(eq)
-        try:
-            variant, notes = protocol_variant(data, kind)
-            plan, metrics = run_variant(variant)
-        except FormationError as exc:
-            rows.append({"protocol": eq, "kind": kind, "bytes_per_agent_per_s": None,
-                         "output_error_final_max": None, "status": "refused", "note": str(exc)})
+        if kind in refused:
+            rows.append(refused[kind])
             continue
-        floats = metrics.summary["floats_sent_per_agent_step"]
-        rows.append({
-            "protocol": eq, "kind": kind,
-            "bytes_per_agent_per_s": floats * 8 / plan.settings.dt,
-            "floats_per_agent_step": floats,
-            "output_error_final_max": metrics.summary["output_error_final_max"],
-            "status": metrics.status["status"],
-            "note": "; ".join(notes),
-        })
+        r = done[kind]
+        if r["status"] in ("refused", "failed"):
+            rows.append(_refused(eq, kind, r["message"]) | {"status": r["status"]})
+            continue
+        floats = r["floats_sent_per_agent_step"]
+        rows.append({"protocol": eq, "kind": kind, "bytes_per_agent_per_s": floats * 8 / dt[kind],
+                     "floats_per_agent_step": floats, "output_error_final_max": r["output_error_final_max"],
+                     "status": r["status"], "note": r["note"]})
     return rows

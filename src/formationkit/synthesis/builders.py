@@ -21,6 +21,7 @@ from ..network.spec import NetworkSpec
 from ..plants.registry import PlantContext, plant_entry
 from ..scenarios.schema import Scenario
 from ..shapes.offsets import NAMED_GROUPS, ExpressionOffsets, Formation, FormationPhase, PolygonOffsets
+from .checks import check_delays
 from .specs import ExplicitStates, GroupSpec, SimulationSettings
 
 __all__ = ["keyed_error", "build_settings", "build_team", "build_topology", "build_formation", "build_leader_input",
@@ -31,7 +32,7 @@ def build_settings(scenario: Scenario) -> SimulationSettings:
     s = scenario.simulation
     try:
         return SimulationSettings(s.t_end, s.dt, s.save_every or s.dt, s.integrator, s.rtol, s.atol,
-                                  s.divergence_limit)
+                                  s.divergence_limit, s.engine)
     except FormationError as exc:
         raise ScenarioError(str(exc)) from None
 
@@ -256,6 +257,8 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
         schedule = TopologySchedule.build(topology.n_followers, intervals, faults)
     output_delay = PiecewiseDelay(net.output_delay, where="network.output_delay")
     input_delay = PiecewiseDelay(net.input_delay, where="network.input_delay")
+    check_delays(output_delay, "network.output_delay", settings)
+    check_delays(input_delay, "network.input_delay", settings)
     horizons = {}
     for name, d in (("output_delay", output_delay), ("input_delay", input_delay)):
         horizons[name] = 0.0

@@ -80,6 +80,7 @@ def feedback_gain(
     else:
         n, p = A.shape[0], B.shape[1]
         Qx, R = lqr_weights if lqr_weights is not None else (np.eye(n), np.eye(p))
+        _check_lqr_weights(np.asarray(Qx, float), np.asarray(R, float), n, p)
         try:
             gain = -np.asarray(control.lqr(A, B, np.asarray(Qx, float), np.asarray(R, float))[0], float)
         except Exception as exc:
@@ -96,3 +97,19 @@ def feedback_gain(
         )
     gain.setflags(write=False)
     return FeedbackDesign(K=gain, method=method, eigenvalues=eig)
+
+
+def _check_lqr_weights(Qx: np.ndarray, R: np.ndarray, n: int, p: int) -> None:
+    """Refuse LQR weights of the wrong shape, asymmetric, ``Qx`` not >= 0 or ``R`` not > 0, naming the key."""
+    for name, M, size in (("gains.lqr.Q", Qx, n), ("gains.lqr.R", R, p)):
+        if M.shape != (size, size):
+            raise DesignError(f"{name} has shape {M.shape}: expected ({size}, {size})")
+        if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
+            raise DesignError(f"{name} is not symmetric: expected a symmetric matrix")
+    q_min = float(np.linalg.eigvalsh(Qx).min())
+    if q_min < -1e-12 * max(1.0, float(np.abs(Qx).max())):
+        raise DesignError(f"gains.lqr.Q has the eigenvalue {q_min:.6g} < 0: expected Q >= 0 (positive semidefinite)")
+    r_min = float(np.linalg.eigvalsh(R).min())
+    if r_min <= 0:
+        raise DesignError(f"gains.lqr.R has the eigenvalue {r_min:.6g} <= 0: expected R > 0 (positive definite), "
+                          "e.g. R = [[1, 0], [0, 1]]")

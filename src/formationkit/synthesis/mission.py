@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from ..controllers.path import PathJump, PiecewisePath
 from ..controllers.unicycle import TrackingGains
 from ..errors import AssumptionError, FormationError, ScenarioError
-from ..expressions import ExpressionVector
+from ..expressions import ExpressionVector, working_on
 from ..graphs import Topology
 from ..plants.quadrotor import path_quadrotor_plant
 from ..plants.registry import PlantContext, plant_entry
@@ -32,6 +32,17 @@ from ..shapes.deployment import flow_endpoints
 from ..shapes.geometry import self_intersections
 from ..shapes.implicit import ImplicitPolynomial, curve_residual, implicitize
 from .builders import keyed_error, build_initial_states, build_settings, build_topology
+from .checks import (
+    check_dynamic_shape,
+    check_encloses_area,
+    check_initial_expressions,
+    check_path,
+    check_recording_memory,
+    check_shape_table,
+    check_start_positions,
+    recording_floats_per_sample,
+    require_finite_flow,
+)
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["MissionPlan", "design_mission"]
@@ -118,10 +129,12 @@ def _shape(scenario: Scenario) -> tuple[EFD, DynamicEFD]:
     if len(sizes) != 1:
         raise ScenarioError(f"mission.shape: A, B, C, D have {len(sh.A)}, {len(sh.B)}, {len(sh.C)}, {len(sh.D)} "
                             "entries: expected one per harmonic, the same number for each")
+    check_shape_table(sh, "ABCD")
     try:
         efd = EFD(sh.center, sh.A, sh.B, sh.C, sh.D)
     except FormationError as exc:
         raise ScenarioError(f"mission.shape: {exc}") from None
+    check_encloses_area(efd.points(np.linspace(0, 2 * np.pi, 512, endpoint=False)))
     tvf = {} if sh.tvf is None else sh.tvf.model_dump(exclude_none=True)
     dynamic = DynamicEFD.from_strings(list(sh.center), where="mission.shape.tvf", base=efd, **tvf)
     return efd, dynamic
@@ -150,7 +163,10 @@ def _check_simple(efd: EFD, dynamic: DynamicEFD, horizon: float, samples: int = 
     if self_intersections(efd.points(grid)):
         raise ScenarioError("mission.shape: the EFD curve crosses itself: the deployment needs a simple closed curve "
                             "(its implicit polynomial has a branch through the crossing); change A, B, C, D")
-    for tau in np.arange(0.0, max(horizon, 0.0) + 1e-9, 0.25):
+    if dynamic.coefficients.is_constant:    # the curve does not move: task 1's test holds for task 2
+        return
+    taus = np.arange(0.0, max(horizon, 0.0) + 1e-9, 0.25) if horizon <= 500.0 else np.linspace(0.0, horizon, 2001)
+    for tau in taus:                        # every 0.25 s, at most 2001 times
         if self_intersections(dynamic.offsets(grid, float(tau))):
             raise ScenarioError(f"mission.shape.tvf: the curve starts crossing itself at task time {tau:g} s "
                                 f"(t = {tau:g} s after switch_time): change the time-varying vectors or shorten the run")
@@ -162,7 +178,9 @@ def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: f
     for j in np.flatnonzero(np.hypot(grad[:, 0], grad[:, 1]) < 1e-9):
         raise ScenarioError(f"robot {j + 1} starts at ({starts[0, j]:g}, {starts[1, j]:g}), where grad H vanishes: "
                             "the deployment force (2.22) is undefined there; move it")
-    ends = flow_endpoints(H, starts, lambda1, epsilon)
+    with np.errstate(all="ignore"):         # a flow that overflows is refused below, not warned about
+        ends = flow_endpoints(H, starts, lambda1, epsilon)
+    require_finite_flow(ends, starts, "(2.22)", _size(efd))
     curve = cKDTree(efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False)))
     return ends, curve.query(ends.T)[0]
 
@@ -178,6 +196,7 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         A robot that does not hear the leader (Assumption 1).
     """
     settings: SimulationSettings = build_settings(scenario)
+    check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
     ms = scenario.mission
     if scenario.network is not None:
         raise ScenarioError("a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
@@ -199,7 +218,9 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         raise AssumptionError(f"followers {deaf} do not hear the leader: chapter 2's robots need its broadcast "
                               f"(Assumption 1); add edges [0, i] for i in {deaf}")
     k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
-    path = _path(scenario)
+    with working_on("mission.path"):
+        path = _path(scenario)
+    check_path(path, settings, ms.switch_time)
     if leader_table.kind == "virtual":
         if ms.cross_coupling:
             raise ScenarioError("mission.cross_coupling (Remark 2.8) feeds the robots' errors into a quadrotor "
@@ -227,7 +248,9 @@ def design_mission(scenario: Scenario) -> MissionPlan:
                 else "x, y, z, psi and their rates")
         raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
                             f"{leader_plant.n_vehicle_states} states {what}")
-    efd, dynamic = _shape(scenario)
+    with working_on("mission.shape (its tvf expressions)"):
+        efd, dynamic = _shape(scenario)
+    check_dynamic_shape(dynamic, settings, ms.switch_time)
     _check_simple(efd, dynamic, settings.t_end - ms.switch_time)
     H = _implicit(scenario, efd)
     try:
@@ -252,7 +275,10 @@ def design_mission(scenario: Scenario) -> MissionPlan:
         warnings.append("the task-1 curve is not centred on the leader's hover point: the robots deploy around "
                         f"({efd.center[0]:g}, {efd.center[1]:g}), the leader waits at ({start[0]:g}, {start[1]:g})")
     followers = build_initial_states(scenario, team)
+    check_initial_expressions(followers, team, scenario)
+    check_recording_memory(settings, recording_floats_per_sample(team, law, N + 1))
     starts = followers[1].stacked(np.arange(1, N + 1, dtype=float), np.full(N, 0.5))[:2]
+    check_start_positions(starts, f"{k_robots}.initial" if robots_table.initial is not None else "initial.x")
     ends, dist = _deployment_ends(H, efd, starts, ms.lambda1, ms.epsilon)
     size = _size(efd)
     residual = curve_residual(H, efd)

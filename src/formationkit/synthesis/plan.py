@@ -33,7 +33,18 @@ from .builders import (
     check_initial_coupling,
     input_bound,
 )
-from .checks import require_detectable, require_stabilizable
+from ..expressions import time_limit, working_on
+from .checks import (
+    check_coupling_expression,
+    check_formation_offsets,
+    check_initial_expressions,
+    check_plant_profiles,
+    check_recording_memory,
+    check_time_expressions,
+    recording_floats_per_sample,
+    require_detectable,
+    require_stabilizable,
+)
 from .gains import feedback_gain
 from .lmi import solve_observer_lmi, verify_observer_lmi
 from .protocols import ProtocolRequest, protocol_entry
@@ -221,14 +232,27 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     (chapter 2) or, with ``kind = "space-curve"``, a :class:`~formationkit.synthesis.space.SpacePlan`
     (chapter 3) instead.
 
+    Every expression of the scenario is evaluated on its domain (the run's time grid, every
+    follower) and the recording's size is checked against the memory budget
+    (:mod:`~formationkit.synthesis.checks`); the symbolic work runs under
+    :func:`~formationkit.expressions.time_limit`.
+
     Raises
     ------
     ScenarioError, AssumptionError, DesignError
     """
-    if scenario.mission is not None:
-        return design_space(scenario) if scenario.mission.kind == "space-curve" else design_mission(scenario)
+    with time_limit(f"design of scenario {scenario.name!r}"):
+        if scenario.mission is not None:
+            return design_space(scenario) if scenario.mission.kind == "space-curve" else design_mission(scenario)
+        return _design(scenario)
+
+
+def _design(scenario: Scenario) -> Plan:
     settings = build_settings(scenario)
-    team, agent = build_team(scenario, settings)
+    check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
+    with working_on("the team's vehicles (altitude profiles from leader.input or quadrotor.altitude)"):
+        team, agent = build_team(scenario, settings)
+    check_plant_profiles(team, scenario, settings)
     require_stabilizable(agent.A, agent.B)
     require_detectable(agent.A, agent.C)
 
@@ -244,7 +268,10 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
         raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {n_leader} "
                             f"(the state of a {leader_group.kind} vehicle)")
     followers = build_initial_states(scenario, team)
-    formation = build_formation(scenario, agent)
+    check_initial_expressions(followers, team, scenario)
+    with working_on("formation (its offsets h, scale, omega and anchor)"):
+        formation = build_formation(scenario, agent)
+    check_formation_offsets(formation, settings)
     compatibility = check_compatibility(formation, agent.A, agent.B, horizon=settings.t_end)
 
     g = scenario.gains
@@ -263,6 +290,8 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     observer = ObserverGains(agent, fb.K, F, Q)
 
     u0 = build_leader_input(scenario, agent, leader_group.plant.leader_extra_inputs)
+    if u0 is not None:
+        check_time_expressions(u0, [f"leader.input[{k}]" for k in range(len(u0))], settings)
     e0 = input_bound(u0, settings.t_end)
     if g.S is not None and scenario.protocol.kind != "observer-leader-input":
         raise ScenarioError(f"gains.S is the S of LMI (4.59), used by protocol (4.56) only; protocol.kind = "
@@ -271,7 +300,9 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0, S_given))
     protocol = built.protocol
     coupling = ExpressionVector.from_strings([scenario.protocol.c0], symbols=("i", "eta"), where="protocol.c0")
+    check_coupling_expression(coupling, scenario.graph.followers)
     check_initial_coupling(coupling, scenario.graph.followers, built.coupling_lower)
+    check_recording_memory(settings, recording_floats_per_sample(team, protocol, topology.n_nodes, topology.n_edges))
     network, cut_off = build_network(scenario, topology, protocol, settings)
     diagnostics = Diagnostics(
         closed_loop_eigenvalues=fb.eigenvalues,

@@ -27,6 +27,16 @@ from ..shapes.efd import EFD3D, PlanarEFD3D
 from ..shapes.geometry import distance_to_closed_curve
 from ..shapes.implicit import PlanarImplicit3D, acnodes
 from .builders import build_initial_states, build_settings, build_topology, keyed_error
+from .checks import (
+    check_encloses_area,
+    check_initial_expressions,
+    check_recording_memory,
+    check_shape_table,
+    check_start_positions,
+    check_time_expressions,
+    recording_floats_per_sample,
+    require_finite_flow,
+)
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["SpacePlan", "design_space"]
@@ -88,15 +98,18 @@ def _curve(scenario: Scenario) -> tuple[PlanarEFD3D, float]:
     if len(sizes) != 1:
         raise ScenarioError(f"mission.shape: A..F have {[len(getattr(sh, k)) for k in 'ABCDEF']} entries: expected "
                             "one per harmonic, the same number for each")
+    check_shape_table(sh, "ABCDEF")
     efd = EFD3D(sh.center, sh.A, sh.B, sh.C, sh.D, sh.E, sh.F)
     M = np.vstack([efd.cos_coefficients, efd.sin_coefficients])
     s = np.linalg.svd(M, compute_uv=False)
     residual = float(s[2] / s[0]) if s.size >= 3 and s[0] > 0 else 0.0
     try:
-        return efd.planar(tol=sh.planarity_tol), residual
+        planar = efd.planar(tol=sh.planarity_tol)
     except FormationError as exc:
         raise ScenarioError(f"mission.shape: {exc} (planarity residual {residual:.3g} > mission.shape.planarity_tol "
                             f"= {sh.planarity_tol:g})") from None
+    check_encloses_area(planar.efd.points(np.linspace(0, 2 * np.pi, 512, endpoint=False)))
+    return planar, residual
 
 
 def _frame(scenario: Scenario) -> tuple[CurveFrame, bool]:
@@ -106,6 +119,11 @@ def _frame(scenario: Scenario) -> tuple[CurveFrame, bool]:
     center = None if m.center is None else ExpressionVector.from_strings(m.center, symbols=("t",),
                                                                           where="mission.motion.center")
     spin = ExpressionVector.from_strings([m.spin], symbols=("t",), where="mission.motion.spin")
+    settings = build_settings(scenario)
+    if center is not None:
+        check_time_expressions(center, [f"mission.motion.center[{k}]" for k in range(3)], settings,
+                               also_derivatives=1)
+    check_time_expressions(spin, ["mission.motion.spin"], settings, also_derivatives=1)
     return CurveFrame(center, None if spin.is_constant and not np.any(spin(0.0)) else spin), m.feedforward
 
 
@@ -117,6 +135,7 @@ def design_space(scenario: Scenario) -> SpacePlan:
     ScenarioError, AssumptionError
     """
     settings = build_settings(scenario)
+    check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
     ms = scenario.mission
     if scenario.network is not None:
         raise ScenarioError("chapter-3 deployments run on distance-based neighbours: [network] is not supported")
@@ -156,7 +175,10 @@ def design_space(scenario: Scenario) -> SpacePlan:
     law = SpaceDeploymentLaw(H, ms.lambda1, ms.lambda2, ms.secure_distance, ms.neighbours, Spring(ms.spring),
                              ms.Krr_near, ms.Krr_far, ms.H0, ms.epsilon, frame, feedforward)
     followers = build_initial_states(scenario, team, virtual_leader=True)
+    check_initial_expressions(followers, team, scenario)
+    check_recording_memory(settings, recording_floats_per_sample(team, law, N + 1))
     starts = followers[0].stacked(np.arange(1, N + 1, dtype=float), np.full(N, 0.5))[:3]
+    check_start_positions(starts, "groups[0].initial" if table.initial is not None else "initial.x")
     warnings = [f"the 3-D EFD vectors are planar to {residual:.2g} (relative): the plane through them is used"
                 ] if residual > 1e-12 else []
     _check_starts(starts, law, curve, ms, settings, warnings)
@@ -193,9 +215,11 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
         u_par, u_nor, _, _ = still.terms(0.0, p, none, p)
         return u_par + u_nor
 
-    ends = integrate_flow(deployment, starts, 8 * np.log(10.0) / lam)
+    with np.errstate(all="ignore"):         # a flow that overflows is refused below, not warned about
+        ends = integrate_flow(deployment, starts, 8 * np.log(10.0) / lam)
     points = curve.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
     size = float(np.ptp(points, axis=0).max())
+    require_finite_flow(ends, starts, "(3.11)-(3.12)", size)
     dist = distance_to_closed_curve(ends.T, points)
     found = acnodes(law.H, curve)
     for j in np.flatnonzero(dist > 1e-3 * size):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..enums import Integrator
+from ..enums import Engine, Integrator
 from ..errors import SimulationError
 from ..expressions import ExpressionVector
 from ..plants.base import Plant
@@ -25,6 +25,10 @@ def scenario_key(scenario) -> str:
     """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in)."""
     text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+#: Most fixed steps of a run (``t_end / dt``); larger counts are not exact in a double.
+MAX_STEPS = 1e15
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,8 @@ class SimulationSettings:
         Tolerances of the adaptive scheme (RK45, ``scipy.integrate.solve_ivp``).
     divergence_limit : float
         A state component beyond this magnitude counts as divergence.
+    engine : Engine
+        ``auto`` (compiled where it applies), ``numpy`` (the reference) or ``compiled``.
     """
 
     t_end: float
@@ -53,12 +59,17 @@ class SimulationSettings:
     rtol: float = 1e-6
     atol: float = 1e-9
     divergence_limit: float = 1e8
+    engine: Engine = Engine.AUTO
 
     def __post_init__(self) -> None:
         if not (self.t_end > 0 and np.isfinite(self.t_end)):
             raise SimulationError(f"simulation.t_end = {self.t_end!r}: expected a finite time > 0 [s]")
         if not (0 < self.dt <= self.t_end):
             raise SimulationError(f"simulation.dt = {self.dt!r}: expected 0 < dt <= t_end = {self.t_end}")
+        for name in ("t_end", "save_every"):        # step counts must be exact integers in a double
+            if not (getattr(self, name) / self.dt <= MAX_STEPS):
+                raise SimulationError(f"simulation.{name} / dt = {getattr(self, name):g} / {self.dt:g} is more than "
+                                      f"{MAX_STEPS:g} steps: choose a larger simulation.dt")
         if abs(self.n_steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
             raise SimulationError(
                 f"simulation.t_end = {self.t_end} is not a multiple of dt = {self.dt}: choose t_end = "

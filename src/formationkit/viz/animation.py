@@ -4,7 +4,8 @@ Reads ``trajectory.nc`` of a run directory (never re-simulates).  Runs whose
 plants declare a position signal (:class:`~formationkit.plants.base.SignalRole`)
 are drawn in 3-D from it (nodes of plants without one at their output plane's
 ``Z = 0``); other runs in their output plane.  The view follows the leader.  Writes a GIF (Pillow, always available with matplotlib) and an
-MP4 where ``ffmpeg`` is on the PATH, each to a temporary name first.
+MP4 (H.264 through matplotlib's ``FFMpegWriter`` with the ffmpeg binary of ``imageio-ffmpeg``,
+so no system ffmpeg is needed), each to a temporary name first.
 """
 
 from __future__ import annotations
@@ -13,60 +14,92 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import xarray as xr
 from matplotlib import animation
 from matplotlib.figure import Figure
 
-from ..errors import FormationError
+from ..errors import FormationError, InputFileError, OutputError
 from ..io.atomic import atomic_file
 from ..io.netcdf import read_dataset
-from .positions import world_positions
+from .positions import desired_formation, world_positions
 
-__all__ = ["animate_run"]
+__all__ = ["animate_run", "ffmpeg_executable"]
 
 
 def _positions(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``(positions (T, N+1, 3), desired (T, k, 3), three_d)`` from a run's Dataset.
-
-    ``desired`` is the desired formation drawn as a closed ring: the leader plus ``h_i`` (chapter 4), or
-    the desired curve itself (``curve``: chapter 2's at ``Z = 0``, chapter 3's in space).
-    """
+    """``(positions (T, N+1, 3), desired (T, k, 3), three_d)`` of a run's Dataset
+    (:func:`~formationkit.viz.positions.world_positions`, :func:`~formationkit.viz.positions.desired_formation`)."""
     pos, three_d = world_positions(ds)
-    if "curve" in ds:
-        curve = ds["curve"].values
-        if curve.shape[2] == 2:                      # a curve in the ground plane (chapter 2)
-            curve = np.concatenate([curve, np.zeros(curve.shape[:2] + (1,))], axis=2)
-        return pos, curve, three_d
-    offsets = ds["y"].values[:, 1:, :2] - ds["output_error"].values[:, 1:, :2] - ds["y"].values[:, :1, :2]
-    desired = np.repeat(pos[:, :1, :], pos.shape[1] - 1, axis=1).copy()
-    desired[..., : offsets.shape[2]] += offsets
-    return pos, desired, three_d
+    return pos, desired_formation(ds, pos), three_d
 
 
-def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail: float = 5.0,
-                progress: Callable[[int, int], None] | None = None) -> list[Path]:
-    """Render ``run_dir/animation.gif`` (and ``.mp4`` with ffmpeg) from ``run_dir/trajectory.nc``.
+def _check_run(ds: xr.Dataset, path: Path) -> None:
+    """Refuse a netCDF file that is not a formationkit trajectory, naming what it lacks."""
+    missing = [d for d in ("time", "agent") if d not in ds.dims]
+    if not missing and "curve" not in ds:
+        missing = [v for v in ("y", "output_error") if v not in ds]
+    if missing:
+        raise InputFileError(f"{path}: not a formationkit trajectory (it lacks {', '.join(missing)}); "
+                             "animate a directory written by 'formationkit run'")
+    if ds.sizes["time"] < 2 or ds.sizes["agent"] < 2:
+        raise InputFileError(f"{path}: {ds.sizes['time']} saved time(s) and {ds.sizes['agent']} node(s); an "
+                             "animation needs at least 2 of each")
+
+
+def ffmpeg_executable() -> str | None:
+    """The ffmpeg binary shipped with ``imageio-ffmpeg`` (else one on the PATH); None if there is none."""
+    try:
+        import imageio_ffmpeg
+
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError, OSError):
+        return shutil.which("ffmpeg")
+
+
+def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail: float = 5.0, mp4: bool = True,
+                overwrite: bool = True, progress: Callable[[int, int], None] | None = None) -> list[Path]:
+    """Render ``run_dir/animation.gif`` and ``run_dir/animation.mp4`` from ``run_dir/trajectory.nc``.
 
     Parameters
     ----------
     frames : int
         Number of frames (the run is subsampled evenly).
+    fps : int
+        Frames per second.
     trail : float
         Length of the trails [s].
+    mp4 : bool
+        Also write the MP4 (skipped, with the GIF still written, where no ffmpeg exists).
+    overwrite : bool
+        Whether existing animations may be replaced.
     progress : callable, optional
         ``progress(frame, total)`` while writing.
+
+    Returns
+    -------
+    list of Path
+        The files written.
 
     Raises
     ------
     FormationError
         If the directory holds no ``trajectory.nc``.
+    InputFileError
+        If ``trajectory.nc`` is unreadable or not a formationkit trajectory.
+    OutputError
+        If an animation exists and ``overwrite`` is False, or cannot be written.
     """
     run_dir = Path(run_dir)
     path = run_dir / "trajectory.nc"
     if not path.is_file():
         raise FormationError(f"{run_dir}: no trajectory.nc here (run 'formationkit run SCENARIO -o {run_dir}' first)")
-    ds = read_dataset(path)
+    try:
+        ds = read_dataset(path)
+    except FormationError as exc:
+        raise InputFileError(str(exc)) from None
+    _check_run(ds, path)
     t = ds["time"].values
     pos, desired, three_d = _positions(ds)
     idx = np.unique(np.linspace(0, t.size - 1, max(2, min(frames, t.size))).round().astype(int))
@@ -126,11 +159,17 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
     written = []
     callback = None if progress is None else (lambda i, n: progress(i + 1, n))
     writers = [("animation.gif", animation.PillowWriter(fps=fps))]
-    if shutil.which("ffmpeg"):
-        writers.append(("animation.mp4", animation.FFMpegWriter(fps=fps)))
+    ffmpeg = ffmpeg_executable() if mp4 else None
+    if ffmpeg is not None:
+        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
+        # yuv420p: H.264 that every player opens; even pixel sizes are guaranteed by 7 x 6 in at 100 dpi
+        writers.append(("animation.mp4", animation.FFMpegWriter(fps=fps, codec="libx264",
+                                                                extra_args=["-pix_fmt", "yuv420p"])))
     for name, writer in writers:
         target = run_dir / name
-        with atomic_file(target, target.suffix) as tmp:
+        if not overwrite and target.exists():
+            raise OutputError(f"{target} already exists; pass --overwrite to replace it")
+        with atomic_file(target, target.suffix, overwrite=overwrite) as tmp:
             anim.save(tmp, writer=writer, progress_callback=callback)
         written.append(target)
     return written

@@ -62,6 +62,36 @@ def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
+#: Vehicle kinds whose formation-level model (4.4) is the double integrator of positions [m] and
+#: velocities [m/s] driven by accelerations [m/s^2] (the feedback linearization (4.76) for quadrotors).
+PHYSICAL_KINDS = frozenset({"quadrotor", "holonomic", "unicycle", "rotorpy"})
+
+
+def _unit(ds: xr.Dataset, name: str, j: int | None = None) -> str:
+    """The unit of component ``j`` of the model variable ``name`` (``x``, ``y``, ``u``, errors, observer states).
+
+    Teams of vehicles (:data:`PHYSICAL_KINDS`) expose a double integrator: the first half of a state are
+    positions [m], the second velocities [m/s], outputs are positions [m] and inputs accelerations [m/s^2].
+    A linear agent's units are those of its matrices A, B, C, which formationkit does not know: the
+    variable's ``units`` attribute when it names one, else ``model units``.  A signal a plant declares
+    (:class:`~formationkit.plants.base.Signal`) has its own unit.
+    """
+    attrs = ds[name].attrs if name in ds else {}
+    if attrs.get("fk_signal"):                       # a plant's declared signal carries its own unit
+        unit = str(attrs.get("units", ""))
+        return "-" if unit in ("", "1") else unit
+    kinds = set(map(str, ds["kind"].values)) if "kind" in ds.coords else set()
+    if kinds and kinds <= PHYSICAL_KINDS:
+        if name in ("y", "output_error"):
+            return "m"
+        if name == "u":
+            return "m/s$^2$"
+        n = ds.sizes.get("component", 0)
+        return "m" if j is None or j < n // 2 else "m/s"
+    units = str(ds[name].attrs.get("units", "")) if name in ds else ""
+    return units if units and units not in ("SI", "1") else "model units"
+
+
 def _snapshots(v: _View, count: int = 4) -> Figure:
     """3-D positions of the fleet at a few instants, with the desired formation (cf. Fig. 4.13)."""
     pos, _ = world_positions(v.ds)
@@ -145,7 +175,7 @@ def _component_figure(
         _lines(ax, v.t, vals[:, 1:, j], v.labels)
         if leader:
             ax.plot(v.t, vals[:, 0, j], "k--", lw=2, label="leader")
-        ax.set_ylabel(f"${symbol}[{j}]$ [SI]")
+        ax.set_ylabel(f"${symbol}[{j}]$ [{_unit(v.ds, name, j)}]")
         ax.grid(alpha=0.3)
     _legend(axes[0], len(v.labels))
     axes[-1].set_xlabel("time [s]")
@@ -176,14 +206,15 @@ def _trajectories(v: _View) -> Figure:
         ax.plot(y[:, 0, 0], y[:, 0, 1], "k-", lw=2.5, label="leader")
         _endpoints(ax, y[:, :, :2], np.vstack([to_rgba_array("k"), colors]))
         _formation(ax, desired[:, :2], colors)
-        ax.set(xlabel="$y_i[0]$ [SI]", ylabel="$y_i[1]$ [SI]", title="outputs $y_i$ in the output plane")
+        unit = _unit(ds, "y")
+        ax.set(xlabel=f"$y_i[0]$ [{unit}]", ylabel=f"$y_i[1]$ [{unit}]", title="outputs $y_i$ in the output plane")
         ax.set_aspect("equal", adjustable="datalim")
     else:
         colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, 1:, 0], v.labels)])
         ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader")
         ax.scatter(np.full(len(v.labels), v.t[-1]), desired[:, 0], facecolors="none", edgecolors=colors,
                    s=80, lw=1.5, zorder=4, label="desired $y_0 + C h_i$ at $t_f$")
-        ax.set(xlabel="time [s]", ylabel="$y_i$ [SI]", title="outputs $y_i$")
+        ax.set(xlabel="time [s]", ylabel=f"$y_i$ [{_unit(ds, 'y')}]", title="outputs $y_i$")
     ax.grid(alpha=0.3)
     _legend(ax, len(v.labels), loc="best")
     if three_d:
@@ -194,7 +225,8 @@ def _trajectories(v: _View) -> Figure:
         ax3.plot(*x[:, 0].T, "k-", lw=2.5)
         _endpoints(ax3, x, np.vstack([to_rgba_array("k"), colors]))
         _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, 1:], colors)  # x_0 + h_i
-        ax3.set(xlabel="$x_i[0]$ [SI]", ylabel="$x_i[1]$ [SI]", zlabel="$x_i[2]$ [SI]", title="states $x_i$")
+        ax3.set(xlabel=f"$x_i[0]$ [{_unit(ds, 'x', 0)}]", ylabel=f"$x_i[1]$ [{_unit(ds, 'x', 1)}]",
+                zlabel=f"$x_i[2]$ [{_unit(ds, 'x', 2)}]", title="states $x_i$")
     return fig
 
 
@@ -205,7 +237,8 @@ def _tracking_errors(v: _View) -> Figure:
     norm = np.sqrt(np.sum(err**2, axis=2))  # NaN stays NaN
     norm[~(norm > 0)] = np.nan  # log axis: drop zeros and NaN alike
     _lines(ax, v.t, norm, v.labels)
-    ax.set_ylabel(r"$\|y_i - y_0 - C h_i\|$ [SI]")
+    ax.set_ylabel(rf"$\|y_i - y_0 - C h_i\|$ [{_unit(v.ds, 'output_error')}]")
+    ax.set_xlabel("time [s]")
     if np.isfinite(norm).any():
         ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
@@ -238,10 +271,10 @@ def _coupling(v: _View) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
+def _save(fig: Figure, path: pathlib.Path, overwrite: bool = True) -> pathlib.Path:
     """Write `fig` to a temporary file next to `path`, then move it into place."""
     try:
-        with atomic_file(path, ".png") as tmp:
+        with atomic_file(path, ".png", overwrite=overwrite) as tmp:
             fig.savefig(tmp, format="png", dpi=DPI)
     finally:
         fig.clear()
@@ -310,7 +343,7 @@ def declared_figures(v: _View) -> list:
     return figures
 
 
-def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path) -> pathlib.Path:
+def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path, *, overwrite: bool = True) -> pathlib.Path:
     """Final output error against a uniform delay, one line per delay kind (``formationkit delay-margin``).
 
     Parameters
@@ -319,23 +352,31 @@ def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path) -> pa
         ``{"output_delay": [(delay [s], final error, status), ...], "input_delay": [...]}``.
     band : float
         The error that counts as settled, drawn as a horizontal line.
+    path : path-like
+        The PNG to write (atomically; parents are created).
+    overwrite : bool
+        Whether an existing file may be replaced.
+
+    Diverged runs (no final error) are marked with a red x above the band; degraded runs
+    (finished, :func:`formationkit.analysis.metrics.degradation`) are drawn with their error.
     """
     fig = Figure(figsize=(7.0, 4.0), dpi=DPI)
     ax = fig.add_subplot()
+    diverged_label = "diverged (no final error)"
     for which, points in curves.items():
         pts = sorted(points)
         d = np.array([p[0] for p in pts]) * 1e3
-        e = np.array([p[1] if p[2] == "finished" else np.nan for p in pts])
+        e = np.array([p[1] if p[2] in ("finished", "degraded") and p[1] is not None else np.nan for p in pts],
+                     dtype=float)
         ax.semilogy(d, e, "o-", label=which.replace("_", " "))
-        bad = [p[0] * 1e3 for p in pts if p[2] != "finished"]
+        bad = [p[0] * 1e3 for p in pts if p[2] == "diverged"]
         if bad:
-            ax.plot(bad, [band * 10] * len(bad), "x", color="red")
+            ax.plot(bad, [band * 10] * len(bad), "x", color="red", label=diverged_label)
+            diverged_label = None
     ax.axhline(band, color="black", ls="--", lw=1, label=f"settled band {band:g}")
-    ax.set_xlabel("delay [ms]")
-    ax.set_ylabel("final max ||y_i - y_0 - C h_i|| [SI]")
-    ax.set_title("Delay margin (x: diverged)")
+    ax.set_xlabel("uniform delay [ms]")
+    ax.set_ylabel("final max ||y_i - y_0 - C h_i|| [output units]")
+    ax.set_title("Delay margin: final error against delay")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return _save(fig, path)
+    return _save(fig, pathlib.Path(path), overwrite)

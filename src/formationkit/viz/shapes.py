@@ -65,18 +65,23 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
     ax2 = fig.add_subplot(1, 3, 2)
     cs = ax2.contourf(X, Y, np.clip(Z, -lim, lim), levels=30, cmap="RdBu_r")
     ax2.contour(X, Y, Z, levels=[0.0], colors="k", linewidths=1.2)
-    ax2.plot(C[:, 0], C[:, 1], "--", color="yellow", lw=0.8)
-    fig.colorbar(cs, ax=ax2, shrink=0.8, label="H(x, y)")
+    ax2.plot([], [], "-", color="k", lw=1.2, label="H = 0 (zero set)")    # contour sets have no legend entry
+    ax2.plot(C[:, 0], C[:, 1], "--", color="yellow", lw=0.8, label="EFD curve")
+    fig.colorbar(cs, ax=ax2, shrink=0.8, label="H(x, y) [m] (mean |grad H| = 1 on the curve)")
     _mark_acnodes(ax2, acnodes, xs, ys)
     ax2.set_aspect("equal")
-    ax2.set_title(f"H (degree {H.degree}): zero set in black")
+    ax2.set_title(f"H (degree {H.degree}): zero set black, EFD yellow dashed")
     ax2.set_xlabel("x [m]")
+    ax2.set_ylabel("y [m]")
+    if not acnodes:
+        ax2.legend(loc="upper right", fontsize=7)
     ax3 = fig.add_subplot(1, 3, 3, projection="3d")
     ax3.plot_surface(X, Y, np.clip(Z, -lim, lim), cmap="RdBu_r", linewidth=0, antialiased=True, alpha=0.9)
     ax3.plot(C[:, 0], C[:, 1], np.zeros(len(C)), "k-", lw=1.5)
     ax3.set_title("H as a surface (cf. Fig. 2.7)")
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("H [m]")
     return fig
 
 
@@ -107,8 +112,11 @@ def _mark_acnodes(ax, acnodes, xs, ys) -> None:
     ax.legend(loc="upper right", fontsize=7)
 
 
-def save_png(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write ``fig`` to ``path`` atomically (temporary file in the same directory, then rename)."""
-    with atomic_file(path, ".png") as tmp:
+def save_png(fig: Figure, path: str | Path, dpi: int = 120, *, overwrite: bool = True) -> Path:
+    """Write ``fig`` to ``path`` atomically (temporary file in the same directory, then rename).
+
+    ``overwrite = False`` refuses to replace an existing file (:class:`~formationkit.errors.OutputError`).
+    """
+    with atomic_file(path, ".png", overwrite=overwrite) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return Path(path)

@@ -1,0 +1,98 @@
+"""``view`` and ``report``: a run (or a sweep) as one self-contained HTML page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..errors import FormationError
+from .common import fail, out
+
+__all__ = ["parse_agents", "report", "view"]
+
+RunArg = Annotated[Path, typer.Argument(help="a run directory written by 'formationkit run'")]
+Overwrite = Annotated[bool, typer.Option("--overwrite", help="replace the output file if it exists")]
+MaxFrames = Annotated[int, typer.Option("--max-frames", help="most saved times the page keeps (decimation)")]
+MaxSize = Annotated[float, typer.Option("--max-size-mb", help="budget of the page's data [MB]")]
+Agents = Annotated[str | None, typer.Option(
+    "--agents", help="nodes to show, e.g. '0-99,250' (the leader is always shown); default: all")]
+
+
+def parse_agents(text: str | None) -> tuple[int, ...] | None:
+    """``"0-3,7"`` -> ``(0, 1, 2, 3, 7)``; None stays None."""
+    if text is None:
+        return None
+    ids: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = (int(v) for v in part.split("-", 1))
+                if b < a:
+                    raise ValueError
+                ids.extend(range(a, b + 1))
+            elif part:
+                ids.append(int(part))
+    except ValueError:
+        raise FormationError(f"--agents {text!r}: expected node ids and ranges such as '0-99,250'") from None
+    if not ids:
+        raise FormationError(f"--agents {text!r}: expected at least one node id")
+    return tuple(ids)
+
+
+def _target(output: Path | None, directory: Path, name: str, overwrite: bool) -> Path:
+    from ..io.atomic import check_output
+
+    return check_output(output if output is not None else directory / name, overwrite=overwrite, directory=False)
+
+
+def view(
+    run_dir: RunArg,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="HTML file (default RUN_DIR/viewer.html)")] = None,
+    overwrite: Overwrite = False,
+    max_frames: MaxFrames = 5000,
+    max_size_mb: MaxSize = 45.0,
+    agents: Agents = None,
+) -> None:
+    """Write an interactive viewer of a saved run: one HTML file that opens offline from disk."""
+    from ..io.atomic import write_text
+    from ..viz.viewer import Decimation, is_sweep_directory, read_run, viewer_html
+
+    try:
+        if is_sweep_directory(run_dir) and not (run_dir / "trajectory.nc").exists():
+            raise FormationError(f"{run_dir} is a sweep directory, not a run: 'formationkit report {run_dir}' shows "
+                                 "its results; 'formationkit view' one of its runs")
+        decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
+        run = read_run(run_dir)
+        target = _target(output, run_dir, "viewer.html", overwrite)
+        html = viewer_html(run, decimation)
+        write_text(target, html, overwrite=overwrite)
+    except FormationError as exc:
+        fail(exc)
+    out.print(f"wrote {target} ({len(html.encode()) / 1e6:.1f} MB)", highlight=False)
+
+
+def report(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory ('formationkit run') or a sweep directory")],
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="HTML file (default DIR/report.html)")] = None,
+    overwrite: Overwrite = False,
+    max_frames: MaxFrames = 5000,
+    max_size_mb: MaxSize = 45.0,
+    agents: Agents = None,
+) -> None:
+    """Write the report of a run (summary, checks, gains, metrics, figures, the viewer) or of a sweep."""
+    from ..io.atomic import write_text
+    from ..viz.report import directory_kind, report_html
+    from ..viz.viewer import Decimation
+
+    try:
+        decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
+        directory_kind(run_dir)                      # a run or a sweep, before anything else
+        target = _target(output, run_dir, "report.html", overwrite)
+        html = report_html(run_dir, decimation)
+        write_text(target, html, overwrite=overwrite)
+    except FormationError as exc:
+        fail(exc)
+    out.print(f"wrote {target} ({len(html.encode()) / 1e6:.1f} MB)", highlight=False)

@@ -1,0 +1,355 @@
+"""The compiled engine: a run, or a batch of runs, integrated by the fused numba kernel of :mod:`.kernels`.
+
+Chapter 4's linear protocols on a perfect network spend a NumPy engine's step in per-call overhead
+(some 40 small array operations per right-hand side: 130 us per RK4 step at N = 10 on the project's
+machine).  This path packs everything a run needs into arrays once and integrates chunks of steps
+in one call of a compiled kernel that fuses, per stage, the protocol, the linear plant (4.4) and the
+network's relative sums of all messages (one CSR pass).  Time-dependent references (``h``, ``h'``
+and ``u_0``) are evaluated for a whole chunk of stage times at once (:meth:`Formation.evaluate_many`),
+outside the kernel.
+
+It covers (:func:`compiled_support` says why not otherwise): RK4; one group of linear agents on
+every node; a perfect network (no ``[network]`` effects, no input delay); protocols (4.34), (4.56)
+(switching or boundary layer), (4.25) and (4.11).  Anything else runs on the NumPy reference
+(``simulation.engine = "auto"``).
+
+A batch (:class:`CompiledBatch`) is several runs of the same structure (fleet size, protocol kind,
+step, duration, save interval) integrated in one kernel call per chunk; each member has its own
+gains, graph, formation, leader input, initial state and protocol start, and its arithmetic is that
+of its run alone (see :mod:`.kernels`), so a member's recording equals the run's bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from ..enums import Engine, Integrator
+from ..plants.linear import LinearPlant
+from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
+from ..protocols.full_access import FullAccessProtocol
+from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
+from ..synthesis.specs import SimulationSettings
+from .recording import Recording, RunStatus, Status, divergence_status
+from .runtime import Runtime
+
+__all__ = ["AUTO_MAX_NODES", "CHUNK_FLOATS", "CompiledBatch", "compiled_support", "integrate_compiled", "plan_support",
+           "protocol_mode", "uses_compiled"]
+
+#: Floats of references (``h``, ``h'``) one chunk may hold: bounds the chunk's steps for large fleets.
+CHUNK_FLOATS = 2_000_000
+#: Most steps one kernel call integrates (a progress report between calls).
+CHUNK_STEPS = 2000
+
+#: Largest fleet (nodes, leader included) that ``engine = "auto"`` integrates on the kernel.  Measured in CPU
+#: time on the project's machine (protocol (4.34), double integrators): the kernel 11x the NumPy engine at
+#: N = 10, 1.08x at N = 1 000, 0.71x at N = 10 000 (NumPy's products stream whole rows, the kernel's
+#: per-stage passes and references do not shrink with the fleet).
+AUTO_MAX_NODES = 2048
+
+_MODES = {ObserverProtocol: 0, LeaderInputProtocol: 1, FullAccessProtocol: 2, EdgeAdaptiveProtocol: 3}
+
+
+def protocol_mode(protocol) -> int | None:
+    """The kernel's mode of ``protocol`` (exact type), or None if the kernel does not implement it."""
+    return _MODES.get(type(protocol))
+
+
+def plan_support(plan, settings: SimulationSettings | None = None) -> str | None:
+    """Why the compiled kernel cannot integrate ``plan`` (with ``settings``, default the plan's); None when it can."""
+    from ..synthesis.plan import Plan
+
+    settings = plan.settings if settings is None else settings
+    if type(plan) is not Plan:
+        return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
+    if settings.integrator != Integrator.RK4:
+        return f"simulation.integrator = {settings.integrator.value!r} (the kernel is RK4)"
+    team = plan.team
+    if len(team) != 1 or type(team[0].plant) is not LinearPlant:
+        return "the team is not one group of linear agents on every node (vehicle plants run on NumPy)"
+    spec = plan.network
+    if spec is not None and (spec.channel_effects or spec.input_delay is not None):
+        return "the [network] table has effects (schedule, range, delay, loss, noise or input delay)"
+    if protocol_mode(plan.protocol) is None:
+        return f"protocol {plan.protocol.equation} of type {type(plan.protocol).__name__} has no kernel"
+    if plan.leader_input is not None and len(plan.leader_input) != plan.agent.p:
+        return "the leader input has entries beyond the model's p"
+    return None
+
+
+def compiled_support(loop, settings: SimulationSettings) -> str | None:
+    """Why the compiled kernel cannot integrate the runtime ``loop`` with ``settings``; None when it can."""
+    if type(loop) is not Runtime:
+        return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
+    reason = plan_support(loop.plan, settings)
+    if reason is None and (loop.stepped or loop._single is None or not loop._model_state):
+        reason = "the runtime has run state the kernel does not model"
+    return reason
+
+
+def uses_compiled(plan, settings: SimulationSettings | None = None) -> bool:
+    """True if ``simulate(plan)`` integrates on the compiled kernel (``simulation.engine`` and the support).
+
+    ``auto`` keeps discontinuous right-hand sides ((4.56) with the switching function (4.58)) on
+    the NumPy reference: chattering amplifies the kernel's rounding differences (measured: 1.7e-5
+    relative in the states of ``double-integrator-leader-input`` over 45 s), so ``auto`` would not
+    reproduce the reference's results; ``engine = "compiled"`` runs them compiled all the same.
+    ``auto`` also keeps fleets of more than :data:`AUTO_MAX_NODES` nodes on NumPy, whose whole-array
+    operations are as fast there (see the constant).
+    """
+    settings = plan.settings if settings is None else settings
+    if settings.engine == Engine.NUMPY or plan_support(plan, settings) is not None:
+        return False
+    if settings.engine == Engine.COMPILED:
+        return True
+    return bool(plan.protocol.smooth) and plan.topology.n_nodes <= AUTO_MAX_NODES
+
+
+# ---------------------------------------------------------------------------------------------- packing
+def _triplets(per_kind: Sequence[Sequence[np.ndarray | None]]) -> tuple:
+    """The triplet store of :func:`kernels.matvec`: ``per_kind[k][m]`` is matrix ``k`` of block ``m`` (None: empty).
+
+    Returns ``(ptr (kinds, blocks + 1), rows, cols, vals)``, each matrix's nonzeros row-major.
+    """
+    kinds, blocks = len(per_kind), len(per_kind[0])
+    ptr = np.zeros((kinds, blocks + 1), dtype=np.int64)
+    rows, cols, vals = [], [], []
+    total = 0
+    for k, matrices in enumerate(per_kind):
+        ptr[k, 0] = total
+        for m, M in enumerate(matrices):
+            if M is None:
+                r = c = np.zeros(0, dtype=np.int64)
+                v = np.zeros(0)
+            else:
+                M = np.asarray(M, dtype=float)
+                r, c = np.nonzero(M)
+                v = M[r, c]
+            rows.append(r.astype(np.int64))
+            cols.append(c.astype(np.int64))
+            vals.append(np.asarray(v, dtype=float))
+            total += r.size
+            ptr[k, m + 1] = total
+    return (ptr, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+
+
+def _member_matrices(loop: Runtime, mode: int) -> tuple:
+    """``(C, A, B, K, Q, Mz, FF, B^+, B^T S, B^T Q)`` of one run (None where the mode needs none)."""
+    a = loop.agent
+    proto = loop.protocol
+    g = proto.gains
+    if mode in (0, 1):
+        Mz, FF = proto._M, proto._FF
+    else:
+        Mz, FF = g.Acl, g.F
+    BtS = proto._BtS if mode == 1 else None
+    BtQ = proto._BtQ if mode == 1 else None
+    return (a.C, a.A, a.B, g.K, g.Q, Mz, FF, loop._Bpinv, BtS, BtQ)
+
+
+def _csr(topology) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """In-edges of every node in the graph's order: ``(indptr (N+2,), src, w, edge index)``; none for the leader."""
+    order = np.argsort(topology.targets, kind="stable")
+    counts = np.bincount(np.asarray(topology.targets, dtype=np.int64), minlength=topology.n_nodes)
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return (indptr, np.asarray(topology.sources, dtype=np.int64)[order],
+            np.asarray(topology.weights, dtype=float)[order], order.astype(np.int64))
+
+
+def _formation_key(loop: Runtime) -> str:
+    """Equal keys, equal references ``h(t)``: the formation table and what it is built for."""
+    sc = loop.plan.scenario
+    return json.dumps([sc.formation.model_dump(mode="json"), sc.graph.followers, loop.agent.n, loop.agent.q],
+                      sort_keys=True)
+
+
+def _leader_key(loop: Runtime) -> str | None:
+    u0 = loop.leader_input
+    return None if u0 is None else repr([str(e) for e in u0.exprs])
+
+
+def _block_key(mats: tuple, loop: Runtime) -> bytes:
+    """Runs with equal keys share every matrix and scalar gain: they can be stacked into one block."""
+    proto = loop.protocol
+    parts = [np.asarray([loop.start, float(getattr(proto, "alpha", 0.0)), float(getattr(proto, "epsilon", 0.0)),
+                         float(getattr(proto, "k", 0.0))]).tobytes()]
+    for M in mats:
+        parts.append(b"-" if M is None else np.asarray(M, dtype=float).tobytes() + str(np.shape(M)).encode())
+    return b"|".join(parts)
+
+
+class CompiledBatch:
+    """Runs of one structure, packed for the kernel (see the module docstring).
+
+    Runs that share every matrix and gain (seeds, initial states, formations, graphs, leader inputs
+    may differ) are stacked on the node axis into one *block*, a block-diagonal system the kernel
+    integrates as one wide fleet; runs with other gains form other blocks of the same kernel call.
+
+    Parameters
+    ----------
+    members : sequence of (Runtime, X0)
+        Each run's runtime and flat initial state; :func:`compiled_support` must accept each.
+    settings : SimulationSettings
+        Shared by every member (step, duration, save interval, divergence limit).
+
+    Raises
+    ------
+    ValueError
+        Members of different structure (fleet size, protocol kind, model sizes, edge count for (4.11)).
+    """
+
+    def __init__(self, members: Sequence[tuple[Runtime, np.ndarray]], settings: SimulationSettings) -> None:
+        if not members:
+            raise ValueError("a compiled batch needs at least one run")
+        self.loops = [loop for loop, _ in members]
+        first = self.loops[0]
+        self.mode = mode = protocol_mode(first.protocol)
+        a = first.agent
+        self.n, self.p, self.q, self.N1 = a.n, a.p, a.q, first.n_nodes
+        self.size = first.size
+        self.E = first.n_edge_states
+        for loop in self.loops[1:]:
+            b = loop.agent
+            if (protocol_mode(loop.protocol), b.n, b.p, b.q, loop.n_nodes, loop.size) != (
+                    mode, self.n, self.p, self.q, self.N1, self.size):
+                raise ValueError("runs of different structure cannot share a compiled batch "
+                                 "(protocol kind, model sizes, fleet size and state size must agree)")
+        smooth = {bool(loop.protocol.smooth) for loop in self.loops}
+        if len(smooth) != 1:
+            raise ValueError("smooth and discontinuous (4.56) runs cannot share a compiled batch")
+        self.smooth = smooth.pop()
+        self.settings = settings
+        M = len(self.loops)
+        X0s = [np.asarray(X0, dtype=float) for _, X0 in members]
+        per_run = [_member_matrices(loop, mode) for loop in self.loops]
+        blocks: dict[bytes, list[int]] = {}
+        for k, (loop, mats) in enumerate(zip(self.loops, per_run)):
+            blocks.setdefault(_block_key(mats, loop), []).append(k)
+        self.blocks = list(blocks.values())
+        self.runs = np.concatenate([np.asarray(b, dtype=np.int64) for b in self.blocks])
+        self.runs_ptr = np.cumsum([0] + [len(b) for b in self.blocks]).astype(np.int64)
+        heads = [b[0] for b in self.blocks]
+        self.mats = _triplets([[per_run[h][k] for h in heads] for k in range(10)])
+        self.start = np.array([self.loops[h].start for h in heads], dtype=float)
+        self.alpha = np.array([float(getattr(self.loops[h].protocol, "alpha", 0.0)) for h in heads])
+        self.eps = np.array([float(getattr(self.loops[h].protocol, "epsilon", 0.0)) for h in heads])
+        self.kgain = np.array([float(getattr(self.loops[h].protocol, "k", 0.0)) for h in heads])
+        # block layout: [x (n, nb N1) | z (width, nb N1) | edges (nb E)], run b on columns b N1 ... (see kernels._stack)
+        rows = self.size - self.E
+        states, indptrs, srcs, ws, eidxs = [], [], [], [], []
+        edge_base = 0
+        for block in self.blocks:
+            nb = len(block)
+            Xb = np.empty(nb * self.size)
+            node = Xb[: rows * nb].reshape(rows // self.N1, nb * self.N1)
+            ptr = [np.zeros(1, dtype=np.int64)]
+            for b, k in enumerate(block):
+                X0 = X0s[k]
+                node[:, b * self.N1: (b + 1) * self.N1] = X0[:rows].reshape(rows // self.N1, self.N1)
+                Xb[rows * nb + b * self.E: rows * nb + (b + 1) * self.E] = X0[rows:]
+                indptr, src, w, order = _csr(self.loops[k].topology)
+                ptr.append(indptr[1:] + edge_base)
+                srcs.append(src + b * self.N1)
+                ws.append(w)
+                eidxs.append(order + b * self.E)
+                edge_base += src.size
+            states.append(Xb)
+            indptrs.append(np.concatenate(ptr))
+        self.X = np.concatenate(states)
+        self.xoff = np.cumsum([0] + [s.size for s in states]).astype(np.int64)
+        self.indptr = np.concatenate(indptrs)
+        self.iptr = np.cumsum([0] + [i.size for i in indptrs]).astype(np.int64)
+        self.src = np.concatenate(srcs)
+        self.w = np.concatenate(ws)
+        self.eidx = np.concatenate(eidxs)
+        self._refs: dict[str, int] = {}
+        self.refidx = np.array([self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops],
+                               dtype=np.int64)
+        self._ref_loops = {r: loop for loop, r in zip(self.loops, self.refidx)}
+        self._u0s: dict[str | None, int] = {}
+        self.u0idx = np.array([self._u0s.setdefault(_leader_key(loop), len(self._u0s)) for loop in self.loops],
+                              dtype=np.int64)
+        self._u0_loops = {r: loop for loop, r in zip(self.loops, self.u0idx)}
+        self.bad_step = np.full(M, -1, dtype=np.int64)
+        self.bad_X = np.zeros((M, self.size))
+
+    def _chunk_steps(self) -> int:
+        per_step = 2 * len(self._refs) * 2 * self.n * self.N1
+        return int(max(1, min(CHUNK_STEPS, CHUNK_FLOATS // max(1, per_step))))
+
+    def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        T = tt.size
+        H = np.zeros((len(self._refs), T, self.n, self.N1))
+        Hd = np.zeros((len(self._refs), T, self.n, self.N1))
+        for r, loop in self._ref_loops.items():
+            h, hd = loop.formation.evaluate_many(tt)
+            H[r, :, :, 1:] = h
+            Hd[r, :, :, 1:] = hd
+        U0 = np.zeros((len(self._u0s), T, self.p))
+        for r, loop in self._u0_loops.items():
+            if loop.leader_input is not None:
+                U0[r] = np.broadcast_to(loop.leader_input.stacked(tt), (self.p, T)).T
+        return H, Hd, U0
+
+    def run(self, progress: Callable[[float], None] | None = None) -> list[Recording]:
+        """Integrate every member over ``[0, t_end]``; one :class:`Recording` per member, in order.
+
+        ``progress`` is called with the simulated time [s] after each chunk.
+        """
+        from .kernels import (
+            run_chunk,  # numba is imported (and the kernel loaded) on first use
+        )
+
+        s = self.settings
+        dt, n_total, stride = s.dt, s.n_steps, s.save_stride
+        save_times = s.save_times
+        S = save_times.size
+        M = len(self.loops)
+        rec_X = np.empty((M, S, self.size))
+        rec_u = np.empty((M, S, self.p, self.N1))
+        chunk = self._chunk_steps()
+        k0 = 0
+        while True:
+            k1 = min(n_total, k0 + chunk)
+            T = k1 - k0
+            ks = np.arange(k0, k1 + 1)
+            t = ks * dt                                       # t_k = k dt, as the NumPy engine computes it
+            hstep = t[1:] - t[:-1]
+            tt = np.empty(2 * T + 1)
+            tt[0::2] = t
+            tt[1::2] = t[:-1] + 0.5 * hstep
+            slot = np.where(ks % stride == 0, ks // stride, -1).astype(np.int64)
+            if k1 == n_total:
+                slot[-1] = S - 1
+            H, Hd, U0 = self._references(tt)
+            run_chunk(self.mode, self.n, self.p, self.q, self.N1, self.E, self.X, self.xoff, self.runs_ptr, self.runs,
+                      tt, hstep, T, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx, self.start, self.alpha,
+                      self.eps, self.kgain, self.smooth, float(s.divergence_limit), self.mats, self.indptr, self.iptr,
+                      self.src, self.w, self.eidx, rec_X, rec_u, self.bad_step, self.bad_X, k0)
+            if progress is not None:
+                progress(float(k1 * dt))
+            if k1 == n_total or np.all(self.bad_step >= 0):
+                break
+            k0 = k1
+        out = []
+        for m, loop in enumerate(self.loops):
+            kb = int(self.bad_step[m])
+            if kb < 0:
+                count, status = S, RunStatus(Status.FINISHED)
+            else:
+                count = kb // stride + 1
+                status = divergence_status(loop, self.bad_X[m], kb * dt + dt, s.divergence_limit, Integrator.RK4)
+            inputs = rec_u[m, :count]
+            out.append(Recording.from_arrays(save_times[:count].copy(), rec_X[m, :count], inputs, inputs, status))
+        return out
+
+
+def integrate_compiled(loop: Runtime, X0: np.ndarray, settings: SimulationSettings, *,
+                       progress: Callable[[float], None] | None = None) -> Recording:
+    """One run on the compiled kernel (a batch of one); see :func:`formationkit.sim.engine.integrate`."""
+    rec = CompiledBatch([(loop, X0)], settings).run(progress)[0]
+    if progress is not None:
+        progress(settings.t_end if rec.status.status == Status.FINISHED else rec.status.time)
+    return rec

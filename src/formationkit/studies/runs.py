@@ -1,0 +1,450 @@
+"""Many runs at once: the one run loop under sweeps, ``compare-protocols``, ``delay-margin`` and the built-in studies.
+
+A :class:`RunTask` is picklable data (a validated scenario or a designed plan, the values that
+label it and its content key).  :func:`execute` sends the tasks that a :class:`RowStore` does not
+hold yet to a :class:`Pool` (in-process, or a ``dask.distributed`` cluster), turns every result
+into one flat row (the swept values, ``seed``, ``key``, ``status``, ``message`` and the headline
+metrics under their ``metrics.json`` names) and persists each row the moment it arrives, so an
+interrupted or resumed study recomputes only what is missing.
+
+Runs that share their structure are integrated together through
+:func:`formationkit.sim.ensemble.simulate_ensemble` when that module exists (grouped by its
+``batch_key``); its results equal separate runs bit for bit, so a row never depends on how its run
+was batched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import importlib.util
+import json
+import math
+import os
+import socket
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlparse
+
+from ..analysis.metrics import evaluate
+from ..errors import FormationError
+from ..io.atomic import write_json
+from ..scenarios.schema import Scenario
+from ..sim.simulate import simulate
+from ..synthesis.plan import Plan, design
+
+__all__ = ["RunTask", "SweepProgress", "RowStore", "Pool", "InProcessPool", "DaskPool", "open_pool",
+           "execute", "run_chunk", "FAILED_STATUSES", "ensemble_available"]
+
+FAILED_STATUSES = frozenset({"refused", "failed", "diverged"})
+"""Row statuses counted as failed by the progress report (``degraded`` runs finished, with a flag)."""
+
+ENSEMBLE_MODULE = "formationkit.sim.ensemble"
+CONNECT_TIMEOUT_S = 5.0
+"""How long a ``--scheduler`` address may take to answer before the study is refused [s]."""
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run of a study: picklable data only.
+
+    Attributes
+    ----------
+    key : str
+        The content key of the run's scenario (:func:`formationkit.synthesis.specs.scenario_key`),
+        equal to ``plan.key`` once designed: the row's name on disk.
+    label : str
+        The run as a person names it (``"run 3 (protocol.c0=0.5, seed=2)"``), for messages.
+    values : dict
+        The row's leading columns (the swept values; scalars, or JSON text for lists and tables).
+    scenario : Scenario or None
+        Designed on the worker; exactly one of ``scenario`` and ``plan`` is given.
+    plan : Plan or None
+        Already designed (studies that change only the network design once).
+    measures : tuple of callables
+        Module-level functions ``measure(plan, trajectory) -> dict`` whose scalars join the row.
+    """
+
+    key: str
+    label: str
+    values: dict
+    scenario: Scenario | None = None
+    plan: Plan | None = None
+    measures: tuple[Callable, ...] = ()
+
+
+@dataclass
+class SweepProgress:
+    """What a progress report shows: ``done`` of ``total`` rows (``reused`` of them from disk), ``failed``."""
+
+    total: int
+    done: int = 0
+    failed: int = 0
+    reused: int = 0
+    started: float = field(default_factory=time.perf_counter)
+
+    def eta(self) -> float | None:
+        """Seconds left, from the rate of the runs computed so far; None before the first one."""
+        computed = self.done - self.reused
+        if computed <= 0:
+            return None
+        rate = computed / max(time.perf_counter() - self.started, 1e-9)
+        return (self.total - self.done) / rate
+
+
+def ensemble_available() -> bool:
+    """Whether :mod:`formationkit.sim.ensemble` exists (runs are then batched where they can be)."""
+    return importlib.util.find_spec(ENSEMBLE_MODULE) is not None
+
+
+# ---------------------------------------------------------------------------- rows
+def _scalar(value):
+    """A table cell: numbers, strings, bools and None as they are (NaN as None), anything else as JSON text."""
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return None if not math.isfinite(value) else value
+    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:    # numpy scalars
+        return _scalar(value.item())
+    return json.dumps(value, separators=(",", ":"))
+
+
+def cell_values(values: dict) -> dict:
+    """``values`` as table cells (see :func:`_scalar`)."""
+    return {k: _scalar(v) for k, v in values.items()}
+
+
+def _headline(metrics_dict: dict) -> dict:
+    """The scalar entries of a ``metrics.json`` summary, under their names."""
+    return {k: _scalar(v) for k, v in metrics_dict.get("summary", {}).items()
+            if v is None or isinstance(v, (bool, int, float, str))}
+
+
+def _base_row(task: RunTask, seed) -> dict:
+    return {**cell_values(task.values), "seed": seed, "key": task.key}
+
+
+def _failure_row(task: RunTask, status: str, exc: BaseException | str) -> dict:
+    seed = task.plan.scenario.seed if task.plan is not None else task.scenario.seed
+    return {**_base_row(task, seed), "status": status, "message": str(exc)}
+
+
+def _result_row(task: RunTask, plan, trajectory) -> dict:
+    metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
+    row = {**_base_row(task, plan.scenario.seed), "status": metrics["status"],
+           "message": metrics["status_detail"].get("message") or ""}
+    report = getattr(plan, "topology_report", None)
+    if report is not None and report.lambda0 is not None:
+        row["lambda0"] = float(report.lambda0)
+    row.update(_headline(metrics))
+    for measure in task.measures:
+        row.update(cell_values(measure(plan, trajectory)))
+    return row
+
+
+def _batches(designed: list[tuple[RunTask, object]]) -> list[list[tuple[RunTask, object]]]:
+    """Groups of designed runs that one engine run can integrate together (singletons without the module)."""
+    if len(designed) < 2 or not ensemble_available():
+        return [[d] for d in designed]
+    ensemble = importlib.import_module(ENSEMBLE_MODULE)
+    groups: dict = {}
+    single = []
+    for item in designed:
+        key = ensemble.batch_key(item[1])
+        if key is None:
+            single.append([item])
+        else:
+            groups.setdefault(key, []).append(item)
+    return list(groups.values()) + single
+
+
+def _simulate_batch(batch: list[tuple[RunTask, object]]) -> list[tuple[RunTask, object, object]]:
+    """``(task, plan, trajectory or FormationError)`` for every run of a batch."""
+    if len(batch) > 1:
+        ensemble = importlib.import_module(ENSEMBLE_MODULE)
+        try:
+            trajectories = ensemble.simulate_ensemble([plan for _, plan in batch])
+            return [(t, p, tr) for (t, p), tr in zip(batch, trajectories)]
+        except FormationError:
+            pass                        # one run's trouble must not decide the others': run them singly
+    out = []
+    for task, plan in batch:
+        try:
+            out.append((task, plan, simulate(plan)))
+        except FormationError as exc:
+            out.append((task, plan, exc))
+    return out
+
+
+def run_chunk(tasks: Sequence[RunTask], keep_trajectories: bool = False) -> list[tuple[dict, object]]:
+    """Design, simulate and evaluate a chunk of runs (on a worker); ``[(row, dataset or None), ...]``.
+
+    A run whose design raises a :class:`~formationkit.errors.FormationError` is a ``refused`` row, one
+    whose simulation raises it a ``failed`` row, both with the message; a diverged run is a
+    ``diverged`` row with its metrics.  Other exceptions are bugs and propagate.
+    """
+    results: dict[str, tuple[dict, object]] = {}
+    designed = []
+    for task in tasks:
+        if task.plan is not None:
+            designed.append((task, task.plan))
+            continue
+        try:
+            designed.append((task, design(task.scenario)))
+        except FormationError as exc:
+            results[task.key] = (_failure_row(task, "refused", exc), None)
+    for batch in _batches(designed):
+        for task, plan, outcome in _simulate_batch(batch):
+            if isinstance(outcome, FormationError):
+                results[task.key] = (_failure_row(task, "failed", outcome), None)
+            else:
+                results[task.key] = (_result_row(task, plan, outcome),
+                                     outcome.dataset if keep_trajectories else None)
+    return [results[t.key] for t in tasks]
+
+
+# ---------------------------------------------------------------------------- storage
+class RowStore:
+    """Finished rows on disk, one JSON file per content key (``DIR/rows/<key>.json``), written atomically.
+
+    ``None`` as the directory keeps them in memory only (a study without ``-o``).  With
+    ``trajectories``, a run counts as finished only once ``DIR/runs/<key>.nc`` exists too.
+    """
+
+    def __init__(self, directory: Path | None, trajectories: Path | None = None) -> None:
+        self.directory = None if directory is None else Path(directory)
+        self.trajectories = None if trajectories is None else Path(trajectories)
+        self._memory: dict[str, dict] = {}
+
+    def _path(self, key: str) -> Path:
+        return self.directory / f"{key}.json"
+
+    def get(self, key: str) -> dict | None:
+        """The stored row of ``key``, or None when it is missing (or its trajectory is)."""
+        if key in self._memory:
+            return self._memory[key]
+        if self.directory is None or not self._path(key).is_file():
+            return None
+        row = json.loads(self._path(key).read_text())
+        if self.trajectories is not None and not (self.trajectories / f"{key}.nc").is_file() \
+                and row.get("status") not in ("refused", "failed"):      # those have no trajectory to wait for
+            return None
+        self._memory[key] = row
+        return row
+
+    def put(self, row: dict, dataset=None) -> None:
+        """Persist one row (its trajectory first: the row file is what marks the run as done)."""
+        if dataset is not None and self.trajectories is not None:
+            from ..io.netcdf import write_dataset
+
+            write_dataset(dataset, self.trajectories / f"{row['key']}.nc")
+        if self.directory is not None:
+            write_json(self._path(row["key"]), row)
+        self._memory[row["key"]] = row
+
+
+# ---------------------------------------------------------------------------- pools
+class Pool:
+    """Where chunks of runs are computed; :meth:`map_unordered` yields ``(chunk, result or exception)``."""
+
+    workers: int = 1
+
+    def map_unordered(self, fn: Callable, chunks: list) -> Iterator[tuple[object, object]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the pool's processes (nothing for the in-process pool)."""
+
+
+class InProcessPool(Pool):
+    """Every run in this process, in order, without Dask (``--workers 1``)."""
+
+    def map_unordered(self, fn: Callable, chunks: list) -> Iterator[tuple[object, object]]:
+        for chunk in chunks:
+            yield chunk, fn(chunk)
+
+
+class DaskPool(Pool):
+    """Runs on a ``dask.distributed`` cluster: a local one of worker processes, or an existing scheduler.
+
+    A worker that dies mid-run loses only its chunk, which the scheduler gives to another worker;
+    a chunk that kills every worker it is tried on (``KilledWorker``) is returned as its exception.
+    """
+
+    def __init__(self, client, cluster=None) -> None:
+        self.client, self.cluster = client, cluster
+        self.workers = max(1, len(client.scheduler_info().get("workers", {})))
+
+    def map_unordered(self, fn: Callable, chunks: list) -> Iterator[tuple[object, object]]:
+        from distributed import as_completed
+
+        futures = {self.client.submit(fn, chunk, pure=False): k for k, chunk in enumerate(chunks)}
+        try:
+            for future in as_completed(futures):
+                chunk = chunks[futures[future]]
+                try:
+                    yield chunk, future.result()
+                except Exception as exc:        # KilledWorker, lost connection: the chunk's runs fail
+                    if _is_bug(exc):
+                        raise
+                    yield chunk, exc
+        finally:
+            self.client.cancel(list(futures))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.close()
+        if self.cluster is not None:
+            with contextlib.suppress(Exception):
+                self.cluster.close()
+
+
+def _is_bug(exc: Exception) -> bool:
+    """An exception raised by formationkit's own code on the worker (re-raised), not by the cluster."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, (KilledWorker, OSError, TimeoutError)):
+        return False
+    return type(exc).__module__.split(".")[0] not in ("distributed", "tornado", "asyncio")
+
+
+def machine_workers() -> int:
+    """Cores this process may use (one worker process each)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:      # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _require_reachable(address: str, timeout: float) -> None:
+    parsed = urlparse(address if "://" in address else f"tcp://{address}")
+    if parsed.scheme not in ("tcp", "tls") or not parsed.hostname or parsed.port is None:
+        raise FormationError(f"--scheduler {address!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    try:
+        with socket.create_connection((parsed.hostname, parsed.port), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise FormationError(
+            f"--scheduler {address}: no Dask scheduler answers within {timeout:g} s ({exc}); start one with "
+            "'dask scheduler' (and workers with 'dask worker ADDRESS'), or leave --scheduler out to run on a "
+            "local cluster"
+        ) from None
+
+
+def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = CONNECT_TIMEOUT_S) -> Pool:
+    """The pool a study runs on.
+
+    Parameters
+    ----------
+    workers : int
+        1: in this process, without Dask; ``n > 1``: a local cluster of ``n`` worker processes;
+        0: a local cluster with one worker process per core.
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of an existing cluster (``workers`` is then ignored).
+    timeout : float
+        Seconds the scheduler may take to answer [s].
+
+    Raises
+    ------
+    FormationError
+        If ``workers < 0`` or the scheduler does not answer within ``timeout``.
+    """
+    if workers < 0:
+        raise FormationError(f"--workers = {workers}: expected 0 (one per core), 1 (in-process) or more")
+    if scheduler is not None:
+        _require_reachable(scheduler, timeout)
+        from distributed import Client
+
+        try:
+            client = Client(scheduler, timeout=f"{timeout}s")
+        except Exception as exc:
+            raise FormationError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            client.wait_for_workers(1, timeout=timeout)     # a cluster without workers would wait for ever
+        except (TimeoutError, OSError):
+            client.close()
+            raise FormationError(f"--scheduler {scheduler}: the scheduler answers but has no workers after "
+                                 f"{timeout:g} s; start some with 'dask worker {scheduler}'") from None
+        return DaskPool(client)
+    n = workers or machine_workers()
+    if n == 1:
+        return InProcessPool()
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    return DaskPool(Client(cluster), cluster)
+
+
+# ---------------------------------------------------------------------------- the loop
+def _chunks(tasks: list[RunTask], workers: int) -> list[tuple[RunTask, ...]]:
+    """One run per chunk, or, when runs can be batched, chunks that keep each worker busy a few times."""
+    if not ensemble_available() or len(tasks) < 2:
+        return [(t,) for t in tasks]
+    size = 64 if workers == 1 else max(1, min(64, math.ceil(len(tasks) / (4 * workers))))
+    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+
+
+def execute(tasks: Iterable[RunTask], pool: Pool, store: RowStore | None = None,
+            progress: Callable[[SweepProgress], None] | None = None,
+            keep_trajectories: bool = False) -> list[dict]:
+    """The rows of ``tasks``, in their order: stored ones reused, missing ones computed on ``pool``.
+
+    Each computed row is persisted in ``store`` as soon as its chunk returns, so an interruption
+    (Ctrl-C, a killed client) loses only the runs in flight.  Tasks with equal keys are one run.
+
+    Parameters
+    ----------
+    tasks : iterable of RunTask
+    pool : Pool
+        From :func:`open_pool`.
+    store : RowStore, optional
+        Where rows persist (in memory if None).
+    progress : callable, optional
+        Called with a :class:`SweepProgress` once at the start and after every chunk.
+    keep_trajectories : bool
+        Ship each run's Dataset back and store it (``store.trajectories``).
+    """
+    tasks = list(tasks)
+    store = store if store is not None else RowStore(None)
+    unique = {t.key: t for t in tasks}
+    state = SweepProgress(total=len(unique))
+    pending = []
+    for key, task in unique.items():
+        row = store.get(key)
+        if row is None:
+            pending.append(task)
+        else:
+            state.done += 1
+            state.reused += 1
+            state.failed += row.get("status") in FAILED_STATUSES
+    state.started = time.perf_counter()
+    if progress is not None:
+        progress(state)
+    keep = keep_trajectories and store.trajectories is not None
+    fn = _ChunkRunner(keep)
+    for chunk, result in pool.map_unordered(fn, _chunks(pending, pool.workers)):
+        if isinstance(result, BaseException):
+            result = [(_failure_row(t, "failed", f"the worker running it died ({type(result).__name__}: "
+                                                  f"{result})"), None) for t in chunk]
+        for row, dataset in result:
+            store.put(row, dataset)
+            state.done += 1
+            state.failed += row["status"] in FAILED_STATUSES
+        if progress is not None:
+            progress(state)
+    return [store.get(t.key) for t in tasks]
+
+
+@dataclass(frozen=True)
+class _ChunkRunner:
+    """:func:`run_chunk` with its option bound (picklable, unlike a lambda)."""
+
+    keep_trajectories: bool
+
+    def __call__(self, chunk):
+        return run_chunk(chunk, self.keep_trajectories)

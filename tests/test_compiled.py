@@ -1,0 +1,187 @@
+"""The compiled engine equals the NumPy reference, kernel by kernel and run by run.
+
+Stated tolerance: on smooth right-hand sides the compiled and reference runs agree to
+``RTOL = 1e-12`` relative to the largest state (measured: below 1e-15 on these runs); the kernels'
+building blocks agree with their NumPy counterparts to 1e-14.  Orders of summation differ (BLAS,
+dense Laplacian rows against CSR in-edges), so bit-for-bit equality is not expected here; it is
+between an ensemble member and its run alone (``tests/test_ensemble.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import builtin_dict
+from test_protocols import _full_access, _undirected_followers
+
+from formationkit.enums import Engine
+from formationkit.errors import SimulationError
+from formationkit.graphs import Topology
+from formationkit.network.channel import Links
+from formationkit.protocols.base import switching_unit
+from formationkit.scenarios.load import load_scenario, parse_scenario
+from formationkit.sim.compiled import (
+    AUTO_MAX_NODES,
+    _csr,
+    _triplets,
+    plan_support,
+    uses_compiled,
+)
+from formationkit.sim.engine import integrate
+from formationkit.sim.simulate import build_runtime, simulate
+from formationkit.studies.bench import bench_scenario
+from formationkit.synthesis.plan import design
+
+kernels = pytest.importorskip("formationkit.sim.kernels")
+
+RTOL = 1e-12
+
+
+def _plan(d: dict):
+    return design(parse_scenario(d, source="test"))
+
+
+def _both(plan):
+    """(compiled, reference) recordings of ``plan``."""
+    out = []
+    for engine in (Engine.COMPILED, Engine.NUMPY):
+        loop, X0 = build_runtime(plan)
+        out.append(integrate(loop, X0, dataclasses.replace(plan.settings, engine=engine)))
+    return out
+
+
+def _short(d: dict, t_end: float = 2.0) -> dict:
+    d["simulation"]["t_end"] = t_end
+    return d
+
+
+def _leader_input(epsilon: float) -> dict:
+    d = _short(builtin_dict("double-integrator-leader-input"), 1.0)
+    if epsilon > 0:
+        d["protocol"]["switching"] = "boundary-layer"
+        d["protocol"]["epsilon"] = epsilon
+    return d
+
+
+CASES = {
+    "observer (4.34), polygon": lambda: _short(bench_scenario(12), 1.0),
+    "observer (4.34), ch4-ex1 with a late start": lambda: {**_short(builtin_dict("ch4-ex1")),
+                                                           "protocol": {**builtin_dict("ch4-ex1")["protocol"],
+                                                                        "start": 0.3}},
+    "leader input (4.56), boundary layer": lambda: _short(builtin_dict("fleet-20")),
+    "full access (4.25)": lambda: _short(_full_access(builtin_dict("ch4-ex1"))),
+    "edge-adaptive (4.11)": lambda: _short(_undirected_followers(builtin_dict("ch4-ex1"))),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_run_equals_reference(case):
+    plan = _plan(CASES[case]())
+    assert plan_support(plan) is None
+    compiled, reference = _both(plan)
+    assert compiled.status == reference.status
+    np.testing.assert_array_equal(compiled.times, reference.times)
+    scale = np.abs(reference.states).max()
+    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=RTOL * scale)
+    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
+                               atol=RTOL * max(1.0, np.abs(reference.inputs).max()))
+
+
+def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by_default():
+    """(4.56) with (4.58): equal while the switching terms keep their direction; ``auto`` keeps the reference."""
+    d = _leader_input(0.0)
+    d["simulation"]["t_end"] = 0.05
+    plan = _plan(d)
+    assert plan_support(plan) is None and not uses_compiled(plan)
+    assert uses_compiled(design(parse_scenario({**d, "simulation": {**d["simulation"], "engine": "compiled"}},
+                                               source="test")))
+    compiled, reference = _both(plan)
+    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=1e-12 * np.abs(reference.states).max())
+
+
+def test_auto_uses_the_kernel_for_smooth_linear_runs_only():
+    assert uses_compiled(design(load_scenario("ch4-ex1")))
+    large = _plan(_short(bench_scenario(AUTO_MAX_NODES), 0.1))           # N + 1 nodes: NumPy is as fast there
+    assert plan_support(large) is None and not uses_compiled(large)
+    assert uses_compiled(large, dataclasses.replace(large.settings, engine=Engine.COMPILED))
+    assert not uses_compiled(design(load_scenario("double-integrator-delays")))       # network effects
+    assert "group of linear agents" in plan_support(design(load_scenario("demo")))  # quadrotor plants
+    d = _short(builtin_dict("ch4-ex1"))
+    d["simulation"]["engine"] = "numpy"
+    assert not uses_compiled(_plan(d))
+
+
+def test_compiled_engine_refuses_what_it_does_not_cover():
+    d = _short(builtin_dict("double-integrator-delays"), 0.1)
+    d["simulation"]["engine"] = "compiled"
+    with pytest.raises(SimulationError, match=r"simulation.engine = 'compiled'.*\[network\]"):
+        simulate(_plan(d))
+    d = _short(builtin_dict("ch4-ex1"), 0.1)
+    d["simulation"].update(engine="compiled", integrator="euler")
+    with pytest.raises(SimulationError, match="integrator = 'euler'"):
+        simulate(_plan(d))
+
+
+def test_divergence_status_equals_reference():
+    """A run that blows up stops at the same step, on the same agent, with the same message."""
+    d = _short(bench_scenario(10), 2.0)
+    d["initial"]["x"][0] = "1e4*eta"
+    compiled, reference = _both(_plan(d))
+    assert reference.status.status.value == "diverged"
+    assert compiled.status == reference.status
+    np.testing.assert_array_equal(compiled.times, reference.times)
+
+
+# ------------------------------------------------------------------------------------- building blocks
+def test_relative_sums_kernel_equals_the_channel():
+    rng = np.random.default_rng(3)
+    """One CSR pass for all messages equals the Laplacian products (dense and sparse) of the channel."""
+    for n_followers in (7, 300):
+        topo = Topology.random_spanning(n_followers, 3.0, rng)
+        s = rng.normal(size=(5, n_followers + 1))
+        indptr, src, w, _ = _csr(topo)
+        out = np.empty((5, n_followers + 1))
+        kernels.relative_sums(indptr, src, w, s, out, 0, n_followers + 1)
+        np.testing.assert_array_equal(out[:, 0], 0.0)                  # the leader hears no one
+        np.testing.assert_allclose(out[:, 1:], Links.of(topo).relative(s), rtol=0, atol=1e-14 * np.abs(s).max() * 10)
+
+
+def test_matvec_and_unit_columns_equal_numpy():
+    rng = np.random.default_rng(4)
+    mats = [rng.normal(size=(4, 6)) * (rng.random((4, 6)) < 0.6) for _ in range(3)]
+    trip = _triplets([mats, [M.T @ M for M in mats]])       # two kinds of matrix, three blocks each
+    x = rng.normal(size=(6, 9))
+    for m, M in enumerate(mats):
+        out = np.full((4, 9), np.nan)
+        kernels.matvec(trip, 0, m, x, out, 0, 9)
+        np.testing.assert_allclose(out, M @ x, rtol=0, atol=1e-14)
+        square = np.empty((6, 9))
+        kernels.matvec(trip, 1, m, x, square, 0, 9)
+        np.testing.assert_allclose(square, M.T @ M @ x, rtol=0, atol=1e-13)
+        part = np.full((4, 9), 7.0)
+        kernels.matvec(trip, 0, m, x, part, 2, 5)            # only the columns asked for
+        np.testing.assert_array_equal(part[:, :2], 7.0)
+        np.testing.assert_allclose(part[:, 2:5], (M @ x)[:, 2:5], rtol=0, atol=1e-14)
+    z = rng.normal(size=(3, 8))
+    z[:, 2] = 0.0
+    for eps in (0.0, 0.01):
+        out = np.empty_like(z)
+        kernels.unit_columns(z, eps, out, 0, 8, np.empty(8))
+        np.testing.assert_allclose(out, switching_unit(z, eps), rtol=1e-15, atol=0)
+
+
+def test_formation_references_evaluated_in_chunks_equal_time_by_time():
+    """``evaluate_many`` (the kernel's references) equals ``evaluate`` and does not depend on the chunk."""
+    for name in ("ch4-ex1", "fleet-20", "double-integrator-leader-input"):
+        formation = design(load_scenario(name)).formation
+        times = np.linspace(0.0, 30.0, 41)
+        h, hd = formation.evaluate_many(times)
+        for k in (0, 17, 40):
+            ref_h, ref_hd = formation.evaluate(float(times[k]))
+            np.testing.assert_allclose(h[k], ref_h, rtol=0, atol=1e-14 * max(1, np.abs(ref_h).max()))
+            np.testing.assert_allclose(hd[k], ref_hd, rtol=0, atol=1e-14 * max(1, np.abs(ref_hd).max()))
+        part_h, part_hd = formation.evaluate_many(times[15:22])
+        np.testing.assert_array_equal(part_h, h[15:22])
+        np.testing.assert_array_equal(part_hd, hd[15:22])
