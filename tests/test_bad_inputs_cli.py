@@ -329,6 +329,26 @@ def test_overwrite_replaces_a_directory_atomically(tmp_path, monkeypatch):
     assert oct(Path("out").stat().st_mode & 0o777) == oct(0o777 & ~_umask())
 
 
+def test_a_run_directory_named_like_its_built_in_does_not_hide_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke(["run", "ch4-ex1", "-o", "ch4-ex1", *QUICK])
+    assert result.exit_code == 0, result.stderr
+    result = invoke(["run", "ch4-ex1", "-o", "ch4-ex1", "--overwrite", *QUICK])     # the same command again
+    assert_clean_exit(result)
+    assert result.exit_code == 0, result.stderr
+    assert {p.name for p in Path("ch4-ex1").iterdir()} == RUN_FILES and hidden(tmp_path) == []
+
+
+def test_overwrite_refuses_to_replace_the_scenario_file_itself(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    name = scenario(lambda d: None, name="mine.toml")
+    before = Path(name).read_bytes()
+    result = invoke(["run", name, "-o", name, "--overwrite", *QUICK])      # -o mine.toml for -o mine
+    assert_clean_exit(result)
+    assert result.exit_code == 2 and "mine.toml is the scenario being run" in result.stderr
+    assert Path(name).read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -430,6 +450,8 @@ def test_debug_prints_the_traceback_and_keeps_the_exit_code(tmp_path, monkeypatc
     assert "Traceback" not in plain.stderr
     assert "Traceback" in debug.stderr and "ScenarioError" in debug.stderr
     assert debug.stderr.count("error:") == 1
+    again = invoke(["check", "missing.toml"])             # --debug was for that one call only
+    assert again.exit_code == 2 and "Traceback" not in again.stderr
 
 
 def test_version():

@@ -31,6 +31,9 @@ def test_csv_with_and_without_header_and_npy(tmp_path):
     z = tmp_path / "z.csv"
     z.write_text("\n".join(f"{x},{y},1.0" for x, y in P))
     assert read_contour(z).shape == (40, 3)
+    bom = tmp_path / "bom.csv"                     # Excel's "CSV UTF-8" starts with a byte-order mark
+    bom.write_bytes(b"\xef\xbb\xbf" + "\n".join(f"{x},{y}" for x, y in P).encode())
+    np.testing.assert_allclose(read_contour(bom), P)  # the first point is data, not a header
 
 
 def test_svg_closed_path(tmp_path):

@@ -126,3 +126,18 @@ def test_bench_reports_the_ensemble_with_its_baselines():
     for key in ("agent_steps_per_s", "sequential_agent_steps_per_s", "sequential_compiled_agent_steps_per_s"):
         assert row[key] > 0
     assert row["speedup"] == row["agent_steps_per_s"] / row["sequential_agent_steps_per_s"]
+
+
+def test_full_access_members_hear_their_own_leader():
+    """(4.25): each follower's observer uses its own run's leader output, not the first stacked run's."""
+    from test_protocols import _full_access
+
+    plans = []
+    for k in range(2):
+        d = _full_access(builtin_dict("ch4-ex1"))
+        d["simulation"]["t_end"] = 0.5
+        d["leader"]["x0"] = [float(v) + 3.0 * k for v in d["leader"]["x0"]]   # same gains: one stacked block
+        plans.append(_plan(d))
+    assert [len(b) for b in CompiledBatch([build_runtime(p) for p in plans], plans[0].settings).blocks] == [2]
+    for a, p in zip(simulate_ensemble(plans), plans):
+        _assert_identical(a, simulate(p))

@@ -15,6 +15,7 @@ import threading
 
 import numpy as np
 import pytest
+import sympy
 
 from formationkit.errors import ScenarioError
 from formationkit.expressions import (
@@ -83,6 +84,16 @@ def test_size_and_nesting_are_bounded():
     _refused("(" * 1000 + "t" + ")" * 1000, "characters" if 2001 > MAX_LENGTH else "levels")
     ok = "sin(" * (MAX_DEPTH - 2) + "t" + ")" * (MAX_DEPTH - 2)
     assert parse(ok, allowed=("t",), where="k").free_symbols
+
+
+def test_a_long_flat_sum_is_not_nesting():
+    # 16 harmonics, 32 terms: a flat chain of + (and of * inside a term) is long, not deep
+    series = " + ".join(f"{k}*cos({k}*t) - {k}*sin({k}*t)/2" for k in range(1, 17))
+    expr = parse(series, allowed=("t",), where="k")
+    assert float(expr.subs(sympy.Symbol("t", real=True), 0)) == sum(range(1, 17))
+    assert parse("*".join(["(1 + t)"] * (MAX_DEPTH + 4)), allowed=("t",), where="k").free_symbols
+    horner = "1 + t*(" * MAX_DEPTH + "1" + ")" * MAX_DEPTH          # right operands nest: really deep
+    _refused(horner, f"more than {MAX_DEPTH} levels")
 
 
 def test_numbers_given_as_numbers_must_be_finite():
@@ -278,7 +289,7 @@ def test_memory_budget_default_and_environment(monkeypatch):
     for text, value in (("8GiB", 8 * 2 ** 30), ("500MB", 500 * 10 ** 6), ("12345", 12345), ("1.5 kib", 1536)):
         monkeypatch.setenv("FORMATIONKIT_MEMORY_BUDGET", text)
         assert memory_budget() == value
-    for bad in ("lots", "-1GiB", "0", "3 parsecs"):
+    for bad in ("lots", "-1GiB", "0", "0.5", "3 parsecs"):      # 0.5 bytes rounds to none
         monkeypatch.setenv("FORMATIONKIT_MEMORY_BUDGET", bad)
         with pytest.raises(ScenarioError, match="FORMATIONKIT_MEMORY_BUDGET"):
             memory_budget()

@@ -238,6 +238,13 @@ def test_bad_plant_name_is_refused_by_the_schema():
         fk.load_scenario("ch4-ex2", ("agents.quadrotor.plant=gazebo",))
 
 
+def test_the_altitude_profile_is_checked_on_rotorpy_too(multirotor):
+    # design evaluates the altitude profile on the run's grid for either plant (log(t - 1) is not real at t = 0)
+    for extra in ((), ROTORPY):
+        with pytest.raises(ScenarioError, match=r"leader\.input .*altitude profile.*not real at t = 0 s"):
+            fk.design(fk.load_scenario("ch4-ex2", ('leader.input=["0", "0", "log(t - 1)"]',) + extra))
+
+
 T_SHORT = 10.0    # s: the climb, and 3 s of tracking from its start at 7 s, where the tilt peaks (at 7.5 s)
 
 

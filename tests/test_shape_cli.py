@@ -173,3 +173,23 @@ def test_fit_and_show_3d_report_acnodes_in_world_coordinates(tmp_path):
     r = invoke("shape", "show", out, "-o", tmp_path / "s3.png")
     shown = [float(v) for v in r.stderr.split("acnode) at [")[1].split("]")[0].split(",")]
     np.testing.assert_allclose(shown, a["position"], atol=1e-4)
+
+
+def test_show_draws_3d_points_in_the_shapes_plane(tmp_path, monkeypatch):
+    import formationkit.viz.shapes as viz_shapes
+    from formationkit.shapes.efd import PlanarEFD3D
+    R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
+    P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
+    f = tmp_path / "c3.csv"
+    np.savetxt(f, P3, delimiter=",")
+    out = tmp_path / "s3.json"
+    assert invoke("shape", "fit", f, "--harmonics", 2, "--method", "uniform", "-o", out).exit_code == 0
+    drawn = {}
+    real = viz_shapes.shape_figure
+    monkeypatch.setattr(viz_shapes, "shape_figure", lambda efd, H, P, **kw: drawn.update(efd=efd, P=P) or real(
+        efd, H, P, **kw))
+    assert invoke("shape", "show", out, "--points", f, "-o", tmp_path / "s3.png").exit_code == 0
+    # the contour's points lie on the in-plane curve the figure draws, not at their world (X, Y)
+    curve = drawn["efd"].points(np.linspace(0, 2 * np.pi, 4000, endpoint=False))
+    gap = np.linalg.norm(drawn["P"][:, None, :] - curve[None, :, :], axis=2).min(axis=1)
+    assert gap.max() < 1e-2 * np.ptp(curve, axis=0).max()

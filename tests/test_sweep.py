@@ -95,6 +95,7 @@ name = "fast"
     ('[grid]\n"protocol.c0" = [0.5, 0.5]', ["run 1", "same scenario as run 0"]),
     ('[set]\n"protocol.c0" = 1.0\n[grid]\n"protocol.c0" = [0.5]', ["protocol.c0", "[grid]", "[set]"]),
     ('seeds = 3\n[grid]\nseed = [1, 2]', ["seed", "[grid]", "seeds"]),
+    ('seeds = []', ["seeds", "at least one seed"]),
     ('colour = "red"', ["colour", "unknown key"]),
     ('[random]\ndraws = 2\n"protocol.c0" = { uniform = [2.0, 1.0] }', ["random", "protocol.c0", "lo < hi"]),
     ('[[variants]]\nname = "a"\n[[variants]]\nname = "a"', ["variants", "unique"]),

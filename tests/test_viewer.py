@@ -120,6 +120,9 @@ def test_decimation_rule_keeps_first_and_last_and_a_constant_stride():
     frames = Decimation(max_frames=2000, max_megabytes=45).frames(10_000, 3e5)
     assert 100 <= frames.size <= 149
     np.testing.assert_array_equal(Decimation().frames(50, 1.0), np.arange(50))
+    # fewer frames asked for than MIN_FRAMES is a choice, not a page too large: kept, not refused
+    frames = Decimation(max_frames=50).frames(1000, 1.0)
+    assert frames[0] == 0 and frames[-1] == 999 and frames.size <= 50
 
 
 def test_decimation_refuses_a_run_too_large_and_names_the_options():
@@ -267,6 +270,8 @@ def test_bad_inputs_exit_2_and_write_nothing(ex2_run, tmp_path):
         (["view", str(ex2_run), "-o", str(tmp_path / "big.html"), "--max-size-mb", "0.05"], "--agents"),
         (["view", str(ex2_run), "-o", str(taken)], "already exists"),
         (["report", str(ex2_run), "-o", str(taken)], "already exists"),
+        (["view", str(ex2_run), "-o", str(tmp_path)], f"e.g. {tmp_path / 'viewer.html'}"),
+        (["report", str(ex2_run), "-o", str(tmp_path)], f"e.g. {tmp_path / 'report.html'}"),
         (["view", str(sweep)], "formationkit report"),
         (["view", str(ex2_run), "-o", str(tmp_path / "x.html"), "--agents", "1-"], "--agents"),
         (["view", str(ex2_run), "-o", str(tmp_path / "x.html"), "--agents", "99"], "0..6"),

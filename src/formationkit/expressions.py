@@ -104,6 +104,8 @@ _REAL = {
 }
 _BINARY = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
            ast.Div: lambda a, b: a / b, ast.Pow: math.pow}
+#: Operators of one associative chain (``a + b - c``, ``a * b / c``); a power nests.
+_FAMILY = {ast.Add: "sum", ast.Sub: "sum", ast.Mult: "product", ast.Div: "product"}
 
 
 class _Bounds(ast.NodeVisitor):
@@ -146,7 +148,10 @@ class _Bounds(ast.NodeVisitor):
             x = self.value(node.operand, depth + 1)
             return None if x is None else (-x if isinstance(node.op, ast.USub) else x)
         if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
-            a, b = self.value(node.left, depth + 1), self.value(node.right, depth + 1)
+            # a flat chain such as a + b - c + ... is long, not deep: its left operands keep the depth
+            chain = isinstance(node.left, ast.BinOp) and _FAMILY.get(type(node.left.op), 0) == _FAMILY.get(
+                type(node.op), 1)
+            a, b = self.value(node.left, depth if chain else depth + 1), self.value(node.right, depth + 1)
             # SymPy expands powers exactly: a symbolic base allows small exponents, a number a larger one
             limit = MAX_EXPONENT if a is None else MAX_CONSTANT_EXPONENT
             if isinstance(node.op, ast.Pow) and b is not None and abs(b) > limit:

@@ -64,12 +64,18 @@ SetOption = Annotated[list[str] | None, typer.Option(
 OverwriteOption = Annotated[bool, typer.Option(
     "--overwrite", help="replace an existing output (atomically, once the new one is complete)")]
 
-_debug = {"on": os.environ.get("FORMATIONKIT_DEBUG", "") not in ("", "0")}
+def _debug_from_environment() -> bool:
+    return os.environ.get("FORMATIONKIT_DEBUG", "") not in ("", "0")
+
+
+_debug = {"on": _debug_from_environment()}
 
 
 def set_debug(on: bool) -> None:
-    """Turn tracebacks on or off for the rest of the process (``--debug``)."""
-    _debug["on"] = bool(on) or _debug["on"]
+    """Turn tracebacks on or off for the rest of the process (``--debug``; ``FORMATIONKIT_DEBUG=1`` keeps
+    them on).  Each command line sets it, so one ``--debug`` does not carry over to the next call of
+    the app in the same process."""
+    _debug["on"] = bool(on) or _debug_from_environment()
 
 
 def debug_enabled() -> bool:

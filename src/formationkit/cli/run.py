@@ -284,6 +284,9 @@ def run(
         fail(f"{scenario}: {exc}")
     target = output_directory(output, overwrite)        # before the simulation, after the input's errors
     source = Path(scenario)
+    if overwrite and source.is_file() and source.resolve() == target.resolve():
+        fail(OutputError(f"{target} is the scenario being run; --overwrite would replace it with the run "
+                         "directory: write the run elsewhere, e.g. -o out/run"))
     if overwrite and source.is_file() and target.is_dir() and source.resolve().is_relative_to(target.resolve()):
         fail(OutputError(f"{target} holds the scenario being run ({scenario}); --overwrite would delete it with "
                          "the directory: write the run elsewhere"))

@@ -182,6 +182,9 @@ def show_command(
             return dataclasses.replace(cp, position=planar.R[:, :2] @ cp.position + planar.p)
     make = (lambda: implicitize(efd)) if H is None else (lambda loaded=H: loaded)
     H, found = _implicit_with_warnings(make, efd, lift)
-    P = None if points is None else read_contour(points)[:, :2]
+    P = None if points is None else read_contour(points)
+    if P is not None and planar is not None and P.shape[1] == 3:
+        P = (P - planar.p) @ planar.R         # world points into the plane the figure is drawn in: R^T (x - p)
+    P = None if P is None else P[:, :2]
     save_png(shape_figure(efd, H, P, acnodes=found), target, overwrite=overwrite)
     typer.echo(f"wrote {target}")

@@ -45,7 +45,8 @@ def parse_agents(text: str | None) -> tuple[int, ...] | None:
 def _target(output: Path | None, directory: Path, name: str, overwrite: bool) -> Path:
     from ..io.atomic import check_output
 
-    return check_output(output if output is not None else directory / name, overwrite=overwrite, directory=False)
+    return check_output(output if output is not None else directory / name, overwrite=overwrite, directory=False,
+                        file_name=name)
 
 
 def view(

@@ -82,7 +82,7 @@ def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
 
 def _read_csv(path: Path) -> np.ndarray:
     rows: list[list[float]] = []
-    with path.open(newline="", encoding="utf-8") as fh:
+    with path.open(newline="", encoding="utf-8-sig") as fh:     # -sig: a BOM (Excel) is not part of x
         for lineno, row in enumerate(csv.reader(fh), start=1):
             cells = [c.strip() for c in row if c.strip() != ""]
             if not cells or cells[0].startswith("#"):

@@ -346,6 +346,11 @@ class RotorPyQuadrotorPlant:
         return self.base.leader_extra_inputs
 
     @property
+    def altitude(self):
+        """``base``'s altitude profile ``[Z_r, Zd_r, Zdd_r]`` (checked by ``design`` on the run's grid)."""
+        return self.base.altitude
+
+    @property
     def signals(self):
         return self.base.signals
 

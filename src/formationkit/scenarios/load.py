@@ -102,7 +102,9 @@ def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Sc
     """
     text_name = str(path_or_name)
     path = Path(path_or_name)
-    if path.suffix == ".toml" or path.exists():
+    # a directory named like a built-in (``run demo -o demo``, then again) does not hide the built-in
+    shadowed = path.is_dir() and path.suffix != ".toml" and text_name in builtin_names()
+    if path.suffix == ".toml" or (path.exists() and not shadowed):
         if path.is_dir():
             raise ScenarioError(f"{path} is a directory; expected a scenario .toml file or a built-in name")
         if path.exists() and not path.is_file():

@@ -144,12 +144,13 @@ def _messages(mode, m, n, q, x, z, h, mats, work, lo, hi):
 
 @njit(cache=True)
 def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
-              mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi):
+              mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m):
     """The protocol's inputs ``U`` and state rates ``dz`` of nodes ``lo..hi-1``.
 
     Node-indexed throughout (every array ``(rows, N+1)``, contiguous rows): the leader's column, when
     in the tile, is computed like a follower's (its protocol state, offset and sums are zero) and
-    overwritten by the caller.
+    overwritten by the caller.  ``N1m`` is the nodes of one run: node ``i``'s leader is column
+    ``(i // N1m) N1m`` (several runs stacked in one block, see :func:`_evaluate`).
     """
     C, A, B, K, Q, Mz, FF, Bp, BtS, BtQ = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
     (tmp_n, _, cv, msg, rel, qw, rates, drive, kv, ah, ur, bz, xz, xw, bu, bx, _) = work
@@ -270,7 +271,7 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
         matvec(mats, C, m, xhat, cv, lo, hi)
         for r in range(q):
             for i in range(lo, hi):
-                gp[r, i] = cv[r, i] - (msg[n + r, i] - msg[n + r, 0])
+                gp[r, i] = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
         matvec(mats, FF, m, gp, dv, lo, hi)
         for c in range(n):
             for i in range(lo, hi):
@@ -279,7 +280,7 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
         for i in range(lo, hi):
             acc = 0.0
             for r in range(q):
-                d = cv[r, i] - (msg[n + r, i] - msg[n + r, 0])
+                d = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
                 acc += d * d
             dz[2 * n, i] = acc
         for r in range(p):
@@ -339,7 +340,7 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
         hi = min(N1, lo + TILE)
         if active:
             _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
-                      mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi)
+                      mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m)
         else:                                          # before protocol.start: no input, the protocol at rest
             for c in range(wz):
                 for i in range(lo, hi):

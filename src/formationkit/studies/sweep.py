@@ -202,6 +202,8 @@ class SweepSpec(_Strict):
             if v > 10 ** 6:
                 raise ValueError(f"seeds = {v}: expected at most 1000000 seeds")
             return list(range(v))
+        if isinstance(v, list) and not v:
+            raise ValueError("seeds = []: expected at least one seed (or leave seeds out: the scenario's own seed)")
         return v
 
     @field_validator("set", mode="before")

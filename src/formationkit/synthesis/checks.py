@@ -310,10 +310,11 @@ def memory_budget() -> int:
         return DEFAULT_MEMORY_BUDGET
     match = re.fullmatch(r"([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)", text)
     unit = match.group(2).lower() if match else None
-    if match is None or unit not in _UNITS or not float(match.group(1)) > 0:
-        raise ScenarioError(f"FORMATIONKIT_MEMORY_BUDGET = {text!r}: expected a positive size such as 8GiB, "
-                            "500MB or a number of bytes")
-    return int(float(match.group(1)) * _UNITS[unit])
+    budget = int(float(match.group(1)) * _UNITS[unit]) if match is not None and unit in _UNITS else 0
+    if budget < 1:
+        raise ScenarioError(f"FORMATIONKIT_MEMORY_BUDGET = {text!r}: expected a positive size of at least one "
+                            "byte, such as 8GiB, 500MB or a number of bytes")
+    return budget
 
 
 def _size(n: float) -> str:

@@ -122,7 +122,7 @@ class Decimation:
         budget = self.max_megabytes * 1e6 - _FIXED_BYTES
         fit = int(budget // bytes_per_frame) if budget > 0 else 0
         F = min(self.max_frames, n_times, fit)
-        if F < min(self.MIN_FRAMES, n_times):
+        if min(fit, n_times) < min(self.MIN_FRAMES, n_times):   # the size budget, not --max-frames, is too small
             need = (min(self.MIN_FRAMES, n_times) * bytes_per_frame + _FIXED_BYTES) / 1e6
             raise FormationError(
                 f"the run is too large to display: {min(self.MIN_FRAMES, n_times)} frames of it need {need:.0f} MB, "
