@@ -101,13 +101,13 @@ def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by
     np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=1e-12 * np.abs(reference.states).max())
 
 
-def test_auto_uses_the_kernel_for_smooth_linear_runs_only():
+def test_auto_uses_the_kernel_for_smooth_runs_of_one_group():
     assert uses_compiled(design(load_scenario("ch4-ex1")))
     large = _plan(_short(bench_scenario(AUTO_MAX_NODES), 0.1))           # N + 1 nodes: NumPy is as fast there
     assert plan_support(large) is None and not uses_compiled(large)
     assert uses_compiled(large, dataclasses.replace(large.settings, engine=Engine.COMPILED))
     assert not uses_compiled(design(load_scenario("double-integrator-delays")))       # network effects
-    assert "group of linear agents" in plan_support(design(load_scenario("demo")))  # quadrotor plants
+    assert "several groups" in plan_support(design(load_scenario("mixed-fleet")))    # vehicle groups
     d = _short(builtin_dict("ch4-ex1"))
     d["simulation"]["engine"] = "numpy"
     assert not uses_compiled(_plan(d))

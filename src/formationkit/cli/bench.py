@@ -111,11 +111,12 @@ def bench(
     quad = [r for r in rows if r.get("kind") == "quadrotor-fleet"]
     if quad:
         table = Table(title="quadrotor fleets: protocol (4.56), boundary layer, nonlinear vehicles and cascade, "
-                            "RK4 at 5 ms (NumPy engine)")
-        for col in ("N", "vehicle-steps/s"):
+                            "RK4 at 5 ms")
+        for col in ("N", "vehicle-steps/s (compiled)", "NumPy engine", "ratio"):
             table.add_column(col, justify="right")
         for r in quad:
-            table.add_row(str(r["n"]), f"{r['vehicle_steps_per_s']:.3g}")
+            table.add_row(str(r["n"]), f"{r['vehicle_steps_per_s']:.3g}", f"{r['numpy_vehicle_steps_per_s']:.3g}",
+                          f"{r['ratio_to_numpy']:.1f}")
         out.print(table)
     for r in rows:
         if r.get("kind") != "ensemble":

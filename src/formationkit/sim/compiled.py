@@ -8,10 +8,12 @@ network's relative sums of all messages (one CSR pass).  Time-dependent referenc
 and ``u_0``) are evaluated for a whole chunk of stage times at once (:meth:`Formation.evaluate_many`),
 outside the kernel.
 
-It covers (:func:`compiled_support` says why not otherwise): RK4; one group of linear agents on
-every node; a perfect network (no ``[network]`` effects, no input delay); protocols (4.34), (4.56)
-(switching or boundary layer), (4.25) and (4.11).  Anything else runs on the NumPy reference
-(``simulation.engine = "auto"``).
+It covers (:func:`compiled_support` says why not otherwise): RK4; one group on every node, of
+linear agents (4.4) or of Example-2's quadrotors with their cascade in acceleration mode (4.74)-(4.77),
+on the thesis model (2.9) or the rigid body (2.6)-(2.7) (not RotorPy's); a perfect network (no
+``[network]`` effects, no input delay); protocols (4.34), (4.56) (switching or boundary layer),
+(4.25) and (4.11).  Anything else runs on the NumPy reference (``simulation.engine = "auto"``).
+A quadrotor's altitude references ``Z_r, Zd_r, Zdd_r`` are evaluated per chunk like ``h``.
 
 A batch (:class:`CompiledBatch`) is several runs of the same structure (fleet size, protocol kind,
 step, duration, save interval) integrated in one kernel call per chunk; each member has its own
@@ -22,12 +24,17 @@ of its run alone (see :mod:`.kernels`), so a member's recording equals the run's
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
+from ..controllers.pid import PidGains
+from ..dynamics.quadrotor import RotationalModel
 from ..enums import Engine, Integrator
 from ..plants.linear import LinearPlant
+from ..plants.quadrotor import QuadrotorPlant
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
 from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
@@ -36,7 +43,7 @@ from .recording import Recording, RunStatus, Status, divergence_status
 from .runtime import Runtime
 
 __all__ = ["AUTO_MAX_NODES", "CHUNK_FLOATS", "CompiledBatch", "compiled_support", "integrate_compiled", "plan_support",
-           "protocol_mode", "uses_compiled"]
+           "plant_kind", "plant_support", "protocol_mode", "quadrotor_parameters", "uses_compiled"]
 
 #: Floats of references (``h``, ``h'``) one chunk may hold: bounds the chunk's steps for large fleets.
 CHUNK_FLOATS = 2_000_000
@@ -47,9 +54,13 @@ CHUNK_STEPS = 2000
 #: time on the project's machine (protocol (4.34), double integrators): the kernel 11x the NumPy engine at
 #: N = 10, 1.08x at N = 1 000, 0.71x at N = 10 000 (NumPy's products stream whole rows, the kernel's
 #: per-stage passes and references do not shrink with the fleet).
-AUTO_MAX_NODES = 2048
+AUTO_MAX_NODES = 2048   # linear agents only: quadrotor fleets are compiled at any size (1.3x NumPy at N = 6000)
 
 _MODES = {ObserverProtocol: 0, LeaderInputProtocol: 1, FullAccessProtocol: 2, EdgeAdaptiveProtocol: 3}
+#: The kernel's plant kinds (``kernels.LINEAR, QUAD_THESIS, QUAD_RIGID``), spelled here so that numba
+#: is imported only when a kernel runs.
+LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
+_QUAD_KINDS = {RotationalModel.THESIS: QUAD_THESIS, RotationalModel.RIGID_BODY: QUAD_RIGID}
 
 
 def protocol_mode(protocol) -> int | None:
@@ -67,8 +78,11 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
     if settings.integrator != Integrator.RK4:
         return f"simulation.integrator = {settings.integrator.value!r} (the kernel is RK4)"
     team = plan.team
-    if len(team) != 1 or type(team[0].plant) is not LinearPlant:
-        return "the team is not one group of linear agents on every node (vehicle plants run on NumPy)"
+    if len(team) != 1:
+        return "the team has several groups (one group on every node is compiled)"
+    reason = plant_support(team[0].plant)
+    if reason is not None:
+        return reason
     spec = plan.network
     if spec is not None and (spec.channel_effects or spec.input_delay is not None):
         return "the [network] table has effects (schedule, range, delay, loss, noise or input delay)"
@@ -79,12 +93,64 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
     return None
 
 
+def plant_kind(plant) -> int | None:
+    """The kernel's plant kind of ``plant`` (:data:`kernels.LINEAR`, ``QUAD_THESIS``, ``QUAD_RIGID``), None if none."""
+    if type(plant) is LinearPlant:
+        return LINEAR
+    if type(plant) is QuadrotorPlant:
+        return _QUAD_KINDS[plant.quadrotor.model]
+    return None
+
+
+def plant_support(plant) -> str | None:
+    """Why the kernel cannot fly ``plant``; None when it can (linear agents, Example-2's quadrotors)."""
+    kind = plant_kind(plant)
+    if kind is None:
+        return f"the team's plant {type(plant).__name__} has no kernel (linear agents and quadrotor groups have)"
+    if kind != LINEAR:
+        c = plant.controller
+        if plant.path is not None or c.mode is not GuidanceMode.ACCELERATION or \
+                c.attitude_map is not AttitudeMap.FEEDBACK_LINEARIZATION or plant.altitude is None:
+            return "the quadrotors are not flown in acceleration mode with the map (4.76) (chapter 4's case)"
+    return None
+
+
+def quadrotor_parameters(controller: CascadeController) -> np.ndarray:
+    """The kernel's parameter vector (``kernels.QP_SIZE``) of a cascade and its vehicle (layout: ``kernels.QP_*``).
+
+    Every derived constant is computed here as the NumPy reference computes it (``b l``,
+    ``omega_max^2``, ``(I_y - I_z) / I_x``, ``1 / (k_i T_t)`` ...), so the kernel uses the same doubles.
+    """
+    from . import kernels as k
+
+    P = controller.quadrotor.params
+    qp = np.zeros(k.QP_SIZE)
+    qp[k.QP_MASS], qp[k.QP_G], qp[k.QP_IX], qp[k.QP_IY], qp[k.QP_IZ] = P.mass, P.g, P.Ix, P.Iy, P.Iz
+    qp[k.QP_B], qp[k.QP_BL], qp[k.QP_SIGMA] = P.b, P.b * P.arm, P.sigma
+    qp[k.QP_KFX], qp[k.QP_KFY], qp[k.QP_KFZ] = P.Kf
+    qp[k.QP_WMIN], qp[k.QP_WMAX], qp[k.QP_WMIN2], qp[k.QP_WMAX2] = (P.omega_min, P.omega_max, P.omega_min**2,
+                                                                   P.omega_max**2)
+    qp[k.QP_TILT] = controller.reference_tilt
+    qp[k.QP_ROLL_C], qp[k.QP_PITCH_C], qp[k.QP_YAW_C] = (P.Iy - P.Iz) / P.Ix, (P.Iz - P.Ix) / P.Iy, (P.Ix - P.Iy) / P.Iz
+    qp[k.QP_JR_X], qp[k.QP_JR_Y], qp[k.QP_JR] = P.Jr / P.Ix, P.Jr / P.Iy, P.Jr
+    for offset, pid in ((k.QP_ALT, controller.altitude), (k.QP_YAW, controller.yaw), (k.QP_ATT, controller.attitude)):
+        qp[offset: offset + k.PID_SIZE] = _pid_parameters(pid)
+    return qp
+
+
+def _pid_parameters(pid: PidGains) -> list[float]:
+    limited = not (pid.u_min == -math.inf and pid.u_max == math.inf)
+    return [pid.kp, pid.ki, pid.kd, pid.tau, pid.u_min, pid.u_max,
+            1.0 / (pid.ki * pid.tracking_tau) if pid.ki > 0.0 else 0.0, 1.0 / pid.tau if pid.tau > 0.0 else 0.0,
+            1.0 if limited else 0.0]
+
+
 def compiled_support(loop, settings: SimulationSettings) -> str | None:
     """Why the compiled kernel cannot integrate the runtime ``loop`` with ``settings``; None when it can."""
     if type(loop) is not Runtime:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     reason = plan_support(loop.plan, settings)
-    if reason is None and (loop.stepped or loop._single is None or not loop._model_state):
+    if reason is None and (loop.stepped or loop._single is None):
         reason = "the runtime has run state the kernel does not model"
     return reason
 
@@ -96,15 +162,16 @@ def uses_compiled(plan, settings: SimulationSettings | None = None) -> bool:
     the NumPy reference: chattering amplifies the kernel's rounding differences (measured: 1.7e-5
     relative in the states of ``double-integrator-leader-input`` over 45 s), so ``auto`` would not
     reproduce the reference's results; ``engine = "compiled"`` runs them compiled all the same.
-    ``auto`` also keeps fleets of more than :data:`AUTO_MAX_NODES` nodes on NumPy, whose whole-array
-    operations are as fast there (see the constant).
+    ``auto`` also keeps fleets of more than :data:`AUTO_MAX_NODES` linear agents on NumPy, whose
+    whole-array operations are as fast there (see the constant).
     """
     settings = plan.settings if settings is None else settings
     if settings.engine == Engine.NUMPY or plan_support(plan, settings) is not None:
         return False
     if settings.engine == Engine.COMPILED:
         return True
-    return bool(plan.protocol.smooth) and plan.topology.n_nodes <= AUTO_MAX_NODES
+    small = plan.topology.n_nodes <= AUTO_MAX_NODES or plant_kind(plan.team[0].plant) != LINEAR
+    return bool(plan.protocol.smooth) and small
 
 
 # ---------------------------------------------------------------------------------------------- packing
@@ -170,11 +237,22 @@ def _leader_key(loop: Runtime) -> str | None:
     return None if u0 is None else repr([str(e) for e in u0.exprs])
 
 
-def _block_key(mats: tuple, loop: Runtime) -> bytes:
-    """Runs with equal keys share every matrix and scalar gain: they can be stacked into one block."""
+def _plant_parameters(loop: Runtime) -> np.ndarray | None:
+    """The quadrotors' parameter vector of a run (:func:`quadrotor_parameters`); None for linear agents."""
+    plant = loop.blocks[0].plant
+    return None if plant_kind(plant) == LINEAR else quadrotor_parameters(plant.controller)
+
+
+def _altitude_key(loop: Runtime) -> str | None:
+    plant = loop.blocks[0].plant
+    return None if plant_kind(plant) == LINEAR else repr([str(e) for e in plant.altitude.exprs])
+
+
+def _block_key(mats: tuple, loop: Runtime, qp: np.ndarray | None) -> bytes:
+    """Runs with equal keys share every matrix, scalar gain and vehicle: they can be stacked into one block."""
     proto = loop.protocol
     parts = [np.asarray([loop.start, float(getattr(proto, "alpha", 0.0)), float(getattr(proto, "epsilon", 0.0)),
-                         float(getattr(proto, "k", 0.0))]).tobytes()]
+                         float(getattr(proto, "k", 0.0))]).tobytes(), b"-" if qp is None else qp.tobytes()]
     for M in mats:
         parts.append(b"-" if M is None else np.asarray(M, dtype=float).tobytes() + str(np.shape(M)).encode())
     return b"|".join(parts)
@@ -210,12 +288,14 @@ class CompiledBatch:
         self.n, self.p, self.q, self.N1 = a.n, a.p, a.q, first.n_nodes
         self.size = first.size
         self.E = first.n_edge_states
+        self.plant = plant_kind(first.blocks[0].plant)
+        self.ns = first.blocks[0].plant.n_states if self.plant != LINEAR else self.n
         for loop in self.loops[1:]:
             b = loop.agent
-            if (protocol_mode(loop.protocol), b.n, b.p, b.q, loop.n_nodes, loop.size) != (
-                    mode, self.n, self.p, self.q, self.N1, self.size):
+            if (protocol_mode(loop.protocol), plant_kind(loop.blocks[0].plant), b.n, b.p, b.q, loop.n_nodes,
+                    loop.size) != (mode, self.plant, self.n, self.p, self.q, self.N1, self.size):
                 raise ValueError("runs of different structure cannot share a compiled batch "
-                                 "(protocol kind, model sizes, fleet size and state size must agree)")
+                                 "(protocol kind, plant kind, model sizes, fleet size and state size must agree)")
         smooth = {bool(loop.protocol.smooth) for loop in self.loops}
         if len(smooth) != 1:
             raise ValueError("smooth and discontinuous (4.56) runs cannot share a compiled batch")
@@ -224,9 +304,10 @@ class CompiledBatch:
         M = len(self.loops)
         X0s = [np.asarray(X0, dtype=float) for _, X0 in members]
         per_run = [_member_matrices(loop, mode) for loop in self.loops]
+        vehicles = [_plant_parameters(loop) for loop in self.loops]
         blocks: dict[bytes, list[int]] = {}
-        for k, (loop, mats) in enumerate(zip(self.loops, per_run)):
-            blocks.setdefault(_block_key(mats, loop), []).append(k)
+        for k, (loop, mats, qp) in enumerate(zip(self.loops, per_run, vehicles)):
+            blocks.setdefault(_block_key(mats, loop, qp), []).append(k)
         self.blocks = list(blocks.values())
         self.runs = np.concatenate([np.asarray(b, dtype=np.int64) for b in self.blocks])
         self.runs_ptr = np.cumsum([0] + [len(b) for b in self.blocks]).astype(np.int64)
@@ -236,6 +317,7 @@ class CompiledBatch:
         self.alpha = np.array([float(getattr(self.loops[h].protocol, "alpha", 0.0)) for h in heads])
         self.eps = np.array([float(getattr(self.loops[h].protocol, "epsilon", 0.0)) for h in heads])
         self.kgain = np.array([float(getattr(self.loops[h].protocol, "k", 0.0)) for h in heads])
+        self.qp = np.array([np.zeros(1) if vehicles[h] is None else vehicles[h] for h in heads])
         # block layout: [x (n, nb N1) | z (width, nb N1) | edges (nb E)], run b on columns b N1 ... (see kernels._stack)
         rows = self.size - self.E
         states, indptrs, srcs, ws, eidxs = [], [], [], [], []
@@ -272,6 +354,10 @@ class CompiledBatch:
         self.u0idx = np.array([self._u0s.setdefault(_leader_key(loop), len(self._u0s)) for loop in self.loops],
                               dtype=np.int64)
         self._u0_loops = {r: loop for loop, r in zip(self.loops, self.u0idx)}
+        self._alts: dict[str | None, int] = {}
+        self.altidx = np.array([self._alts.setdefault(_altitude_key(loop), len(self._alts)) for loop in self.loops],
+                               dtype=np.int64)
+        self._alt_loops = {r: loop for loop, r in zip(self.loops, self.altidx)}
         self.bad_step = np.full(M, -1, dtype=np.int64)
         self.bad_X = np.zeros((M, self.size))
 
@@ -279,7 +365,7 @@ class CompiledBatch:
         per_step = 2 * len(self._refs) * 2 * self.n * self.N1
         return int(max(1, min(CHUNK_STEPS, CHUNK_FLOATS // max(1, per_step))))
 
-    def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         T = tt.size
         H = np.zeros((len(self._refs), T, self.n, self.N1))
         Hd = np.zeros((len(self._refs), T, self.n, self.N1))
@@ -291,7 +377,11 @@ class CompiledBatch:
         for r, loop in self._u0_loops.items():
             if loop.leader_input is not None:
                 U0[r] = np.broadcast_to(loop.leader_input.stacked(tt), (self.p, T)).T
-        return H, Hd, U0
+        ALT = np.zeros((len(self._alts), T, 3))
+        for r, loop in self._alt_loops.items():
+            if self.plant != LINEAR:
+                ALT[r] = np.broadcast_to(loop.blocks[0].plant.altitude.stacked(tt), (3, T)).T
+        return H, Hd, U0, ALT
 
     def run(self, progress: Callable[[float], None] | None = None) -> list[Recording]:
         """Integrate every member over ``[0, t_end]``; one :class:`Recording` per member, in order.
@@ -323,11 +413,12 @@ class CompiledBatch:
             slot = np.where(ks % stride == 0, ks // stride, -1).astype(np.int64)
             if k1 == n_total:
                 slot[-1] = S - 1
-            H, Hd, U0 = self._references(tt)
+            H, Hd, U0, ALT = self._references(tt)
             run_chunk(self.mode, self.n, self.p, self.q, self.N1, self.E, self.X, self.xoff, self.runs_ptr, self.runs,
                       tt, hstep, T, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx, self.start, self.alpha,
                       self.eps, self.kgain, self.smooth, float(s.divergence_limit), self.mats, self.indptr, self.iptr,
-                      self.src, self.w, self.eidx, rec_X, rec_u, self.bad_step, self.bad_X, k0)
+                      self.src, self.w, self.eidx, rec_X, rec_u, self.bad_step, self.bad_X, k0, self.plant, self.ns,
+                      self.qp, ALT, self.altidx)
             if progress is not None:
                 progress(float(k1 * dt))
             if k1 == n_total or np.all(self.bad_step >= 0):

@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Hashable, Sequence
 
 from ..synthesis.plan import Plan
-from .compiled import CompiledBatch, protocol_mode, uses_compiled
+from .compiled import CompiledBatch, plant_kind, protocol_mode, uses_compiled
 from .simulate import build_runtime, simulate, trajectory_of
 from .trajectory import Trajectory
 
@@ -34,12 +34,12 @@ RECORD_FLOATS = 25_000_000
 def batch_key(plan) -> Hashable | None:
     """What runs must share to be integrated in one batch; None when ``plan`` cannot be batched.
 
-    Plans with equal keys have the same protocol kind (and switching or boundary layer), model
-    sizes ``(n, p, q)``, fleet size, state size (for (4.11) the number of edges) and simulation
+    Plans with equal keys have the same protocol kind (and switching or boundary layer), plant kind
+    (linear agents, or quadrotors of one rotational model), model sizes ``(n, p, q)``, fleet size, state size (for (4.11) the number of edges) and simulation
     settings (``t_end``, ``dt``, ``save_every``, ``divergence_limit``, ``engine``).  A plan is batched
     only where ``simulate(plan)`` runs on the compiled kernel
-    (:func:`~formationkit.sim.compiled.uses_compiled`): a chapter-4 plan of linear agents on a
-    perfect network, integrated with RK4.
+    (:func:`~formationkit.sim.compiled.uses_compiled`): a chapter-4 plan of one group of linear
+    agents or quadrotors on a perfect network, integrated with RK4.
 
     Parameters
     ----------
@@ -55,8 +55,9 @@ def batch_key(plan) -> Hashable | None:
     proto = plan.protocol
     s = plan.settings
     n_edges = plan.topology.n_edges if proto.edge_fields else 0
-    return ("compiled", protocol_mode(proto), bool(proto.smooth), a.n, a.p, a.q, plan.topology.n_nodes, n_edges,
-            s.t_end, s.dt, s.save_every, s.divergence_limit, s.engine.value)
+    plant = plan.team[0].plant
+    return ("compiled", protocol_mode(proto), bool(proto.smooth), plant_kind(plant), plant.n_states, a.n, a.p, a.q,
+            plan.topology.n_nodes, n_edges, s.t_end, s.dt, s.save_every, s.divergence_limit, s.engine.value)
 
 
 def _record_floats(plan: Plan) -> int:
@@ -65,7 +66,7 @@ def _record_floats(plan: Plan) -> int:
     n_nodes = plan.topology.n_nodes
     a = plan.agent
     width = sum(f.size for f in plan.protocol.fields)
-    size = (a.n + width) * n_nodes + (plan.topology.n_edges if plan.protocol.edge_fields else 0)
+    size = (plan.team[0].plant.n_states + width) * n_nodes + (plan.topology.n_edges if plan.protocol.edge_fields else 0)
     return n_saves * (size + a.p * n_nodes)
 
 

@@ -22,14 +22,24 @@ kernel lives in this one module, so editing any of them recompiles all.
 
 Protocol modes (``mode``): 0 is (4.34) with the local observer (4.53); 1 is (4.56) (the switching
 function (4.58) or its boundary layer, ``eps > 0``); 2 is (4.25); 3 is the edge-based (4.11).
+
+Plant kinds (``plant``): :data:`LINEAR` agents (4.4), whose state is the protocol's ``x``; or
+quadrotors flown by the cascade of Fig. 2.10 in acceleration mode (Example-2): the thesis model
+:data:`QUAD_THESIS` (2.8)-(2.9) or the rigid body :data:`QUAD_RIGID` (2.6)-(2.7), one vehicle per
+column (:func:`_cascade_column`, scalar code: its branches are the mixer's saturation).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
-__all__ = ["TILE", "matvec", "relative_sums", "run_chunk", "unit_columns"]
+from ..dynamics.quadrotor import QUATERNION_RESTORING_RATE as QUATERNION_RATE
+
+__all__ = ["LINEAR", "QUAD_RIGID", "QUAD_THESIS", "QP_SIZE", "TILE", "matvec", "relative_sums", "run_chunk",
+           "unit_columns"]
 
 OBSERVER, LEADER_INPUT, FULL_ACCESS, EDGE = 0, 1, 2, 3
 
@@ -313,9 +323,251 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                 U[r, i] = ur[r, i] + kv[r, i]
 
 
+
+# ------------------------------------------------------------------------------------- quadrotor plants
+#: Plant kinds of a block: linear agents (4.4), or quadrotors with their cascade in acceleration mode
+#: (Example-2, (4.74)-(4.77)) on the thesis model (2.9) or on the rigid body (2.6)-(2.7).
+LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
+
+#: Entries of a quadrotor block's parameter vector (see :func:`formationkit.sim.compiled.quadrotor_parameters`):
+#: the vehicle, the reference tilt bound, then the altitude, yaw and attitude PIDs, :data:`PID_SIZE` each.
+(QP_MASS, QP_G, QP_IX, QP_IY, QP_IZ, QP_B, QP_BL, QP_SIGMA, QP_KFX, QP_KFY, QP_KFZ, QP_WMIN, QP_WMAX, QP_WMIN2,
+ QP_WMAX2, QP_TILT, QP_ROLL_C, QP_PITCH_C, QP_YAW_C, QP_JR_X, QP_JR_Y, QP_JR, QP_ALT) = range(23)
+#: Per PID: ``kp, ki, kd, tau, u_min, u_max, 1 / (ki T_t)`` (0 without integral), ``1 / tau`` (0 without filter),
+#: then 1.0 where the output is limited (0.0 for ``(-inf, inf)``).
+PID_SIZE = 9
+QP_YAW = QP_ALT + PID_SIZE
+QP_ATT = QP_YAW + PID_SIZE
+QP_SIZE = QP_ATT + PID_SIZE
+#: Plant rows of the formation state ``[X, Y, Xd, Yd]`` (:data:`formationkit.plants.quadrotor.FORMATION_ROWS`).
+FORMATION_ROWS = (0, 1, 3, 4)
+
+
+@njit(cache=True, inline="always")
+def _pid_output(qp, o, e, xi, xf, rate):
+    """:meth:`PidGains.output` with the derivative on a measured ``rate`` (every cascade loop's case)."""
+    kd = qp[o + 2]
+    u = qp[o] * e + qp[o + 1] * xi
+    if kd == 0.0:
+        return u + 0.0
+    if qp[o + 3] == 0.0:
+        return u + kd * rate
+    return u + kd * xf
+
+
+@njit(cache=True, inline="always")
+def _pid_saturate(qp, o, u):
+    """:meth:`PidGains.saturate`."""
+    if qp[o + 8] == 0.0:
+        return u
+    return min(max(u, qp[o + 4]), qp[o + 5])
+
+
+@njit(cache=True, inline="always")
+def _pid_rates(qp, o, e, xf, u, u_sat, rate):
+    """:meth:`PidGains.state_derivative` with a measured ``rate``: ``(xi', xf')``."""
+    dxi = e + (u_sat - u) * qp[o + 6] if qp[o + 1] > 0.0 else 0.0
+    dxf = (rate - xf) * qp[o + 7] if qp[o + 3] > 0.0 else 0.0
+    return dxi, dxf
+
+
+@njit(cache=True, inline="always")
+def _forces(b, bl, sigma, w1, w2, w3, w4):
+    """:meth:`QuadrotorBase.forces` of one vehicle's rotor speeds: ``(u_z, u_phi, u_theta, u_psi)``."""
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    return b * (s1 + s2 + s3 + s4), bl * (s3 - s4), bl * (s1 - s2), sigma * ((s1 + s2) - (s3 + s4))
+
+
+@njit(cache=True)
+def _cascade_column(kind, qp, P, dP, i, ux, uy, zr, zdr, zddr):
+    """Closed-loop derivative of quadrotor column ``i``: plant rows ``P[:, i]`` into ``dP[:, i]``.
+
+    The kernel form of :meth:`CascadeController.closed_loop_derivative` in acceleration mode with the
+    feedback-linearizing map (4.76), references ``[u_x, u_y, Z_r, psi_r = 0, Zd_r, Zdd_r]``, on the
+    thesis model (2.8)-(2.9) (``kind`` :data:`QUAD_THESIS`, rows ``[X..psid | controller]``) or the
+    rigid body (2.6)-(2.7) (:data:`QUAD_RIGID`, rows ``[X..Zd, q, w_B | controller]``).  Operation
+    for operation the NumPy reference's, so the two agree to the last bits of the elementary
+    functions (``tests/test_compiled_quadrotor.py`` states the tolerance).
+    """
+    g = qp[QP_G]
+    mass = qp[QP_MASS]
+    nv = 12 if kind == QUAD_THESIS else 13
+    # ---- the Euler view (2.7) of the vehicle
+    if kind == QUAD_THESIS:
+        phi, theta, psi = P[6, i], P[7, i], P[8, i]
+        phid, thetad, psid = P[9, i], P[10, i], P[11, i]
+    else:
+        qw0, qx0, qy0, qz0 = P[6, i], P[7, i], P[8, i], P[9, i]
+        qn = math.sqrt(qw0 * qw0 + qx0 * qx0 + qy0 * qy0 + qz0 * qz0)
+        qw, qx, qy, qz = qw0 / qn, qx0 / qn, qy0 / qn, qz0 / qn
+        phi = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        sa = 2.0 * (qw * qy - qz * qx)
+        theta = math.asin(min(max(sa, -1.0), 1.0))
+        psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        wp, wq, wr = P[10, i], P[11, i], P[12, i]
+        sphi0, cphi0 = math.sin(phi), math.cos(phi)
+        a0 = wq * sphi0 + wr * cphi0
+        phid = wp + a0 * math.tan(theta)
+        thetad = wq * cphi0 - wr * sphi0
+        psid = a0 / math.cos(theta)
+    c = nv                                                   # first controller row
+    # ---- altitude: a_z, then the thrust with gravity compensation
+    ez = zr - P[2, i]
+    rz = zdr - P[5, i]
+    az_u = _pid_output(qp, QP_ALT, ez, P[c + 4, i], P[c + 5, i], rz)
+    az_pid = _pid_saturate(qp, QP_ALT, az_u)
+    az = az_pid + zddr
+    # ---- (4.76) in the yaw frame, clipped to the reference tilt
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    uxb = cpsi * ux + spsi * uy
+    uyb = cpsi * uy - spsi * ux
+    theta_r = math.atan(uxb / g)
+    phi_r = math.atan(-uyb * math.cos(theta_r) / g)
+    tilt = qp[QP_TILT]
+    phi_r = min(max(phi_r, -tilt), tilt)
+    theta_r = min(max(theta_r, -tilt), tilt)
+    # ---- yaw (psi_r = 0) and attitude loops
+    epsi = np.remainder(0.0 - psi + math.pi, 2.0 * math.pi) - math.pi
+    rpsi = -psid
+    apsi_u = _pid_output(qp, QP_YAW, epsi, P[c + 6, i], P[c + 7, i], rpsi)
+    apsi = _pid_saturate(qp, QP_YAW, apsi_u)
+    e_phi = phi_r - phi
+    e_theta = theta_r - theta
+    r_phi, r_theta = -phid, -thetad
+    a_phi_u = _pid_output(qp, QP_ATT, e_phi, P[c + 8, i], P[c + 10, i], r_phi)
+    a_theta_u = _pid_output(qp, QP_ATT, e_theta, P[c + 9, i], P[c + 11, i], r_theta)
+    a_phi = _pid_saturate(qp, QP_ATT, a_phi_u)
+    a_theta = _pid_saturate(qp, QP_ATT, a_theta_u)
+    # ---- thrust and torques (QuadrotorBase.torques)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    tiltcos = max(cphi * cth, 0.2)
+    uz = mass * (g + az) / tiltcos
+    Ix, Iy, Iz = qp[QP_IX], qp[QP_IY], qp[QP_IZ]
+    if kind == QUAD_THESIS:
+        t_phi = Ix * a_phi
+        t_theta = Iy * a_theta
+        t_psi = Iz * apsi
+    else:
+        # tilt first (RigidBodyQuadrotor.torques), on the body rates of the Euler view
+        tth = math.tan(theta)
+        bq = thetad * cphi + psid * cth * sphi
+        br = -thetad * sphi + psid * cth * cphi
+        A = bq * sphi + br * cphi
+        dr = apsi
+        dq = (a_theta + dr * sphi + phid * A) / cphi
+        dA = dq * sphi + dr * cphi + phid * thetad
+        dp = a_phi - dA * tth - A * thetad / (cth * cth)
+        t_phi = Ix * dp
+        t_theta = Iy * dq
+        t_psi = Iz * dr
+    # ---- mixer (QuadrotorBase.mix) and what the rotors achieve (QuadrotorBase.forces)
+    b, bl, sigma = qp[QP_B], qp[QP_BL], qp[QP_SIGMA]
+    thrust = uz / b
+    yaw = t_psi / sigma
+    s12 = 0.5 * (thrust + yaw)
+    s34 = 0.5 * (thrust - yaw)
+    d12 = t_theta / bl
+    d34 = t_phi / bl
+    sq1 = 0.5 * (s12 + d12)
+    sq2 = 0.5 * (s12 - d12)
+    sq3 = 0.5 * (s34 + d34)
+    sq4 = 0.5 * (s34 - d34)
+    lo2, hi2 = qp[QP_WMIN2], qp[QP_WMAX2]
+    c1 = min(max(sq1, lo2), hi2)
+    c2 = min(max(sq2, lo2), hi2)
+    c3 = min(max(sq3, lo2), hi2)
+    c4 = min(max(sq4, lo2), hi2)
+    sat = c1 != sq1 or c2 != sq2 or c3 != sq3 or c4 != sq4
+    v1, v2, v3, v4 = math.sqrt(c1), math.sqrt(c2), math.sqrt(c3), math.sqrt(c4)
+    a_z, a_phi_f, a_theta_f, a_psi_f = _forces(b, bl, sigma, v1, v2, v3, v4)      # achieved
+    # the model clips the speeds again (QuadrotorBase.derivative): idempotent up to sqrt's rounding
+    wlo, whi = qp[QP_WMIN], qp[QP_WMAX]
+    w1, w2, w3, w4 = min(max(v1, wlo), whi), min(max(v2, wlo), whi), min(max(v3, wlo), whi), min(max(v4, wlo), whi)
+    if w1 == v1 and w2 == v2 and w3 == v3 and w4 == v4:
+        f_z, f_phi, f_theta, f_psi = a_z, a_phi_f, a_theta_f, a_psi_f
+    else:
+        f_z, f_phi, f_theta, f_psi = _forces(b, bl, sigma, w1, w2, w3, w4)
+    omega_r = (w2 + w4) - (w1 + w3)
+    # ---- back-calculation with what the rotors achieved
+    if sat:
+        az_ach = a_z * tiltcos / mass - g - zddr
+        if kind == QUAD_THESIS:
+            aphi_ach = a_phi_f / Ix
+            atheta_ach = a_theta_f / Iy
+            apsi_ach = a_psi_f / Iz
+        else:
+            ddp, ddq, ddr = a_phi_f / Ix, a_theta_f / Iy, a_psi_f / Iz
+            dA2 = ddq * sphi + ddr * cphi + phid * thetad
+            aphi_ach = ddp + dA2 * tth + A * thetad / (cth * cth)
+            atheta_ach = ddq * cphi - ddr * sphi - phid * A
+            apsi_ach = ddr
+    else:
+        az_ach = az_pid
+        aphi_ach, atheta_ach, apsi_ach = a_phi, a_theta, apsi
+    for r in range(4):
+        dP[c + r, i] = 0.0                                   # the position PID rests in acceleration mode
+    dP[c + 4, i], dP[c + 5, i] = _pid_rates(qp, QP_ALT, ez, P[c + 5, i], az_u, az_ach, rz)
+    dP[c + 6, i], dP[c + 7, i] = _pid_rates(qp, QP_YAW, epsi, P[c + 7, i], apsi_u, apsi_ach, rpsi)
+    dP[c + 8, i], dP[c + 10, i] = _pid_rates(qp, QP_ATT, e_phi, P[c + 10, i], a_phi_u, aphi_ach, r_phi)
+    dP[c + 9, i], dP[c + 11, i] = _pid_rates(qp, QP_ATT, e_theta, P[c + 11, i], a_theta_u, atheta_ach, r_theta)
+    dP[c + 12, i] = 1.0 if sat else 0.0                      # the saturation clock
+    # ---- the vehicle model, driven by the clipped rotor speeds
+    xd, yd, zd = P[3, i], P[4, i], P[5, i]
+    if kind == QUAD_THESIS:
+        # R e_z of the Euler angles (Quadrotor.thrust_direction) and (2.8)-(2.9)
+        dx_ = cphi * cpsi * sth + sphi * spsi
+        dy_ = cphi * spsi * sth - sphi * cpsi
+        dz_ = cphi * cth
+        for r in range(3):
+            dP[r, i] = P[3 + r, i]
+            dP[6 + r, i] = P[9 + r, i]
+        roll = thetad * psid * qp[QP_ROLL_C] + f_phi / Ix
+        pitch = phid * psid * qp[QP_PITCH_C] + f_theta / Iy
+        if qp[QP_JR] != 0.0:
+            roll = roll - qp[QP_JR_X] * thetad * omega_r
+            pitch = pitch + qp[QP_JR_Y] * phid * omega_r
+        dP[9, i] = roll
+        dP[10, i] = pitch
+        dP[11, i] = phid * thetad * qp[QP_YAW_C] + f_psi / Iz
+    else:
+        # R(q) e_z (RigidBodyQuadrotor.thrust_direction) and (2.6) with the quaternion kinematics
+        dx_ = 2.0 * (qx * qz + qw * qy)
+        dy_ = 2.0 * (qy * qz - qw * qx)
+        dz_ = 1.0 - 2.0 * (qx * qx + qy * qy)
+        for r in range(3):
+            dP[r, i] = P[3 + r, i]
+        restore = QUATERNION_RATE * (1.0 - (qw0 * qw0 + qx0 * qx0 + qy0 * qy0 + qz0 * qz0))
+        dP[6, i] = -0.5 * (qx0 * wp + qy0 * wq + qz0 * wr) + restore * qw0
+        dP[7, i] = 0.5 * (qw0 * wp + qy0 * wr - qz0 * wq) + restore * qx0
+        dP[8, i] = 0.5 * (qw0 * wq + qz0 * wp - qx0 * wr) + restore * qy0
+        dP[9, i] = 0.5 * (qw0 * wr + qx0 * wq - qy0 * wp) + restore * qz0
+        roll = wq * wr * qp[QP_ROLL_C] + f_phi / Ix
+        pitch = wp * wr * qp[QP_PITCH_C] + f_theta / Iy
+        if qp[QP_JR] != 0.0:
+            roll = roll - qp[QP_JR_X] * wq * omega_r
+            pitch = pitch + qp[QP_JR_Y] * wp * omega_r
+        dP[10, i] = roll
+        dP[11, i] = pitch
+        dP[12, i] = wp * wq * qp[QP_YAW_C] + f_psi / Iz
+    dP[3, i] = (f_z * dx_ - qp[QP_KFX] * xd) / mass
+    dP[4, i] = (f_z * dy_ - qp[QP_KFY] * yd) / mass
+    dP[5, i] = (f_z * dz_ - qp[QP_KFZ] * zd) / mass - g
+
+
+@njit(cache=True)
+def _gather_formation(P, x, lo, hi):
+    """The protocol's ``x = [X, Y, Xd, Yd]`` of quadrotor columns ``lo..hi-1``."""
+    for k in range(4):
+        src = P[FORMATION_ROWS[k], lo:hi]
+        dst = x[k, lo:hi]
+        for i in range(hi - lo):
+            dst[i] = src[i]
+
+
 @njit(cache=True)
 def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, save_hold, held_z, held_w,
-              mats, indptr, src, w, eidx, alpha, eps, kgain, work):
+              mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq):
     """The closed-loop derivative of block ``m`` at one stage: writes ``dX`` and the node inputs ``U (p, N1)``.
 
     A block is one run or several stacked on the node axis (block-diagonal graph), ``N1m`` nodes
@@ -323,13 +575,24 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
     ``u0 (runs, p)`` at the stage time; ``active``: the protocol has started.  With ``use_hold`` the switching terms (4.58) are ``held_z``, ``held_w``;
     with ``save_hold`` they are computed and stored there.  The messages of every node come first
     (the sums need them all); then tile after tile of nodes, protocol and plant together.
+
+    ``plant`` (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) says what the first ``ns`` rows
+    of a node are: the model state itself (``ns = n``), or a quadrotor with its cascade, whose
+    formation state ``[X, Y, Xd, Yd]`` is gathered into ``xq (n, N1)``, flown with the block's
+    parameters ``qp`` and each run's altitude references ``alt (runs, 3)`` (``Z_r, Zd_r, Zdd_r``).
     """
     A, B = 1, 2
-    nN = n * N1
+    nN = ns * N1
     wz = 2 * n + 1 if mode != EDGE else n
-    x = X[:nN].reshape((n, N1))
+    P = X[:nN].reshape((ns, N1))
+    dx = dX[:nN].reshape((ns, N1))
+    if plant == LINEAR:
+        x = P
+    else:
+        x = xq
+        for lo in range(0, N1, TILE):
+            _gather_formation(P, x, lo, min(N1, lo + TILE))
     z = X[nN: nN + wz * N1].reshape((wz, N1))
-    dx = dX[:nN].reshape((n, N1))
     dz = dX[nN: nN + wz * N1].reshape((wz, N1))
     ce = X[nN + wz * N1:]
     dce = dX[nN + wz * N1:]
@@ -358,13 +621,18 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
                 U[r, col] = u0[b, r]
             for c in range(wz):
                 dz[c, col] = 0.0
-        # the linear plant (4.4) of the tile's nodes: x' = A x + B u
-        matvec(mats, A, m, x, dx, lo, hi)
-        matvec(mats, B, m, U, bu, lo, hi)
-        for c in range(n):
-            o, a = dx[c, lo:hi], bu[c, lo:hi]
-            for i in range(hi - lo):
-                o[i] += a[i]
+        if plant == LINEAR:
+            # the linear plant (4.4) of the tile's nodes: x' = A x + B u
+            matvec(mats, A, m, x, dx, lo, hi)
+            matvec(mats, B, m, U, bu, lo, hi)
+            for c in range(n):
+                o, a = dx[c, lo:hi], bu[c, lo:hi]
+                for i in range(hi - lo):
+                    o[i] += a[i]
+        else:
+            for i in range(lo, hi):
+                r = i // N1m
+                _cascade_column(plant, qp, P, dx, i, U[0, i], U[1, i], alt[r, 0], alt[r, 1], alt[r, 2])
 
 
 @njit(cache=True)
@@ -416,7 +684,7 @@ def _bad_runs(X, bad, n, wz, N1m, nb, E, limit):
 @njit(cache=True)
 def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_steps, final, slot, H, Hd, refidx,
               U0, u0idx, start, alpha, eps, kgain, smooth, limit, mats, indptr_all, iptr, src, w, eidx,
-              rec_X, rec_u, bad_step, bad_X, k0):
+              rec_X, rec_u, bad_step, bad_X, k0, plant, ns, QP, ALT, altidx):
     """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
     evaluation at the run's last time that is only recorded).
 
@@ -451,6 +719,12 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         -1 while a run is fine; the global step after which its state was bad, and ``bad_X`` that state.
     k0 : int
         Global index of the chunk's first step.
+    plant, ns : int
+        The plant kind (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) and its state rows per node.
+    QP : (G, QP_SIZE) array
+        Per block: the quadrotors' parameters (unused for linear plants).
+    ALT : (RA, 2 n_steps + 1, 3) array
+        ``Z_r, Zd_r, Zdd_r`` of the distinct altitude profiles; ``altidx[run]`` picks one.
     """
     G = xoff.size - 1
     kmsg = q + n if mode == LEADER_INPUT else (n + q if mode == FULL_ACCESS else q)
@@ -484,6 +758,8 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         hs = np.zeros((3, n, N1))
         hds = np.zeros((3, n, N1))
         u0s = np.zeros((3, nb, p))
+        alts = np.zeros((3, nb, 3))
+        xq = np.empty((n, N1))
         bad = np.zeros(nb, dtype=np.bool_)
         Xm = np.empty(size)
         ip = indptr_all[iptr[g]: iptr[g + 1]]
@@ -503,19 +779,20 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                             hds[a, c, b * N1m + i] = hdr[c, i]
                     for r in range(p):
                         u0s[a, b, r] = U0[u0idx[run], ti, r]
+                    for r in range(3):
+                        alts[a, b, r] = ALT[altidx[run], ti, r]
             t = tt[2 * j]
             active = t >= start[g]
-            _evaluate(mode, g, n, p, q, N1, X, k1, U, hs[0], hds[0], u0s[0], N1m, active, False,
-                      (not smooth) and active, held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g],
-                      kgain[g], work)
-            hold = (not smooth) and active
+            hold = (not smooth) and active              # (a variable: numba takes no control flow in a long call)
+            _evaluate(mode, g, n, p, q, N1, X, k1, U, hs[0], hds[0], u0s[0], N1m, active, False, hold, held_z,
+                      held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g], alts[0], xq)
             s = slot[j]
             if s >= 0:
                 for b in range(nb):
                     run = runs[r_lo + b]
                     if bad_step[run] >= 0:
                         continue
-                    _stack(X, Xm, b, n, wz, N1m, nb, E, size, False)
+                    _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
                     rec_X[run, s] = Xm
                     for r in range(p):
                         for i in range(N1m):
@@ -528,16 +805,19 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
             for e in range(bsize):
                 Xt[e] = X[e] + half * k1[e]
             _evaluate(mode, g, n, p, q, N1, Xt, k2, Uj, hs[1], hds[1], u0s[1], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work)
+                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
+                      alts[1], xq)
             for e in range(bsize):
                 Xt[e] = X[e] + half * k2[e]
             _evaluate(mode, g, n, p, q, N1, Xt, k3, Uj, hs[1], hds[1], u0s[1], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work)
+                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
+                      alts[1], xq)
             active = tt[2 * j + 2] >= start[g]
             for e in range(bsize):
                 Xt[e] = X[e] + dt * k3[e]
             _evaluate(mode, g, n, p, q, N1, Xt, k4, Uj, hs[2], hds[2], u0s[2], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work)
+                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
+                      alts[2], xq)
             sixth = dt / 6.0
             for e in range(bsize):
                 a = k2[e] + k3[e]
@@ -547,12 +827,12 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                 a *= sixth
                 a += X[e]
                 X[e] = a
-            _bad_runs(X, bad, n, wz, N1m, nb, E, limit)
+            _bad_runs(X, bad, ns, wz, N1m, nb, E, limit)
             for b in range(nb):
                 run = runs[r_lo + b]
                 if bad[b] and bad_step[run] < 0:
                     bad_step[run] = k0 + j
-                    _stack(X, Xm, b, n, wz, N1m, nb, E, size, False)
+                    _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
                     bad_X[run] = Xm
                     alive -= 1
             if alive == 0:

@@ -263,17 +263,22 @@ def bench_quadrotor_scenario(n_followers: int, seed: int = 0) -> dict:
 
 
 def _quadrotor_row(n: int, min_seconds: float) -> dict:
-    """Vehicle-steps per second of a quadrotor fleet (NumPy engine: the quadrotor kernel is not built yet)."""
+    """Vehicle-steps per second of a quadrotor fleet: the compiled engine against the NumPy reference, same runs."""
     plan = design(parse_scenario(bench_quadrotor_scenario(n), source=f"bench-quadrotors-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
-    steps = int(np.clip(2e4 / n, 20, 400)) // 10 * 10
-    settings = SimulationSettings(t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT)
-    status = integrate(loop, X0, settings).status
-    if status.status.value != "finished":
-        raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
-    t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
-    return {"kind": "quadrotor-fleet", "case": QUADROTOR_CASE, "n": n, "vehicle_steps_per_s": n * steps / t_engine,
-            "engine": "numpy", "compiled_vehicle_steps_per_s": None}
+    rates = {}
+    for engine, budget in ((Engine.COMPILED, 2e5), (Engine.NUMPY, 2e4)):
+        steps = int(np.clip(budget / n, 20, 2000)) // 10 * 10
+        settings = SimulationSettings(t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT,
+                                      engine=engine)
+        status = integrate(loop, X0, settings).status
+        if status.status.value != "finished":
+            raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
+        t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
+        rates[engine] = n * steps / t_engine
+    compiled, numpy_rate = rates[Engine.COMPILED], rates[Engine.NUMPY]
+    return {"kind": "quadrotor-fleet", "case": QUADROTOR_CASE, "n": n, "vehicle_steps_per_s": compiled,
+            "engine": "compiled", "numpy_vehicle_steps_per_s": numpy_rate, "ratio_to_numpy": compiled / numpy_rate}
 
 
 def seed_variants(plan, seeds):

@@ -1,0 +1,137 @@
+"""Quadrotor fleets on the compiled engine equal the NumPy reference; their ensembles equal their runs.
+
+The kernel flies Example-2's quadrotors (cascade in acceleration mode, map (4.76)) on the thesis
+model (2.9) and on the rigid body (2.6)-(2.7), operation for operation as
+:meth:`CascadeController.closed_loop_derivative`; only the elementary functions (numba's libm
+against NumPy's own ``sin``, ``atan2`` ...) and the protocol's summation order differ.  Stated
+tolerance: ``RTOL = 1e-10`` relative to the largest state over these runs (measured: 5e-16 on the
+thesis model, 2e-12 on the rigid body, whose quaternion-to-Euler view goes through ``atan2`` and
+``asin``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import builtin_dict
+from test_ensemble import _assert_identical
+
+from formationkit.dynamics.quadrotor import QuadrotorParams
+from formationkit.enums import Engine
+from formationkit.scenarios.load import load_scenario, parse_scenario
+from formationkit.sim.compiled import CompiledBatch, plan_support, plant_support, uses_compiled
+from formationkit.sim.engine import integrate
+from formationkit.sim.ensemble import batch_key, simulate_ensemble
+from formationkit.sim.simulate import build_runtime, simulate
+from formationkit.synthesis.plan import design
+
+pytest.importorskip("numba")
+
+RTOL = 1e-10
+
+
+def _plan(d: dict):
+    return design(parse_scenario(d, source="test"))
+
+
+def _fleet(model: str = "thesis", t_end: float = 2.0, **quadrotor) -> dict:
+    """``ch4-ex2-designed`` with the boundary layer (a smooth right-hand side: ``auto`` compiles it)."""
+    d = builtin_dict("ch4-ex2-designed")
+    d["protocol"].update(switching="boundary-layer", epsilon=0.01)
+    d["simulation"]["t_end"] = t_end
+    d["agents"].setdefault("quadrotor", {}).update(model=model, **quadrotor)
+    return d
+
+
+def _both(plan):
+    """(compiled, reference) recordings of ``plan``."""
+    out = []
+    for engine in (Engine.COMPILED, Engine.NUMPY):
+        loop, X0 = build_runtime(plan)
+        out.append(integrate(loop, X0, dataclasses.replace(plan.settings, engine=engine)))
+    return out
+
+
+def _assert_close(compiled, reference) -> None:
+    assert compiled.status == reference.status
+    np.testing.assert_array_equal(compiled.times, reference.times)
+    scale = np.abs(reference.states).max()
+    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=RTOL * scale)
+    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
+                               atol=RTOL * max(1.0, np.abs(reference.inputs).max()))
+
+
+def _yawed(d: dict) -> dict:
+    """Followers start yawed by up to 0.4 rad: the yaw loop, its wrap and the yaw-frame map (4.76) act."""
+    d["initial"]["x"][8] = "0.4*eta - 0.2"
+    return d
+
+
+CASES = {
+    "thesis model": lambda: _fleet("thesis"),
+    "rigid body": lambda: _fleet("rigid-body"),
+    "thesis model, yawed starts": lambda: _yawed(_fleet("thesis")),
+    "rigid body, yawed starts": lambda: _yawed(_fleet("rigid-body")),
+    # another vehicle: every parameter the kernel reads (mass, inertia, rotor inertia, drag, rotor limits)
+    "thesis model, other vehicle": lambda: _fleet("thesis", mass=0.6, Ix=4.5e-3, Iy=4.1e-3, Iz=8.2e-3, Jr=6e-5,
+                                                  Kf=[1e-3, 2e-3, 3e-3], omega_min=20.0, omega_max=330.0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_quadrotor_fleet_equals_reference(case):
+    plan = _plan(CASES[case]())
+    assert plan_support(plan) is None and uses_compiled(plan)
+    _assert_close(*_both(plan))
+
+
+@pytest.mark.parametrize("model", ["thesis", "rigid-body"])
+def test_saturated_rotors_take_the_back_calculation_branch_alike(model):
+    """Rotors barely able to lift the vehicles saturate during the climb: the mixer's clipping, the
+    anti-windup on what the rotors achieved and the saturation clock agree with the reference."""
+    hover = QuadrotorParams().hover_speed
+    plan = _plan(_fleet(model, t_end=0.5, omega_max=1.04 * hover))
+    compiled, reference = _both(plan)
+    _assert_close(compiled, reference)
+    clock = plan.team[0].plant.quadrotor.n + 12              # the controller's saturation clock row
+    states = compiled.states[-1][: plan.team[0].plant.n_states * plan.topology.n_nodes]
+    saturated_time = states.reshape(plan.team[0].plant.n_states, -1)[clock]
+    assert saturated_time[1:].min() > 0.25                    # every follower saturated for half the run or more
+
+
+def test_quadrotor_ensemble_members_equal_their_runs_alone_bit_for_bit():
+    """Seeds and a heavier vehicle: two blocks of one kernel call, each member equal to its run alone."""
+    dicts = []
+    for seed in range(4):
+        d = _fleet("thesis", t_end=0.5)
+        d["seed"] = seed
+        dicts.append(d)
+    dicts[2]["agents"]["quadrotor"]["mass"] = 0.55          # other vehicle parameters: a block of its own
+    plans = [_plan(d) for d in dicts]
+    assert len({batch_key(p) for p in plans}) == 1
+    assert sorted(map(len, CompiledBatch([build_runtime(p) for p in plans], plans[0].settings).blocks)) == [1, 3]
+    for a, b in zip(simulate_ensemble(plans), [simulate(p) for p in plans]):
+        _assert_identical(a, b)
+
+
+def test_the_other_models_keep_their_own_batches():
+    thesis, rigid = _plan(_fleet("thesis", t_end=0.5)), _plan(_fleet("rigid-body", t_end=0.5))
+    assert batch_key(thesis) != batch_key(rigid)
+
+
+def test_auto_compiles_smooth_quadrotor_fleets_only():
+    assert uses_compiled(design(load_scenario("demo")))                   # boundary layer
+    assert not uses_compiled(design(load_scenario("ch4-ex2")))            # the switching function (4.58)
+    assert not uses_compiled(design(load_scenario("ch4-ex3-delays")))     # network delays
+    reason = plan_support(design(load_scenario("mixed-fleet")))
+    assert reason is not None and "several groups" in reason
+
+
+def test_rotorpy_plants_are_not_compiled():
+    pytest.importorskip("rotorpy")
+    plan = _plan(_fleet("thesis", t_end=0.1, plant="rotorpy"))
+    reason = plant_support(plan.team[0].plant)
+    assert reason is not None and "RotorPyQuadrotorPlant has no kernel" in reason
+    assert not uses_compiled(plan)
