@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -46,7 +47,7 @@ __all__ = ["AUTO_MAX_NODES", "CHUNK_FLOATS", "CompiledBatch", "compiled_support"
            "plant_kind", "plant_support", "protocol_mode", "quadrotor_parameters", "uses_compiled"]
 
 #: Floats of references (``h``, ``h'``) one chunk may hold: bounds the chunk's steps for large fleets.
-CHUNK_FLOATS = 2_000_000
+CHUNK_FLOATS = 1_000_000
 #: Most steps one kernel call integrates (a progress report between calls).
 CHUNK_STEPS = 2000
 
@@ -225,6 +226,11 @@ def _csr(topology) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             np.asarray(topology.weights, dtype=float)[order], order.astype(np.int64))
 
 
+def _unsigned(a: np.ndarray) -> np.ndarray:
+    """Indices as ``uint64``: numba then skips the negative-index test of every gather."""
+    return np.asarray(a).astype(np.uint64)
+
+
 def _formation_key(loop: Runtime) -> str:
     """Equal keys, equal references ``h(t)``: the formation table and what it is built for."""
     sc = loop.plan.scenario
@@ -341,11 +347,11 @@ class CompiledBatch:
             indptrs.append(np.concatenate(ptr))
         self.X = np.concatenate(states)
         self.xoff = np.cumsum([0] + [s.size for s in states]).astype(np.int64)
-        self.indptr = np.concatenate(indptrs)
+        self.indptr = _unsigned(np.concatenate(indptrs))
         self.iptr = np.cumsum([0] + [i.size for i in indptrs]).astype(np.int64)
-        self.src = np.concatenate(srcs)
+        self.src = _unsigned(np.concatenate(srcs))
         self.w = np.concatenate(ws)
-        self.eidx = np.concatenate(eidxs)
+        self.eidx = _unsigned(np.concatenate(eidxs))
         self._refs: dict[str, int] = {}
         self.refidx = np.array([self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops],
                                dtype=np.int64)
@@ -383,6 +389,21 @@ class CompiledBatch:
                 ALT[r] = np.broadcast_to(loop.blocks[0].plant.altitude.stacked(tt), (3, T)).T
         return H, Hd, U0, ALT
 
+    @staticmethod
+    def _grid(k0: int, k1: int, dt: float, stride: int, S: int, final: bool):
+        """Stage times ``tt``, steps and record slots of the chunk of steps ``k0..k1`` (see ``run_chunk``)."""
+        T = k1 - k0
+        ks = np.arange(k0, k1 + 1)
+        t = ks * dt                                           # t_k = k dt, as the NumPy engine computes it
+        hstep = t[1:] - t[:-1]
+        tt = np.empty(2 * T + 1)
+        tt[0::2] = t
+        tt[1::2] = t[:-1] + 0.5 * hstep
+        slot = np.where(ks % stride == 0, ks // stride, -1).astype(np.int64)
+        if final:
+            slot[-1] = S - 1
+        return tt, hstep, slot
+
     def run(self, progress: Callable[[float], None] | None = None) -> list[Recording]:
         """Integrate every member over ``[0, t_end]``; one :class:`Recording` per member, in order.
 
@@ -400,30 +421,25 @@ class CompiledBatch:
         rec_X = np.empty((M, S, self.size))
         rec_u = np.empty((M, S, self.p, self.N1))
         chunk = self._chunk_steps()
-        k0 = 0
-        while True:
-            k1 = min(n_total, k0 + chunk)
-            T = k1 - k0
-            ks = np.arange(k0, k1 + 1)
-            t = ks * dt                                       # t_k = k dt, as the NumPy engine computes it
-            hstep = t[1:] - t[:-1]
-            tt = np.empty(2 * T + 1)
-            tt[0::2] = t
-            tt[1::2] = t[:-1] + 0.5 * hstep
-            slot = np.where(ks % stride == 0, ks // stride, -1).astype(np.int64)
-            if k1 == n_total:
-                slot[-1] = S - 1
-            H, Hd, U0, ALT = self._references(tt)
-            run_chunk(self.mode, self.n, self.p, self.q, self.N1, self.E, self.X, self.xoff, self.runs_ptr, self.runs,
-                      tt, hstep, T, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx, self.start, self.alpha,
-                      self.eps, self.kgain, self.smooth, float(s.divergence_limit), self.mats, self.indptr, self.iptr,
-                      self.src, self.w, self.eidx, rec_X, rec_u, self.bad_step, self.bad_X, k0, self.plant, self.ns,
-                      self.qp, ALT, self.altidx)
-            if progress is not None:
-                progress(float(k1 * dt))
-            if k1 == n_total or np.all(self.bad_step >= 0):
-                break
-            k0 = k1
+        chunks = [(k0, min(n_total, k0 + chunk)) for k0 in range(0, max(n_total, 1), chunk)]
+        grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
+        # the next chunk's references are evaluated (NumPy, another thread) while the kernel integrates
+        # this one (it releases the GIL): they are pure functions of the stage times, so nothing changes
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(self._references, grids[0][0])
+            for c, ((k0, k1), (tt, hstep, slot)) in enumerate(zip(chunks, grids)):
+                H, Hd, U0, ALT = pending.result()
+                if c + 1 < len(chunks):
+                    pending = pool.submit(self._references, grids[c + 1][0])
+                run_chunk(self.mode, self.n, self.p, self.q, self.N1, self.E, self.X, self.xoff, self.runs_ptr,
+                          self.runs, tt, hstep, k1 - k0, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx,
+                          self.start, self.alpha, self.eps, self.kgain, self.smooth, float(s.divergence_limit),
+                          self.mats, self.indptr, self.iptr, self.src, self.w, self.eidx, rec_X, rec_u,
+                          self.bad_step, self.bad_X, k0, self.plant, self.ns, self.qp, ALT, self.altidx)
+                if progress is not None:
+                    progress(float(k1 * dt))
+                if np.all(self.bad_step >= 0):
+                    break
         out = []
         for m, loop in enumerate(self.loops):
             kb = int(self.bad_step[m])

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..dynamics.quadrotor import QUATERNION_RESTORING_RATE as QUATERNION_RATE
 
@@ -46,6 +46,9 @@ OBSERVER, LEADER_INPUT, FULL_ACCESS, EDGE = 0, 1, 2, 3
 
 #: Columns (agents) per tile: a tile's operands stay in the first-level caches whatever the fleet size.
 TILE = 256
+#: Nodes of a block from which :func:`_evaluate` runs its tiles on numba's threads (``NUMBA_NUM_THREADS``,
+#: default one per core); below it a parallel launch would cost more than it saves.
+PARALLEL_NODES = 2048
 
 
 @njit(cache=True)
@@ -78,15 +81,19 @@ def relative_sums(indptr, src, w, s, out, lo, hi):
 
     ``s (k, N+1)`` stacks all messages (column 0 the leader); ``indptr (N+2,)`` indexes the in-edges
     ``src``, ``w`` of node ``i`` (``indptr[i]:indptr[i+1]``; none for the leader); ``out (k, N+1)``.
+    Unsigned ``indptr`` and ``src`` (as :mod:`.compiled` packs them) spare the gathers numba's
+    negative-index test: a third faster, measured.  Each sum runs over the in-edges in order.
     """
     k = s.shape[0]
-    for i in range(lo, hi):
-        for r in range(k):
+    for r in range(k):
+        row = s[r]
+        o = out[r]
+        for i in range(lo, hi):
             acc = 0.0
-            si = s[r, i]
+            si = row[i]
             for e in range(indptr[i], indptr[i + 1]):
-                acc += w[e] * (si - s[r, src[e]])
-            out[r, i] = acc
+                acc += w[e] * (si - row[src[e]])
+            o[i] = acc
 
 
 @njit(cache=True)
@@ -566,73 +573,178 @@ def _gather_formation(P, x, lo, hi):
 
 
 @njit(cache=True)
+def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold, held_z,
+          held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi):
+    """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of :func:`_evaluate`)."""
+    A, B = 1, 2
+    wz = 2 * n + 1 if mode != EDGE else n
+    if active:
+        _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
+                  mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m)
+    else:                                          # before protocol.start: no input, the protocol at rest
+        for c in range(wz):
+            for i in range(lo, hi):
+                dz[c, i] = 0.0
+        for r in range(p):
+            for i in range(lo, hi):
+                U[r, i] = 0.0
+        if mode == EDGE:
+            for i in range(lo, hi):
+                for e in range(indptr[i], indptr[i + 1]):
+                    dce[eidx[e]] = 0.0
+    for b in range((lo + N1m - 1) // N1m, (hi + N1m - 1) // N1m):    # the leaders: u_0, protocol rows at rest
+        col = b * N1m
+        for r in range(p):
+            U[r, col] = u0[b, r]
+        for c in range(wz):
+            dz[c, col] = 0.0
+    if plant == LINEAR:
+        # the linear plant (4.4) of the tile's nodes: x' = A x + B u
+        bu = work[14]
+        matvec(mats, A, m, x, dx, lo, hi)
+        matvec(mats, B, m, U, bu, lo, hi)
+        for c in range(n):
+            o, a = dx[c, lo:hi], bu[c, lo:hi]
+            for i in range(hi - lo):
+                o[i] += a[i]
+    else:
+        for i in range(lo, hi):
+            r = i // N1m
+            _cascade_column(plant, qp, P, dx, i, U[0, i], U[1, i], alt[r, 0], alt[r, 1], alt[r, 2])
+
+
+@njit(cache=True)
+def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, eidx, lo, hi):
+    """RK4's bookkeeping for nodes ``lo..hi-1`` right after their stage-``stage`` derivative ``K``.
+
+    Fused into the tile that computed ``K`` (still in cache), instead of passes over the whole
+    state: stage 1 and 2 write ``Xs = X + dt/2 k`` (and keep ``k_1`` in ``A1``, ``k_2`` in ``A2``),
+    stage 3 ``Xs = X + dt k_3`` and ``A1 = 2 (k_2 + k_3) + k_1``, stage 4 ``X = (A1 + k_4) dt/6 + X``
+    and ``bad[run] = True`` for a non-finite entry or one beyond ``limit``.  The operations are
+    those of :func:`formationkit.sim.integrators.rk4_step`, in its order.  The tile's nodes own
+    their ``rows`` rows of columns ``lo..hi-1`` and their in-edges' entries (after the node rows;
+    run ``b``'s edges are ``b E ...``), which no other tile reads at this stage.
+    """
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    L = hi - lo
+    for r in range(rows):
+        a0 = r * N1 + lo
+        x, k, xs = X[a0: a0 + L], K[a0: a0 + L], Xs[a0: a0 + L]
+        acc, k2 = A1[a0: a0 + L], A2[a0: a0 + L]
+        if stage == 1:
+            for i in range(L):
+                xs[i] = x[i] + half * k[i]
+                acc[i] = k[i]
+        elif stage == 2:
+            for i in range(L):
+                xs[i] = x[i] + half * k[i]
+                k2[i] = k[i]
+        elif stage == 3:
+            for i in range(L):
+                xs[i] = x[i] + dt * k[i]
+                a = k2[i] + k[i]
+                a *= 2.0
+                a += acc[i]
+                acc[i] = a
+        else:
+            for i in range(L):
+                a = acc[i] + k[i]
+                a *= sixth
+                a += x[i]
+                x[i] = a
+            for i in range(L):
+                if not (x[i] < limit and x[i] > -limit):          # NaN fails both
+                    bad[(lo + i) // N1m] = True
+    if E == 0:                                                  # no per-edge protocol states
+        return
+    base = rows * N1
+    for i in range(lo, hi):
+        for e in range(indptr[i], indptr[i + 1]):
+            d = base + eidx[e]
+            if stage == 1:
+                Xs[d] = X[d] + half * K[d]
+                A1[d] = K[d]
+            elif stage == 2:
+                Xs[d] = X[d] + half * K[d]
+                A2[d] = K[d]
+            elif stage == 3:
+                Xs[d] = X[d] + dt * K[d]
+                a = A2[d] + K[d]
+                a *= 2.0
+                a += A1[d]
+                A1[d] = a
+            else:
+                a = A1[d] + K[d]
+                a *= sixth
+                a += X[d]
+                X[d] = a
+                if not (a < limit and a > -limit):
+                    bad[eidx[e] // E] = True
+
+
+@njit(cache=True, parallel=True)
 def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, save_hold, held_z, held_w,
-              mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq):
+              mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq,
+              stage, Xb, Xs, A1, A2, dt, limit, bad, E):
     """The closed-loop derivative of block ``m`` at one stage: writes ``dX`` and the node inputs ``U (p, N1)``.
 
     A block is one run or several stacked on the node axis (block-diagonal graph), ``N1m`` nodes
     each, leaders at columns ``0, N1m, 2 N1m, ...``.  ``h``, ``hd`` ``(n, N1)`` (leader columns zero),
-    ``u0 (runs, p)`` at the stage time; ``active``: the protocol has started.  With ``use_hold`` the switching terms (4.58) are ``held_z``, ``held_w``;
-    with ``save_hold`` they are computed and stored there.  The messages of every node come first
-    (the sums need them all); then tile after tile of nodes, protocol and plant together.
+    ``u0 (runs, p)`` at the stage time; ``active``: the protocol has started.  With ``use_hold`` the
+    switching terms (4.58) are ``held_z``, ``held_w``; with ``save_hold`` they are computed and stored
+    there.  The messages of every node come first (the sums need them all); then tile after tile of
+    nodes, protocol and plant together (:func:`_tile`).  From :data:`PARALLEL_NODES` nodes on, the
+    tiles run on numba's threads: a tile writes only its own columns, so the result is the same
+    bit for bit whatever the number of threads.
 
     ``plant`` (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) says what the first ``ns`` rows
     of a node are: the model state itself (``ns = n``), or a quadrotor with its cascade, whose
     formation state ``[X, Y, Xd, Yd]`` is gathered into ``xq (n, N1)``, flown with the block's
     parameters ``qp`` and each run's altitude references ``alt (runs, 3)`` (``Z_r, Zd_r, Zdd_r``).
+
+    With ``stage`` 1-4 each tile then advances RK4 (:func:`_advance`: the step's base state ``Xb``,
+    the stage state ``Xs``, which may be ``X`` itself, accumulators ``A1``, ``A2``, step ``dt``);
+    ``stage = 0`` only evaluates.
     """
-    A, B = 1, 2
     nN = ns * N1
     wz = 2 * n + 1 if mode != EDGE else n
     P = X[:nN].reshape((ns, N1))
     dx = dX[:nN].reshape((ns, N1))
-    if plant == LINEAR:
-        x = P
-    else:
-        x = xq
-        for lo in range(0, N1, TILE):
-            _gather_formation(P, x, lo, min(N1, lo + TILE))
+    x = P if plant == LINEAR else xq
     z = X[nN: nN + wz * N1].reshape((wz, N1))
     dz = dX[nN: nN + wz * N1].reshape((wz, N1))
     ce = X[nN + wz * N1:]
     dce = dX[nN + wz * N1:]
-    bu = work[14]
-    for lo in range(0, N1, TILE):
-        _messages(mode, m, n, q, x, z, h, mats, work, lo, min(N1, lo + TILE))
-    for lo in range(0, N1, TILE):
-        hi = min(N1, lo + TILE)
-        if active:
-            _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
-                      mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m)
-        else:                                          # before protocol.start: no input, the protocol at rest
-            for c in range(wz):
-                for i in range(lo, hi):
-                    dz[c, i] = 0.0
-            for r in range(p):
-                for i in range(lo, hi):
-                    U[r, i] = 0.0
-            if mode == EDGE:
-                for i in range(lo, hi):
-                    for e in range(indptr[i], indptr[i + 1]):
-                        dce[eidx[e]] = 0.0
-        for b in range((lo + N1m - 1) // N1m, (hi + N1m - 1) // N1m):    # the leaders: u_0, protocol rows at rest
-            col = b * N1m
-            for r in range(p):
-                U[r, col] = u0[b, r]
-            for c in range(wz):
-                dz[c, col] = 0.0
-        if plant == LINEAR:
-            # the linear plant (4.4) of the tile's nodes: x' = A x + B u
-            matvec(mats, A, m, x, dx, lo, hi)
-            matvec(mats, B, m, U, bu, lo, hi)
-            for c in range(n):
-                o, a = dx[c, lo:hi], bu[c, lo:hi]
-                for i in range(hi - lo):
-                    o[i] += a[i]
-        else:
-            for i in range(lo, hi):
-                r = i // N1m
-                _cascade_column(plant, qp, P, dx, i, U[0, i], U[1, i], alt[r, 0], alt[r, 1], alt[r, 2])
+    tiles = (N1 + TILE - 1) // TILE
+    if N1 >= PARALLEL_NODES:
+        for t in prange(tiles):
+            lo = t * TILE
+            hi = min(N1, lo + TILE)
+            if plant != LINEAR:
+                _gather_formation(P, x, lo, hi)
+            _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+        for t in prange(tiles):
+            lo = t * TILE
+            hi = min(N1, lo + TILE)
+            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold,
+                  held_z, held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi)
+            if stage > 0:
+                _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
+    else:
+        for t in range(tiles):
+            lo = t * TILE
+            hi = min(N1, lo + TILE)
+            if plant != LINEAR:
+                _gather_formation(P, x, lo, hi)
+            _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+        for t in range(tiles):
+            lo = t * TILE
+            hi = min(N1, lo + TILE)
+            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold,
+                  held_z, held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi)
+            if stage > 0:
+                _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
 
 
 @njit(cache=True)
@@ -660,28 +772,7 @@ def _stack(Xb, Xm, b, n, wz, N1m, nb, E, size, to_block):
             Xm[em + e] = Xb[eb + e]
 
 
-@njit(cache=True)
-def _bad_runs(X, bad, n, wz, N1m, nb, E, limit):
-    """``bad[b]`` = run ``b`` of the block has a non-finite state or one beyond ``limit``."""
-    Nb = nb * N1m
-    for b in range(nb):
-        bad[b] = False
-    for c in range(n + wz):
-        for b in range(nb):
-            base = c * Nb + b * N1m
-            for i in range(N1m):
-                a = X[base + i]
-                if not (a < limit and a > -limit):         # NaN fails both
-                    bad[b] = True
-    eb = (n + wz) * Nb
-    for b in range(nb):
-        for e in range(E):
-            a = X[eb + b * E + e]
-            if not (a < limit and a > -limit):
-                bad[b] = True
-
-
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_steps, final, slot, H, Hd, refidx,
               U0, u0idx, start, alpha, eps, kgain, smooth, limit, mats, indptr_all, iptr, src, w, eidx,
               rec_X, rec_u, bad_step, bad_X, k0, plant, ns, QP, ALT, altidx):
@@ -749,10 +840,9 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         X = Xall[xoff[g]: xoff[g + 1]].copy()
         bsize = X.size
         Xt = np.empty(bsize)
-        k1 = np.zeros(bsize)
-        k2 = np.zeros(bsize)
-        k3 = np.zeros(bsize)
-        k4 = np.zeros(bsize)
+        K = np.empty(bsize)
+        A1 = np.empty(bsize)
+        A2 = np.empty(bsize)
         U = np.empty((p, N1))
         Uj = np.empty((p, N1))
         hs = np.zeros((3, n, N1))
@@ -771,21 +861,34 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                 ti = 2 * j + a
                 for b in range(nb):
                     run = runs[r_lo + b]
-                    hr = H[refidx[run], ti]
-                    hdr = Hd[refidx[run], ti]
-                    for c in range(n):
-                        for i in range(N1m):
-                            hs[a, c, b * N1m + i] = hr[c, i]
-                            hds[a, c, b * N1m + i] = hdr[c, i]
+                    if nb > 1:                            # one run reads its references in place (below)
+                        hr = H[refidx[run], ti]
+                        hdr = Hd[refidx[run], ti]
+                        for c in range(n):
+                            for i in range(N1m):
+                                hs[a, c, b * N1m + i] = hr[c, i]
+                                hds[a, c, b * N1m + i] = hdr[c, i]
                     for r in range(p):
                         u0s[a, b, r] = U0[u0idx[run], ti, r]
                     for r in range(3):
                         alts[a, b, r] = ALT[altidx[run], ti, r]
+            if nb == 1:
+                ri = refidx[runs[r_lo]]
+                h0, hd0 = H[ri, 2 * j], Hd[ri, 2 * j]
+                if j < n_steps:
+                    h1, hd1, h2, hd2 = H[ri, 2 * j + 1], Hd[ri, 2 * j + 1], H[ri, 2 * j + 2], Hd[ri, 2 * j + 2]
+                else:
+                    h1, hd1, h2, hd2 = h0, hd0, h0, hd0
+            else:
+                h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[1], hds[1], hs[2], hds[2]
+            dt = hstep[j] if j < n_steps else 0.0
             t = tt[2 * j]
             active = t >= start[g]
             hold = (not smooth) and active              # (a variable: numba takes no control flow in a long call)
-            _evaluate(mode, g, n, p, q, N1, X, k1, U, hs[0], hds[0], u0s[0], N1m, active, False, hold, held_z,
-                      held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g], alts[0], xq)
+            stage = 1 if j < n_steps else 0             # the last evaluation is only recorded
+            _evaluate(mode, g, n, p, q, N1, X, K, U, h0, hd0, u0s[0], N1m, active, False, hold, held_z,
+                      held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g], alts[0], xq,
+                      stage, X, Xt, A1, A2, dt, limit, bad, E)
             s = slot[j]
             if s >= 0:
                 for b in range(nb):
@@ -799,35 +902,17 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                             rec_u[run, s, r, i] = U[r, b * N1m + i]
             if j == n_steps:
                 break
-            dt = hstep[j]
-            half = 0.5 * dt
             active = tt[2 * j + 1] >= start[g]
-            for e in range(bsize):
-                Xt[e] = X[e] + half * k1[e]
-            _evaluate(mode, g, n, p, q, N1, Xt, k2, Uj, hs[1], hds[1], u0s[1], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                      alts[1], xq)
-            for e in range(bsize):
-                Xt[e] = X[e] + half * k2[e]
-            _evaluate(mode, g, n, p, q, N1, Xt, k3, Uj, hs[1], hds[1], u0s[1], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                      alts[1], xq)
+            for stage in range(2, 4):
+                _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h1, hd1, u0s[1], N1m, active, hold, False,
+                          held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
+                          alts[1], xq, stage, X, Xt, A1, A2, dt, limit, bad, E)
             active = tt[2 * j + 2] >= start[g]
-            for e in range(bsize):
-                Xt[e] = X[e] + dt * k3[e]
-            _evaluate(mode, g, n, p, q, N1, Xt, k4, Uj, hs[2], hds[2], u0s[2], N1m, active, hold, False,
+            for b in range(nb):
+                bad[b] = False
+            _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h2, hd2, u0s[2], N1m, active, hold, False,
                       held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                      alts[2], xq)
-            sixth = dt / 6.0
-            for e in range(bsize):
-                a = k2[e] + k3[e]
-                a *= 2.0
-                a += k1[e]
-                a += k4[e]
-                a *= sixth
-                a += X[e]
-                X[e] = a
-            _bad_runs(X, bad, ns, wz, N1m, nb, E, limit)
+                      alts[2], xq, 4, X, Xt, A1, A2, dt, limit, bad, E)
             for b in range(nb):
                 run = runs[r_lo + b]
                 if bad[b] and bad_step[run] < 0:
