@@ -135,3 +135,56 @@ def test_rotorpy_plants_are_not_compiled():
     reason = plant_support(plan.team[0].plant)
     assert reason is not None and "RotorPyQuadrotorPlant has no kernel" in reason
     assert not uses_compiled(plan)
+
+
+# ------------------------------------------------------------------- large fleets: threads, static formations
+def _bench_fleet(n: int, t_end: float = 0.1) -> dict:
+    """The quadrotor benchmark's fleet (a fixed circle: a time-invariant formation)."""
+    from formationkit.studies.bench import bench_quadrotor_scenario
+
+    d = bench_quadrotor_scenario(n)
+    d["simulation"].update(t_end=t_end, save_every=0.01)
+    return d
+
+
+def test_time_invariant_formation_is_evaluated_once_and_equals_reference():
+    plan = _plan(_bench_fleet(12, t_end=1.0))
+    assert plan.formation.time_invariant and not design(load_scenario("ch4-ex2-designed")).formation.time_invariant
+    batch = CompiledBatch([build_runtime(plan)], plan.settings)
+    H, Hd = batch._references(np.linspace(0.0, 0.1, 21))[:2]
+    assert H.shape[1] == 1 and not Hd.any()                  # one time slot, h' = 0 exactly
+    _assert_close(*_both(plan))
+    dicts = [_bench_fleet(12, t_end=0.3) for _ in range(3)]
+    for seed, d in enumerate(dicts):
+        d["seed"] = seed
+    plans = [_plan(d) for d in dicts]
+    for a, b in zip(simulate_ensemble(plans), [simulate(p) for p in plans]):
+        _assert_identical(a, b)
+
+
+def test_thread_count_changes_nothing_bit_for_bit():
+    """A fleet past ``kernels.PARALLEL_NODES`` runs its tiles on numba's threads: one thread and two give
+    the same states, bit for bit (a tile writes only its own columns)."""
+    import numba
+
+    from formationkit.sim import kernels
+
+    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.02))
+    runs = []
+    before = numba.get_num_threads()
+    try:
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            loop, X0 = build_runtime(plan)
+            runs.append(integrate(loop, X0, plan.settings))
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(runs[0].states, runs[1].states)
+    np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
+
+
+def test_plant_kinds_agree_with_the_kernel():
+    from formationkit.sim import compiled, kernels
+
+    assert (compiled.LINEAR, compiled.QUAD_THESIS, compiled.QUAD_RIGID) == (
+        kernels.LINEAR, kernels.QUAD_THESIS, kernels.QUAD_RIGID)

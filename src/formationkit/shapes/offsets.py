@@ -58,6 +58,11 @@ class OffsetFunction:
     n_followers: int
     n: int
 
+    @property
+    def time_invariant(self) -> bool:
+        """True when ``h`` does not depend on ``t`` (then ``h' = 0`` exactly); False where unknown."""
+        return False
+
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
         raise NotImplementedError
 
@@ -103,6 +108,10 @@ class ExpressionOffsets(OffsetFunction):
     @property
     def n(self) -> int:
         return len(self.h)
+
+    @property
+    def time_invariant(self) -> bool:
+        return all("t" not in {sym.name for sym in e.free_symbols} for e in self.h.exprs)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         both = self._both.stacked(t, self._i)
@@ -205,6 +214,11 @@ class PolygonOffsets(OffsetFunction):
     def n(self) -> int:
         return self.order * self.q
 
+    @property
+    def time_invariant(self) -> bool:
+        """A polygon that neither turns nor scales (``omega = 0``, constant ``r``)."""
+        return self._coeffs.is_constant
+
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         q, K = self.q, self.order + 1
         c = self._coeffs(float(t))
@@ -273,6 +287,11 @@ class Formation:
     @property
     def switch_times(self) -> tuple[float, ...]:
         return tuple(float(e) for e in self._ends)
+
+    @property
+    def time_invariant(self) -> bool:
+        """One phase whose offsets do not depend on ``t``: ``h`` is the same at every time, ``h' = 0``."""
+        return len(self.phases) == 1 and self.phases[0].offsets.time_invariant
 
     def phase_index(self, t: float) -> int:
         return int(np.searchsorted(self._ends, t, side="right"))

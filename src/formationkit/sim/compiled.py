@@ -23,8 +23,10 @@ of its run alone (see :mod:`.kernels`), so a member's recording equals the run's
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Sequence
 
@@ -62,6 +64,28 @@ _MODES = {ObserverProtocol: 0, LeaderInputProtocol: 1, FullAccessProtocol: 2, Ed
 #: is imported only when a kernel runs.
 LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
 _QUAD_KINDS = {RotationalModel.THESIS: QUAD_THESIS, RotationalModel.RIGID_BODY: QUAD_RIGID}
+
+
+@functools.cache
+def _threadsafe_layer() -> bool:
+    """numba's threading layer may be entered by several Python threads at once (``omp``, ``tbb``).
+
+    ``workqueue``, numba's fallback, aborts the process when two threads launch parallel regions
+    together; under it only the main thread runs tiles in parallel (:func:`parallel_tiles`).
+    """
+    try:
+        import numba
+        from numba.np.ufunc import parallel
+
+        parallel._launch_threads()
+        return numba.threading_layer() != "workqueue"
+    except Exception:               # an unknown numba: stay serial off the main thread
+        return False
+
+
+def parallel_tiles() -> bool:
+    """Whether a kernel called from this thread may run its tiles on numba's threads."""
+    return threading.current_thread() is threading.main_thread() or _threadsafe_layer()
 
 
 def protocol_mode(protocol) -> int | None:
@@ -356,6 +380,8 @@ class CompiledBatch:
         self.refidx = np.array([self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops],
                                dtype=np.int64)
         self._ref_loops = {r: loop for loop, r in zip(self.loops, self.refidx)}
+        static = all(loop.formation.time_invariant for loop in self._ref_loops.values())
+        self._static = self._formation_references(np.zeros(1)) if static else None
         self._u0s: dict[str | None, int] = {}
         self.u0idx = np.array([self._u0s.setdefault(_leader_key(loop), len(self._u0s)) for loop in self.loops],
                               dtype=np.int64)
@@ -371,14 +397,20 @@ class CompiledBatch:
         per_step = 2 * len(self._refs) * 2 * self.n * self.N1
         return int(max(1, min(CHUNK_STEPS, CHUNK_FLOATS // max(1, per_step))))
 
-    def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        T = tt.size
-        H = np.zeros((len(self._refs), T, self.n, self.N1))
-        Hd = np.zeros((len(self._refs), T, self.n, self.N1))
+    def _formation_references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``h``, ``h'`` of the distinct formations at the stage times ``tt``, each ``(R, T, n, N1)``."""
+        H = np.zeros((len(self._refs), tt.size, self.n, self.N1))
+        Hd = np.zeros((len(self._refs), tt.size, self.n, self.N1))
         for r, loop in self._ref_loops.items():
             h, hd = loop.formation.evaluate_many(tt)
             H[r, :, :, 1:] = h
             Hd[r, :, :, 1:] = hd
+        return H, Hd
+
+    def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The chunk's references; time-invariant formations once for all (a time axis of length 1)."""
+        T = tt.size
+        H, Hd = self._static if self._static is not None else self._formation_references(tt)
         U0 = np.zeros((len(self._u0s), T, self.p))
         for r, loop in self._u0_loops.items():
             if loop.leader_input is not None:
@@ -420,6 +452,7 @@ class CompiledBatch:
         M = len(self.loops)
         rec_X = np.empty((M, S, self.size))
         rec_u = np.empty((M, S, self.p, self.N1))
+        threads = parallel_tiles()
         chunk = self._chunk_steps()
         chunks = [(k0, min(n_total, k0 + chunk)) for k0 in range(0, max(n_total, 1), chunk)]
         grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
@@ -435,7 +468,7 @@ class CompiledBatch:
                           self.runs, tt, hstep, k1 - k0, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx,
                           self.start, self.alpha, self.eps, self.kgain, self.smooth, float(s.divergence_limit),
                           self.mats, self.indptr, self.iptr, self.src, self.w, self.eidx, rec_X, rec_u,
-                          self.bad_step, self.bad_X, k0, self.plant, self.ns, self.qp, ALT, self.altidx)
+                          self.bad_step, self.bad_X, k0, self.plant, self.ns, self.qp, ALT, self.altidx, threads)
                 if progress is not None:
                     progress(float(k1 * dt))
                 if np.all(self.bad_step >= 0):

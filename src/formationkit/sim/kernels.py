@@ -63,16 +63,25 @@ def matvec(mats, k, m, x, out, lo, hi):
     """
     ptr, rows, cols, vals = mats
     L = hi - lo
+    start, stop = ptr[k, m], ptr[k, m + 1]
+    t = start
     for r in range(out.shape[0]):
         o = out[r, lo:hi]
-        for i in range(L):
-            o[i] = 0.0
-    for t in range(ptr[k, m], ptr[k, m + 1]):
-        v = vals[t]
-        o = out[rows[t], lo:hi]
-        xc = x[cols[t], lo:hi]
-        for i in range(L):
-            o[i] += v * xc[i]
+        if t < stop and rows[t] == r:                 # the row's first nonzero sets it (0 + v x would add nothing)
+            v = vals[t]
+            xc = x[cols[t], lo:hi]
+            for i in range(L):
+                o[i] = v * xc[i]
+            t += 1
+            while t < stop and rows[t] == r:
+                v = vals[t]
+                xc = x[cols[t], lo:hi]
+                for i in range(L):
+                    o[i] += v * xc[i]
+                t += 1
+        else:
+            for i in range(L):
+                o[i] = 0.0
 
 
 @njit(cache=True)
@@ -185,8 +194,9 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
     matvec(mats, K, m, z[:n], kv, lo, hi)
     if mode == OBSERVER or mode == LEADER_INPUT:
         pi = rel[:q]
+        dvw = dz[: 2 * n]                              # the rates of v and w, built in place
         matvec(mats, Q, m, z[n: 2 * n], qw, lo, hi)
-        matvec(mats, Mz, m, z[: 2 * n], rates, lo, hi)
+        matvec(mats, Mz, m, z[: 2 * n], dvw, lo, hi)
         matvec(mats, FF, m, pi, drive, lo, hi)
         gain = accs[0, lo:hi]
         for i in range(L):
@@ -198,10 +208,6 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
         cz = z[2 * n, lo:hi]
         for i in range(L):
             gain[i] = cz[i] + gain[i]                  # c_i + mu_i
-        for c in range(n):
-            o = drive[c, lo:hi]
-            for i in range(L):
-                o[i] *= gain[i]
         dc = dz[2 * n, lo:hi]                          # c_i' = pi_i^T pi_i
         for i in range(L):
             dc[i] = 0.0
@@ -209,8 +215,12 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
             a = pi[r, lo:hi]
             for i in range(L):
                 dc[i] += a[i] * a[i]
-        for c in range(2 * n):
-            o, a = rates[c, lo:hi], drive[c, lo:hi]
+        for c in range(n):                             # v' += (c_i + mu_i) F pi_i
+            o, a = dvw[c, lo:hi], drive[c, lo:hi]
+            for i in range(L):
+                o[i] += a[i] * gain[i]
+        for c in range(n, 2 * n):
+            o, a = dvw[c, lo:hi], drive[c, lo:hi]
             for i in range(L):
                 o[i] += a[i]
         for r in range(p):
@@ -241,7 +251,7 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                     o[i] = alpha * a[i]
             matvec(mats, B, m, bp, bx, lo, hi)                       # alpha B X(w)
             for c in range(n):
-                o1, o2, a, b = rates[c, lo:hi], rates[n + c, lo:hi], bu[c, lo:hi], bx[c, lo:hi]
+                o1, o2, a, b = dvw[c, lo:hi], dvw[n + c, lo:hi], bu[c, lo:hi], bx[c, lo:hi]
                 for i in range(L):
                     o1[i] -= a[i] + b[i]
                     o2[i] -= a[i]
@@ -249,10 +259,6 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                 o, a = U[r, lo:hi], xz[r, lo:hi]
                 for i in range(L):
                     o[i] -= alpha * a[i]
-        for c in range(2 * n):
-            o, a = dz[c, lo:hi], rates[c, lo:hi]
-            for i in range(L):
-                o[i] = a[i]
     elif mode == FULL_ACCESS:
         # pi = C rel(v) - rel(yh); mu = (xhat - v)^T Q (xhat - v)
         v = z[:n]
@@ -572,11 +578,19 @@ def _gather_formation(P, x, lo, hi):
             dst[i] = src[i]
 
 
-@njit(cache=True)
-def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold, held_z,
-          held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi):
-    """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of :func:`_evaluate`)."""
+@njit(cache=True, inline="always")
+def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains, work,
+          plant, qp, alt, lo, hi):
+    """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of :func:`_evaluate`, inlined there:
+    a call would pass, and count references to, some forty arrays per tile).
+
+    ``holds = (use_hold, save_hold, held_z, held_w)``, ``graph = (indptr, src, w, eidx)``,
+    ``gains = (alpha, eps, kgain)``: bundled, so that the call stays short enough to inline.
+    """
     A, B = 1, 2
+    use_hold, save_hold, held_z, held_w = holds
+    indptr, src, w, eidx = graph
+    alpha, eps, kgain = gains
     wz = 2 * n + 1 if mode != EDGE else n
     if active:
         _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
@@ -614,6 +628,46 @@ def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active,
 
 
 @njit(cache=True)
+def _rk4_update(stage, x, xs, k, acc, k2, dt):
+    """:func:`_advance` on 1-D slices from index 0 (vectorized): the stage's update of ``xs``, ``acc``,
+    ``k2`` or, at stage 4, ``x``."""
+    L = x.size
+    if stage == 1:
+        half = 0.5 * dt
+        for i in range(L):
+            xs[i] = x[i] + half * k[i]
+            acc[i] = k[i]
+    elif stage == 2:
+        half = 0.5 * dt
+        for i in range(L):
+            xs[i] = x[i] + half * k[i]
+            k2[i] = k[i]
+    elif stage == 3:
+        for i in range(L):
+            xs[i] = x[i] + dt * k[i]
+            a = k2[i] + k[i]
+            a *= 2.0
+            a += acc[i]
+            acc[i] = a
+    else:
+        sixth = dt / 6.0
+        for i in range(L):
+            a = acc[i] + k[i]
+            a *= sixth
+            a += x[i]
+            x[i] = a
+
+
+@njit(cache=True)
+def _finite_within(x, limit):
+    """Every entry of ``x`` finite and inside ``(-limit, limit)``."""
+    ok = True
+    for i in range(x.size):
+        ok &= x[i] < limit and x[i] > -limit                      # NaN fails both
+    return ok
+
+
+@njit(cache=True, inline="always")
 def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, eidx, lo, hi):
     """RK4's bookkeeping for nodes ``lo..hi-1`` right after their stage-``stage`` derivative ``K``.
 
@@ -623,41 +677,29 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
     and ``bad[run] = True`` for a non-finite entry or one beyond ``limit``.  The operations are
     those of :func:`formationkit.sim.integrators.rk4_step`, in its order.  The tile's nodes own
     their ``rows`` rows of columns ``lo..hi-1`` and their in-edges' entries (after the node rows;
-    run ``b``'s edges are ``b E ...``), which no other tile reads at this stage.
+    run ``b``'s edges are ``b E ...``), which no other tile reads at this stage.  A tile that holds
+    the whole block (small fleets) updates the state as one range.
     """
-    half = 0.5 * dt
-    sixth = dt / 6.0
+    if lo == 0 and hi == N1:
+        _rk4_update(stage, X, Xs, K, A1, A2, dt)
+        if stage == 4 and not _finite_within(X, limit):
+            for e in range(X.size):
+                if not (X[e] < limit and X[e] > -limit):
+                    bad[(e % N1) // N1m if e < rows * N1 else (e - rows * N1) // E] = True
+        return
     L = hi - lo
     for r in range(rows):
         a0 = r * N1 + lo
-        x, k, xs = X[a0: a0 + L], K[a0: a0 + L], Xs[a0: a0 + L]
-        acc, k2 = A1[a0: a0 + L], A2[a0: a0 + L]
-        if stage == 1:
+        x = X[a0: a0 + L]
+        _rk4_update(stage, x, Xs[a0: a0 + L], K[a0: a0 + L], A1[a0: a0 + L], A2[a0: a0 + L], dt)
+        if stage == 4 and not _finite_within(x, limit):
             for i in range(L):
-                xs[i] = x[i] + half * k[i]
-                acc[i] = k[i]
-        elif stage == 2:
-            for i in range(L):
-                xs[i] = x[i] + half * k[i]
-                k2[i] = k[i]
-        elif stage == 3:
-            for i in range(L):
-                xs[i] = x[i] + dt * k[i]
-                a = k2[i] + k[i]
-                a *= 2.0
-                a += acc[i]
-                acc[i] = a
-        else:
-            for i in range(L):
-                a = acc[i] + k[i]
-                a *= sixth
-                a += x[i]
-                x[i] = a
-            for i in range(L):
-                if not (x[i] < limit and x[i] > -limit):          # NaN fails both
+                if not (x[i] < limit and x[i] > -limit):
                     bad[(lo + i) // N1m] = True
     if E == 0:                                                  # no per-edge protocol states
         return
+    half = 0.5 * dt
+    sixth = dt / 6.0
     base = rows * N1
     for i in range(lo, hi):
         for e in range(indptr[i], indptr[i + 1]):
@@ -686,7 +728,7 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
 @njit(cache=True, parallel=True)
 def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, save_hold, held_z, held_w,
               mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq,
-              stage, Xb, Xs, A1, A2, dt, limit, bad, E):
+              stage, Xb, Xs, A1, A2, dt, limit, bad, E, threads):
     """The closed-loop derivative of block ``m`` at one stage: writes ``dX`` and the node inputs ``U (p, N1)``.
 
     A block is one run or several stacked on the node axis (block-diagonal graph), ``N1m`` nodes
@@ -694,9 +736,9 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
     ``u0 (runs, p)`` at the stage time; ``active``: the protocol has started.  With ``use_hold`` the
     switching terms (4.58) are ``held_z``, ``held_w``; with ``save_hold`` they are computed and stored
     there.  The messages of every node come first (the sums need them all); then tile after tile of
-    nodes, protocol and plant together (:func:`_tile`).  From :data:`PARALLEL_NODES` nodes on, the
-    tiles run on numba's threads: a tile writes only its own columns, so the result is the same
-    bit for bit whatever the number of threads.
+    nodes, protocol and plant together (:func:`_tile`).  With ``threads``, from :data:`PARALLEL_NODES`
+    nodes on, the tiles run on numba's threads: a tile writes only its own columns, so the result is
+    the same bit for bit whatever the number of threads.
 
     ``plant`` (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) says what the first ``ns`` rows
     of a node are: the model state itself (``ns = n``), or a quadrotor with its cascade, whose
@@ -717,7 +759,10 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
     ce = X[nN + wz * N1:]
     dce = dX[nN + wz * N1:]
     tiles = (N1 + TILE - 1) // TILE
-    if N1 >= PARALLEL_NODES:
+    holds = (use_hold, save_hold, held_z, held_w)
+    graph = (indptr, src, w, eidx)
+    gains = (alpha, eps, kgain)
+    if threads and N1 >= PARALLEL_NODES:
         for t in prange(tiles):
             lo = t * TILE
             hi = min(N1, lo + TILE)
@@ -727,8 +772,8 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
         for t in prange(tiles):
             lo = t * TILE
             hi = min(N1, lo + TILE)
-            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold,
-                  held_z, held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi)
+            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
+                  work, plant, qp, alt, lo, hi)
             if stage > 0:
                 _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
     else:
@@ -741,8 +786,8 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
         for t in range(tiles):
             lo = t * TILE
             hi = min(N1, lo + TILE)
-            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, use_hold, save_hold,
-                  held_z, held_w, mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, qp, alt, lo, hi)
+            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
+                  work, plant, qp, alt, lo, hi)
             if stage > 0:
                 _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
 
@@ -775,7 +820,7 @@ def _stack(Xb, Xm, b, n, wz, N1m, nb, E, size, to_block):
 @njit(cache=True, nogil=True)
 def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_steps, final, slot, H, Hd, refidx,
               U0, u0idx, start, alpha, eps, kgain, smooth, limit, mats, indptr_all, iptr, src, w, eidx,
-              rec_X, rec_u, bad_step, bad_X, k0, plant, ns, QP, ALT, altidx):
+              rec_X, rec_u, bad_step, bad_X, k0, plant, ns, QP, ALT, altidx, threads):
     """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
     evaluation at the run's last time that is only recorded).
 
@@ -796,6 +841,7 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         Record slot of the state at the start of each local step, or -1.
     H, Hd : (R, 2 n_steps + 1, n, N1m) arrays
         ``h`` and ``h'`` (leader columns zero) of the distinct formations; ``refidx[run]`` picks one.
+        A time axis of length 1 holds time-invariant formations, the same at every stage.
     U0 : (R0, 2 n_steps + 1, p) array
         ``u_0`` of the distinct leader inputs; ``u0idx[run]`` picks one.
     start, alpha, eps, kgain : (G,) arrays
@@ -816,8 +862,11 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         Per block: the quadrotors' parameters (unused for linear plants).
     ALT : (RA, 2 n_steps + 1, 3) array
         ``Z_r, Zd_r, Zdd_r`` of the distinct altitude profiles; ``altidx[run]`` picks one.
+    threads : bool
+        Blocks of :data:`PARALLEL_NODES` nodes or more may run their tiles on numba's threads.
     """
     G = xoff.size - 1
+    hT = H.shape[1]
     kmsg = q + n if mode == LEADER_INPUT else (n + q if mode == FULL_ACCESS else q)
     wz = 2 * n + 1 if mode != EDGE else n
     size = rec_X.shape[2]
@@ -859,11 +908,12 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
             last = 1 if j == n_steps else 3
             for a in range(last):                         # this step's references, each run's columns
                 ti = 2 * j + a
+                th = ti if hT > 1 else 0
                 for b in range(nb):
                     run = runs[r_lo + b]
-                    if nb > 1:                            # one run reads its references in place (below)
-                        hr = H[refidx[run], ti]
-                        hdr = Hd[refidx[run], ti]
+                    if nb > 1 and (hT > 1 or j == 0):     # one run reads its references in place (below)
+                        hr = H[refidx[run], th]
+                        hdr = Hd[refidx[run], th]
                         for c in range(n):
                             for i in range(N1m):
                                 hs[a, c, b * N1m + i] = hr[c, i]
@@ -874,11 +924,17 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                         alts[a, b, r] = ALT[altidx[run], ti, r]
             if nb == 1:
                 ri = refidx[runs[r_lo]]
-                h0, hd0 = H[ri, 2 * j], Hd[ri, 2 * j]
-                if j < n_steps:
-                    h1, hd1, h2, hd2 = H[ri, 2 * j + 1], Hd[ri, 2 * j + 1], H[ri, 2 * j + 2], Hd[ri, 2 * j + 2]
-                else:
+                if hT == 1:
+                    h0, hd0 = H[ri, 0], Hd[ri, 0]
                     h1, hd1, h2, hd2 = h0, hd0, h0, hd0
+                else:
+                    h0, hd0 = H[ri, 2 * j], Hd[ri, 2 * j]
+                    if j < n_steps:
+                        h1, hd1, h2, hd2 = H[ri, 2 * j + 1], Hd[ri, 2 * j + 1], H[ri, 2 * j + 2], Hd[ri, 2 * j + 2]
+                    else:
+                        h1, hd1, h2, hd2 = h0, hd0, h0, hd0
+            elif hT == 1:
+                h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[0], hds[0], hs[0], hds[0]
             else:
                 h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[1], hds[1], hs[2], hds[2]
             dt = hstep[j] if j < n_steps else 0.0
@@ -888,7 +944,7 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
             stage = 1 if j < n_steps else 0             # the last evaluation is only recorded
             _evaluate(mode, g, n, p, q, N1, X, K, U, h0, hd0, u0s[0], N1m, active, False, hold, held_z,
                       held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g], alts[0], xq,
-                      stage, X, Xt, A1, A2, dt, limit, bad, E)
+                      stage, X, Xt, A1, A2, dt, limit, bad, E, threads)
             s = slot[j]
             if s >= 0:
                 for b in range(nb):
@@ -906,13 +962,13 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
             for stage in range(2, 4):
                 _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h1, hd1, u0s[1], N1m, active, hold, False,
                           held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                          alts[1], xq, stage, X, Xt, A1, A2, dt, limit, bad, E)
+                          alts[1], xq, stage, X, Xt, A1, A2, dt, limit, bad, E, threads)
             active = tt[2 * j + 2] >= start[g]
             for b in range(nb):
                 bad[b] = False
             _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h2, hd2, u0s[2], N1m, active, hold, False,
                       held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                      alts[2], xq, 4, X, Xt, A1, A2, dt, limit, bad, E)
+                      alts[2], xq, 4, X, Xt, A1, A2, dt, limit, bad, E, threads)
             for b in range(nb):
                 run = runs[r_lo + b]
                 if bad[b] and bad_step[run] < 0:

@@ -82,8 +82,7 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
         # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10),
         # with the graph in force at each saved time
         v_minus_x = np.nan_to_num(data["v"][1][:, 1:, :]) - state_error[:, 1:, :]
-        q = np.stack([loop.topology_at(float(t)).follower_rows[:, 1:] @ m
-                      for t, m in zip(times, v_minus_x)]) if T else np.zeros((0, N1 - 1, n))   # (4.40)
+        q = _follower_sums(loop, times, v_minus_x)                                            # (4.40)
         err = np.full((T, N1, n), np.nan)
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
         data["local_observer_error"] = (("time", "agent", "component"), err,
@@ -104,6 +103,28 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
     data.update(links)
     coords.update(link_coords)
     return assemble_dataset(data, coords, attrs, rec.status)
+
+
+def _follower_sums(loop: Runtime, times: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``sum_j a_ij (m_i - m_j)`` over the followers' in-neighbours, ``(T, N, k)`` of ``m (T, N, k)``
+    (the leader's ``m_0 = 0``), with the graph in force at each saved time.
+
+    One sparse product per run of consecutive times under the same graph (a CSR product of several
+    columns accumulates each column as the product of one does), not one slice and product per time.
+    """
+    T, N, k = m.shape
+    out = np.empty((T, N, k))
+    graphs = [loop.topology_at(float(t)) for t in times]
+    start = 0
+    while start < T:
+        stop = start
+        while stop < T and graphs[stop] is graphs[start]:
+            stop += 1
+        L1 = graphs[start].follower_rows[:, 1:]
+        block = m[start:stop].transpose(1, 0, 2).reshape(N, (stop - start) * k)
+        out[start:stop] = np.asarray(L1 @ block).reshape(N, stop - start, k).transpose(1, 0, 2)
+        start = stop
+    return out
 
 
 def _link_record(loop: Runtime, times: np.ndarray):

@@ -220,7 +220,7 @@ def _row(case: str, n: int, engine_rate: float, naive_rate: float) -> dict:
 def _observer_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
-    steps = int(np.clip(2e5 / n, 20, 2000)) // 10 * 10
+    steps = int(np.clip(2e6 / n, 20, 2000)) // 10 * 10       # 200 steps at N = 1e4: long enough to pipeline
     settings = SimulationSettings(t_end=steps * 0.01, dt=0.01, save_every=0.1, engine=Engine.COMPILED)
     status = integrate(loop, X0, settings).status
     if status.status.value != "finished":
@@ -267,7 +267,7 @@ def _quadrotor_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_quadrotor_scenario(n), source=f"bench-quadrotors-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
     rates = {}
-    for engine, budget in ((Engine.COMPILED, 2e5), (Engine.NUMPY, 2e4)):
+    for engine, budget in ((Engine.COMPILED, 1e6), (Engine.NUMPY, 2e4)):
         steps = int(np.clip(budget / n, 20, 2000)) // 10 * 10
         settings = SimulationSettings(t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT,
                                       engine=engine)

@@ -375,8 +375,10 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
 
     from distributed import Client, LocalCluster
 
+    # each worker process gets its share of the cores for the compiled engine's threads (numba)
+    threads = max(1, (os.cpu_count() or 1) // n)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": str(threads)})
     return DaskPool(Client(cluster), cluster)
 
 
