@@ -188,3 +188,20 @@ def test_plant_kinds_agree_with_the_kernel():
 
     assert (compiled.LINEAR, compiled.QUAD_THESIS, compiled.QUAD_RIGID) == (
         kernels.LINEAR, kernels.QUAD_THESIS, kernels.QUAD_RIGID)
+
+
+def test_bench_reports_compiled_quadrotor_fleets_with_the_numpy_baseline():
+    import json
+
+    from typer.testing import CliRunner
+
+    from formationkit.cli import app
+
+    res = CliRunner().invoke(app, ["bench", "--quadrotor-sizes", "6", "--min-seconds", "0.01", "--json"])
+    assert res.exit_code == 0, res.output
+    (row,) = json.loads(res.stdout)
+    assert (row["kind"], row["n"], row["engine"]) == ("quadrotor-fleet", 6, "compiled")
+    assert row["vehicle_steps_per_s"] > 0 and row["numpy_vehicle_steps_per_s"] > 0
+    assert row["ratio_to_numpy"] == row["vehicle_steps_per_s"] / row["numpy_vehicle_steps_per_s"]
+    table = CliRunner().invoke(app, ["bench", "--quadrotor-sizes", "6", "--min-seconds", "0.01"])
+    assert table.exit_code == 0 and "NumPy engine" in table.stdout

@@ -53,11 +53,13 @@ CHUNK_FLOATS = 1_000_000
 #: Most steps one kernel call integrates (a progress report between calls).
 CHUNK_STEPS = 2000
 
-#: Largest fleet (nodes, leader included) that ``engine = "auto"`` integrates on the kernel.  Measured in CPU
-#: time on the project's machine (protocol (4.34), double integrators): the kernel 11x the NumPy engine at
-#: N = 10, 1.08x at N = 1 000, 0.71x at N = 10 000 (NumPy's products stream whole rows, the kernel's
-#: per-stage passes and references do not shrink with the fleet).
-AUTO_MAX_NODES = 2048   # linear agents only: quadrotor fleets are compiled at any size (1.3x NumPy at N = 6000)
+#: Largest fleet of linear agents (nodes, leader included) that ``engine = "auto"`` integrates on the
+#: kernel.  Measured on the project's 2-core machine (protocol (4.34), double integrators, wall clock, two
+#: threads): the kernel 10x the NumPy engine at N = 10, 2.3x at N = 1 000, 1.7x at N = 10 000, 1.4x at
+#: N = 30 000, 0.93x at N = 50 000 and 0.72x at N = 100 000, where the kernel's per-stage passes no longer
+#: fit the caches and NumPy's whole-row products stream better.  Quadrotor fleets are compiled at any
+#: size (their per-vehicle cascade dominates: 4x NumPy at N = 6 000).
+AUTO_MAX_NODES = 32_768
 
 _MODES = {ObserverProtocol: 0, LeaderInputProtocol: 1, FullAccessProtocol: 2, EdgeAdaptiveProtocol: 3}
 #: The kernel's plant kinds (``kernels.LINEAR, QUAD_THESIS, QUAD_RIGID``), spelled here so that numba

@@ -26,6 +26,10 @@ In each the engine runs exactly as users run it (``design``, the runtime,
 (``engine = "auto"`` takes the faster of the two: the kernel up to
 :data:`~formationkit.sim.compiled.AUTO_MAX_NODES` nodes).
 
+The ``quadrotor-fleet`` entry (``kind = "quadrotor-fleet"``, :func:`bench_quadrotor_scenario`) gives
+``vehicle_steps_per_s`` of Example-2's nonlinear quadrotors with their cascade on the compiled engine and
+``numpy_vehicle_steps_per_s``, the NumPy reference engine on the same fleet (``ratio_to_numpy``).
+
 One more entry, ``kind = "ensemble"`` (:func:`bench_ensemble`): ``runs`` copies of the 10-agent
 observer scenario, each with its own seed (initial states), integrated as one batch by the compiled
 engine, against the same runs integrated one after the other by the NumPy reference
