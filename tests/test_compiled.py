@@ -185,3 +185,16 @@ def test_formation_references_evaluated_in_chunks_equal_time_by_time():
         part_h, part_hd = formation.evaluate_many(times[15:22])
         np.testing.assert_array_equal(part_h, h[15:22])
         np.testing.assert_array_equal(part_hd, hd[15:22])
+        # written into strided views of a larger array (the kernel's leader column left alone)
+        big = np.full((2, times.size, formation.n, formation.n_followers + 1), 7.0)
+        got = formation.evaluate_many(times, out=(big[0, :, :, 1:], big[1, :, :, 1:]))
+        assert got[0].base is big or np.shares_memory(got[0], big)
+        np.testing.assert_array_equal(big[0, :, :, 1:], h)
+        np.testing.assert_array_equal(big[1, :, :, 1:], hd)
+        assert (big[:, :, :, 0] == 7.0).all()
+    switching = design(load_scenario("ch4-ex3-switching")).formation          # several phases
+    times = np.linspace(0.0, 45.0, 31)
+    out = (np.empty((31, switching.n, switching.n_followers)), np.empty((31, switching.n, switching.n_followers)))
+    h, hd = switching.evaluate_many(times, out=out)
+    assert h is out[0] and hd is out[1]
+    np.testing.assert_array_equal(h, switching.evaluate_many(times)[0])

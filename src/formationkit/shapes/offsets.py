@@ -66,18 +66,32 @@ class OffsetFunction:
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """``(h, hdot)`` at every time of ``times (T,)``, each ``(T, n, N)``.
 
         Every entry is computed elementwise (no reduction whose order depends on ``T``), so the
         value at a time does not depend on which other times are evaluated with it: the compiled
         engine evaluates a run's references in chunks, and an ensemble's member equals its run alone.
         This default evaluates time by time; the offsets below vectorize over time.
+
+        ``out``: two ``(T, n, N)`` arrays (views allowed) to write into and return, instead of new ones.
         """
-        pairs = [self.evaluate(float(t)) for t in np.asarray(times, dtype=float)]
-        if not pairs:
-            return np.zeros((0, self.n, self.n_followers)), np.zeros((0, self.n, self.n_followers))
-        return np.stack([h for h, _ in pairs]), np.stack([d for _, d in pairs])
+        times = np.asarray(times, dtype=float)
+        h, hdot = out if out is not None else (np.empty((times.size, self.n, self.n_followers)),
+                                               np.empty((times.size, self.n, self.n_followers)))
+        for k, t in enumerate(times):
+            h[k], hdot[k] = self.evaluate(float(t))
+        return h, hdot
+
+
+def _deliver(h: np.ndarray, hdot: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None):
+    """``(h, hdot)`` copied into ``out``, or as new contiguous arrays: one copy either way."""
+    if out is None:
+        return np.ascontiguousarray(h), np.ascontiguousarray(hdot)
+    out[0][...] = h
+    out[1][...] = hdot
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,12 +131,13 @@ class ExpressionOffsets(OffsetFunction):
         both = self._both.stacked(t, self._i)
         return both[: self.n], both[self.n:]
 
-    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         times = np.asarray(times, dtype=float)
         both = np.broadcast_to(self._both.stacked(times[:, None], self._i[None, :]),
                                (2 * self.n, times.size, self.n_followers))
         both = both.transpose(1, 0, 2)                                  # (T, 2n, N)
-        return np.ascontiguousarray(both[:, : self.n]), np.ascontiguousarray(both[:, self.n:])
+        return _deliver(both[:, : self.n], both[:, self.n:], out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,7 +244,8 @@ class PolygonOffsets(OffsetFunction):
             d = np.ascontiguousarray((self._W @ d.T).T)              # follower = mean of its anchors
         return d[: self.n], d[q:]
 
-    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         # as evaluate, with the chain-rule mix written as a sum of elementwise products (see the base class)
         times = np.asarray(times, dtype=float)
         q, K, T = self.q, self.order + 1, times.size
@@ -245,7 +261,7 @@ class PolygonOffsets(OffsetFunction):
             d = (self._W @ d.transpose(2, 0, 1).reshape(self.n_anchors, -1)).reshape(
                 len(self.groups), K * q, T).transpose(1, 2, 0)
         d = d.transpose(1, 0, 2)                                      # (T, K q, N)
-        return np.ascontiguousarray(d[:, : self.n]), np.ascontiguousarray(d[:, q:])
+        return _deliver(d[:, : self.n], d[:, q:], out)
 
 
 @dataclass(frozen=True)
@@ -301,14 +317,16 @@ class Formation:
         phases = self.phases
         return (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
 
-    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(h, h')`` at every time of ``times (T,)``, each ``(T, n, N)`` (see :meth:`OffsetFunction.evaluate_many`)."""
+    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, h')`` at every time of ``times (T,)``, each ``(T, n, N)``, written into ``out`` if given
+        (see :meth:`OffsetFunction.evaluate_many`)."""
         times = np.asarray(times, dtype=float)
         if len(self.phases) == 1:
-            return self.phases[0].offsets.evaluate_many(times)
+            return self.phases[0].offsets.evaluate_many(times, out)
         index = np.searchsorted(self._ends, times, side="right")
-        h = np.empty((times.size, self.n, self.n_followers))
-        hdot = np.empty_like(h)
+        h, hdot = out if out is not None else (np.empty((times.size, self.n, self.n_followers)),
+                                               np.empty((times.size, self.n, self.n_followers)))
         for k in np.unique(index):
             at = index == k
             h[at], hdot[at] = self.phases[k].offsets.evaluate_many(times[at])

@@ -401,12 +401,12 @@ class CompiledBatch:
 
     def _formation_references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``h``, ``h'`` of the distinct formations at the stage times ``tt``, each ``(R, T, n, N1)``."""
-        H = np.zeros((len(self._refs), tt.size, self.n, self.N1))
-        Hd = np.zeros((len(self._refs), tt.size, self.n, self.N1))
+        H = np.empty((len(self._refs), tt.size, self.n, self.N1))
+        Hd = np.empty((len(self._refs), tt.size, self.n, self.N1))
+        H[..., 0] = 0.0                                       # the leader's columns: h_0 = 0
+        Hd[..., 0] = 0.0
         for r, loop in self._ref_loops.items():
-            h, hd = loop.formation.evaluate_many(tt)
-            H[r, :, :, 1:] = h
-            Hd[r, :, :, 1:] = hd
+            loop.formation.evaluate_many(tt, out=(H[r, :, :, 1:], Hd[r, :, :, 1:]))
         return H, Hd
 
     def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
