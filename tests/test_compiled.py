@@ -52,6 +52,16 @@ def _both(plan):
     return out
 
 
+def assert_close(compiled, reference, rtol: float = RTOL) -> None:
+    """Same status and times; states and inputs within ``rtol`` of the largest reference value."""
+    assert compiled.status == reference.status
+    np.testing.assert_array_equal(compiled.times, reference.times)
+    scale = np.abs(reference.states).max()
+    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=rtol * scale)
+    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
+                               atol=rtol * max(1.0, np.abs(reference.inputs).max()))
+
+
 def _short(d: dict, t_end: float = 2.0) -> dict:
     d["simulation"]["t_end"] = t_end
     return d
@@ -80,13 +90,7 @@ CASES = {
 def test_compiled_run_equals_reference(case):
     plan = _plan(CASES[case]())
     assert plan_support(plan) is None
-    compiled, reference = _both(plan)
-    assert compiled.status == reference.status
-    np.testing.assert_array_equal(compiled.times, reference.times)
-    scale = np.abs(reference.states).max()
-    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=RTOL * scale)
-    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
-                               atol=RTOL * max(1.0, np.abs(reference.inputs).max()))
+    assert_close(*_both(plan))
 
 
 def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by_default():

@@ -11,17 +11,20 @@ thesis model, 2e-12 on the rigid body, whose quaternion-to-Euler view goes throu
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from conftest import builtin_dict
+from test_compiled import _both, assert_close
 from test_ensemble import _assert_identical
 
 from formationkit.dynamics.quadrotor import QuadrotorParams
-from formationkit.enums import Engine
 from formationkit.scenarios.load import load_scenario, parse_scenario
-from formationkit.sim.compiled import CompiledBatch, plan_support, plant_support, uses_compiled
+from formationkit.sim.compiled import (
+    CompiledBatch,
+    plan_support,
+    plant_support,
+    uses_compiled,
+)
 from formationkit.sim.engine import integrate
 from formationkit.sim.ensemble import batch_key, simulate_ensemble
 from formationkit.sim.simulate import build_runtime, simulate
@@ -45,22 +48,8 @@ def _fleet(model: str = "thesis", t_end: float = 2.0, **quadrotor) -> dict:
     return d
 
 
-def _both(plan):
-    """(compiled, reference) recordings of ``plan``."""
-    out = []
-    for engine in (Engine.COMPILED, Engine.NUMPY):
-        loop, X0 = build_runtime(plan)
-        out.append(integrate(loop, X0, dataclasses.replace(plan.settings, engine=engine)))
-    return out
-
-
 def _assert_close(compiled, reference) -> None:
-    assert compiled.status == reference.status
-    np.testing.assert_array_equal(compiled.times, reference.times)
-    scale = np.abs(reference.states).max()
-    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=RTOL * scale)
-    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
-                               atol=RTOL * max(1.0, np.abs(reference.inputs).max()))
+    assert_close(compiled, reference, RTOL)
 
 
 def _yawed(d: dict) -> dict:

@@ -27,13 +27,13 @@ import functools
 import json
 import math
 import threading
-from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
 from ..controllers.pid import PidGains
+from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
 from ..dynamics.quadrotor import RotationalModel
 from ..enums import Engine, Integrator
 from ..plants.linear import LinearPlant
@@ -81,7 +81,7 @@ def _threadsafe_layer() -> bool:
 
         parallel._launch_threads()
         return numba.threading_layer() != "workqueue"
-    except Exception:               # an unknown numba: stay serial off the main thread
+    except (ImportError, AttributeError, ValueError, RuntimeError):   # another numba: serial off the main thread
         return False
 
 

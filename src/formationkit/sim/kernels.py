@@ -725,6 +725,30 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
                     bad[eidx[e] // E] = True
 
 
+@njit(cache=True, inline="always")
+def _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1):
+    """Tile ``t``'s first pass of :func:`_evaluate`: the quadrotors' formation state, then its messages."""
+    lo = t * TILE
+    hi = min(N1, lo + TILE)
+    if plant != LINEAR:
+        _gather_formation(P, x, lo, hi)
+    _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+
+
+@njit(cache=True, inline="always")
+def _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
+                 work, plant, qp, alt, rk, t, N1):
+    """Tile ``t``'s second pass of :func:`_evaluate`: :func:`_tile`, then its RK4 update
+    (``rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E)``, none at stage 0)."""
+    lo = t * TILE
+    hi = min(N1, lo + TILE)
+    _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains, work,
+          plant, qp, alt, lo, hi)
+    stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E = rk
+    if stage > 0:
+        _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, N1, N1m, E, graph[0], graph[3], lo, hi)
+
+
 @njit(cache=True, parallel=True)
 def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, save_hold, held_z, held_w,
               mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq,
@@ -762,34 +786,19 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
     holds = (use_hold, save_hold, held_z, held_w)
     graph = (indptr, src, w, eidx)
     gains = (alpha, eps, kgain)
+    rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, E)
     if threads and N1 >= PARALLEL_NODES:
         for t in prange(tiles):
-            lo = t * TILE
-            hi = min(N1, lo + TILE)
-            if plant != LINEAR:
-                _gather_formation(P, x, lo, hi)
-            _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+            _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
         for t in prange(tiles):
-            lo = t * TILE
-            hi = min(N1, lo + TILE)
-            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
-                  work, plant, qp, alt, lo, hi)
-            if stage > 0:
-                _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
+            _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph,
+                         gains, work, plant, qp, alt, rk, t, N1)
     else:
         for t in range(tiles):
-            lo = t * TILE
-            hi = min(N1, lo + TILE)
-            if plant != LINEAR:
-                _gather_formation(P, x, lo, hi)
-            _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+            _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
         for t in range(tiles):
-            lo = t * TILE
-            hi = min(N1, lo + TILE)
-            _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
-                  work, plant, qp, alt, lo, hi)
-            if stage > 0:
-                _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, N1, N1m, E, indptr, eidx, lo, hi)
+            _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph,
+                         gains, work, plant, qp, alt, rk, t, N1)
 
 
 @njit(cache=True)

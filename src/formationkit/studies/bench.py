@@ -278,7 +278,7 @@ def _quadrotor_row(n: int, min_seconds: float) -> dict:
         status = integrate(loop, X0, settings).status
         if status.status.value != "finished":
             raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
-        t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
+        t_engine, _ = _time(lambda s=settings: integrate(loop, X0, s), min_seconds)
         rates[engine] = n * steps / t_engine
     compiled, numpy_rate = rates[Engine.COMPILED], rates[Engine.NUMPY]
     return {"kind": "quadrotor-fleet", "case": QUADROTOR_CASE, "n": n, "vehicle_steps_per_s": compiled,
