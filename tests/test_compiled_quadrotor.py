@@ -172,11 +172,16 @@ def test_thread_count_changes_nothing_bit_for_bit():
     np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
 
 
-def test_plant_kinds_agree_with_the_kernel():
+def test_layouts_agree_with_the_kernel():
+    """The constants the kernel spells for itself: plant kinds, the formation rows, the saturation clock."""
+    from formationkit.controllers.quadrotor_cascade import SATURATION_CLOCK_ROW
+    from formationkit.plants.quadrotor import FORMATION_ROWS
     from formationkit.sim import compiled, kernels
 
     assert (compiled.LINEAR, compiled.QUAD_THESIS, compiled.QUAD_RIGID) == (
         kernels.LINEAR, kernels.QUAD_THESIS, kernels.QUAD_RIGID)
+    assert kernels.FORMATION_ROWS == tuple(FORMATION_ROWS)
+    assert SATURATION_CLOCK_ROW == 12                         # dP[c + 12] in kernels._cascade_column
 
 
 def test_bench_reports_compiled_quadrotor_fleets_with_the_numpy_baseline():

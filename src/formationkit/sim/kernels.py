@@ -38,8 +38,17 @@ from numba import njit, prange
 
 from ..dynamics.quadrotor import QUATERNION_RESTORING_RATE as QUATERNION_RATE
 
-__all__ = ["LINEAR", "QUAD_RIGID", "QUAD_THESIS", "QP_SIZE", "TILE", "matvec", "relative_sums", "run_chunk",
-           "unit_columns"]
+__all__ = [
+    "LINEAR",
+    "QP_SIZE",
+    "QUAD_RIGID",
+    "QUAD_THESIS",
+    "TILE",
+    "matvec",
+    "relative_sums",
+    "run_chunk",
+    "unit_columns",
+]
 
 OBSERVER, LEADER_INPUT, FULL_ACCESS, EDGE = 0, 1, 2, 3
 
