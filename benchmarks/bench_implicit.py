@@ -43,21 +43,27 @@ def main(n_points: int = 1_000_000, n_naive: int = 5_000, n_harmonics: int = 6) 
     x, y = rng.uniform(-2, 2, size=(2, n_points))
     H.value_and_gradient(x[:1000], y[:1000])  # warm up
     t0 = time.perf_counter()
-    v, g = H.value_and_gradient(x, y)
+    v, _g = H.value_and_gradient(x, y)
     fast = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = np.array(naive_value_and_gradient(terms, x[:n_naive].tolist(), y[:n_naive].tolist()))
     slow = time.perf_counter() - t0
     err = float(np.abs(ref[:, 0] - v[:n_naive]).max() / (1 + np.abs(v[:n_naive]).max()))
     result = {
-        "degree": H.degree, "terms": len(terms), "points": n_points,
-        "points_per_s": n_points / fast, "naive_points_per_s": n_naive / slow,
-        "ratio": (n_points / fast) / (n_naive / slow), "max_rel_difference": err,
+        "degree": H.degree,
+        "terms": len(terms),
+        "points": n_points,
+        "points_per_s": n_points / fast,
+        "naive_points_per_s": n_naive / slow,
+        "ratio": (n_points / fast) / (n_naive / slow),
+        "max_rel_difference": err,
     }
     print(f"H and grad H, degree {H.degree} ({len(terms)} monomials), {n_points:.0e} points")
     print(f"  vectorized (Chebyshev basis, one pass): {result['points_per_s']:.3g} points/s ({fast:.2f} s)")
-    print(f"  naive Python loop over monomials:       {result['naive_points_per_s']:.3g} points/s "
-          f"(on {n_naive} points, extrapolated)")
+    print(
+        f"  naive Python loop over monomials:       {result['naive_points_per_s']:.3g} points/s "
+        f"(on {n_naive} points, extrapolated)"
+    )
     print(f"  ratio: {result['ratio']:.0f}x   (max relative difference of H: {err:.1e})")
     return result
 

@@ -8,6 +8,11 @@ from importlib import resources
 
 import pytest
 
+HANG_WATCHDOG_S = 3600
+"""The longest any subprocess or wait of the tests may take before it is taken for hung: a watchdog, not a
+time limit.  The slowest honest one (a built-in run through the CLI with a first numba compile) takes a few
+minutes on a loaded 2-core machine; an hour is far beyond it and still inside CI's 90 minutes."""
+
 
 def builtin_dict(name: str) -> dict:
     """A built-in scenario as a plain dict (a fresh deep copy each call)."""

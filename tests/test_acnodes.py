@@ -20,8 +20,15 @@ from typer.testing import CliRunner
 from formationkit.cli.shape import shape_app
 from formationkit.errors import ScenarioError
 from formationkit.shapes.efd import EFD, PlanarEFD3D
-from formationkit.shapes.implicit import (AcnodeWarning, CriticalPoint, PlanarImplicit3D, acnodes, critical_points,
-                                          extraneous_branches, implicitize)
+from formationkit.shapes.implicit import (
+    AcnodeWarning,
+    CriticalPoint,
+    PlanarImplicit3D,
+    acnodes,
+    critical_points,
+    extraneous_branches,
+    implicitize,
+)
 
 THESIS = EFD([10, 20], [7, 0.5], [3, 0], [1, 0.2], [7, 1])
 #: Its acnode (also found by the resultant and by the parametrization below).
@@ -49,16 +56,16 @@ def test_circle_one_critical_point_at_centre_not_an_acnode():
     cp = cps[0]
     assert isinstance(cp, CriticalPoint) and cp.kind == "minimum" and cp.is_extremum
     np.testing.assert_allclose(cp.position, [x0, y0], atol=1e-12)
-    np.testing.assert_allclose(cp.value, -R / 2, rtol=1e-12)            # H = (r^2 - R^2) / (2R)
+    np.testing.assert_allclose(cp.value, -R / 2, rtol=1e-12)  # H = (r^2 - R^2) / (2R)
     np.testing.assert_allclose(cp.hessian_eigenvalues, [1 / R, 1 / R], rtol=1e-12)
     np.testing.assert_allclose(cp.distance_to_curve, R, rtol=1e-12)
     assert acnodes(H, circle) == ()
     with pytest.raises(AttributeError):
-        cp.value = 0.0                                                   # frozen
+        cp.value = 0.0  # frozen
 
 
 def test_ellipse_centre_only():
-    ellipse = EFD([1.0, 4.0], [3.0], [1.0], [0.5], [2.0])               # rotated, general ellipse
+    ellipse = EFD([1.0, 4.0], [3.0], [1.0], [0.5], [2.0])  # rotated, general ellipse
     H = implicitize(ellipse)
     assert H.degree == 2
     cps = critical_points(H, ellipse)
@@ -76,7 +83,7 @@ def test_hessian_matches_finite_differences_of_the_gradient(thesis):
     K = H.hessian(*q.T)
     np.testing.assert_allclose(K, num, rtol=1e-6, atol=1e-8)
     np.testing.assert_array_equal(K, np.swapaxes(K, 1, 2))
-    v, g, K2 = H.value_gradient_hessian(q[:, 0], q[:, 1])
+    v, g, _K2 = H.value_gradient_hessian(q[:, 0], q[:, 1])
     np.testing.assert_allclose(v, H.value(*q.T), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(g, H.gradient(*q.T), rtol=1e-13, atol=1e-13)
 
@@ -96,8 +103,9 @@ def test_thesis_shape_critical_points_and_its_acnode(thesis):
     assert np.linalg.norm(H.gradient(*a.position)) < 1e-10
     # definite Hessian (finite differences of the gradient): H has a local minimum 0, an isolated zero
     h = 1e-4
-    K = np.stack([(H.gradient(*(a.position + h * e)) - H.gradient(*(a.position - h * e))) / (2 * h)
-                  for e in np.eye(2)], axis=1)
+    K = np.stack(
+        [(H.gradient(*(a.position + h * e)) - H.gradient(*(a.position - h * e))) / (2 * h) for e in np.eye(2)], axis=1
+    )
     eig = np.linalg.eigvalsh(0.5 * (K + K.T))
     assert eig[0] > 0.05 and eig[1] > 0.05
     np.testing.assert_allclose(a.hessian_eigenvalues, eig, rtol=1e-6)
@@ -110,8 +118,10 @@ def test_thesis_shape_critical_points_and_its_acnode(thesis):
     assert a.distance_to_curve > 16.0
     # ... and the sign-change test does not see it, even in a box that contains it
     assert extraneous_branches(H, THESIS, margin=4.0, grid=200).shape[0] == 0
-    assert a.to_dict() == {"position": [float(a.position[0]), float(a.position[1])],
-                           "distance_to_curve": a.distance_to_curve}
+    assert a.to_dict() == {
+        "position": [float(a.position[0]), float(a.position[1])],
+        "distance_to_curve": a.distance_to_curve,
+    }
 
 
 def test_small_box_misses_it():
@@ -143,13 +153,13 @@ def real_critical_points_by_resultant(H):
 def test_cross_check_exact_resultant(thesis):
     H, cps = thesis
     exact = real_critical_points_by_resultant(H)
-    assert len(exact) == len(cps) == 3                     # the Newton search misses none, in the whole plane
+    assert len(exact) == len(cps) == 3  # the Newton search misses none, in the whole plane
     for xe, ye, he in exact:
         match = [cp for cp in cps if np.linalg.norm(cp.position - [xe, ye]) < 1e-7]
         assert len(match) == 1
         np.testing.assert_allclose(match[0].value, he, atol=1e-9)
-    assert sum(abs(he) < 1e-7 for *_, he in exact) == 1     # one real zero among them: the acnode
-    acnode = [(xe, ye) for xe, ye, he in exact if abs(he) < 1e-7][0]
+    assert sum(abs(he) < 1e-7 for *_, he in exact) == 1  # one real zero among them: the acnode
+    acnode = next((xe, ye) for xe, ye, he in exact if abs(he) < 1e-7)
     np.testing.assert_allclose(acnode, ACNODE, atol=1e-8)
 
 
@@ -162,7 +172,7 @@ def real_points_of_complex_parameters(e):
         c, s = np.cos(np.multiply.outer(z, k)), np.sin(np.multiply.outer(z, k))
         return e.center[0] + c @ e.A + s @ e.B, e.center[1] + c @ e.C + s @ e.D
 
-    def f(ab):                       # Im / b: removes the trivial solutions b = 0 (the real curve itself)
+    def f(ab):  # Im / b: removes the trivial solutions b = 0 (the real curve itself)
         x, y = xy(ab[0] + 1j * ab[1])
         return [x.imag / ab[1], y.imag / ab[1]]
 
@@ -179,7 +189,7 @@ def real_points_of_complex_parameters(e):
 def test_cross_check_parametrization_only():
     points = real_points_of_complex_parameters(THESIS)
     assert points.shape[0] > 0
-    np.testing.assert_allclose(points, np.broadcast_to(ACNODE, points.shape), atol=1e-6)   # one real one only
+    np.testing.assert_allclose(points, np.broadcast_to(ACNODE, points.shape), atol=1e-6)  # one real one only
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -208,15 +218,15 @@ def test_cross_check_brute_force_grid(thesis):
     """The minimum of H^2 + |grad H|^2 over a fine grid of the search box, away from the curve, is at the acnode."""
     H, _ = thesis
     xs = np.linspace(-120, 140, 521)
-    ys = np.linspace(-110, 150, 521)                 # 0.5 m cells
+    ys = np.linspace(-110, 150, 521)  # 0.5 m cells
     X, Y = np.meshgrid(xs, ys)
     v, g = H.value_and_gradient(X, Y)
     F = v**2 + (g**2).sum(axis=-1)
-    near_curve = np.abs(v) < 3.0                     # H ~ signed distance: a band around the curve
+    near_curve = np.abs(v) < 3.0  # H ~ signed distance: a band around the curve
     F[near_curve & (np.hypot(X - 10, Y - 20) < 15)] = np.inf
     k = np.unravel_index(np.argmin(F), F.shape)
-    assert np.hypot(X[k] - ACNODE[0], Y[k] - ACNODE[1]) < 2.0         # F is flat along the soft Hessian axis
-    for half in (2.0, 0.05):                                            # zoom: 1 cm, then 0.25 mm cells
+    assert np.hypot(X[k] - ACNODE[0], Y[k] - ACNODE[1]) < 2.0  # F is flat along the soft Hessian axis
+    for half in (2.0, 0.05):  # zoom: 1 cm, then 0.25 mm cells
         xs = np.linspace(X[k] - half, X[k] + half, 401)
         ys = np.linspace(Y[k] - half, Y[k] + half, 401)
         X, Y = np.meshgrid(xs, ys)
@@ -233,7 +243,7 @@ def test_deployment_flow_started_near_the_acnode_converges_to_it(thesis):
 
     def rate(p):
         v, g = H.value_and_gradient(p[:, 0], p[:, 1])
-        return -(v / ((g**2).sum(axis=1) + eps))[:, None] * g      # (2.22) with lambda = 1
+        return -(v / ((g**2).sum(axis=1) + eps))[:, None] * g  # (2.22) with lambda = 1
 
     th = np.linspace(0, 2 * np.pi, 8, endpoint=False)
     p = ACNODE + 0.1 * np.stack([np.cos(th), np.sin(th)], axis=1)
@@ -245,8 +255,8 @@ def test_deployment_flow_started_near_the_acnode_converges_to_it(thesis):
         k4 = rate(p + dt * k3)
         p = p + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     dist = np.linalg.norm(p - ACNODE, axis=1)
-    assert np.all(dist < 1e-3)                                     # from 0.1 m: trapped, 55 m from the curve
-    assert np.all(np.abs(H.value(p[:, 0], p[:, 1])) < 1e-7)       # and |H| ~ 0 there: it looks converged
+    assert np.all(dist < 1e-3)  # from 0.1 m: trapped, 55 m from the curve
+    assert np.all(np.abs(H.value(p[:, 0], p[:, 1])) < 1e-7)  # and |H| ~ 0 there: it looks converged
 
 
 # ---------------------------------------------------------------------------------- 3-D, warnings
@@ -270,7 +280,7 @@ def test_implicitize_warns_on_request_and_bad_parameters():
         implicitize(THESIS, check_acnodes=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error", AcnodeWarning)
-        implicitize(THESIS)                                            # off by default
+        implicitize(THESIS)  # off by default
         implicitize(EFD([0, 0], [1], [0], [0], [1]), check_acnodes=True)
     H = implicitize(THESIS)
     with pytest.raises(ScenarioError, match="margin = -1"):
@@ -297,7 +307,7 @@ def test_cli_fit_writes_acnodes_and_warns(tmp_path):
     text = " ".join(r.output.split())
     assert "warning:" in text and "acnode) at [-3.6319, -41.7895], 55.52 m from the curve" in text
     assert "1 acnode(s)" in text
-    assert "acnode" in r.stderr and "warning" not in r.stdout                 # warnings go to stderr
+    assert "acnode" in r.stderr and "warning" not in r.stdout  # warnings go to stderr
     png = tmp_path / "s.png"
     r = CliRunner().invoke(app, ["shape", "show", str(out), "-o", str(png)])
     assert r.exit_code == 0 and png.exists()

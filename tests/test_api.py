@@ -12,7 +12,8 @@ def test_every_public_name_resolves():
 
 def test_readme_pipeline(tmp_path):
     scenario = fk.load_scenario("ch4-ex1").model_copy(
-        update={"simulation": fk.load_scenario("ch4-ex1").simulation.model_copy(update={"t_end": 1.0})})
+        update={"simulation": fk.load_scenario("ch4-ex1").simulation.model_copy(update={"t_end": 1.0})}
+    )
     plan = fk.design(scenario)
     trajectory = fk.simulate(plan)
     metrics = fk.evaluate(trajectory)

@@ -47,8 +47,11 @@ def test_batched_space_runtime_matches_naive_per_robot_loop(integrator):
     plan, runtime, X0 = _runtime(12, seed=3, integrator=integrator)
     assert plan.settings.integrator is Integrator(integrator)
     steps, dt = 20, SPACE_DT
-    rec = integrate(runtime, X0, SimulationSettings(t_end=steps * dt, dt=dt, save_every=10 * dt,
-                                                    integrator=plan.settings.integrator))
+    rec = integrate(
+        runtime,
+        X0,
+        SimulationSettings(t_end=steps * dt, dt=dt, save_every=10 * dt, integrator=plan.settings.integrator),
+    )
     assert rec.status.status.value == "finished"
     batched = rec.states[-1]
     naive = simulate_naive_space(runtime, X0, dt, steps)
@@ -57,13 +60,13 @@ def test_batched_space_runtime_matches_naive_per_robot_loop(integrator):
     # the springs act, on most robots, at the start and at the end (the coordination term is exercised)
     assert np.mean(np.linalg.norm(_coordination(runtime, X0), axis=0) > 0) > 0.5
     assert np.mean(np.linalg.norm(_coordination(runtime, batched), axis=0) > 0) > 0.5
-    assert np.max(np.abs(batched - naive)) < 1e-10          # in fact bit for bit, same operations in the same order
+    assert np.max(np.abs(batched - naive)) < 1e-10  # in fact bit for bit, same operations in the same order
 
 
 def test_brute_force_neighbours_match_the_kd_tree():
     rng = np.random.default_rng(4)
     P = rng.normal(0.0, 10.0, (3, 300))
-    plan, runtime, _ = _runtime(12)
+    plan, _, _ = _runtime(12)
     tree = plan.law.nearest(P)
     assert tree.shape == (300, 2)
     for i in range(300):
@@ -92,8 +95,11 @@ def test_the_scenario_is_example_1_grown_to_the_fleet():
     assert np.all(dist < 8.0) and np.median(dist) > 1.0
     assert 0.5 < np.mean(np.linalg.norm(_coordination(runtime, X0), axis=0) > 0) < 1.0
     # 3 s of the deployment: the springs spread the robots to about D_s apart, the flow brings them nearer the curve
-    rec = integrate(runtime, X0, SimulationSettings(t_end=3.0, dt=SPACE_DT, save_every=10 * SPACE_DT,
-                                                    integrator=plan.settings.integrator))
+    rec = integrate(
+        runtime,
+        X0,
+        SimulationSettings(t_end=3.0, dt=SPACE_DT, save_every=10 * SPACE_DT, integrator=plan.settings.integrator),
+    )
     assert rec.status.status.value == "finished"
     P = runtime.views(rec.states[-1])[1]
     assert np.median(distance_to_closed_curve(P.T, curve)) < 0.5 * np.median(dist)
@@ -125,11 +131,15 @@ def test_run_bench_gives_a_space_row():
 
 def test_bench_cli_space_sizes():
     runner = CliRunner()
-    res = runner.invoke(app, ["bench", "--sizes", "2", "--unicycle-sizes", "3", "--space-sizes", "4",
-                              "--min-seconds", "0.01", "--json"])
+    res = runner.invoke(
+        app, ["bench", "--sizes", "2", "--unicycle-sizes", "3", "--space-sizes", "4", "--min-seconds", "0.01", "--json"]
+    )
     assert res.exit_code == 0, res.output
-    assert [(r["case"], r["n"]) for r in json.loads(res.stdout)] == [(OBSERVER_CASE, 2), (UNICYCLE_CASE, 3),
-                                                                     (SPACE_CASE, 4)]
+    assert [(r["case"], r["n"]) for r in json.loads(res.stdout)] == [
+        (OBSERVER_CASE, 2),
+        (UNICYCLE_CASE, 3),
+        (SPACE_CASE, 4),
+    ]
     # naming other entries' sizes leaves this one out (``bench --sizes 4 --json`` keeps its single row)
     res = runner.invoke(app, ["bench", "--sizes", "4", "--min-seconds", "0.01", "--json"])
     assert res.exit_code == 0, res.output
@@ -138,7 +148,10 @@ def test_bench_cli_space_sizes():
     assert res.exit_code == 0, res.output
     assert "in space" in res.stdout and "(4.34)" not in res.stdout and "unicycles" not in res.stdout
     assert "neighbour" in res.stdout
-    for bad in (["--sizes", "", "--unicycle-sizes", "", "--space-sizes", ""], ["--space-sizes", "1"],
-                ["--space-sizes", "x"]):
+    for bad in (
+        ["--sizes", "", "--unicycle-sizes", "", "--space-sizes", ""],
+        ["--space-sizes", "1"],
+        ["--space-sizes", "x"],
+    ):
         res = runner.invoke(app, ["bench", *bad])
         assert res.exit_code == 2, (bad, res.output)

@@ -67,7 +67,7 @@ def test_the_scenario_is_task_1_of_kinematic_robots_a_few_metres_from_the_curve(
 
 
 def test_the_naive_loop_refuses_what_it_does_not_implement():
-    plan = design(load_scenario("ch2-uav-ugv"))                       # robust torque loop
+    plan = design(load_scenario("ch2-uav-ugv"))  # robust torque loop
     runtime = MissionRuntime(plan)
     with pytest.raises(SimulationError, match="kinematic"):
         simulate_naive_unicycles(runtime, runtime.initial_state(np.random.default_rng(0)), 0.02, 1)

@@ -45,7 +45,10 @@ def test_pid_filtered_derivative_of_a_ramp():
     # e = t: D = kd s/(tau s + 1) e -> kd (1 - exp(-t/tau))
     pid = PidGains(kp=0.0, kd=2.0, tau=0.05)
     s = pid.initial_state(1, 1)
-    f = lambda t, s: pid.state_derivative(np.array([[t]]), s, 0.0, 0.0)
+
+    def f(t, s):
+        return pid.state_derivative(np.array([[t]]), s, 0.0, 0.0)
+
     T = 0.2
     sT = _rk4(f, s, 0.0, 1e-3, 200)
     D = pid.output(np.array([[T]]), sT)
@@ -121,7 +124,7 @@ def test_cascade_flies_to_a_waypoint_and_holds_it():
     X = c.initial_joint_state(np.zeros((12, 1)))
     ref = np.array([[1.0], [-1.0], [2.0], [0.0]])
     dt, T = 0.002, 10.0
-    n = int(round(T / dt))
+    n = round(T / dt)
     errors = np.empty(n)
     tilt = np.empty(n)
     k = [0]
@@ -132,9 +135,9 @@ def test_cascade_flies_to_a_waypoint_and_holds_it():
         k[0] += 1
 
     X = _rk4(lambda t, x: c.closed_loop_derivative(t, x, ref), X, 0.0, dt, n, record)
-    hold = errors[-int(round(2.0 / dt)) :]
+    hold = errors[-round(2.0 / dt) :]
     assert hold.max() < 0.05, f"waypoint hold error {hold.max():.4f} m over the last 2 s"
-    assert errors[int(round(1.0 / dt))] > 0.3  # it did have to fly there
+    assert errors[round(1.0 / dt)] > 0.3  # it did have to fly there
     assert tilt.max() < c.max_tilt
     out = c.control(T, X[:12], X[12:], ref)
     assert not out.saturated.any()
@@ -192,21 +195,21 @@ def test_feedback_linearized_xy_loop_tracks_double_integrator():
         mismatch.append((t, np.abs(dJ[3:5, 0] - u[:, 0]).max()))
         out = np.empty_like(S)
         out[:nj] = dJ
-        out[nj:nj + 2] = D[2:4]
-        out[nj + 2:nj + 4] = law(t, D[0:2], D[2:4])
+        out[nj : nj + 2] = D[2:4]
+        out[nj + 2 : nj + 4] = law(t, D[0:2], D[2:4])
         return out
 
     x0 = np.zeros((12, 1))
     x0[2] = Zr
     S = np.concatenate([c.initial_joint_state(x0), np.zeros((4, 1))])
     dt, T = 0.002, 6.5
-    n = int(round(T / dt))
+    n = round(T / dt)
     err = np.empty(n)
     times = dt * np.arange(1, n + 1)
     k = [0]
 
     def record(t, s):
-        err[k[0]] = np.abs(s[0:2, 0] - s[nj:nj + 2, 0]).max()
+        err[k[0]] = np.abs(s[0:2, 0] - s[nj : nj + 2, 0]).max()
         k[0] += 1
 
     S = _rk4(f, S, 0.0, dt, n, record)
@@ -230,7 +233,10 @@ def test_batched_closed_loop_equals_single():
     x0[0:3] = rng.normal(size=(3, m))
     x0[6:9] = rng.uniform(-0.1, 0.1, size=(3, m))
     ref = np.array([[1.0, -2.0, 0.5], [-1.0, 0.0, 3.0], [2.0, 1.0, 0.0], [0.0, 0.5, -1.0]])
-    f = lambda t, x: c.closed_loop_derivative(t, x, ref)
+
+    def f(t, x):
+        return c.closed_loop_derivative(t, x, ref)
+
     dt, n = 0.004, 150
     XB = _rk4(f, c.initial_joint_state(x0), 0.0, dt, n)
     for i in range(m):

@@ -23,8 +23,7 @@ from formationkit.controllers.quadrotor_cascade import (
 )
 from formationkit.dynamics.quadrotor import Quadrotor, QuadrotorParams
 from formationkit.errors import ScenarioError
-
-from test_cascade import _rk4  # noqa: E402  (the same fixed-step RK4 as the cascade's own tests)
+from test_cascade import _rk4
 
 R = ReferenceRow
 
@@ -62,7 +61,7 @@ def _fly_circle(c, feedforward, *, radius=1.0, w=0.8, z=1.0, dt=0.005, T=20.0):
     x0 = np.zeros((12, 1))
     x0[0], x0[2] = radius, z
     X = c.initial_joint_state(x0)
-    n = int(round(T / dt))
+    n = round(T / dt)
     err = np.empty(n)
     alt = np.empty(n)
     k = [0]
@@ -73,7 +72,14 @@ def _fly_circle(c, feedforward, *, radius=1.0, w=0.8, z=1.0, dt=0.005, T=20.0):
         alt[k[0]] = abs(x[2, 0] - z)
         k[0] += 1
 
-    _rk4(lambda t, x: c.closed_loop_derivative(t, x, _circle(t, radius, w, z, feedforward=feedforward)), X, 0.0, dt, n, record)
+    _rk4(
+        lambda t, x: c.closed_loop_derivative(t, x, _circle(t, radius, w, z, feedforward=feedforward)),
+        X,
+        0.0,
+        dt,
+        n,
+        record,
+    )
     return dt * np.arange(1, n + 1), err, alt
 
 
@@ -149,7 +155,9 @@ def test_feedforward_acceleration_is_added_to_the_pid_output():
     r[[R.XD, R.YD], 0] = x[3:5, 0]
     r[[R.XDD, R.YDD], 0] = [0.7, -0.4]
     out = c.control(0.0, x, z, r)
-    phi_r, theta_r = attitude_reference_thrust_direction(np.array([0.7]), np.array([-0.4]), np.zeros(1), np.zeros(1), 9.81)
+    phi_r, theta_r = attitude_reference_thrust_direction(
+        np.array([0.7]), np.array([-0.4]), np.zeros(1), np.zeros(1), 9.81
+    )
     np.testing.assert_allclose(out.attitude_reference[0:2, 0], [phi_r[0], theta_r[0]], rtol=1e-14)
 
 
@@ -165,7 +173,7 @@ def test_yaw_rate_feedforward_tracks_a_ramp():
     c = CascadeController()
     w = 0.26
     dt, T = 0.005, 6.0
-    n = int(round(T / dt))
+    n = round(T / dt)
     errs = {}
     for ff in (False, True):
         x0 = np.zeros((12, 1))
@@ -252,7 +260,9 @@ def test_batched_feedforward_equals_single():
     assert ref(0.0).shape == (12, m)
     for i in range(m):
         cols = slice(i, i + 1)
-        Xi = _rk4(lambda t, x: c.closed_loop_derivative(t, x, ref(t, cols)), c.initial_joint_state(x0[:, cols]), 0.0, dt, n)
+        Xi = _rk4(
+            lambda t, x: c.closed_loop_derivative(t, x, ref(t, cols)), c.initial_joint_state(x0[:, cols]), 0.0, dt, n
+        )
         np.testing.assert_allclose(XB[:, cols], Xi, rtol=1e-14, atol=1e-14)
 
 

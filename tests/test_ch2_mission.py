@@ -30,15 +30,15 @@ def cases():
 
 
 def test_both_cases_finish_and_end_on_the_moving_curve(cases):
-    for name, (trajectory, metrics) in cases.items():
+    for name, (_trajectory, metrics) in cases.items():
         assert metrics.status["status"] == "finished", name
         assert [r.kind for r in metrics.followers] == ["unicycle"] * 3
-    assert cases["ch2-uav-ugv"][1].summary["tvf_final_error_max"] < 0.01        # [m]
+    assert cases["ch2-uav-ugv"][1].summary["tvf_final_error_max"] < 0.01  # [m]
     ds = cases["ch2-uav-ugv"][0].dataset
     assert list(ds["task"].values[[0, -1]]) == [1, 2]
     # the leader flew Table 2.1 (corrected): it ends near (10, 50) heading -x, at 6 m
     np.testing.assert_allclose(ds["pose"].values[-1, 0, :2], [10.0, 50.0], atol=0.5)
-    assert abs(ds["position"].values[-1, 0, 2] - 6.0) < 0.1     # 4 s after the 1 m altitude step of Table 2.1
+    assert abs(ds["position"].values[-1, 0, 2] - 6.0) < 0.1  # 4 s after the 1 m altitude step of Table 2.1
 
 
 def test_case_2_beats_case_1_for_every_robot(cases):
@@ -56,7 +56,7 @@ def test_the_robots_H_decays_at_the_flows_rate(cases):
     ds = cases["ch2-uav-ugv"][0].dataset
     H = np.abs(ds["ipf"].values[:, 1:])
     task1 = ds["task"].values == 1
-    assert np.all(H[task1][-1] < 0.15 * H[0])          # exp(-0.5 * 4.9) = 0.086 for the particle
+    assert np.all(H[task1][-1] < 0.15 * H[0])  # exp(-0.5 * 4.9) = 0.086 for the particle
 
 
 def test_case_2_is_insensitive_to_the_disturbance_seed():
@@ -73,13 +73,20 @@ def test_a_fleet_equals_robots_run_alone_bit_for_bit():
     fleet = simulate(design(load_scenario("ch2-uav-ugv", overrides=base))).dataset
     starts = [[-5.4, 15.96, 0.0], [4.76, 30.71, 0.05], [11.52, 7.36, 1.58]]
     for j, q0 in enumerate(starts, start=1):
-        alone = simulate(design(load_scenario("ch2-uav-ugv", overrides=base + [
-            "graph.followers=1", "graph.edges=[[0, 1]]", "groups[1].nodes=[1]", f"groups[1].initial=[{q0}]"]))).dataset
+        alone = simulate(
+            design(
+                load_scenario(
+                    "ch2-uav-ugv",
+                    overrides=base
+                    + ["graph.followers=1", "graph.edges=[[0, 1]]", "groups[1].nodes=[1]", f"groups[1].initial=[{q0}]"],
+                )
+            )
+        ).dataset
         np.testing.assert_array_equal(fleet["pose"].values[:, j], alone["pose"].values[:, 1])
         np.testing.assert_array_equal(fleet["wheel_torque"].values[:, j], alone["wheel_torque"].values[:, 1])
 
 
-@pytest.mark.parametrize("t", [1.0, 7.0])          # task 1 and task 2
+@pytest.mark.parametrize("t", [1.0, 7.0])  # task 1 and task 2
 def test_a_robot_does_not_react_to_another_robot(t):
     plan = design(load_scenario("ch2-uav-ugv"))
     loop = MissionRuntime(plan)
@@ -89,10 +96,10 @@ def test_a_robot_does_not_react_to_another_robot(t):
     base = loop.evaluate(t, X).dX
     Y = X.copy()
     _, R, z = loop.views(Y)
-    R[:3, 1] += [0.7, -0.3, 0.2]                       # move robot 2 ...
+    R[:3, 1] += [0.7, -0.3, 0.2]  # move robot 2 ...
     z[:, 1] += 0.5
     d = loop.evaluate(t, Y).dX
-    for j in (0, 2):                                   # ... robots 1 and 3 do not notice
+    for j in (0, 2):  # ... robots 1 and 3 do not notice
         np.testing.assert_array_equal(loop.views(d)[1][:, j], loop.views(base)[1][:, j])
         np.testing.assert_array_equal(loop.views(d)[2][:, j], loop.views(base)[2][:, j])
     assert not np.array_equal(loop.views(d)[1][:, 1], loop.views(base)[1][:, 1])
@@ -114,15 +121,26 @@ def test_check_and_run_through_the_cli(tmp_path):
     assert res.exit_code == 0, res.output
 
 
-@pytest.mark.parametrize("overrides, error, fragment", [
-    (["groups[1].params.gamma=[0.9, 0.435]"], ScenarioError, "gamma[0] = 0.9 does not exceed the disturbance bound 1"),
-    (["mission.Kx=-1"], ScenarioError, "mission.Kx"),
-    (["mission.filter_time=0.01"], ScenarioError, "mission.filter_time = 0.01 s is too small for simulation.dt"),
-    (["graph.edges=[[0, 1], [0, 2], [2, 3]]"], AssumptionError, "followers [3] do not hear the leader"),
-    (["groups[1].params.wheel_radius=0"], ScenarioError, "wheel_radius = 0"),
-    (["groups[1].params.omni={wheel_radius = -1, centre_distance = 0.13}"], ScenarioError, "wheel_radius = -1"),
-    (["groups[1].params.K4=[80, 80]"], ScenarioError, "simulation.dt: dt = 0.02 s is too large for the velocity loop"),
-])
+@pytest.mark.parametrize(
+    "overrides, error, fragment",
+    [
+        (
+            ["groups[1].params.gamma=[0.9, 0.435]"],
+            ScenarioError,
+            "gamma[0] = 0.9 does not exceed the disturbance bound 1",
+        ),
+        (["mission.Kx=-1"], ScenarioError, "mission.Kx"),
+        (["mission.filter_time=0.01"], ScenarioError, "mission.filter_time = 0.01 s is too small for simulation.dt"),
+        (["graph.edges=[[0, 1], [0, 2], [2, 3]]"], AssumptionError, "followers [3] do not hear the leader"),
+        (["groups[1].params.wheel_radius=0"], ScenarioError, "wheel_radius = 0"),
+        (["groups[1].params.omni={wheel_radius = -1, centre_distance = 0.13}"], ScenarioError, "wheel_radius = -1"),
+        (
+            ["groups[1].params.K4=[80, 80]"],
+            ScenarioError,
+            "simulation.dt: dt = 0.02 s is too large for the velocity loop",
+        ),
+    ],
+)
 def test_bad_missions_are_refused_with_the_key(overrides, error, fragment):
     with pytest.raises(error) as info:
         design(load_scenario("ch2-uav-ugv", overrides=overrides))
@@ -132,8 +150,11 @@ def test_bad_missions_are_refused_with_the_key(overrides, error, fragment):
 def test_a_robot_that_would_deploy_onto_an_acnode_is_refused():
     """The thesis's task-1 shape has an acnode at (-3.632, -41.790), 55.5 m from the curve (spec 1.1)."""
     starts = "[[-3.63, -41.5, 0], [4.76, 30.71, 0.05], [11.52, 7.36, 1.58]]"
-    with pytest.raises(AssumptionError, match=r"robot 1 starting at \(-3.63, -41.5\) would deploy to "
-                                              r"\(-3.632, -41.79\), 55.5 m from the curve"):
+    with pytest.raises(
+        AssumptionError,
+        match=r"robot 1 starting at \(-3.63, -41.5\) would deploy to "
+        r"\(-3.632, -41.79\), 55.5 m from the curve",
+    ):
         design(load_scenario("ch2-uav-ugv", overrides=[f"groups[1].initial={starts}"]))
 
 
@@ -145,9 +166,22 @@ def test_a_shape_that_starts_crossing_itself_is_refused_with_the_time():
 
 
 #: The IPF printed in section 2.7 (L761), term by term.
-PRINTED_IPF = [(4, 0, 1e-3), (3, 1, -1 / 2600), (3, 0, -9e-3), (2, 2, 5e-4), (2, 1, -0.026), (2, 0, 0.39),
-               (1, 3, -1e-4), (1, 2, 4e-3), (1, 1, -0.1), (1, 0, -0.57), (0, 3, 2.5e-3), (0, 2, -0.04),
-               (0, 1, -1.8), (0, 0, 27.3)]
+PRINTED_IPF = [
+    (4, 0, 1e-3),
+    (3, 1, -1 / 2600),
+    (3, 0, -9e-3),
+    (2, 2, 5e-4),
+    (2, 1, -0.026),
+    (2, 0, 0.39),
+    (1, 3, -1e-4),
+    (1, 2, 4e-3),
+    (1, 1, -0.1),
+    (1, 0, -0.57),
+    (0, 3, 2.5e-3),
+    (0, 2, -0.04),
+    (0, 1, -1.8),
+    (0, 0, 27.3),
+]
 
 
 def test_the_printed_ipf_is_reported_as_not_vanishing_on_its_curve():
@@ -156,7 +190,7 @@ def test_the_printed_ipf_is_reported_as_not_vanishing_on_its_curve():
     (warning,) = [w for w in plan.warnings if "does not vanish on its curve" in w]
     assert "erratum E12" in warning
     far = [float(x.split(" m")[0]) for x in warning.split("ending ")[1].split(", ")]
-    assert max(far) > 1.0                                # metres off the true curve, as the spec measured
+    assert max(far) > 1.0  # metres off the true curve, as the spec measured
 
 
 def test_remark_2_8_cross_coupling_is_off_by_default_and_moves_the_leader_when_on():
@@ -167,7 +201,7 @@ def test_remark_2_8_cross_coupling_is_off_by_default_and_moves_the_leader_when_o
     # identical during task 1, and the leader deviates from its path in task 2 to reduce the robots' errors
     np.testing.assert_array_equal(on["pose"].values[task1], off["pose"].values[task1])
     assert not np.array_equal(on["pose"].values[~task1, 0], off["pose"].values[~task1, 0])
-    err = lambda ds: np.linalg.norm(ds["tracking_error"].values[~task1, 1:, :2], axis=-1).mean()   # noqa: E731
+    err = lambda ds: np.linalg.norm(ds["tracking_error"].values[~task1, 1:, :2], axis=-1).mean()  # noqa: E731
     assert err(on) < err(off)
     with pytest.raises(ScenarioError, match="a virtual leader has none"):
         design(load_scenario("ch2-robotino-tvf", overrides=["mission.cross_coupling=0.5"]))

@@ -12,7 +12,7 @@ from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
 from formationkit.synthesis.plan import design
 
-QUIET = ["mission.secure_distance=1e-6", "mission.epsilon=0"]   # no springs, no regularization: exact decay laws
+QUIET = ["mission.secure_distance=1e-6", "mission.epsilon=0"]  # no springs, no regularization: exact decay laws
 
 
 def test_without_coordination_H_and_D_decay_exponentially():
@@ -20,15 +20,20 @@ def test_without_coordination_H_and_D_decay_exponentially():
     the deviation is small and falls like dt^4."""
     errors = []
     for dt in (0.04, 0.02):
-        sc = load_scenario("ch3-ex1", overrides=QUIET + ["simulation.integrator=rk4", "simulation.t_end=4",
-                                                        f"simulation.dt={dt}", "simulation.save_every=0.4"])
+        sc = load_scenario(
+            "ch3-ex1",
+            overrides=QUIET
+            + ["simulation.integrator=rk4", "simulation.t_end=4", f"simulation.dt={dt}", "simulation.save_every=0.4"],
+        )
         ds = simulate(design(sc)).dataset
         t = ds["time"].values[:, None]
         H, D = ds["ipf"].values[:, 1:], ds["plane_distance"].values[:, 1:]
-        errors.append((np.abs(H / (H[:1] * np.exp(-1.4 * t)) - 1).max(), np.abs(D / (D[:1] * np.exp(-1.1 * t)) - 1).max()))
+        errors.append(
+            (np.abs(H / (H[:1] * np.exp(-1.4 * t)) - 1).max(), np.abs(D / (D[:1] * np.exp(-1.1 * t)) - 1).max())
+        )
     (eH1, eD1), (eH2, eD2) = errors
     assert eH2 < 1e-6 and eD2 < 1e-7
-    assert eH1 / eH2 > 12 and eD1 / eD2 > 12           # fourth order: 16 in the limit
+    assert eH1 / eH2 > 12 and eD1 / eD2 > 12  # fourth order: 16 in the limit
 
 
 def test_explicit_euler_decays_the_plane_distance_geometrically():
@@ -58,7 +63,7 @@ def test_batched_terms_equal_per_agent_terms_bit_for_bit():
     nbr = law.nearest(P)
     batched = law.terms(3.0, P, nbr, P)
     for j in range(P.shape[1]):
-        single = law.terms(3.0, P[:, j:j + 1], nbr[j:j + 1], P)
+        single = law.terms(3.0, P[:, j : j + 1], nbr[j : j + 1], P)
         for b, s in zip(batched, single):
             assert np.array_equal(b[..., j], s[..., 0])
 
@@ -69,16 +74,17 @@ def test_a_robot_ignores_robots_that_are_not_its_nearest_neighbours():
     i = 0
     others = [k for k in range(P.shape[1]) if k != i and k not in nbr[i]]
     Q = P.copy()
-    Q[:, others] += 0.01                              # small: the neighbour sets do not change
+    Q[:, others] += 0.01  # small: the neighbour sets do not change
     assert np.array_equal(law.nearest(Q)[i], nbr[i])
     before = law.coordination(P, law.ipf(P, 0.0), nbr, P)[:, i]
     after = law.coordination(Q, law.ipf(Q, 0.0), law.nearest(Q), Q)[:, i]
     assert np.array_equal(before, after)
     Q = P.copy()
-    Q[:, nbr[i][0]] += 0.01                           # a neighbour does count (when the spring acts)
+    Q[:, nbr[i][0]] += 0.01  # a neighbour does count (when the spring acts)
     law_near = type(law)(**{**law.__dict__, "secure_distance": 1e3})
-    assert not np.array_equal(law_near.coordination(P, law.ipf(P, 0.0), nbr, P)[:, i],
-                              law_near.coordination(Q, law.ipf(Q, 0.0), nbr, Q)[:, i])
+    assert not np.array_equal(
+        law_near.coordination(P, law.ipf(P, 0.0), nbr, P)[:, i], law_near.coordination(Q, law.ipf(Q, 0.0), nbr, Q)[:, i]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -94,31 +100,38 @@ def test_every_quadrotor_reaches_the_curve_and_keeps_the_secure_distance(ex2):
         assert a.kind == "quadrotor"
         assert a.distance_to_curve_final < 0.01 and a.time_to_curve is not None
         assert a.position_error_final < 1e-3 and a.attitude_error_final < 1e-3
-    assert metrics.summary["min_separation_final"] >= 5.0 - 1e-3       # D_s, on the curve
+    assert metrics.summary["min_separation_final"] >= 5.0 - 1e-3  # D_s, on the curve
     ds = trajectory.dataset
     err = np.linalg.norm(ds["reference"].values[:, 1:] - ds["position"].values[:, 1:], axis=-1)
-    assert err[-1].max() < 0.01 * err.max()                              # the position errors went to zero
+    assert err[-1].max() < 0.01 * err.max()  # the position errors went to zero
 
 
 def test_the_moving_curve_is_tracked_with_its_feedforward_and_lagged_without():
     short = ["simulation.t_end=15", "simulation.save_every=0.5"]
     with_ff = evaluate(simulate(design(load_scenario("ch3-moving-curve", overrides=short))))
-    without = evaluate(simulate(design(load_scenario("ch3-moving-curve",
-                                                     overrides=short + ["mission.motion.feedforward=false"]))))
+    without = evaluate(
+        simulate(design(load_scenario("ch3-moving-curve", overrides=short + ["mission.motion.feedforward=false"])))
+    )
     assert with_ff.summary["distance_to_curve_final_max"] < 1e-3
     assert without.summary["distance_to_curve_final_max"] > 100 * with_ff.summary["distance_to_curve_final_max"]
 
 
-@pytest.mark.parametrize("overrides, error, fragment", [
-    (["mission.shape.E=[5.0, 1.65]"], ScenarioError, "mission.shape"),
-    (["mission.secure_distance=0"], ScenarioError, "mission.secure_distance"),
-    (["mission.neighbours=3"], ScenarioError, "mission.neighbours = 3: expected at most 2"),
-    (["mission.lambda2=-1"], ScenarioError, "mission.lambda2"),
-    (["mission.lambda1=120"], ScenarioError, "explicit Euler's decay factor"),
-    (["mission.spring=printed"], ScenarioError, "the printed two-sided spring (3.13) grows like K_rr D"),
-    (["groups[0].initial=[[1, 2, 3], [1, 2, 3], [-19.83, -1.2, -15.9]]"], ScenarioError,
-     "robots 1 and 2 start at the same point"),
-])
+@pytest.mark.parametrize(
+    "overrides, error, fragment",
+    [
+        (["mission.shape.E=[5.0, 1.65]"], ScenarioError, "mission.shape"),
+        (["mission.secure_distance=0"], ScenarioError, "mission.secure_distance"),
+        (["mission.neighbours=3"], ScenarioError, "mission.neighbours = 3: expected at most 2"),
+        (["mission.lambda2=-1"], ScenarioError, "mission.lambda2"),
+        (["mission.lambda1=120"], ScenarioError, "explicit Euler's decay factor"),
+        (["mission.spring=printed"], ScenarioError, "the printed two-sided spring (3.13) grows like K_rr D"),
+        (
+            ["groups[0].initial=[[1, 2, 3], [1, 2, 3], [-19.83, -1.2, -15.9]]"],
+            ScenarioError,
+            "robots 1 and 2 start at the same point",
+        ),
+    ],
+)
 def test_bad_deployments_are_refused(overrides, error, fragment):
     with pytest.raises(error) as info:
         design(load_scenario("ch3-ex1", overrides=overrides))
@@ -126,8 +139,13 @@ def test_bad_deployments_are_refused(overrides, error, fragment):
 
 
 def test_a_start_in_an_acnode_basin_is_refused():
-    starts = [[13.32, 25.79, 24.49] + [0] * 9, [-24.9, -13.78, 28.3] + [0] * 9, [-14.39, 18.03, 17.9] + [0] * 9,
-              [8.55, 10.08, -15.89] + [0] * 9, [-28.69, -22.22, -22.62] + [0] * 9]
+    starts = [
+        [13.32, 25.79, 24.49] + [0] * 9,
+        [-24.9, -13.78, 28.3] + [0] * 9,
+        [-14.39, 18.03, 17.9] + [0] * 9,
+        [8.55, 10.08, -15.89] + [0] * 9,
+        [-28.69, -22.22, -22.62] + [0] * 9,
+    ]
     with pytest.raises(AssumptionError, match=r"robot 5 .* 16.1 m from the curve \(the acnode at"):
         design(load_scenario("ch3-ex2", overrides=[f"groups[0].initial={starts}"]))
 
@@ -135,4 +153,4 @@ def test_a_start_in_an_acnode_basin_is_refused():
 def test_the_given_vectors_are_planar_to_rounding():
     plan = design(load_scenario("ch3-ex1"))
     assert 0 < plan.planarity_residual < 1e-3
-    np.testing.assert_allclose(plan.curve.normal, [0.0, 0.5, math.sqrt(3) / 2], atol=2e-3)   # -30 deg about x
+    np.testing.assert_allclose(plan.curve.normal, [0.0, 0.5, math.sqrt(3) / 2], atol=2e-3)  # -30 deg about x

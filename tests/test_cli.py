@@ -20,6 +20,7 @@ import tomli_w
 import xarray as xr
 from typer.testing import CliRunner
 
+from conftest import HANG_WATCHDOG_S
 from formationkit.cli import app
 from formationkit.scenarios.load import builtin_names, load_scenario
 
@@ -80,8 +81,17 @@ def test_check_prints_gains():
     result = invoke("check", "ch4-ex1")
     assert result.exit_code == 0, result.output
     out = result.stdout
-    for fragment in ("ch4-ex1", "Assumption 4.12", "Assumption 4.13", "Assumption 4.17", "LMI (4.41)",
-                     "K =", "F =", "Q =", "eig(A + BK) = [-2.5, -1.5, -1.5]"):
+    for fragment in (
+        "ch4-ex1",
+        "Assumption 4.12",
+        "Assumption 4.13",
+        "Assumption 4.17",
+        "LMI (4.41)",
+        "K =",
+        "F =",
+        "Q =",
+        "eig(A + BK) = [-2.5, -1.5, -1.5]",
+    ):
         assert fragment in out, f"{fragment!r} missing from:\n{out}"
     k_rows = out.split("K =\n", 1)[1].splitlines()[:2]
     np.testing.assert_allclose([[float(v) for v in row.split()] for row in k_rows], THESIS_K, atol=1e-4)
@@ -145,15 +155,20 @@ def test_check_no_spanning_tree_fails(tmp_path):
 def test_console_script_check_exit_codes(tmp_path):
     """The installed console script: 0 on success (valid JSON on stdout), 2 on a failed assumption."""
     assert CONSOLE_SCRIPT.is_file(), CONSOLE_SCRIPT
-    ok = subprocess.run([str(CONSOLE_SCRIPT), "check", "ch4-ex1", "--json"], capture_output=True, text=True,
-                        timeout=120)
+    ok = subprocess.run(
+        [str(CONSOLE_SCRIPT), "check", "ch4-ex1", "--json"], capture_output=True, text=True, timeout=HANG_WATCHDOG_S
+    )
     assert ok.returncode == 0, ok.stderr
     np.testing.assert_allclose(json.loads(ok.stdout)["gains"]["K"], THESIS_K, atol=1e-9)
 
     path = write_scenario(tmp_path / "cut.toml", no_spanning_tree)
     out_dir = tmp_path / "out"
-    bad = subprocess.run([str(CONSOLE_SCRIPT), "run", str(path), "-o", str(out_dir), "--no-figures"],
-                         capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [str(CONSOLE_SCRIPT), "run", str(path), "-o", str(out_dir), "--no-figures"],
+        capture_output=True,
+        text=True,
+        timeout=HANG_WATCHDOG_S,
+    )
     assert bad.returncode == 2
     assert "not reachable from the leader" in bad.stderr
     assert "Traceback" not in bad.stderr
@@ -170,7 +185,7 @@ def ex1_run(tmp_path_factory):
 
 
 def test_run_ex1_exit_and_files(ex1_run):
-    result, out_dir, parent = ex1_run
+    result, out_dir, _parent = ex1_run
     assert result.exit_code == 0, result.output
     assert f"wrote {out_dir}/" in result.stdout.replace("\n", "")
     for name in RUN_FILES:
@@ -238,7 +253,7 @@ def test_run_short_no_figures_replaces_existing_output(tmp_path):
     out_dir = tmp_path / "out" / "short"
     out_dir.mkdir(parents=True)
     (out_dir / "stale.txt").write_text("from an earlier run")
-    refused = invoke("run", path, "-o", out_dir, "--no-figures")      # issue 13: only when asked to
+    refused = invoke("run", path, "-o", out_dir, "--no-figures")  # issue 13: only when asked to
     assert refused.exit_code == 2 and "--overwrite" in refused.stderr
     assert sorted(p.name for p in out_dir.iterdir()) == ["stale.txt"]
     result = invoke("run", path, "-o", out_dir, "--no-figures", "--overwrite")
@@ -296,8 +311,9 @@ def _cut(tmp_path: Path) -> Path:
 
 BAD_RUNS = [
     pytest.param(_malformed, ["malformed.toml", "not valid TOML"], id="malformed-toml"),
-    pytest.param(_cut, ["followers [1, 2, 3, 4, 5, 6, 7, 8]", "not reachable", "Assumption 4.17"],
-                 id="no-spanning-tree"),
+    pytest.param(
+        _cut, ["followers [1, 2, 3, 4, 5, 6, 7, 8]", "not reachable", "Assumption 4.17"], id="no-spanning-tree"
+    ),
 ]
 
 

@@ -72,8 +72,22 @@ def test_delay_margin_json_and_plot(tmp_path, monkeypatch):
     path = tmp_path / "s.toml"
     path.write_text(tomli_w.dumps(d))
     plot = tmp_path / "dm.png"
-    res = runner.invoke(app, ["delay-margin", str(path), "--json", "--band", "0.5", "--upper", "0.2",
-                              "--iterations", "2", "--plot", str(plot)])
+    res = runner.invoke(
+        app,
+        [
+            "delay-margin",
+            str(path),
+            "--json",
+            "--band",
+            "0.5",
+            "--upper",
+            "0.2",
+            "--iterations",
+            "2",
+            "--plot",
+            str(plot),
+        ],
+    )
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert 0.0 <= out["output_delay_margin"] <= 0.2 and 0.0 <= out["input_delay_margin"] <= 0.2

@@ -13,8 +13,10 @@ runner = CliRunner()
 
 def test_run_with_overrides_records_them(tmp_path):
     out = tmp_path / "run"
-    res = runner.invoke(app, ["run", "ch4-ex1", "-o", str(out), "--no-figures",
-                              "--set", "simulation.t_end=0.5", "--set", "protocol.c0=2"])
+    res = runner.invoke(
+        app,
+        ["run", "ch4-ex1", "-o", str(out), "--no-figures", "--set", "simulation.t_end=0.5", "--set", "protocol.c0=2"],
+    )
     assert res.exit_code == 0, res.output
     resolved = tomllib.loads((out / "scenario.resolved.toml").read_text())
     assert resolved["simulation"]["t_end"] == 0.5 and resolved["protocol"]["c0"] == 2

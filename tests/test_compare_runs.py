@@ -13,8 +13,13 @@ from typer.testing import CliRunner
 
 from formationkit.cli import app
 from formationkit.errors import FormationError
-from formationkit.studies.compare_runs import (compare_runs, compare_values, flatten_numbers, load_run_metrics,
-                                               run_family)
+from formationkit.studies.compare_runs import (
+    compare_runs,
+    compare_values,
+    flatten_numbers,
+    load_run_metrics,
+    run_family,
+)
 
 runner = CliRunner()
 
@@ -27,28 +32,57 @@ def invoke(*args):
 
 
 def robot(i: int, kind: str, scale: float = 1.0, **tvf) -> dict:
-    t = {"mean_abs_ex": 0.1 * scale, "mean_abs_ey": 0.2 * scale, "ex_overshoot": -0.5 * scale,
-         "ey_overshoot": 0.4 * scale, "final_error": 0.01 * scale}
+    t = {
+        "mean_abs_ex": 0.1 * scale,
+        "mean_abs_ey": 0.2 * scale,
+        "ex_overshoot": -0.5 * scale,
+        "ey_overshoot": 0.4 * scale,
+        "final_error": 0.01 * scale,
+    }
     t.update(tvf)
     return {"id": i, "kind": kind, "tvf": t, "deployment": {"ipf_log_slope": -2.0 * scale, "error_at_switch": 0.3}}
 
 
 def mission(followers, **summary) -> dict:
-    s = {"t_end": 60.0, "switch_time": 20.0, "tvf_mean_abs_ex_max": 0.1, "tvf_final_error_max": 0.01,
-         "floats_sent_by_leader_step": 12}
+    s = {
+        "t_end": 60.0,
+        "switch_time": 20.0,
+        "tvf_mean_abs_ex_max": 0.1,
+        "tvf_final_error_max": 0.01,
+        "floats_sent_by_leader_step": 12,
+    }
     s.update(summary)
     return {"status": "finished", "status_detail": {"status": "finished"}, "summary": s, "followers": followers}
 
 
 def ch4(n: int = 2, scale: float = 1.0) -> dict:
-    fs = [{"id": i, "kind": "double-integrator", "output_error_final": 1e-3 * scale * i, "output_error_max": 2.0 * i,
-           "output_error_mean": 0.3, "output_error_rms": 0.5 * scale, "state_error_final": 1e-3,
-           "state_error_max": 2.0, "settling_time": 3.0 * scale if i == 1 else None, "coupling_final": 2.5,
-           "control_effort": 80.0 * scale} for i in range(1, n + 1)]
-    return {"status": "finished", "summary": {"t_end": 20.0, "output_error_final_max": 1e-3 * scale * n,
-                                              "coupling_settled": True, "settling_time_max": None,
-                                              "floats_sent_per_agent_step": 2},
-            "followers": fs}
+    fs = [
+        {
+            "id": i,
+            "kind": "double-integrator",
+            "output_error_final": 1e-3 * scale * i,
+            "output_error_max": 2.0 * i,
+            "output_error_mean": 0.3,
+            "output_error_rms": 0.5 * scale,
+            "state_error_final": 1e-3,
+            "state_error_max": 2.0,
+            "settling_time": 3.0 * scale if i == 1 else None,
+            "coupling_final": 2.5,
+            "control_effort": 80.0 * scale,
+        }
+        for i in range(1, n + 1)
+    ]
+    return {
+        "status": "finished",
+        "summary": {
+            "t_end": 20.0,
+            "output_error_final_max": 1e-3 * scale * n,
+            "coupling_settled": True,
+            "settling_time_max": None,
+            "floats_sent_per_agent_step": 2,
+        },
+        "followers": fs,
+    }
 
 
 def write_run(path: Path, metrics) -> Path:
@@ -63,15 +97,25 @@ def row(rows: list[dict], metric: str) -> dict:
 
 # ---------------------------------------------------------------- pure logic
 
+
 def test_flatten_dotted_names_keeps_nulls_drops_non_numbers():
-    flat = flatten_numbers({"id": 3, "kind": "ugv", "ok": True, "xs": [1, 2],
-                            "tvf": {"a": 1.5, "b": None, "deep": {"c": 2}}, "nan": float("nan"), "n": 4})
+    flat = flatten_numbers(
+        {
+            "id": 3,
+            "kind": "ugv",
+            "ok": True,
+            "xs": [1, 2],
+            "tvf": {"a": 1.5, "b": None, "deep": {"c": 2}},
+            "nan": float("nan"),
+            "n": 4,
+        }
+    )
     assert flat == {"tvf.a": 1.5, "tvf.b": None, "tvf.deep.c": 2, "nan": None, "n": 4}
 
 
 def test_compare_values_ratio_of_magnitudes_and_undefined_cases():
     assert compare_values(2.0, 3.0) == {"a": 2.0, "b": 3.0, "diff": 1.0, "ratio": 1.5}
-    r = compare_values(-0.5, 0.25)   # signed peaks: ratio of magnitudes, diff signed
+    r = compare_values(-0.5, 0.25)  # signed peaks: ratio of magnitudes, diff signed
     assert r["ratio"] == pytest.approx(0.5) and r["diff"] == pytest.approx(0.75)
     assert compare_values(-2.0, -1.0)["ratio"] == pytest.approx(0.5)
     assert compare_values(0.0, 1.0) == {"a": 0.0, "b": 1.0, "diff": 1.0, "ratio": None}
@@ -94,8 +138,15 @@ def test_mission_ratios_known_numbers():
     assert [f["id"] for f in cmp["followers"]] == [1, 2, 3]
     f1, f2, f3 = cmp["followers"]
     names = [r["metric"] for r in f1["metrics"]]
-    assert names == ["tvf.mean_abs_ex", "tvf.mean_abs_ey", "tvf.ex_overshoot", "tvf.ey_overshoot",
-                     "tvf.final_error", "deployment.ipf_log_slope", "deployment.error_at_switch"]
+    assert names == [
+        "tvf.mean_abs_ex",
+        "tvf.mean_abs_ey",
+        "tvf.ex_overshoot",
+        "tvf.ey_overshoot",
+        "tvf.final_error",
+        "deployment.ipf_log_slope",
+        "deployment.error_at_switch",
+    ]
     assert row(f1["metrics"], "tvf.mean_abs_ex")["ratio"] == pytest.approx(2.0)
     assert row(f2["metrics"], "tvf.mean_abs_ey")["ratio"] == pytest.approx(0.5)
     assert row(f3["metrics"], "tvf.final_error")["ratio"] == pytest.approx(4.0)
@@ -103,7 +154,7 @@ def test_mission_ratios_known_numbers():
     r = row(f3["metrics"], "tvf.ex_overshoot")
     assert r["a"] == -0.5 and r["b"] == -2.0
     assert r["ratio"] == pytest.approx(4.0) and r["diff"] == pytest.approx(-1.5)
-    assert row(f1["metrics"], "deployment.ipf_log_slope")["ratio"] == pytest.approx(2.0)   # -4 / -2
+    assert row(f1["metrics"], "deployment.ipf_log_slope")["ratio"] == pytest.approx(2.0)  # -4 / -2
     assert row(f1["metrics"], "deployment.error_at_switch")["ratio"] == pytest.approx(1.0)
     assert f1["kind_a"] == f1["kind_b"] == "ugv"
     assert row(cmp["summary"], "tvf_mean_abs_ex_max")["ratio"] == pytest.approx(3.0)
@@ -123,8 +174,13 @@ def test_nulls_and_zero_give_no_ratio():
     a = mission([robot(1, "ugv", mean_abs_ex=None, final_error=0.0)])
     b = mission([robot(1, "ugv", ey_overshoot=None, final_error=0.5)])
     rows = compare_runs(a, b)["followers"][0]["metrics"]
-    assert row(rows, "tvf.mean_abs_ex") == {"metric": "tvf.mean_abs_ex", "a": None, "b": 0.1, "diff": None,
-                                            "ratio": None}
+    assert row(rows, "tvf.mean_abs_ex") == {
+        "metric": "tvf.mean_abs_ex",
+        "a": None,
+        "b": 0.1,
+        "diff": None,
+        "ratio": None,
+    }
     assert row(rows, "tvf.ey_overshoot")["ratio"] is None and row(rows, "tvf.ey_overshoot")["a"] == 0.4
     assert row(rows, "tvf.final_error")["ratio"] is None and row(rows, "tvf.final_error")["diff"] == 0.5
 
@@ -136,8 +192,13 @@ def test_chapter4_flat_fields_and_null_settling_time():
     assert row(f1["metrics"], "output_error_rms")["ratio"] == pytest.approx(2.0)
     assert row(f1["metrics"], "control_effort")["ratio"] == pytest.approx(2.0)
     assert row(f1["metrics"], "settling_time")["ratio"] == pytest.approx(2.0)
-    assert row(f2["metrics"], "settling_time") == {"metric": "settling_time", "a": None, "b": None, "diff": None,
-                                                   "ratio": None}
+    assert row(f2["metrics"], "settling_time") == {
+        "metric": "settling_time",
+        "a": None,
+        "b": None,
+        "diff": None,
+        "ratio": None,
+    }
     assert row(f2["metrics"], "output_error_max")["ratio"] == pytest.approx(1.0)
     assert "id" not in [r["metric"] for r in f1["metrics"]]
     summary = [r["metric"] for r in cmp["summary"]]
@@ -155,7 +216,7 @@ def test_followers_and_metrics_present_in_one_run_only():
     cmp = compare_runs(a, b)
     assert [f["id"] for f in cmp["followers"]] == [1, 2]
     assert cmp["followers_only_in_a"] == [3] and cmp["followers_only_in_b"] == [7]
-    assert cmp["follower_counts_differ"] is False            # 3 and 3
+    assert cmp["follower_counts_differ"] is False  # 3 and 3
     assert cmp["followers"][0]["only_in_b"] == ["extra_metric"]
     assert cmp["followers"][1]["only_in_a"] == ["control_effort"]
     assert "control_effort" not in [r["metric"] for r in cmp["followers"][1]["metrics"]]
@@ -173,6 +234,7 @@ def test_family_mismatch_names_which_is_which():
 
 
 # ---------------------------------------------------------------- loader
+
 
 def test_load_run_metrics(tmp_path):
     d = write_run(tmp_path / "run", mission([robot(1, "ugv")]))
@@ -215,6 +277,7 @@ def test_load_errors_name_the_problem(tmp_path):
 
 # ---------------------------------------------------------------- CLI
 
+
 @pytest.fixture
 def missions(tmp_path):
     a = write_run(tmp_path / "case1", mission([robot(1, "ugv"), robot(2, "ugv"), robot(3, "ugv")]))
@@ -226,8 +289,15 @@ def test_cli_table(missions):
     a, b = missions
     r = invoke("compare", a, b)
     assert r.exit_code == 0, r.output
-    for name in ("tvf.mean_abs_ex", "tvf.ex_overshoot", "deployment.ipf_log_slope", "deployment.error_at_switch",
-                 "tvf_final_error_max", "|B|/|A|", "summary"):
+    for name in (
+        "tvf.mean_abs_ex",
+        "tvf.ex_overshoot",
+        "deployment.ipf_log_slope",
+        "deployment.error_at_switch",
+        "tvf_final_error_max",
+        "|B|/|A|",
+        "summary",
+    ):
         assert name in r.output
     assert "followers only in A: 3" in r.output and "followers only in B: 4" in r.output
 

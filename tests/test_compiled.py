@@ -1,10 +1,12 @@
 """The compiled engine equals the NumPy reference, kernel by kernel and run by run.
 
-Stated tolerance: on smooth right-hand sides the compiled and reference runs agree to
-``RTOL = 1e-12`` relative to the largest state (measured: below 1e-15 on these runs); the kernels'
-building blocks agree with their NumPy counterparts to 1e-14.  Orders of summation differ (BLAS,
-dense Laplacian rows against CSR in-edges), so bit-for-bit equality is not expected here; it is
-between an ensemble member and its run alone (``tests/test_ensemble.py``).
+Stated tolerance: the two engines do the same arithmetic in another order (a dense Laplacian row
+against CSR in-edges, BLAS against plain loops, numba's libm against NumPy's), so they differ by
+rounding, amplified by the run.  :func:`rounding_tolerance` bounds that difference from the number of
+operations and the run's own condition, measured on the reference (derivation in its docstring); the
+kernels' building blocks agree with their NumPy counterparts to a few ulps of the sums they form.
+Bit-for-bit equality is expected between an ensemble member and its run alone
+(``tests/test_ensemble.py``), not here.
 """
 
 from __future__ import annotations
@@ -13,9 +15,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import builtin_dict
-from test_protocols import _full_access, _undirected_followers
 
+from conftest import builtin_dict
 from formationkit.enums import Engine
 from formationkit.errors import SimulationError
 from formationkit.graphs import Topology
@@ -33,10 +34,15 @@ from formationkit.sim.engine import integrate
 from formationkit.sim.simulate import build_runtime, simulate
 from formationkit.studies.bench import bench_scenario
 from formationkit.synthesis.plan import design
+from test_protocols import _full_access, _undirected_followers
 
 kernels = pytest.importorskip("formationkit.sim.kernels")
 
-RTOL = 1e-12
+U = np.finfo(float).eps / 2
+"""The unit roundoff of float64."""
+PERTURBATION = np.sqrt(U)
+"""Relative size of the initial-state perturbation that measures a run's condition: far above rounding (the
+difference is the dynamics', not noise) and far below the states (the response stays linear)."""
 
 
 def _plan(d: dict):
@@ -52,14 +58,45 @@ def _both(plan):
     return out
 
 
-def assert_close(compiled, reference, rtol: float = RTOL) -> None:
-    """Same status and times; states and inputs within ``rtol`` of the largest reference value."""
+def rounding_tolerance(plan, reference) -> tuple[float, float]:
+    """How far two runs of ``plan`` may differ, on the states and on the inputs, when they differ only in rounding.
+
+    Each step, each component of the right-hand side is a sum of at most ``m`` terms (a node's relative sums
+    over the other nodes and the products with its own state: ``m = n_nodes + n_x``), evaluated by each
+    engine in its own order; the two results differ by at most ``gamma_m |terms| ~ m u scale`` (the bound of
+    recursive summation; an elementary function of libm adds at most an ulp), for each of RK4's 4 stages.
+    The run carries a difference made at one step to every later saved time multiplied by at most
+    ``kappa``, measured here on the reference engine as the response to an initial state perturbed by
+    ``PERTURBATION`` (relative to the largest state), and taken as at least 1 (the rounding of the last
+    steps is not damped yet).  Summed over the run's ``n_steps`` steps::
+
+        tolerance = n_steps * 4 m u * kappa * scale
+
+    with ``kappa`` measured apart for the states and for the inputs (what (4.34) or the cascade does with
+    a state difference).
+    """
+    loop, X0 = build_runtime(plan)
+    scale = float(np.abs(reference.states).max())
+    nudge = np.random.default_rng(0).uniform(-1.0, 1.0, X0.shape) * PERTURBATION * scale
+    settings = dataclasses.replace(plan.settings, engine=Engine.NUMPY)
+    perturbed = integrate(loop, X0 + nudge, settings)
+    assert perturbed.status == reference.status
+    kappa_x = max(1.0, np.abs(perturbed.states - reference.states).max() / (PERTURBATION * scale))
+    kappa_u = max(1.0, np.abs(perturbed.inputs - reference.inputs).max() / (PERTURBATION * scale))
+    n_nodes = plan.topology.n_nodes
+    m = n_nodes + X0.size // n_nodes
+    n_steps = round(plan.settings.t_end / plan.settings.dt)
+    per_run = n_steps * 4 * m * U * scale
+    return per_run * kappa_x, per_run * kappa_u
+
+
+def assert_close(plan, compiled, reference) -> None:
+    """Same status and times; states and inputs within :func:`rounding_tolerance` of the reference."""
     assert compiled.status == reference.status
     np.testing.assert_array_equal(compiled.times, reference.times)
-    scale = np.abs(reference.states).max()
-    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=rtol * scale)
-    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0,
-                               atol=rtol * max(1.0, np.abs(reference.inputs).max()))
+    x_tol, u_tol = rounding_tolerance(plan, reference)
+    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=x_tol)
+    np.testing.assert_allclose(compiled.inputs, reference.inputs, rtol=0, atol=u_tol)
 
 
 def _short(d: dict, t_end: float = 2.0) -> dict:
@@ -77,9 +114,10 @@ def _leader_input(epsilon: float) -> dict:
 
 CASES = {
     "observer (4.34), polygon": lambda: _short(bench_scenario(12), 1.0),
-    "observer (4.34), ch4-ex1 with a late start": lambda: {**_short(builtin_dict("ch4-ex1")),
-                                                           "protocol": {**builtin_dict("ch4-ex1")["protocol"],
-                                                                        "start": 0.3}},
+    "observer (4.34), ch4-ex1 with a late start": lambda: {
+        **_short(builtin_dict("ch4-ex1")),
+        "protocol": {**builtin_dict("ch4-ex1")["protocol"], "start": 0.3},
+    },
     "leader input (4.56), boundary layer": lambda: _short(builtin_dict("fleet-20")),
     "full access (4.25)": lambda: _short(_full_access(builtin_dict("ch4-ex1"))),
     "edge-adaptive (4.11)": lambda: _short(_undirected_followers(builtin_dict("ch4-ex1"))),
@@ -90,7 +128,7 @@ CASES = {
 def test_compiled_run_equals_reference(case):
     plan = _plan(CASES[case]())
     assert plan_support(plan) is None
-    assert_close(*_both(plan))
+    assert_close(plan, *_both(plan))
 
 
 def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by_default():
@@ -99,19 +137,19 @@ def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by
     d["simulation"]["t_end"] = 0.05
     plan = _plan(d)
     assert plan_support(plan) is None and not uses_compiled(plan)
-    assert uses_compiled(design(parse_scenario({**d, "simulation": {**d["simulation"], "engine": "compiled"}},
-                                               source="test")))
-    compiled, reference = _both(plan)
-    np.testing.assert_allclose(compiled.states, reference.states, rtol=0, atol=1e-12 * np.abs(reference.states).max())
+    assert uses_compiled(
+        design(parse_scenario({**d, "simulation": {**d["simulation"], "engine": "compiled"}}, source="test"))
+    )
+    assert_close(plan, *_both(plan))
 
 
 def test_auto_uses_the_kernel_for_smooth_runs_of_one_group():
     assert uses_compiled(design(load_scenario("ch4-ex1")))
-    large = _plan(_short(bench_scenario(AUTO_MAX_NODES), 0.1))           # N + 1 nodes: NumPy is as fast there
+    large = _plan(_short(bench_scenario(AUTO_MAX_NODES), 0.1))  # N + 1 nodes: NumPy is as fast there
     assert plan_support(large) is None and not uses_compiled(large)
     assert uses_compiled(large, dataclasses.replace(large.settings, engine=Engine.COMPILED))
-    assert not uses_compiled(design(load_scenario("double-integrator-delays")))       # network effects
-    assert "several groups" in plan_support(design(load_scenario("mixed-fleet")))    # vehicle groups
+    assert not uses_compiled(design(load_scenario("double-integrator-delays")))  # network effects
+    assert "several groups" in plan_support(design(load_scenario("mixed-fleet")))  # vehicle groups
     d = _short(builtin_dict("ch4-ex1"))
     d["simulation"]["engine"] = "numpy"
     assert not uses_compiled(_plan(d))
@@ -148,14 +186,14 @@ def test_relative_sums_kernel_equals_the_channel():
         indptr, src, w, _ = _csr(topo)
         out = np.empty((5, n_followers + 1))
         kernels.relative_sums(indptr, src, w, s, out, 0, n_followers + 1)
-        np.testing.assert_array_equal(out[:, 0], 0.0)                  # the leader hears no one
+        np.testing.assert_array_equal(out[:, 0], 0.0)  # the leader hears no one
         np.testing.assert_allclose(out[:, 1:], Links.of(topo).relative(s), rtol=0, atol=1e-14 * np.abs(s).max() * 10)
 
 
 def test_matvec_and_unit_columns_equal_numpy():
     rng = np.random.default_rng(4)
     mats = [rng.normal(size=(4, 6)) * (rng.random((4, 6)) < 0.6) for _ in range(3)]
-    trip = _triplets([mats, [M.T @ M for M in mats]])       # two kinds of matrix, three blocks each
+    trip = _triplets([mats, [M.T @ M for M in mats]])  # two kinds of matrix, three blocks each
     x = rng.normal(size=(6, 9))
     for m, M in enumerate(mats):
         out = np.full((4, 9), np.nan)
@@ -165,7 +203,7 @@ def test_matvec_and_unit_columns_equal_numpy():
         kernels.matvec(trip, 1, m, x, square, 0, 9)
         np.testing.assert_allclose(square, M.T @ M @ x, rtol=0, atol=1e-13)
         part = np.full((4, 9), 7.0)
-        kernels.matvec(trip, 0, m, x, part, 2, 5)            # only the columns asked for
+        kernels.matvec(trip, 0, m, x, part, 2, 5)  # only the columns asked for
         np.testing.assert_array_equal(part[:, :2], 7.0)
         np.testing.assert_allclose(part[:, 2:5], (M @ x)[:, 2:5], rtol=0, atol=1e-14)
     z = rng.normal(size=(3, 8))
@@ -196,7 +234,7 @@ def test_formation_references_evaluated_in_chunks_equal_time_by_time():
         np.testing.assert_array_equal(big[0, :, :, 1:], h)
         np.testing.assert_array_equal(big[1, :, :, 1:], hd)
         assert (big[:, :, :, 0] == 7.0).all()
-    switching = design(load_scenario("ch4-ex3-switching")).formation          # several phases
+    switching = design(load_scenario("ch4-ex3-switching")).formation  # several phases
     times = np.linspace(0.0, 45.0, 31)
     out = (np.empty((31, switching.n, switching.n_followers)), np.empty((31, switching.n, switching.n_followers)))
     h, hd = switching.evaluate_many(times, out=out)

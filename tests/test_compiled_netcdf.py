@@ -29,8 +29,8 @@ def test_large_variables_are_chunked_by_time_compressed_and_lossless(tmp_path):
         x = f["x"]
         assert ds["x"].nbytes >= COMPRESS_MIN_BYTES
         assert x.compression == "gzip" and x.shuffle
-        assert x.chunks[1:] == x.shape[1:]                       # whole saved times per chunk
+        assert x.chunks[1:] == x.shape[1:]  # whole saved times per chunk
         assert x.chunks[0] * np.prod(x.shape[1:]) * 8 <= CHUNK_BYTES
-        assert f["time"].chunks is None                          # small variables stay contiguous
+        assert f["time"].chunks is None  # small variables stay contiguous
         stored = x.id.get_storage_size()
     assert stored < ds["x"].nbytes

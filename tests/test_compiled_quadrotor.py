@@ -4,19 +4,17 @@ The kernel flies Example-2's quadrotors (cascade in acceleration mode, map (4.76
 model (2.9) and on the rigid body (2.6)-(2.7), operation for operation as
 :meth:`CascadeController.closed_loop_derivative`; only the elementary functions (numba's libm
 against NumPy's own ``sin``, ``atan2`` ...) and the protocol's summation order differ.  Stated
-tolerance: ``RTOL = 1e-10`` relative to the largest state over these runs (measured: 5e-16 on the
-thesis model, 2e-12 on the rigid body, whose quaternion-to-Euler view goes through ``atan2`` and
-``asin``).
+tolerance: :func:`test_compiled.rounding_tolerance`, rounding bounded by the number of operations
+and amplified by the run's measured condition (measured differences: 5e-16 relative on the thesis
+model, 2e-12 on the rigid body, whose quaternion-to-Euler view goes through ``atan2`` and ``asin``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import builtin_dict
-from test_compiled import _both, assert_close
-from test_ensemble import _assert_identical
 
+from conftest import builtin_dict
 from formationkit.dynamics.quadrotor import QuadrotorParams
 from formationkit.scenarios.load import load_scenario, parse_scenario
 from formationkit.sim.compiled import (
@@ -29,10 +27,10 @@ from formationkit.sim.engine import integrate
 from formationkit.sim.ensemble import batch_key, simulate_ensemble
 from formationkit.sim.simulate import build_runtime, simulate
 from formationkit.synthesis.plan import design
+from test_compiled import _both, assert_close
+from test_ensemble import _assert_identical
 
 pytest.importorskip("numba")
-
-RTOL = 1e-10
 
 
 def _plan(d: dict):
@@ -48,10 +46,6 @@ def _fleet(model: str = "thesis", t_end: float = 2.0, **quadrotor) -> dict:
     return d
 
 
-def _assert_close(compiled, reference) -> None:
-    assert_close(compiled, reference, RTOL)
-
-
 def _yawed(d: dict) -> dict:
     """Followers start yawed by up to 0.4 rad: the yaw loop, its wrap and the yaw-frame map (4.76) act."""
     d["initial"]["x"][8] = "0.4*eta - 0.2"
@@ -64,8 +58,17 @@ CASES = {
     "thesis model, yawed starts": lambda: _yawed(_fleet("thesis")),
     "rigid body, yawed starts": lambda: _yawed(_fleet("rigid-body")),
     # another vehicle: every parameter the kernel reads (mass, inertia, rotor inertia, drag, rotor limits)
-    "thesis model, other vehicle": lambda: _fleet("thesis", mass=0.6, Ix=4.5e-3, Iy=4.1e-3, Iz=8.2e-3, Jr=6e-5,
-                                                  Kf=[1e-3, 2e-3, 3e-3], omega_min=20.0, omega_max=330.0),
+    "thesis model, other vehicle": lambda: _fleet(
+        "thesis",
+        mass=0.6,
+        Ix=4.5e-3,
+        Iy=4.1e-3,
+        Iz=8.2e-3,
+        Jr=6e-5,
+        Kf=[1e-3, 2e-3, 3e-3],
+        omega_min=20.0,
+        omega_max=330.0,
+    ),
 }
 
 
@@ -73,7 +76,7 @@ CASES = {
 def test_compiled_quadrotor_fleet_equals_reference(case):
     plan = _plan(CASES[case]())
     assert plan_support(plan) is None and uses_compiled(plan)
-    _assert_close(*_both(plan))
+    assert_close(plan, *_both(plan))
 
 
 @pytest.mark.parametrize("model", ["thesis", "rigid-body"])
@@ -83,11 +86,11 @@ def test_saturated_rotors_take_the_back_calculation_branch_alike(model):
     hover = QuadrotorParams().hover_speed
     plan = _plan(_fleet(model, t_end=0.5, omega_max=1.04 * hover))
     compiled, reference = _both(plan)
-    _assert_close(compiled, reference)
-    clock = plan.team[0].plant.quadrotor.n + 12              # the controller's saturation clock row
+    assert_close(plan, compiled, reference)
+    clock = plan.team[0].plant.quadrotor.n + 12  # the controller's saturation clock row
     states = compiled.states[-1][: plan.team[0].plant.n_states * plan.topology.n_nodes]
     saturated_time = states.reshape(plan.team[0].plant.n_states, -1)[clock]
-    assert saturated_time[1:].min() > 0.25                    # every follower saturated for half the run or more
+    assert saturated_time[1:].min() > 0.25  # every follower saturated for half the run or more
 
 
 def test_quadrotor_ensemble_members_equal_their_runs_alone_bit_for_bit():
@@ -97,7 +100,7 @@ def test_quadrotor_ensemble_members_equal_their_runs_alone_bit_for_bit():
         d = _fleet("thesis", t_end=0.5)
         d["seed"] = seed
         dicts.append(d)
-    dicts[2]["agents"]["quadrotor"]["mass"] = 0.55          # other vehicle parameters: a block of its own
+    dicts[2]["agents"]["quadrotor"]["mass"] = 0.55  # other vehicle parameters: a block of its own
     plans = [_plan(d) for d in dicts]
     assert len({batch_key(p) for p in plans}) == 1
     assert sorted(map(len, CompiledBatch([build_runtime(p) for p in plans], plans[0].settings).blocks)) == [1, 3]
@@ -111,9 +114,9 @@ def test_the_other_models_keep_their_own_batches():
 
 
 def test_auto_compiles_smooth_quadrotor_fleets_only():
-    assert uses_compiled(design(load_scenario("demo")))                   # boundary layer
-    assert not uses_compiled(design(load_scenario("ch4-ex2")))            # the switching function (4.58)
-    assert not uses_compiled(design(load_scenario("ch4-ex3-delays")))     # network delays
+    assert uses_compiled(design(load_scenario("demo")))  # boundary layer
+    assert not uses_compiled(design(load_scenario("ch4-ex2")))  # the switching function (4.58)
+    assert not uses_compiled(design(load_scenario("ch4-ex3-delays")))  # network delays
     reason = plan_support(design(load_scenario("mixed-fleet")))
     assert reason is not None and "several groups" in reason
 
@@ -141,8 +144,8 @@ def test_time_invariant_formation_is_evaluated_once_and_equals_reference():
     assert plan.formation.time_invariant and not design(load_scenario("ch4-ex2-designed")).formation.time_invariant
     batch = CompiledBatch([build_runtime(plan)], plan.settings)
     H, Hd = batch._references(np.linspace(0.0, 0.1, 21))[:2]
-    assert H.shape[1] == 1 and not Hd.any()                  # one time slot, h' = 0 exactly
-    _assert_close(*_both(plan))
+    assert H.shape[1] == 1 and not Hd.any()  # one time slot, h' = 0 exactly
+    assert_close(plan, *_both(plan))
     dicts = [_bench_fleet(12, t_end=0.3) for _ in range(3)]
     for seed, d in enumerate(dicts):
         d["seed"] = seed
@@ -179,9 +182,12 @@ def test_layouts_agree_with_the_kernel():
     from formationkit.sim import compiled, kernels
 
     assert (compiled.LINEAR, compiled.QUAD_THESIS, compiled.QUAD_RIGID) == (
-        kernels.LINEAR, kernels.QUAD_THESIS, kernels.QUAD_RIGID)
-    assert kernels.FORMATION_ROWS == tuple(FORMATION_ROWS)
-    assert SATURATION_CLOCK_ROW == 12                         # dP[c + 12] in kernels._cascade_column
+        kernels.LINEAR,
+        kernels.QUAD_THESIS,
+        kernels.QUAD_RIGID,
+    )
+    assert tuple(FORMATION_ROWS) == kernels.FORMATION_ROWS
+    assert SATURATION_CLOCK_ROW == 12  # dP[c + 12] in kernels._cascade_column
 
 
 def test_bench_reports_compiled_quadrotor_fleets_with_the_numpy_baseline():

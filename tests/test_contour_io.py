@@ -8,8 +8,10 @@ import pytest
 from formationkit.errors import ScenarioError
 from formationkit.io.contour import read_contour, resample_closed, self_intersections, validate_contour
 
-SVG = ('<svg xmlns="http://www.w3.org/2000/svg" width="100" height="100">'
-       '<path d="M 10 10 L 50 10 C 70 30 70 60 50 80 Q 20 90 10 60 Z" fill="none" stroke="black"/></svg>')
+SVG = (
+    '<svg xmlns="http://www.w3.org/2000/svg" width="100" height="100">'
+    '<path d="M 10 10 L 50 10 C 70 30 70 60 50 80 Q 20 90 10 60 Z" fill="none" stroke="black"/></svg>'
+)
 OPEN_SVG = '<svg xmlns="http://www.w3.org/2000/svg"><path d="M 10 10 L 50 10 L 50 50"/></svg>'
 
 
@@ -31,7 +33,7 @@ def test_csv_with_and_without_header_and_npy(tmp_path):
     z = tmp_path / "z.csv"
     z.write_text("\n".join(f"{x},{y},1.0" for x, y in P))
     assert read_contour(z).shape == (40, 3)
-    bom = tmp_path / "bom.csv"                     # Excel's "CSV UTF-8" starts with a byte-order mark
+    bom = tmp_path / "bom.csv"  # Excel's "CSV UTF-8" starts with a byte-order mark
     bom.write_bytes(b"\xef\xbb\xbf" + "\n".join(f"{x},{y}" for x, y in P).encode())
     np.testing.assert_allclose(read_contour(bom), P)  # the first point is data, not a header
 
@@ -42,20 +44,23 @@ def test_svg_closed_path(tmp_path):
     P = read_contour(f, samples=200)
     assert P.shape == (200, 2)
     seg = np.linalg.norm(np.roll(P, -1, 0) - P, axis=1)
-    assert seg.std() / seg.mean() < 0.05      # equally spaced in arc length
+    assert seg.std() / seg.mean() < 0.05  # equally spaced in arc length
     assert P[:, 0].min() == pytest.approx(10, abs=0.5) and P[:, 1].max() == pytest.approx(80, abs=5)
     validate_contour(P, source=str(f), n_harmonics=6)
 
 
-@pytest.mark.parametrize("content, suffix, match", [
-    (OPEN_SVG, ".svg", "no closed path"),
-    ("<svg", ".svg", "not a readable SVG"),
-    ("x,y\n1,2\nfoo,bar\n", ".csv", "line 3"),
-    ("1,2\n1,2,3\n", ".csv", "same number of coordinates"),
-    ("1\n", ".csv", "expected x,y"),
-    ("", ".csv", "no points"),
-    ("1,2", ".dat", "unknown contour format"),
-])
+@pytest.mark.parametrize(
+    "content, suffix, match",
+    [
+        (OPEN_SVG, ".svg", "no closed path"),
+        ("<svg", ".svg", "not a readable SVG"),
+        ("x,y\n1,2\nfoo,bar\n", ".csv", "line 3"),
+        ("1,2\n1,2,3\n", ".csv", "same number of coordinates"),
+        ("1\n", ".csv", "expected x,y"),
+        ("", ".csv", "no points"),
+        ("1,2", ".dat", "unknown contour format"),
+    ],
+)
 def test_bad_files(tmp_path, content, suffix, match):
     f = tmp_path / f"bad{suffix}"
     f.write_text(content)
@@ -78,15 +83,15 @@ def test_validation_errors():
     with pytest.raises(ScenarioError, match="2\\*n_h \\+ 1 = 9"):
         validate_contour(P[:8], source="c.csv", n_harmonics=4)
     with pytest.raises(ScenarioError, match="looks open"):
-        validate_contour(P[:30], source="c.csv")            # three quarters of a circle
-    closed = np.vstack([P[:30], P[:1]])                      # ... closed explicitly: fine
+        validate_contour(P[:30], source="c.csv")  # three quarters of a circle
+    closed = np.vstack([P[:30], P[:1]])  # ... closed explicitly: fine
     assert validate_contour(closed).shape == (30, 2)
     bowtie = np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float)
     assert self_intersections(bowtie)
     with pytest.raises(ScenarioError, match="intersects itself"):
         validate_contour(bowtie, source="c.csv")
     dup = np.vstack([P[:3], P[2:3], P[3:]])
-    assert validate_contour(dup).shape == P.shape             # repeated points dropped
+    assert validate_contour(dup).shape == P.shape  # repeated points dropped
     assert not self_intersections(P)
 
 

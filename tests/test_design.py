@@ -10,6 +10,8 @@ import control
 import numpy as np
 import pytest
 
+from formationkit.errors import AssumptionError, DesignError
+from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 from formationkit.synthesis.checks import (
     require_detectable,
     require_stabilizable,
@@ -19,8 +21,6 @@ from formationkit.synthesis.checks import (
 from formationkit.synthesis.gains import feedback_gain
 from formationkit.synthesis.lmi import solve_lyapunov_lmi, solve_observer_lmi
 from formationkit.synthesis.plan import Plan, design
-from formationkit.errors import AssumptionError, DesignError
-from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 
 # Example-1 of section 4.6
 A1 = np.array([[0.0, -1.0, 1.0], [0.0, 0.0, 0.5], [-1.0, -1.0, 0.0]])
@@ -254,8 +254,9 @@ def test_design_diagnostics_agree_with_the_facts(plans, name):
     np.testing.assert_allclose(g.P, np.linalg.inv(Q), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(g.F, -g.P @ C.T, rtol=1e-9, atol=1e-12)
     assert np.all(np.asarray(d.observer_eigenvalues).real < 0)
-    np.testing.assert_allclose(np.sort_complex(d.observer_eigenvalues),
-                               np.sort_complex(np.linalg.eigvals(A + g.F @ C)), atol=1e-9)
+    np.testing.assert_allclose(
+        np.sort_complex(d.observer_eigenvalues), np.sort_complex(np.linalg.eigvals(A + g.F @ C)), atol=1e-9
+    )
     np.testing.assert_array_equal(g.Gamma, np.eye(C.shape[0]))
     # formation compatibility (4.5) holds on every phase
     assert d.compatibility
@@ -357,7 +358,7 @@ def test_design_leader_input_alpha_below_bound():
     data["protocol"]["alpha"] = 0.05
     t_end = data["simulation"]["t_end"]
     bound = float(np.hypot(0.04, 0.06 - 0.1 * np.exp(-0.2 * t_end)))
-    assert 0.05 < bound
+    assert bound > 0.05
     with pytest.raises(AssumptionError) as exc:
         _design_dict(data)
     msg = str(exc.value)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pyefd
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from formationkit.errors import ScenarioError
 from formationkit.shapes.efd import EFD, EFD3D, DynamicEFD, FitMethod, PlanarEFD3D, choose_n_harmonics
@@ -29,17 +30,19 @@ def efds(draw, n_max=5):
     n = draw(st.integers(1, n_max))
     vals = draw(st.lists(coef, min_size=4 * n + 2, max_size=4 * n + 2))
     v = np.array(vals)
-    return EFD(v[:2], v[2:2 + n], v[2 + n:2 + 2 * n], v[2 + 2 * n:2 + 3 * n], v[2 + 3 * n:])
+    return EFD(v[:2], v[2 : 2 + n], v[2 + n : 2 + 2 * n], v[2 + 2 * n : 2 + 3 * n], v[2 + 3 * n :])
 
 
 @settings(max_examples=25, deadline=None)
 @given(efds())
 def test_points_match_explicit_sum(e):
     delta = np.linspace(0, 2 * np.pi, 17)
-    x = e.center[0] + sum(e.A[k] * np.cos((k + 1) * delta) + e.B[k] * np.sin((k + 1) * delta)
-                          for k in range(e.n_harmonics))
-    y = e.center[1] + sum(e.C[k] * np.cos((k + 1) * delta) + e.D[k] * np.sin((k + 1) * delta)
-                          for k in range(e.n_harmonics))
+    x = e.center[0] + sum(
+        e.A[k] * np.cos((k + 1) * delta) + e.B[k] * np.sin((k + 1) * delta) for k in range(e.n_harmonics)
+    )
+    y = e.center[1] + sum(
+        e.C[k] * np.cos((k + 1) * delta) + e.D[k] * np.sin((k + 1) * delta) for k in range(e.n_harmonics)
+    )
     np.testing.assert_allclose(e.points(delta), np.stack([x, y], 1), atol=1e-12)
     assert e.points(np.zeros((3, 4))).shape == (3, 4, 2)
 
@@ -68,12 +71,12 @@ def test_uniform_round_trip_recovers_coefficients(e, extra):
 def test_printed_equation_2_2_lacks_factor_two():
     M = 50
     P = THESIS.points(2 * np.pi * np.arange(M) / M)
-    delta = 2 * np.pi * np.arange(1, M + 1) / M     # (2.2): i = 1..M, point i at delta_i
-    Pshift = np.roll(P, -1, axis=0)                 # the point at delta_i for i = 1..M
+    delta = 2 * np.pi * np.arange(1, M + 1) / M  # (2.2): i = 1..M, point i at delta_i
+    Pshift = np.roll(P, -1, axis=0)  # the point at delta_i for i = 1..M
     k = np.arange(1, 3)[:, None]
     A_printed = (np.cos(k * delta) @ Pshift[:, 0]) / M
     D_printed = (np.sin(k * delta) @ Pshift[:, 1]) / M
-    np.testing.assert_allclose(A_printed, THESIS.A / 2, atol=1e-12)   # half of the true values
+    np.testing.assert_allclose(A_printed, THESIS.A / 2, atol=1e-12)  # half of the true values
     np.testing.assert_allclose(D_printed, THESIS.D / 2, atol=1e-12)
     f = EFD.fit(P, 2, "uniform")
     np.testing.assert_allclose(f.A, THESIS.A, atol=1e-12)
@@ -157,9 +160,9 @@ def test_planar_3d_transform_identification_and_fit():
     pc = PlanarEFD3D(THESIS, R, p)
     d = np.linspace(0, 2 * np.pi, 33)
     homo = np.concatenate([THESIS.points(d), np.zeros((33, 1)), np.ones((33, 1))], axis=1)
-    np.testing.assert_allclose(pc.points(d), (pc.T @ homo.T).T[:, :3], atol=1e-12)   # (3.2)
+    np.testing.assert_allclose(pc.points(d), (pc.T @ homo.T).T[:, :3], atol=1e-12)  # (3.2)
     e3 = pc.to_efd3d()
-    np.testing.assert_allclose(e3.points(d), pc.points(d), atol=1e-12)              # (3.1) by identification
+    np.testing.assert_allclose(e3.points(d), pc.points(d), atol=1e-12)  # (3.1) by identification
     # fitting from 3-D points via the best-fit plane
     M = 40
     P3 = pc.points(2 * np.pi * np.arange(M) / M)
@@ -179,8 +182,7 @@ def test_planar_3d_transform_identification_and_fit():
 
 
 def test_dynamic_efd_thesis_task2_and_exact_time_derivative():
-    dyn = DynamicEFD.from_strings(["10 + 5*t", "20"], base=THESIS, B="B1 - 3*sin(0.05*pi*t)",
-                                  C="C1 - sin(0.05*pi*t)")
+    dyn = DynamicEFD.from_strings(["10 + 5*t", "20"], base=THESIS, B="B1 - 3*sin(0.05*pi*t)", C="C1 - sin(0.05*pi*t)")
     t = 3.0
     e = dyn.at(t)
     np.testing.assert_allclose(e.B, THESIS.B - 3 * np.sin(0.05 * np.pi * t))

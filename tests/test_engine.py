@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from formationkit.synthesis.plan import design
-from formationkit.errors import ScenarioError, SimulationError
 from formationkit.analysis.metrics import evaluate
+from formationkit.errors import ScenarioError, SimulationError
 from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.runtime import Evaluation
-from formationkit.synthesis.specs import SimulationSettings
 from formationkit.sim.integrators import euler_step, rk4_step
+from formationkit.sim.runtime import Evaluation
 from formationkit.sim.simulate import simulate
+from formationkit.synthesis.plan import design
+from formationkit.synthesis.specs import SimulationSettings
 
 
 class _Linear:
@@ -61,7 +61,7 @@ def test_recording_happens_at_the_save_interval(ex1_dict):
     plan = _ex1(ex1_dict, t_end=2.0, dt=0.01, save_every=0.25)
     ds = simulate(plan).dataset
     assert np.allclose(ds.time.values, np.arange(9) * 0.25)
-    links = len(ex1_dict["graph"]["edges"])          # link_state (time, link): one column per edge of the graph
+    links = len(ex1_dict["graph"]["edges"])  # link_state (time, link): one column per edge of the graph
     assert ds.sizes == {"time": 9, "agent": 9, "component": 3, "output": 2, "input": 2, "link": links}
 
 
@@ -97,11 +97,14 @@ def test_adaptive_integrator_refuses_discontinuous_protocol():
         simulate(plan)
 
 
-@pytest.mark.parametrize("kwargs, fragment", [
-    ({"t_end": 1.0, "dt": 0.3, "save_every": 0.3}, "not a multiple of dt"),
-    ({"t_end": 1.0, "dt": 0.1, "save_every": 0.15}, "save_every"),
-    ({"t_end": 1.0, "dt": 2.0, "save_every": 2.0}, "dt <= t_end"),
-])
+@pytest.mark.parametrize(
+    "kwargs, fragment",
+    [
+        ({"t_end": 1.0, "dt": 0.3, "save_every": 0.3}, "not a multiple of dt"),
+        ({"t_end": 1.0, "dt": 0.1, "save_every": 0.15}, "save_every"),
+        ({"t_end": 1.0, "dt": 2.0, "save_every": 2.0}, "dt <= t_end"),
+    ],
+)
 def test_settings_refuse_inconsistent_times(kwargs, fragment):
     with pytest.raises(SimulationError, match=fragment):
         SimulationSettings(**kwargs)
@@ -128,7 +131,7 @@ def test_chattering_index_separates_switching_from_smooth_inputs():
     from formationkit.analysis.metrics import chattering_index
 
     t = np.arange(0, 10, 0.01)
-    smooth = np.stack([np.sin(t), 5 * np.exp(-t)], axis=-1)[:, None, :]      # (T, 1, 2)
+    smooth = np.stack([np.sin(t), 5 * np.exp(-t)], axis=-1)[:, None, :]  # (T, 1, 2)
     chatter = smooth + 0.05 * np.sign(np.sin(np.pi * t / 0.01 + 0.5))[:, None, None]
     assert chattering_index(t, smooth) < 0.05
     assert chattering_index(t, chatter) > 5.0

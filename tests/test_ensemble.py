@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import builtin_dict
 
+from conftest import builtin_dict
 from formationkit.scenarios.load import load_scenario, parse_scenario
 from formationkit.sim import ensemble
 from formationkit.sim.compiled import CompiledBatch
@@ -34,13 +34,13 @@ def _members() -> list[dict]:
     """Ten-agent runs of one structure: other seeds, gains, formations, graphs, starts; member 3 diverges."""
     out = []
     for k in range(6):
-        d = bench_scenario(10, seed=k)               # seed: initial draws and a different random graph
+        d = bench_scenario(10, seed=k)  # seed: initial draws and a different random graph
         d["simulation"]["t_end"] = 0.5
-        d["protocol"]["c0"] = 1.0 + 0.25 * k         # an adaptive gain's start
+        d["protocol"]["c0"] = 1.0 + 0.25 * k  # an adaptive gain's start
         d["formation"]["phases"][0]["scale"] = 10.0 + k
         d["formation"]["omega"] = 0.1 * (k % 3)
         out.append(d)
-    out[3]["initial"]["x"][0] = "1e4*eta"            # blows up: its status, not a crashed ensemble
+    out[3]["initial"]["x"][0] = "1e4*eta"  # blows up: its status, not a crashed ensemble
     out[4]["protocol"]["start"] = 0.2
     return out
 
@@ -92,7 +92,7 @@ def test_unbatchable_plans_run_alone_in_order(monkeypatch):
     numpy_engine["simulation"].update(t_end=0.5, engine="numpy")
     assert batch_key(_plan(numpy_engine)) is None
     small = [_plan({**m, "seed": 100 + k}) for k, m in enumerate(_members()[:3])]
-    monkeypatch.setattr(ensemble, "RECORD_FLOATS", 1)          # one run per batch: batches split cleanly
+    monkeypatch.setattr(ensemble, "RECORD_FLOATS", 1)  # one run per batch: batches split cleanly
     calls = []
     plans = [small[0], network, small[1], small[2]]
     out = simulate_ensemble(plans, progress=lambda done, total: calls.append((done, total)))
@@ -136,7 +136,7 @@ def test_full_access_members_hear_their_own_leader():
     for k in range(2):
         d = _full_access(builtin_dict("ch4-ex1"))
         d["simulation"]["t_end"] = 0.5
-        d["leader"]["x0"] = [float(v) + 3.0 * k for v in d["leader"]["x0"]]   # same gains: one stacked block
+        d["leader"]["x0"] = [float(v) + 3.0 * k for v in d["leader"]["x0"]]  # same gains: one stacked block
         plans.append(_plan(d))
     assert [len(b) for b in CompiledBatch([build_runtime(p) for p in plans], plans[0].settings).blocks] == [2]
     for a, p in zip(simulate_ensemble(plans), plans):

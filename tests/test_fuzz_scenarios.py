@@ -39,8 +39,10 @@ from formationkit.synthesis.plan import design
 
 EXAMPLES = int(os.environ.get("FORMATIONKIT_FUZZ_EXAMPLES", "40"))
 NAMES = builtin_names()
-DOCS = {name: tomllib.loads(resources.files("formationkit.scenarios.builtin").joinpath(f"{name}.toml").read_text())
-        for name in NAMES}
+DOCS = {
+    name: tomllib.loads(resources.files("formationkit.scenarios.builtin").joinpath(f"{name}.toml").read_text())
+    for name in NAMES
+}
 
 
 def _walk(node, path=()):
@@ -60,19 +62,113 @@ for _doc in DOCS.values():
 KEY_NAMES = sorted(KEY_POOL)
 
 HOSTILE_EXPRESSIONS = [
-    "1/(t-1)", "1/(t - 0.5)", "log(t-3)", "log(-t)", "sqrt(t-2)", "sqrt(-1-t)", "(t-5)**0.5", "1/t", "tan(t)",
-    "1/cos(t)", "t**(10**10)", "2**(10**10)", "2**(-10**10)", "9**9**9", "exp(1000*t)", "exp(exp(exp(t)))",
-    "exp(1000)", "1e400", "1e308*10", "10**300*10**300", "t**t**t", "0**t", "(-1)**t", "t/0", "log(0)",
-    "(" * 40 + "t" + ")" * 40, "+".join(["sin(t)"] * 300), "*".join(["t"] * 200), "sin(" * 35 + "t" + ")" * 35,
-    "Heaviside(t-1)", "step(t-2)", "sign(t-1)", "Abs(t-1)", "Min(t, 1)", "Max(t, 0)", "atan2(t, 0)",
-    "x", "nan", "inf", "I*t", "1j", "__import__('os')", "t.real", "t[0]", "lambda: 1", "(1, 2)", "", "   ",
-    "i/(i-1)", "1/(i-3)", "log(eta)", "1/eta", "sqrt(eta-0.5)", "1/(1-i)", "tau", "theta", "1/sin(theta)",
-    "log(theta)", "B1/0", "exp(t)**50", "(t+1)**100", "t**101", "sin(1e300*t)", "1e-320/t",
+    "1/(t-1)",
+    "1/(t - 0.5)",
+    "log(t-3)",
+    "log(-t)",
+    "sqrt(t-2)",
+    "sqrt(-1-t)",
+    "(t-5)**0.5",
+    "1/t",
+    "tan(t)",
+    "1/cos(t)",
+    "t**(10**10)",
+    "2**(10**10)",
+    "2**(-10**10)",
+    "9**9**9",
+    "exp(1000*t)",
+    "exp(exp(exp(t)))",
+    "exp(1000)",
+    "1e400",
+    "1e308*10",
+    "10**300*10**300",
+    "t**t**t",
+    "0**t",
+    "(-1)**t",
+    "t/0",
+    "log(0)",
+    "(" * 40 + "t" + ")" * 40,
+    "+".join(["sin(t)"] * 300),
+    "*".join(["t"] * 200),
+    "sin(" * 35 + "t" + ")" * 35,
+    "Heaviside(t-1)",
+    "step(t-2)",
+    "sign(t-1)",
+    "Abs(t-1)",
+    "Min(t, 1)",
+    "Max(t, 0)",
+    "atan2(t, 0)",
+    "x",
+    "nan",
+    "inf",
+    "I*t",
+    "1j",
+    "__import__('os')",
+    "t.real",
+    "t[0]",
+    "lambda: 1",
+    "(1, 2)",
+    "",
+    "   ",
+    "i/(i-1)",
+    "1/(i-3)",
+    "log(eta)",
+    "1/eta",
+    "sqrt(eta-0.5)",
+    "1/(1-i)",
+    "tau",
+    "theta",
+    "1/sin(theta)",
+    "log(theta)",
+    "B1/0",
+    "exp(t)**50",
+    "(t+1)**100",
+    "t**101",
+    "sin(1e300*t)",
+    "1e-320/t",
 ]
-SPECIAL_NUMBERS = [float("nan"), float("inf"), float("-inf"), 0, 0.0, -1, -1.0, 1e300, -1e300, 1e-300, 5e-324, 1e-150,
-                   2 ** 63 - 1, -(2 ** 63), 10 ** 30, 1e9, 1e6, 0.5, 3, True, False]
-OTHER_TYPES = [0, 1, -1, 0.5, "t", "x", "", True, [], [1, 2], [[1.0]], {}, {"a": 1}, "linear", "observer",
-               [float("nan")], ["t", "t"]]
+SPECIAL_NUMBERS = [
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    0,
+    0.0,
+    -1,
+    -1.0,
+    1e300,
+    -1e300,
+    1e-300,
+    5e-324,
+    1e-150,
+    2**63 - 1,
+    -(2**63),
+    10**30,
+    1e9,
+    1e6,
+    0.5,
+    3,
+    True,
+    False,
+]
+OTHER_TYPES = [
+    0,
+    1,
+    -1,
+    0.5,
+    "t",
+    "x",
+    "",
+    True,
+    [],
+    [1, 2],
+    [[1.0]],
+    {},
+    {"a": 1},
+    "linear",
+    "observer",
+    [float("nan")],
+    ["t", "t"],
+]
 
 
 def _get(doc, path):
@@ -162,9 +258,12 @@ def load_and_design(name: str, doc: dict) -> None:
 #: traceback's last lines) instead of failing, and nothing is shrunk, so one run collects them all.
 LOG = os.environ.get("FORMATIONKIT_FUZZ_LOG")
 FUZZ_SETTINGS = settings(
-    max_examples=EXAMPLES, deadline=timedelta(seconds=120), derandomize="FORMATIONKIT_FUZZ_EXAMPLES" not in os.environ,
+    max_examples=EXAMPLES,
+    deadline=timedelta(seconds=120),
+    derandomize="FORMATIONKIT_FUZZ_EXAMPLES" not in os.environ,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
-    phases=[Phase.explicit, Phase.reuse, Phase.generate] if LOG else list(Phase))
+    phases=[Phase.explicit, Phase.reuse, Phase.generate] if LOG else list(Phase),
+)
 
 
 def run_case(check, *args) -> None:
@@ -175,16 +274,26 @@ def run_case(check, *args) -> None:
     start = time.perf_counter()
     try:
         check(*args)
-    except Exception as exc:                              # noqa: BLE001 - the campaign records every kind
+    except Exception as exc:
         with open(LOG, "a") as fh:
-            fh.write(json.dumps({"test": check.__name__, "error": f"{type(exc).__name__}: {exc}"[:500],
-                                 "where": traceback.format_exc().splitlines()[-4:-1], "case": repr(args)[:4000]})
-                     + "\n")
+            fh.write(
+                json.dumps(
+                    {
+                        "test": check.__name__,
+                        "error": f"{type(exc).__name__}: {exc}"[:500],
+                        "where": traceback.format_exc().splitlines()[-4:-1],
+                        "case": repr(args)[:4000],
+                    }
+                )
+                + "\n"
+            )
     elapsed = time.perf_counter() - start
     if elapsed > 10:
         with open(LOG, "a") as fh:
-            fh.write(json.dumps({"test": check.__name__, "error": f"slow: {elapsed:.1f} s",
-                                 "case": repr(args)[:4000]}) + "\n")
+            fh.write(
+                json.dumps({"test": check.__name__, "error": f"slow: {elapsed:.1f} s", "case": repr(args)[:4000]})
+                + "\n"
+            )
 
 
 @FUZZ_SETTINGS
@@ -214,27 +323,31 @@ REGRESSIONS = {
     "nan-initial-state": _with("ch4-ex1", (("initial", "x", 0), "log(eta - 2)")),
     "giant-exponent": _with("ch4-ex1", (("formation", "phases", 0, "h", 2), "t**(10**10)")),
     "nan-in-matrix": _with("ch4-ex1-designed", (("agents", "A", 0, 0), float("nan"))),
-    "huge-fleet": _with("ch4-ex1", (("graph", "followers"), 10 ** 12)),
+    "huge-fleet": _with("ch4-ex1", (("graph", "followers"), 10**12)),
     "recording-too-large": _with("ch4-ex1", (("simulation", "t_end"), 1e6), (("simulation", "save_every"), _DROP)),
     # campaign seed 1 (300 examples)
     "schedule-edge-of-one-entry (IndexError)": _with(
-        "ch4-ex3-switching", (("network", "schedule", 0, "edges", 0), [1])),
+        "ch4-ex3-switching", (("network", "schedule", 0, "edges", 0), [1])
+    ),
     "ragged-given-Q (inhomogeneous array)": _with("ch4-ex1", (("gains", "Q", 0), [1.0])),
     "ragged-explicit-initial-states": _with("ch4-ex1", (("initial", "x"), [[0.0, 1.0, 2.0], [1.0]])),
-    "node-id-beyond-int64 (OverflowError)": _with("ch4-ex1", (("graph", "edges", 0, 1), 10 ** 30)),
+    "node-id-beyond-int64 (OverflowError)": _with("ch4-ex1", (("graph", "edges", 0, 1), 10**30)),
     # campaign seed 2 (1500 examples)
     "dt-denormal (t_end/dt overflows)": _with("ch2-case1", (("simulation", "dt"), 5e-324)),
     "dt-tiny (more than 1e15 steps)": _with("ch2-case1", (("simulation", "dt"), 1e-199)),
-    "degenerate-curve (no area; NaN implicit polynomial)": _with("ch2-robotino-tvf",
-                                                                 (("mission", "shape", "D", 0), 0.0)),
-    "curve-centre-1e300 (overflow in implicitize)": _with("ch2-robotino-circle",
-                                                          (("mission", "shape", "center", 0), 1e300)),
+    "degenerate-curve (no area; NaN implicit polynomial)": _with(
+        "ch2-robotino-tvf", (("mission", "shape", "D", 0), 0.0)
+    ),
+    "curve-centre-1e300 (overflow in implicitize)": _with(
+        "ch2-robotino-circle", (("mission", "shape", "center", 0), 1e300)
+    ),
     # campaign seed 3 (3000 examples)
     "omni-not-a-table (TypeError)": _with("ch2-robotino-circle", (("groups", 1, "params", "omni"), 0)),
     "K4-a-number (TypeError)": _with("ch2-uav-ugv", (("groups", 1, "params", "K4"), 3.0)),
     "lambda1-denormal (flow horizon overflows)": _with("ch2-robotino-tvf", (("mission", "lambda1"), 5e-324)),
-    "flow-overflow-far-start (RuntimeWarning)": _with("ch3-moving-curve", (("mission", "lambda1"), 1e9),
-                                                      (("groups", 0, "initial", 4, 0), 1e9)),
+    "flow-overflow-far-start (RuntimeWarning)": _with(
+        "ch3-moving-curve", (("mission", "lambda1"), 1e9), (("groups", 0, "initial", 4, 0), 1e9)
+    ),
     # campaign seed 4 (2500 examples)
     "robot-start-at-1e300 (cKDTree overflow)": _with("ch3-moving-curve", (("groups", 0, "initial", 2, 0), 1e300)),
     # campaign seed 5 (4000 examples)
@@ -252,10 +365,12 @@ def test_fuzz_regressions_refuse_cleanly(case):
 #: Found failures whose fixed answer may be a design or a refusal: they must only end cleanly (and soon).
 REGRESSIONS_ANY = {
     "tvf-mission-very-long-run (self-intersection loop of 4e6 samples)": _with(
-        "ch2-robotino-tvf", (("simulation", "t_end"), 1e6), (("simulation", "save_every"), 1e6)),
+        "ch2-robotino-tvf", (("simulation", "t_end"), 1e6), (("simulation", "save_every"), 1e6)
+    ),
     # campaign seed 7 (6000 examples): sympy.simplify of the altitude profile ran for minutes
-    "subnormal-leader-altitude (minutes in sympy.simplify)": _with("ch4-ex3-delays-designed",
-                                                                   (("leader", "x0", 2), 5e-324)),
+    "subnormal-leader-altitude (minutes in sympy.simplify)": _with(
+        "ch4-ex3-delays-designed", (("leader", "x0", 2), 5e-324)
+    ),
 }
 
 

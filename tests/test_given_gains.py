@@ -26,8 +26,9 @@ def designed():
 def test_given_gains_equal_to_the_designed_ones_are_accepted_and_reported(designed):
     g = designed.gains
     table = ", ".join(f"{k} = {_matrix(v)}" for k, v in (("K", g.K), ("Q", g.Q), ("F", g.F), ("S", g.S)))
-    res = CliRunner().invoke(app, ["check", "ch4-ex2-designed", "--json", "--set", "protocol.alpha=0.08",
-                                   "--set", f"gains={{{table}}}"])
+    res = CliRunner().invoke(
+        app, ["check", "ch4-ex2-designed", "--json", "--set", "protocol.alpha=0.08", "--set", f"gains={{{table}}}"]
+    )
     assert res.exit_code == 0, res.output
     gains = json.loads(res.stdout)["gains"]
     assert gains["given"] == ["K", "Q", "F", "S", "alpha"] and gains["designed"] == []
@@ -41,8 +42,11 @@ def _with_gains(**gains):
 
 
 def test_a_given_Q_is_checked_against_lmi_4_41(designed):
-    with pytest.raises(AssumptionError, match=r"gains.Q fails LMI \(4.41\): the largest eigenvalue of "
-                                              r"Q A \+ A\^T Q - 2 C\^T C is 0.4142"):
+    with pytest.raises(
+        AssumptionError,
+        match=r"gains.Q fails LMI \(4.41\): the largest eigenvalue of "
+        r"Q A \+ A\^T Q - 2 C\^T C is 0.4142",
+    ):
         design(_with_gains(Q=np.eye(4)))
     with pytest.raises(AssumptionError, match="gains.Q is not symmetric"):
         design(_with_gains(Q=designed.gains.Q + np.triu(np.ones((4, 4)), 1)))
@@ -52,7 +56,7 @@ def test_a_given_Q_is_checked_against_lmi_4_41(designed):
 
 def test_a_given_F_must_be_minus_Q_inverse_C_transpose(designed):
     g = designed.gains
-    design(_with_gains(Q=g.Q, F=g.F * (1 + 1e-3)))                    # printed rounding passes
+    design(_with_gains(Q=g.Q, F=g.F * (1 + 1e-3)))  # printed rounding passes
     with pytest.raises(AssumptionError, match=r"gains.F is not -Q\^-1 C\^T for the given Q"):
         design(_with_gains(Q=g.Q, F=2 * g.F))
     with pytest.raises(ScenarioError, match="gains.F needs gains.Q"):
@@ -60,8 +64,11 @@ def test_a_given_F_must_be_minus_Q_inverse_C_transpose(designed):
 
 
 def test_a_given_S_is_checked_against_lmi_4_59(designed):
-    with pytest.raises(AssumptionError, match=r"gains.S fails LMI \(4.59\): the largest eigenvalue of "
-                                              r"S \(A \+ BK\) \+ \(A \+ BK\)\^T S is .*, not < 0"):
+    with pytest.raises(
+        AssumptionError,
+        match=r"gains.S fails LMI \(4.59\): the largest eigenvalue of "
+        r"S \(A \+ BK\) \+ \(A \+ BK\)\^T S is .*, not < 0",
+    ):
         design(_with_gains(S=np.eye(4)))
     with pytest.raises(ScenarioError, match=r"gains.S is the S of LMI \(4.59\), used by protocol \(4.56\) only"):
         design(load_scenario("ch4-ex1", overrides=[f"gains.S={_matrix(np.eye(3))}"]))

@@ -18,6 +18,7 @@ def _plain(msg: str) -> str:
     """Undo NumPy 2 scalar reprs (``np.int64(2)`` -> ``2``) so that content, not formatting, is checked."""
     return re.sub(r"np\.\w+\(([^()]*)\)", r"\1", msg)
 
+
 HYP = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -28,8 +29,8 @@ def _reweighted(topo: Topology, rng: np.random.Generator) -> Topology:
 
 
 graph_cases = st.tuples(
-    st.integers(min_value=1, max_value=25),          # followers
-    st.floats(min_value=1.0, max_value=4.0),        # mean in-degree
+    st.integers(min_value=1, max_value=25),  # followers
+    st.floats(min_value=1.0, max_value=4.0),  # mean in-degree
     st.integers(min_value=0, max_value=2**32 - 1),  # seed
 )
 
@@ -173,13 +174,13 @@ def test_random_spanning_has_spanning_tree(case):
 @pytest.mark.parametrize(
     ("n", "edges", "strong", "undirected"),
     [
-        (3, [(0, 1), (1, 2), (2, 3), (3, 1)], True, False),                     # directed ring
-        (3, [(0, 1), (1, 2), (2, 3)], False, False),                            # directed chain
-        (3, [(0, 1), (1, 2), (2, 1), (2, 3), (3, 2)], True, True),              # undirected path
-        (3, [(0, 1), (0, 2), (0, 3)], False, True),                             # no follower edges
-        (4, [(0, 1), (1, 2), (2, 1), (3, 4), (4, 3), (0, 3)], False, True),     # two undirected parts
-        (3, [(0, 1), (1, 2, 1.0), (2, 1, 2.0), (2, 3), (3, 2)], True, False),   # asymmetric weights
-        (1, [(0, 1)], True, True),                                              # single follower
+        (3, [(0, 1), (1, 2), (2, 3), (3, 1)], True, False),  # directed ring
+        (3, [(0, 1), (1, 2), (2, 3)], False, False),  # directed chain
+        (3, [(0, 1), (1, 2), (2, 1), (2, 3), (3, 2)], True, True),  # undirected path
+        (3, [(0, 1), (0, 2), (0, 3)], False, True),  # no follower edges
+        (4, [(0, 1), (1, 2), (2, 1), (3, 4), (4, 3), (0, 3)], False, True),  # two undirected parts
+        (3, [(0, 1), (1, 2, 1.0), (2, 1, 2.0), (2, 3), (3, 2)], True, False),  # asymmetric weights
+        (1, [(0, 1)], True, True),  # single follower
     ],
 )
 def test_connectivity_flags(n, edges, strong, undirected):

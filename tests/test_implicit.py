@@ -6,19 +6,39 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from formationkit.errors import ScenarioError
 from formationkit.io.contour import self_intersections
 from formationkit.shapes.efd import EFD, PlanarEFD3D
-from formationkit.shapes.implicit import (ExtraneousBranchWarning, ImplicitPolynomial, PlanarImplicit3D, curve_residual,
-                                          extraneous_branches, implicitize)
+from formationkit.shapes.implicit import (
+    ExtraneousBranchWarning,
+    ImplicitPolynomial,
+    PlanarImplicit3D,
+    curve_residual,
+    extraneous_branches,
+    implicitize,
+)
 
 THESIS = EFD([10, 20], [7, 0.5], [3, 0], [1, 0.2], [7, 1])
 #: The IPF printed in section 2.7 for THESIS, as (i, j, a_ij) of x^i y^j.
-PRINTED_IPF = [(4, 0, 1e-3), (3, 1, -1 / 2600), (3, 0, -9e-3), (2, 2, 5e-4), (2, 1, -0.026), (2, 0, 0.39),
-               (1, 3, -1e-4), (1, 2, 4e-3), (1, 1, -0.1), (1, 0, -0.57), (0, 3, 2.5e-3), (0, 2, -0.04),
-               (0, 1, -1.8), (0, 0, 27.3)]
+PRINTED_IPF = [
+    (4, 0, 1e-3),
+    (3, 1, -1 / 2600),
+    (3, 0, -9e-3),
+    (2, 2, 5e-4),
+    (2, 1, -0.026),
+    (2, 0, 0.39),
+    (1, 3, -1e-4),
+    (1, 2, 4e-3),
+    (1, 1, -0.1),
+    (1, 0, -0.57),
+    (0, 3, 2.5e-3),
+    (0, 2, -0.04),
+    (0, 1, -1.8),
+    (0, 0, 27.3),
+]
 
 
 def random_efd(rng, n, decay=2.0, spread=0.3):
@@ -58,7 +78,7 @@ def test_circle_closed_form():
     expected[2, 0] = expected[0, 2] = 1
     expected[1, 0], expected[0, 1], expected[0, 0] = -2 * x0, -2 * y0, x0**2 + y0**2 - R**2
     factor = W[2, 0]
-    assert factor == pytest.approx(1 / (2 * R), rel=1e-12)   # positive, mean ||grad H|| = 2 R factor = 1
+    assert factor == pytest.approx(1 / (2 * R), rel=1e-12)  # positive, mean ||grad H|| = 2 R factor = 1
     np.testing.assert_allclose(W / factor, expected, atol=1e-11)
     assert H.value(x0, y0) == pytest.approx(-R / 2)
 
@@ -69,7 +89,7 @@ def test_ellipse_is_the_conic(seed):
     e = EFD(rng.normal(size=2) * 3, [rng.uniform(1, 3)], [rng.normal()], [rng.normal()], [rng.uniform(1, 3)])
     H = implicitize(e)
     Mi = np.linalg.inv(np.array([[e.A[0], e.B[0]], [e.C[0], e.D[0]]]))
-    Q = Mi.T @ Mi                                            # (q - c)^T Q (q - c) - 1 = 0
+    Q = Mi.T @ Mi  # (q - c)^T Q (q - c) - 1 = 0
     c = e.center
     conic = np.zeros((3, 3))
     conic[2, 0], conic[0, 2], conic[1, 1] = Q[0, 0], Q[1, 1], 2 * Q[0, 1]
@@ -117,6 +137,7 @@ def test_signs_at_interior_points_by_winding_number():
         q = rng.uniform(lo, hi, size=(400, 2))
         w = winding(curve, q)
         from scipy.spatial import cKDTree
+
         far = cKDTree(curve).query(q)[0] > 0.05 * np.ptp(curve, axis=0).max()
         inside = (w != 0) & far
         assert inside.sum() > 20
@@ -147,8 +168,9 @@ def test_thesis_section_2_7_printed_ipf_does_not_vanish():
     """
     H = implicitize(THESIS)
     assert curve_residual(H, THESIS) < 1e-12
-    printed = ImplicitPolynomial.from_terms([{"i": i, "j": j, "coefficient": c} for i, j, c in PRINTED_IPF],
-                                            center=(10, 20), scale=8.0)
+    printed = ImplicitPolynomial.from_terms(
+        [{"i": i, "j": j, "coefficient": c} for i, j, c in PRINTED_IPF], center=(10, 20), scale=8.0
+    )
     d = 2 * np.pi * np.arange(10_000) / 10_000
     P = THESIS.points(d)
     v = printed.value(*P.T) / mean_grad(printed, THESIS)
@@ -159,7 +181,7 @@ def test_thesis_section_2_7_printed_ipf_does_not_vanish():
         if (i, j) not in ((0, 2), (0, 1), (0, 0), (1, 3), (1, 0), (0, 3)):
             assert ours[i, j] == pytest.approx(c, rel=0.15), (i, j)
     assert ours[3, 1] == pytest.approx(-1 / 2600, rel=1e-3)
-    assert ours[0, 4] == pytest.approx(5.78e-5, rel=1e-2)       # missing from the print
+    assert ours[0, 4] == pytest.approx(5.78e-5, rel=1e-2)  # missing from the print
 
 
 def test_gradient_and_terms_round_trip():
@@ -170,8 +192,9 @@ def test_gradient_and_terms_round_trip():
     v, g = H.value_and_gradient(x, y)
     np.testing.assert_allclose(v, H.value(x, y), atol=1e-13)
     h = 1e-6
-    num = np.stack([(H.value(x + h, y) - H.value(x - h, y)) / (2 * h),
-                    (H.value(x, y + h) - H.value(x, y - h)) / (2 * h)], axis=1)
+    num = np.stack(
+        [(H.value(x + h, y) - H.value(x - h, y)) / (2 * h), (H.value(x, y + h) - H.value(x, y - h)) / (2 * h)], axis=1
+    )
     np.testing.assert_allclose(g, num, atol=1e-6)
     # world monomials evaluate to the same H
     W = H.monomial_coefficients()
@@ -183,7 +206,7 @@ def test_gradient_and_terms_round_trip():
 
 
 def test_degenerate_curves():
-    twice = EFD([1, 1], [0, 2], [0, 0], [0, 0], [0, 2])            # a circle traversed twice
+    twice = EFD([1, 1], [0, 2], [0, 0], [0, 0], [0, 2])  # a circle traversed twice
     H = implicitize(twice)
     assert curve_residual(H, twice) < 1e-12
     assert H.value(1, 1) < 0 and H.value(4, 1) > 0
@@ -203,7 +226,7 @@ def test_extraneous_branches_are_detected_and_warned():
     assert extraneous_branches(implicitize(circle), circle).shape[0] == 0
     with warnings.catch_warnings():
         warnings.simplefilter("error", ExtraneousBranchWarning)
-        implicitize(THESIS)   # the thesis shape has none
+        implicitize(THESIS)  # the thesis shape has none
     rng = np.random.default_rng(0)
     k = np.arange(1, 6)
     A, B, C, D = rng.normal(size=(4, 5)) * 0.3 / k**2
@@ -225,7 +248,7 @@ def test_planar_3d_implicit_function():
     np.testing.assert_allclose(H3.normal, R[:, 2])
     q = C[:5] + 0.7 * H3.normal
     np.testing.assert_allclose(H3.plane_distance(q), 0.7, atol=1e-12)
-    np.testing.assert_allclose(H3.value(q), 0.0, atol=1e-12)      # H is a cylinder over the curve
+    np.testing.assert_allclose(H3.value(q), 0.0, atol=1e-12)  # H is a cylinder over the curve
     F, gF = H3.potential(q, lambda2=2.0)
     np.testing.assert_allclose(F, 0.5 * 2.0 * 0.49, atol=1e-12)
     np.testing.assert_allclose(gF @ H3.normal, 2.0 * 0.7, atol=1e-10)
@@ -235,7 +258,11 @@ def test_planar_3d_implicit_function():
     num = np.stack([(H3.value(x + h * e) - H3.value(x - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
     np.testing.assert_allclose(g, num, atol=1e-6)
     W = H3.monomial_coefficients()
-    naive = sum(W[i, j, k] * x[:, 0]**i * x[:, 1]**j * x[:, 2]**k
-                for i in range(5) for j in range(5 - i) for k in range(5 - i - j))
+    naive = sum(
+        W[i, j, k] * x[:, 0] ** i * x[:, 1] ** j * x[:, 2] ** k
+        for i in range(5)
+        for j in range(5 - i)
+        for k in range(5 - i - j)
+    )
     np.testing.assert_allclose(naive, H3.value(x), atol=1e-8)
     assert all(set(t) == {"i", "j", "k", "coefficient"} for t in H3.to_dict()["terms"])

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import HANG_WATCHDOG_S
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -17,18 +19,30 @@ ROOT = Path(__file__).resolve().parents[1]
 def installed(tmp_path_factory):
     """formationkit built as a wheel and installed (without dependencies) into a bare directory."""
     tmp = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                    "-w", str(tmp / "dist"), str(ROOT)], check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp / "dist"), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
     (wheel,) = (tmp / "dist").glob("formationkit-*.whl")
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(tmp / "site"),
-                    str(wheel)], check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(tmp / "site"), str(wheel)],
+        check=True,
+        capture_output=True,
+    )
     return tmp / "site"
 
 
 def _python(site: Path, code: str, *args: str) -> subprocess.CompletedProcess:
     env = os.environ | {"PYTHONPATH": str(site)}
-    return subprocess.run([sys.executable, "-c", code, *args], env=env, cwd=site.parent, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
+        env=env,
+        cwd=site.parent,
+        capture_output=True,
+        text=True,
+        timeout=HANG_WATCHDOG_S,
+    )
 
 
 def test_the_installed_package_is_the_one_imported(installed):
@@ -38,11 +52,22 @@ def test_the_installed_package_is_the_one_imported(installed):
 
 
 def test_bench_runs_from_the_installed_wheel(installed):
-    res = _python(installed, "import sys; from formationkit.cli import app; sys.argv[0] = 'formationkit'; app()",
-                  "bench", "--sizes", "4", "--min-seconds", "0.01", "--json")
+    """A small bench entry that needs no compilation (chapter 2's unicycles run on NumPy): the wheel's own
+    first numba compile would only measure the machine, and the compiled kernels are tested in place."""
+    res = _python(
+        installed,
+        "import sys; from formationkit.cli import app; sys.argv[0] = 'formationkit'; app()",
+        "bench",
+        "--unicycle-sizes",
+        "16",
+        "--min-seconds",
+        "0.01",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     (row,) = json.loads(res.stdout)
-    assert row["n"] == 4 and row["agent_steps_per_s"] > 0 and row["naive_agent_steps_per_s"] > 0
+    assert row["case"] == "unicycles-deployment" and row["n"] == 16
+    assert row["agent_steps_per_s"] > 0 and row["naive_agent_steps_per_s"] > 0
 
 
 def test_the_wheel_ships_the_builtin_scenarios(installed):

@@ -9,6 +9,7 @@ importer, and imports of the bare package ``formationkit`` are ignored.
 from __future__ import annotations
 
 import ast
+import itertools
 from pathlib import Path
 
 import pytest
@@ -16,8 +17,19 @@ import pytest
 #: Lowest to highest; ``formationkit.X.Y`` belongs to the layer of ``formationkit.X``.
 LAYERS: list[list[str]] = [
     ["errors", "enums", "expressions", "graphs", "registry", "params"],
-    ["shapes"], ["dynamics"], ["controllers"], ["plants"], ["protocols"], ["network"],
-    ["scenarios"], ["synthesis"], ["sim"], ["analysis"], ["io"], ["viz"], ["studies"],
+    ["shapes"],
+    ["dynamics"],
+    ["controllers"],
+    ["plants"],
+    ["protocols"],
+    ["network"],
+    ["scenarios"],
+    ["synthesis"],
+    ["sim"],
+    ["analysis"],
+    ["io"],
+    ["viz"],
+    ["studies"],
     ["cli"],
 ]
 PACKAGE = "formationkit"
@@ -52,8 +64,7 @@ def collect_imports(pkg_root: Path) -> tuple[set[str], list[Import]]:
                 for alias in node.names:  # `from pkg import sub` imports pkg.sub
                     sub = f"{base}.{alias.name}"
                     targets.append(sub if sub in modules else base)
-            found |= {(name, t, where, node.lineno) for t in targets
-                      if t.startswith(PACKAGE + ".") and t != name}
+            found |= {(name, t, where, node.lineno) for t in targets if t.startswith(PACKAGE + ".") and t != name}
     return set(modules) - {PACKAGE}, sorted(found, key=lambda i: (i[2], i[3], i[1]))
 
 
@@ -73,8 +84,10 @@ def layer_violations(pkg_root: Path) -> list[str]:
         if src and not dst:
             out.append(f"{path}:{line}: {importer} imports {target}, in no layer: {hint}")
         elif src and dst and dst[0] > src[0]:
-            out.append(f"{path}:{line}: {importer} ({src[1]}) imports {target} "
-                       f"({dst[1]}), a higher layer ({dst[0]} > {src[0]})")
+            out.append(
+                f"{path}:{line}: {importer} ({src[1]}) imports {target} "
+                f"({dst[1]}), a higher layer ({dst[0]} > {src[0]})"
+            )
     return out
 
 
@@ -134,7 +147,7 @@ def import_cycles(pkg_root: Path) -> list[str]:
         if start not in covered:
             chain = _shortest_cycle(graph, start)
             covered.update(chain)
-            where = ", ".join(graph[a][b] for a, b in zip(chain, chain[1:]))
+            where = ", ".join(graph[a][b] for a, b in itertools.pairwise(chain))
             out.append(f"cycle: {' -> '.join(chain)} ({where})")
     return out
 
@@ -157,7 +170,7 @@ def test_checker_self_test(tmp_path: Path) -> None:
     for rel, text in {
         "__init__.py": "from .cli import main\n",  # exempt importer
         "errors.py": "import numpy\nfrom formationkit import __version__\n"
-                     "def f():\n    from .shapes.core import x, y\n",  # upward, lazy
+        "def f():\n    from .shapes.core import x, y\n",  # upward, lazy
         "shapes/__init__.py": "from . import core\nthing = 1\n",
         "shapes/core.py": "from . import thing\nfrom ..errors import E\n",
         "cli.py": "import formationkit.shapes.core\n",  # downward: allowed

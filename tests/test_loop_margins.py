@@ -12,7 +12,7 @@ from formationkit.controllers.quadrotor_cascade import CascadeController
 from formationkit.errors import ModelError
 from formationkit.studies.loop_margins import attitude_loop, delay_margin_of, loop_delay_margins
 
-K_EX2 = np.array([[-1.6, 0.0, -2.6, 0.0], [0.0, -1.6, 0.0, -2.6]])   # Example-2
+K_EX2 = np.array([[-1.6, 0.0, -2.6, 0.0], [0.0, -1.6, 0.0, -2.6]])  # Example-2
 
 
 def _pd_delay_margin(kp: float, kd: float) -> float:
@@ -35,14 +35,14 @@ def _delayed_loop_growth(L: ct.TransferFunction, delay: float, dt: float = 1e-4,
     """Ratio of the late to the early peak of the unity-feedback loop ``L`` with a pure input delay."""
     sys = ct.ss(L)
     A, B, C = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C))
-    n_delay = int(round(delay / dt))
+    n_delay = round(delay / dt)
     buffer = np.zeros(n_delay + 1)
     x = np.zeros(A.shape[0])
-    x[0] = 1.0                                   # an initial perturbation
+    x[0] = 1.0  # an initial perturbation
     peaks = []
     for k in range(int(t_end / dt)):
         y = float((C @ x)[0])
-        buffer[k % (n_delay + 1)] = -y           # u(t) = -y(t), applied n_delay steps later
+        buffer[k % (n_delay + 1)] = -y  # u(t) = -y(t), applied n_delay steps later
         u = buffer[(k + 1) % (n_delay + 1)]
         x = x + dt * (A @ x + B[:, 0] * u)
         peaks.append(abs(y))

@@ -7,14 +7,13 @@ import pytest
 import xarray as xr
 
 from conftest import builtin_dict
-from formationkit.network.spec import NetworkSpec
-from formationkit.sim.engine import integrate
-from formationkit.sim.simulate import build_runtime
-from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.analysis.metrics import evaluate
+from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.network.history import History
+from formationkit.network.spec import NetworkSpec
 from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.simulate import simulate
+from formationkit.sim.engine import integrate
+from formationkit.sim.simulate import build_runtime, simulate
 from formationkit.synthesis.plan import design
 
 
@@ -42,11 +41,14 @@ def _without_key(ds):
     return out
 
 
-@pytest.mark.parametrize("network", [
-    {},
-    {"output_delay": [{"start": 0.0, "delay": 0.0}], "input_delay": [{"start": 0.0, "delay": 0}]},
-    {"loss": {"probability": 0.0}, "noise": {"std": 0.0}},
-])
+@pytest.mark.parametrize(
+    "network",
+    [
+        {},
+        {"output_delay": [{"start": 0.0, "delay": 0.0}], "input_delay": [{"start": 0.0, "delay": 0}]},
+        {"loss": {"probability": 0.0}, "noise": {"std": 0.0}},
+    ],
+)
 def test_a_perfect_network_table_changes_nothing_bit_for_bit(network):
     plain = simulate(_plan(_short_ex1())).dataset
     d = _short_ex1()
@@ -66,9 +68,13 @@ def test_a_schedule_of_the_same_graph_changes_nothing_bit_for_bit():
 def test_switching_among_spanning_trees_still_converges():
     d = builtin_dict("ch4-ex1")
     alt = [[0, 1], [1, 3], [3, 2], [2, 4], [4, 5], [5, 6], [6, 7], [7, 8], [8, 6], [1, 5]]
-    d["network"] = {"schedule": [{"start": 0.0, "end": 5.0, "edges": _edges(d)},
-                                 {"start": 5.0, "end": 10.0, "edges": alt},
-                                 {"start": 10.0, "edges": _edges(d)}]}
+    d["network"] = {
+        "schedule": [
+            {"start": 0.0, "end": 5.0, "edges": _edges(d)},
+            {"start": 5.0, "end": 10.0, "edges": alt},
+            {"start": 10.0, "edges": _edges(d)},
+        ]
+    }
     d["simulation"]["t_end"] = 25.0
     tr = simulate(_plan(d))
     m = evaluate(tr)
@@ -80,9 +86,13 @@ def test_switching_among_spanning_trees_still_converges():
 def test_interval_without_spanning_tree_is_reported_exactly():
     d = _short_ex1(6.0)
     cut = [e for e in _edges(d) if e[1] not in (3, 5)]
-    d["network"] = {"schedule": [{"start": 0.0, "end": 2.0, "edges": _edges(d)},
-                                 {"start": 2.0, "end": 4.0, "edges": cut},
-                                 {"start": 4.0, "edges": _edges(d)}]}
+    d["network"] = {
+        "schedule": [
+            {"start": 0.0, "end": 2.0, "edges": _edges(d)},
+            {"start": 2.0, "end": 4.0, "edges": cut},
+            {"start": 4.0, "edges": _edges(d)},
+        ]
+    }
     plan = _plan(d)
     # 3 and 5 hear nobody; the cycle 6 -> 7 -> 8 -> 6 is fed only by 5, so it is cut off too
     expected = [{"start": 2.0, "end": 4.0, "cut_off": [3, 5, 6, 7, 8]}]
@@ -102,6 +112,7 @@ def test_agent_failure_and_link_cut_are_reported():
     # agent 4 feeds 5 (and 5 feeds 6, 7, 8 only through the ring): from 1 s, 5..8 are cut off;
     # 3 -> 5 keeps 5 reachable in the ch4-ex1 graph, so compute the expectation from the graph itself
     from formationkit.graphs import Topology
+
     after_fail = Topology.from_edges(8, [e for e in _edges(d) if e[0] != 4])
     after_cut = Topology.from_edges(8, [e for e in _edges(d) if e[0] != 4 and (e[0], e[1]) != (0, 1)])
     expected = []
@@ -117,17 +128,16 @@ def test_distance_links_form_and_break_with_hysteresis():
     d["network"] = {"range": {"radius": 12.0, "hysteresis": 1.0}}
     channel = build_runtime(_plan(d))[0].channel
     y = np.zeros((2, 9))
-    y[0] = np.arange(9) * 100.0          # everyone far apart ...
-    y[0, 2] = y[0, 1] + 12.5             # ... but 1 and 2 within radius + hysteresis, outside radius
+    y[0] = np.arange(9) * 100.0  # everyone far apart ...
+    y[0, 2] = y[0, 1] + 12.5  # ... but 1 and 2 within radius + hysteresis, outside radius
     assert (1, 2) not in set(zip(channel._range_topology(y).sources, channel._range_topology(y).targets))
-    y[0, 2] = y[0, 1] + 11.0             # within radius: the link forms (both ways)
-    links = set(zip(*(a.tolist() for a in (channel._range_topology(y).sources,
-                                            channel._range_topology(y).targets))))
+    y[0, 2] = y[0, 1] + 11.0  # within radius: the link forms (both ways)
+    links = set(zip(*(a.tolist() for a in (channel._range_topology(y).sources, channel._range_topology(y).targets))))
     assert {(1, 2), (2, 1)} <= links
-    y[0, 2] = y[0, 1] + 12.5             # back in the hysteresis band: the link stays
+    y[0, 2] = y[0, 1] + 12.5  # back in the hysteresis band: the link stays
     topo = channel._range_topology(y)
     assert (1, 2) in set(zip(topo.sources.tolist(), topo.targets.tolist()))
-    y[0, 2] = y[0, 1] + 13.5             # beyond radius + hysteresis: it breaks
+    y[0, 2] = y[0, 1] + 13.5  # beyond radius + hysteresis: it breaks
     topo = channel._range_topology(y)
     assert (1, 2) not in set(zip(topo.sources.tolist(), topo.targets.tolist()))
 
@@ -152,20 +162,21 @@ def test_history_interpolates_the_past():
     now = 2.9
     for tau in (0.05, 0.25, 0.73):
         got = h.at(now - tau, now, np.array([np.sin(now), 2 * now]))
-        assert got[1] == pytest.approx(2 * (now - tau), abs=1e-12)          # linear: exact
-        assert got[0] == pytest.approx(np.sin(now - tau), abs=2e-3)         # to interpolation accuracy
+        assert got[1] == pytest.approx(2 * (now - tau), abs=1e-12)  # linear: exact
+        assert got[0] == pytest.approx(np.sin(now - tau), abs=2e-3)  # to interpolation accuracy
 
 
 def test_a_delayed_message_is_the_senders_output_tau_earlier():
     """With a delay, what agent 2 receives from agent 1 equals agent 1's message tau seconds earlier."""
     d = _short_ex1(2.0)
-    tau = 0.23                                   # not a multiple of dt = 0.005
+    tau = 0.23  # not a multiple of dt = 0.005
     d["network"] = {"output_delay": [{"start": 0.0, "delay": tau}]}
     plan = _plan(d)
     loop, X = build_runtime(plan, np.random.default_rng(0))
     dt = plan.settings.dt
     sent_log = []
     from formationkit.sim.integrators import rk4_step
+
     for k in range(200):
         t = k * dt
         loop.begin_step(t, X)
@@ -173,6 +184,7 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
         h, _ = loop.references(t)
         x, z = loop.formation_states(X), loop.protocol_states(X)
         from formationkit.protocols.base import Measurements
+
         own = Measurements(loop.agent.output(x), h, None, None)
         sent_log.append((t, loop.protocol.transmit(own, z)["s"].copy()))
         X = rk4_step(loop.evaluate, t, X, (k + 1) * dt, first)
@@ -181,8 +193,12 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
     delayed = loop.channel._histories["s"].at(t_now - tau, t_now, s_now)
     times = np.array([t for t, _ in sent_log])
     values = np.stack([s for _, s in sent_log])
-    expected = np.array([[np.interp(t_now - tau, times, values[:, r, c]) for c in range(values.shape[2])]
-                         for r in range(values.shape[1])])
+    expected = np.array(
+        [
+            [np.interp(t_now - tau, times, values[:, r, c]) for c in range(values.shape[2])]
+            for r in range(values.shape[1])
+        ]
+    )
     np.testing.assert_allclose(delayed, expected, atol=1e-12)
     assert not np.allclose(delayed, s_now)
 
@@ -229,13 +245,20 @@ def test_loss_is_seeded_and_counted():
     a, b = simulate(plan), simulate(plan)
     xr.testing.assert_identical(a.dataset, b.dataset)
     frac = a.network["delivered_fraction"]
-    assert 0.6 < frac < 0.8                       # ~0.7 over 200 steps x 11 links
+    assert 0.6 < frac < 0.8  # ~0.7 over 200 steps x 11 links
 
 
 def test_gilbert_elliott_bursts_lose_packets():
     d = _short_ex1(1.0)
-    d["network"] = {"loss": {"model": "gilbert-elliott", "p_good_to_bad": 0.2, "p_bad_to_good": 0.3,
-                             "loss_good": 0.0, "loss_bad": 1.0}}
+    d["network"] = {
+        "loss": {
+            "model": "gilbert-elliott",
+            "p_good_to_bad": 0.2,
+            "p_bad_to_good": 0.3,
+            "loss_good": 0.0,
+            "loss_bad": 1.0,
+        }
+    }
     tr = simulate(_plan(d))
     # stationary probability of the bad state: 0.2 / (0.2 + 0.3) = 0.4
     assert 0.45 < tr.network["delivered_fraction"] < 0.75
@@ -262,19 +285,28 @@ def test_byte_counts_match_the_declared_messages(kind, floats):
 
 
 # ---------------------------------------------------------------------- bad input
-@pytest.mark.parametrize("network, error, fragment", [
-    ({"output_delay": [{"start": 0.0, "delay": -0.1}]}, ScenarioError, "negative"),
-    ({"loss": {"probability": 1.5}}, ScenarioError, "network.loss.probability"),
-    ({"loss": {"probability": -0.1}}, ScenarioError, "network.loss.probability"),
-    ({"schedule": [{"start": 0.0, "end": 5.0, "edges": [[0, 1]]}, {"start": 3.0, "edges": [[0, 1]]}]},
-     ScenarioError, "overlap"),
-    ({"schedule": [{"start": 1.0, "edges": [[0, 1]]}]}, ScenarioError, "must start at 0"),
-    ({"schedule": [{"start": 0.0, "end": 5.0, "edges": [[0, 1]]}, {"start": 6.0, "edges": [[0, 1]]}]},
-     ScenarioError, "gap"),
-    ({"schedule": [{"start": 0.0, "edges": [[0, 1], [1, 12]]}]}, ScenarioError, "outside 0..8"),
-    ({"faults": [{"time": 1.0, "agent": 42}]}, ScenarioError, "network.faults[0]"),
-    ({"faults": [{"time": 1.0}]}, ScenarioError, "exactly one of link"),
-])
+@pytest.mark.parametrize(
+    "network, error, fragment",
+    [
+        ({"output_delay": [{"start": 0.0, "delay": -0.1}]}, ScenarioError, "negative"),
+        ({"loss": {"probability": 1.5}}, ScenarioError, "network.loss.probability"),
+        ({"loss": {"probability": -0.1}}, ScenarioError, "network.loss.probability"),
+        (
+            {"schedule": [{"start": 0.0, "end": 5.0, "edges": [[0, 1]]}, {"start": 3.0, "edges": [[0, 1]]}]},
+            ScenarioError,
+            "overlap",
+        ),
+        ({"schedule": [{"start": 1.0, "edges": [[0, 1]]}]}, ScenarioError, "must start at 0"),
+        (
+            {"schedule": [{"start": 0.0, "end": 5.0, "edges": [[0, 1]]}, {"start": 6.0, "edges": [[0, 1]]}]},
+            ScenarioError,
+            "gap",
+        ),
+        ({"schedule": [{"start": 0.0, "edges": [[0, 1], [1, 12]]}]}, ScenarioError, "outside 0..8"),
+        ({"faults": [{"time": 1.0, "agent": 42}]}, ScenarioError, "network.faults[0]"),
+        ({"faults": [{"time": 1.0}]}, ScenarioError, "exactly one of link"),
+    ],
+)
 def test_bad_network_input_is_refused_before_simulating(network, error, fragment):
     d = _short_ex1(1.0)
     d["network"] = network
@@ -285,8 +317,11 @@ def test_bad_network_input_is_refused_before_simulating(network, error, fragment
 
 def test_edge_adaptive_protocol_refuses_a_switching_topology():
     d = _short_ex1(1.0)
-    edges = [[0, 1, 1.0]] + [[i, j, 1.0] for i in range(1, 9) for j in (i % 8 + 1,)] + \
-            [[j, i, 1.0] for i in range(1, 9) for j in (i % 8 + 1,)]
+    edges = (
+        [[0, 1, 1.0]]
+        + [[i, j, 1.0] for i in range(1, 9) for j in (i % 8 + 1,)]
+        + [[j, i, 1.0] for i in range(1, 9) for j in (i % 8 + 1,)]
+    )
     d["graph"]["edges"] = edges
     d["protocol"] = {"kind": "edge-adaptive", "c0": 0.5}
     d["network"] = {"schedule": [{"start": 0.0, "end": 0.5, "edges": edges}, {"start": 0.5, "edges": edges[:-1]}]}
@@ -322,12 +357,20 @@ def test_gilbert_elliott_state_survives_topology_switches():
     from formationkit.network.channel import NetworkChannel
 
     d = _short_ex1(1.0)
-    d["network"] = {"loss": {"model": "gilbert-elliott", "p_good_to_bad": 1.0, "p_bad_to_good": 0.0,
-                             "loss_good": 0.0, "loss_bad": 1.0}}
+    d["network"] = {
+        "loss": {
+            "model": "gilbert-elliott",
+            "p_good_to_bad": 1.0,
+            "p_bad_to_good": 0.0,
+            "loss_good": 0.0,
+            "loss_bad": 1.0,
+        }
+    }
     plan = _plan(d)
     g1 = plan.topology
     g2 = Topology.from_edges(8, _edges(d)[:-1])
     from formationkit.network.schedule import TopologySchedule
+
     spec = NetworkSpec(schedule=TopologySchedule((0.0, 0.05), (g1, g2)), loss=plan.scenario.network.loss)
     ch = NetworkChannel(g1, plan.protocol, spec, dt=0.01, rng=np.random.default_rng(0))
     y = np.zeros((2, 9))

@@ -8,7 +8,6 @@ import re
 import numpy as np
 import pytest
 
-from formationkit.synthesis.plan import build_formation
 from formationkit.dynamics.linear import LinearAgent
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
@@ -20,12 +19,14 @@ from formationkit.shapes.offsets import (
     PolygonOffsets,
     check_compatibility,
 )
+from formationkit.synthesis.plan import build_formation
 
 
 def _agent_rows(offsets, t):
     """``(h, hdot)`` with one row per follower (evaluate() is component-major: one column per follower)."""
     h, hdot = offsets.evaluate(t)
     return h.T, hdot.T
+
 
 ANCHOR = ("sin(theta) - cos(theta)", "2*sin(theta)")
 OMEGA = 0.15
@@ -46,7 +47,7 @@ KH_THESIS_EX1 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.5]])
 TIMES = [0.0, 1.3, 7.0, 15.0, 22.5, 40.0]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def polygon(groups, scale="3", omega=str(OMEGA)) -> PolygonOffsets:
     """Example 4.11's polygon (built once per argument set: SymPy makes construction slow)."""
     if isinstance(groups, str):
@@ -190,10 +191,8 @@ def test_expression_offsets_derivative_is_exact():
     for t in (0.0, 0.4, 3.0):
         th = t + np.arange(8) * np.pi / 4
         h, hdot = _agent_rows(off, t)
-        np.testing.assert_allclose(h, 2 * np.stack([np.sin(th) - np.cos(th), -np.cos(th), np.sin(th)], 1),
-                                   atol=1e-12)
-        np.testing.assert_allclose(hdot, 2 * np.stack([np.cos(th) + np.sin(th), np.sin(th), np.cos(th)], 1),
-                                   atol=1e-12)
+        np.testing.assert_allclose(h, 2 * np.stack([np.sin(th) - np.cos(th), -np.cos(th), np.sin(th)], 1), atol=1e-12)
+        np.testing.assert_allclose(hdot, 2 * np.stack([np.cos(th) + np.sin(th), np.sin(th), np.cos(th)], 1), atol=1e-12)
         np.testing.assert_allclose(h.sum(axis=0), 0.0, atol=1e-12)  # "sum h_i = 0" of Example-1
 
 
@@ -209,7 +208,7 @@ def test_polygon_is_compatible_with_double_integrator(scale, name):
 
 def test_thesis_K_h_reproduces_constant_scale_polygon():
     # Example 4.11: K_h = [-w^2 I, 0] when r is constant
-    Kh = np.hstack([-OMEGA**2 * np.eye(2), np.zeros((2, 2))])
+    Kh = np.hstack([-(OMEGA**2) * np.eye(2), np.zeros((2, 2))])
     off = polygon("hexagon", scale="3")
     for t in (0.0, 3.0, 11.0):
         h, hdot = _agent_rows(off, t)
@@ -237,12 +236,15 @@ def test_ch4_ex1_offsets_compatible_and_K_h():
 def _printed_velocity_offsets(scale: str) -> ExpressionOffsets:
     th = f"({OMEGA}*t + (i-1)*pi/3)"
     r = f"({scale})"
-    return ExpressionOffsets.from_strings(6, [
-        f"{r}*(sin{th} - cos{th})",
-        f"2*{r}*sin{th}",
-        f"{r}*{OMEGA}*(cos{th} + sin{th})",
-        f"2*{r}*{OMEGA}*cos{th}",
-    ])
+    return ExpressionOffsets.from_strings(
+        6,
+        [
+            f"{r}*(sin{th} - cos{th})",
+            f"2*{r}*sin{th}",
+            f"{r}*{OMEGA}*(cos{th} + sin{th})",
+            f"2*{r}*{OMEGA}*cos{th}",
+        ],
+    )
 
 
 def test_printed_velocity_rows_are_compatible_when_scale_is_constant():
@@ -265,8 +267,10 @@ def test_printed_velocity_rows_refused_when_scale_varies():
     assert got == pytest.approx(expected, rel=5e-3)
     assert f"{expected:.3g}" in msg
     # bounded by the analytic sup over continuous time: 0.54 * max ||a(theta)|| = 0.54 * 2.288 at t = 0
-    amax = np.hypot(np.sin(np.linspace(0, 2 * np.pi, 100001)) - np.cos(np.linspace(0, 2 * np.pi, 100001)),
-                    2 * np.sin(np.linspace(0, 2 * np.pi, 100001))).max()
+    amax = np.hypot(
+        np.sin(np.linspace(0, 2 * np.pi, 100001)) - np.cos(np.linspace(0, 2 * np.pi, 100001)),
+        2 * np.sin(np.linspace(0, 2 * np.pi, 100001)),
+    ).max()
     assert 0.9 * 0.54 * amax < got <= 0.54 * amax * 1.001
     assert "phase 0" in msg and "(4.5)" in msg
     follower = int(re.search(r"for follower (\d+)", msg).group(1))
@@ -287,8 +291,13 @@ def _const(value: float) -> ExpressionOffsets:
 
 
 def test_formation_phase_lookup_at_boundaries():
-    f = Formation((FormationPhase(0.0, 15.0, _const(1)), FormationPhase(15.0, 30.0, _const(2)),
-                   FormationPhase(30.0, np.inf, _const(3))))
+    f = Formation(
+        (
+            FormationPhase(0.0, 15.0, _const(1)),
+            FormationPhase(15.0, 30.0, _const(2)),
+            FormationPhase(30.0, np.inf, _const(3)),
+        )
+    )
     assert f.switch_times == (15.0, 30.0)
     cases = [(0.0, 0), (14.999999, 0), (np.nextafter(15.0, 0.0), 0), (15.0, 1), (29.9, 1), (30.0, 2), (1e6, 2)]
     for t, k in cases:
@@ -322,7 +331,11 @@ def test_formation_validation():
     with pytest.raises(ScenarioError, match="empty"):
         Formation(())
     with pytest.raises(ScenarioError, match="disagree"):
-        Formation((FormationPhase(0.0, 1.0, _const(1)),
-                   FormationPhase(1.0, np.inf, ExpressionOffsets.from_strings(3, ["0", "0"]))))
+        Formation(
+            (
+                FormationPhase(0.0, 1.0, _const(1)),
+                FormationPhase(1.0, np.inf, ExpressionOffsets.from_strings(3, ["0", "0"])),
+            )
+        )
     with pytest.raises(ScenarioError, match="anchor ids"):
         PolygonOffsets(ANCHOR, 6, ((1,), (7,)), "1", "0", 2)

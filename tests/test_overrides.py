@@ -10,12 +10,10 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import builtin_dict
 from formationkit.errors import ScenarioError
 from formationkit.scenarios.load import load_scenario
 from formationkit.scenarios.overrides import apply_overrides, format_key, parse_override
-
-from conftest import builtin_dict
-
 
 # (override, key path, expected value)
 GOOD = [
@@ -33,8 +31,11 @@ GOOD = [
     ('formation.phases[0].h[2]="3*sin(t)"', ("formation", "phases", 0, "h", 2), "3*sin(t)"),
     ("graph.edges[0][2]=0.5", ("graph", "edges", 0, 2), 0.5),
     ("network.loss={probability=0.1}", ("network", "loss"), {"probability": 0.1}),
-    ("network.loss={ model = 'bernoulli', probability = 0.25 }", ("network", "loss"),
-     {"model": "bernoulli", "probability": 0.25}),
+    (
+        "network.loss={ model = 'bernoulli', probability = 0.25 }",
+        ("network", "loss"),
+        {"model": "bernoulli", "probability": 0.25},
+    ),
     ("network.noise.std=0.01", ("network", "noise", "std"), 0.01),
     ("protocol.kind=observer", ("protocol", "kind"), "observer"),
     ('protocol.kind="observer"', ("protocol", "kind"), "observer"),
@@ -132,8 +133,10 @@ BAD_SYNTAX = [
     ("a.b]0[=1", ["'b]0['", "not an identifier"]),
     ("simulation.t_end=", ["override 'simulation.t_end='", "value after '=' is empty", "e.g."]),
     ("simulation.t_end=   ", ["value after '=' is empty"]),
-    ("formation.phases[0].scale=2 + sin(t)", ["'2 + sin(t)'", "neither a TOML value nor a bare word",
-                                              "quote strings", '"2 + sin(t)"']),
+    (
+        "formation.phases[0].scale=2 + sin(t)",
+        ["'2 + sin(t)'", "neither a TOML value nor a bare word", "quote strings", '"2 + sin(t)"'],
+    ),
     ("leader.x0=[1, 2", ["'[1, 2'", "neither a TOML value nor a bare word"]),
     ("network.loss={probability=}", ["neither a TOML value nor a bare word"]),
     ('name="unterminated', ["neither a TOML value nor a bare word"]),
@@ -154,10 +157,19 @@ def test_bad_syntax_is_rejected_with_a_clear_message(ex1_dict, text, fragments):
 
 # (override, fragments): well-formed overrides whose key path does not fit the document
 BAD_PATH = [
-    ("formation.phases[3].scale=2", ["override 'formation.phases[3].scale=2'", "formation.phases[3]",
-                                     "index out of range", "formation.phases is a list of 1 element(s)"]),
-    ("graph.edges[11]=[0, 1, 1.0]", ["graph.edges[11]", "out of range", "a list of 11 element(s)",
-                                     "set the whole list"]),
+    (
+        "formation.phases[3].scale=2",
+        [
+            "override 'formation.phases[3].scale=2'",
+            "formation.phases[3]",
+            "index out of range",
+            "formation.phases is a list of 1 element(s)",
+        ],
+    ),
+    (
+        "graph.edges[11]=[0, 1, 1.0]",
+        ["graph.edges[11]", "out of range", "a list of 11 element(s)", "set the whole list"],
+    ),
     ("graph.edges[0][3]=1", ["graph.edges[0][3]", "out of range", "graph.edges[0] is a list of 3 element(s)"]),
     ("simulation[0]=1", ["simulation is a table, not a list", "[0]"]),
     ("simulation.t_end[0]=1", ["simulation.t_end is a float (20.0), not a list", "[0]"]),

@@ -20,8 +20,8 @@ from formationkit.scenarios.load import builtin_names, load_scenario, parse_scen
 from formationkit.scenarios.schema import Network
 from formationkit.sim.simulate import simulate
 from formationkit.synthesis.mission import MissionPlan
-from formationkit.synthesis.space import SpacePlan
 from formationkit.synthesis.plan import design, scenario_key, with_network
+from formationkit.synthesis.space import SpacePlan
 
 
 def _short(name: str, t_end: float, **network) -> object:
@@ -46,21 +46,24 @@ def test_every_builtin_plan_pickles(name):
     plan = design(load_scenario(name))
     copy = pickle.loads(pickle.dumps(plan))
     assert copy.key == plan.key
-    assert [(g.name, g.kind, g.nodes.tolist()) for g in copy.team] == [(g.name, g.kind, g.nodes.tolist())
-                                                                       for g in plan.team]
+    assert [(g.name, g.kind, g.nodes.tolist()) for g in copy.team] == [
+        (g.name, g.kind, g.nodes.tolist()) for g in plan.team
+    ]
     if isinstance(plan, SpacePlan):
         np.testing.assert_array_equal(copy.law.H.planar.chebyshev, plan.law.H.planar.chebyshev)
         delta = np.linspace(0, 6, 7)
-        for t in (0.0, 3.3, 12.0):                        # the moving curve is rebuilt alike
-            np.testing.assert_array_equal(copy.law.curve_points(t, delta, copy.curve),
-                                          plan.law.curve_points(t, delta, plan.curve))
+        for t in (0.0, 3.3, 12.0):  # the moving curve is rebuilt alike
+            np.testing.assert_array_equal(
+                copy.law.curve_points(t, delta, copy.curve), plan.law.curve_points(t, delta, plan.curve)
+            )
         return
     if isinstance(plan, MissionPlan):
         np.testing.assert_array_equal(copy.law.H.chebyshev, plan.law.H.chebyshev)
-        for t in (0.0, 3.3, 12.0, 19.5):                  # the path and the moving shape are rebuilt alike
+        for t in (0.0, 3.3, 12.0, 19.5):  # the path and the moving shape are rebuilt alike
             np.testing.assert_array_equal(copy.path.references(t), plan.path.references(t))
-            np.testing.assert_array_equal(copy.law.shape.offsets_dt2(np.linspace(0, 6, 7), t),
-                                          plan.law.shape.offsets_dt2(np.linspace(0, 6, 7), t))
+            np.testing.assert_array_equal(
+                copy.law.shape.offsets_dt2(np.linspace(0, 6, 7), t), plan.law.shape.offsets_dt2(np.linspace(0, 6, 7), t)
+            )
         return
     for field in ("K", "F", "Q"):
         np.testing.assert_array_equal(getattr(copy.gains, field), getattr(plan.gains, field))

@@ -28,9 +28,15 @@ from formationkit.plants.registry import PlantEntry, register_plant, registered_
 from formationkit.scenarios.load import parse_scenario
 from formationkit.synthesis.plan import design
 
-LAG = Signal("actuator_lag", "commanded minus achieved acceleration u_i - a_i", "m/s^2", ("x", "y"), "axis",
-             figure=FigureSpec("actuator_lag", "Actuator lag $u_i - a_i$", "u_i - a_i"),
-             summaries=(Summary("actuator_lag_peak", Reduction.PEAK_ABS),))
+LAG = Signal(
+    "actuator_lag",
+    "commanded minus achieved acceleration u_i - a_i",
+    "m/s^2",
+    ("x", "y"),
+    "axis",
+    figure=FigureSpec("actuator_lag", "Actuator lag $u_i - a_i$", "u_i - a_i"),
+    summaries=(Summary("actuator_lag_peak", Reduction.PEAK_ABS),),
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,8 +116,10 @@ def test_a_registered_plant_runs_end_to_end(lagged_kind, tmp_path):
 def test_a_slower_actuator_lags_more(lagged_kind):
     from formationkit import evaluate, simulate
 
-    peaks = [evaluate(simulate(design(parse_scenario(_scenario(tau), source="t")))).summary["actuator_lag_peak"]
-             for tau in (0.02, 0.1)]
+    peaks = [
+        evaluate(simulate(design(parse_scenario(_scenario(tau), source="t")))).summary["actuator_lag_peak"]
+        for tau in (0.02, 0.1)
+    ]
     assert peaks[1] > 2 * peaks[0]
 
 
@@ -125,8 +133,11 @@ def test_registered_plant_errors_get_the_scenario_key(lagged_kind):
 
 def test_an_unknown_kind_names_the_registered_ones():
     d = _scenario()
-    with pytest.raises(ScenarioError, match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered: "
-                                            r"\['holonomic', 'linear', 'quadrotor', 'unicycle'\]"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered: "
+        r"\['holonomic', 'linear', 'quadrotor', 'unicycle'\]",
+    ):
         design(parse_scenario(d, source="t"))
 
 

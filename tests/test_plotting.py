@@ -48,8 +48,13 @@ def _run(followers=4, n=3, q=2, p=2, steps=20, *, coupling="c", local=True, seed
     if local:
         data["w"] = (dims3, nan_leader(x))
         data["local_observer_error"] = (dims3, nan_leader(decay * rng.normal(size=(1, agents, n))))
-    coords = {"time": t, "agent": np.arange(agents), "component": np.arange(n),
-              "output": np.arange(q), "input": np.arange(p)}
+    coords = {
+        "time": t,
+        "agent": np.arange(agents),
+        "component": np.arange(n),
+        "output": np.arange(q),
+        "input": np.arange(p),
+    }
     if coupling == "c":
         data["c"] = (("time", "agent"), nan_leader(np.log1p(t)[:, None] * np.ones((1, agents))))
     elif coupling == "c_edge":
@@ -57,8 +62,7 @@ def _run(followers=4, n=3, q=2, p=2, steps=20, *, coupling="c", local=True, seed
         dst = np.r_[np.arange(1, followers + 1), np.roll(np.arange(1, followers + 1), 1)]
         data["c_edge"] = (("time", "edge"), np.log1p(t)[:, None] * (1 + np.arange(src.size)))
         coords |= {"edge": np.arange(src.size), "edge_source": ("edge", src), "edge_target": ("edge", dst)}
-    return xr.Dataset(data, coords=coords, attrs={"scenario": "synthetic", "protocol": "(4.34)",
-                                                  "status": "finished"})
+    return xr.Dataset(data, coords=coords, attrs={"scenario": "synthetic", "protocol": "(4.34)", "status": "finished"})
 
 
 def _check(paths, directory, expected):

@@ -7,12 +7,11 @@ import pytest
 import xarray as xr
 
 from conftest import builtin_dict
-from formationkit.synthesis.plan import design
 from formationkit.analysis.metrics import evaluate
 from formationkit.protocols.observer_tvf import LeaderInputProtocol
 from formationkit.scenarios.load import parse_scenario
-from formationkit.sim.simulate import build_runtime
-from formationkit.sim.simulate import simulate
+from formationkit.sim.simulate import build_runtime, simulate
+from formationkit.synthesis.plan import design
 
 
 def _plan(d: dict):
@@ -106,7 +105,7 @@ class _PrintedSign(LeaderInputProtocol):
 
     def derivative(self, own, z, ze, received, held):
         u, rates, dze = super().derivative(own, z, ze, received, held)
-        x_zeta, x_w = held if held is not None else self._switching(z, received)
+        _x_zeta, x_w = held if held is not None else self._switching(z, received)
         rates[: self.gains.agent.n] += self.gains.agent.B @ (2 * self.alpha * x_w)
         return u, rates, dze
 
@@ -164,7 +163,7 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
     loop, _ = build_runtime(plan)
     rng = np.random.default_rng(3)
     X = rng.normal(size=loop.size)
-    nodes, edges = _views(loop, X)        # (width, N+1): one column per agent
+    nodes, edges = _views(loop, X)  # (width, N+1): one column per agent
     n = loop.agent.n
     nodes[n:, 0] = 0.0
     if loop.width_e:
@@ -180,7 +179,7 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
             ny[:, k] += rng.normal(size=ny.shape[0])
             if k == 0:
                 ny[n:, 0] = 0.0
-            if loop.width_e:                       # also perturb every link weight not into i
+            if loop.width_e:  # also perturb every link weight not into i
                 ey[:, topo.targets != i] += 1.0
             d_col = _views(loop, loop.evaluate(0.7, Y).dX)[0][:, i]
             b_col = _views(loop, base)[0][:, i]

@@ -92,14 +92,17 @@ def test_animate_refuses_a_directory_without_results(tmp_path):
     assert "no trajectory.nc" in res.output
 
 
-@pytest.mark.parametrize("change, fragment", [
-    (lambda d: d["agents"].__setitem__("quadrotor", {"mass": -1.0}), "mass"),
-    (lambda d: d["agents"].__setitem__("quadrotor", {"Ix": -1e-3}), "Ix"),
-    (lambda d: d["agents"].__setitem__("quadrotor", {"omega_max": 100.0}), "lift"),
-    (lambda d: d["simulation"].update(dt=0.05, save_every=0.05), "simulation.dt"),
-    (lambda d: d["agents"].__setitem__("A", [[0.0]]), "omit A, B, C"),
-    (lambda d: d["leader"].__setitem__("x0", [0.0, 0.0, 10.0]), "leader.x0"),
-])
+@pytest.mark.parametrize(
+    "change, fragment",
+    [
+        (lambda d: d["agents"].__setitem__("quadrotor", {"mass": -1.0}), "mass"),
+        (lambda d: d["agents"].__setitem__("quadrotor", {"Ix": -1e-3}), "Ix"),
+        (lambda d: d["agents"].__setitem__("quadrotor", {"omega_max": 100.0}), "lift"),
+        (lambda d: d["simulation"].update(dt=0.05, save_every=0.05), "simulation.dt"),
+        (lambda d: d["agents"].__setitem__("A", [[0.0]]), "omit A, B, C"),
+        (lambda d: d["leader"].__setitem__("x0", [0.0, 0.0, 10.0]), "leader.x0"),
+    ],
+)
 def test_bad_quadrotor_input_is_refused_before_simulating(change, fragment):
     d = builtin_dict("ch4-ex2")
     change(d)

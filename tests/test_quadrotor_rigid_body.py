@@ -88,7 +88,7 @@ def test_body_and_euler_rates_are_inverse_maps_and_2_7_is_the_kinematics():
     # (2.7) against the derivative of the Euler angles of R(t) = R0 expm(hat(w) t), central differences
     h = 1e-6
     for k in range(4):
-        R0 = rotation_matrix(quaternion_from_euler(*eta[:, k:k + 1]))[:, :, 0]
+        R0 = rotation_matrix(quaternion_from_euler(*eta[:, k : k + 1]))[:, :, 0]
         angles = []
         for t in (-h, h):
             R = R0 @ expm(_hat(w[:, k]) * t)
@@ -108,8 +108,9 @@ def test_hover_is_an_equilibrium(psi):
 def test_free_fall_is_a_parabola_whatever_the_attitude_and_rates():
     # no thrust, no drag: the mass centre falls at g while the body tumbles (RK4 is exact on a parabola)
     quad = RigidBodyQuadrotor(QuadrotorParams(Kf=(0.0, 0.0, 0.0)))
-    x0 = quad.from_euler_state(_euler(X=1.0, Z=50.0, Xd=0.5, Zd=2.0, phi=0.4, theta=-0.3, psi=1.0,
-                                      phid=1.0, thetad=-2.0, psid=0.5))
+    x0 = quad.from_euler_state(
+        _euler(X=1.0, Z=50.0, Xd=0.5, Zd=2.0, phi=0.4, theta=-0.3, psi=1.0, phid=1.0, thetad=-2.0, psid=0.5)
+    )
     T, n = 2.0, 400
     x = _rk4(lambda t, s: quad.derivative(t, s, np.zeros((4, 1))), x0, T / n, n)
     np.testing.assert_allclose(x[0:3, 0], [1.0 + 0.5 * T, 0.0, 50.0 + 2.0 * T - 0.5 * P.g * T**2], atol=1e-10)
@@ -139,8 +140,9 @@ def test_torque_free_asymmetric_body_conserves_energy_and_angular_momentum():
     x0 = quad.hover_state(np.zeros((3, 1)))
     x0[10:13, 0] = [0.05, 4.0, 0.05]
     q_rate = []
-    x = _rk4(lambda t, s: quad.derivative(t, s, np.zeros((4, 1))), x0, 1e-3, 6000,
-             record=lambda s: q_rate.append(s[11, 0]))
+    x = _rk4(
+        lambda t, s: quad.derivative(t, s, np.zeros((4, 1))), x0, 1e-3, 6000, record=lambda s: q_rate.append(s[11, 0])
+    )
     assert min(q_rate) < -3.0, "the intermediate-axis spin should have flipped"
     w0, w = x0[10:13, 0], x[10:13, 0]
     assert abs(0.5 * w @ I @ w - 0.5 * w0 @ I @ w0) < 1e-9 * (0.5 * w0 @ I @ w0)
@@ -172,7 +174,7 @@ def test_batched_columns_equal_single_vehicle_calls():
     w = rng.uniform(150.0, 250.0, (4, 5))
     d = RB.derivative(0.0, x, w)
     for k in range(5):
-        np.testing.assert_array_equal(d[:, k:k + 1], RB.derivative(0.0, x[:, k:k + 1], w[:, k:k + 1]))
+        np.testing.assert_array_equal(d[:, k : k + 1], RB.derivative(0.0, x[:, k : k + 1], w[:, k : k + 1]))
     np.testing.assert_allclose(RB.euler_state(x), e, atol=1e-12)
 
 
@@ -212,8 +214,11 @@ def test_the_torque_map_inverts_and_is_the_thesis_one_at_rest():
 # ------------------------------------------------------------- bad input
 @pytest.mark.parametrize("key, value", [("Ix", -1.0), ("Iy", 0.0), ("Iz", float("nan"))])
 def test_a_rigid_body_with_an_inertia_not_positive_definite_is_refused(key, value):
-    with pytest.raises(ModelError, match=rf"^{key} = {value!r}: the rigid body's inertia diag\(Ix, Iy, Iz\) must be "
-                                         r"positive definite"):
+    with pytest.raises(
+        ModelError,
+        match=rf"^{key} = {value!r}: the rigid body's inertia diag\(Ix, Iy, Iz\) must be "
+        r"positive definite",
+    ):
         quadrotor_model({"model": "rigid-body", key: value})
 
 
@@ -244,7 +249,7 @@ def _fly(model, a, T=3.0, dt=0.005):
     tilt = [0.0]
 
     def record(s):
-        e = c.quadrotor.euler_state(s[:c.quadrotor.n])
+        e = c.quadrotor.euler_state(s[: c.quadrotor.n])
         positions.append(e[0:3, 0].copy())
         tilt[0] = max(tilt[0], np.abs(e[6:8, 0]).max())
 
@@ -263,7 +268,7 @@ def test_the_models_agree_at_small_angles_and_differ_at_large_ones():
         tilts[a] = max(tilt_th, tilt_rb)
     assert tilts[0.5] < 0.06 and tilts[6.0] > 0.5
     assert diffs[0.5] < 2e-4
-    assert 6.0 < diffs[1.0] / diffs[0.5] < 10.0          # third order: 2^3 = 8
+    assert 6.0 < diffs[1.0] / diffs[0.5] < 10.0  # third order: 2^3 = 8
     assert diffs[6.0] > 0.1
 
 
@@ -302,7 +307,7 @@ def test_a_reference_beyond_the_limit_on_both_axes_keeps_the_attitude_inside(mod
     tilt = [0.0]
 
     def record(s):
-        tilt[0] = max(tilt[0], np.abs(c.quadrotor.euler_state(s[:c.quadrotor.n])[6:8, 0]).max())
+        tilt[0] = max(tilt[0], np.abs(c.quadrotor.euler_state(s[: c.quadrotor.n])[6:8, 0]).max())
 
     _rk4(lambda t, s: c.closed_loop_derivative(t, s, ref), x, 0.0025, 400, record)
     assert c.reference_tilt - 0.01 < tilt[0] < c.max_tilt
@@ -339,7 +344,7 @@ def test_the_saturation_clock_never_runs_faster_than_time(model):
     clock = np.array(clock)
     steps = np.diff(np.concatenate([[0.0], clock]))
     assert np.all(steps >= 0.0) and np.all(steps <= dt * (1 + 1e-12))
-    assert clock[-1] == pytest.approx(n * dt, rel=1e-12)      # saturated throughout
+    assert clock[-1] == pytest.approx(n * dt, rel=1e-12)  # saturated throughout
 
 
 # ------------------------------------------------------------ end to end
@@ -351,8 +356,14 @@ def test_both_models_run_ch4_ex2_with_the_same_signals_and_a_bounded_saturation_
 
     runs = {}
     for model in ("thesis", "rigid-body"):
-        scenario = fk.load_scenario("ch4-ex2", ["simulation.t_end=0.5", f"agents.quadrotor.model={model}",
-                                                f"agents.quadrotor.omega_max={1.04 * P.hover_speed}"])
+        scenario = fk.load_scenario(
+            "ch4-ex2",
+            [
+                "simulation.t_end=0.5",
+                f"agents.quadrotor.model={model}",
+                f"agents.quadrotor.omega_max={1.04 * P.hover_speed}",
+            ],
+        )
         plan = fk.design(scenario)
         assert type(plan.team[0].plant.quadrotor) is {"thesis": Quadrotor, "rigid-body": RigidBodyQuadrotor}[model]
         trajectory = fk.simulate(plan)
@@ -362,7 +373,7 @@ def test_both_models_run_ch4_ex2_with_the_same_signals_and_a_bounded_saturation_
     for s in (s_th, s_rb):
         assert s["rotor_saturation_time"] == pytest.approx(0.5, rel=1e-9)
         assert s["rotor_saturation_time"] <= 0.5 + 1e-12
-    assert ds_th["rotor_saturated"].values[:, 1:].sum(axis=0).min() == 51      # every saved sample
+    assert ds_th["rotor_saturated"].values[:, 1:].sum(axis=0).min() == 51  # every saved sample
     # the same signal: roll and pitch of the two models within 1e-2 rad while the followers level off
     # from tilts of up to 0.2 rad and turn their yaw by up to 0.5 rad (a first-order coupling in (2.7))
     np.testing.assert_allclose(ds_rb["attitude"].values[..., :2], ds_th["attitude"].values[..., :2], atol=1e-2)

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import HANG_WATCHDOG_S
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 CONSOLE_SCRIPT = Path(sys.executable).with_name("formationkit")
@@ -69,8 +71,7 @@ def test_readme_states_the_shortening_it_allows():
 
 def test_readme_has_the_commands_of_every_family():
     used = {c[1] for c in COMMANDS}
-    assert {"list", "check", "run", "animate", "compare", "compare-protocols", "delay-margin", "shape",
-            "bench"} <= used
+    assert {"list", "check", "run", "animate", "compare", "compare-protocols", "delay-margin", "shape", "bench"} <= used
     assert len(COMMANDS) >= 20
 
 
@@ -81,8 +82,16 @@ def test_readme_scenario_example_is_the_shipped_file():
 
 
 def _fresh_copy(dest: Path) -> Path:
-    listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                            capture_output=True, check=True).stdout.decode().split("\0")
+    listed = (
+        subprocess.run(
+            ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+            cwd=ROOT,
+            capture_output=True,
+            check=True,
+        )
+        .stdout.decode()
+        .split("\0")
+    )
     for name in filter(None, listed):
         src = ROOT / name
         if src.is_file():
@@ -113,7 +122,7 @@ def _chains(commands: list[list[str]]) -> list[list[list[str]]]:
         parents |= {owner[p] for p in _outputs(args) if p in owner}
         if parents:
             k = min(parents)
-            for other in sorted(parents - {k}, reverse=True):      # merge chains this command joins
+            for other in sorted(parents - {k}, reverse=True):  # merge chains this command joins
                 chains[k] += chains[other]
                 chains[other] = []
                 owner.update({p: k for p, o in owner.items() if o == other})
@@ -121,7 +130,7 @@ def _chains(commands: list[list[str]]) -> list[list[list[str]]]:
             chains.append([])
             k = len(chains) - 1
         chains[k].append(args)
-        owner.update({p: k for p in _outputs(args)})
+        owner.update(dict.fromkeys(_outputs(args), k))
     return [c for c in chains if c]
 
 
@@ -129,7 +138,7 @@ def _run_chain(chain: list[list[str]], cwd: Path) -> list[tuple[list[str], subpr
     done = []
     for args in chain:
         command = [str(CONSOLE_SCRIPT), *args[1:], *QUICK.get(args[1], [])]
-        result = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=600)
+        result = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=HANG_WATCHDOG_S)
         done.append((args, result))
         if result.returncode != 0:
             break
@@ -145,8 +154,9 @@ def test_every_readme_command_works_on_a_fresh_copy(tmp_path):
     assert sum(len(c) for c in chains) == len(COMMANDS)
     with ThreadPoolExecutor(max_workers=2) as pool:
         results = [r for chain in pool.map(lambda c: _run_chain(c, copy), chains) for r in chain]
-    failures = [f"$ {shlex.join(args)}\n(exit {r.returncode})\n{r.stderr[-2000:]}" for args, r in results
-                if r.returncode != 0]
+    failures = [
+        f"$ {shlex.join(args)}\n(exit {r.returncode})\n{r.stderr[-2000:]}" for args, r in results if r.returncode != 0
+    ]
     assert not failures, "\n\n".join(failures)
     assert len(results) == len(COMMANDS)
     for args, r in results:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from formationkit.synthesis.plan import design
 from formationkit.scenarios.load import parse_scenario
 from formationkit.sim.engine import integrate
 from formationkit.sim.simulate import build_runtime
 from formationkit.studies.bench import bench_scenario
 from formationkit.studies.naive_observer import simulate_naive
+from formationkit.synthesis.plan import design
 from formationkit.synthesis.specs import SimulationSettings
 
 

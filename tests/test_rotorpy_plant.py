@@ -65,10 +65,15 @@ def test_rotorpy_state_uses_rotorpys_quaternion_and_body_rates(multirotor):
     """RotorPy's q is scipy's scalar-last quaternion of R = Rz Ry Rx, its w the body rates of (2.7)."""
     rng = np.random.default_rng(11)
     m = 40
-    x = np.vstack([rng.normal(size=(6, m)), rng.uniform([-1.2, -1.2, -3.0], [1.2, 1.2, 3.0], size=(m, 3)).T,
-                   rng.uniform(-2.0, 2.0, size=(3, m))])
+    x = np.vstack(
+        [
+            rng.normal(size=(6, m)),
+            rng.uniform([-1.2, -1.2, -3.0], [1.2, 1.2, 3.0], size=(m, 3)).T,
+            rng.uniform(-2.0, 2.0, size=(3, m)),
+        ]
+    )
     s = rotorpy_state(x)
-    ref = Rotation.from_euler("ZYX", x[8:5:-1].T).as_quat().T          # [i, j, k, w]
+    ref = Rotation.from_euler("ZYX", x[8:5:-1].T).as_quat().T  # [i, j, k, w]
     np.testing.assert_allclose(s[6:10] * np.sign(np.sum(s[6:10] * ref, axis=0)), ref, atol=1e-14)
     np.testing.assert_allclose(s[:6], x[:6], rtol=0, atol=0)
     # the thrust direction of (2.8) is RotorPy's R e_z
@@ -77,12 +82,14 @@ def test_rotorpy_state_uses_rotorpys_quaternion_and_body_rates(multirotor):
     # body rates: R^T R' = hat(w) along the Euler motion (central differences)
     h = 1e-6
     R = Rotation.from_quat(s[6:10].T).as_matrix()
-    fwd, bwd = (Rotation.from_quat(rotorpy_state(np.vstack([x[:6], x[6:9] + d * x[9:12], x[9:12]]))[6:10].T)
-                .as_matrix() for d in (h, -h))
+    fwd, bwd = (
+        Rotation.from_quat(rotorpy_state(np.vstack([x[:6], x[6:9] + d * x[9:12], x[9:12]]))[6:10].T).as_matrix()
+        for d in (h, -h)
+    )
     W = np.einsum("nji,njk->nik", R, (fwd - bwd) / (2 * h))
     np.testing.assert_allclose(np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]]), s[10:13], atol=1e-8)
     np.testing.assert_allclose(euler_state(s), x, atol=1e-12)
-    s[6:10] *= 3.0                       # an unnormalized quaternion reads as its rotation
+    s[6:10] *= 3.0  # an unnormalized quaternion reads as its rotation
     np.testing.assert_allclose(euler_state(s), x, atol=1e-12)
 
 
@@ -139,17 +146,20 @@ def test_drag_is_matched_at_hover(multirotor):
     x[3:6, 0] = [1.5, -2.0, 0.5]
     hover = np.full((4, 1), P.hover_speed)
     ours = quad.derivative(0.0, x, hover)
-    drag = -np.array(P.Kf) * x[3:6, 0] / P.mass                 # of order 1e-3 m/s^2
+    drag = -np.array(P.Kf) * x[3:6, 0] / P.mass  # of order 1e-3 m/s^2
     np.testing.assert_allclose(ours[3:6, 0], drag, rtol=1e-12, atol=1e-14)
     dx = rp.derivative(0.0, rotorpy_state(x), hover)
     np.testing.assert_allclose(dx[3:6, 0], drag, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(dx[10:13], 0.0, atol=1e-15)
 
 
-@pytest.mark.parametrize("params, match", [
-    ({"g": 9.8}, r"g = 9\.8: RotorPy's Multirotor fixes g = 9\.81"),
-    ({"Kf": (1e-3, 2e-3, 1e-3)}, r"Kf = \[0\.001, 0\.002, 0\.001\]: RotorPy's rotor drag has one coefficient"),
-])
+@pytest.mark.parametrize(
+    "params, match",
+    [
+        ({"g": 9.8}, r"g = 9\.8: RotorPy's Multirotor fixes g = 9\.81"),
+        ({"Kf": (1e-3, 2e-3, 1e-3)}, r"Kf = \[0\.001, 0\.002, 0\.001\]: RotorPy's rotor drag has one coefficient"),
+    ],
+)
 def test_parameters_rotorpy_cannot_take_are_refused(multirotor, params, match):
     with pytest.raises(ModelError, match=match):
         rotorpy_params(QuadrotorParams(**params))
@@ -168,6 +178,7 @@ def _manoeuvre(P, quad, amplitude, axes=(1.0, 2.8, 0.5)):
         if t < 0.5:
             cmd[2, 0] = axes[1] * P.Iy * a * np.sin(4 * np.pi * t)
         return quad.mix(cmd).rotor_speeds
+
     return speeds
 
 
@@ -185,9 +196,9 @@ def test_single_axis_manoeuvre_agrees_to_round_off_at_any_angle(vehicles, axis):
     """About one axis the Euler-angle rates are the body rates: (2.9) is exact, the models must agree."""
     P, quad, _ = vehicles
     axes = [0.0, 0.0, 0.0]
-    axes[axis] = (1.0, 4.0, 1.0)[axis]          # the pitch torque acts for half the time
+    axes[axis] = (1.0, 4.0, 1.0)[axis]  # the pitch torque acts for half the time
     ours, theirs = _fly_both(vehicles, _manoeuvre(P, quad, 0.5, tuple(axes)))
-    assert abs(ours[6 + axis, 0]) > 0.4                  # a 0.5 rad manoeuvre
+    assert abs(ours[6 + axis, 0]) > 0.4  # a 0.5 rad manoeuvre
     np.testing.assert_allclose(theirs, ours, atol=1e-11)
 
 
@@ -201,7 +212,7 @@ def test_combined_manoeuvre_differs_only_by_the_small_angle_form(vehicles):
     diffs = []
     for amplitude in (0.05, 0.025):
         ours, theirs = _fly_both(vehicles, _manoeuvre(P, quad, amplitude))
-        assert np.hypot(ours[0, 0], ours[1, 0]) > 6 * amplitude    # it did fly somewhere
+        assert np.hypot(ours[0, 0], ours[1, 0]) > 6 * amplitude  # it did fly somewhere
         diffs.append(np.abs(theirs[:3] - ours[:3]).max())
     assert diffs[0] < 5e-3
     assert 3.5 < diffs[0] / diffs[1] < 4.5
@@ -224,7 +235,7 @@ def test_formationkits_rigid_body_and_rotorpy_agree_to_round_off(vehicles):
 # ----------------------------------------------------------------- the plant in a scenario
 def test_missing_extra_says_how_to_install_it_and_writes_nothing(monkeypatch, tmp_path):
     for name in ("rotorpy", "rotorpy.vehicles", "rotorpy.vehicles.multirotor"):
-        monkeypatch.setitem(sys.modules, name, None)          # import rotorpy now fails, as uninstalled
+        monkeypatch.setitem(sys.modules, name, None)  # import rotorpy now fails, as uninstalled
     out = tmp_path / "run"
     result = CliRunner().invoke(app, ["run", "ch4-ex2", "--set", "agents.quadrotor.plant=rotorpy", "-o", str(out)])
     assert result.exit_code == 2, result.output
@@ -245,15 +256,17 @@ def test_the_altitude_profile_is_checked_on_rotorpy_too(multirotor):
             fk.design(fk.load_scenario("ch4-ex2", ('leader.input=["0", "0", "log(t - 1)"]',) + extra))
 
 
-T_SHORT = 10.0    # s: the climb, and 3 s of tracking from its start at 7 s, where the tilt peaks (at 7.5 s)
+T_SHORT = 10.0  # s: the climb, and 3 s of tracking from its start at 7 s, where the tilt peaks (at 7.5 s)
 
 
 @pytest.fixture(scope="module")
 def both_plants(multirotor):
     """ch4-ex2 up to T_SHORT on the built-in plant and on RotorPy (both with the default, thesis, cascade)."""
     over = (f"simulation.t_end={T_SHORT}",)
-    plans = {name: fk.design(fk.load_scenario("ch4-ex2", over + extra))
-             for name, extra in (("formationkit", ()), ("rotorpy", ROTORPY))}
+    plans = {
+        name: fk.design(fk.load_scenario("ch4-ex2", over + extra))
+        for name, extra in (("formationkit", ()), ("rotorpy", ROTORPY))
+    }
     runs = {name: fk.simulate(plan) for name, plan in plans.items()}
     return plans, runs, {name: fk.evaluate(tr).to_dict() for name, tr in runs.items()}
 
@@ -282,12 +295,17 @@ def test_ch4_ex2_metrics_agree_on_both_plants(both_plants):
     a, b = metrics["formationkit"]["summary"], metrics["rotorpy"]["summary"]
     assert metrics["rotorpy"]["status"] == "finished"
     assert set(a) == set(b)
-    for key, tol in (("output_error_final_max", 0.03), ("output_error_final_mean", 0.02),
-                     ("state_error_final_max", 0.03), ("peak_tilt_rad", 0.02),
-                     ("attitude_error_final_max", 2e-3), ("altitude_error_final_max", 1e-4),
-                     ("coupling_final_max", 0.01)):
+    for key, tol in (
+        ("output_error_final_max", 0.03),
+        ("output_error_final_mean", 0.02),
+        ("state_error_final_max", 0.03),
+        ("peak_tilt_rad", 0.02),
+        ("attitude_error_final_max", 2e-3),
+        ("altitude_error_final_max", 1e-4),
+        ("coupling_final_max", 0.01),
+    ):
         assert abs(a[key] - b[key]) < tol, (key, a[key], b[key])
-    assert b["peak_tilt_rad"] < 0.6                # the must-hold of issue 11; the peak is at 7.5 s
+    assert b["peak_tilt_rad"] < 0.6  # the must-hold of issue 11; the peak is at 7.5 s
     fa = {f["id"]: f for f in metrics["formationkit"]["followers"]}
     for f in metrics["rotorpy"]["followers"]:
         assert abs(f["output_error_final"] - fa[f["id"]]["output_error_final"]) < 0.2, f["id"]

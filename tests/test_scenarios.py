@@ -15,7 +15,6 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from formationkit.synthesis.plan import design
 from formationkit.errors import AssumptionError, DesignError, FormationError, ScenarioError
 from formationkit.scenarios.load import (
     builtin_names,
@@ -25,6 +24,7 @@ from formationkit.scenarios.load import (
     scenario_to_toml,
 )
 from formationkit.scenarios.schema import Scenario
+from formationkit.synthesis.plan import design
 
 BUILTINS = builtin_names()
 EX1_A = np.array([[0.0, -1.0, 1.0], [0.0, 0.0, 0.5], [-1.0, -1.0, 0.0]])
@@ -42,7 +42,7 @@ def ex1_dict() -> dict:
 def test_expected_builtins_present():
     assert "ch4-ex1" in BUILTINS
     assert "double-integrator-leader-input" in BUILTINS
-    assert BUILTINS == sorted(BUILTINS)
+    assert sorted(BUILTINS) == BUILTINS
 
 
 def test_list_scenarios_names_and_descriptions():
@@ -59,7 +59,7 @@ def test_builtin_loads_and_designs(name):
     assert isinstance(sc, Scenario)
     assert sc.name == name
     plan = design(sc)
-    if sc.mission is not None:                      # chapters 2 and 3: tests/test_ch2_mission.py, test_ch3_space.py
+    if sc.mission is not None:  # chapters 2 and 3: tests/test_ch2_mission.py, test_ch3_space.py
         assert plan.to_dict()["mission"] == sc.mission.kind and plan.key
         return
     n = plan.agent.n
@@ -81,8 +81,9 @@ def test_builtin_loads_and_designs(name):
 def test_ch4_ex1_matches_thesis_gain():
     plan = design(load_scenario("ch4-ex1"))
     np.testing.assert_allclose(plan.gains.K, THESIS_K, atol=1e-9)
-    np.testing.assert_allclose(np.sort(np.linalg.eigvals(EX1_A + plan.agent.B @ plan.gains.K).real),
-                               [-2.5, -1.5, -1.5], atol=1e-6)
+    np.testing.assert_allclose(
+        np.sort(np.linalg.eigvals(EX1_A + plan.agent.B @ plan.gains.K).real), [-2.5, -1.5, -1.5], atol=1e-6
+    )
     assert plan.gains.S is None and plan.gains.alpha is None
     assert plan.topology.n_followers == 8
 
@@ -172,62 +173,140 @@ def _drop_last_h(d):
 
 BAD_INPUTS = [
     pytest.param(_set("colour", "red"), ScenarioError, ["colour", "unknown key"], id="unknown-top-level-key"),
-    pytest.param(_set("simulation.dtt", 0.1), ScenarioError, ["simulation.dtt", "0.1", "unknown key"],
-                 id="unknown-nested-key"),
-    pytest.param(_set("agents.B", [[0.0, 0.0], [0.0, 1.0]]), ScenarioError, ["agents.B", "(2, 2)", "3 rows"],
-                 id="B-wrong-rows"),
-    pytest.param(_set("agents.C", [[1.0, 0.0], [0.0, 1.0]]), ScenarioError, ["agents.C", "(2, 2)", "3 columns"],
-                 id="C-wrong-columns"),
-    pytest.param(_set("agents.A", [[0.0, -1.0, 1.0], [0.0, 0.0, 0.5]]), ScenarioError,
-                 ["agents.A", "(2, 3)", "square"], id="A-not-square"),
-    pytest.param(_set("agents.A.0.1", "x"), ScenarioError, ["agents.A[0][1]", "'x'", "number"],
-                 id="non-numeric-matrix-entry"),
+    pytest.param(
+        _set("simulation.dtt", 0.1), ScenarioError, ["simulation.dtt", "0.1", "unknown key"], id="unknown-nested-key"
+    ),
+    pytest.param(
+        _set("agents.B", [[0.0, 0.0], [0.0, 1.0]]), ScenarioError, ["agents.B", "(2, 2)", "3 rows"], id="B-wrong-rows"
+    ),
+    pytest.param(
+        _set("agents.C", [[1.0, 0.0], [0.0, 1.0]]),
+        ScenarioError,
+        ["agents.C", "(2, 2)", "3 columns"],
+        id="C-wrong-columns",
+    ),
+    pytest.param(
+        _set("agents.A", [[0.0, -1.0, 1.0], [0.0, 0.0, 0.5]]),
+        ScenarioError,
+        ["agents.A", "(2, 3)", "square"],
+        id="A-not-square",
+    ),
+    pytest.param(
+        _set("agents.A.0.1", "x"), ScenarioError, ["agents.A[0][1]", "'x'", "number"], id="non-numeric-matrix-entry"
+    ),
     pytest.param(_delete("initial"), ScenarioError, ["initial", "missing"], id="missing-initial"),
-    pytest.param(_set("simulation.dt", -0.1), ScenarioError, ["simulation.dt", "-0.1", "greater than 0"],
-                 id="negative-dt"),
-    pytest.param(_set("simulation.t_end", 20.003), ScenarioError,
-                 ["simulation.t_end", "20.003", "not a multiple of dt", "0.005"], id="t_end-not-multiple-of-dt"),
-    pytest.param(_set("simulation.save_every", 0.0123), ScenarioError,
-                 ["simulation.save_every", "0.0123", "multiple of dt"], id="save_every-not-multiple-of-dt"),
-    pytest.param(_set("leader.x0", [1.0, 2.0]), ScenarioError, ["leader.x0", "2 entries", "n = 3"],
-                 id="leader-x0-wrong-length"),
-    pytest.param(_set("initial.x", ["0", "0", "0", "0"]), ScenarioError, ["initial.x", "4 entries", "n = 3"],
-                 id="initial-x-wrong-length"),
-    pytest.param(_set("formation.phases.0.h.0", "2*sin(w*t)"), ScenarioError,
-                 ["formation.phases[0].h[0]", "2*sin(w*t)", "unknown symbol", "'w'"], id="unknown-symbol"),
-    pytest.param(_drop_last_h, ScenarioError, ["formation.phases[0].h", "2 entries", "n = 3"],
-                 id="h-wrong-length"),
-    pytest.param(_phases_out_of_order, ScenarioError, ["formation.phases[1].until", "5", "increasing"],
-                 id="phase-until-out-of-order"),
-    pytest.param(_phase_until_missing_not_last, ScenarioError, ["formation.phases[0].until", "missing"],
-                 id="phase-until-missing-not-last"),
-    pytest.param(_remove_edge((0, 1)), AssumptionError,
-                 ["followers [1, 2, 3, 4, 5, 6, 7, 8]", "not reachable", "Assumption 4.17"],
-                 id="no-spanning-tree-leader-edge"),
-    pytest.param(_remove_edge((7, 8)), AssumptionError, ["followers [8]", "not reachable", "Assumption 4.17"],
-                 id="no-spanning-tree-one-follower"),
-    pytest.param(_c_blind_to_unstable_mode, AssumptionError, ["not detectable", "0.312908", "Assumption 4.13"],
-                 id="undetectable"),
-    pytest.param(_set("agents.B", [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]), AssumptionError,
-                 ["not stabilizable", "0.312908", "Assumption 4.12"], id="unstabilizable"),
-    pytest.param(_set("formation.phases.0.h", ["sin(t)", "0", "0"]), AssumptionError,
-                 ["formation phase 0", "(4.5)", "reaches"], id="incompatible-h"),
-    pytest.param(_set("protocol.kind", "edge-adaptive"), AssumptionError,
-                 ["directed", "(4.11)", "Assumption 4.14"], id="edge-adaptive-on-directed-graph"),
-    pytest.param(_set("protocol.kind", "full-access"), AssumptionError,
-                 ["followers [2, 3, 4, 5, 6, 7, 8]", "do not hear the leader", "(4.25)"], id="full-access"),
-    pytest.param(_set("protocol.kind", "dance"), ScenarioError, ["protocol.kind", "'dance'"],
-                 id="unknown-protocol-kind"),
-    pytest.param(_set("gains", {"K": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]}), DesignError,
-                 ["A + B K is not Hurwitz", "given"], id="given-K-not-stabilizing"),
-    pytest.param(_set("gains", {"K": [[1.0, 0.0], [0.0, 1.0]]}), DesignError, ["gains.K", "(2, 2)", "(2, 3)"],
-                 id="given-K-wrong-shape"),
-    pytest.param(_set("gains.poles", [-1.0, -2.0]), DesignError, ["gains.poles", "2 entries", "n = 3"],
-                 id="poles-wrong-count"),
-    pytest.param(_set("gains.poles", [-1.0, -2.0, 0.5]), DesignError, ["gains.poles", "0.5", "negative real part"],
-                 id="unstable-pole"),
-    pytest.param(_set("gains.K", [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), ScenarioError,
-                 ["gains", "at most one of gains.poles, gains.lqr, gains.K"], id="poles-and-K"),
+    pytest.param(
+        _set("simulation.dt", -0.1), ScenarioError, ["simulation.dt", "-0.1", "greater than 0"], id="negative-dt"
+    ),
+    pytest.param(
+        _set("simulation.t_end", 20.003),
+        ScenarioError,
+        ["simulation.t_end", "20.003", "not a multiple of dt", "0.005"],
+        id="t_end-not-multiple-of-dt",
+    ),
+    pytest.param(
+        _set("simulation.save_every", 0.0123),
+        ScenarioError,
+        ["simulation.save_every", "0.0123", "multiple of dt"],
+        id="save_every-not-multiple-of-dt",
+    ),
+    pytest.param(
+        _set("leader.x0", [1.0, 2.0]), ScenarioError, ["leader.x0", "2 entries", "n = 3"], id="leader-x0-wrong-length"
+    ),
+    pytest.param(
+        _set("initial.x", ["0", "0", "0", "0"]),
+        ScenarioError,
+        ["initial.x", "4 entries", "n = 3"],
+        id="initial-x-wrong-length",
+    ),
+    pytest.param(
+        _set("formation.phases.0.h.0", "2*sin(w*t)"),
+        ScenarioError,
+        ["formation.phases[0].h[0]", "2*sin(w*t)", "unknown symbol", "'w'"],
+        id="unknown-symbol",
+    ),
+    pytest.param(_drop_last_h, ScenarioError, ["formation.phases[0].h", "2 entries", "n = 3"], id="h-wrong-length"),
+    pytest.param(
+        _phases_out_of_order,
+        ScenarioError,
+        ["formation.phases[1].until", "5", "increasing"],
+        id="phase-until-out-of-order",
+    ),
+    pytest.param(
+        _phase_until_missing_not_last,
+        ScenarioError,
+        ["formation.phases[0].until", "missing"],
+        id="phase-until-missing-not-last",
+    ),
+    pytest.param(
+        _remove_edge((0, 1)),
+        AssumptionError,
+        ["followers [1, 2, 3, 4, 5, 6, 7, 8]", "not reachable", "Assumption 4.17"],
+        id="no-spanning-tree-leader-edge",
+    ),
+    pytest.param(
+        _remove_edge((7, 8)),
+        AssumptionError,
+        ["followers [8]", "not reachable", "Assumption 4.17"],
+        id="no-spanning-tree-one-follower",
+    ),
+    pytest.param(
+        _c_blind_to_unstable_mode, AssumptionError, ["not detectable", "0.312908", "Assumption 4.13"], id="undetectable"
+    ),
+    pytest.param(
+        _set("agents.B", [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]),
+        AssumptionError,
+        ["not stabilizable", "0.312908", "Assumption 4.12"],
+        id="unstabilizable",
+    ),
+    pytest.param(
+        _set("formation.phases.0.h", ["sin(t)", "0", "0"]),
+        AssumptionError,
+        ["formation phase 0", "(4.5)", "reaches"],
+        id="incompatible-h",
+    ),
+    pytest.param(
+        _set("protocol.kind", "edge-adaptive"),
+        AssumptionError,
+        ["directed", "(4.11)", "Assumption 4.14"],
+        id="edge-adaptive-on-directed-graph",
+    ),
+    pytest.param(
+        _set("protocol.kind", "full-access"),
+        AssumptionError,
+        ["followers [2, 3, 4, 5, 6, 7, 8]", "do not hear the leader", "(4.25)"],
+        id="full-access",
+    ),
+    pytest.param(
+        _set("protocol.kind", "dance"), ScenarioError, ["protocol.kind", "'dance'"], id="unknown-protocol-kind"
+    ),
+    pytest.param(
+        _set("gains", {"K": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]}),
+        DesignError,
+        ["A + B K is not Hurwitz", "given"],
+        id="given-K-not-stabilizing",
+    ),
+    pytest.param(
+        _set("gains", {"K": [[1.0, 0.0], [0.0, 1.0]]}),
+        DesignError,
+        ["gains.K", "(2, 2)", "(2, 3)"],
+        id="given-K-wrong-shape",
+    ),
+    pytest.param(
+        _set("gains.poles", [-1.0, -2.0]), DesignError, ["gains.poles", "2 entries", "n = 3"], id="poles-wrong-count"
+    ),
+    pytest.param(
+        _set("gains.poles", [-1.0, -2.0, 0.5]),
+        DesignError,
+        ["gains.poles", "0.5", "negative real part"],
+        id="unstable-pole",
+    ),
+    pytest.param(
+        _set("gains.K", [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        ScenarioError,
+        ["gains", "at most one of gains.poles, gains.lqr, gains.K"],
+        id="poles-and-K",
+    ),
 ]
 
 
@@ -337,11 +416,14 @@ def test_directory_is_not_a_scenario(tmp_path):
         load_scenario(tmp_path)
 
 
-@pytest.mark.parametrize("kind, c0, fragment", [
-    ("observer", 0.0, "> 0"),
-    ("observer", "eta - 0.5", "> 0"),
-    ("observer-leader-input", "0.5 + eta", ">= 1 (Theorem 4.27)"),
-])
+@pytest.mark.parametrize(
+    "kind, c0, fragment",
+    [
+        ("observer", 0.0, "> 0"),
+        ("observer", "eta - 0.5", "> 0"),
+        ("observer-leader-input", "0.5 + eta", ">= 1 (Theorem 4.27)"),
+    ],
+)
 def test_initial_coupling_weights_are_checked(kind, c0, fragment):
     data = ex1_dict()
     data["protocol"] = {"kind": kind, "c0": c0} | ({"alpha": 0.1} if kind != "observer" else {})

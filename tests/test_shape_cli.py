@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 from formationkit.cli.shape import shape_app
 from formationkit.shapes.efd import EFD
 from formationkit.shapes.implicit import ImplicitPolynomial
-
 from test_contour_io import OPEN_SVG, SVG
 
 THESIS = EFD([10, 20], [7, 0.5], [3, 0], [1, 0.2], [7, 1])
@@ -62,7 +61,7 @@ def test_fit_csv_uniform_writes_documented_format(tmp_path, thesis_csv):
 def test_fit_npy_arclength_and_show(tmp_path, thesis_csv):
     _, P = thesis_csv
     f = tmp_path / "c.npy"
-    np.save(f, P[::-1])                              # clockwise: normalized to counter-clockwise
+    np.save(f, P[::-1])  # clockwise: normalized to counter-clockwise
     out = tmp_path / "s.json"
     assert invoke("shape", "fit", f, "--harmonics", 4, "-o", out).exit_code == 0
     e = EFD.from_dict(json.loads(out.read_text())["efd"])
@@ -82,13 +81,14 @@ def test_fit_svg_and_max_error(tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads(out.read_text())
     assert doc["implicit"]["degree"] == 12
-    r = invoke("shape", "fit", f, "--max-error", 2.0, "-o", out, "--overwrite")     # issue 13: replace when asked
+    r = invoke("shape", "fit", f, "--max-error", 2.0, "-o", out, "--overwrite")  # issue 13: replace when asked
     assert r.exit_code == 0
     assert json.loads(out.read_text())["efd"]["reconstruction_error"] <= 2.0
 
 
 def test_fit_3d_points(tmp_path):
     from formationkit.shapes.efd import PlanarEFD3D
+
     R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
     P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
     f = tmp_path / "c3.csv"
@@ -103,13 +103,16 @@ def test_fit_3d_points(tmp_path):
     assert invoke("shape", "show", out, "-o", tmp_path / "s3.png").exit_code == 0
 
 
-@pytest.mark.parametrize("name, content, args, match", [
-    ("few.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "4"], "2\\*n_h \\+ 1 = 9"),
-    ("nan.csv", "0,0\n1,0\nnan,1\n0,1\n0.5,0.5\n", ["--harmonics", "1"], "NaN"),
-    ("bow.csv", "0,0\n1,1\n1,0\n0,1\n", ["--harmonics", "1"], "intersects itself"),
-    ("open.svg", OPEN_SVG, ["--harmonics", "1"], "no closed path"),
-    ("ok.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "0"], "--harmonics = 0"),
-])
+@pytest.mark.parametrize(
+    "name, content, args, match",
+    [
+        ("few.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "4"], "2\\*n_h \\+ 1 = 9"),
+        ("nan.csv", "0,0\n1,0\nnan,1\n0,1\n0.5,0.5\n", ["--harmonics", "1"], "NaN"),
+        ("bow.csv", "0,0\n1,1\n1,0\n0,1\n", ["--harmonics", "1"], "intersects itself"),
+        ("open.svg", OPEN_SVG, ["--harmonics", "1"], "no closed path"),
+        ("ok.csv", "0,0\n1,0\n1,1\n0,1\n", ["--harmonics", "0"], "--harmonics = 0"),
+    ],
+)
 def test_fit_bad_input_exit_2_no_output(tmp_path, name, content, args, match):
     f = tmp_path / name
     f.write_text(content)
@@ -143,6 +146,7 @@ def test_show_bad_json(tmp_path):
 
 def test_main_cli_has_shape_group():
     from formationkit.cli import app as main_app
+
     r = CliRunner().invoke(main_app, ["shape", "--help"])
     assert r.exit_code == 0 and "fit" in r.output and "show" in r.output
 
@@ -158,6 +162,7 @@ def test_terms_are_world_coordinates_for_thesis_shape(tmp_path, thesis_csv):
 
 def test_fit_and_show_3d_report_acnodes_in_world_coordinates(tmp_path):
     from formationkit.shapes.efd import PlanarEFD3D
+
     R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
     P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
     f = tmp_path / "c3.csv"
@@ -178,6 +183,7 @@ def test_fit_and_show_3d_report_acnodes_in_world_coordinates(tmp_path):
 def test_show_draws_3d_points_in_the_shapes_plane(tmp_path, monkeypatch):
     import formationkit.viz.shapes as viz_shapes
     from formationkit.shapes.efd import PlanarEFD3D
+
     R = np.array([[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
     P3 = PlanarEFD3D(THESIS, R, [0, 0, 5]).points(2 * np.pi * np.arange(40) / 40)
     f = tmp_path / "c3.csv"
@@ -186,8 +192,9 @@ def test_show_draws_3d_points_in_the_shapes_plane(tmp_path, monkeypatch):
     assert invoke("shape", "fit", f, "--harmonics", 2, "--method", "uniform", "-o", out).exit_code == 0
     drawn = {}
     real = viz_shapes.shape_figure
-    monkeypatch.setattr(viz_shapes, "shape_figure", lambda efd, H, P, **kw: drawn.update(efd=efd, P=P) or real(
-        efd, H, P, **kw))
+    monkeypatch.setattr(
+        viz_shapes, "shape_figure", lambda efd, H, P, **kw: drawn.update(efd=efd, P=P) or real(efd, H, P, **kw)
+    )
     assert invoke("shape", "show", out, "--points", f, "-o", tmp_path / "s3.png").exit_code == 0
     # the contour's points lie on the in-plane curve the figure draws, not at their world (X, Y)
     curve = drawn["efd"].points(np.linspace(0, 2 * np.pi, 4000, endpoint=False))

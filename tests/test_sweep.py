@@ -17,8 +17,15 @@ from formationkit.cli import app
 from formationkit.errors import FormationError, ScenarioError
 from formationkit.studies import runs as runs_module
 from formationkit.studies.runs import InProcessPool, RowStore, execute, open_pool
-from formationkit.studies.sweep import (expand, load_sweep, prepare, read_table, run_sweep, sweep_directory,
-                                        base_document)
+from formationkit.studies.sweep import (
+    base_document,
+    expand,
+    load_sweep,
+    prepare,
+    read_table,
+    run_sweep,
+    sweep_directory,
+)
 
 runner = CliRunner()
 
@@ -87,19 +94,22 @@ name = "fast"
     assert tasks[0].scenario.leader.x0[0] == draws[0] and tasks[0].scenario.leader.x0[1] == 0.4
 
 
-@pytest.mark.parametrize("body, expected", [
-    ('[grid]\n"protocol.c00" = [0.5]', ["run 0 (protocol.c00=0.5)", "protocol.c00", "unknown key"]),
-    ('[grid]\n"simulation.dt" = [0.005, -1.0]', ["run 1 (simulation.dt=-1.0)", "simulation.dt", "greater than 0"]),
-    ('[grid]\n"protocol.c0" = []', ["grid", "protocol.c0", "empty"]),
-    ('[grid]\n"protocol.c0" = 0.5', ["grid", "protocol.c0", "expected a list"]),
-    ('[grid]\n"protocol.c0" = [0.5, 0.5]', ["run 1", "same scenario as run 0"]),
-    ('[set]\n"protocol.c0" = 1.0\n[grid]\n"protocol.c0" = [0.5]', ["protocol.c0", "[grid]", "[set]"]),
-    ('seeds = 3\n[grid]\nseed = [1, 2]', ["seed", "[grid]", "seeds"]),
-    ('seeds = []', ["seeds", "at least one seed"]),
-    ('colour = "red"', ["colour", "unknown key"]),
-    ('[random]\ndraws = 2\n"protocol.c0" = { uniform = [2.0, 1.0] }', ["random", "protocol.c0", "lo < hi"]),
-    ('[[variants]]\nname = "a"\n[[variants]]\nname = "a"', ["variants", "unique"]),
-])
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        ('[grid]\n"protocol.c00" = [0.5]', ["run 0 (protocol.c00=0.5)", "protocol.c00", "unknown key"]),
+        ('[grid]\n"simulation.dt" = [0.005, -1.0]', ["run 1 (simulation.dt=-1.0)", "simulation.dt", "greater than 0"]),
+        ('[grid]\n"protocol.c0" = []', ["grid", "protocol.c0", "empty"]),
+        ('[grid]\n"protocol.c0" = 0.5', ["grid", "protocol.c0", "expected a list"]),
+        ('[grid]\n"protocol.c0" = [0.5, 0.5]', ["run 1", "same scenario as run 0"]),
+        ('[set]\n"protocol.c0" = 1.0\n[grid]\n"protocol.c0" = [0.5]', ["protocol.c0", "[grid]", "[set]"]),
+        ("seeds = 3\n[grid]\nseed = [1, 2]", ["seed", "[grid]", "seeds"]),
+        ("seeds = []", ["seeds", "at least one seed"]),
+        ('colour = "red"', ["colour", "unknown key"]),
+        ('[random]\ndraws = 2\n"protocol.c0" = { uniform = [2.0, 1.0] }', ["random", "protocol.c0", "lo < hi"]),
+        ('[[variants]]\nname = "a"\n[[variants]]\nname = "a"', ["variants", "unique"]),
+    ],
+)
 def test_bad_sweep_files_are_refused_before_any_run(tmp_path, body, expected):
     path = write(tmp_path, 'scenario = "ch4-ex1"\n' + body + "\n")
     with pytest.raises(ScenarioError) as info:
@@ -113,10 +123,16 @@ def test_cli_bad_input_writes_nothing(tmp_path):
     cases = [
         ('scenario = "ch4-ex1"\nseeds = 4\n', ["--limit", "3"], "more than the limit of 3"),
         ('scenario = "nope"\n', [], "neither a scenario file nor a built-in"),
-        ('scenario = "ch4-ex1"\n[set]\n"simulation.t_end" = 0.2\n', ["--scheduler", "tcp://127.0.0.1:1"],
-         "no Dask scheduler answers"),
-        ('scenario = "ch4-ex1"\n[grid]\n"simulation.integrator" = ["rk4", "nope"]\n', ["--workers", "1"],
-         "run 1 (simulation.integrator=nope)"),
+        (
+            'scenario = "ch4-ex1"\n[set]\n"simulation.t_end" = 0.2\n',
+            ["--scheduler", "tcp://127.0.0.1:1"],
+            "no Dask scheduler answers",
+        ),
+        (
+            'scenario = "ch4-ex1"\n[grid]\n"simulation.integrator" = ["rk4", "nope"]\n',
+            ["--workers", "1"],
+            "run 1 (simulation.integrator=nope)",
+        ),
     ]
     for text, options, message in cases:
         res = runner.invoke(app, ["sweep", str(write(tmp_path, text)), "-o", str(out), *options])
@@ -128,17 +144,21 @@ def test_cli_bad_input_writes_nothing(tmp_path):
 
 
 def test_failed_and_diverged_runs_are_rows_and_the_sweep_goes_on(tmp_path):
-    path = write(tmp_path, """
+    path = write(
+        tmp_path,
+        """
 scenario = "ch4-ex1"
 [set]
 "simulation.t_end" = 0.5
 [grid]
 "protocol.c0" = [-1.0, 0.5]
 "simulation.divergence_limit" = [1e8, 2.0]
-""")
+""",
+    )
     spec = resolved(path)
-    rows = run_sweep(spec, sweep_directory(tmp_path / "out", spec), InProcessPool(), prepare(spec, source="s"),
-                     figures=False)
+    rows = run_sweep(
+        spec, sweep_directory(tmp_path / "out", spec), InProcessPool(), prepare(spec, source="s"), figures=False
+    )
     by = {(r["protocol.c0"], r["simulation.divergence_limit"]): r for r in rows}
     assert by[(-1.0, 1e8)]["status"] == "refused" and "c_i(0)" in by[(-1.0, 1e8)]["message"]
     assert by[(0.5, 2.0)]["status"] == "diverged" and by[(0.5, 2.0)]["message"]
@@ -159,7 +179,7 @@ seeds = 3
 
 
 def test_interrupted_sweep_keeps_finished_runs_and_a_rerun_computes_only_the_rest(tmp_path, monkeypatch):
-    monkeypatch.setattr(runs_module, "ensemble_available", lambda: False)     # one run per chunk
+    monkeypatch.setattr(runs_module, "ensemble_available", lambda: False)  # one run per chunk
     spec = resolved(write(tmp_path, SIX))
     tasks = prepare(spec, source="s")
     out = tmp_path / "out"
@@ -176,8 +196,9 @@ def test_interrupted_sweep_keeps_finished_runs_and_a_rerun_computes_only_the_res
     assert leftovers == [], f"half-written files left: {leftovers}"
 
     states = []
-    rows = run_sweep(spec, sweep_directory(out, spec), InProcessPool(), tasks, progress=lambda s: states.append(
-        (s.done, s.reused)))
+    rows = run_sweep(
+        spec, sweep_directory(out, spec), InProcessPool(), tasks, progress=lambda s: states.append((s.done, s.reused))
+    )
     assert states[0] == (2, 2) and states[-1] == (6, 2), "only the four missing runs are computed"
     fresh = run_sweep(spec, sweep_directory(tmp_path / "fresh", spec), InProcessPool(), tasks, figures=False)
     assert rows == fresh
@@ -225,8 +246,13 @@ def test_runs_that_share_a_batch_key_go_through_simulate_ensemble(tmp_path, monk
     fake.__spec__ = importlib.machinery.ModuleSpec(runs_module.ENSEMBLE_MODULE, None)
     fake.batch_key = lambda plan: None if plan.scenario.protocol.c0 == 0.5 else plan.agent.n
     fake.simulate_ensemble = lambda plans: calls.append(len(plans)) or [simulate(p) for p in plans]
-    spec = resolved(write(tmp_path, 'scenario = "ch4-ex1"\nseeds = 2\n[set]\n"simulation.t_end" = 0.2\n'
-                                    '[grid]\n"protocol.c0" = [0.5, 1.0, 2.0]\n'))
+    spec = resolved(
+        write(
+            tmp_path,
+            'scenario = "ch4-ex1"\nseeds = 2\n[set]\n"simulation.t_end" = 0.2\n'
+            '[grid]\n"protocol.c0" = [0.5, 1.0, 2.0]\n',
+        )
+    )
     tasks = prepare(spec, source="s")
     alone = execute(tasks, InProcessPool())
     monkeypatch.setitem(sys.modules, runs_module.ENSEMBLE_MODULE, fake)

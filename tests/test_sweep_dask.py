@@ -15,6 +15,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
+from conftest import HANG_WATCHDOG_S
 from formationkit.cli import app
 from formationkit.studies.runs import DaskPool, InProcessPool
 from formationkit.studies.sweep import base_document, load_sweep, prepare, read_table, run_sweep, sweep_directory
@@ -43,16 +44,32 @@ def test_two_worker_sweep_equals_formationkit_run_one_by_one(tmp_path, cluster):
     """The issue's must-hold: 16 runs of ch4-ex1 (4 seeds x 4 gains) on 2 workers, each equal to `formationkit run`."""
     path = tmp_path / "sweep.toml"
     path.write_text(MUST_HOLD)
-    res = runner.invoke(app, ["sweep", str(path), "-o", str(tmp_path / "sweep"), "--scheduler",
-                              cluster.scheduler_address, "--no-figures"])
+    res = runner.invoke(
+        app,
+        ["sweep", str(path), "-o", str(tmp_path / "sweep"), "--scheduler", cluster.scheduler_address, "--no-figures"],
+    )
     assert res.exit_code == 0, res.output
     assert "16 runs: 16 finished" in res.output
     rows = read_table(tmp_path / "sweep" / "results.parquet")
     assert len(rows) == 16 and len({r["key"] for r in rows}) == 16
     for row in rows:
         out = tmp_path / f"run-{row['run']}"
-        res = runner.invoke(app, ["run", "ch4-ex1", "--set", "simulation.t_end=1.0", "--set", f"seed={row['seed']}",
-                                  "--set", f"protocol.c0={row['protocol.c0']}", "-o", str(out), "--no-figures"])
+        res = runner.invoke(
+            app,
+            [
+                "run",
+                "ch4-ex1",
+                "--set",
+                "simulation.t_end=1.0",
+                "--set",
+                f"seed={row['seed']}",
+                "--set",
+                f"protocol.c0={row['protocol.c0']}",
+                "-o",
+                str(out),
+                "--no-figures",
+            ],
+        )
         assert res.exit_code == 0, res.output
         metrics = json.loads((out / "metrics.json").read_text())
         plan = json.loads((out / "plan.json").read_text())
@@ -92,13 +109,16 @@ def test_a_killed_worker_loses_nothing_and_changes_nothing(tmp_path, cluster):
         pids = list(pool.client.run(os.getpid).values())
         assert len(pids) == 2
         result: dict = {}
-        thread = threading.Thread(target=lambda: result.update(rows=run_sweep(
-            spec, sweep_directory(out, spec), pool, tasks, figures=False)))
+        thread = threading.Thread(
+            target=lambda: result.update(rows=run_sweep(spec, sweep_directory(out, spec), pool, tasks, figures=False))
+        )
         thread.start()
-        _wait_for(lambda: (out / "rows").is_dir() and any((out / "rows").glob("*.json")), 120, "the first row")
+        _wait_for(
+            lambda: (out / "rows").is_dir() and any((out / "rows").glob("*.json")), HANG_WATCHDOG_S, "the first row"
+        )
         at_kill = len(list((out / "rows").glob("*.json")))
         os.kill(pids[0], signal.SIGKILL)
-        thread.join(timeout=300)
+        thread.join(timeout=HANG_WATCHDOG_S)
         assert not thread.is_alive(), "the sweep must finish after losing a worker"
     finally:
         pool.close()
@@ -106,5 +126,6 @@ def test_a_killed_worker_loses_nothing_and_changes_nothing(tmp_path, cluster):
     undisturbed = run_sweep(spec, sweep_directory(tmp_path / "calm", spec), InProcessPool(), tasks, figures=False)
     assert result["rows"] == undisturbed
     assert read_table(out / "results.parquet") == read_table(tmp_path / "calm" / "results.parquet")
-    assert sorted(p.name for p in (out / "rows").iterdir()) == sorted(f"{t.key}.json" for t in tasks), \
+    assert sorted(p.name for p in (out / "rows").iterdir()) == sorted(f"{t.key}.json" for t in tasks), (
         "one finished row per run, nothing half-written"
+    )

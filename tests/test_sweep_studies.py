@@ -18,8 +18,7 @@ from formationkit.sim.recording import RunStatus, Status
 from formationkit.sim.trajectory import Trajectory
 from formationkit.studies.runs import InProcessPool, RowStore
 from formationkit.studies.sweep import base_document, prepare, read_table, run_sweep, sweep_directory
-from formationkit.studies.topology import (convergence_study, delay_margin_study, random_graphs,
-                                           topology_measures)
+from formationkit.studies.topology import convergence_study, delay_margin_study, random_graphs, topology_measures
 
 runner = CliRunner()
 
@@ -35,10 +34,11 @@ def _trajectory(t, e, status=Status.FINISHED):
 
 def test_convergence_rate_of_an_exponential_is_its_exponent():
     t = np.linspace(0.0, 10.0, 201)
-    e = 3.0 * np.exp(-0.7 * t) * (1 + 0.5 * np.exp(-5 * t))      # a fast transient the fit leaves out
+    e = 3.0 * np.exp(-0.7 * t) * (1 + 0.5 * np.exp(-5 * t))  # a fast transient the fit leaves out
     assert convergence_rate(_trajectory(t, e)) == pytest.approx(0.7, rel=1e-4)
-    assert convergence_rate(_trajectory(t, np.maximum(np.exp(-4 * t), 1e-12))) == pytest.approx(4.0, rel=1e-6), \
+    assert convergence_rate(_trajectory(t, np.maximum(np.exp(-4 * t), 1e-12))) == pytest.approx(4.0, rel=1e-6), (
         "samples at the round-off floor are ignored"
+    )
     assert convergence_rate(_trajectory(t, e, Status.DIVERGED)) is None
 
 
@@ -72,13 +72,27 @@ def test_delay_margin_study_resumes_from_its_rows(tmp_path):
     base["simulation"] |= {"t_end": 1.0}
     store = RowStore(tmp_path / "rows")
     states = []
-    rows = delay_margin_study(base, graphs=2, band=50.0, upper=0.1, iterations=1, store=store,
-                              progress=lambda s: states.append((s.done, s.reused)))
+    rows = delay_margin_study(
+        base,
+        graphs=2,
+        band=50.0,
+        upper=0.1,
+        iterations=1,
+        store=store,
+        progress=lambda s: states.append((s.done, s.reused)),
+    )
     assert [r["output_delay_margin"] for r in rows] == [0.1, 0.1], "a generous band settles at the upper delay"
     assert states[-1][1] == 0
     states.clear()
-    again = delay_margin_study(base, graphs=2, band=50.0, upper=0.1, iterations=1,
-                               store=RowStore(tmp_path / "rows"), progress=lambda s: states.append((s.done, s.reused)))
+    again = delay_margin_study(
+        base,
+        graphs=2,
+        band=50.0,
+        upper=0.1,
+        iterations=1,
+        store=RowStore(tmp_path / "rows"),
+        progress=lambda s: states.append((s.done, s.reused)),
+    )
     assert again == rows and all(done == reused for done, reused in states), "every trial is reused"
 
 

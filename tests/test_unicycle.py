@@ -44,8 +44,8 @@ def test_kinematics_known_answers():
     q = np.array([[0.0, 1.0], [0.0, 2.0], [0.0, math.pi / 2]])
     v = np.array([[2.0, 0.0], [0.0, 3.0]])
     qd = ROBOT.kinematics(q, v)
-    np.testing.assert_allclose(qd[:, 0], [2.0, 0.0, 0.0])                       # straight ahead
-    np.testing.assert_allclose(qd[:, 1], [-3.0 * d, 0.0, 3.0], atol=1e-15)     # turning on the spot, heading +y
+    np.testing.assert_allclose(qd[:, 0], [2.0, 0.0, 0.0])  # straight ahead
+    np.testing.assert_allclose(qd[:, 1], [-3.0 * d, 0.0, 3.0], atol=1e-15)  # turning on the spot, heading +y
 
 
 @given(theta=angles, v=small, w=small)
@@ -53,13 +53,14 @@ def test_the_body_frame_velocity_of_point_c_is_v_and_d_w(theta, v, w):
     """``R(theta)^T [x', y'] = [v, d w]`` for any posture (the spec's note on (2.11))."""
     qd = ROBOT.kinematics(np.array([[0.0], [0.0], [theta]]), np.array([[v], [w]]))[:, 0]
     c, s = math.cos(theta), math.sin(theta)
-    np.testing.assert_allclose([c * qd[0] + s * qd[1], -s * qd[0] + c * qd[1], qd[2]],
-                               [v, ROBOT.params.offset * w, w], atol=1e-12)
+    np.testing.assert_allclose(
+        [c * qd[0] + s * qd[1], -s * qd[0] + c * qd[1], qd[2]], [v, ROBOT.params.offset * w, w], atol=1e-12
+    )
 
 
 # ---------------------------------------------------------------------- dynamics (2.12)-(2.15)
 def test_thesis_matrices():
-    np.testing.assert_allclose(ROBOT.M, np.diag([15.0, 0.71]))        # I_w = 0 (spec M6)
+    np.testing.assert_allclose(ROBOT.M, np.diag([15.0, 0.71]))  # I_w = 0 (spec M6)
     np.testing.assert_allclose(ROBOT.B, [[10.0, 10.0], [3.2, -3.2]])
 
 
@@ -67,7 +68,7 @@ def test_thesis_matrices():
 def test_the_coriolis_matrix_is_skew_symmetric(v, w, x0, x1):
     """Remark 2.1: ``x^T V_m x = 0`` (M is constant, so ``x^T (M' - 2 V_m) x = 0``)."""
     x = np.array([[x0], [x1]])
-    assert abs(float((x[:, 0] @ ROBOT.coriolis(np.array([[v], [w]]), x)[:, 0]))) < 1e-9 * (1 + abs(v * w * x0 * x1))
+    assert abs(float(x[:, 0] @ ROBOT.coriolis(np.array([[v], [w]]), x)[:, 0])) < 1e-9 * (1 + abs(v * w * x0 * x1))
 
 
 def test_computed_torque_cancels_the_dynamics():
@@ -86,8 +87,9 @@ def test_batched_robots_equal_single_robots_bit_for_bit():
     kin = ROBOT.kinematics(q, v)
     for j in range(7):
         s = slice(j, j + 1)
-        single = ROBOT.acceleration(v[:, s], tau[:, s], thesis_friction(v[:, s], eta[s]),
-                                    thesis_disturbance(0.4, eta[s]))
+        single = ROBOT.acceleration(
+            v[:, s], tau[:, s], thesis_friction(v[:, s], eta[s]), thesis_disturbance(0.4, eta[s])
+        )
         assert np.array_equal(single[:, 0], batched[:, j])
         assert np.array_equal(ROBOT.kinematics(q[:, s], v[:, s])[:, 0], kin[:, j])
 
@@ -95,9 +97,9 @@ def test_batched_robots_equal_single_robots_bit_for_bit():
 def test_the_thesis_disturbance_stays_within_its_bound():
     t = np.linspace(0, 40, 4001)[:, None]
     eta = np.linspace(0, 1, 11)[None, :]
-    tau_d = np.stack([thesis_disturbance(float(ti), eta[0]) for ti in t[:, 0]])    # (T, 2, m)
+    tau_d = np.stack([thesis_disturbance(float(ti), eta[0]) for ti in t[:, 0]])  # (T, 2, m)
     assert np.all(np.abs(tau_d).max(axis=(0, 2)) <= THESIS_DISTURBANCE_BOUND + 1e-12)
-    assert np.abs(tau_d).max(axis=(0, 2))[0] > 0.99 * THESIS_DISTURBANCE_BOUND[0]   # the bound is tight
+    assert np.abs(tau_d).max(axis=(0, 2))[0] > 0.99 * THESIS_DISTURBANCE_BOUND[0]  # the bound is tight
 
 
 def test_wheel_speeds_of_a_differential_drive():
@@ -105,12 +107,15 @@ def test_wheel_speeds_of_a_differential_drive():
     np.testing.assert_allclose(ROBOT.wheel_speeds(np.array([[0.0], [1.0]]))[:, 0], [3.2, -3.2])
 
 
-@pytest.mark.parametrize("kwargs, fragment", [
-    ({"mass": 0.0}, "mass = 0.0: expected a finite number > 0 [kg]"),
-    ({"wheel_radius": -0.1}, "wheel_radius = -0.1: expected a finite number > 0 [m]"),
-    ({"half_track": float("nan")}, "half_track = nan"),
-    ({"offset": -0.01}, "offset = -0.01: expected a finite number >= 0 [m]"),
-])
+@pytest.mark.parametrize(
+    "kwargs, fragment",
+    [
+        ({"mass": 0.0}, "mass = 0.0: expected a finite number > 0 [kg]"),
+        ({"wheel_radius": -0.1}, "wheel_radius = -0.1: expected a finite number > 0 [m]"),
+        ({"half_track": float("nan")}, "half_track = nan"),
+        ({"offset": -0.01}, "offset = -0.01: expected a finite number >= 0 [m]"),
+    ],
+)
 def test_bad_robot_parameters(kwargs, fragment):
     with pytest.raises(ModelError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
         UnicycleParams(**kwargs)
@@ -121,8 +126,9 @@ def test_omni_wheel_map_known_answers():
     w = OmniWheels(wheel_radius=0.04, centre_distance=0.13)
     h = math.sqrt(3) / 2
     np.testing.assert_allclose(w.wheel_speeds(np.array([[1.0], [0.0], [0.0]]))[:, 0], [-h / 0.04, 0.0, h / 0.04])
-    np.testing.assert_allclose(w.wheel_speeds(np.array([[0.0], [1.0], [0.0]]))[:, 0], [0.5 / 0.04, -1 / 0.04,
-                                                                                        0.5 / 0.04])
+    np.testing.assert_allclose(
+        w.wheel_speeds(np.array([[0.0], [1.0], [0.0]]))[:, 0], [0.5 / 0.04, -1 / 0.04, 0.5 / 0.04]
+    )
     np.testing.assert_allclose(w.wheel_speeds(np.array([[0.0], [0.0], [2.0]]))[:, 0], [2 * 0.13 / 0.04] * 3)
 
 
@@ -134,12 +140,14 @@ def test_omni_wheel_map_inverts_the_printed_matrix():
     np.testing.assert_allclose(w.inverse, 0.05 * printed, atol=1e-14)
     body = np.random.default_rng(2).normal(size=(3, 4))
     np.testing.assert_allclose(w.body_velocities(w.wheel_speeds(body)), body, atol=1e-12)
-    np.testing.assert_array_equal(w.unicycle_wheel_speeds(body[[0, 2]]),
-                                  w.wheel_speeds(np.vstack([body[0], np.zeros(4), body[2]])))
+    np.testing.assert_array_equal(
+        w.unicycle_wheel_speeds(body[[0, 2]]), w.wheel_speeds(np.vstack([body[0], np.zeros(4), body[2]]))
+    )
 
 
-@pytest.mark.parametrize("kwargs, name", [({"wheel_radius": 0.0}, "wheel_radius"),
-                                          ({"centre_distance": -1.0}, "centre_distance")])
+@pytest.mark.parametrize(
+    "kwargs, name", [({"wheel_radius": 0.0}, "wheel_radius"), ({"centre_distance": -1.0}, "centre_distance")]
+)
 def test_bad_omni_wheel_parameters(kwargs, name):
     with pytest.raises(ModelError, match=f"^{name} = "):
         OmniWheels(**kwargs)
@@ -176,27 +184,31 @@ def test_virtual_unicycle_on_a_circle_and_at_rest():
     pd = np.array([[-math.sin(t)], [math.cos(t)]]) * 2.0
     pdd = np.array([[-math.cos(t)], [-math.sin(t)]]) * 2.0
     th, v, w = virtual_unicycle(pd, pdd, np.zeros(1))
-    np.testing.assert_allclose([th[0], v[0], w[0]], [t + math.pi / 2, 2.0, 1.0], rtol=1e-6)   # v_0 = 1 mm/s
+    np.testing.assert_allclose([th[0], v[0], w[0]], [t + math.pi / 2, 2.0, 1.0], rtol=1e-6)  # v_0 = 1 mm/s
     th, v, w = virtual_unicycle(np.zeros((2, 1)), np.ones((2, 1)), np.array([0.3]))
     assert (th[0], v[0], w[0]) == (0.3, 0.0, 0.0)
 
 
 def test_tvf_reference_derivatives_agree_with_finite_differences():
     """(2.26)-(2.27) against central differences of p_r(t) = p_q(t) + R(psi(t)) o(t)."""
+
     def leader(t):
-        return np.array([t ** 2, np.sin(t), 0.4 * t ** 2, 2 * t, np.cos(t), 0.8 * t, 2.0, -np.sin(t), 0.8])
+        return np.array([t**2, np.sin(t), 0.4 * t**2, 2 * t, np.cos(t), 0.8 * t, 2.0, -np.sin(t), 0.8])
 
     def offsets(t):
-        o = np.array([[3 + np.sin(t)], [1 - 0.5 * t ** 2]])
+        o = np.array([[3 + np.sin(t)], [1 - 0.5 * t**2]])
         od = np.array([[np.cos(t)], [-t]])
         odd = np.array([[-np.sin(t)], [-1.0]])
         return o, od, odd
 
     t, h = 1.1, 1e-5
-    pr = lambda s: tvf_reference(leader(s), *offsets(s))[0]
+
+    def pr(s):
+        return tvf_reference(leader(s), *offsets(s))[0]
+
     p, pd, pdd = tvf_reference(leader(t), *offsets(t))
     np.testing.assert_allclose(pd, (pr(t + h) - pr(t - h)) / (2 * h), rtol=1e-7)
-    np.testing.assert_allclose(pdd, (pr(t + h) - 2 * p + pr(t - h)) / h ** 2, rtol=1e-4)
+    np.testing.assert_allclose(pdd, (pr(t + h) - 2 * p + pr(t - h)) / h**2, rtol=1e-4)
 
 
 # ---------------------------------------------------------------------- torques (2.39)-(2.46)
@@ -226,8 +238,11 @@ def test_the_sign_term_rejects_the_disturbance_and_the_servo_does_not():
         for k in range(10000):
             t = k * dt
             F = thesis_friction(v, eta)
-            tau = robust_torque(ROBOT, v, v_c, np.zeros((2, 1)), F, gains) if law == "robust" else \
-                velocity_servo_torque(ROBOT, v, v_c, gains)
+            tau = (
+                robust_torque(ROBOT, v, v_c, np.zeros((2, 1)), F, gains)
+                if law == "robust"
+                else velocity_servo_torque(ROBOT, v, v_c, gains)
+            )
             v = v + dt * ROBOT.acceleration(v, tau, F, thesis_disturbance(t, eta))
         finals.append(np.abs(v_c - v)[:, 0])
     robust, servo = finals
@@ -247,9 +262,12 @@ def test_gamma_must_exceed_the_disturbance_bound():
 def test_the_deployment_flow_decays_H_exponentially():
     """Along p' = F(p), H(p(t)) = H(p(0)) exp(-lambda_1 t), to RK4 accuracy, for the thesis's task-1 shape."""
     H = implicitize(EFD([10.0, 20.0], [7.0, 0.5], [3.0, 0.0], [1.0, 0.2], [7.0, 1.0]))
-    p = np.array([[-5.4, 4.76, 11.52], [15.96, 30.71, 7.36]])     # the thesis's initial robot positions (L753)
+    p = np.array([[-5.4, 4.76, 11.52], [15.96, 30.71, 7.36]])  # the thesis's initial robot positions (L753)
     lam, dt, steps = 0.5, 0.01, 490
-    f = lambda x: deployment_velocity(H, x, lam)[0]
+
+    def f(x):
+        return deployment_velocity(H, x, lam)[0]
+
     H0 = H.value(p[0], p[1])
     for _ in range(steps):
         k1 = f(p)
@@ -262,11 +280,11 @@ def test_the_deployment_flow_decays_H_exponentially():
 
 def test_the_gradient_convention_of_the_force():
     """F points down H: moving along F lowers |H| to first order."""
-    H = implicitize(EFD([0.0, 0.0], [2.0], [0.0], [0.0], [2.0]))        # circle of radius 2
+    H = implicitize(EFD([0.0, 0.0], [2.0], [0.0], [0.0], [2.0]))  # circle of radius 2
     p = np.array([[3.0, 0.5], [0.0, 0.2]])
     F, regularized = deployment_velocity(H, p, 1.0, epsilon=1e-9)
     assert not regularized.any()
-    np.testing.assert_allclose(F[:, 0] / np.linalg.norm(F[:, 0]), [-1.0, 0.0], atol=1e-9)   # outside: inwards
+    np.testing.assert_allclose(F[:, 0] / np.linalg.norm(F[:, 0]), [-1.0, 0.0], atol=1e-9)  # outside: inwards
     np.testing.assert_allclose(F[:, 1] / np.linalg.norm(F[:, 1]), p[:, 1] / np.linalg.norm(p[:, 1]), atol=1e-9)
-    _, regularized = deployment_velocity(H, np.zeros((2, 1)), 1.0, epsilon=1e-3)            # the centre
+    _, regularized = deployment_velocity(H, np.zeros((2, 1)), 1.0, epsilon=1e-3)  # the centre
     assert regularized.all()

@@ -56,8 +56,14 @@ def test_link_states_flags_schedule_faults_loss_delay_and_range():
     b = Topology.from_edges(3, [(0, 1), (1, 3)])
     times = np.array([0.0, 1.0, 2.0, 3.0])
     faults = [type("F", (), {"time": 2.5, "link": [0, 1], "agent": None})()]
-    rec = link_states(times, [(0.0, 1.5, a), (1.5, np.inf, b)], a, faults=faults,
-                      loss=type("L", (), {"links": "leader"})(), delay=lambda t: 0.1 if t >= 1.0 else 0.0)
+    rec = link_states(
+        times,
+        [(0.0, 1.5, a), (1.5, np.inf, b)],
+        a,
+        faults=faults,
+        loss=type("L", (), {"links": "leader"})(),
+        delay=lambda t: 0.1 if t >= 1.0 else 0.0,
+    )
     links = list(zip(rec.sources.tolist(), rec.targets.tolist()))
     assert links == [(0, 1), (1, 2), (1, 3), (2, 3)]
     s = rec.states
@@ -68,8 +74,9 @@ def test_link_states_flags_schedule_faults_loss_delay_and_range():
     # t = 2: graph b; (1, 2) and (2, 3) cut by the schedule
     assert s[2].tolist() == [UP | LOSSY | DELAYED, SCHEDULE, UP | DELAYED, SCHEDULE]
     # t = 3: the leader's link failed at 2.5 (in a real run the channel's graph no longer has it)
-    rec = link_states(times, [(0.0, 1.5, a), (1.5, 2.5, b), (2.5, np.inf, Topology.from_edges(3, [(1, 3)]))], a,
-                      faults=faults)
+    rec = link_states(
+        times, [(0.0, 1.5, a), (1.5, 2.5, b), (2.5, np.inf, Topology.from_edges(3, [(1, 3)]))], a, faults=faults
+    )
     assert rec.states[3].tolist() == [FAULT, SCHEDULE, UP, SCHEDULE]
     ranged = link_states(times[:1], [(0.0, np.inf, b)], a, ranged=True)
     assert ranged.states[0].tolist() == [UP, RANGE, UP, RANGE]
@@ -79,19 +86,24 @@ def test_link_states_flags_schedule_faults_loss_delay_and_range():
 def test_recorded_link_states_follow_the_scenario_schedule_and_faults():
     e0 = [[0, 1], [0, 4], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 1]]
     e1 = [[0, 2], [2, 1], [1, 3], [3, 5], [5, 4], [4, 6], [6, 2]]
-    sc = fk.load_scenario("double-integrator-switching", overrides=(
-        f"network.schedule=[{{start = 0.0, end = 0.4, edges = {e0}}}, {{start = 0.4, edges = {e1}}}]",
-        "network.faults=[{time = 0.7, link = [2, 1]}, {time = 0.9, agent = 5}]",
-        'network.loss={probability = 0.3, links = "leader"}',
-        "network.output_delay=[{start = 0.0, end = 0.5, delay = 0.0}, {start = 0.5, delay = 0.05}]",
-        "simulation.t_end=1.2", "simulation.engine=numpy"))
+    sc = fk.load_scenario(
+        "double-integrator-switching",
+        overrides=(
+            f"network.schedule=[{{start = 0.0, end = 0.4, edges = {e0}}}, {{start = 0.4, edges = {e1}}}]",
+            "network.faults=[{time = 0.7, link = [2, 1]}, {time = 0.9, agent = 5}]",
+            'network.loss={probability = 0.3, links = "leader"}',
+            "network.output_delay=[{start = 0.0, end = 0.5, delay = 0.0}, {start = 0.5, delay = 0.05}]",
+            "simulation.t_end=1.2",
+            "simulation.engine=numpy",
+        ),
+    )
     ds = fk.simulate(fk.design(sc)).dataset
     links = list(zip(ds.link_source.values.tolist(), ds.link_target.values.tolist()))
     assert set(map(tuple, e0 + e1)) == set(links)
     checked = 0
     for t, row in zip(ds.time.values, ds.link_state.values):
         if min(abs(t - b) for b in (0.4, 0.5, 0.7, 0.9)) < 1e-9:
-            continue                                          # a saved time on a break: either side is right
+            continue  # a saved time on a break: either side is right
         edges = {tuple(e) for e in (e0 if t < 0.4 else e1)}
         faulted = {(s, d) for s, d in links if (t >= 0.7 and (s, d) == (2, 1)) or (t >= 0.9 and s == 5)}
         for (s, d), flags in zip(links, row.tolist()):
@@ -156,8 +168,9 @@ def test_a_signal_a_new_plant_declares_is_drawn(ex2_run):
     run = read_run(ex2_run)
     ds = run.dataset.copy()
     sig = Signal("battery", "battery state of charge", "1", ("cell_a", "cell_b"), "cell")
-    ds["battery"] = xr.Variable(("time", "agent", "cell"), np.ones((ds.sizes["time"], ds.sizes["agent"], 2)),
-                                sig.to_attrs())
+    ds["battery"] = xr.Variable(
+        ("time", "agent", "cell"), np.ones((ds.sizes["time"], ds.sizes["agent"], 2)), sig.to_attrs()
+    )
     ds = ds.assign_coords(cell=["cell_a", "cell_b"])
     data = page_data(RunFiles(run.directory, ds, run.plan, run.metrics, run.scenario, "", ()))
     battery = next(s for s in data["series"] if s["name"] == "battery")
@@ -187,7 +200,7 @@ def _tiled(ds: xr.Dataset, n_times: int, n_agents: int | None = None, keep=None)
 
 def test_ch4_ex2_page_of_the_full_run_is_under_10_mb(ex2_run):
     run = read_run(ex2_run)
-    ds = _tiled(run.dataset, 4501)                   # t_end = 45 s at save_every = 0.01 s
+    ds = _tiled(run.dataset, 4501)  # t_end = 45 s at save_every = 0.01 s
     html = viewer_html(RunFiles(run.directory, ds, run.plan, run.metrics, run.scenario, "", ()))
     size = len(html.encode())
     print(f"ch4-ex2 full-length viewer page: {size / 1e6:.2f} MB")
@@ -237,11 +250,12 @@ def test_report_of_a_sweep_has_its_results_table_and_figures(tmp_path):
     d = tmp_path / "sweep"
     (d / "figures").mkdir(parents=True)
     (d / "sweep.toml").write_text('name = "demo-sweep"\n')
-    pq.write_table(pa.table({"alpha": [0.3, 0.1, 0.2], "status": ["finished", "diverged", "finished"]}),
-                   d / "results.parquet")
+    pq.write_table(
+        pa.table({"alpha": [0.3, 0.1, 0.2], "status": ["finished", "diverged", "finished"]}), d / "results.parquet"
+    )
     plt.imsave(d / "figures" / "final_error.png", np.eye(3))
     html = report_html(d)
-    body = html[html.index("<h2>Results</h2>"):html.index("<h2>Figures</h2>")]
+    body = html[html.index("<h2>Results</h2>") : html.index("<h2>Figures</h2>")]
     assert body.count("<tr>") == 4 and "fk-sort" in body and 'data-v="0.1"' in body
     assert html.count("data:image/png;base64,") == 1 and "demo-sweep" in html
 

@@ -53,8 +53,20 @@ def pages(tmp_path_factory) -> dict[str, Path]:
     for name in builtin_names():
         d = root / name
         # the reference engine spares the fixture numba's compile (the viewer reads any engine's recording)
-        res = runner.invoke(app, ["run", name, "--set", "simulation.t_end=0.3", "--set", "simulation.engine=numpy",
-                                  "--no-figures", "-o", str(d)])
+        res = runner.invoke(
+            app,
+            [
+                "run",
+                name,
+                "--set",
+                "simulation.t_end=0.3",
+                "--set",
+                "simulation.engine=numpy",
+                "--no-figures",
+                "-o",
+                str(d),
+            ],
+        )
         assert (d / "trajectory.nc").is_file(), (name, res.output)
         res = runner.invoke(app, ["view", str(d)])
         assert res.exit_code == 0, (name, res.output)
@@ -81,8 +93,9 @@ def test_every_builtin_viewer_loads(context, pages):
 
 def _set_slider(page, k: int) -> None:
     """Move the page's time slider to frame ``k`` the way a user's drag does (an ``input`` event)."""
-    page.eval_on_selector(".fk-slider", "(el, k) => { el.value = String(k); "
-                                        "el.dispatchEvent(new Event('input', {bubbles: true})); }", k)
+    page.eval_on_selector(
+        ".fk-slider", "(el, k) => { el.value = String(k); el.dispatchEvent(new Event('input', {bubbles: true})); }", k
+    )
 
 
 def test_slider_moves_agents_to_the_recorded_positions(context, pages):
@@ -129,7 +142,7 @@ def test_views_switch_and_a_drag_orbits_the_camera(context, pages):
     page.mouse.move(box["x"] + 320, box["y"] + 240, steps=4)
     page.mouse.up()
     after = page.evaluate("fkViewer.drawn().agents")
-    assert [a["x"] for a in after] == [a["x"] for a in before]          # same recorded positions
+    assert [a["x"] for a in after] == [a["x"] for a in before]  # same recorded positions
     assert max(abs(a["sx"] - b["sx"]) for a, b in zip(after, before)) > 5  # seen from elsewhere
     page.click(".fk-view-top")
     assert page.evaluate("fkViewer.info().view.mode") == "top" and page.evaluate("fkViewer.info().view.ortho")
@@ -149,7 +162,7 @@ def test_screenshot_is_not_blank(context, pages):
     colours = np.unique((img * 255).astype(np.uint8).reshape(-1, 3), axis=0)
     assert len(colours) > 20 and img.std() > 0.01
     # the agents are drawn in their colours: agent 1's blue is on the canvas
-    assert (np.abs(img - np.array([0x1f, 0x77, 0xb4]) / 255).sum(axis=2) < 0.05).sum() > 10
+    assert (np.abs(img - np.array([0x1F, 0x77, 0xB4]) / 255).sum(axis=2) < 0.05).sum() > 10
     _clean(log)
     page.close()
 
@@ -158,7 +171,7 @@ def test_playback_of_the_full_ch4_ex2_run(context, pages, tmp_path):
     """Frames rendered per second while playing the full-length ch4-ex2 page (reported, not asserted)."""
     run = read_run(pages["ch4-ex2"])
     ds = run.dataset
-    T = 4501                                                # t_end = 45 s at save_every = 0.01 s
+    T = 4501  # t_end = 45 s at save_every = 0.01 s
     full = ds.isel(time=np.arange(T) % ds.sizes["time"]).assign_coords(time=np.arange(T) * 0.01)
     html = tmp_path / "ch4-ex2-full.html"
     html.write_text(viewer_html(RunFiles(run.directory, full, run.plan, run.metrics, run.scenario, "", ())))
@@ -168,8 +181,10 @@ def test_playback_of_the_full_ch4_ex2_run(context, pages, tmp_path):
     stats = wait_for(page, "() => fkViewer.stats().playFrames >= 90 && fkViewer.stats()")
     page.evaluate("fkViewer.pause()")
     frame = page.evaluate("fkViewer.frame()")
-    print(f"\nch4-ex2 playback in headless Chromium: {stats['fps']:.1f} frames/s ({stats['playFrames']} frames), "
-          f"{stats['meanRenderMs']:.2f} ms per frame drawn")
+    print(
+        f"\nch4-ex2 playback in headless Chromium: {stats['fps']:.1f} frames/s ({stats['playFrames']} frames), "
+        f"{stats['meanRenderMs']:.2f} ms per frame drawn"
+    )
     assert stats["playFrames"] >= 90 and stats["fps"] > 0 and frame > 0
     _clean(log)
     page.close()

@@ -38,8 +38,18 @@ from sympy.parsing.sympy_parser import parse_expr, standard_transformations
 
 from .errors import ScenarioError
 
-__all__ = ["parse", "ExpressionVector", "require_finite", "time_limit", "working_on", "MAX_LENGTH", "MAX_NODES",
-           "MAX_DEPTH", "MAX_EXPONENT", "MAX_CONSTANT_EXPONENT"]
+__all__ = [
+    "parse",
+    "ExpressionVector",
+    "require_finite",
+    "time_limit",
+    "working_on",
+    "MAX_LENGTH",
+    "MAX_NODES",
+    "MAX_DEPTH",
+    "MAX_EXPONENT",
+    "MAX_CONSTANT_EXPONENT",
+]
 
 #: Longest expression text [characters].
 MAX_LENGTH = 2000
@@ -97,13 +107,32 @@ def _sign(x: float) -> float:
 
 #: Real (float) counterparts of the functions, to fold constant subexpressions before SymPy does.
 _REAL = {
-    "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "log": math.log, "sqrt": math.sqrt,
-    "tanh": math.tanh, "atan": math.atan, "atan2": math.atan2, "Abs": abs, "abs": abs, "sign": _sign,
-    "Min": min, "min": min, "Max": max, "max": max,
-    "Heaviside": lambda x: 1.0 if x >= 0 else 0.0, "step": lambda x: 1.0 if x >= 0 else 0.0,
+    "sin": math.sin,
+    "cos": math.cos,
+    "tan": math.tan,
+    "exp": math.exp,
+    "log": math.log,
+    "sqrt": math.sqrt,
+    "tanh": math.tanh,
+    "atan": math.atan,
+    "atan2": math.atan2,
+    "Abs": abs,
+    "abs": abs,
+    "sign": _sign,
+    "Min": min,
+    "min": min,
+    "Max": max,
+    "max": max,
+    "Heaviside": lambda x: 1.0 if x >= 0 else 0.0,
+    "step": lambda x: 1.0 if x >= 0 else 0.0,
 }
-_BINARY = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
-           ast.Div: lambda a, b: a / b, ast.Pow: math.pow}
+_BINARY = {
+    ast.Add: lambda a, b: a + b,
+    ast.Sub: lambda a, b: a - b,
+    ast.Mult: lambda a, b: a * b,
+    ast.Div: lambda a, b: a / b,
+    ast.Pow: math.pow,
+}
 #: Operators of one associative chain (``a + b - c``, ``a * b / c``); a power nests.
 _FAMILY = {ast.Add: "sum", ast.Sub: "sum", ast.Mult: "product", ast.Div: "product"}
 
@@ -124,11 +153,15 @@ class _Bounds(ast.NodeVisitor):
         """The float value of a constant subtree (None where it depends on a symbol)."""
         self.nodes += 1
         if self.nodes > MAX_NODES:
-            raise ScenarioError(f"{self.where} = {self.text[:60]!r}...: more than {MAX_NODES} terms: expected a "
-                                "shorter expression (split it, or precompute constants)")
+            raise ScenarioError(
+                f"{self.where} = {self.text[:60]!r}...: more than {MAX_NODES} terms: expected a "
+                "shorter expression (split it, or precompute constants)"
+            )
         if depth > MAX_DEPTH:
-            raise ScenarioError(f"{self.where} = {self.text[:60]!r}...: nested more than {MAX_DEPTH} levels deep: "
-                                "expected a flatter expression")
+            raise ScenarioError(
+                f"{self.where} = {self.text[:60]!r}...: nested more than {MAX_DEPTH} levels deep: "
+                "expected a flatter expression"
+            )
         if isinstance(node, ast.Expression):
             return self.value(node.body, depth)
         if isinstance(node, ast.Constant):
@@ -150,14 +183,18 @@ class _Bounds(ast.NodeVisitor):
         if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
             # a flat chain such as a + b - c + ... is long, not deep: its left operands keep the depth
             chain = isinstance(node.left, ast.BinOp) and _FAMILY.get(type(node.left.op), 0) == _FAMILY.get(
-                type(node.op), 1)
+                type(node.op), 1
+            )
             a, b = self.value(node.left, depth if chain else depth + 1), self.value(node.right, depth + 1)
             # SymPy expands powers exactly: a symbolic base allows small exponents, a number a larger one
             limit = MAX_EXPONENT if a is None else MAX_CONSTANT_EXPONENT
             if isinstance(node.op, ast.Pow) and b is not None and abs(b) > limit:
-                raise self.fail(node, f"has the exponent {b:.6g}: expected |exponent| <= {limit}"
-                                      + (" for a power of a symbol" if a is None else "")
-                                      + " (write fast growth with exp(...))")
+                raise self.fail(
+                    node,
+                    f"has the exponent {b:.6g}: expected |exponent| <= {limit}"
+                    + (" for a power of a symbol" if a is None else "")
+                    + " (write fast growth with exp(...))",
+                )
             if isinstance(node.op, ast.Div) and b == 0:
                 raise self.fail(node, "divides by zero")
             return None if a is None or b is None else self.fold(node, _BINARY[type(node.op)], a, b)
@@ -181,7 +218,7 @@ class _Bounds(ast.NodeVisitor):
             raise self.fail(node, "overflows a double (|x| < 1.8e308)") from None
         except ValueError:
             raise self.fail(node, "is not a real number (a logarithm, root or power of a negative number?)") from None
-        except TypeError:           # wrong number of arguments: SymPy says so
+        except TypeError:  # wrong number of arguments: SymPy says so
             return None
         if isinstance(x, complex):
             raise self.fail(node, "is not a real number (a root or power of a negative number?)")
@@ -197,8 +234,9 @@ def _check_bounds(text: str, where: str) -> None:
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
-        raise ScenarioError(f"{where} = {text[:200]!r} is not a valid expression ({type(exc).__name__}: "
-                            f"{getattr(exc, 'msg', exc)})") from None
+        raise ScenarioError(
+            f"{where} = {text[:200]!r} is not a valid expression ({type(exc).__name__}: {getattr(exc, 'msg', exc)})"
+        ) from None
     _Bounds(text.strip(), where).value(tree)
 
 
@@ -233,8 +271,9 @@ def parse(text: str | float | int, *, allowed: Sequence[str], where: str) -> sym
     _check_tokens(text, allowed, where)
     _check_bounds(text, where)
     try:
-        expr = parse_expr(text, local_dict={**_FUNCTIONS, **symbols}, transformations=standard_transformations,
-                          evaluate=True)
+        expr = parse_expr(
+            text, local_dict={**_FUNCTIONS, **symbols}, transformations=standard_transformations, evaluate=True
+        )
     except Exception as exc:  # SymPy raises SyntaxError, TokenError, TypeError ...
         raise ScenarioError(f"{where} = {text!r} is not a valid expression ({type(exc).__name__}: {exc})") from None
     if not isinstance(expr, sympy.Expr) or isinstance(expr, sympy.Tuple):
@@ -274,15 +313,19 @@ class ExpressionVector:
         syms = [sympy.Symbol(s, real=True) for s in self.symbols]
         for e in self.exprs:
             if isinstance(e, sympy.Basic) and e.has(sympy.Integral):
-                raise ScenarioError(f"{e} has no closed form NumPy can evaluate (an integral SymPy cannot do, such as "
-                                    "phi(t) of formation.omega): give a simpler expression")
+                raise ScenarioError(
+                    f"{e} has no closed form NumPy can evaluate (an integral SymPy cannot do, such as "
+                    "phi(t) of formation.omega): give a simpler expression"
+                )
         # One function for all components, with common subexpressions shared
         # (h and dh/dt of a rotating shape share every sin and cos).
         try:
             func = sympy.lambdify(syms, list(self.exprs), modules="numpy", cse=True)
-        except Exception as exc:        # a SymPy function the NumPy printer does not know
-            raise ScenarioError(f"{list(self.exprs)} cannot be compiled for NumPy ({type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0]}): give a simpler expression") from None
+        except Exception as exc:  # a SymPy function the NumPy printer does not know
+            raise ScenarioError(
+                f"{list(self.exprs)} cannot be compiled for NumPy ({type(exc).__name__}: "
+                f"{str(exc).splitlines()[0]}): give a simpler expression"
+            ) from None
         object.__setattr__(self, "_func", func)
         object.__setattr__(self, "_const", all(not e.free_symbols for e in self.exprs))
         if self._const:
@@ -325,7 +368,7 @@ class ExpressionVector:
         values = self._func(*args)
         shape = np.shape(args[0]) if len(args) == 1 else np.broadcast_shapes(*(np.shape(a) for a in args))
         if all(np.shape(v) == shape for v in values):
-            return np.array(values, dtype=float)   # every component already full size: one copy
+            return np.array(values, dtype=float)  # every component already full size: one copy
         out = np.empty((len(self.exprs),) + shape)
         for k, value in enumerate(values):
             out[k] = value
@@ -358,8 +401,14 @@ def _show(value: float) -> str:
     return f"{value:.6g}"
 
 
-def require_finite(vector: ExpressionVector, domain: Mapping[str, np.ndarray], *, keys: Sequence[str],
-                   what: str = "", chunk: int = 1 << 18) -> None:
+def require_finite(
+    vector: ExpressionVector,
+    domain: Mapping[str, np.ndarray],
+    *,
+    keys: Sequence[str],
+    what: str = "",
+    chunk: int = 1 << 18,
+) -> None:
     """Evaluate ``vector`` on the Cartesian product of ``domain`` and refuse any value that is not finite.
 
     Parameters
@@ -390,16 +439,18 @@ def require_finite(vector: ExpressionVector, domain: Mapping[str, np.ndarray], *
     inner = int(np.prod([a.size for a in axes[1:]], dtype=np.int64)) if len(axes) > 1 else 1
     step = max(1, chunk // max(inner, 1))
     for start in range(0, axes[0].size, step):
-        head = axes[0][start:start + step]
+        head = axes[0][start : start + step]
         grids = np.meshgrid(head, *axes[1:], indexing="ij", copy=False) if len(axes) > 1 else [head]
         points = [g.ravel() for g in grids]
         try:
             with np.errstate(all="ignore"):
                 raw = vector._func(*points)
                 values = np.stack([np.broadcast_to(np.asarray(v), points[0].shape) for v in raw], axis=-1)
-        except Exception as exc:                     # NumPy or the compiled function could not evaluate it
-            raise ScenarioError(f"{keys[0]} = {vector.exprs[0]} (or another of {list(keys)}) cannot be evaluated "
-                                f"({type(exc).__name__}: {exc}): give a simpler expression") from None
+        except Exception as exc:  # NumPy or the compiled function could not evaluate it
+            raise ScenarioError(
+                f"{keys[0]} = {vector.exprs[0]} (or another of {list(keys)}) cannot be evaluated "
+                f"({type(exc).__name__}: {exc}): give a simpler expression"
+            ) from None
         _refuse_nonfinite(vector, values.reshape(-1, len(vector)), keys, vector.symbols, points, what)
 
 
@@ -408,18 +459,24 @@ def _refuse_nonfinite(vector, values, keys, symbols, points, what) -> None:
         imaginary = np.abs(values.imag) > 0
         if imaginary.any():
             j, k = np.argwhere(imaginary)[0]
-            raise ScenarioError(f"{keys[k]} = {vector.exprs[k]} is not real" + _at(symbols, points, j) +
-                                f" (it gives {values[j, k]}); it must be real {what}: check for a logarithm or root "
-                                "of a negative number")
+            raise ScenarioError(
+                f"{keys[k]} = {vector.exprs[k]} is not real"
+                + _at(symbols, points, j)
+                + f" (it gives {values[j, k]}); it must be real {what}: check for a logarithm or root "
+                "of a negative number"
+            )
         values = values.real
     bad = ~np.isfinite(values)
     if not bad.any():
         return
     j, k = np.argwhere(bad)[0]
     raise ScenarioError(
-        f"{keys[k]} = {vector.exprs[k]} is not finite" + _at(symbols, points, j) + f" (it gives {values[j, k]})"
+        f"{keys[k]} = {vector.exprs[k]} is not finite"
+        + _at(symbols, points, j)
+        + f" (it gives {values[j, k]})"
         + (f"; it must be finite {what}" if what else "")
-        + ": check for a pole (division by zero), a logarithm or root of a negative number, or an overflow")
+        + ": check for a pole (division by zero), a logarithm or root of a negative number, or an overflow"
+    )
 
 
 def _at(symbols, points, j) -> str:
@@ -454,7 +511,7 @@ def working_on(keys: str) -> Iterator[None]:
         _STAGES.pop()
 
 
-class _TimeUp(BaseException):      # not Exception: SymPy's own `except Exception` must not swallow it
+class _TimeUp(BaseException):  # not Exception: SymPy's own `except Exception` must not swallow it
     pass
 
 
@@ -474,9 +531,12 @@ def time_limit(what: str, seconds: float | None = None) -> Iterator[None]:
         ``what`` (the scenario keys concerned) and the limit, when the block runs out of time.
     """
     seconds = _limit_seconds() if seconds is None else float(seconds)
-    usable = (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
-              and signal.getitimer(signal.ITIMER_REAL)[0] == 0.0
-              and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None))
+    usable = (
+        hasattr(signal, "setitimer")
+        and threading.current_thread() is threading.main_thread()
+        and signal.getitimer(signal.ITIMER_REAL)[0] == 0.0
+        and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
+    )
     if not usable:
         yield
         return
@@ -489,9 +549,11 @@ def time_limit(what: str, seconds: float | None = None) -> Iterator[None]:
     try:
         yield
     except _TimeUp as up:
-        raise ScenarioError(f"{up.args[0]}: the symbolic work on these expressions did not finish within {seconds:g} s "
-                            "(an integral or simplification SymPy cannot do quickly): give simpler expressions "
-                            "(FORMATIONKIT_EXPRESSION_TIME_LIMIT sets the limit)") from None
+        raise ScenarioError(
+            f"{up.args[0]}: the symbolic work on these expressions did not finish within {seconds:g} s "
+            "(an integral or simplification SymPy cannot do quickly): give simpler expressions "
+            "(FORMATIONKIT_EXPRESSION_TIME_LIMIT sets the limit)"
+        ) from None
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)

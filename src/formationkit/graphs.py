@@ -81,16 +81,23 @@ class TopologyReport:
 class Topology:
     """A weighted directed leader-follower graph over ``N + 1`` nodes.
 
+    Use :meth:`from_edges` or :meth:`from_adjacency` rather than the constructor.
+
     Parameters
     ----------
     n_followers : int
         Number of followers ``N``; nodes are ``0`` (leader) to ``N``.
     sources, targets : ndarray of int, shape (E,)
         Edge ``k`` goes from ``sources[k]`` to ``targets[k]`` (the target hears the source).
+        Stored sorted by target, then source, and read-only.
     weights : ndarray of float, shape (E,)
         Edge weights ``a_ij > 0``.
 
-    Use :meth:`from_edges` or :meth:`from_adjacency` rather than the constructor.
+    Raises
+    ------
+    TopologyError
+        Fewer than one follower, arrays of unequal length, a node outside ``0..N``, an edge
+        into the leader, a self loop, a weight that is not finite and positive, or a repeated edge.
     """
 
     n_followers: int
@@ -145,6 +152,24 @@ class Topology:
     def from_edges(cls, n_followers: int, edges: Iterable[Sequence[float]]) -> Topology:
         """Build from ``(source, target)`` or ``(source, target, weight)`` triples.
 
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N``; nodes are ``0`` (leader) to ``N``.
+        edges : iterable of sequences
+            ``(source, target)`` or ``(source, target, weight)``: ``target`` hears ``source``
+            with weight ``a_ij`` (1 when omitted).  Node ids must be integers.
+
+        Returns
+        -------
+        Topology
+
+        Raises
+        ------
+        TopologyError
+            An edge with other than 2 or 3 entries, a non-integer node id, or any error of
+            the constructor.
+
         Examples
         --------
         >>> g = Topology.from_edges(2, [(0, 1), (1, 2, 0.5)])
@@ -167,7 +192,23 @@ class Topology:
 
     @classmethod
     def from_adjacency(cls, adjacency: np.ndarray | sp.spmatrix) -> Topology:
-        """Build from the ``(N+1) x (N+1)`` adjacency matrix with ``a_ij > 0`` iff i hears j."""
+        """Build from the ``(N+1) x (N+1)`` adjacency matrix with ``a_ij > 0`` iff i hears j.
+
+        Parameters
+        ----------
+        adjacency : (N+1, N+1) array or sparse matrix
+            Weighted adjacency, row ``i`` listing whom node ``i`` hears; row and column 0 are the
+            leader.  Zero entries are not edges.
+
+        Returns
+        -------
+        Topology
+
+        Raises
+        ------
+        TopologyError
+            A matrix that is not square or has fewer than two rows, or any error of the constructor.
+        """
         a = sp.coo_matrix(adjacency)
         if a.shape[0] != a.shape[1] or a.shape[0] < 2:
             raise TopologyError(f"adjacency has shape {a.shape}: expected a square (N+1) x (N+1) matrix, N >= 1")
@@ -221,7 +262,17 @@ class Topology:
         return -self.L2
 
     def in_neighbours(self, i: int) -> tuple[int, ...]:
-        """Nodes that agent ``i`` hears (the leader included), sorted."""
+        """Nodes that agent ``i`` hears (the leader included), sorted.
+
+        Parameters
+        ----------
+        i : int
+            Node id, ``0`` (leader) to ``N``.
+
+        Returns
+        -------
+        tuple of int
+        """
         return tuple(int(j) for j in self.sources[self.targets == i])
 
     # ------------------------------------------------------------------ checks
@@ -263,6 +314,10 @@ class Topology:
             )
 
     def require_undirected_followers(self) -> None:
+        """Raise :class:`AssumptionError` unless the follower subgraph is undirected (Assumption 4.14).
+
+        Protocol (4.11) needs it; the message names the first edge whose reverse has another weight.
+        """
         if not self.followers_undirected:
             sub = self.adjacency[1:, 1:].tocoo()
             sym = self.adjacency[1:, 1:].T.tocsr()
@@ -275,6 +330,10 @@ class Topology:
                     )
 
     def require_full_leader_access(self) -> None:
+        """Raise :class:`AssumptionError` unless every follower hears the leader (``a_i0 > 0``).
+
+        Protocol (4.25) needs it (section 4.4.2); the message names the followers that do not.
+        """
         missing = [int(i) + 1 for i in np.flatnonzero(self.leader_weights <= 0)]
         if missing:
             raise AssumptionError(
@@ -301,7 +360,18 @@ class Topology:
         return g, lam0
 
     def report(self, *, dense_limit: int = 2000) -> TopologyReport:
-        """Collect the checks of chapter 4 (Lemma 4.2 only for up to ``dense_limit`` followers)."""
+        """Collect the checks of chapter 4 (Lemma 4.2 only for up to ``dense_limit`` followers).
+
+        Parameters
+        ----------
+        dense_limit : int, optional
+            Largest number of followers for which Lemma 4.2 (a dense ``N x N`` solve and
+            eigenvalue problem) is computed; above it ``G`` and ``lambda0`` are None.
+
+        Returns
+        -------
+        TopologyReport
+        """
         g = lam0 = None
         if self.has_spanning_tree and self.n_followers <= dense_limit:
             g, lam0 = self.lemma_4_2()
@@ -323,11 +393,25 @@ class Topology:
         Every follower ``i`` hears one earlier node (a random tree guaranteeing
         Assumption 4.17); further random in-edges bring the mean in-degree to
         about ``mean_in_degree``.  Weights are 1.
+
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N``.
+        mean_in_degree : float
+            Target mean in-degree of the followers (the leader's edges included); values up to 1
+            give the tree alone.  Self loops and repeated edges are dropped, so it is approximate.
+        rng : numpy.random.Generator
+            Source of randomness.
+
+        Returns
+        -------
+        Topology
         """
         n = int(n_followers)
         targets = np.arange(1, n + 1)
         parents = np.floor(rng.random(n) * targets).astype(np.int64)  # parent in 0..i-1
-        extra = max(0, int(round((mean_in_degree - 1.0) * n)))
+        extra = max(0, round((mean_in_degree - 1.0) * n))
         es = rng.integers(1, n + 1, size=extra)
         ed = rng.integers(1, n + 1, size=extra)
         src = np.concatenate([parents, es])

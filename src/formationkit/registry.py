@@ -49,6 +49,7 @@ class Registry(Generic[E]):
         """The entry of ``kind``; a ScenarioError naming the key ``where`` and the registered kinds otherwise."""
         entry = self._entries.get(str(kind))
         if entry is None:
-            raise ScenarioError(f"{where} = {kind!r}: unknown {self.what}; registered: {self.kinds()} "
-                                f"({self.how} adds one)")
+            raise ScenarioError(
+                f"{where} = {kind!r}: unknown {self.what}; registered: {self.kinds()} ({self.how} adds one)"
+            )
         return entry

@@ -13,8 +13,16 @@ from ..sim.trajectory import Trajectory
 from .mission import MissionMetrics, evaluate_mission
 from .space import SpaceMetrics, evaluate_space
 
-__all__ = ["FollowerMetrics", "Metrics", "evaluate", "settling_time", "chattering_index", "degradation",
-           "MIN_DELIVERED_FRACTION", "MAX_SATURATION_FRACTION"]
+__all__ = [
+    "FollowerMetrics",
+    "Metrics",
+    "evaluate",
+    "settling_time",
+    "chattering_index",
+    "degradation",
+    "MIN_DELIVERED_FRACTION",
+    "MAX_SATURATION_FRACTION",
+]
 
 #: A finished run is ``degraded`` when its network delivered less than this fraction of the link-steps.
 MIN_DELIVERED_FRACTION = 0.5
@@ -37,9 +45,9 @@ def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: fl
     from scipy.ndimage import uniform_filter1d
 
     step = float(np.median(np.diff(t)))
-    width = max(3, int(round(window / step)) | 1)
+    width = max(3, round(window / step) | 1)
     residual = u - uniform_filter1d(u, size=width, axis=0, mode="nearest")
-    tv = np.linalg.norm(np.diff(residual, axis=0), axis=-1)        # (T-1, N)
+    tv = np.linalg.norm(np.diff(residual, axis=0), axis=-1)  # (T-1, N)
     bins = np.floor((t[1:] - t[0]) / span).astype(int)
     sums = np.zeros((bins.max() + 1, tv.shape[1]))
     np.add.at(sums, bins, tv)
@@ -128,26 +136,36 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
             total = sum((t_end if iv.get("end") is None else min(iv["end"], t_end)) - iv["start"] for iv in intervals)
             shown = "; ".join(
                 f"{iv['start']:g}-{'end' if iv.get('end') is None else format(iv['end'], 'g')} s "
-                f"(cut off: {', '.join(map(str, iv.get('cut_off', [])))})" for iv in intervals[:5])
+                f"(cut off: {', '.join(map(str, iv.get('cut_off', [])))})"
+                for iv in intervals[:5]
+            )
             more = f"; {len(intervals) - 5} more" if len(intervals) > 5 else ""
-            reasons.append(f"the network had no spanning tree rooted at the leader for {_spans(total)} of "
-                           f"{_spans(t_end)} (Assumption 4.17): {shown}{more} "
-                           "(network.no_spanning_tree_intervals)")
+            reasons.append(
+                f"the network had no spanning tree rooted at the leader for {_spans(total)} of "
+                f"{_spans(t_end)} (Assumption 4.17): {shown}{more} "
+                "(network.no_spanning_tree_intervals)"
+            )
         delivered = network.get("delivered_fraction")
         if delivered is not None and delivered == 0.0:
             reasons.append("the network delivered no message at all (network.delivered_fraction = 0)")
         elif delivered is not None and delivered < MIN_DELIVERED_FRACTION:
-            reasons.append(f"the network delivered {100 * delivered:.1f} % of its messages, less than "
-                           f"{100 * MIN_DELIVERED_FRACTION:.0f} % (network.delivered_fraction)")
+            reasons.append(
+                f"the network delivered {100 * delivered:.1f} % of its messages, less than "
+                f"{100 * MIN_DELIVERED_FRACTION:.0f} % (network.delivered_fraction)"
+            )
         cut = network.get("cut_off_by_loss") or []
         if cut and delivered != 0.0:
-            reasons.append(f"followers {', '.join(map(str, cut))} never heard the leader through the links that "
-                           "delivered (network.cut_off_by_loss)")
+            reasons.append(
+                f"followers {', '.join(map(str, cut))} never heard the leader through the links that "
+                "delivered (network.cut_off_by_loss)"
+            )
     saturated = summary.get("rotor_saturation_time")
     if saturated is not None and t_end > 0 and saturated > MAX_SATURATION_FRACTION * t_end:
-        reasons.append(f"a follower's rotors were saturated for {_spans(saturated)} of {_spans(t_end)}, more than "
-                       f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
-                       "feedback linearization (4.76) did not hold")
+        reasons.append(
+            f"a follower's rotors were saturated for {_spans(saturated)} of {_spans(t_end)}, more than "
+            f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
+            "feedback linearization (4.76) did not hold"
+        )
     return tuple(reasons)
 
 
@@ -155,9 +173,23 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
 class Metrics:
     """Summary of a run; ``to_dict()`` is ``metrics.json``.
 
-    ``status`` is the engine's outcome (``finished`` or ``diverged``, with time, agent and
-    message); ``degraded`` lists why a finished run was degraded (:func:`degradation`).
-    ``metrics.json["status"]`` is ``"degraded"`` when it is not empty.
+    Attributes
+    ----------
+    status : dict
+        The engine's outcome (``RunStatus.to_dict()``: ``finished`` or ``diverged``, with time,
+        agent and message).
+    summary : dict
+        Team-wide metrics: ``t_end`` [s], the final, mean and maximum output and state errors,
+        ``settling_band`` and ``settling_time_max`` [s], coupling weights, ``control_effort_total``,
+        exchanged floats per agent and step, ``chattering_index`` and the metrics the plants declare.
+    followers : tuple of FollowerMetrics
+        One per follower, in node order ``1..N``.
+    network : dict or None
+        The network report (:func:`formationkit.network.accounting.network_report`,
+        ``Trajectory.network``); None when the scenario has no ``[network]`` table.
+    degraded : tuple of str
+        Why a finished run was degraded (:func:`degradation`); ``metrics.json["status"]`` is
+        ``"degraded"`` when it is not empty.
     """
 
     status: dict
@@ -172,8 +204,17 @@ class Metrics:
         return "degraded" if self.degraded else self.status["status"]
 
     def to_dict(self) -> dict:
-        out = {"status": self.outcome, "status_detail": self.status, "summary": self.summary,
-               "followers": [asdict(f) for f in self.followers]}
+        """``metrics.json``: ``status`` (:attr:`outcome`), ``status_detail``, ``summary`` and ``followers``.
+
+        ``degraded_reasons`` is added when the run was degraded and ``network`` when there is a
+        network report.
+        """
+        out = {
+            "status": self.outcome,
+            "status_detail": self.status,
+            "summary": self.summary,
+            "followers": [asdict(f) for f in self.followers],
+        }
         if self.degraded:
             out["degraded_reasons"] = list(self.degraded)
         if self.network is not None:
@@ -224,7 +265,7 @@ def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
     if summary.reduction is Reduction.FINAL_ABS_MAX:
         return float(np.nanmax(np.abs(v[-1])))
     step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    active = np.nan_to_num(v, nan=0.0).max(axis=2) > 0              # (time, follower)
+    active = np.nan_to_num(v, nan=0.0).max(axis=2) > 0  # (time, follower)
     return float((active.sum(axis=0) * step).max())
 
 
@@ -242,36 +283,53 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
 
     A run that finished but lost its spanning tree, most of its messages or its rotors'
     authority is ``degraded`` (:func:`degradation`; ``Metrics.degraded`` holds the reasons).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run (:func:`formationkit.simulate`).
+    options : MetricsOptions, optional
+        The scenario's ``[metrics]`` table: ``settling_band`` [m] and ``coupling_rtol``; the
+        defaults when None.  Unused for the missions of chapters 2 and 3.
+
+    Returns
+    -------
+    Metrics or MissionMetrics or SpaceMetrics
+        :class:`Metrics` for chapter 4; a run with a ``mission`` attribute gives
+        :class:`~formationkit.analysis.space.SpaceMetrics` (``space-curve``, chapter 3) or
+        :class:`~formationkit.analysis.mission.MissionMetrics` (chapter 2).
     """
     ds = trajectory.dataset
-    if ds.attrs.get("mission") == "space-curve":       # chapter 3: distances to the curve, separations
+    if ds.attrs.get("mission") == "space-curve":  # chapter 3: distances to the curve, separations
         return evaluate_space(trajectory)
-    if ds.attrs.get("mission"):                        # chapter 2: deployment and TVF tracking metrics
+    if ds.attrs.get("mission"):  # chapter 2: deployment and TVF tracking metrics
         return evaluate_mission(trajectory)
     options = options or MetricsOptions()
     t = ds["time"].values
-    ey = np.linalg.norm(ds["output_error"].values[:, 1:, :], axis=-1)   # (T, N)
+    ey = np.linalg.norm(ds["output_error"].values[:, 1:, :], axis=-1)  # (T, N)
     ex = np.linalg.norm(ds["state_error"].values[:, 1:, :], axis=-1)
     u = ds["u"].values[:, 1:, :]
-    effort = _trapezoid(np.sum(u ** 2, axis=-1), t)
+    effort = _trapezoid(np.sum(u**2, axis=-1), t)
     finished = trajectory.status.status.value == "finished"
     c_final, settled = _coupling(ds, t, options.coupling_rtol, finished)
     kinds = ds["kind"].values[1:] if "kind" in ds.coords else ["linear"] * ey.shape[1]
     followers = []
     for k in range(ey.shape[1]):
-        followers.append(FollowerMetrics(
-            id=k + 1,
-            kind=str(kinds[k]),
-            output_error_final=float(ey[-1, k]),
-            output_error_max=float(ey[:, k].max()),
-            output_error_mean=float(ey[:, k].mean()),
-            output_error_rms=float(np.sqrt(np.mean(ey[:, k] ** 2))),
-            state_error_final=float(ex[-1, k]),
-            state_error_max=float(ex[:, k].max()),
-            settling_time=settling_time(t, ey[:, k], options.settling_band),
-            coupling_final=None if c_final is None else float(c_final[k]),
-            control_effort=float(effort[k]),
-        ))
+        followers.append(
+            FollowerMetrics(
+                id=k + 1,
+                kind=str(kinds[k]),
+                output_error_final=float(ey[-1, k]),
+                output_error_max=float(ey[:, k].max()),
+                output_error_mean=float(ey[:, k].mean()),
+                output_error_rms=float(np.sqrt(np.mean(ey[:, k] ** 2))),
+                state_error_final=float(ex[-1, k]),
+                state_error_max=float(ex[:, k].max()),
+                settling_time=settling_time(t, ey[:, k], options.settling_band),
+                coupling_final=None if c_final is None else float(c_final[k]),
+                control_effort=float(effort[k]),
+            )
+        )
     settle = [f.settling_time for f in followers]
     chattering = chattering_index(t, u)
     summary_values: dict[str, float] = {}
@@ -296,5 +354,10 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
             summary_values[declared.name] = _reduce(ds[signal.name].values, t, declared)
     summary.update(summary_values)
     status = trajectory.status.to_dict()
-    return Metrics(status=status, summary=summary, followers=tuple(followers), network=trajectory.network,
-                   degraded=degradation(status, summary, trajectory.network))
+    return Metrics(
+        status=status,
+        summary=summary,
+        followers=tuple(followers),
+        network=trajectory.network,
+        degraded=degradation(status, summary, trajectory.network),
+    )

@@ -43,8 +43,12 @@ class MissionMetrics:
     followers: tuple[RobotMetrics, ...]
 
     def to_dict(self) -> dict:
-        return {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
-                "followers": [asdict(f) for f in self.followers]}
+        return {
+            "status": self.status["status"],
+            "status_detail": self.status,
+            "summary": self.summary,
+            "followers": [asdict(f) for f in self.followers],
+        }
 
 
 def evaluate_mission(trajectory: Trajectory) -> MissionMetrics:
@@ -53,17 +57,19 @@ def evaluate_mission(trajectory: Trajectory) -> MissionMetrics:
     t = ds["time"].values
     task2 = ds["task"].values == 2
     task1 = ~task2
-    e = ds["tracking_error"].values          # (T, N+1, 3)
-    H = np.abs(ds["ipf"].values)             # (T, N+1)
+    e = ds["tracking_error"].values  # (T, N+1, 3)
+    H = np.abs(ds["ipf"].values)  # (T, N+1)
     kinds = ds["kind"].values
     robots = []
     for j in range(1, ds.sizes["agent"]):
         ex, ey = e[:, j, 0], e[:, j, 1]
-        tvf = {"mean_abs_ex": float(np.mean(np.abs(ex[task2]))) if task2.any() else None,
-               "mean_abs_ey": float(np.mean(np.abs(ey[task2]))) if task2.any() else None,
-               "ex_overshoot": signed_peak(ex[task2]) if task2.any() else None,
-               "ey_overshoot": signed_peak(ey[task2]) if task2.any() else None,
-               "final_error": float(np.hypot(ex[-1], ey[-1]))}
+        tvf = {
+            "mean_abs_ex": float(np.mean(np.abs(ex[task2]))) if task2.any() else None,
+            "mean_abs_ey": float(np.mean(np.abs(ey[task2]))) if task2.any() else None,
+            "ex_overshoot": signed_peak(ex[task2]) if task2.any() else None,
+            "ey_overshoot": signed_peak(ey[task2]) if task2.any() else None,
+            "final_error": float(np.hypot(ex[-1], ey[-1])),
+        }
         fit = task1 & (H[:, j] > 0)
         slope = float(np.polyfit(t[fit], np.log(H[fit, j]), 1)[0]) if fit.sum() >= 3 else None
         at_switch = float(np.hypot(ex[task2][0], ey[task2][0])) if task2.any() else None

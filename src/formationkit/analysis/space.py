@@ -37,8 +37,12 @@ class SpaceMetrics:
     followers: tuple[AgentMetrics, ...]
 
     def to_dict(self) -> dict:
-        return {"status": self.status["status"], "status_detail": self.status, "summary": self.summary,
-                "followers": [asdict(f) for f in self.followers]}
+        return {
+            "status": self.status["status"],
+            "status_detail": self.status,
+            "summary": self.summary,
+            "followers": [asdict(f) for f in self.followers],
+        }
 
 
 def _settled(t: np.ndarray, d: np.ndarray, band: float) -> float | None:
@@ -59,14 +63,17 @@ def evaluate_space(trajectory: Trajectory) -> SpaceMetrics:
     kinds = ds["kind"].values[1:]
     agents = []
     for j in range(dist.shape[1]):
-        agents.append(AgentMetrics(
-            id=j + 1, kind=str(kinds[j]),
-            distance_to_curve_final=float(dist[-1, j]),
-            plane_distance_final=float(plane[-1, j]),
-            time_to_curve=_settled(t, dist[:, j], ON_CURVE),
-            position_error_final=None if att_err is None else float(np.linalg.norm(ref[-1, j] - pos[-1, j])),
-            attitude_error_final=None if att_err is None else float(np.abs(att_err[-1, j]).max()),
-        ))
+        agents.append(
+            AgentMetrics(
+                id=j + 1,
+                kind=str(kinds[j]),
+                distance_to_curve_final=float(dist[-1, j]),
+                plane_distance_final=float(plane[-1, j]),
+                time_to_curve=_settled(t, dist[:, j], ON_CURVE),
+                position_error_final=None if att_err is None else float(np.linalg.norm(ref[-1, j] - pos[-1, j])),
+                attitude_error_final=None if att_err is None else float(np.abs(att_err[-1, j]).max()),
+            )
+        )
     separations = np.array([pdist(p).min() if p.shape[0] > 1 else np.inf for p in pos])
     coordination = np.linalg.norm(ds["u_coordination"].values[:, 1:, :], axis=-1)
     arrive = [a.time_to_curve for a in agents]

@@ -49,10 +49,12 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _options(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                          help="print the version and exit")] = False,
-    debug: Annotated[bool, typer.Option("--debug", help="print the traceback of an error too "
-                                                        "(also FORMATIONKIT_DEBUG=1)")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="print the version and exit")
+    ] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="print the traceback of an error too (also FORMATIONKIT_DEBUG=1)")
+    ] = False,
 ) -> None:
     """Design, check and simulate distributed formation control (Allam 2021).
 

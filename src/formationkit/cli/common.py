@@ -43,9 +43,28 @@ from typer.core import TyperGroup
 
 from ..errors import FormationError
 
-__all__ = ["out", "err", "ScenarioArg", "SetOption", "OverwriteOption", "fail", "warn", "LazyProgress", "Busy",
-           "load", "FormationGroup", "EXIT_BAD_INPUT", "EXIT_DEGRADED", "EXIT_INTERNAL", "EXIT_INTERRUPTED",
-           "output_directory", "output_file", "escape", "debug_enabled", "set_debug"]
+__all__ = [
+    "out",
+    "err",
+    "ScenarioArg",
+    "SetOption",
+    "OverwriteOption",
+    "fail",
+    "warn",
+    "LazyProgress",
+    "Busy",
+    "load",
+    "FormationGroup",
+    "EXIT_BAD_INPUT",
+    "EXIT_DEGRADED",
+    "EXIT_INTERNAL",
+    "EXIT_INTERRUPTED",
+    "output_directory",
+    "output_file",
+    "escape",
+    "debug_enabled",
+    "set_debug",
+]
 
 #: Exit codes (also in README's "When something goes wrong").
 EXIT_DEGRADED = 1
@@ -57,12 +76,19 @@ out = Console()
 err = Console(stderr=True)
 
 ScenarioArg = Annotated[str, typer.Argument(help="built-in scenario name (see 'formationkit list') or a .toml path")]
-SetOption = Annotated[list[str] | None, typer.Option(
-    "--set", metavar="KEY=VALUE",
-    help="override a scenario key, e.g. --set simulation.t_end=40 (repeatable; the value is TOML, "
-         "a bare word is a string)")]
-OverwriteOption = Annotated[bool, typer.Option(
-    "--overwrite", help="replace an existing output (atomically, once the new one is complete)")]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set simulation.t_end=40 (repeatable; the value is TOML, "
+        "a bare word is a string)",
+    ),
+]
+OverwriteOption = Annotated[
+    bool, typer.Option("--overwrite", help="replace an existing output (atomically, once the new one is complete)")
+]
+
 
 def _debug_from_environment() -> bool:
     return os.environ.get("FORMATIONKIT_DEBUG", "") not in ("", "0")
@@ -87,7 +113,7 @@ def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
     if debug_enabled():
         if isinstance(exc, BaseException) and exc.__traceback__ is not None:
             traceback.print_exception(exc, file=sys.stderr)
-        elif sys.exc_info()[1] is not None:          # called while handling the error it reports
+        elif sys.exc_info()[1] is not None:  # called while handling the error it reports
             traceback.print_exc(file=sys.stderr)
     err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
@@ -120,7 +146,7 @@ class FormationGroup(TyperGroup):
             return super().invoke(ctx)
         except (typer.Exit, typer.Abort, SystemExit):
             raise
-        except Exception as exc:              # click's own usage errors pass through unchanged
+        except Exception as exc:  # click's own usage errors pass through unchanged
             from click.exceptions import ClickException
 
             if isinstance(exc, ClickException):
@@ -141,14 +167,19 @@ def _report(exc: Exception) -> None:
     elif isinstance(exc, OSError):
         message, code = _os_message(exc), EXIT_BAD_INPUT
     elif isinstance(exc, MemoryError):
-        message = ("out of memory; shorten the run (simulation.t_end), save less often (simulation.save_every) "
-                   "or use fewer agents")
+        message = (
+            "out of memory; shorten the run (simulation.t_end), save less often (simulation.save_every) "
+            "or use fewer agents"
+        )
         code = EXIT_BAD_INPUT
     else:
         text = f"{type(exc).__name__}: {exc}"
         hint = "" if debug_enabled() else "; rerun with 'formationkit --debug ...' to see the traceback"
-        err.print(f"[bold red]internal error[/] (a bug in formationkit, please report it): {escape(text)}{hint}",
-                  highlight=False, soft_wrap=True)
+        err.print(
+            f"[bold red]internal error[/] (a bug in formationkit, please report it): {escape(text)}{hint}",
+            highlight=False,
+            soft_wrap=True,
+        )
         raise typer.Exit(EXIT_INTERNAL) from None
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code) from None
@@ -191,8 +222,16 @@ class LazyProgress:
     call :meth:`close`.
     """
 
-    def __init__(self, total: float, label: str, *, first: float = 2.0, interval: float = 10.0,
-                 terminal: bool | None = None, unit: str = "t = {done:.4g} of {total:g} s") -> None:
+    def __init__(
+        self,
+        total: float,
+        label: str,
+        *,
+        first: float = 2.0,
+        interval: float = 10.0,
+        terminal: bool | None = None,
+        unit: str = "t = {done:.4g} of {total:g} s",
+    ) -> None:
         self.total, self.label, self.unit = float(total), label, unit
         self.start = time.perf_counter()
         self.first, self.interval = first, interval
@@ -211,8 +250,12 @@ class LazyProgress:
                 elapsed = now - self.start
                 frac = min(max(t / self.total, 0.0), 1.0) if self.total > 0 else 1.0
                 left = f", about {_fmt_seconds(elapsed * (1 - frac) / frac)} left" if 0 < frac < 1 else ""
-                print(f"{self.label}: {self.unit.format(done=t, total=self.total)} ({100 * frac:.0f} %), "
-                      f"{_fmt_seconds(elapsed)} elapsed{left}", file=sys.stderr, flush=True)
+                print(
+                    f"{self.label}: {self.unit.format(done=t, total=self.total)} ({100 * frac:.0f} %), "
+                    f"{_fmt_seconds(elapsed)} elapsed{left}",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return
         if self.bar is None:
             if now - self.start < 1.0:
@@ -224,8 +267,14 @@ class LazyProgress:
                 TimeRemainingColumn,
             )
 
-            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("t = {task.completed:.2f} s"),
-                                TimeRemainingColumn(), console=err, transient=True)
+            self.bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("t = {task.completed:.2f} s"),
+                TimeRemainingColumn(),
+                console=err,
+                transient=True,
+            )
             self.bar.start()
             self.task = self.bar.add_task(escape(self.label), total=self.total)
         self.bar.update(self.task, completed=min(t, self.total))
@@ -249,8 +298,7 @@ class Busy:
     and every ``interval`` seconds (``fitting shape.json: still working, 12 s``).
     """
 
-    def __init__(self, label: str, *, first: float = 2.0, interval: float = 10.0,
-                 terminal: bool | None = None) -> None:
+    def __init__(self, label: str, *, first: float = 2.0, interval: float = 10.0, terminal: bool | None = None) -> None:
         self.label, self.first, self.interval = label, first, interval
         self.terminal = err.is_terminal if terminal is None else terminal
         self._stop = threading.Event()
@@ -261,8 +309,9 @@ class Busy:
         start = time.perf_counter()
         wait = self.first
         while not self._stop.wait(wait):
-            print(f"{self.label}: still working, {_fmt_seconds(time.perf_counter() - start)}", file=sys.stderr,
-                  flush=True)
+            print(
+                f"{self.label}: still working, {_fmt_seconds(time.perf_counter() - start)}", file=sys.stderr, flush=True
+            )
             wait = self.interval
 
     def __enter__(self) -> Busy:

@@ -69,9 +69,10 @@ def compare_runs_command(
     family = {"mission": "chapter-2 missions", "chapter4": "chapter-4 runs"}.get(cmp["family"], "runs")
     for tag in ("a", "b"):
         s = cmp[tag]
-        out.print(f"[bold]{tag.upper()}[/]: {escape(cmp['run_' + tag])} (status {s['status']}, "
-                  f"{s['followers']} followers)",
-                  highlight=False)
+        out.print(
+            f"[bold]{tag.upper()}[/]: {escape(cmp['run_' + tag])} (status {s['status']}, {s['followers']} followers)",
+            highlight=False,
+        )
     followers = cmp["followers"]
     table = _table(f"{family}: per-follower metrics, B against A (ratio of magnitudes |B| / |A|)", "follower")
     for f in followers[:MAX_FOLLOWERS]:

@@ -59,15 +59,22 @@ def _ranges(nodes: list[int]) -> str:
 def _print_mission(plan) -> None:
     d = plan.to_dict()
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
-    out.print(f"[bold]{escape(plan.scenario.name)}[/]: chapter-2 mission {d['mission']}, laws {d['protocol']['equation']}")
+    out.print(
+        f"[bold]{escape(plan.scenario.name)}[/]: chapter-2 mission {d['mission']}, laws {d['protocol']['equation']}"
+    )
     out.print(f"  team: {escape(team)}", highlight=False)
     out.print("  Assumption 1 every robot hears the leader ... [green]ok[/]")
     out.print("  Assumption 5 gamma > disturbance bound ..... [green]ok[/]")
-    out.print(f"  shape: {plan.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
-              f"max |H| on the curve {d['implicit']['curve_residual']:.2e}")
+    out.print(
+        f"  shape: {plan.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
+        f"max |H| on the curve {d['implicit']['curve_residual']:.2e}"
+    )
     g = d["gains"]
-    out.print(f"  gains: Kx {g['Kx']:g}, Ky {g['Ky']:g}, Ktheta {g['Ktheta']:g}, Kv {g['Kv']:g}, lambda1 "
-              f"{g['lambda1']:g} 1/s, filter {g['filter_time']:g} s; task 2 from {g['switch_time']:g} s", highlight=False)
+    out.print(
+        f"  gains: Kx {g['Kx']:g}, Ky {g['Ky']:g}, Ktheta {g['Ktheta']:g}, Kv {g['Kv']:g}, lambda1 "
+        f"{g['lambda1']:g} 1/s, filter {g['filter_time']:g} s; task 2 from {g['switch_time']:g} s",
+        highlight=False,
+    )
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
     out.print(f"  the leader broadcasts per step: {msgs}; the robots send nothing", highlight=False)
     for w in d["diagnostics"]["warnings"]:
@@ -80,13 +87,21 @@ def _print_space(plan) -> None:
     d = plan.to_dict()
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
     c, g = d["curve"], d["gains"]
-    out.print(f"[bold]{escape(plan.scenario.name)}[/]: chapter-3 deployment onto a planar curve in space, {d['protocol']['equation']}")
+    out.print(
+        f"[bold]{escape(plan.scenario.name)}[/]: chapter-3 deployment onto a planar curve in space, {d['protocol']['equation']}"
+    )
     out.print(f"  team: {escape(team)}; node 0 is the curve's centre (virtual)", highlight=False)
-    out.print(f"  plane: normal {np.round(c['normal'], 4).tolist()}, through {np.round(c['origin'], 4).tolist()}, "
-              f"planarity residual {c['planarity_residual']:.2e}", highlight=False)
-    out.print(f"  gains: lambda1 {g['lambda1']:g}, lambda2 {g['lambda2']:g} 1/s; springs to {g['neighbours']} nearest "
-              f"neighbours ({g['spring']}), D_s {g['secure_distance']:g} m, K_rr {g['Krr_near']:g} / {g['Krr_far']:g} "
-              f"(|H| < / >= {g['H0']:g})", highlight=False)
+    out.print(
+        f"  plane: normal {np.round(c['normal'], 4).tolist()}, through {np.round(c['origin'], 4).tolist()}, "
+        f"planarity residual {c['planarity_residual']:.2e}",
+        highlight=False,
+    )
+    out.print(
+        f"  gains: lambda1 {g['lambda1']:g}, lambda2 {g['lambda2']:g} 1/s; springs to {g['neighbours']} nearest "
+        f"neighbours ({g['spring']}), D_s {g['secure_distance']:g} m, K_rr {g['Krr_near']:g} / {g['Krr_far']:g} "
+        f"(|H| < / >= {g['H0']:g})",
+        highlight=False,
+    )
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats)" for m in d["protocol"]["messages"])
     out.print(f"  each robot transmits per step: {msgs}", highlight=False)
     for w in d["diagnostics"]["warnings"]:
@@ -108,45 +123,65 @@ def _print_plan(plan) -> None:
     d = plan.to_dict()
     topo, diag, gains, proto = d["topology"], d["diagnostics"], d["gains"], d["protocol"]
     ok = "[green]ok[/]"
-    out.print(f"[bold]{escape(plan.scenario.name)}[/]: protocol {proto['equation']} ({proto['kind']}), "
-              f"{topo['followers']} followers, {topo['edges']} edges")
+    out.print(
+        f"[bold]{escape(plan.scenario.name)}[/]: protocol {proto['equation']} ({proto['kind']}), "
+        f"{topo['followers']} followers, {topo['edges']} edges"
+    )
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
     out.print(f"  team: {escape(team)}", highlight=False)
     out.print(f"  Assumption 4.12 (A, B) stabilizable ........ {ok}")
     out.print(f"  Assumption 4.13 (A, C) detectable .......... {ok}")
     out.print(f"  Assumption 4.17 spanning tree from leader .. {ok}")
-    out.print(f"  follower graph strongly connected: {topo['strongly_connected_followers']}, "
-              f"undirected: {topo['undirected_followers']}; leader heard by {topo['leader_neighbours']}")
+    out.print(
+        f"  follower graph strongly connected: {topo['strongly_connected_followers']}, "
+        f"undirected: {topo['undirected_followers']}; leader heard by {topo['leader_neighbours']}"
+    )
     if topo["lambda0"] is not None:
         out.print(f"  Lemma 4.2: lambda_0 = {topo['lambda0']:.6g}, G = diag({np.round(topo['G'], 4).tolist()})")
     for k, c in enumerate(diag["compatibility"]):
         end = "inf" if c["end"] is None else f"{c['end']:g}"
-        out.print(f"  (4.5) phase {k} [{c['start']:g}, {end}) residual {c['residual']:.2e}; "
-                  f"(4.6) constant K_h residual {c['K_h_residual']:.2e}")
-    out.print(f"  LMI (4.41): max eig W = {diag['lmi_4_41']['max_eig_W']:.4g} < 0, "
-              f"min eig Q = {diag['lmi_4_41']['min_eig_Q']:.4g} > 0")
+        out.print(
+            f"  (4.5) phase {k} [{c['start']:g}, {end}) residual {c['residual']:.2e}; "
+            f"(4.6) constant K_h residual {c['K_h_residual']:.2e}"
+        )
+    out.print(
+        f"  LMI (4.41): max eig W = {diag['lmi_4_41']['max_eig_W']:.4g} < 0, "
+        f"min eig Q = {diag['lmi_4_41']['min_eig_Q']:.4g} > 0"
+    )
     if diag["lmi_4_59"]:
-        out.print(f"  LMI (4.59): max eig = {diag['lmi_4_59']['max_eig']:.4g} < 0, "
-                  f"min eig S = {diag['lmi_4_59']['min_eig_S']:.4g} > 0")
+        out.print(
+            f"  LMI (4.59): max eig = {diag['lmi_4_59']['max_eig']:.4g} < 0, "
+            f"min eig S = {diag['lmi_4_59']['min_eig_S']:.4g} > 0"
+        )
         out.print(f"  Assumption 4.25: sup ||u_0|| = {diag['leader_input_bound']:.6g} <= alpha = {gains['alpha']:.6g}")
-    eig = ", ".join(f"{re:.4g}{im:+.4g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in diag["closed_loop_eigenvalues"])
+    eig = ", ".join(
+        f"{re:.4g}{im:+.4g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in diag["closed_loop_eigenvalues"]
+    )
     out.print(f"  eig(A + BK) = [{eig}]")
-    eig = ", ".join(f"{re:.4g}{im:+.4g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in diag["observer_eigenvalues"])
+    eig = ", ".join(
+        f"{re:.4g}{im:+.4g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in diag["observer_eigenvalues"]
+    )
     out.print(f"  eig(A + FC) = [{eig}]")
     for name in ("K", "F", "Q", "S"):
         if gains[name] is not None:
             out.print(_matrix(name, gains[name]), highlight=False)
     if gains["given"]:
-        out.print(f"  gains given by the scenario (each verified): {', '.join(gains['given'])}; designed: "
-                  f"{', '.join(gains['designed']) or 'none'}", highlight=False)
+        out.print(
+            f"  gains given by the scenario (each verified): {', '.join(gains['given'])}; designed: "
+            f"{', '.join(gains['designed']) or 'none'}",
+            highlight=False,
+        )
     msgs = ", ".join(f"{m['name']} ({m['floats']} floats: {m['content']})" for m in proto["messages"])
     out.print(f"  transmits per agent and step: {msgs}; output-only: {proto['output_only']}", highlight=False)
     for w in diag["warnings"]:
         out.print(f"  [yellow]warning:[/] {escape(w)}")
 
 
-def check(scenario: ScenarioArg, json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
-          sets: SetOption = None) -> None:
+def check(
+    scenario: ScenarioArg,
+    json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+    sets: SetOption = None,
+) -> None:
     """Check the theorem's assumptions, design the gains and print them."""
     sc = load(scenario, sets)
     from ..synthesis.plan import design
@@ -172,7 +207,7 @@ def _table(title: str, columns: tuple[str, ...]):
 
     table = Table(title=escape(title), title_justify="left", pad_edge=False)
     for col in columns:
-        table.add_column(escape(col), justify="right", overflow="fold")      # "[m]" is not markup
+        table.add_column(escape(col), justify="right", overflow="fold")  # "[m]" is not markup
     return table
 
 
@@ -181,33 +216,69 @@ MAX_ROWS = 30
 
 
 def _mission_table(metrics):
-    table = _table("UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23), cf. Table 2.2",
-                   ("robot", "ln|H| slope [1/s]", "error at switch [m]", "mean |e_x| [m]", "mean |e_y| [m]",
-                    "e_x peak [m]", "e_y peak [m]"))
+    table = _table(
+        "UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23), cf. Table 2.2",
+        (
+            "robot",
+            "ln|H| slope [1/s]",
+            "error at switch [m]",
+            "mean |e_x| [m]",
+            "mean |e_y| [m]",
+            "e_x peak [m]",
+            "e_y peak [m]",
+        ),
+    )
     for r in metrics.followers[:MAX_ROWS]:
-        table.add_row(str(r.id), num(r.deployment["ipf_log_slope"]), num(r.deployment["error_at_switch"]),
-                      num(r.tvf["mean_abs_ex"]), num(r.tvf["mean_abs_ey"]), num(r.tvf["ex_overshoot"]),
-                      num(r.tvf["ey_overshoot"]))
+        table.add_row(
+            str(r.id),
+            num(r.deployment["ipf_log_slope"]),
+            num(r.deployment["error_at_switch"]),
+            num(r.tvf["mean_abs_ex"]),
+            num(r.tvf["mean_abs_ey"]),
+            num(r.tvf["ex_overshoot"]),
+            num(r.tvf["ey_overshoot"]),
+        )
     return table
 
 
 def _space_table(metrics):
-    table = _table("Deployment onto the space curve (3.5)-(3.13)",
-                   ("robot", "distance to curve [m]", "plane distance [m]", "time to curve [s]",
-                    "position error [m]", "attitude error [rad]"))
+    table = _table(
+        "Deployment onto the space curve (3.5)-(3.13)",
+        (
+            "robot",
+            "distance to curve [m]",
+            "plane distance [m]",
+            "time to curve [s]",
+            "position error [m]",
+            "attitude error [rad]",
+        ),
+    )
     for a in metrics.followers[:MAX_ROWS]:
-        table.add_row(str(a.id), num(a.distance_to_curve_final), num(a.plane_distance_final), num(a.time_to_curve),
-                      num(a.position_error_final), num(a.attitude_error_final))
+        table.add_row(
+            str(a.id),
+            num(a.distance_to_curve_final),
+            num(a.plane_distance_final),
+            num(a.time_to_curve),
+            num(a.position_error_final),
+            num(a.attitude_error_final),
+        )
     return table
 
 
 def _metrics_table(metrics):
-    table = _table("TVF tracking (errors are norms, Definition 4.10)",
-                   ("follower", "||e_y|| final", "||e_y|| max", "RMS", "settling [s]", "c_i final"))
+    table = _table(
+        "TVF tracking (errors are norms, Definition 4.10)",
+        ("follower", "||e_y|| final", "||e_y|| max", "RMS", "settling [s]", "c_i final"),
+    )
     for f in metrics.followers[:MAX_ROWS]:
-        table.add_row(str(f.id), f"{f.output_error_final:.3e}", f"{f.output_error_max:.3g}",
-                      f"{f.output_error_rms:.3g}", "-" if f.settling_time is None else f"{f.settling_time:.2f}",
-                      "-" if f.coupling_final is None else f"{f.coupling_final:.4g}")
+        table.add_row(
+            str(f.id),
+            f"{f.output_error_final:.3e}",
+            f"{f.output_error_max:.3g}",
+            f"{f.output_error_rms:.3g}",
+            "-" if f.settling_time is None else f"{f.settling_time:.2f}",
+            "-" if f.coupling_final is None else f"{f.coupling_final:.4g}",
+        )
     if len(metrics.followers) > MAX_ROWS:
         table.add_row("...", "", "", "", "", "")
     return table
@@ -218,30 +289,46 @@ def _print_metrics(metrics) -> None:
     more = len(metrics.followers) - MAX_ROWS
     if "min_separation" in s:
         out.print(_space_table(metrics))
-        out.print(f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
-                  f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
-                  f"{100 * s['coordination_active_fraction']:.1f} % of the time", highlight=False)
+        out.print(
+            f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
+            f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
+            f"{100 * s['coordination_active_fraction']:.1f} % of the time",
+            highlight=False,
+        )
         if any(a.time_to_curve is None for a in metrics.followers):
-            out.print("time to curve '-': the robot was not within 0.05 m of the curve for good by the end of the "
-                      "run", highlight=False)
+            out.print(
+                "time to curve '-': the robot was not within 0.05 m of the curve for good by the end of the run",
+                highlight=False,
+            )
     elif "switch_time" in s:
         out.print(_mission_table(metrics))
-        out.print(f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
-                  f"per step: {s['floats_sent_by_leader_step']}", highlight=False)
+        out.print(
+            f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
+            f"per step: {s['floats_sent_by_leader_step']}",
+            highlight=False,
+        )
         if any(r.tvf["mean_abs_ex"] is None for r in metrics.followers):
-            out.print(f"'-': task 2 (TVF tracking) had not begun by the end of the run (it begins at "
-                      f"{s['switch_time']:g} s, mission.switch_time)", highlight=False)
+            out.print(
+                f"'-': task 2 (TVF tracking) had not begun by the end of the run (it begins at "
+                f"{s['switch_time']:g} s, mission.switch_time)",
+                highlight=False,
+            )
     else:
         out.print(_metrics_table(metrics))
-        out.print(f"max final output error {s['output_error_final_max']:.3e}; coupling settled: "
-                  f"{s['coupling_settled']}; floats sent per agent per step: {s['floats_sent_per_agent_step']}",
-                  highlight=False)
+        out.print(
+            f"max final output error {s['output_error_final_max']:.3e}; coupling settled: "
+            f"{s['coupling_settled']}; floats sent per agent per step: {s['floats_sent_per_agent_step']}",
+            highlight=False,
+        )
         unsettled = [f.id for f in metrics.followers if f.settling_time is None]
         if unsettled:
-            out.print(f"settling '-': ||e_y|| had not stayed within the settling band "
-                      f"({s['settling_band']:g}, metrics.settling_band) for good by the end of the run "
-                      f"(followers {', '.join(map(str, unsettled[:12]))}{', ...' if len(unsettled) > 12 else ''}); "
-                      "a longer simulation.t_end or a wider band would show when", highlight=False)
+            out.print(
+                f"settling '-': ||e_y|| had not stayed within the settling band "
+                f"({s['settling_band']:g}, metrics.settling_band) for good by the end of the run "
+                f"(followers {', '.join(map(str, unsettled[:12]))}{', ...' if len(unsettled) > 12 else ''}); "
+                "a longer simulation.t_end or a wider band would show when",
+                highlight=False,
+            )
     if more > 0:
         out.print(f"({more} more followers in metrics.json)", highlight=False)
 
@@ -252,7 +339,7 @@ def _print_degraded(metrics_dict: dict) -> None:
     err.print("[bold yellow]run degraded:[/] it finished, but", highlight=False)
     for r in reasons:
         err.print(f"  - {escape(r)}", highlight=False, soft_wrap=True)
-    err.print("  (status = \"degraded\" in metrics.json; exit code 1)", highlight=False)
+    err.print('  (status = "degraded" in metrics.json; exit code 1)', highlight=False)
 
 
 def run(
@@ -282,14 +369,22 @@ def run(
         plan = design(sc)
     except FormationError as exc:
         fail(f"{scenario}: {exc}")
-    target = output_directory(output, overwrite)        # before the simulation, after the input's errors
+    target = output_directory(output, overwrite)  # before the simulation, after the input's errors
     source = Path(scenario)
     if overwrite and source.is_file() and source.resolve() == target.resolve():
-        fail(OutputError(f"{target} is the scenario being run; --overwrite would replace it with the run "
-                         "directory: write the run elsewhere, e.g. -o out/run"))
+        fail(
+            OutputError(
+                f"{target} is the scenario being run; --overwrite would replace it with the run "
+                "directory: write the run elsewhere, e.g. -o out/run"
+            )
+        )
     if overwrite and source.is_file() and target.is_dir() and source.resolve().is_relative_to(target.resolve()):
-        fail(OutputError(f"{target} holds the scenario being run ({scenario}); --overwrite would delete it with "
-                         "the directory: write the run elsewhere"))
+        fail(
+            OutputError(
+                f"{target} holds the scenario being run ({scenario}); --overwrite would delete it with "
+                "the directory: write the run elsewhere"
+            )
+        )
     with atomic_directory(target, overwrite=overwrite) as tmp:
         with LazyProgress(plan.settings.t_end, f"simulating {sc.name}") as bar:
             trajectory = simulate(plan, progress=bar)
@@ -306,8 +401,11 @@ def run(
     _print_metrics(metrics)
     out.print(f"wrote {escape(str(target))}/", highlight=False)
     if trajectory.status.status.value != "finished":
-        err.print(f"[bold red]run {trajectory.status.status.value}:[/] {escape(trajectory.status.message)}",
-                  highlight=False, soft_wrap=True)
+        err.print(
+            f"[bold red]run {trajectory.status.status.value}:[/] {escape(trajectory.status.message)}",
+            highlight=False,
+            soft_wrap=True,
+        )
         raise typer.Exit(EXIT_DEGRADED)
     if doc.get("status") == "degraded":
         _print_degraded(doc)
@@ -339,11 +437,22 @@ def animate(
     from ..viz.animation import animate_run
 
     if err.is_terminal:
-        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      console=err, transient=True) as bar:
+        with Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            console=err,
+            transient=True,
+        ) as bar:
             task = bar.add_task("rendering", total=None)
-            paths = animate_run(run_dir, frames=frames, fps=fps, mp4=mp4, overwrite=overwrite,
-                                progress=lambda i, n: bar.update(task, completed=i, total=n))
+            paths = animate_run(
+                run_dir,
+                frames=frames,
+                fps=fps,
+                mp4=mp4,
+                overwrite=overwrite,
+                progress=lambda i, n: bar.update(task, completed=i, total=n),
+            )
     else:
         with LazyProgress(frames, f"rendering {run_dir}", unit="frame {done:.0f} of {total:.0f}") as bar:
             paths = animate_run(run_dir, frames=frames, fps=fps, mp4=mp4, overwrite=overwrite, progress=bar)

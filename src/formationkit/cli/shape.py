@@ -36,6 +36,7 @@ from .common import Busy, FormationGroup, OverwriteOption, fail, output_file, wa
 
 __all__ = ["shape_app"]
 
+
 class Method(str, enum.Enum):
     """The choices of :class:`formationkit.shapes.efd.FitMethod`, here so that the start does not import SymPy."""
 
@@ -43,8 +44,12 @@ class Method(str, enum.Enum):
     ARCLENGTH = "arclength"
 
 
-shape_app = typer.Typer(cls=FormationGroup, add_completion=False, no_args_is_help=True,
-                        help="Elliptic Fourier descriptors and implicit polynomials of closed contours.")
+shape_app = typer.Typer(
+    cls=FormationGroup,
+    add_completion=False,
+    no_args_is_help=True,
+    help="Elliptic Fourier descriptors and implicit polynomials of closed contours.",
+)
 
 
 def _implicit_with_warnings(make, curve, lift=None):
@@ -69,14 +74,23 @@ def _implicit_with_warnings(make, curve, lift=None):
 def fit_command(
     contour: Annotated[Path, typer.Argument(help="contour file: .csv (x,y[,z] per line), .npy or .svg")],
     harmonics: Annotated[int, typer.Option("--harmonics", "-n", help="number of harmonics n_h")] = 4,
-    method: Annotated[Method, typer.Option(help="uniform: points equally spaced in delta, (2.2) with its "
-                                                "factor 2; arclength: Kuhl-Giardina")] = Method.ARCLENGTH,
+    method: Annotated[
+        Method,
+        typer.Option(help="uniform: points equally spaced in delta, (2.2) with its factor 2; arclength: Kuhl-Giardina"),
+    ] = Method.ARCLENGTH,
     output: Annotated[str, typer.Option("--output", "-o", help="shape.json to write")] = "shape.json",
-    resample: Annotated[int | None, typer.Option(help="first resample to this many points equally spaced in "
-                                                      "arc length (for uneven contours with --method uniform)")] = None,
+    resample: Annotated[
+        int | None,
+        typer.Option(
+            help="first resample to this many points equally spaced in "
+            "arc length (for uneven contours with --method uniform)"
+        ),
+    ] = None,
     samples: Annotated[int, typer.Option(help="points taken along an SVG path")] = 400,
-    max_error: Annotated[float | None, typer.Option(help="instead of --harmonics, the fewest harmonics whose "
-                                                         "reconstruction error is at most this")] = None,
+    max_error: Annotated[
+        float | None,
+        typer.Option(help="instead of --harmonics, the fewest harmonics whose reconstruction error is at most this"),
+    ] = None,
     overwrite: OverwriteOption = False,
 ) -> None:
     """Fit EFDs (and the implicit polynomial H) to a closed contour; write shape.json.
@@ -120,9 +134,11 @@ def fit_command(
     except IsADirectoryError:
         fail(InputFileError(f"{contour} is a directory; expected a contour file (.csv, .npy or .svg)"))
     e = doc["efd"]
-    typer.echo(f"wrote {target}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
-               f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}, "
-               f"{len(found)} acnode(s)")
+    typer.echo(
+        f"wrote {target}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
+        f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}, "
+        f"{len(found)} acnode(s)"
+    )
 
 
 def _load_shape(path: Path):
@@ -154,8 +170,9 @@ def _load_shape(path: Path):
         if not isinstance(imp, dict) or not isinstance(imp.get("terms"), list):
             raise FormationError(f"{path}: implicit = {imp!r}: expected {{degree, terms: [{{i, j, coefficient}}]}}")
         radius = float(np.linalg.norm(efd.offsets(np.linspace(0, 2 * np.pi, 64)), axis=1).max())
-        H = ImplicitPolynomial.from_terms(imp["terms"], imp.get("degree"), center=efd.center, scale=radius,
-                                          where=f"{path}: implicit.terms")
+        H = ImplicitPolynomial.from_terms(
+            imp["terms"], imp.get("degree"), center=efd.center, scale=radius, where=f"{path}: implicit.terms"
+        )
     return efd, H, None
 
 
@@ -177,14 +194,16 @@ def show_command(
 
     efd, H, planar = _load_shape(shape)
     lift = None
-    if planar is not None:     # the figure is drawn in the plane; warnings give world positions
+    if planar is not None:  # the figure is drawn in the plane; warnings give world positions
+
         def lift(cp):
             return dataclasses.replace(cp, position=planar.R[:, :2] @ cp.position + planar.p)
+
     make = (lambda: implicitize(efd)) if H is None else (lambda loaded=H: loaded)
     H, found = _implicit_with_warnings(make, efd, lift)
     P = None if points is None else read_contour(points)
     if P is not None and planar is not None and P.shape[1] == 3:
-        P = (P - planar.p) @ planar.R         # world points into the plane the figure is drawn in: R^T (x - p)
+        P = (P - planar.p) @ planar.R  # world points into the plane the figure is drawn in: R^T (x - p)
     P = None if P is None else P[:, :2]
     save_png(shape_figure(efd, H, P, acnodes=found), target, overwrite=overwrite)
     typer.echo(f"wrote {target}")

@@ -22,10 +22,13 @@ __all__ = ["compare_protocols", "delay_margin", "study_app"]
 
 study_app = typer.Typer(no_args_is_help=True, help="Built-in studies, run as sweeps (table and figure).")
 
-StudyDirOption = Annotated[Path | None, typer.Option(
-    "-o", "--output", help="study directory: keeps every finished run, so a rerun resumes")]
-SmallWorkersOption = Annotated[int, typer.Option(
-    help="worker processes: 1 = in this process (default), 0 = one per core, n = a local Dask cluster")]
+StudyDirOption = Annotated[
+    Path | None, typer.Option("-o", "--output", help="study directory: keeps every finished run, so a rerun resumes")
+]
+SmallWorkersOption = Annotated[
+    int,
+    typer.Option(help="worker processes: 1 = in this process (default), 0 = one per core, n = a local Dask cluster"),
+]
 
 
 def _study_directory(path: Path | None, study: str, parameters: dict):
@@ -84,27 +87,40 @@ def compare_protocols(
 
     base = load(scenario, sets).model_dump(mode="json", exclude_none=True)
     directory = _study_directory(output, "compare-protocols", {"scenario": base})
-    rows = _run_study(directory, workers, scheduler, f"compare-protocols {base['name']}",
-                      lambda pool, store, bar: compare(base, progress=bar, pool=pool, store=store))
+    rows = _run_study(
+        directory,
+        workers,
+        scheduler,
+        f"compare-protocols {base['name']}",
+        lambda pool, store, bar: compare(base, progress=bar, pool=pool, store=store),
+    )
     if directory is not None:
         from ..studies.sweep import write_table
 
         write_table(rows, directory.table)
-    nothing_ran = bool(rows) and all(r["status"] in ("refused", "failed") for r in rows)   # issue 13: exit 2
+    nothing_ran = bool(rows) and all(r["status"] in ("refused", "failed") for r in rows)  # issue 13: exit 2
     if json_output:
         sys.stdout.write(json.dumps(rows, indent=2) + "\n")
         if nothing_ran:
             raise typer.Exit(2)
         return
     table = Table(title=f"information exchange against tracking ({base['name']})")
-    for col in ("protocol", "floats per agent and step", "bytes per agent and s", "final max ||e_y||",
-                "status"):    # the notes follow the table, so that it fits 80 columns
+    for col in (
+        "protocol",
+        "floats per agent and step",
+        "bytes per agent and s",
+        "final max ||e_y||",
+        "status",
+    ):  # the notes follow the table, so that it fits 80 columns
         table.add_column(col, justify="right" if col != "protocol" else "left")
     for r in rows:
-        table.add_row(r["protocol"], str(r.get("floats_per_agent_step", "-")),
-                      "-" if r["bytes_per_agent_per_s"] is None else f"{r['bytes_per_agent_per_s']:.4g}",
-                      "-" if r["output_error_final_max"] is None else f"{r['output_error_final_max']:.3e}",
-                      r["status"])
+        table.add_row(
+            r["protocol"],
+            str(r.get("floats_per_agent_step", "-")),
+            "-" if r["bytes_per_agent_per_s"] is None else f"{r['bytes_per_agent_per_s']:.4g}",
+            "-" if r["output_error_final_max"] is None else f"{r['output_error_final_max']:.3e}",
+            r["status"],
+        )
     out.print(table)
     for r in rows:
         if r["note"]:
@@ -116,8 +132,12 @@ def compare_protocols(
 def delay_margin(
     scenario: ScenarioArg,
     json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
-    band: Annotated[float | None, typer.Option(help="final output error that counts as settled [m]; "
-                                                     "default: the scenario's metrics.settling_band")] = None,
+    band: Annotated[
+        float | None,
+        typer.Option(
+            help="final output error that counts as settled [m]; default: the scenario's metrics.settling_band"
+        ),
+    ] = None,
     upper: Annotated[float, typer.Option(help="largest delay tried [s]")] = 1.0,
     iterations: Annotated[int, typer.Option(help="bisection steps per delay kind")] = 7,
     plot: Annotated[str | None, typer.Option(help="write a PNG of final error against delay")] = None,
@@ -144,12 +164,19 @@ def delay_margin(
     sc = load(scenario, sets)
     band_v = band if band is not None else sc.metrics.settling_band
     try:
-        plan = design(sc)                   # once: the delays change only the network
+        plan = design(sc)  # once: the delays change only the network
     except FormationError as exc:
         fail(f"{scenario}: {exc}")
-    directory = _study_directory(output, "delay-margin", {"band": band_v, "upper": upper,
-                                                          "iterations": iterations,
-                                                          "scenario": sc.model_dump(mode="json", exclude_none=True)})
+    directory = _study_directory(
+        output,
+        "delay-margin",
+        {
+            "band": band_v,
+            "upper": upper,
+            "iterations": iterations,
+            "scenario": sc.model_dump(mode="json", exclude_none=True),
+        },
+    )
 
     def work(pool, store, bar):
         return delay_margins({sc.name: plan}, band_v, upper, iterations, pool=pool, store=store, progress=bar)
@@ -160,10 +187,16 @@ def delay_margin(
         fail(f"{scenario}: {exc}")
     margins = {s.which: s.margin for s in searches}
     curves = {s.which: s.points for s in searches}
-    result = {"output_delay_margin": margins["output_delay"], "input_delay_margin": margins["input_delay"],
-              "band": band_v, "upper": upper,
-              "points": {w: [{"delay": d, "output_error_final_max": e, "status": s} for d, e, s in sorted(c)]
-                         for w, c in curves.items()}}
+    result = {
+        "output_delay_margin": margins["output_delay"],
+        "input_delay_margin": margins["input_delay"],
+        "band": band_v,
+        "upper": upper,
+        "points": {
+            w: [{"delay": d, "output_error_final_max": e, "status": s} for d, e, s in sorted(c)]
+            for w, c in curves.items()
+        },
+    }
     from ..viz.plots import plot_delay_margin
 
     if directory is not None:
@@ -176,24 +209,33 @@ def delay_margin(
     if json_output:
         sys.stdout.write(json.dumps(result, indent=2) + "\n")
         return
-    resolution = upper / 2 ** iterations               # the bisection brackets each margin to this
+    resolution = upper / 2**iterations  # the bisection brackets each margin to this
     diverged = sorted(d * 1e3 for c in curves.values() for d, _, st in c if st == "diverged")
-    out.print(f"output-delay margin: {margins['output_delay'] * 1e3:.1f} ms; "
-              f"input-delay margin: {margins['input_delay'] * 1e3:.1f} ms (settled: final error <= {band_v:g}; "
-              f"resolution {resolution * 1e3:.3g} ms: {iterations} bisection steps over [0, {upper:g}] s)",
-              highlight=False)
+    out.print(
+        f"output-delay margin: {margins['output_delay'] * 1e3:.1f} ms; "
+        f"input-delay margin: {margins['input_delay'] * 1e3:.1f} ms (settled: final error <= {band_v:g}; "
+        f"resolution {resolution * 1e3:.3g} ms: {iterations} bisection steps over [0, {upper:g}] s)",
+        highlight=False,
+    )
     if any(m == 0 for m in margins.values()):
-        out.print(f"a margin of 0 ms means that the smallest delay tried, {resolution * 1e3:.3g} ms, did not "
-                  "settle; more --iterations or a smaller --upper resolve it", highlight=False)
+        out.print(
+            f"a margin of 0 ms means that the smallest delay tried, {resolution * 1e3:.3g} ms, did not "
+            "settle; more --iterations or a smaller --upper resolve it",
+            highlight=False,
+        )
     if diverged:
-        out.print(f"diverged at {', '.join(f'{d:.1f}' for d in diverged)} ms; every other unsettled run finished "
-                  "with a final error above the band", highlight=False)
+        out.print(
+            f"diverged at {', '.join(f'{d:.1f}' for d in diverged)} ms; every other unsettled run finished "
+            "with a final error above the band",
+            highlight=False,
+        )
 
 
 @study_app.command("convergence")
 def convergence(
     output: Annotated[Path, typer.Option("-o", "--output", help="sweep directory (rerun to resume)")] = Path(
-        "out/study-convergence"),
+        "out/study-convergence"
+    ),
     scenario: Annotated[str, typer.Option(help="base scenario (its graph is replaced)")] = "ch4-ex1",
     graphs: Annotated[int, typer.Option(help="number of random leader-rooted graphs")] = 12,
     seed: Annotated[int, typer.Option(help="seed of the graph family")] = 0,
@@ -219,34 +261,49 @@ def convergence(
         directory = sweep_directory(output, resolved)
     except FormationError as exc:
         fail(exc)
-    rows = _run_study(None, workers, scheduler, "study convergence",
-                      lambda pool, store, bar: run_sweep(resolved, directory, pool, tasks, progress=bar,
-                                                         figures=False))
+    rows = _run_study(
+        None,
+        workers,
+        scheduler,
+        "study convergence",
+        lambda pool, store, bar: run_sweep(resolved, directory, pool, tasks, progress=bar, figures=False),
+    )
     figure = plot_convergence(rows, directory.figures / "convergence.png")
     table = Table(title=f"convergence against lambda_0 ({scenario}, {graphs} random leader-rooted graphs)")
     for col in ("graph", "edges/follower", "lambda_0", "min g", "rate [1/s]", "final ||e_y|| max", "status"):
         table.add_column(col, justify="right")
     for r in rows:
         rate = r.get("convergence_rate")
-        table.add_row(r["variant"], f"{r.get('mean_in_degree', 0):.2f}", f"{r.get('lambda0', float('nan')):.4g}",
-                      f"{r.get('g_min') or float('nan'):.4g}", "-" if rate is None else f"{rate:.4f}",
-                      f"{r.get('output_error_final_max') or float('nan'):.3e}", r["status"])
+        table.add_row(
+            r["variant"],
+            f"{r.get('mean_in_degree', 0):.2f}",
+            f"{r.get('lambda0', float('nan')):.4g}",
+            f"{r.get('g_min') or float('nan'):.4g}",
+            "-" if rate is None else f"{rate:.4f}",
+            f"{r.get('output_error_final_max') or float('nan'):.3e}",
+            r["status"],
+        )
     out.print(table)
     rho = rank_correlation([r.get("lambda0") for r in rows], [r.get("convergence_rate") for r in rows])
-    out.print(f"rank correlation (Spearman) of rate and lambda_0: {'-' if rho is None else f'{rho:+.2f}'}; "
-              f"wrote {directory.table} and {figure}")
+    out.print(
+        f"rank correlation (Spearman) of rate and lambda_0: {'-' if rho is None else f'{rho:+.2f}'}; "
+        f"wrote {directory.table} and {figure}"
+    )
 
 
 @study_app.command("delay-margins")
 def delay_margins_study(
     output: Annotated[Path, typer.Option("-o", "--output", help="study directory (rerun to resume)")] = Path(
-        "out/study-delay-margins"),
+        "out/study-delay-margins"
+    ),
     scenario: Annotated[str, typer.Option(help="base scenario (its graph is replaced)")] = "ch4-ex1",
     graphs: Annotated[int, typer.Option(help="number of random leader-rooted graphs")] = 5,
     seed: Annotated[int, typer.Option(help="seed of the graph family")] = 0,
     max_degree: Annotated[float, typer.Option(help="largest mean in-degree of the family")] = 3.5,
-    band: Annotated[float | None, typer.Option(help="final output error that counts as settled; "
-                                                     "default: the scenario's metrics.settling_band")] = None,
+    band: Annotated[
+        float | None,
+        typer.Option(help="final output error that counts as settled; default: the scenario's metrics.settling_band"),
+    ] = None,
     upper: Annotated[float, typer.Option(help="largest delay tried [s]")] = 1.0,
     iterations: Annotated[int, typer.Option(help="bisection steps per delay kind")] = 6,
     sets: SetOption = None,
@@ -265,8 +322,15 @@ def delay_margins_study(
     from ..viz.studies import plot_delay_margins
 
     base = load(scenario, sets).model_dump(mode="json", exclude_none=True)
-    params = {"graphs": graphs, "seed": seed, "max_degree": max_degree, "band": band, "upper": upper,
-              "iterations": iterations, "scenario": base}
+    params = {
+        "graphs": graphs,
+        "seed": seed,
+        "max_degree": max_degree,
+        "band": band,
+        "upper": upper,
+        "iterations": iterations,
+        "scenario": base,
+    }
     directory = _study_directory(output, "delay-margins", {k: v for k, v in params.items() if v is not None})
 
     def work(pool, store, bar):
@@ -282,8 +346,11 @@ def delay_margins_study(
     for col in ("graph", "edges/follower", "lambda_0", "output delay [ms]", "input delay [ms]"):
         table.add_column(col, justify="right")
     for r in rows:
-        margins = ([f"{r['output_delay_margin'] * 1e3:.1f}", f"{r['input_delay_margin'] * 1e3:.1f}"]
-                   if r["settles"] else ["does not settle", "without delay"])
+        margins = (
+            [f"{r['output_delay_margin'] * 1e3:.1f}", f"{r['input_delay_margin'] * 1e3:.1f}"]
+            if r["settles"]
+            else ["does not settle", "without delay"]
+        )
         table.add_row(r["graph"], f"{r['mean_in_degree']:.2f}", f"{r['lambda0']:.4g}", *margins)
     out.print(table)
     out.print(f"settled: final error <= {rows[0]['band']:g}; wrote {directory.table} and {figure}")

@@ -15,10 +15,14 @@ from .common import err, fail, out
 
 __all__ = ["sweep", "SweepBar", "WorkersOption", "SchedulerOption", "open_pool_or_fail"]
 
-WorkersOption = Annotated[int, typer.Option(
-    help="worker processes: 0 = one per core (a local Dask cluster), 1 = in this process without Dask")]
-SchedulerOption = Annotated[str | None, typer.Option(
-    metavar="tcp://HOST:PORT", help="run on an existing Dask cluster (its scheduler's address)")]
+WorkersOption = Annotated[
+    int,
+    typer.Option(help="worker processes: 0 = one per core (a local Dask cluster), 1 = in this process without Dask"),
+]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option(metavar="tcp://HOST:PORT", help="run on an existing Dask cluster (its scheduler's address)"),
+]
 
 
 class SweepBar:
@@ -38,9 +42,15 @@ class SweepBar:
         self.state = state
         if err.is_terminal:
             if self.bar is None:
-                self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                    TextColumn("failed {task.fields[failed]}"), TimeRemainingColumn(),
-                                    console=err, transient=True)
+                self.bar = Progress(
+                    TextColumn("{task.description}"),
+                    BarColumn(),
+                    MofNCompleteColumn(),
+                    TextColumn("failed {task.fields[failed]}"),
+                    TimeRemainingColumn(),
+                    console=err,
+                    transient=True,
+                )
                 self.bar.start()
                 self.task = self.bar.add_task(self.label, total=state.total, failed=0)
             self.bar.update(self.task, completed=state.done, failed=state.failed)
@@ -51,8 +61,9 @@ class SweepBar:
             eta = state.eta()
             left = "" if eta is None or state.done == state.total else f", about {eta:.0f} s left"
             reused = f" ({state.reused} from earlier)" if state.reused else ""
-            err.print(f"{self.label}: {state.done}/{state.total} done{reused}, {state.failed} failed{left}",
-                      highlight=False)
+            err.print(
+                f"{self.label}: {state.done}/{state.total} done{reused}, {state.failed} failed{left}", highlight=False
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -76,17 +87,25 @@ def _summary_table(rows: list[dict], keys: list[str]) -> Table:
         table.add_column(col, justify="right")
     for r in rows[:40]:
         e = r.get("output_error_final_max")
-        table.add_row(str(r["run"]), *(str(r.get(k)) for k in keys), str(r.get("seed")), r["status"],
-                      "-" if e is None else f"{e:.3e}")
+        table.add_row(
+            str(r["run"]),
+            *(str(r.get(k)) for k in keys),
+            str(r.get("seed")),
+            r["status"],
+            "-" if e is None else f"{e:.3e}",
+        )
     if len(rows) > 40:
         table.add_row("...", *([""] * (len(keys) + 3)))
     return table
 
 
 def sweep(
-    sweep_file: Annotated[Path, typer.Argument(help="a sweep file (TOML): scenario, seeds, [set], [grid], "
-                                                      "[random], [[variants]]")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="sweep directory (rerun to resume)")] = Path("out/sweep"),
+    sweep_file: Annotated[
+        Path, typer.Argument(help="a sweep file (TOML): scenario, seeds, [set], [grid], [random], [[variants]]")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="sweep directory (rerun to resume)")] = Path(
+        "out/sweep"
+    ),
     workers: WorkersOption = 0,
     scheduler: SchedulerOption = None,
     trajectories: Annotated[bool, typer.Option(help="also write every run's trajectory, DIR/runs/<key>.nc")] = False,
@@ -113,8 +132,7 @@ def sweep(
     pool = open_pool_or_fail(workers, scheduler)
     bar = SweepBar(f"sweep {sweep_file.name}")
     try:
-        rows = run_sweep(resolved, directory, pool, tasks, progress=bar, trajectories=trajectories,
-                         figures=figures)
+        rows = run_sweep(resolved, directory, pool, tasks, progress=bar, trajectories=trajectories, figures=figures)
     except KeyboardInterrupt:
         bar.close()
         err.print(f"interrupted: the finished runs are kept in {output}/; rerun the same command to resume")

@@ -16,8 +16,10 @@ RunArg = Annotated[Path, typer.Argument(help="a run directory written by 'format
 Overwrite = Annotated[bool, typer.Option("--overwrite", help="replace the output file if it exists")]
 MaxFrames = Annotated[int, typer.Option("--max-frames", help="most saved times the page keeps (decimation)")]
 MaxSize = Annotated[float, typer.Option("--max-size-mb", help="budget of the page's data [MB]")]
-Agents = Annotated[str | None, typer.Option(
-    "--agents", help="nodes to show, e.g. '0-99,250' (the leader is always shown); default: all")]
+Agents = Annotated[
+    str | None,
+    typer.Option("--agents", help="nodes to show, e.g. '0-99,250' (the leader is always shown); default: all"),
+]
 
 
 def parse_agents(text: str | None) -> tuple[int, ...] | None:
@@ -45,13 +47,16 @@ def parse_agents(text: str | None) -> tuple[int, ...] | None:
 def _target(output: Path | None, directory: Path, name: str, overwrite: bool) -> Path:
     from ..io.atomic import check_output
 
-    return check_output(output if output is not None else directory / name, overwrite=overwrite, directory=False,
-                        file_name=name)
+    return check_output(
+        output if output is not None else directory / name, overwrite=overwrite, directory=False, file_name=name
+    )
 
 
 def view(
     run_dir: RunArg,
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="HTML file (default RUN_DIR/viewer.html)")] = None,
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="HTML file (default RUN_DIR/viewer.html)")
+    ] = None,
     overwrite: Overwrite = False,
     max_frames: MaxFrames = 5000,
     max_size_mb: MaxSize = 45.0,
@@ -63,8 +68,10 @@ def view(
 
     try:
         if is_sweep_directory(run_dir) and not (run_dir / "trajectory.nc").exists():
-            raise FormationError(f"{run_dir} is a sweep directory, not a run: 'formationkit report {run_dir}' shows "
-                                 "its results; 'formationkit view' one of its runs")
+            raise FormationError(
+                f"{run_dir} is a sweep directory, not a run: 'formationkit report {run_dir}' shows "
+                "its results; 'formationkit view' one of its runs"
+            )
         decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
         run = read_run(run_dir)
         target = _target(output, run_dir, "viewer.html", overwrite)
@@ -90,7 +97,7 @@ def report(
 
     try:
         decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
-        directory_kind(run_dir)                      # a run or a sweep, before anything else
+        directory_kind(run_dir)  # a run or a sweep, before anything else
         target = _target(output, run_dir, "report.html", overwrite)
         html = report_html(run_dir, decimation)
         write_text(target, html, overwrite=overwrite)

@@ -49,7 +49,7 @@ class PiecewisePath:
     def __post_init__(self) -> None:
         if len(self.pieces) != len(self.ends) + 1:
             raise ValueError("a path needs one more piece than piece ends")
-        stacked = tuple(p + p.diff("t") + p.diff("t").diff("t") for p in self.pieces)   # one compiled function each
+        stacked = tuple(p + p.diff("t") + p.diff("t").diff("t") for p in self.pieces)  # one compiled function each
         object.__setattr__(self, "_derivatives", stacked)
 
     def _piece(self, tau: float) -> int:

@@ -110,7 +110,7 @@ class PidGains:
         object.__setattr__(self, "tracking_tau", tt)
 
     @classmethod
-    def from_standard(cls, Kp: float, Ti: float = math.inf, Td: float = 0.0, **kwargs) -> "PidGains":
+    def from_standard(cls, Kp: float, Ti: float = math.inf, Td: float = 0.0, **kwargs) -> PidGains:
         """Gains of the positional (standard) form (2.48), ``K_p [e + 1/T_i int e + T_d de/dt]``.
 
         Parameters

@@ -143,7 +143,7 @@ SATURATION_CLOCK_ROW = 12
 #: overshoot (the former ``ki = 50`` overshot the clipped reference of ch4-ex2 by 2.3 %,
 #: 0.614 rad for a 0.6 rad limit).  Nothing in the models exerts a constant torque, so the PD
 #: loop has no offset to integrate away.
-DEFAULT_ATTITUDE_GAINS = dict(kp=225.0, ki=0.0, kd=25.5, tau=0.01, u_min=-120.0, u_max=120.0)
+DEFAULT_ATTITUDE_GAINS = {"kp": 225.0, "ki": 0.0, "kd": 25.5, "tau": 0.01, "u_min": -120.0, "u_max": 120.0}
 
 
 class ReferenceRow(enum.IntEnum):
@@ -323,13 +323,19 @@ class CascadeController:
     mode: GuidanceMode = GuidanceMode.WAYPOINT
     attitude_map: AttitudeMap | None = None
     position: PidGains = field(
-        default_factory=lambda: PidGains(kp=2.0, ki=0.0, kd=2.6, tau=0.02, u_min=-4.0, u_max=4.0, name="cascade.position")
+        default_factory=lambda: PidGains(
+            kp=2.0, ki=0.0, kd=2.6, tau=0.02, u_min=-4.0, u_max=4.0, name="cascade.position"
+        )
     )
     altitude: PidGains = field(
-        default_factory=lambda: PidGains(kp=6.75, ki=3.375, kd=4.5, tau=0.02, u_min=-6.0, u_max=8.0, name="cascade.altitude")
+        default_factory=lambda: PidGains(
+            kp=6.75, ki=3.375, kd=4.5, tau=0.02, u_min=-6.0, u_max=8.0, name="cascade.altitude"
+        )
     )
     yaw: PidGains = field(
-        default_factory=lambda: PidGains(kp=18.75, ki=15.625, kd=7.5, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw")
+        default_factory=lambda: PidGains(
+            kp=18.75, ki=15.625, kd=7.5, tau=0.02, u_min=-6.0, u_max=6.0, name="cascade.yaw"
+        )
     )
     attitude: PidGains = field(default_factory=lambda: PidGains(**DEFAULT_ATTITUDE_GAINS, name="cascade.attitude"))
     max_tilt: float = 0.6
@@ -343,7 +349,11 @@ class CascadeController:
             raise ModelError(f"mode = {self.mode!r}: expected one of {[m.name for m in GuidanceMode]}")
         amap = self.attitude_map
         if amap is None:
-            amap = AttitudeMap.THRUST_DIRECTION if self.mode is GuidanceMode.WAYPOINT else AttitudeMap.FEEDBACK_LINEARIZATION
+            amap = (
+                AttitudeMap.THRUST_DIRECTION
+                if self.mode is GuidanceMode.WAYPOINT
+                else AttitudeMap.FEEDBACK_LINEARIZATION
+            )
         if not isinstance(amap, AttitudeMap):
             raise ModelError(f"attitude_map = {amap!r}: expected one of {[m.name for m in AttitudeMap]}")
         object.__setattr__(self, "attitude_map", amap)
@@ -395,7 +405,9 @@ class CascadeController:
         return np.concatenate([x, self.initial_state(x.shape[1])])
 
     # ---------------------------------------------------------------- control
-    def control(self, t: float, vehicle_state: np.ndarray, controller_state: np.ndarray, references: np.ndarray) -> ControlOutput:
+    def control(
+        self, t: float, vehicle_state: np.ndarray, controller_state: np.ndarray, references: np.ndarray
+    ) -> ControlOutput:
         """Rotor speeds and controller-state derivative for ``m`` vehicles.
 
         Parameters
@@ -553,7 +565,9 @@ class CascadeController:
         for j in range(n):
             e = np.zeros((n, 1))
             e[j] = h
-            J[:, j] = ((self.closed_loop_derivative(0.0, x0 + e, r) - self.closed_loop_derivative(0.0, x0 - e, r)) / (2 * h))[:, 0]
+            J[:, j] = (
+                (self.closed_loop_derivative(0.0, x0 + e, r) - self.closed_loop_derivative(0.0, x0 - e, r)) / (2 * h)
+            )[:, 0]
         return np.linalg.eigvals(J)
 
     def max_step(self) -> float:

@@ -21,8 +21,20 @@ from ..dynamics.unicycle import Unicycle, apply2
 from ..errors import ModelError
 from ..params import positive
 
-__all__ = ["TrackingGains", "TorqueGains", "robot_frame_error", "virtual_unicycle", "turn_rate", "REST_SPEED", "kinematic_command",
-           "tvf_reference", "tvf_command", "robust_torque", "torque_switch", "velocity_servo_torque"]
+__all__ = [
+    "TrackingGains",
+    "TorqueGains",
+    "robot_frame_error",
+    "virtual_unicycle",
+    "turn_rate",
+    "REST_SPEED",
+    "kinematic_command",
+    "tvf_reference",
+    "tvf_command",
+    "robust_torque",
+    "torque_switch",
+    "velocity_servo_torque",
+]
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -84,8 +96,10 @@ class TorqueGains:
         bad = np.flatnonzero(~(self.gamma > bound))
         if bad.size:
             i = int(bad[0])
-            raise ModelError(f"gamma[{i}] = {self.gamma[i]:g} does not exceed the disturbance bound "
-                             f"{bound[i]:g} (Assumption 5 needs gamma_i > tau_d,max,i): raise it")
+            raise ModelError(
+                f"gamma[{i}] = {self.gamma[i]:g} does not exceed the disturbance bound "
+                f"{bound[i]:g} (Assumption 5 needs gamma_i > tau_d,max,i): raise it"
+            )
 
 
 def _rotate_to_body(theta: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -115,7 +129,7 @@ def turn_rate(pdot: np.ndarray, pddot: np.ndarray) -> np.ndarray:
     (2.18) to within ``(v_0 / |p'|)^2``.
     """
     speed2 = pdot[0] ** 2 + pdot[1] ** 2
-    return (pdot[0] * pddot[1] - pdot[1] * pddot[0]) / (speed2 + REST_SPEED ** 2)
+    return (pdot[0] * pddot[1] - pdot[1] * pddot[0]) / (speed2 + REST_SPEED**2)
 
 
 def virtual_unicycle(pdot: np.ndarray, pddot: np.ndarray, fallback_heading: np.ndarray):
@@ -136,8 +150,7 @@ def virtual_unicycle(pdot: np.ndarray, pddot: np.ndarray, fallback_heading: np.n
 def kinematic_command(e: np.ndarray, v_r: np.ndarray, w_r: np.ndarray, gains: TrackingGains) -> np.ndarray:
     """(2.24): ``v_c = v_r cos e_th + K_x e_x``, ``w_c = w_r + (v_r + K_v)(K_y e_y + K_th sin e_th)``; ``(2, m)``."""
     g = gains
-    return np.stack([v_r * np.cos(e[2]) + g.Kx * e[0],
-                     w_r + (v_r + g.Kv) * (g.Ky * e[1] + g.Ktheta * np.sin(e[2]))])
+    return np.stack([v_r * np.cos(e[2]) + g.Kx * e[0], w_r + (v_r + g.Kv) * (g.Ky * e[1] + g.Ktheta * np.sin(e[2]))])
 
 
 def _rotate(psi: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -166,12 +179,21 @@ def tvf_reference(leader: np.ndarray, o: np.ndarray, odot: np.ndarray, oddot: np
     Ro, RJo, RJJo = _rotate(psi, o), _rotate(psi, _J @ o), _rotate(psi, _J @ (_J @ o))
     p_r = p + Ro
     pdot_r = pd + psid * RJo + _rotate(psi, odot)
-    pddot_r = pdd + psidd * RJo + psid ** 2 * RJJo + 2 * psid * _rotate(psi, _J @ odot) + _rotate(psi, oddot)
+    pddot_r = pdd + psidd * RJo + psid**2 * RJJo + 2 * psid * _rotate(psi, _J @ odot) + _rotate(psi, oddot)
     return p_r, pdot_r, pddot_r
 
 
-def tvf_command(q: np.ndarray, e: np.ndarray, pdot_r: np.ndarray, thetadot_r: np.ndarray, leader: np.ndarray,
-                o: np.ndarray, odot: np.ndarray, offset: float, gains: TrackingGains) -> np.ndarray:
+def tvf_command(
+    q: np.ndarray,
+    e: np.ndarray,
+    pdot_r: np.ndarray,
+    thetadot_r: np.ndarray,
+    leader: np.ndarray,
+    o: np.ndarray,
+    odot: np.ndarray,
+    offset: float,
+    gains: TrackingGains,
+) -> np.ndarray:
     """(2.31)-(2.33), corrected (E7): the TVF velocity command ``[v_c, w_c]``, ``(2, m)``.
 
     ``v_c = [R(theta)^T p_r']_x + K_x e_x`` (equal to ``v_q cos(theta - rho_q) + K_x e_x + xi_v``);
@@ -188,12 +210,20 @@ def tvf_command(q: np.ndarray, e: np.ndarray, pdot_r: np.ndarray, thetadot_r: np
         r, s = np.hypot(o[0], o[1]), np.hypot(odot[0], odot[1])
         ey = np.abs(e[1])
         w_c = w_c - ey / (1.0 / g.Ky + ey * offset) * (
-            np.abs(psid) * (offset + r) + (v_q + g.Kv) * g.Ktheta * offset + s + g.Kv)
+            np.abs(psid) * (offset + r) + (v_q + g.Kv) * g.Ktheta * offset + s + g.Kv
+        )
     return np.stack([v_c, w_c])
 
 
-def robust_torque(model: Unicycle, v: np.ndarray, v_c: np.ndarray, vdot_c: np.ndarray, friction: np.ndarray,
-                  gains: TorqueGains, switch: np.ndarray | None = None) -> np.ndarray:
+def robust_torque(
+    model: Unicycle,
+    v: np.ndarray,
+    v_c: np.ndarray,
+    vdot_c: np.ndarray,
+    friction: np.ndarray,
+    gains: TorqueGains,
+    switch: np.ndarray | None = None,
+) -> np.ndarray:
     """(2.39)-(2.45), sign corrected (E11): wheel torques ``[tau_R, tau_L]`` [N m], ``(2, m)``::
 
         e_v = v_c - v,   f = M v_c' + V_m(theta') v_c + F(v)          (2.39), (2.41)

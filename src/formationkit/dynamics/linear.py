@@ -41,8 +41,20 @@ class LinearAgent:
     Parameters
     ----------
     A : (n, n) array
+        State matrix.
     B : (n, p) array
+        Input matrix.
     C : (q, n) array
+        Output matrix.
+
+    Attributes
+    ----------
+    n : int
+        Number of states (rows of ``A``); set from the matrices, not passed.
+    p : int
+        Number of inputs (columns of ``B``).
+    q : int
+        Number of outputs (rows of ``C``).
 
     Raises
     ------
@@ -86,7 +98,20 @@ class LinearAgent:
     q: int = field(init=False)
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """(4.4): ``x' = A x + B u`` for ``x (n, m)``, ``u (p, m)``; returns ``(n, m)``."""
+        """(4.4): ``x' = A x + B u`` for ``x (n, m)``, ``u (p, m)``; returns ``(n, m)``.
+
+        Parameters
+        ----------
+        x : (n, m) array
+            States of ``m`` agents, one column per agent.
+        u : (p, m) array
+            Their inputs.
+
+        Returns
+        -------
+        (n, m) array
+            ``x'``.
+        """
         return self.A @ x + self.B @ u
 
     def output(self, x: np.ndarray) -> np.ndarray:
@@ -94,6 +119,16 @@ class LinearAgent:
 
         When ``C`` selects consecutive states the result is a read-only view
         into ``x`` (no copy in the hot loop).
+
+        Parameters
+        ----------
+        x : (n, m) array
+            States of ``m`` agents, one column per agent.
+
+        Returns
+        -------
+        (q, m) array
+            Outputs ``y``.
         """
         rows = self._C_columns
         if rows is None:

@@ -67,10 +67,26 @@ import numpy as np
 from ..errors import ModelError
 from ..params import positive
 
-__all__ = ["QuadrotorParams", "QuadrotorBase", "Quadrotor", "RigidBodyQuadrotor", "RotationalModel", "make_quadrotor",
-           "MixResult", "N_STATES", "N_RIGID_BODY_STATES", "N_INPUTS", "QUATERNION_RESTORING_RATE",
-           "quaternion_from_euler", "euler_from_quaternion", "check_rigid_body_inertia", "rotational_model", "rotation_matrix", "body_rates_from_euler_rates",
-           "euler_rates_from_body_rates"]
+__all__ = [
+    "QuadrotorParams",
+    "QuadrotorBase",
+    "Quadrotor",
+    "RigidBodyQuadrotor",
+    "RotationalModel",
+    "make_quadrotor",
+    "MixResult",
+    "N_STATES",
+    "N_RIGID_BODY_STATES",
+    "N_INPUTS",
+    "QUATERNION_RESTORING_RATE",
+    "quaternion_from_euler",
+    "euler_from_quaternion",
+    "check_rigid_body_inertia",
+    "rotational_model",
+    "rotation_matrix",
+    "body_rates_from_euler_rates",
+    "euler_rates_from_body_rates",
+]
 
 #: Rows of the thesis model's state and of every model's Euler view (the scenario layout).
 N_STATES = 12
@@ -88,14 +104,24 @@ QUATERNION_RESTORING_RATE = 1.0
 class RotationalModel(enum.Enum):
     """Which rotational dynamics a quadrotor integrates (``agents.quadrotor.model``)."""
 
-    THESIS = "thesis"            # (2.9): Euler-angle rates as body rates (small angles)
-    RIGID_BODY = "rigid-body"    # (2.6)-(2.7): unit quaternion and body rates, exact
+    THESIS = "thesis"  # (2.9): Euler-angle rates as body rates (small angles)
+    RIGID_BODY = "rigid-body"  # (2.6)-(2.7): unit quaternion and body rates, exact
 
 
 #: Units of the parameters, quoted in the error messages.
 _UNITS = {
-    "mass": "kg", "Ix": "kg m^2", "Iy": "kg m^2", "Iz": "kg m^2", "Jr": "kg m^2", "arm": "m",
-    "b": "N s^2", "sigma": "N m s^2", "Kf": "N s/m", "g": "m/s^2", "omega_min": "rad/s", "omega_max": "rad/s",
+    "mass": "kg",
+    "Ix": "kg m^2",
+    "Iy": "kg m^2",
+    "Iz": "kg m^2",
+    "Jr": "kg m^2",
+    "arm": "m",
+    "b": "N s^2",
+    "sigma": "N m s^2",
+    "Kf": "N s/m",
+    "g": "m/s^2",
+    "omega_min": "rad/s",
+    "omega_max": "rad/s",
 }
 
 
@@ -178,9 +204,7 @@ class QuadrotorParams:
         wmin = _positive("omega_min", self.omega_min, allow_zero=True)
         wmax = _positive("omega_max", self.omega_max)
         if wmax <= wmin:
-            raise ModelError(
-                f"omega_max = {wmax!r} <= omega_min = {wmin!r}: expected omega_min < omega_max [rad/s]"
-            )
+            raise ModelError(f"omega_max = {wmax!r} <= omega_min = {wmin!r}: expected omega_min < omega_max [rad/s]")
         max_thrust = 4.0 * self.b * wmax**2
         weight = self.mass * self.g
         if max_thrust <= weight:
@@ -335,8 +359,10 @@ def check_rigid_body_inertia(Ix, Iy, Iz) -> np.ndarray:
         except (TypeError, ValueError):
             v = math.nan
         if not (math.isfinite(v) and v > 0.0):
-            raise ModelError(f"{name} = {value!r}: the rigid body's inertia diag(Ix, Iy, Iz) must be positive "
-                             "definite; expected a moment of inertia > 0 [kg m^2]")
+            raise ModelError(
+                f"{name} = {value!r}: the rigid body's inertia diag(Ix, Iy, Iz) must be positive "
+                "definite; expected a moment of inertia > 0 [kg m^2]"
+            )
         moments.append(v)
     return np.diag(moments)
 
@@ -823,7 +849,7 @@ class RigidBodyQuadrotor(QuadrotorBase):
         dp, dq, dr = dstate[10], dstate[11], dstate[12]
         sphi, cphi = np.sin(phi), np.cos(phi)
         cth, tth = np.cos(theta), np.tan(theta)
-        a = q * sphi + r * cphi                      # psid cos theta
+        a = q * sphi + r * cphi  # psid cos theta
         da = dq * sphi + dr * cphi + phid * (q * cphi - r * sphi)
         out = np.empty_like(e)
         out[0:6] = dstate[0:6]

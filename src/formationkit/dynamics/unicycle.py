@@ -30,8 +30,7 @@ import numpy as np
 
 from ..params import positive
 
-__all__ = ["UnicycleParams", "Unicycle", "thesis_friction", "thesis_disturbance", "THESIS_DISTURBANCE_BOUND",
-           "apply2"]
+__all__ = ["UnicycleParams", "Unicycle", "thesis_friction", "thesis_disturbance", "THESIS_DISTURBANCE_BOUND", "apply2"]
 
 #: ``|tau_d,i(t)| <= bound_i`` for every ``eta`` in [0, 1] (Assumption 5, L785): [N, N m].
 THESIS_DISTURBANCE_BOUND = np.array([1.0, 0.42])
@@ -81,8 +80,9 @@ class UnicycleParams:
         for name, unit in (("mass", "kg"), ("inertia", "kg m^2"), ("wheel_radius", "m"), ("half_track", "m")):
             object.__setattr__(self, name, positive(name, getattr(self, name), unit=unit))
         object.__setattr__(self, "offset", positive("offset", self.offset, unit="m", allow_zero=True))
-        object.__setattr__(self, "wheel_inertia",
-                           positive("wheel_inertia", self.wheel_inertia, unit="kg m^2", allow_zero=True))
+        object.__setattr__(
+            self, "wheel_inertia", positive("wheel_inertia", self.wheel_inertia, unit="kg m^2", allow_zero=True)
+        )
         mc = self.mass if self.body_mass is None else positive("body_mass", self.body_mass, unit="kg")
         object.__setattr__(self, "body_mass", mc)
 
@@ -101,7 +101,7 @@ class Unicycle:
     def __post_init__(self) -> None:
         p = self.params
         Rw, Lw, Iw = p.wheel_radius, p.half_track, p.wheel_inertia
-        M = np.diag([p.mass + 2 * Iw / Rw ** 2, p.inertia + 2 * Lw ** 2 * Iw / Rw ** 2])
+        M = np.diag([p.mass + 2 * Iw / Rw**2, p.inertia + 2 * Lw**2 * Iw / Rw**2])
         B = np.array([[1.0, 1.0], [Lw, -Lw]]) / Rw
         for name, value in (("M", M), ("B", B), ("M_inv", np.linalg.inv(M)), ("B_inv", np.linalg.inv(B))):
             value.setflags(write=False)
@@ -153,5 +153,9 @@ def thesis_disturbance(t: float, eta: np.ndarray) -> np.ndarray:
     bounded by :data:`THESIS_DISTURBANCE_BOUND` for every ``eta`` in [0, 1].
     """
     eta = np.asarray(eta, dtype=float)
-    return np.stack([0.7 * np.exp(-0.5 * t) + 0.3 * eta * np.cos(2 * t),
-                     0.3 * np.exp(-0.3 * eta * t) + 0.12 * np.sin(3 * t) + 0.0 * eta])
+    return np.stack(
+        [
+            0.7 * np.exp(-0.5 * t) + 0.3 * eta * np.cos(2 * t),
+            0.3 * np.exp(-0.3 * eta * t) + 0.12 * np.sin(3 * t) + 0.0 * eta,
+        ]
+    )

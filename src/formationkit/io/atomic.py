@@ -65,8 +65,9 @@ def _existing_ancestor(path: Path) -> Path:
     return p
 
 
-def check_output(target: str | Path, *, overwrite: bool, directory: bool, option: str = "-o",
-                 file_name: str = "output") -> Path:
+def check_output(
+    target: str | Path, *, overwrite: bool, directory: bool, option: str = "-o", file_name: str = "output"
+) -> Path:
     """Check an output path before any work is done; return it as a :class:`Path`.
 
     Parameters
@@ -101,17 +102,23 @@ def check_output(target: str | Path, *, overwrite: bool, directory: bool, option
     cwd = Path.cwd().resolve()
     resolved = path.resolve()
     if resolved == cwd or resolved in cwd.parents:
-        raise OutputError(f"{option} {text}: refusing to replace the current directory or one of its parents; "
-                          "name a new path such as out/run")
+        raise OutputError(
+            f"{option} {text}: refusing to replace the current directory or one of its parents; "
+            "name a new path such as out/run"
+        )
     if path.is_symlink() or path.exists():
         if directory:
             if path.is_dir() and not path.is_symlink():
                 if not overwrite and any(path.iterdir()):
-                    raise OutputError(f"{path} already exists and is not empty; pass --overwrite to replace it "
-                                      "(atomically, when the new output is complete), or choose another path")
+                    raise OutputError(
+                        f"{path} already exists and is not empty; pass --overwrite to replace it "
+                        "(atomically, when the new output is complete), or choose another path"
+                    )
             elif not overwrite:
-                raise OutputError(f"{path} already exists and is not a directory; pass --overwrite to replace it "
-                                  "with the run directory, or choose another path")
+                raise OutputError(
+                    f"{path} already exists and is not a directory; pass --overwrite to replace it "
+                    "with the run directory, or choose another path"
+                )
         else:
             if path.is_dir() and not path.is_symlink():
                 raise OutputError(f"{option} {path} is a directory; expected a file name, e.g. {path / file_name}")
@@ -172,7 +179,7 @@ def _interrupts_deferred() -> Iterator[None]:
     caught: list[int] = []
     try:
         previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    except (ValueError, OSError):             # no signals here (embedded interpreter)
+    except (ValueError, OSError):  # no signals here (embedded interpreter)
         yield
         return
     try:
@@ -210,17 +217,17 @@ def _remove(path: Path) -> None:
 def _replace(tmp: Path, target: Path, overwrite: bool) -> None:
     """Move ``tmp`` to ``target``; an existing target (only with ``overwrite``) is replaced in one step."""
     exists = target.is_symlink() or target.exists()
-    if exists and not overwrite:
-        if not (target.is_dir() and not target.is_symlink() and not any(target.iterdir())):
-            raise OutputError(f"{target} appeared while formationkit was working; nothing was replaced "
-                              "(pass --overwrite to replace it)")
+    if exists and not overwrite and not (target.is_dir() and not target.is_symlink() and not any(target.iterdir())):
+        raise OutputError(
+            f"{target} appeared while formationkit was working; nothing was replaced (pass --overwrite to replace it)"
+        )
     if not exists:
         os.rename(tmp, target)
         return
     if not tmp.is_dir() or (target.is_dir() and not target.is_symlink() and not any(target.iterdir())):
-        os.replace(tmp, target)                  # a file over a file, or anything over an empty directory
+        os.replace(tmp, target)  # a file over a file, or anything over an empty directory
         return
-    if _exchange(tmp, target):                   # tmp now holds the old output
+    if _exchange(tmp, target):  # tmp now holds the old output
         _remove(tmp)
         return
     aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
@@ -267,7 +274,7 @@ def _umask() -> int:
 
 def _make_directory(target: Path) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    os.chmod(tmp, 0o777 & ~_umask())              # mkdtemp makes 0700; the result gets the usual mode
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; the result gets the usual mode
     return tmp
 
 
@@ -299,10 +306,11 @@ def atomic_file(target: str | Path, suffix: str = "", *, overwrite: bool = True)
     ``suffix`` (e.g. ``".png"``) is kept at the end of the temporary name, for writers that
     choose their format from it.  ``overwrite = False`` refuses to replace an existing file.
     """
+
     def make(t: Path) -> Path:
         fd, name = tempfile.mkstemp(prefix=f".{t.name}.", suffix=f".tmp{suffix}", dir=t.parent)
         os.close(fd)
-        os.chmod(name, 0o666 & ~_umask())         # mkstemp makes 0600; the result gets the usual mode
+        os.chmod(name, 0o666 & ~_umask())  # mkstemp makes 0600; the result gets the usual mode
         return Path(name)
 
     with _staged(Path(target), make, overwrite) as tmp:

@@ -56,19 +56,24 @@ def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
         with path.open("rb") as fh:
             magic = fh.read(6)
         if magic != b"\x93NUMPY":
-            raise ScenarioError(f"{path}: not a NumPy .npy file (it does not start with the .npy header); write "
-                                "it with numpy.save, or give the points as .csv (x,y per line)")
+            raise ScenarioError(
+                f"{path}: not a NumPy .npy file (it does not start with the .npy header); write "
+                "it with numpy.save, or give the points as .csv (x,y per line)"
+            )
         try:
             P = np.load(path, allow_pickle=False)
-        except Exception as exc:    # a damaged header or body: ValueError, EOFError, tokenize.TokenError, ...
+        except Exception as exc:  # a damaged header or body: ValueError, EOFError, tokenize.TokenError, ...
             raise ScenarioError(f"{path}: not a readable .npy array ({type(exc).__name__}: {exc})") from None
         P = np.asarray(P)
         if np.iscomplexobj(P):
-            raise ScenarioError(f"{path}: array of dtype {P.dtype}: expected real coordinates (a float (M, 2) or "
-                                "(M, 3) array)")
+            raise ScenarioError(
+                f"{path}: array of dtype {P.dtype}: expected real coordinates (a float (M, 2) or (M, 3) array)"
+            )
         if P.ndim != 2 or P.shape[1] not in (2, 3) or not np.issubdtype(P.dtype, np.number):
-            raise ScenarioError(f"{path}: array of shape {P.shape} and dtype {P.dtype}: expected a numeric (M, 2) "
-                                "or (M, 3) array of points")
+            raise ScenarioError(
+                f"{path}: array of shape {P.shape} and dtype {P.dtype}: expected a numeric (M, 2) "
+                "or (M, 3) array of points"
+            )
         return P.astype(float)
     if suffix == ".csv" or suffix == ".txt":
         try:
@@ -82,7 +87,7 @@ def read_contour(path: str | Path, *, samples: int = 400) -> np.ndarray:
 
 def _read_csv(path: Path) -> np.ndarray:
     rows: list[list[float]] = []
-    with path.open(newline="", encoding="utf-8-sig") as fh:     # -sig: a BOM (Excel) is not part of x
+    with path.open(newline="", encoding="utf-8-sig") as fh:  # -sig: a BOM (Excel) is not part of x
         for lineno, row in enumerate(csv.reader(fh), start=1):
             cells = [c.strip() for c in row if c.strip() != ""]
             if not cells or cells[0].startswith("#"):
@@ -96,8 +101,10 @@ def _read_csv(path: Path) -> np.ndarray:
             if len(values) not in (2, 3):
                 raise ScenarioError(f"{path} line {lineno}: {len(values)} values: expected x,y or x,y,z")
             if rows and len(values) != len(rows[0]):
-                raise ScenarioError(f"{path} line {lineno}: {len(values)} values, but earlier lines have "
-                                    f"{len(rows[0])}: every point needs the same number of coordinates")
+                raise ScenarioError(
+                    f"{path} line {lineno}: {len(values)} values, but earlier lines have "
+                    f"{len(rows[0])}: every point needs the same number of coordinates"
+                )
             rows.append(values)
     if not rows:
         raise ScenarioError(f"{path}: no points: expected lines x,y or x,y,z")
@@ -119,8 +126,10 @@ def read_svg(path: str | Path, *, samples: int = 400) -> np.ndarray:
             if len(sub) and sub.isclosed():
                 closed.append(sub)
     if not closed:
-        raise ScenarioError(f"{path}: no closed path: expected a <path> whose last point returns to its first "
-                            f"(end it with 'Z'); found {len(paths)} path(s), none closed")
+        raise ScenarioError(
+            f"{path}: no closed path: expected a <path> whose last point returns to its first "
+            f"(end it with 'Z'); found {len(paths)} path(s), none closed"
+        )
     sub = closed[0]
     per_segment = max(32, 4 * samples // max(len(sub), 1))
     t = np.linspace(0.0, 1.0, per_segment, endpoint=False)
@@ -130,13 +139,15 @@ def read_svg(path: str | Path, *, samples: int = 400) -> np.ndarray:
             for seg in sub:
                 length = seg.length()
                 if not np.isfinite(length):
-                    raise ScenarioError(f"{path}: a segment of the closed path has length {length}: expected finite "
-                                        "coordinates of a sensible size (rescale the drawing)")
+                    raise ScenarioError(
+                        f"{path}: a segment of the closed path has length {length}: expected finite "
+                        "coordinates of a sensible size (rescale the drawing)"
+                    )
                 if length == 0:
                     continue
                 z = np.array([seg.point(tt) for tt in t])
                 pts.append(np.stack([z.real, z.imag], axis=1))
-    except (ArithmeticError, ValueError, TypeError, IndexError) as exc:   # svgpathtools on degenerate segments
+    except (ArithmeticError, ValueError, TypeError, IndexError) as exc:  # svgpathtools on degenerate segments
         raise ScenarioError(f"{path}: the closed path cannot be sampled ({type(exc).__name__}: {exc})") from None
     if not pts:
         raise ScenarioError(f"{path}: the closed path has zero length")
@@ -178,12 +189,16 @@ def _require_sized(P: np.ndarray, source: str) -> None:
         raise ScenarioError(f"{source}: points of shape {P.shape}: expected (M, 2) or (M, 3)")
     bad = ~np.isfinite(P).all(axis=1)
     if bad.any():
-        raise ScenarioError(f"{source}: point {int(np.flatnonzero(bad)[0])} is {P[bad][0].tolist()} (NaN or "
-                            f"infinite; {int(bad.sum())} such point(s)): expected finite coordinates")
+        raise ScenarioError(
+            f"{source}: point {int(np.flatnonzero(bad)[0])} is {P[bad][0].tolist()} (NaN or "
+            f"infinite; {int(bad.sum())} such point(s)): expected finite coordinates"
+        )
     if P.size and float(np.abs(P).max()) > MAX_COORDINATE:
         k = int(np.argmax(np.abs(P).max(axis=1)))
-        raise ScenarioError(f"{source}: point {k} is {P[k].tolist()}: coordinates beyond {MAX_COORDINATE:g} overflow "
-                            "the contour's lengths and areas; rescale it")
+        raise ScenarioError(
+            f"{source}: point {k} is {P[k].tolist()}: coordinates beyond {MAX_COORDINATE:g} overflow "
+            "the contour's lengths and areas; rescale it"
+        )
 
 
 def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, open_gap: float = 5.0) -> np.ndarray:
@@ -219,8 +234,10 @@ def validate_contour(points, *, source: str = "contour", n_harmonics: int = 1, o
     P = P[keep]
     need = 2 * int(n_harmonics) + 1
     if P.shape[0] < need:
-        raise ScenarioError(f"{source}: {P.shape[0]} distinct points, but {n_harmonics} harmonics need at least "
-                            f"2*n_h + 1 = {need}: give more points or fewer harmonics")
+        raise ScenarioError(
+            f"{source}: {P.shape[0]} distinct points, but {n_harmonics} harmonics need at least "
+            f"2*n_h + 1 = {need}: give more points or fewer harmonics"
+        )
     seg = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
     if not explicitly_closed and P.shape[0] > 3:
         gap, inner = seg[-1], seg[:-1]

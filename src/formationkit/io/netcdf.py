@@ -31,8 +31,12 @@ def encoding_of(ds: xr.Dataset) -> dict:
             continue
         per_first = max(1, var.nbytes // max(1, var.shape[0]))
         first = int(min(var.shape[0], max(1, CHUNK_BYTES // per_first)))
-        encoding[name] = {"zlib": True, "complevel": 1, "shuffle": True,
-                          "chunksizes": (first,) + tuple(int(d) for d in var.shape[1:])}
+        encoding[name] = {
+            "zlib": True,
+            "complevel": 1,
+            "shuffle": True,
+            "chunksizes": (first,) + tuple(int(d) for d in var.shape[1:]),
+        }
     return encoding
 
 

@@ -88,6 +88,7 @@ def network_report(channel, protocol: Protocol, topology: Topology, dt: float, t
         report["topology_switches"] = max(0, len(pieces) - 1)
         # followers that no message could reach: links that never delivered anything are absent
         reached = Topology.from_edges(topology.n_followers, channel.links_ever_delivered())
-        report["cut_off_by_loss"] = [i for i in reached.unreachable
-                                     if all(i not in c.cut_off for c in cut_off_intervals(pieces))]
+        report["cut_off_by_loss"] = [
+            i for i in reached.unreachable if all(i not in c.cut_off for c in cut_off_intervals(pieces))
+        ]
     return report

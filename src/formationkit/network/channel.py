@@ -42,16 +42,16 @@ class Links:
     """Precomputed structures of one topology for the channel."""
 
     topology: Topology
-    rows_T: np.ndarray | None          # dense [L2 L1]^T, (N+1, N), small fleets
-    rows: sp.csr_matrix | None         # sparse [L2 L1], (N, N+1), large fleets
+    rows_T: np.ndarray | None  # dense [L2 L1]^T, (N+1, N), small fleets
+    rows: sp.csr_matrix | None  # sparse [L2 L1], (N, N+1), large fleets
     src: np.ndarray
     dst: np.ndarray
     weights: np.ndarray
-    gather: sp.csr_matrix              # (N, E): sums per-edge values into receivers
-    gather_weighted: sp.csr_matrix     # the same with a_ij
-    degree: np.ndarray                 # (N,) in-degrees sum_j a_ij (leader included)
-    leader_mask: np.ndarray            # (N,) 1 where a_i0 > 0, NaN elsewhere
-    leader_edge: np.ndarray            # (N,) index of edge 0 -> i, or -1
+    gather: sp.csr_matrix  # (N, E): sums per-edge values into receivers
+    gather_weighted: sp.csr_matrix  # the same with a_ij
+    degree: np.ndarray  # (N,) in-degrees sum_j a_ij (leader included)
+    leader_mask: np.ndarray  # (N,) 1 where a_i0 > 0, NaN elsewhere
+    leader_edge: np.ndarray  # (N,) index of edge 0 -> i, or -1
 
     @classmethod
     def of(cls, topology: Topology) -> Links:
@@ -64,9 +64,19 @@ class Links:
         leader_edge = np.full(n, -1, dtype=np.int64)
         from_leader = np.flatnonzero(src == 0)
         leader_edge[dst[from_leader] - 1] = from_leader
-        return cls(topology, rows.T.toarray() if small else None, None if small else rows, src, dst, w,
-                   gather, gather_w, np.asarray(gather_w.sum(axis=1)).ravel(),
-                   np.where(topology.leader_weights > 0, 1.0, np.nan), leader_edge)
+        return cls(
+            topology,
+            rows.T.toarray() if small else None,
+            None if small else rows,
+            src,
+            dst,
+            w,
+            gather,
+            gather_w,
+            np.asarray(gather_w.sum(axis=1)).ravel(),
+            np.where(topology.leader_weights > 0, 1.0, np.nan),
+            leader_edge,
+        )
 
     def relative(self, m: np.ndarray) -> np.ndarray:
         """``sum_j a_ij (m_i - m_j)`` for ``m (k, N+1)``; returns ``(k, N)``."""
@@ -112,7 +122,7 @@ class PerfectChannel:
     def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
         """Deliver ``sent`` (name -> ``(size, N+1)``) to every follower."""
         links = self.links
-        if self._plain_single:                      # the common case, kept short: one message, sums only
+        if self._plain_single:  # the common case, kept short: one message, sums only
             name = self._names[0]
             return Received({name: links.relative(sent[name])})
         relative = _relative_all(links, self._names, self._splits, sent)
@@ -144,8 +154,9 @@ class NetworkChannel:
         Drives loss and noise.
     """
 
-    def __init__(self, base: Topology, protocol: Protocol, spec: NetworkSpec, *, dt: float,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, base: Topology, protocol: Protocol, spec: NetworkSpec, *, dt: float, rng: np.random.Generator
+    ) -> None:
         self.base = base
         self.schedule = spec.schedule
         self.link_range = spec.link_range
@@ -244,7 +255,7 @@ class NetworkChannel:
         key_old = {(int(s), int(d)): k for k, (s, d) in enumerate(zip(old.src, old.dst))}
         idx = np.array([key_old.get((int(s), int(d)), -1) for s, d in zip(new.src, new.dst)], dtype=np.int64)
         ok = idx >= 0
-        if self._bad_state is not None:                   # Gilbert-Elliott: persisting links keep their state
+        if self._bad_state is not None:  # Gilbert-Elliott: persisting links keep their state
             bad = np.zeros(new.src.size, dtype=bool)
             bad[ok] = self._bad_state[idx[ok]]
             self._bad_state = bad
@@ -252,7 +263,7 @@ class NetworkChannel:
             for name, held in self._held.items():
                 carried = np.full((held.shape[0], new.src.size), np.nan)
                 carried[:, ok] = held[:, idx[ok]]
-                self._held[name] = carried            # NaN: a new link, filled at its first reception
+                self._held[name] = carried  # NaN: a new link, filled at its first reception
         self.links = new
 
     def _draw_loss(self, n_edges: int) -> np.ndarray:
@@ -295,8 +306,11 @@ class NetworkChannel:
         if heard is sent and self.loss is None:
             # nothing delays or drops messages now: exactly the perfect channel's arithmetic
             relative = _relative_all(links, self._names, self._splits, sent)
-            edge_values = {name: m[:, links.src] for name, m in sent.items()} if (
-                self._needs_edges or self._needs_leader) else None
+            edge_values = (
+                {name: m[:, links.src] for name, m in sent.items()}
+                if (self._needs_edges or self._needs_leader)
+                else None
+            )
         else:
             edge_values = {}
             for name, m in heard.items():
@@ -311,8 +325,10 @@ class NetworkChannel:
                         self._held[name] = held
                     v = np.where(self._mask, v, held)
                 edge_values[name] = v
-            relative = {name: sent[name][:, 1:] * links.degree - _per_edge_sum(links.gather_weighted, v)
-                        for name, v in edge_values.items()}
+            relative = {
+                name: sent[name][:, 1:] * links.degree - _per_edge_sum(links.gather_weighted, v)
+                for name, v in edge_values.items()
+            }
         if not (self._needs_edges or self._needs_leader):
             return Received(relative)
         kwargs = {}
@@ -345,5 +361,9 @@ def _lossy(loss) -> bool:
 
 
 def _same(a: Topology, b: Topology) -> bool:
-    return a is b or (a.n_edges == b.n_edges and np.array_equal(a.sources, b.sources)
-                      and np.array_equal(a.targets, b.targets) and np.array_equal(a.weights, b.weights))
+    return a is b or (
+        a.n_edges == b.n_edges
+        and np.array_equal(a.sources, b.sources)
+        and np.array_equal(a.targets, b.targets)
+        and np.array_equal(a.weights, b.weights)
+    )

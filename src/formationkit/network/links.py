@@ -27,12 +27,12 @@ class LinkState(enum.IntFlag):
     the schedule drops it too), then ``OUT_OF_RANGE`` for distance-based links, else ``CUT_BY_SCHEDULE``.
     """
 
-    UP = 1                  # in force: i hears j
-    LOSSY = 2               # in force, subject to packet loss (network.loss)
-    DELAYED = 4             # in force, messages arrive tau > 0 late (network.output_delay)
-    CUT_BY_SCHEDULE = 8     # not in the graph of network.schedule in force
-    CUT_BY_FAULT = 16       # removed by a network.faults entry (the link, or its source agent, failed)
-    OUT_OF_RANGE = 32       # network.range: the agents are too far apart
+    UP = 1  # in force: i hears j
+    LOSSY = 2  # in force, subject to packet loss (network.loss)
+    DELAYED = 4  # in force, messages arrive tau > 0 late (network.output_delay)
+    CUT_BY_SCHEDULE = 8  # not in the graph of network.schedule in force
+    CUT_BY_FAULT = 16  # removed by a network.faults entry (the link, or its source agent, failed)
+    OUT_OF_RANGE = 32  # network.range: the agents are too far apart
 
 
 @dataclass(frozen=True)
@@ -57,15 +57,29 @@ class LinkRecord:
     def to_variables(self) -> tuple[dict, dict]:
         """``(data, coords)`` entries for a run's Dataset (``link_state``, ``message_delay``)."""
         flags = list(LinkState)
-        data = {"link_state": (("time", "link"), self.states, {
-            "long_name": "state of link link_source -> link_target (the target hears the source)",
-            "flag_masks": np.array([int(f) for f in flags], dtype=np.uint8),
-            "flag_meanings": " ".join(f.name.lower() for f in flags), "units": "1"})}
+        data = {
+            "link_state": (
+                ("time", "link"),
+                self.states,
+                {
+                    "long_name": "state of link link_source -> link_target (the target hears the source)",
+                    "flag_masks": np.array([int(f) for f in flags], dtype=np.uint8),
+                    "flag_meanings": " ".join(f.name.lower() for f in flags),
+                    "units": "1",
+                },
+            )
+        }
         if self.delay is not None:
-            data["message_delay"] = (("time",), self.delay, {"long_name": "message delay in force (output delay)",
-                                                            "units": "s"})
-        coords = {"link": np.arange(self.sources.size), "link_source": ("link", self.sources),
-                  "link_target": ("link", self.targets)}
+            data["message_delay"] = (
+                ("time",),
+                self.delay,
+                {"long_name": "message delay in force (output delay)", "units": "s"},
+            )
+        coords = {
+            "link": np.arange(self.sources.size),
+            "link_source": ("link", self.sources),
+            "link_target": ("link", self.targets),
+        }
         return data, coords
 
 
@@ -73,8 +87,16 @@ def _keys(topology: Topology, n_nodes: int) -> np.ndarray:
     return np.asarray(topology.sources, np.int64) * n_nodes + np.asarray(topology.targets, np.int64)
 
 
-def link_states(times: np.ndarray, pieces: Sequence[tuple[float, float, Topology]], base: Topology, *,
-                faults: Sequence = (), ranged: bool = False, loss=None, delay=None) -> LinkRecord:
+def link_states(
+    times: np.ndarray,
+    pieces: Sequence[tuple[float, float, Topology]],
+    base: Topology,
+    *,
+    faults: Sequence = (),
+    ranged: bool = False,
+    loss=None,
+    delay=None,
+) -> LinkRecord:
     """Flag every candidate link at every saved time.
 
     Parameters
@@ -101,14 +123,15 @@ def link_states(times: np.ndarray, pieces: Sequence[tuple[float, float, Topology
     src, dst = keys // n_nodes, keys % n_nodes
     starts = np.array([s for s, _, _ in pieces], float)
     piece = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(pieces) - 1)
-    in_force = np.stack([np.isin(keys, k) for k in per_piece])[piece]            # (T, L)
+    in_force = np.stack([np.isin(keys, k) for k in per_piece])[piece]  # (T, L)
     faulted = np.zeros(in_force.shape, dtype=bool)
     for f in faults:
         hit = (src == f.link[0]) & (dst == f.link[1]) if f.link is not None else src == f.agent
         faulted |= (times[:, None] >= f.time) & hit[None, :]
     down = LinkState.OUT_OF_RANGE if ranged else LinkState.CUT_BY_SCHEDULE
-    states = np.where(in_force, np.uint8(LinkState.UP),
-                      np.where(faulted, np.uint8(LinkState.CUT_BY_FAULT), np.uint8(down))).astype(np.uint8)
+    states = np.where(
+        in_force, np.uint8(LinkState.UP), np.where(faulted, np.uint8(LinkState.CUT_BY_FAULT), np.uint8(down))
+    ).astype(np.uint8)
     if loss is not None:
         lossy = np.ones(keys.size, bool) if loss.links == "all" else src == 0
         states |= (in_force & lossy[None, :]).astype(np.uint8) * np.uint8(LinkState.LOSSY)
@@ -117,5 +140,5 @@ def link_states(times: np.ndarray, pieces: Sequence[tuple[float, float, Topology
         tau = np.array([float(delay(t)) for t in times])
         states |= (in_force & (tau > 0)[:, None]).astype(np.uint8) * np.uint8(LinkState.DELAYED)
         if not (tau > 0).any():
-            tau = None          # a zero delay changes nothing, in the record as in the run
+            tau = None  # a zero delay changes nothing, in the record as in the run
     return LinkRecord(src, dst, states, tau)

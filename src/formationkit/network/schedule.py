@@ -68,8 +68,14 @@ class TopologySchedule:
         object.__setattr__(self, "_starts", np.asarray(self.starts[1:], float))
 
     @classmethod
-    def build(cls, n_followers: int, intervals: Sequence[tuple[float, Sequence]], faults: Sequence = (),
-              *, where: str = "network.schedule") -> TopologySchedule:
+    def build(
+        cls,
+        n_followers: int,
+        intervals: Sequence[tuple[float, Sequence]],
+        faults: Sequence = (),
+        *,
+        where: str = "network.schedule",
+    ) -> TopologySchedule:
         """From ``(start, edges)`` intervals and faults ``(time, link | None, agent | None)``.
 
         Raises
@@ -79,7 +85,7 @@ class TopologySchedule:
         """
         n = n_followers
         every_edge = {(int(e[0]), int(e[1])) for _, edges in intervals for e in edges}
-        for k, (time, link, agent) in enumerate(faults):
+        for k, (_time, link, agent) in enumerate(faults):
             ids = list(link) if link is not None else [agent]
             bad = [v for v in ids if not (0 <= v <= n)]
             if bad:
@@ -120,10 +126,20 @@ class TopologySchedule:
     def no_spanning_tree(self, t_end: float = np.inf) -> list[CutOffInterval]:
         """Intervals (up to ``t_end``) in which Assumption 4.17 fails, with the followers cut off."""
         out = cut_off_intervals(self.pieces(t_end))
-        return [CutOffInterval(c.start, c.end if c.end is not None and c.end < t_end else
-                               (None if not np.isfinite(t_end) else float(t_end)), c.cut_off) for c in out]
+        return [
+            CutOffInterval(
+                c.start,
+                c.end if c.end is not None and c.end < t_end else (None if not np.isfinite(t_end) else float(t_end)),
+                c.cut_off,
+            )
+            for c in out
+        ]
 
 
 def _same_edges(a: Topology, b: Topology) -> bool:
-    return (a.n_edges == b.n_edges and np.array_equal(a.sources, b.sources) and np.array_equal(a.targets, b.targets)
-            and np.array_equal(a.weights, b.weights))
+    return (
+        a.n_edges == b.n_edges
+        and np.array_equal(a.sources, b.sources)
+        and np.array_equal(a.targets, b.targets)
+        and np.array_equal(a.weights, b.weights)
+    )

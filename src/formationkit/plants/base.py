@@ -36,15 +36,15 @@ __all__ = ["Plant", "Signal", "SignalRole", "Summary", "Reduction", "FigureSpec"
 class SignalRole(str, Enum):
     """What a signal means to the viewers, beyond its name."""
 
-    POSITION = "position"          # world position X, Y, Z [m]: drawn in 3-D
+    POSITION = "position"  # world position X, Y, Z [m]: drawn in 3-D
 
 
 class Reduction(str, Enum):
     """How a metric is reduced from a signal over the followers."""
 
-    PEAK_ABS = "peak_abs"              # max over time, followers and chosen components of |s|
-    FINAL_ABS_MAX = "final_abs_max"    # max over followers and components of |s(t_end)|
-    TIME_ACTIVE = "time_active"        # longest time any follower had s > 0, at the save interval [s]
+    PEAK_ABS = "peak_abs"  # max over time, followers and chosen components of |s|
+    FINAL_ABS_MAX = "final_abs_max"  # max over followers and components of |s(t_end)|
+    TIME_ACTIVE = "time_active"  # longest time any follower had s > 0, at the save interval [s]
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class Summary:
 
     name: str
     reduction: Reduction
-    components: tuple[int, ...] | None = None   # None: all components
+    components: tuple[int, ...] | None = None  # None: all components
 
     def to_text(self) -> str:
         return json.dumps([self.name, self.reduction.value, None if self.components is None else list(self.components)])
@@ -71,7 +71,7 @@ class FigureSpec:
     stem: str
     title: str
     symbol: str
-    leader: bool = False    # draw the leader's curve too
+    leader: bool = False  # draw the leader's curve too
 
 
 @dataclass(frozen=True)
@@ -138,9 +138,18 @@ def declared_signals(variables: Mapping) -> list[Signal]:
             figure = FigureSpec(stem, title, symbol, bool(leader))
         summaries = tuple(Summary.from_text(s) for s in json.loads(attrs.get("fk_summaries", "[]")))
         labels = tuple(str(v) for v in var[extra[0]].values) if extra else ()
-        out.append(Signal(str(name), str(attrs.get("long_name", name)), str(attrs.get("units", "")), labels,
-                          extra[0] if extra else None,
-                          SignalRole(attrs["fk_role"]) if "fk_role" in attrs else None, figure, summaries))
+        out.append(
+            Signal(
+                str(name),
+                str(attrs.get("long_name", name)),
+                str(attrs.get("units", "")),
+                labels,
+                extra[0] if extra else None,
+                SignalRole(attrs["fk_role"]) if "fk_role" in attrs else None,
+                figure,
+                summaries,
+            )
+        )
     return out
 
 

@@ -20,8 +20,10 @@ class HolonomicPlant:
     n_states = 3
     n_vehicle_states = 3
     leader_extra_inputs = 0
-    signals = (Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),
-               Signal("velocity", "velocity input u_i (3.4)", "m/s", ("x", "y", "z"), "axis"))
+    signals = (
+        Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),
+        Signal("velocity", "velocity input u_i (3.4)", "m/s", ("x", "y", "z"), "axis"),
+    )
 
     def check_step(self, dt: float) -> None:
         """Any step: (3.4) is integrated exactly for a constant input."""
@@ -40,7 +42,24 @@ class HolonomicPlant:
 
 
 def build_holonomic_plant(params: Mapping, context) -> HolonomicPlant:
-    """``kind = "holonomic"``: no parameters."""
+    """``kind = "holonomic"``: no parameters.
+
+    Parameters
+    ----------
+    params : Mapping
+        The group's parameter table; must be empty.
+    context : PlantContext
+        Unused: the model (3.4) needs nothing besides the step.
+
+    Returns
+    -------
+    HolonomicPlant
+
+    Raises
+    ------
+    ModelError
+        ``params`` names any parameter.
+    """
     if params:
         raise ModelError(f"{sorted(params)[0]} is not a holonomic-robot parameter: the model (3.4) has none")
     return HolonomicPlant()

@@ -40,7 +40,7 @@ class LinearPlant:
 
     def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray) -> None:
         a = self.model
-        np.matmul(a.A, X, out=out)                  # (4.4) for every node, in place
+        np.matmul(a.A, X, out=out)  # (4.4) for every node, in place
         out += a.B @ u
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
@@ -48,5 +48,22 @@ class LinearPlant:
 
 
 def build_linear_plant(params: Mapping, context) -> LinearPlant:
-    """``kind = "linear"``: the matrices ``A``, ``B``, ``C`` of (4.4)."""
+    """``kind = "linear"``: the matrices ``A``, ``B``, ``C`` of (4.4).
+
+    Parameters
+    ----------
+    params : Mapping
+        The group's parameter table with keys ``A`` ``(n, n)``, ``B`` ``(n, p)`` and ``C`` ``(q, n)``.
+    context : PlantContext
+        Unused: a linear plant needs nothing besides its matrices.
+
+    Returns
+    -------
+    LinearPlant
+
+    Raises
+    ------
+    ModelError
+        A matrix that :class:`~formationkit.dynamics.linear.LinearAgent` rejects.
+    """
     return LinearPlant(LinearAgent(params["A"], params["B"], params["C"]))

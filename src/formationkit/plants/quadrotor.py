@@ -47,8 +47,15 @@ from ..errors import ModelError, ScenarioError
 from ..expressions import ExpressionVector, parse
 from .base import FigureSpec, Reduction, Signal, SignalRole, Summary
 
-__all__ = ["QuadrotorPlant", "double_integrator_xy", "altitude_profile", "build_quadrotor_plant",
-           "path_quadrotor_plant", "tracking_quadrotor_plant", "quadrotor_model"]
+__all__ = [
+    "QuadrotorPlant",
+    "double_integrator_xy",
+    "altitude_profile",
+    "build_quadrotor_plant",
+    "path_quadrotor_plant",
+    "tracking_quadrotor_plant",
+    "quadrotor_model",
+]
 
 #: Rows of the vehicle state that form the double-integrator state [X, Y, Xd, Yd].
 FORMATION_ROWS = np.array([0, 1, 3, 4])
@@ -58,24 +65,50 @@ _ANGLES = ("phi", "theta", "psi")
 #: What a quadrotor group records, with the figures and metrics of Example-2.
 QUADROTOR_SIGNALS = (
     Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),
-    Signal("altitude_error", "altitude error Z_i - Z_r", "m",
-           figure=FigureSpec("altitude_errors", "Altitude errors $Z_i - Z_i^r$ (cf. Fig. 4.14)", "Z_i - Z_r"),
-           summaries=(Summary("altitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
-    Signal("attitude", "Euler angles phi, theta, psi [rad]", "rad", _ANGLES, "angle",
-           summaries=(Summary("peak_tilt_rad", Reduction.PEAK_ABS, (0, 1)),)),
-    Signal("attitude_error", "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16), yaw wrapped to [-pi, pi)",
-           "rad", _ANGLES, "angle",
-           figure=FigureSpec("attitude_errors", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)",
-                             "\\tilde\\zeta_i"),
-           summaries=(Summary("attitude_error_final_max", Reduction.FINAL_ABS_MAX),)),
-    Signal("thrust_torques", "achieved thrust F [N] and torques tau_phi, tau_theta, tau_psi [N m] (Fig. 4.19)",
-           "N, N m", ("thrust", "tau_phi", "tau_theta", "tau_psi"), "actuator",
-           figure=FigureSpec("thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)", "(F, \\tau)_i",
-                             leader=True)),
+    Signal(
+        "altitude_error",
+        "altitude error Z_i - Z_r",
+        "m",
+        figure=FigureSpec("altitude_errors", "Altitude errors $Z_i - Z_i^r$ (cf. Fig. 4.14)", "Z_i - Z_r"),
+        summaries=(Summary("altitude_error_final_max", Reduction.FINAL_ABS_MAX),),
+    ),
+    Signal(
+        "attitude",
+        "Euler angles phi, theta, psi [rad]",
+        "rad",
+        _ANGLES,
+        "angle",
+        summaries=(Summary("peak_tilt_rad", Reduction.PEAK_ABS, (0, 1)),),
+    ),
+    Signal(
+        "attitude_error",
+        "attitude tracking error zeta_i - zeta_i^r [rad] (Fig. 4.16), yaw wrapped to [-pi, pi)",
+        "rad",
+        _ANGLES,
+        "angle",
+        figure=FigureSpec(
+            "attitude_errors", "Attitude errors $\\zeta_i - \\zeta_i^r$ [rad] (cf. Fig. 4.16)", "\\tilde\\zeta_i"
+        ),
+        summaries=(Summary("attitude_error_final_max", Reduction.FINAL_ABS_MAX),),
+    ),
+    Signal(
+        "thrust_torques",
+        "achieved thrust F [N] and torques tau_phi, tau_theta, tau_psi [N m] (Fig. 4.19)",
+        "N, N m",
+        ("thrust", "tau_phi", "tau_theta", "tau_psi"),
+        "actuator",
+        figure=FigureSpec(
+            "thrust_torques", "Thrust [N] and torques [N m] (cf. Fig. 4.19)", "(F, \\tau)_i", leader=True
+        ),
+    ),
     Signal("rotor_saturated", "1 where a rotor speed command was clipped to [omega_min, omega_max]", "1"),
-    Signal("rotor_saturation_time", "time [s] a rotor speed command has been clipped so far, integrated on the "
-                                    "step grid (at most dt per step: never more than the time flown)", "s",
-           summaries=(Summary("rotor_saturation_time", Reduction.FINAL_ABS_MAX),)),
+    Signal(
+        "rotor_saturation_time",
+        "time [s] a rotor speed command has been clipped so far, integrated on the "
+        "step grid (at most dt per step: never more than the time flown)",
+        "s",
+        summaries=(Summary("rotor_saturation_time", Reduction.FINAL_ABS_MAX),),
+    ),
 )
 
 #: Keys of a quadrotor table that are not :class:`QuadrotorParams` fields.
@@ -99,7 +132,7 @@ def quadrotor_model(params: Mapping) -> QuadrotorBase:
     if "Kf" in overrides:
         overrides["Kf"] = tuple(overrides["Kf"])
     model = rotational_model(params.get("model") or RotationalModel.THESIS)
-    if model is RotationalModel.RIGID_BODY:      # said as the rigid body's condition, before the generic check
+    if model is RotationalModel.RIGID_BODY:  # said as the rigid body's condition, before the generic check
         check_rigid_body_inertia(*(overrides.get(k, getattr(QuadrotorParams, k)) for k in ("Ix", "Iy", "Iz")))
     return make_quadrotor(model, QuadrotorParams(**overrides))
 
@@ -174,11 +207,11 @@ class QuadrotorPlant:
         return self.controller.n_joint
 
     def formation_state(self, X: np.ndarray) -> np.ndarray:
-        return X[FORMATION_ROWS]            # position and velocity lead every model's state
+        return X[FORMATION_ROWS]  # position and velocity lead every model's state
 
     def euler_view(self, X: np.ndarray) -> np.ndarray:
         """The vehicles' 12-row Euler view ``(12, m)`` of plant states ``X``."""
-        return self.quadrotor.euler_state(X[:self.quadrotor.n])
+        return self.quadrotor.euler_state(X[: self.quadrotor.n])
 
     def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """Plant state ``(n_states, m)`` from vehicle states ``(12, m)`` (Euler layout; controllers at rest)."""
@@ -191,10 +224,10 @@ class QuadrotorPlant:
         accelerations ``u``, ``Z_r``, ``psi_r = 0``, the altitude feed-forwards."""
         if self.path is not None:
             refs = np.repeat(self.path.references(t - self.path_start)[:, None], u.shape[1], axis=1)
-            refs[8:10] += u[:2]                     # an acceleration feed-forward (Remark 2.8); zero by default
+            refs[8:10] += u[:2]  # an acceleration feed-forward (Remark 2.8); zero by default
             return refs
         if self.controller.mode is GuidanceMode.WAYPOINT:
-            return u                                # the input is the references themselves (chapter 3)
+            return u  # the input is the references themselves (chapter 3)
         refs = np.zeros((6, u.shape[1]))
         refs[:2] = u
         z, zd, zdd = self.altitude(float(t))
@@ -241,8 +274,10 @@ def _require_builtin_plant(params: Mapping, role: str) -> None:
     """Refuse ``plant = "rotorpy"`` where only the built-in plant exists (waypoint-mode missions)."""
     plant = params.get("plant", "formationkit")
     if plant != "formationkit":
-        raise ModelError(f"plant = {plant!r}: {role} flies only formationkit's own model; RotorPy is offered for "
-                         "chapter-4 quadrotor groups; omit plant (or set plant = 'formationkit')")
+        raise ModelError(
+            f"plant = {plant!r}: {role} flies only formationkit's own model; RotorPy is offered for "
+            "chapter-4 quadrotor groups; omit plant (or set plant = 'formationkit')"
+        )
 
 
 def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> QuadrotorPlant:
@@ -266,11 +301,15 @@ def tracking_quadrotor_plant(params: Mapping, KP: float, KD: float, max_tilt: fl
     if params.get("altitude") is not None:
         raise ModelError("altitude is given by the reference particles: omit it")
     _require_builtin_plant(params, "a chapter-3 quadrotor tracking its reference particle")
-    pd = dict(kp=KP, ki=0.0, kd=KD, tau=0.02)
+    pd = {"kp": KP, "ki": 0.0, "kd": KD, "tau": 0.02}
     controller = CascadeController(
-        quadrotor_model(params), mode=GuidanceMode.WAYPOINT, attitude_map=AttitudeMap.THRUST_DIRECTION,
+        quadrotor_model(params),
+        mode=GuidanceMode.WAYPOINT,
+        attitude_map=AttitudeMap.THRUST_DIRECTION,
         position=PidGains(**pd, u_min=-6.0, u_max=6.0, name="cascade.position"),
-        altitude=PidGains(**pd, u_min=-6.0, u_max=8.0, name="cascade.altitude"), max_tilt=max_tilt)
+        altitude=PidGains(**pd, u_min=-6.0, u_max=8.0, name="cascade.altitude"),
+        max_tilt=max_tilt,
+    )
     return QuadrotorPlant(controller, None)
 
 
@@ -295,12 +334,16 @@ def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
     controller = CascadeController(quadrotor_model(params), mode=GuidanceMode.ACCELERATION)
     if context.leader_state is not None:
         if params.get("altitude") is not None:
-            raise ModelError("altitude is set by the leader's initial state and vertical input in a group that "
-                             "carries the leader: omit it")
+            raise ModelError(
+                "altitude is set by the leader's initial state and vertical input in a group that "
+                "carries the leader: omit it"
+            )
         x0 = context.leader_state
         if len(x0) != N_STATES:
-            raise ScenarioError(f"leader.x0 has {len(x0)} entries: expected the {N_STATES} quadrotor states "
-                                "X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid")
+            raise ScenarioError(
+                f"leader.x0 has {len(x0)} entries: expected the {N_STATES} quadrotor states "
+                "X, Y, Z, Xd, Yd, Zd, phi, theta, psi, phid, thetad, psid"
+            )
         spec = context.leader_input
         vertical = spec[2] if spec is not None and len(spec) == 3 else None
         altitude = altitude_profile(float(x0[2]), float(x0[5]), vertical, where="leader.input[2]")
@@ -309,6 +352,8 @@ def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
         t = sympy.Symbol("t", real=True)
         altitude = ExpressionVector((z, sympy.diff(z, t), sympy.diff(z, t, 2)), ("t",))
     else:
-        raise ModelError("a quadrotor group without the leader needs its altitude reference: set "
-                         "altitude = <metres, an expression in t> in its parameters")
+        raise ModelError(
+            "a quadrotor group without the leader needs its altitude reference: set "
+            "altitude = <metres, an expression in t> in its parameters"
+        )
     return QuadrotorPlant(controller, altitude)

@@ -66,7 +66,26 @@ _PLANTS: Registry[PlantEntry] = Registry("vehicle kind", "formationkit.plants.re
 
 
 def register_plant(entry: PlantEntry, *, replace: bool = False) -> PlantEntry:
-    """Make ``entry.kind`` available to scenarios; refuses to shadow a kind unless ``replace``."""
+    """Make ``entry.kind`` available to scenarios; refuses to shadow a kind unless ``replace``.
+
+    Parameters
+    ----------
+    entry : PlantEntry
+        The vehicle kind, its builder and its description.
+    replace : bool, optional
+        Replace another entry already registered under ``entry.kind`` (registering the same entry
+        again is always allowed).
+
+    Returns
+    -------
+    PlantEntry
+        ``entry``.
+
+    Raises
+    ------
+    ValueError
+        Another entry of the same kind is registered and ``replace`` is False.
+    """
     return _PLANTS.register(entry, replace=replace)
 
 
@@ -91,6 +110,21 @@ def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
     The choice is made here, not in :func:`build_quadrotor_plant`, because the RotorPy plant wraps the
     built-in one (an import of it from ``plants.quadrotor`` would be a cycle).
 
+    Parameters
+    ----------
+    params : Mapping
+        The group's parameter table: ``plant`` (``"formationkit"``, the default, or ``"rotorpy"``)
+        and the rest as :func:`build_quadrotor_plant` reads them (not modified).
+    context : PlantContext
+        Passed to :func:`build_quadrotor_plant` (the leader's state and input set the altitude
+        profile of the group that carries the leader).
+
+    Returns
+    -------
+    Plant
+        A :class:`~formationkit.plants.quadrotor.QuadrotorPlant`, or a
+        :class:`~formationkit.plants.rotorpy.RotorPyQuadrotorPlant` wrapping one.
+
     Raises
     ------
     ModelError
@@ -102,15 +136,27 @@ def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
         return build_quadrotor_plant(params, context)
     if plant == "rotorpy":
         return rotorpy_plant(build_quadrotor_plant(params, context))
-    raise ModelError(f"plant = {plant!r}: expected 'formationkit' (the built-in model) or 'rotorpy' "
-                     "(RotorPy's Multirotor, pip install formationkit[rotorpy])")
+    raise ModelError(
+        f"plant = {plant!r}: expected 'formationkit' (the built-in model) or 'rotorpy' "
+        "(RotorPy's Multirotor, pip install formationkit[rotorpy])"
+    )
 
 
 register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (4.4) with A, B, C"))
-register_plant(PlantEntry("quadrotor", build_quadrotor_group,
-                          "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
-                          "linearized to the double integrator of Example-2 (4.76); plant = 'rotorpy': "
-                          "RotorPy's Multirotor behind the same cascade"))
-register_plant(PlantEntry("unicycle", build_unicycle_plant,
-                          "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)"))
+register_plant(
+    PlantEntry(
+        "quadrotor",
+        build_quadrotor_group,
+        "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
+        "linearized to the double integrator of Example-2 (4.76); plant = 'rotorpy': "
+        "RotorPy's Multirotor behind the same cascade",
+    )
+)
+register_plant(
+    PlantEntry(
+        "unicycle",
+        build_unicycle_plant,
+        "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)",
+    )
+)
 register_plant(PlantEntry("holonomic", build_holonomic_plant, "holonomic point robots in space (3.4): p' = u"))

@@ -141,8 +141,10 @@ def import_multirotor() -> ModuleType:
     try:
         return importlib.import_module("rotorpy.vehicles.multirotor")
     except ImportError as exc:
-        raise ModelError(f"plant = 'rotorpy' needs RotorPy, an optional extra that is not installed ({exc}): "
-                         f"{INSTALL_HINT}, or use plant = 'formationkit'") from None
+        raise ModelError(
+            f"plant = 'rotorpy' needs RotorPy, an optional extra that is not installed ({exc}): "
+            f"{INSTALL_HINT}, or use plant = 'formationkit'"
+        ) from None
 
 
 # ----------------------------------------------------------------- state layouts
@@ -187,23 +189,34 @@ def rotorpy_params(params: QuadrotorParams) -> dict:
     if not isinstance(params, QuadrotorParams):
         raise ModelError(f"params = {params!r}: expected a QuadrotorParams")
     if params.g != ROTORPY_G:
-        raise ModelError(f"g = {params.g!r}: RotorPy's Multirotor fixes g = {ROTORPY_G} m/s^2; expected {ROTORPY_G} "
-                         "with plant = 'rotorpy'")
+        raise ModelError(
+            f"g = {params.g!r}: RotorPy's Multirotor fixes g = {ROTORPY_G} m/s^2; expected {ROTORPY_G} "
+            "with plant = 'rotorpy'"
+        )
     kfx, kfy, kfz = params.Kf
     if kfx != kfy:
-        raise ModelError(f"Kf = {list(params.Kf)}: RotorPy's rotor drag has one coefficient for body x and y; "
-                         "expected Kf[0] == Kf[1] with plant = 'rotorpy'")
-    per_rotor = 4.0 * params.hover_speed          # sum of the four rotor speeds at hover [rad/s]
+        raise ModelError(
+            f"Kf = {list(params.Kf)}: RotorPy's rotor drag has one coefficient for body x and y; "
+            "expected Kf[0] == Kf[1] with plant = 'rotorpy'"
+        )
+    per_rotor = 4.0 * params.hover_speed  # sum of the four rotor speeds at hover [rad/s]
     arm = params.arm
     return {
         "mass": params.mass,
-        "Ixx": params.Ix, "Iyy": params.Iy, "Izz": params.Iz, "Ixy": 0.0, "Ixz": 0.0, "Iyz": 0.0,
-        "c_Dx": 0.0, "c_Dy": 0.0, "c_Dz": 0.0,
+        "Ixx": params.Ix,
+        "Iyy": params.Iy,
+        "Izz": params.Iz,
+        "Ixy": 0.0,
+        "Ixz": 0.0,
+        "Iyz": 0.0,
+        "c_Dx": 0.0,
+        "c_Dy": 0.0,
+        "c_Dz": 0.0,
         "num_rotors": 4,
         "rotor_pos": {
-            "r1": np.array([-arm, 0.0, 0.0]),   # u_theta = b l (Om1^2 - Om2^2): tau_y = -x T
+            "r1": np.array([-arm, 0.0, 0.0]),  # u_theta = b l (Om1^2 - Om2^2): tau_y = -x T
             "r2": np.array([arm, 0.0, 0.0]),
-            "r3": np.array([0.0, arm, 0.0]),    # u_phi = b l (Om3^2 - Om4^2): tau_x = y T
+            "r3": np.array([0.0, arm, 0.0]),  # u_phi = b l (Om3^2 - Om4^2): tau_x = y T
             "r4": np.array([0.0, -arm, 0.0]),
         },
         "rotor_directions": np.array([1.0, 1.0, -1.0, -1.0]),  # u_psi = sigma (Om1^2 + Om2^2 - Om3^2 - Om4^2)
@@ -211,8 +224,10 @@ def rotorpy_params(params: QuadrotorParams) -> dict:
         "rotor_speed_max": params.omega_max,
         "k_eta": params.b,
         "k_m": params.sigma,
-        "k_d": kfx / per_rotor, "k_z": kfz / per_rotor,   # sum_i H_i = -K_f v for a level vehicle at hover
-        "k_h": 0.0, "k_flap": 0.0,
+        "k_d": kfx / per_rotor,
+        "k_z": kfz / per_rotor,  # sum_i H_i = -K_f v for a level vehicle at hover
+        "k_h": 0.0,
+        "k_flap": 0.0,
         "tau_m": _UNUSED_MOTOR_TIME_CONSTANT,
         "motor_noise_std": 0.0,
     }
@@ -241,13 +256,17 @@ class RotorPyQuadrotor:
     params: QuadrotorParams = field(default_factory=QuadrotorParams)
     multirotor: object = field(init=False, repr=False)
     _quat_dot: object = field(init=False, repr=False)
-    _limits: RigidBodyQuadrotor = field(init=False, repr=False)     # its rotor limits (clip_speeds)
+    _limits: RigidBodyQuadrotor = field(init=False, repr=False)  # its rotor limits (clip_speeds)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_limits", RigidBodyQuadrotor(self.params))
         module = import_multirotor()
-        vehicle = module.Multirotor(rotorpy_params(self.params), control_abstraction="cmd_motor_speeds",
-                                    aero=any(k > 0.0 for k in self.params.Kf), enable_ground=False)
+        vehicle = module.Multirotor(
+            rotorpy_params(self.params),
+            control_abstraction="cmd_motor_speeds",
+            aero=any(k > 0.0 for k in self.params.Kf),
+            enable_ground=False,
+        )
         object.__setattr__(self, "multirotor", vehicle)
         object.__setattr__(self, "_quat_dot", module.quat_dot)
 
@@ -276,7 +295,7 @@ class RotorPyQuadrotor:
         out = np.empty(np.shape(state))
         out[_X] = state[_V]
         vehicle, quat_dot = self.multirotor, self._quat_dot
-        for j in range(state.shape[1]):     # RotorPy's Multirotor is one vehicle: no batched form in numpy
+        for j in range(state.shape[1]):  # RotorPy's Multirotor is one vehicle: no batched form in numpy
             q, w, om = state[_Q, j], state[_W, j], speeds[:, j]
             # rotor-speed state = command: the instantaneous motor (tau_m -> 0) of the built-in model
             s = {"x": state[_X, j], "v": state[_V, j], "q": q, "w": w, "wind": _NO_WIND, "rotor_speeds": om}
@@ -289,10 +308,18 @@ class RotorPyQuadrotor:
     def wrench(self, rotor_speeds: np.ndarray) -> np.ndarray:
         """Body thrust and torques ``[F_z, tau_x, tau_y, tau_z]`` ``(4, m)`` RotorPy computes at rest.
 
-        ``rotor_speeds`` ``(4, m)`` [rad/s].
-
         RotorPy's ``compute_body_wrench`` at zero body rates and airspeed: compare with
         :meth:`formationkit.dynamics.quadrotor.Quadrotor.forces` (the same ``[u_z, u_phi, u_theta, u_psi]``).
+
+        Parameters
+        ----------
+        rotor_speeds : (4, m) array
+            Rotor speeds of ``m`` vehicles, one column per vehicle [rad/s].
+
+        Returns
+        -------
+        (4, m) array
+            ``[F_z, tau_x, tau_y, tau_z]`` per vehicle [N, N m, N m, N m].
         """
         speeds = np.asarray(rotor_speeds, dtype=float)
         out = np.empty(speeds.shape)
@@ -368,12 +395,12 @@ class RotorPyQuadrotorPlant:
         return N_ROTORPY_STATES + self.base.controller.n_states
 
     def formation_state(self, X: np.ndarray) -> np.ndarray:
-        return X[FORMATION_ROWS]            # position and velocity lead both layouts
+        return X[FORMATION_ROWS]  # position and velocity lead both layouts
 
     def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """Plant state ``(n_states, m)`` from Euler-view vehicle states ``(12, m)`` (controllers at rest)."""
         joint = self.base.initial_state(vehicles, eta)
-        return np.concatenate([rotorpy_state(vehicles), joint[self.base.quadrotor.n:]])
+        return np.concatenate([rotorpy_state(vehicles), joint[self.base.quadrotor.n :]])
 
     def euler_view(self, X: np.ndarray) -> np.ndarray:
         """The vehicles' 12-row Euler view ``(12, m)`` of plant states ``X``."""
@@ -407,6 +434,8 @@ def rotorpy_plant(base: QuadrotorPlant) -> RotorPyQuadrotorPlant:
         no RotorPy counterpart (``g``, ``K_fx != K_fy``).
     """
     if base.path is not None:
-        raise ModelError("plant = 'rotorpy' flies the chapter-4 quadrotors of Example-2 (acceleration mode); "
-                         "a quadrotor on a mission path uses plant = 'formationkit'")
+        raise ModelError(
+            "plant = 'rotorpy' flies the chapter-4 quadrotors of Example-2 (acceleration mode); "
+            "a quadrotor on a mission path uses plant = 'formationkit'"
+        )
     return RotorPyQuadrotorPlant(base)

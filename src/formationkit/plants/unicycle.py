@@ -42,15 +42,34 @@ class InnerLoop(str, enum.Enum):
 
 
 _SIGNALS = (
-    Signal("position", "position of the controlled point c (Z = 0)", "m", ("X", "Y", "Z"), "xyz",
-           role=SignalRole.POSITION),
-    Signal("velocity", "body velocities v_j, w_j", "m/s, rad/s", ("v", "w"), "body",
-           figure=FigureSpec("ugv_velocities", "UGV velocities $v_j$ [m/s], $w_j$ [rad/s] (cf. Fig. 2.15)", "v_j")),
-    Signal("wheel_torque", "wheel torques tau_R, tau_L", "N m", ("right", "left"), "wheel",
-           figure=FigureSpec("ugv_torques", "UGV wheel torques $\\tau_{R,j}, \\tau_{L,j}$ [N m] (cf. Fig. 2.16)",
-                             "\\tau_j")),
-    Signal("wheel_speed", "wheel speeds (differential drive: right, left; Robotino: wheels 1-3)", "rad/s",
-           ("1", "2", "3"), "wheels"),
+    Signal(
+        "position", "position of the controlled point c (Z = 0)", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION
+    ),
+    Signal(
+        "velocity",
+        "body velocities v_j, w_j",
+        "m/s, rad/s",
+        ("v", "w"),
+        "body",
+        figure=FigureSpec("ugv_velocities", "UGV velocities $v_j$ [m/s], $w_j$ [rad/s] (cf. Fig. 2.15)", "v_j"),
+    ),
+    Signal(
+        "wheel_torque",
+        "wheel torques tau_R, tau_L",
+        "N m",
+        ("right", "left"),
+        "wheel",
+        figure=FigureSpec(
+            "ugv_torques", "UGV wheel torques $\\tau_{R,j}, \\tau_{L,j}$ [N m] (cf. Fig. 2.16)", "\\tau_j"
+        ),
+    ),
+    Signal(
+        "wheel_speed",
+        "wheel speeds (differential drive: right, left; Robotino: wheels 1-3)",
+        "rad/s",
+        ("1", "2", "3"),
+        "wheels",
+    ),
 )
 
 
@@ -86,8 +105,10 @@ class UnicyclePlant:
     def check_step(self, dt: float) -> None:
         """The inner loop's gain ``K_4`` must be resolved by the step: ``dt K_4 < 1``."""
         if self.loop is not InnerLoop.KINEMATIC and dt * float(np.max(self.gains.K4)) >= 1.0:
-            raise ModelError(f"dt = {dt:g} s is too large for the velocity loop K4 = {self.gains.K4.tolist()} 1/s: "
-                             f"use dt < {1.0 / float(np.max(self.gains.K4)):.3g}")
+            raise ModelError(
+                f"dt = {dt:g} s is too large for the velocity loop K4 = {self.gains.K4.tolist()} 1/s: "
+                f"use dt < {1.0 / float(np.max(self.gains.K4)):.3g}"
+            )
 
     def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """Postures ``(3, m)`` at rest (spec M5), with each robot's ``eta``."""
@@ -127,8 +148,9 @@ class UnicyclePlant:
             return robust_torque(self.model, X[3:5], u[:2], u[2:4], friction, self.gains, held)
         return velocity_servo_torque(self.model, X[3:5], u[:2], self.gains)
 
-    def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray,
-                        held: np.ndarray | None = None) -> None:
+    def derivative_into(
+        self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray, held: np.ndarray | None = None
+    ) -> None:
         out[:3] = self.model.kinematics(X[:3], self.velocities(X, u))
         if self.loop is InnerLoop.KINEMATIC:
             out[3:5] = u[2:4]
@@ -156,13 +178,36 @@ def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
     """``kind = "unicycle"``: ``[groups.params]`` keys ``mass``, ``inertia``, ``wheel_radius``,
     ``half_track``, ``offset``, ``body_mass``, ``wheel_inertia`` (:class:`UnicycleParams`), ``loop``
     (robust | servo | kinematic), ``K4``, ``gamma``, ``boundary_layer``, ``disturbed`` (bool) and
-    ``omni = {wheel_radius, centre_distance}`` for the Robotino's wheels (2.53)."""
+    ``omni = {wheel_radius, centre_distance}`` for the Robotino's wheels (2.53).
+
+    Parameters
+    ----------
+    params : Mapping
+        The group's parameter table (the keys above; the :class:`UnicycleParams` keys in SI units,
+        ``omni`` in [m]).  ``loop`` defaults to ``"robust"``, ``disturbed`` to True; ``K4``,
+        ``gamma`` and ``boundary_layer`` are pairs (linear, angular) overriding :class:`TorqueGains`.
+    context : PlantContext
+        Unused: a unicycle group needs nothing besides its parameters.
+
+    Returns
+    -------
+    UnicyclePlant
+
+    Raises
+    ------
+    ModelError
+        An unknown key, an unknown ``loop``, a gain that is not a list of two, an ``omni`` that is
+        not a table of ``wheel_radius`` and ``centre_distance``, or values that
+        :class:`UnicycleParams`, :class:`TorqueGains` or :class:`OmniWheels` reject.
+    """
     p = dict(params)
-    known = {f for f in UnicycleParams.__dataclass_fields__}
+    known = set(UnicycleParams.__dataclass_fields__)
     unknown = sorted(set(p) - known - {"loop", "K4", "gamma", "boundary_layer", "disturbed", "omni"})
     if unknown:
-        raise ModelError(f"{unknown[0]} is not a unicycle parameter: expected some of "
-                         f"{sorted(known | {'loop', 'K4', 'gamma', 'boundary_layer', 'disturbed', 'omni'})}")
+        raise ModelError(
+            f"{unknown[0]} is not a unicycle parameter: expected some of "
+            f"{sorted(known | {'loop', 'K4', 'gamma', 'boundary_layer', 'disturbed', 'omni'})}"
+        )
     try:
         loop = InnerLoop(p.get("loop", "robust"))
     except ValueError:
@@ -174,5 +219,10 @@ def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
     omni = p.get("omni")
     if omni is not None and (not isinstance(omni, Mapping) or set(omni) - {"wheel_radius", "centre_distance"}):
         raise ModelError(f"omni = {omni!r}: expected a table {{wheel_radius = ..., centre_distance = ...}} [m]")
-    return UnicyclePlant(Unicycle(UnicycleParams(**{k: v for k, v in p.items() if k in known})), loop, gains,
-                         bool(p.get("disturbed", True)), None if omni is None else OmniWheels(**omni))
+    return UnicyclePlant(
+        Unicycle(UnicycleParams(**{k: v for k, v in p.items() if k in known})),
+        loop,
+        gains,
+        bool(p.get("disturbed", True)),
+        None if omni is None else OmniWheels(**omni),
+    )

@@ -104,10 +104,17 @@ class Received:
         ``m_i - m_0`` for followers that hear the leader (NaN for the others).
     """
 
-    __slots__ = ("relative", "edge_difference", "edge_weights", "from_leader", "_gather")
+    __slots__ = ("_gather", "edge_difference", "edge_weights", "from_leader", "relative")
 
-    def __init__(self, relative: Mapping, *, edge_difference: Mapping | None = None,
-                 edge_weights: np.ndarray | None = None, gather=None, from_leader: Mapping | None = None) -> None:
+    def __init__(
+        self,
+        relative: Mapping,
+        *,
+        edge_difference: Mapping | None = None,
+        edge_weights: np.ndarray | None = None,
+        gather=None,
+        from_leader: Mapping | None = None,
+    ) -> None:
         self.relative = relative
         self.edge_difference = edge_difference or {}
         self.edge_weights = edge_weights
@@ -154,8 +161,9 @@ class Protocol(TypingProtocol):
     def hold(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received) -> object:
         """Terms evaluated once at the start of a step and held constant within it."""
 
-    def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received,
-                   held: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def derivative(
+        self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held: object
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(u (p, N), dz (width, N), dze (edge_width, E))`` for the followers."""
 
 

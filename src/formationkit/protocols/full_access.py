@@ -70,23 +70,79 @@ class FullAccessProtocol:
         )
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        """What every node sends (Remark 4.19): its observer state ``v_j`` and ``y_j - C h_j``.
+
+        Parameters
+        ----------
+        own : Measurements
+            Measurements of nodes ``0..N`` (column 0 the leader, ``h_0 = 0``).
+        z : (2n + 1, N+1) array
+            Protocol states ``[v; xhat; c]`` of nodes ``0..N`` (the leader's are zero).
+
+        Returns
+        -------
+        dict of str to array
+            ``"v"``: ``(n, N+1)``; ``"yh"``: ``(q, N+1)`` (the leader's ``y_0``).
+        """
         a = self.gains.agent
         return {"v": z[: a.n], "yh": own.y - a.output(own.h)}
 
     def hold(self, own, z, ze, received):
+        """Nothing to hold: (4.25) is smooth.
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements.
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; xhat; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol).
+        received : Received
+            The in-neighbours' messages.
+
+        Returns
+        -------
+        None
+        """
         return None
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        """Inputs and state rates of (4.25) with the local observer ``xhat_i`` (class docstring).
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements (``u_r`` the reference inputs of (4.5)).
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; xhat; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol); returned as their rate.
+        received : Received
+            ``relative["v"]``, ``relative["yh"]`` give ``pi_i`` (4.12); ``from_leader["yh"]`` the
+            leader-relative term.
+        held : None
+            Unused (the protocol is smooth).
+
+        Returns
+        -------
+        u : (p, N) array
+            ``u_i = u_{i,r} + K v_i``.
+        dz : (2n + 1, N) array
+            ``[v_i'; xhat_i'; c_i']``.
+        dze : empty array
+            ``ze``.
+        """
         g = self.gains
         a = g.agent
         n = a.n
-        v, xhat, c = z[:n], z[n:2 * n], z[2 * n]
+        v, xhat, c = z[:n], z[n : 2 * n], z[2 * n]
         pi = a.output(received.relative["v"]) - received.relative["yh"]
         mu = quadratic_form(xhat - v, g.Q)
         du = g.K @ v
         out = np.empty_like(z)
         out[:n] = g.observer_rate(v, c + mu, pi)
-        out[n:2 * n] = a.A @ xhat + a.B @ du + g.F @ (a.output(xhat) - received.from_leader["yh"])
-        leader_term = a.output(v) - received.from_leader["yh"]        # cbar_i - y_i0 = C v_i - (y_i - C h_i - y_0)
+        out[n : 2 * n] = a.A @ xhat + a.B @ du + g.F @ (a.output(xhat) - received.from_leader["yh"])
+        leader_term = a.output(v) - received.from_leader["yh"]  # cbar_i - y_i0 = C v_i - (y_i - C h_i - y_0)
         out[2 * n] = column_dot(leader_term, leader_term)
         return own.u_r + du, out, ze

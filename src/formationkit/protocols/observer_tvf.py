@@ -86,27 +86,82 @@ class ObserverProtocol:
         object.__setattr__(self, "_FF", np.vstack([g.F, -g.F]))
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        """What every node sends: ``s_j = C(v_j + h_j) - y_j`` (the leader's ``-y_0``).
+
+        Parameters
+        ----------
+        own : Measurements
+            Measurements of nodes ``0..N`` (column 0 the leader, ``h_0 = 0``).
+        z : (2n + 1, N+1) array
+            Protocol states ``[v; w; c]`` of nodes ``0..N`` (the leader's are zero).
+
+        Returns
+        -------
+        dict of str to array
+            ``"s"``: ``(q, N+1)``; its relative sum is ``pi_i`` (4.35)-(4.37).
+        """
         v = z[: self.gains.agent.n]
         return {"s": self.gains.agent.output(v + own.h) - own.y}
 
     def hold(self, own, z, ze, received):
+        """Nothing to hold: (4.34) is smooth.
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements.
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; w; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol).
+        received : Received
+            The in-neighbours' messages.
+
+        Returns
+        -------
+        None
+        """
         return None
 
     def _rates(self, z: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """``[v'; w'; c']`` of (4.34)/(4.53) for ``u_i - u_{i,r} = K v_i``, as one ``(2n+1, N)`` array."""
         g = self.gains
         n = g.agent.n
-        gain = z[2 * n] + quadratic_form(z[n:2 * n], g.Q)   # c_i + mu_i
+        gain = z[2 * n] + quadratic_form(z[n : 2 * n], g.Q)  # c_i + mu_i
         out = np.empty((2 * n + 1, z.shape[1]))
         rates = out[: 2 * n]
         np.matmul(self._M, z[: 2 * n], out=rates)
-        drive = self._FF @ pi                               # [F pi; -F pi]
+        drive = self._FF @ pi  # [F pi; -F pi]
         drive[:n] *= gain
         rates += drive
         out[2 * n] = column_dot(pi, pi)
         return out
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        """Inputs and state rates of (4.34) with the local observer (4.53).
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements (``u_r`` the reference inputs of (4.5)).
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; w; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol); returned as their rate.
+        received : Received
+            ``relative["s"]`` is ``pi_i``.
+        held : None
+            Unused (the protocol is smooth).
+
+        Returns
+        -------
+        u : (p, N) array
+            ``u_i = u_{i,r} + K v_i``.
+        dz : (2n + 1, N) array
+            ``[v_i'; w_i'; c_i']``.
+        dze : empty array
+            ``ze``.
+        """
         g = self.gains
         pi = received.relative["s"]
         return own.u_r + g.K @ z[: g.agent.n], self._rates(z, pi), ze
@@ -177,6 +232,20 @@ class LeaderInputProtocol(ObserverProtocol):
         )
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:
+        """What every node sends: ``s_j`` as in (4.34) and ``x_j - h_j`` for ``zeta_i`` (4.57).
+
+        Parameters
+        ----------
+        own : Measurements
+            Measurements of nodes ``0..N``, full states ``x`` included (column 0 the leader, ``h_0 = 0``).
+        z : (2n + 1, N+1) array
+            Protocol states ``[v; w; c]`` of nodes ``0..N`` (the leader's are zero).
+
+        Returns
+        -------
+        dict of str to array
+            ``"s"``: ``(q, N+1)`` (the leader's ``-y_0``); ``"xh"``: ``(n, N+1)`` (the leader's ``x_0``).
+        """
         out = super().transmit(own, z)
         out["xh"] = own.x - own.h
         return out
@@ -184,13 +253,55 @@ class LeaderInputProtocol(ObserverProtocol):
     def _switching(self, z: np.ndarray, received: Received) -> tuple[np.ndarray, np.ndarray]:
         n = self.gains.agent.n
         zeta = received.relative["xh"]
-        return (switching_unit(self._BtS @ zeta, self.epsilon),
-                switching_unit(self._BtQ @ z[n:2 * n], self.epsilon))
+        return (switching_unit(self._BtS @ zeta, self.epsilon), switching_unit(self._BtQ @ z[n : 2 * n], self.epsilon))
 
     def hold(self, own, z, ze, received):
+        """The switching terms, held over a step when they are discontinuous (``epsilon = 0``).
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements.
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; w; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol).
+        received : Received
+            ``relative["xh"]`` is ``zeta_i`` (4.57).
+
+        Returns
+        -------
+        tuple of two (p, N) arrays, or None
+            ``(X(B^T S zeta_i), X(B^T Q w_i))`` (4.58); None with a boundary layer (``epsilon > 0``),
+            when :meth:`derivative` evaluates them itself.
+        """
         return None if self.smooth else self._switching(z, received)
 
     def derivative(self, own: Measurements, z: np.ndarray, ze: np.ndarray, received: Received, held):
+        """Inputs and state rates of (4.56), with the sign correction of the class docstring.
+
+        Parameters
+        ----------
+        own : Measurements
+            The followers' measurements (``u_r`` the reference inputs of (4.5)).
+        z : (2n + 1, N) array
+            The followers' protocol states ``[v; w; c]``.
+        ze : empty array
+            Per-in-edge states (none for this protocol); returned as their rate.
+        received : Received
+            ``relative["s"]`` is ``pi_i``, ``relative["xh"]`` is ``zeta_i`` (4.57).
+        held : tuple of two (p, N) arrays, or None
+            The switching terms from :meth:`hold`; None to evaluate them at ``z``.
+
+        Returns
+        -------
+        u : (p, N) array
+            ``u_i = u_{i,r} + K v_i - alpha X(B^T S zeta_i)``.
+        dz : (2n + 1, N) array
+            ``[v_i'; w_i'; c_i']``.
+        dze : empty array
+            ``ze``.
+        """
         g = self.gains
         n = g.agent.n
         B = g.agent.B
@@ -200,5 +311,5 @@ class LeaderInputProtocol(ObserverProtocol):
         # and v' gets -alpha B [X_zeta + X_w] (sign corrected, see the class docstring)
         alpha_B_x_zeta = B @ (self.alpha * x_zeta)
         rates[:n] -= alpha_B_x_zeta + B @ (self.alpha * x_w)
-        rates[n:2 * n] -= alpha_B_x_zeta
+        rates[n : 2 * n] -= alpha_B_x_zeta
         return own.u_r + g.K @ z[:n] - self.alpha * x_zeta, rates, ze

@@ -41,8 +41,8 @@ class CurveFrame:
     ``H(p, t) = H(R_spin(-alpha) (p - p_0(t)) + p_0(0))`` for the spin ``R_spin`` about ``mu``.
     """
 
-    center: object = None          # ExpressionVector of 3 expressions in t, or None
-    spin: object = None            # ExpressionVector of 1 expression in t, or None
+    center: object = None  # ExpressionVector of 3 expressions in t, or None
+    spin: object = None  # ExpressionVector of 1 expression in t, or None
 
     @property
     def moving(self) -> bool:
@@ -112,7 +112,7 @@ class SpaceDeploymentLaw:
         Hv, g = self.H.value_and_gradient(q.T)
         D = self.H.plane_distance(q.T)
         g = g.T
-        if self.frame.spin is not None:           # the gradient turns with the curve
+        if self.frame.spin is not None:  # the gradient turns with the curve
             g = _rotate_about(self.H.normal, float(self.frame.spin(float(t))[0]), g)
         return np.asarray(Hv, dtype=float), g, np.asarray(D, dtype=float)
 
@@ -130,13 +130,13 @@ class SpaceDeploymentLaw:
             What the neighbours transmitted (their positions).
         """
         Hv, g, D = self._H_and_plane(p, t)
-        mu = self.H.normal[:, None]                # a spin about the normal keeps the plane
+        mu = self.H.normal[:, None]  # a spin about the normal keeps the plane
         rate_H = 0.0
         rate_D = 0.0
         if self.frame.moving and self.feedforward:
             h = 1e-6
             H2, _, D2 = self._H_and_plane(p, t + h)
-            rate_H = (H2 - Hv) / h                 # partial dH/dt at fixed p (spec A8)
+            rate_H = (H2 - Hv) / h  # partial dH/dt at fixed p (spec A8)
             rate_D = (D2 - D) / h
         norm2 = (g * g).sum(axis=0)
         u_par = -(self.lambda1 * Hv + rate_H) / (norm2 + self.epsilon) * g
@@ -148,7 +148,7 @@ class SpaceDeploymentLaw:
         """(3.13) with the adaptive gain, summed over each robot's neighbours, ``(3, m)``."""
         K = np.where(np.abs(Hv) < self.H0, self.Krr_near, self.Krr_far)
         out = np.zeros_like(p)
-        for k in range(neighbours.shape[1]):       # a few neighbours; each a vectorized pass over the fleet
+        for k in range(neighbours.shape[1]):  # a few neighbours; each a vectorized pass over the fleet
             diff = p - positions[:, neighbours[:, k]]
             dist = np.sqrt((diff * diff).sum(axis=0))
             gap = self.secure_distance - dist

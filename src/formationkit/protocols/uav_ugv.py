@@ -28,8 +28,8 @@ from ..controllers.unicycle import (
     TrackingGains,
     kinematic_command,
     robot_frame_error,
-    tvf_command,
     turn_rate,
+    tvf_command,
     tvf_reference,
     virtual_unicycle,
 )
@@ -47,8 +47,8 @@ LEADER_BROADCAST = ("x_q", "y_q", "psi_q", "xd_q", "yd_q", "psid_q", "xdd_q", "y
 class CurveParameter(str, enum.Enum):
     """How robot j's curve parameter ``delta_j`` is chosen at ``T_d`` (spec A6)."""
 
-    NEAREST = "nearest"    # the nearest curve point to the robot (no jump of the reference along the curve)
-    POLAR = "polar"        # the robot's polar angle in the leader frame (the literal reading of L548)
+    NEAREST = "nearest"  # the nearest curve point to the robot (no jump of the reference along the curve)
+    POLAR = "polar"  # the robot's polar angle in the leader frame (the literal reading of L548)
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,14 +87,18 @@ class UavUgvLaw:
     cross_coupling: float = 0.0
 
     equation = "(2.22)-(2.33)"
-    fields = (Field("p_r", 2, "deployment reference particle (2.22) [m]"),
-              Field("p_f", 2, "low-pass filtered reference [m]"))
+    fields = (
+        Field("p_r", 2, "deployment reference particle (2.22) [m]"),
+        Field("p_f", 2, "low-pass filtered reference [m]"),
+    )
 
     @property
     def messages(self) -> tuple[Message, ...]:
         n = 4 * self.shape.n_harmonics
-        return (Message("leader_state", len(LEADER_BROADCAST), "leader pose, velocities, accelerations (leader only)"),
-                Message("efd", 3 * n, "A, B, C, D(tau) and their first two time derivatives (leader only)"))
+        return (
+            Message("leader_state", len(LEADER_BROADCAST), "leader pose, velocities, accelerations (leader only)"),
+            Message("efd", 3 * n, "A, B, C, D(tau) and their first two time derivatives (leader only)"),
+        )
 
     def initial_fields(self, q: np.ndarray) -> np.ndarray:
         """``[p_r; p_f] (4, m)`` at the robots' positions (spec A3)."""
@@ -118,8 +122,11 @@ class UavUgvLaw:
     # ------------------------------------------------------------------ task 2
     def offsets(self, tau: float, delta: np.ndarray):
         """``o, o', o''`` ``(2, m)`` of the curve at ``delta (m,)`` and task time ``tau`` (2.4)."""
-        return (self.shape.offsets(delta, tau).T, self.shape.offsets_dt(delta, tau).T,
-                self.shape.offsets_dt2(delta, tau).T)
+        return (
+            self.shape.offsets(delta, tau).T,
+            self.shape.offsets_dt(delta, tau).T,
+            self.shape.offsets_dt2(delta, tau).T,
+        )
 
     def tracking(self, tau: float, q: np.ndarray, leader: np.ndarray, delta: np.ndarray):
         """Task 2: ``(command (2, m), reference (3, m), e (3, m))`` (2.25)-(2.33)."""
@@ -153,6 +160,6 @@ class UavUgvLaw:
         if self.curve_parameter is CurveParameter.POLAR:
             return np.mod(np.arctan2(rel[1], rel[0]), 2 * np.pi)
         grid = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
-        curve = self.shape.offsets(grid, 0.0)                                       # (samples, 2)
-        d2 = (curve[:, 0:1] - rel[0]) ** 2 + (curve[:, 1:2] - rel[1]) ** 2         # (samples, m)
+        curve = self.shape.offsets(grid, 0.0)  # (samples, 2)
+        d2 = (curve[:, 0:1] - rel[0]) ** 2 + (curve[:, 1:2] - rel[1]) ** 2  # (samples, m)
         return grid[np.argmin(d2, axis=0)]

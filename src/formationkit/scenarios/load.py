@@ -36,8 +36,10 @@ def list_scenarios() -> list[tuple[str, str]]:
 
 
 #: Location parts pydantic adds for the members of a union (``leader.x0[1].float``): not scenario keys.
-_UNION_MEMBER = re.compile(r"(float|int|str|bool|uav-ugv|space-curve|(list|dict|union|literal|nullable|tagged-union|"
-                           r"function-[a-z]+|constrained-[a-z]+|json-or-python)\[.*\]|function-[a-z]+)")
+_UNION_MEMBER = re.compile(
+    r"(float|int|str|bool|uav-ugv|space-curve|(list|dict|union|literal|nullable|tagged-union|"
+    r"function-[a-z]+|constrained-[a-z]+|json-or-python)\[.*\]|function-[a-z]+)"
+)
 
 
 def _format_validation(source: str, err: ValidationError) -> str:
@@ -66,7 +68,7 @@ def _format_validation(source: str, err: ValidationError) -> str:
     for loc, msgs in lines.items():
         if any(m.startswith("not finite") for m in msgs):
             msgs = [m for m in msgs if m.startswith("not finite")]
-        if not loc:                     # a rule over several tables: the whole document is no help
+        if not loc:  # a rule over several tables: the whole document is no help
             out.extend(f"  {m}" for m in msgs)
             continue
         out.append(f"  {loc} = {shown_at[loc]}: {'; or '.join(msgs)}")
@@ -114,7 +116,9 @@ def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Sc
         try:
             source, raw = str(path), path.read_bytes()
         except OSError as exc:
-            raise ScenarioError(f"{path}: cannot read the scenario file ({(exc.strerror or str(exc)).lower()})") from None
+            raise ScenarioError(
+                f"{path}: cannot read the scenario file ({(exc.strerror or str(exc)).lower()})"
+            ) from None
         if not raw.strip():
             raise ScenarioError(f"{path} is empty; expected a scenario (see 'formationkit list' for examples)")
     elif text_name in builtin_names():

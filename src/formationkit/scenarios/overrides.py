@@ -84,7 +84,7 @@ def _parse_value(text: str, value_text: str) -> object:
             problem = f"value {value_text!r} is neither a TOML value nor a bare word ({exc})"
         raise _fail(
             text,
-            f"{problem}; expected a TOML value such as 40, 0.5, true, \"2 + sin(t)\" (quote strings that contain "
+            f'{problem}; expected a TOML value such as 40, 0.5, true, "2 + sin(t)" (quote strings that contain '
             f"spaces or symbols), [1, 2] or {{probability = 0.1}}; {_EXAMPLE}",
         ) from None
     if set(doc) != {"v"}:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from enum import Enum
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
@@ -30,7 +30,7 @@ from ..enums import Engine, Integrator
 __all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
 
 Number = float | int
-Expr = Union[str, float, int]
+Expr = str | float | int
 
 
 #: Largest magnitude of a matrix entry: squares and products of a few such entries stay finite.
@@ -45,8 +45,10 @@ def _rectangular(rows: list[list[float]]) -> list[list[float]]:
         raise ValueError(f"rows have {widths} entries: every row of a matrix needs the same number of entries")
     big = max(abs(x) for r in rows for x in r)
     if big > MAX_MATRIX_ENTRY:
-        raise ValueError(f"an entry of magnitude {big:g} exceeds {MAX_MATRIX_ENTRY:g}: products in the design "
-                         "(LMIs, Riccati equations) would overflow; rescale the model")
+        raise ValueError(
+            f"an entry of magnitude {big:g} exceeds {MAX_MATRIX_ENTRY:g}: products in the design "
+            "(LMIs, Riccati equations) would overflow; rescale the model"
+        )
     return rows
 
 
@@ -55,7 +57,7 @@ def _edge_rows(edges: list[list[float | int]]) -> list[list[float | int]]:
         if len(e) not in (2, 3):
             raise ValueError(f"edge [{k}] = {e}: expected [source, target] or [source, target, weight]")
         for v in e[:2]:
-            if isinstance(v, bool) or not (float(v).is_integer() and 0 <= v < 2 ** 31):
+            if isinstance(v, bool) or not (float(v).is_integer() and 0 <= v < 2**31):
                 raise ValueError(f"edge [{k}] = {e}: node ids must be integers >= 0 (0 is the leader)")
     return edges
 
@@ -99,16 +101,16 @@ def _finite_params(value: dict[str, Any] | None, where: str) -> dict[str, Any] |
 class ProtocolKind(str, Enum):
     """Protocol families of chapter 4."""
 
-    EDGE_ADAPTIVE = "edge-adaptive"          # (4.11)
-    FULL_ACCESS = "full-access"              # (4.25)
-    OBSERVER = "observer"                    # (4.34) + (4.53)
-    LEADER_INPUT = "observer-leader-input"   # (4.56)
+    EDGE_ADAPTIVE = "edge-adaptive"  # (4.11)
+    FULL_ACCESS = "full-access"  # (4.25)
+    OBSERVER = "observer"  # (4.34) + (4.53)
+    LEADER_INPUT = "observer-leader-input"  # (4.56)
 
 
 class SwitchingKind(str, Enum):
     """Switching function of (4.56)."""
 
-    SIGN = "sign"                    # X(z) = z / ||z||, (4.58)
+    SIGN = "sign"  # X(z) = z / ||z||, (4.58)
     BOUNDARY_LAYER = "boundary-layer"  # z / (||z|| + epsilon)
 
 
@@ -127,13 +129,18 @@ class QuadrotorTable(_Strict):
     omega_min: float | None = None
     omega_max: float | None = None
     model: Literal["thesis", "rigid-body"] = Field(
-        default="thesis", description="'thesis': (2.9) with Euler-angle rates as body rates (the thesis's form); "
-                                      "'rigid-body': (2.6)-(2.7) integrated exactly with body rates")
+        default="thesis",
+        description="'thesis': (2.9) with Euler-angle rates as body rates (the thesis's form); "
+        "'rigid-body': (2.6)-(2.7) integrated exactly with body rates",
+    )
     plant: Literal["formationkit", "rotorpy"] = Field(
-        default="formationkit", description="'rotorpy': fly each vehicle on RotorPy's Multirotor "
-                                            "(pip install formationkit[rotorpy])")
-    altitude: Expr | None = Field(default=None, description="Z_r(t) [m] of a quadrotor group without the leader "
-                                                             "(with the leader: set by its state and input)")
+        default="formationkit",
+        description="'rotorpy': fly each vehicle on RotorPy's Multirotor (pip install formationkit[rotorpy])",
+    )
+    altitude: Expr | None = Field(
+        default=None,
+        description="Z_r(t) [m] of a quadrotor group without the leader (with the leader: set by its state and input)",
+    )
 
 
 class Agents(_Strict):
@@ -176,8 +183,10 @@ def _check_kind_tables(table, where: str) -> None:
     if table.kind != "quadrotor" and table.quadrotor is not None:
         raise ValueError(f"{where}.quadrotor is only for kind = 'quadrotor'")
     if table.kind in ("linear", "quadrotor") and table.params is not None:
-        raise ValueError(f"{where}.params is for registered vehicle kinds; kind = {table.kind!r} takes "
-                         + ("A, B, C" if table.kind == "linear" else f"a [{where}.quadrotor] table"))
+        raise ValueError(
+            f"{where}.params is for registered vehicle kinds; kind = {table.kind!r} takes "
+            + ("A, B, C" if table.kind == "linear" else f"a [{where}.quadrotor] table")
+        )
 
 
 def _plant_params(table) -> dict:
@@ -204,7 +213,8 @@ class Group(_Strict):
     quadrotor: QuadrotorTable | None = None
     params: dict[str, Any] | None = None
     initial: list[Expr] | Matrix | None = Field(
-        default=None, description="x_i(0) of the group's followers; default: the top-level [initial] table")
+        default=None, description="x_i(0) of the group's followers; default: the top-level [initial] table"
+    )
 
     @field_validator("params")
     @classmethod
@@ -259,26 +269,32 @@ class Phase(_Strict):
 
 
 class Formation(_Strict):
-    anchor: list[str] = Field(default_factory=lambda: ["cos(theta)", "sin(theta)"],
-                              description="polygon curve a(theta) in output space")
+    anchor: list[str] = Field(
+        default_factory=lambda: ["cos(theta)", "sin(theta)"], description="polygon curve a(theta) in output space"
+    )
     n_anchors: int | None = Field(default=None, ge=1, description="default: number of followers")
     omega: Expr = 0.0
     phases: list[Phase] = Field(min_length=1)
 
 
 class Protocol(_Strict):
-    kind: str = Field(default=ProtocolKind.OBSERVER.value,
-                      description="a registered protocol (formationkit.synthesis.protocols): "
-                                  + ", ".join(k.value for k in ProtocolKind))
+    kind: str = Field(
+        default=ProtocolKind.OBSERVER.value,
+        description="a registered protocol (formationkit.synthesis.protocols): "
+        + ", ".join(k.value for k in ProtocolKind),
+    )
     c0: Expr = Field(default=1.0, description="c_i(0): expression in i and eta (edge-adaptive: a number)")
     k: PositiveFloat = Field(default=1.0, description="adaptation gain k_ij of (4.11)")
     alpha: PositiveFloat | Literal["auto"] = Field(default="auto", description="(4.56): alpha >= sup ||u_0||")
     alpha_margin: PositiveFloat = Field(default=1.05, description="alpha = margin * sup ||u_0|| when 'auto'")
     switching: SwitchingKind = SwitchingKind.SIGN
     epsilon: PositiveFloat = Field(default=0.01, description="boundary-layer width of X(z)")
-    start: NonNegativeFloat = Field(default=0.0, description="formation tracking starts at this time [s]; before it "
-                                    "the followers' model inputs are zero (quadrotors climb and hover) and the "
-                                    "protocol's states rest")
+    start: NonNegativeFloat = Field(
+        default=0.0,
+        description="formation tracking starts at this time [s]; before it "
+        "the followers' model inputs are zero (quadrotors climb and hover) and the "
+        "protocol's states rest",
+    )
 
 
 class Lqr(_Strict):
@@ -296,8 +312,9 @@ class Gains(_Strict):
     Q: Matrix | None = None
     F: Matrix | None = None
     S: Matrix | None = None
-    F_rtol: PositiveFloat = Field(default=5e-3, description="relative tolerance of a given F against -Q^-1 C^T "
-                                                             "(printed gains are rounded)")
+    F_rtol: PositiveFloat = Field(
+        default=5e-3, description="relative tolerance of a given F against -Q^-1 C^T (printed gains are rounded)"
+    )
 
     @model_validator(mode="after")
     def _at_most_one(self):
@@ -328,8 +345,9 @@ class Simulation(_Strict):
 class MetricsOptions(_Strict):
     settling_band: PositiveFloat = Field(default=0.05, description="output error band for settling time [m]")
     coupling_rtol: PositiveFloat = Field(
-        default=1e-3, description="coupling weights count as settled when they change by less than this "
-                                  "(relative) over the last 10% of the run"
+        default=1e-3,
+        description="coupling weights count as settled when they change by less than this "
+        "(relative) over the last 10% of the run",
     )
 
 
@@ -428,8 +446,10 @@ class Network(_Strict):
             _check_intervals(self.schedule, "network.schedule")
             for k, it in enumerate(self.schedule[:-1]):
                 if it.end != self.schedule[k + 1].start:
-                    raise ValueError(f"network.schedule[{k}] ends at {it.end} but the next starts at "
-                                     f"{self.schedule[k + 1].start}: leave no gap")
+                    raise ValueError(
+                        f"network.schedule[{k}] ends at {it.end} but the next starts at "
+                        f"{self.schedule[k + 1].start}: leave no gap"
+                    )
         _check_intervals(self.output_delay, "network.output_delay")
         _check_intervals(self.input_delay, "network.input_delay")
         return self
@@ -503,8 +523,10 @@ class Mission(_Strict):
     Kv: PositiveFloat = 5.0
     robustifier: bool = Field(default=True, description="the term xi_w of (2.33)")
     cross_coupling: NonNegativeFloat = Field(
-        default=0.0, description="Remark 2.8: gain [1/(m s^2)] feeding the robots' squared errors (signed, world "
-                                 "axes) into the leader's roll and pitch loops during task 2; 0 = off")
+        default=0.0,
+        description="Remark 2.8: gain [1/(m s^2)] feeding the robots' squared errors (signed, world "
+        "axes) into the leader's roll and pitch loops during task 2; 0 = off",
+    )
     curve_parameter: Literal["nearest", "polar"] = "nearest"
     shape: ShapeTable
     path: list[PathPiece] = Field(min_length=1)
@@ -549,11 +571,14 @@ class SpaceMission(_Strict):
     secure_distance: PositiveFloat = Field(description="D_s of (3.13) [m]")
     neighbours: int = Field(default=2, ge=1, description="nearest neighbours of (3.13), recomputed every step")
     spring: Literal["one-sided", "printed", "unit"] = Field(
-        default="one-sided", description="reading of (3.13) (spec A5): repel below D_s; as printed; unit-vector")
+        default="one-sided", description="reading of (3.13) (spec A5): repel below D_s; as printed; unit-vector"
+    )
     Krr_near: PositiveFloat = Field(default=2.0, description="spring gain where |H| < H0")
     Krr_far: PositiveFloat = Field(default=6.0, description="spring gain where |H| >= H0")
-    H0: PositiveFloat = Field(description="threshold of the adaptive spring gain, in H's normalization "
-                                          "(unit mean gradient on the curve: H ~ distance near it) [m]")
+    H0: PositiveFloat = Field(
+        description="threshold of the adaptive spring gain, in H's normalization "
+        "(unit mean gradient on the curve: H ~ distance near it) [m]"
+    )
     epsilon: NonNegativeFloat = Field(default=1e-6, description="regularization of |grad H|^2 in (3.11)")
     KP: PositiveFloat = Field(default=1.0, description="quadrotors: PD (3.16) position gain [1/s^2]")
     KD: PositiveFloat = Field(default=2.0, description="quadrotors: PD (3.16) velocity gain [1/s]")
@@ -568,19 +593,65 @@ def _mission_kind(value) -> str:
 
 
 class Scenario(_Strict):
-    """A complete, validated scenario; see the built-in files for examples."""
+    """A complete, validated scenario; see the built-in files for examples.
+
+    Give exactly one of ``agents`` and ``groups`` and exactly one of ``formation`` and ``mission``;
+    ``initial`` is required with ``agents``.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (in messages and the run's outputs).
+    description : str
+        Free text; empty by default.
+    seed : int
+        Seeds ``numpy.random.default_rng`` (a non-negative integer), a run's default source of the
+        initial-state samples ``eta`` and of the network's loss and noise.
+    agents : Agents or None
+        The fleet when every node is of one vehicle kind (``[agents]``).
+    groups : list of Group or None
+        A team of vehicle groups (``[[groups]]``), instead of ``agents``; names must be distinct.
+    graph : Graph
+        The interaction topology: ``followers`` and ``edges`` or ``adjacency`` (node 0 the leader).
+    leader : Leader
+        The leader's initial state ``x0`` and input ``u_0(t)`` (omitted: zero).
+    formation : Formation or None
+        The time-varying formation of chapter 4: offsets ``h_i(t)`` by phase.
+    mission : Mission or SpaceMission or None
+        A mission of chapter 2 (``kind = "uav-ugv"``, the default) or chapter 3
+        (``kind = "space-curve"``), instead of ``formation``.
+    protocol : Protocol
+        The protocol kind (a registered one: (4.11), (4.25), (4.34), (4.56)) and its parameters.
+    gains : Gains
+        ``K`` by poles, LQR or given; ``Q``, ``F``, ``S`` designed unless given.
+    initial : Initial or None
+        The followers' initial states ``x_i(0)`` (expressions in ``i`` and ``eta``, or one state per
+        follower).
+    simulation : Simulation
+        ``t_end`` and ``dt`` [s], the save interval, the integrator, its tolerances and the engine.
+    network : Network or None
+        The channel (switching, delays, loss, faults, noise); None for a perfect network.
+    metrics : MetricsOptions
+        ``settling_band`` [m] and ``coupling_rtol`` for :func:`formationkit.evaluate`.
+    """
 
     name: str
     description: str = ""
     seed: int = Field(default=0, ge=0, description="seeds numpy.random.default_rng (a non-negative integer)")
     agents: Agents | None = None
-    groups: list[Group] | None = Field(default=None, min_length=1,
-                                       description="a team of vehicle groups, instead of [agents]")
+    groups: list[Group] | None = Field(
+        default=None, min_length=1, description="a team of vehicle groups, instead of [agents]"
+    )
     graph: Graph
     leader: Leader
     formation: Formation | None = None
-    mission: Annotated[Annotated[Mission, Tag("uav-ugv")] | Annotated[SpaceMission, Tag("space-curve")],
-                       Discriminator(_mission_kind)] | None = None
+    mission: (
+        Annotated[
+            Annotated[Mission, Tag("uav-ugv")] | Annotated[SpaceMission, Tag("space-curve")],
+            Discriminator(_mission_kind),
+        ]
+        | None
+    ) = None
     protocol: Protocol = Protocol()
     gains: Gains = Gains()
     initial: Initial | None = None

@@ -59,13 +59,15 @@ def integrate_flow(velocity, starts: np.ndarray, duration: float, steps: int = 1
     return p
 
 
-def flow_endpoints(H, starts: np.ndarray, lambda1: float, epsilon: float = 0.0, *, decades: float = 8.0,
-                   steps: int = 160) -> np.ndarray:
+def flow_endpoints(
+    H, starts: np.ndarray, lambda1: float, epsilon: float = 0.0, *, decades: float = 8.0, steps: int = 160
+) -> np.ndarray:
     """Where the flow (2.22) takes particles started at ``starts (2, m)``: over ``t = decades ln 10 / lambda_1``.
 
     Along the exact flow ``|H|`` falls by ``decades`` orders of magnitude in that time; a particle that
     ends off the curve was caught by a critical point of ``H`` where it vanishes (an acnode), the only
     place other than the curve where the flow can stop with ``H = 0``.
     """
-    return integrate_flow(lambda x: deployment_velocity(H, x, lambda1, epsilon)[0], starts,
-                          decades * np.log(10.0) / lambda1, steps)
+    return integrate_flow(
+        lambda x: deployment_velocity(H, x, lambda1, epsilon)[0], starts, decades * np.log(10.0) / lambda1, steps
+    )

@@ -152,14 +152,14 @@ def _fit_arclength(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.nd
     t = np.concatenate(([0.0], np.cumsum(dt)))
     L = t[-1]
     k = np.arange(1, n + 1)[:, None]
-    phi = TWO_PI * k * t[None, :] / L                                     # (n, S+1)
+    phi = TWO_PI * k * t[None, :] / L  # (n, S+1)
     dcos = np.cos(phi[:, 1:]) - np.cos(phi[:, :-1])
     dsin = np.sin(phi[:, 1:]) - np.sin(phi[:, :-1])
     const = L / (2.0 * np.pi**2 * np.arange(1, n + 1) ** 2)
-    slope = dP / dt[:, None]                                              # (S, d)
+    slope = dP / dt[:, None]  # (S, d)
     cos_c = const[:, None] * (dcos @ slope)
     sin_c = const[:, None] * (dsin @ slope)
-    center = ((start + 0.5 * dP) * dt[:, None]).sum(axis=0) / L           # mean over arc length
+    center = ((start + 0.5 * dP) * dt[:, None]).sum(axis=0) / L  # mean over arc length
     return center, cos_c, sin_c
 
 
@@ -173,7 +173,7 @@ def _series(center: np.ndarray, cos_c: np.ndarray, sin_c: np.ndarray, delta, ord
     delta = np.asarray(delta, dtype=float)
     n = cos_c.shape[0]
     k = np.arange(1, n + 1, dtype=float)
-    kd = delta[..., None] * k                                             # (..., n)
+    kd = delta[..., None] * k  # (..., n)
     c, s = np.cos(kd), np.sin(kd)
     # d^m/dd^m cos(kd) = k^m cos(kd + m pi/2); apply the phase by cycling (c, s)
     m = order % 4
@@ -183,7 +183,7 @@ def _series(center: np.ndarray, cos_c: np.ndarray, sin_c: np.ndarray, delta, ord
     # independent of how many points are evaluated together
     out = (cc[..., :1] * w[0]) * cos_c[0] + (ss[..., :1] * w[0]) * sin_c[0]
     for j in range(1, n):
-        out = out + (cc[..., j:j + 1] * w[j]) * cos_c[j] + (ss[..., j:j + 1] * w[j]) * sin_c[j]
+        out = out + (cc[..., j : j + 1] * w[j]) * cos_c[j] + (ss[..., j : j + 1] * w[j]) * sin_c[j]
     if order == 0:
         out = out + center
     return out
@@ -280,8 +280,15 @@ class EFD:
         return self.signed_area > 0
 
     def _replace(self, **kw) -> EFD:
-        d = dict(center=self.center, A=self.A, B=self.B, C=self.C, D=self.D, method=self.method,
-                 reconstruction_error=self.reconstruction_error)
+        d = {
+            "center": self.center,
+            "A": self.A,
+            "B": self.B,
+            "C": self.C,
+            "D": self.D,
+            "method": self.method,
+            "reconstruction_error": self.reconstruction_error,
+        }
         d.update(kw)
         return EFD(**d)
 
@@ -297,8 +304,9 @@ class EFD:
         """Start point moved: the new curve is ``r(delta + theta)``."""
         k = np.arange(1, self.n_harmonics + 1) * float(theta)
         c, s = np.cos(k), np.sin(k)
-        return self._replace(A=self.A * c + self.B * s, B=self.B * c - self.A * s,
-                             C=self.C * c + self.D * s, D=self.D * c - self.C * s)
+        return self._replace(
+            A=self.A * c + self.B * s, B=self.B * c - self.A * s, C=self.C * c + self.D * s, D=self.D * c - self.C * s
+        )
 
     def start_normalized(self) -> EFD:
         """Start point at an end of the first harmonic's major axis (Kuhl-Giardina ``theta_1``).
@@ -310,16 +318,23 @@ class EFD:
         A1, B1, C1, D1 = self.A[0], self.B[0], self.C[0], self.D[0]
         theta = 0.5 * np.arctan2(2.0 * (A1 * B1 + C1 * D1), A1**2 + C1**2 - B1**2 - D1**2)
         out = self.shifted(theta)
-        if (out.A[0], out.C[0]) < (0.0, 0.0) and not np.isclose(out.A[0], 0.0, atol=1e-15):
-            out = out.shifted(np.pi)
-        elif np.isclose(out.A[0], 0.0, atol=1e-15) and out.C[0] < 0:
+        if ((out.A[0], out.C[0]) < (0.0, 0.0) and not np.isclose(out.A[0], 0.0, atol=1e-15)) or (
+            np.isclose(out.A[0], 0.0, atol=1e-15) and out.C[0] < 0
+        ):
             out = out.shifted(np.pi)
         return out
 
     # ---------------------------------------------------------------- fitting
     @classmethod
-    def fit(cls, points, n_harmonics: int, method: FitMethod | str = FitMethod.ARCLENGTH, *,
-            counter_clockwise: bool = True, normalize_start: bool = False) -> EFD:
+    def fit(
+        cls,
+        points,
+        n_harmonics: int,
+        method: FitMethod | str = FitMethod.ARCLENGTH,
+        *,
+        counter_clockwise: bool = True,
+        normalize_start: bool = False,
+    ) -> EFD:
         """Fit ``n_harmonics`` harmonics to a closed contour.
 
         Parameters
@@ -380,7 +395,10 @@ class EFD:
         """The ``efd`` object of ``shape.json``."""
         return {
             "center": self.center.tolist(),
-            "A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(), "D": self.D.tolist(),
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "C": self.C.tolist(),
+            "D": self.D.tolist(),
             "method": None if self.method is None else self.method.value,
             "n_harmonics": self.n_harmonics,
             "reconstruction_error": self.reconstruction_error,
@@ -395,16 +413,24 @@ class EFD:
         if missing:
             raise ScenarioError(f"{where} lacks {missing}: expected keys center, A, B, C, D")
         try:
-            return cls(d["center"], d["A"], d["B"], d["C"], d["D"], method=d.get("method"),
-                       reconstruction_error=d.get("reconstruction_error"))
+            return cls(
+                d["center"],
+                d["A"],
+                d["B"],
+                d["C"],
+                d["D"],
+                method=d.get("method"),
+                reconstruction_error=d.get("reconstruction_error"),
+            )
         except (TypeError, ValueError) as exc:
             if isinstance(exc, ScenarioError):
                 raise ScenarioError(f"{where}: {exc}") from None
             raise ScenarioError(f"{where}: {exc}") from None
 
 
-def choose_n_harmonics(points, max_error: float, method: FitMethod | str = FitMethod.ARCLENGTH,
-                       n_max: int | None = None) -> EFD:
+def choose_n_harmonics(
+    points, max_error: float, method: FitMethod | str = FitMethod.ARCLENGTH, n_max: int | None = None
+) -> EFD:
     """The fit with the fewest harmonics whose reconstruction error is at most ``max_error``.
 
     Parameters
@@ -495,8 +521,7 @@ class EFD3D:
         center, cc, sc = _fit(P, int(n_harmonics), method)
         efd = cls(center, cc[:, 0], sc[:, 0], cc[:, 1], sc[:, 1], cc[:, 2], sc[:, 2], method=method)
         err = np.linalg.norm(efd.points(parameter_values(P, method)) - P, axis=1).max()
-        return cls(efd.center, efd.A, efd.B, efd.C, efd.D, efd.E, efd.F, method=method,
-                   reconstruction_error=float(err))
+        return cls(efd.center, efd.A, efd.B, efd.C, efd.D, efd.E, efd.F, method=method, reconstruction_error=float(err))
 
     def to_dict(self) -> dict:
         return {
@@ -512,8 +537,17 @@ class EFD3D:
         missing = [k for k in ("center", "A", "B", "C", "D", "E", "F") if k not in d]
         if missing:
             raise ScenarioError(f"{where} lacks {missing}: expected keys center, A, B, C, D, E, F")
-        return cls(d["center"], d["A"], d["B"], d["C"], d["D"], d["E"], d["F"], method=d.get("method"),
-                   reconstruction_error=d.get("reconstruction_error"))
+        return cls(
+            d["center"],
+            d["A"],
+            d["B"],
+            d["C"],
+            d["D"],
+            d["E"],
+            d["F"],
+            method=d.get("method"),
+            reconstruction_error=d.get("reconstruction_error"),
+        )
 
     def planar(self, tol: float = 1e-9) -> PlanarEFD3D:
         """This curve as a :class:`PlanarEFD3D` (exact when the curve is planar).
@@ -523,7 +557,7 @@ class EFD3D:
         ScenarioError
             If the coefficient vectors do not lie in one plane (relative tolerance ``tol``).
         """
-        V = np.concatenate([self.cos_coefficients, self.sin_coefficients], axis=0)     # (2n, 3)
+        V = np.concatenate([self.cos_coefficients, self.sin_coefficients], axis=0)  # (2n, 3)
         _, s, Vt = np.linalg.svd(V, full_matrices=True)
         if s.size >= 3 and s[2] > tol * s[0]:
             raise ScenarioError(
@@ -533,13 +567,27 @@ class EFD3D:
         R = _right_handed(Vt)
         uv = V @ R[:, :2]
         n = self.n_harmonics
-        efd2 = EFD([0.0, 0.0], uv[:n, 0], uv[n:, 0], uv[:n, 1], uv[n:, 1], method=self.method,
-                   reconstruction_error=self.reconstruction_error)
+        efd2 = EFD(
+            [0.0, 0.0],
+            uv[:n, 0],
+            uv[n:, 0],
+            uv[:n, 1],
+            uv[n:, 1],
+            method=self.method,
+            reconstruction_error=self.reconstruction_error,
+        )
         if efd2.signed_area < 0:  # keep the curve counter-clockwise about the normal
             R = R @ np.diag([1.0, -1.0, -1.0])
             uv = V @ R[:, :2]
-            efd2 = EFD([0.0, 0.0], uv[:n, 0], uv[n:, 0], uv[:n, 1], uv[n:, 1], method=self.method,
-                       reconstruction_error=self.reconstruction_error)
+            efd2 = EFD(
+                [0.0, 0.0],
+                uv[:n, 0],
+                uv[n:, 0],
+                uv[:n, 1],
+                uv[n:, 1],
+                method=self.method,
+                reconstruction_error=self.reconstruction_error,
+            )
         return PlanarEFD3D(efd2, R, self.center)
 
 
@@ -620,12 +668,22 @@ class PlanarEFD3D:
         center = E2 @ self.efd.center + self.p
         cc = self.efd.cos_coefficients @ E2.T
         sc = self.efd.sin_coefficients @ E2.T
-        return EFD3D(center, cc[:, 0], sc[:, 0], cc[:, 1], sc[:, 1], cc[:, 2], sc[:, 2], method=self.efd.method,
-                     reconstruction_error=self.efd.reconstruction_error)
+        return EFD3D(
+            center,
+            cc[:, 0],
+            sc[:, 0],
+            cc[:, 1],
+            sc[:, 1],
+            cc[:, 2],
+            sc[:, 2],
+            method=self.efd.method,
+            reconstruction_error=self.efd.reconstruction_error,
+        )
 
     @classmethod
-    def fit(cls, points, n_harmonics: int, method: FitMethod | str = FitMethod.ARCLENGTH, *,
-            planarity_tol: float = 1e-3) -> PlanarEFD3D:
+    def fit(
+        cls, points, n_harmonics: int, method: FitMethod | str = FitMethod.ARCLENGTH, *, planarity_tol: float = 1e-3
+    ) -> PlanarEFD3D:
         """Fit a planar curve to 3-D points: best-fit plane (SVD), then the 2-D fit in the plane.
 
         Parameters
@@ -643,7 +701,7 @@ class PlanarEFD3D:
         """
         P = _check_points(points, 3, n_harmonics)
         origin = P.mean(axis=0)
-        _, s, Vt = np.linalg.svd(P - origin, full_matrices=True)
+        _, _s, Vt = np.linalg.svd(P - origin, full_matrices=True)
         R = _right_handed(Vt)
         q = (P - origin) @ R
         size = float(np.ptp(q[:, :2], axis=0).max())
@@ -708,8 +766,9 @@ class DynamicEFD:
         object.__setattr__(self, "_dt2", self._dt.diff("t"))
 
     @classmethod
-    def from_strings(cls, center: Sequence, where: str = "shape", base: EFD | EFD3D | None = None,
-                     **coefficients) -> DynamicEFD:
+    def from_strings(
+        cls, center: Sequence, where: str = "shape", base: EFD | EFD3D | None = None, **coefficients
+    ) -> DynamicEFD:
         """Parse coefficient expressions of ``t``.
 
         Parameters
@@ -740,8 +799,9 @@ class DynamicEFD:
         if unknown:
             raise ScenarioError(f"{where} has unknown coefficient(s) {unknown}: expected {list(letters)}")
         if base is not None and (isinstance(base, EFD3D) != (dim == 3)):
-            raise ScenarioError(f"{where}: base EFD is {'3' if isinstance(base, EFD3D) else '2'}-D but center "
-                                f"has {dim} entries")
+            raise ScenarioError(
+                f"{where}: base EFD is {'3' if isinstance(base, EFD3D) else '2'}-D but center has {dim} entries"
+            )
         n = base.n_harmonics if base is not None else None
         for name in letters:
             value = coefficients.get(name)
@@ -773,7 +833,7 @@ class DynamicEFD:
     def _split(self, values: np.ndarray):
         d, n = self.dim, self.n_harmonics
         center = values[:d]
-        blocks = [values[d + i * n: d + (i + 1) * n] for i in range(2 * d)]
+        blocks = [values[d + i * n : d + (i + 1) * n] for i in range(2 * d)]
         cos_c = np.stack(blocks[0::2], axis=1)
         sin_c = np.stack(blocks[1::2], axis=1)
         return center, cos_c, sin_c

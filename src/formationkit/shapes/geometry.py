@@ -8,7 +8,9 @@ __all__ = ["self_intersections", "distance_to_closed_curve"]
 
 
 def _orient(a, b, c):
-    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+    return np.sign(
+        (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    )
 
 
 def self_intersections(points, block: int = 512) -> list[tuple[int, int]]:
@@ -19,7 +21,7 @@ def self_intersections(points, block: int = 512) -> list[tuple[int, int]]:
     found: list[tuple[int, int]] = []
     idx = np.arange(M)
     for s in range(0, M, block):
-        i = idx[s:s + block]
+        i = idx[s : s + block]
         A, B = a[i][:, None], b[i][:, None]
         C, D = a[None], b[None]
         o1, o2 = _orient(A, B, C), _orient(A, B, D)

@@ -139,7 +139,7 @@ def _combine(M: np.ndarray, T: np.ndarray) -> np.ndarray:
     """
     out = M[:, :1] * T[0]
     for i in range(1, T.shape[0]):
-        out = out + M[:, i:i + 1] * T[i]
+        out = out + M[:, i : i + 1] * T[i]
     return out
 
 
@@ -302,7 +302,7 @@ class ImplicitPolynomial:
             sl = slice(s, s + _CHUNK)
             Tu, dTu = _cheb_basis(u[sl], d, True)
             Tv, dTv = _cheb_basis(v[sl], d, True)
-            W = _combine(cT, Tu)            # W[j] = sum_i c_ij T_i(u)
+            W = _combine(cT, Tu)  # W[j] = sum_i c_ij T_i(u)
             Wu = _combine(cT, dTu)
             H[sl] = _dot_rows(W, Tv)
             G[sl, 0] = _dot_rows(Wu, Tv)
@@ -397,6 +397,7 @@ class ImplicitPolynomial:
     def _world(self) -> np.ndarray:
         s, (xc, yc) = self.scale, self.center
         d = self.degree
+
         # u^a = sum_m binom(a, m) x^m (-xc)^(a-m) / s^a : L[m, a]
         def lift(c0: float) -> np.ndarray:
             L = np.zeros((d + 1, d + 1))
@@ -415,16 +416,27 @@ class ImplicitPolynomial:
         """``[{i, j, coefficient}]`` of ``a_ij x^i y^j`` in world coordinates (for ``shape.json``)."""
         W = self._world()
         d = self.degree
-        return [{"i": int(i), "j": int(j), "coefficient": float(W[i, j])}
-                for i in range(d + 1) for j in range(d + 1 - i) if abs(W[i, j]) > atol]
+        return [
+            {"i": int(i), "j": int(j), "coefficient": float(W[i, j])}
+            for i in range(d + 1)
+            for j in range(d + 1 - i)
+            if abs(W[i, j]) > atol
+        ]
 
     def to_dict(self) -> dict:
         """The ``implicit`` object of ``shape.json``."""
         return {"degree": self.degree, "terms": self.terms()}
 
     @classmethod
-    def from_terms(cls, terms: Sequence[Mapping], degree: int | None = None, *, center=(0.0, 0.0),
-                   scale: float = 1.0, where: str = "implicit.terms") -> ImplicitPolynomial:
+    def from_terms(
+        cls,
+        terms: Sequence[Mapping],
+        degree: int | None = None,
+        *,
+        center=(0.0, 0.0),
+        scale: float = 1.0,
+        where: str = "implicit.terms",
+    ) -> ImplicitPolynomial:
         """Build from world monomials ``[{i, j, coefficient}]``; ``center, scale`` set the internal scaling.
 
         Pick ``center, scale`` near the curve (its centre and radius) for accurate evaluation.
@@ -434,8 +446,9 @@ class ImplicitPolynomial:
             try:
                 i, j, c = int(t["i"]), int(t["j"]), float(t["coefficient"])
             except (KeyError, TypeError, ValueError):
-                raise ScenarioError(f"{where}[{n}] = {t!r}: expected {{i, j, coefficient}} with integers i, j "
-                                    "and a number") from None
+                raise ScenarioError(
+                    f"{where}[{n}] = {t!r}: expected {{i, j, coefficient}} with integers i, j and a number"
+                ) from None
             if i < 0 or j < 0 or not np.isfinite(c):
                 raise ScenarioError(f"{where}[{n}] = {t!r}: expected i, j >= 0 and a finite coefficient")
             rows.append((i, j, c))
@@ -449,7 +462,7 @@ class ImplicitPolynomial:
         xc, yc = (float(v) for v in center)
         # x = xc + s u, y = yc + s v: compose the world polynomial with these forms
         p = _compose(W, [np.array([xc, s, 0.0]), np.array([yc, 0.0, s])], 2)
-        Q = np.linalg.inv(_cheb_to_power(d))   # power -> Chebyshev (exact, triangular)
+        Q = np.linalg.inv(_cheb_to_power(d))  # power -> Chebyshev (exact, triangular)
         c = Q @ p @ Q.T
         i, j = np.indices(c.shape)
         c[i + j > d] = 0.0
@@ -490,7 +503,7 @@ def _null_space(Tu, Tv, d: int, null_tol: float):
     norms = np.linalg.norm(Mtx, axis=0)
     _, s, Vt = np.linalg.svd(Mtx / norms, full_matrices=False)
     k = int(np.sum(s <= null_tol * s[0]))
-    return cols, norms, s, Vt[s.size - k:].T if k else np.zeros((len(cols), 0))
+    return cols, norms, s, Vt[s.size - k :].T if k else np.zeros((len(cols), 0))
 
 
 def _distance_like_member(efd: EFD, P, dP, speed, center, scale, cols, norms, N, d: int) -> np.ndarray:
@@ -525,8 +538,14 @@ def _distance_like_member(efd: EFD, P, dP, speed, center, scale, cols, norms, N,
     return _unpack(cols, (N @ a) / norms, d)
 
 
-def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-12,
-                samples: int | None = None, check_acnodes: bool = False) -> ImplicitPolynomial:
+def implicitize(
+    efd: EFD,
+    *,
+    check_branches: bool = True,
+    null_tol: float = 1e-12,
+    samples: int | None = None,
+    check_acnodes: bool = False,
+) -> ImplicitPolynomial:
     """The implicit polynomial ``H`` of degree ``2 n_h`` of an EFD curve, normalized (see module docstring).
 
     Parameters
@@ -573,8 +592,8 @@ def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-1
     if not scale > 0:
         raise ScenarioError("the EFD curve has no extent: it has no implicit form")
     u, v = (P - center).T / scale
-    Tu, dTu = _cheb_basis(u, d_max, True)
-    Tv, dTv = _cheb_basis(v, d_max, True)
+    Tu, _dTu = _cheb_basis(u, d_max, True)
+    Tv, _dTv = _cheb_basis(v, d_max, True)
     speed = np.linalg.norm(dP, axis=1)
     cols, norms, s, N = _null_space(Tu, Tv, d_max, null_tol)
     if N.shape[1] == 1:
@@ -621,7 +640,8 @@ def implicitize(efd: EFD, *, check_branches: bool = True, null_tol: float = 1e-1
                 f"with a sign change farther than 3 grid cells from the curve, e.g. at "
                 f"{np.round(extra[0], 4).tolist()}: a controller descending H may stop on these extraneous "
                 "branches; fewer harmonics or a smoother contour usually removes them",
-                ExtraneousBranchWarning, stacklevel=2,
+                ExtraneousBranchWarning,
+                stacklevel=2,
             )
     if check_acnodes:
         warn_acnodes(acnodes(H, efd), stacklevel=2)
@@ -634,8 +654,9 @@ def curve_residual(H: ImplicitPolynomial, efd: EFD, n_points: int = 10_000) -> f
     return float(np.abs(H.value(P[:, 0], P[:, 1])).max())
 
 
-def extraneous_branches(H: ImplicitPolynomial, efd: EFD, *, grid: int = 160, margin: float = 0.5,
-                        tol_cells: float = 3.0) -> np.ndarray:
+def extraneous_branches(
+    H: ImplicitPolynomial, efd: EFD, *, grid: int = 160, margin: float = 0.5, tol_cells: float = 3.0
+) -> np.ndarray:
     """Grid points near which ``H`` changes sign although they are far from the curve.
 
     Parameters
@@ -729,7 +750,7 @@ class PlanarImplicit3D:
 
     def _uvw(self, points) -> np.ndarray:
         d = np.asarray(points, dtype=float) - self.p
-        R = self.R        # (d @ R) term by term: each point's rounding independent of the batch (see _combine)
+        R = self.R  # (d @ R) term by term: each point's rounding independent of the batch (see _combine)
         return np.stack([d[..., 0] * R[0, k] + d[..., 1] * R[1, k] + d[..., 2] * R[2, k] for k in range(3)], axis=-1)
 
     def value(self, points) -> np.ndarray:
@@ -765,8 +786,13 @@ class PlanarImplicit3D:
     def terms(self) -> list[dict]:
         W = self.monomial_coefficients()
         d = self.degree
-        return [{"i": i, "j": j, "k": k, "coefficient": float(W[i, j, k])}
-                for i in range(d + 1) for j in range(d + 1 - i) for k in range(d + 1 - i - j) if W[i, j, k] != 0.0]
+        return [
+            {"i": i, "j": j, "k": k, "coefficient": float(W[i, j, k])}
+            for i in range(d + 1)
+            for j in range(d + 1 - i)
+            for k in range(d + 1 - i - j)
+            if W[i, j, k] != 0.0
+        ]
 
     def to_dict(self) -> dict:
         return {"degree": self.degree, "terms": self.terms()}
@@ -869,8 +895,10 @@ def _planar_parts(H, efd):
     if isinstance(H, PlanarImplicit3D):
         curve = efd
         if not (hasattr(curve, "efd") and hasattr(curve, "R") and hasattr(curve, "p")):
-            raise ScenarioError("critical points of a PlanarImplicit3D need its PlanarEFD3D curve "
-                                f"(got {type(efd).__name__}): pass the curve given to PlanarImplicit3D.of")
+            raise ScenarioError(
+                "critical points of a PlanarImplicit3D need its PlanarEFD3D curve "
+                f"(got {type(efd).__name__}): pass the curve given to PlanarImplicit3D.of"
+            )
         R, p = H.R, H.p
         return H.planar, curve.efd, (lambda uv: uv @ R[:, :2].T + p)
     if not isinstance(H, ImplicitPolynomial):
@@ -880,9 +908,17 @@ def _planar_parts(H, efd):
     return H, efd, (lambda uv: uv)
 
 
-def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: int = 200,
-                    step_tol: float = 1e-10, merge_tol: float = 1e-6,
-                    degenerate_tol: float = 1e-9) -> tuple[CriticalPoint, ...]:
+def critical_points(
+    H,
+    efd,
+    *,
+    margin: float = 8.0,
+    starts: int = 33,
+    max_iter: int = 200,
+    step_tol: float = 1e-10,
+    merge_tol: float = 1e-6,
+    degenerate_tol: float = 1e-9,
+) -> tuple[CriticalPoint, ...]:
     """The real critical points (``grad H = 0``) of the implicit polynomial ``H`` (2.5) in a box around the curve.
 
     Damped Newton on ``grad H = 0`` (Jacobian: the Hessian of ``H``) from two grids of starts,
@@ -940,8 +976,9 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
     if not (np.isfinite(margin) and margin >= 0):
         raise ScenarioError(f"critical_points: margin = {margin!r}: expected a number >= 0 (curve sizes)")
     if int(starts) < 2 or int(max_iter) < 1:
-        raise ScenarioError(f"critical_points: starts = {starts!r}, max_iter = {max_iter!r}: expected "
-                            "starts >= 2 and max_iter >= 1")
+        raise ScenarioError(
+            f"critical_points: starts = {starts!r}, max_iter = {max_iter!r}: expected starts >= 2 and max_iter >= 1"
+        )
     m = max(2000, 1000 * curve.n_harmonics)
     C = curve.points(2.0 * np.pi * np.arange(m) / m)
     lo, hi = C.min(axis=0), C.max(axis=0)
@@ -949,7 +986,7 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
     if not size > 0:
         raise ScenarioError("critical_points: the curve has no extent")
     s, c0 = H2.scale, H2.center
-    blo = (lo - margin * size - c0) / s          # box in scaled coordinates
+    blo = (lo - margin * size - c0) / s  # box in scaled coordinates
     bhi = (hi + margin * size - c0) / s
     width = float((bhi - blo).max())
     n = int(starts)
@@ -977,7 +1014,7 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
         phi0 = (G**2).sum(axis=1)
         alpha = np.ones(idx.size)
         todo = np.arange(idx.size)
-        for k, a in enumerate(alphas):
+        for _k, a in enumerate(alphas):
             trial = z[todo] + a * step[todo]
             _, Gt = H2.value_and_gradient(trial[:, 0] * s + c0[0], trial[:, 1] * s + c0[1])
             alpha[todo] = a
@@ -986,14 +1023,14 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
                 break
         Z[idx] = z + alpha[:, None] * step
         stalled = np.zeros(idx.size, dtype=bool)
-        stalled[todo] = True                      # no step length decreased ||grad||: a false local minimum
+        stalled[todo] = True  # no step length decreased ||grad||: a false local minimum
         far = np.linalg.norm(Z[idx] - 0.5 * (blo + bhi), axis=1) > 2.0 * width
         active[idx[small | far | stalled]] = False
     # final full Newton step: converged where it is tiny
     _, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
     step = _newton_direction(G, K)
     ok = np.linalg.norm(step, axis=1) <= 1e3 * step_tol * (1.0 + np.linalg.norm(Z, axis=1))
-    ok &= np.all((Z >= blo - 1e-9 * width) & (Z <= bhi + 1e-9 * width), axis=1)
+    ok &= np.all((blo - 1e-9 * width <= Z) & (bhi + 1e-9 * width >= Z), axis=1)
     Z = Z[ok]
     reps = []
     tol = merge_tol * size / s
@@ -1004,20 +1041,31 @@ def critical_points(H, efd, *, margin: float = 8.0, starts: int = 33, max_iter: 
     if not reps:
         return ()
     Z = np.array(reps)
-    for _ in range(3):                                   # polish
+    for _ in range(3):  # polish
         _, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
         Z = Z + _newton_direction(G, K)
     Hv, G, K, _ = H2._scaled_derivatives(Z[:, 0], Z[:, 1])
     world = Z * s + c0
     dist = _curve_distance(curve, world)
     eig = np.linalg.eigvalsh(K) / s**2
-    out = [CriticalPoint(lift(world[k]), Hv[k], np.linalg.norm(G[k]) / s, eig[k], dist[k],
-                         _classify(eig[k], degenerate_tol)) for k in range(world.shape[0])]
+    out = [
+        CriticalPoint(
+            lift(world[k]), Hv[k], np.linalg.norm(G[k]) / s, eig[k], dist[k], _classify(eig[k], degenerate_tol)
+        )
+        for k in range(world.shape[0])
+    ]
     return tuple(sorted(out, key=lambda cp: cp.distance_to_curve))
 
 
-def acnodes(H, efd, *, radius_tol: float = 1e-3, on_curve_tol: float = 1e-3,
-            points: Sequence[CriticalPoint] | None = None, **search) -> tuple[CriticalPoint, ...]:
+def acnodes(
+    H,
+    efd,
+    *,
+    radius_tol: float = 1e-3,
+    on_curve_tol: float = 1e-3,
+    points: Sequence[CriticalPoint] | None = None,
+    **search,
+) -> tuple[CriticalPoint, ...]:
     """Isolated real zeros of ``H`` off the curve (acnodes): attracting equilibria of the deployment flow (2.22).
 
     An acnode is a real point where ``H = 0`` and ``grad H = 0`` with a definite Hessian, so ``H`` has a
@@ -1055,7 +1103,7 @@ def acnodes(H, efd, *, radius_tol: float = 1e-3, on_curve_tol: float = 1e-3,
         Sorted by distance to the curve.  Empty for a circle or an ellipse (the only critical point
         is the centre, where ``H < 0``).
     """
-    H2, curve, _ = _planar_parts(H, efd)
+    _H2, curve, _ = _planar_parts(H, efd)
     if points is None:
         points = critical_points(H, efd, **search)
     m = max(2000, 1000 * curve.n_harmonics)
@@ -1079,5 +1127,6 @@ def warn_acnodes(found: Sequence[CriticalPoint], *, stacklevel: int = 2) -> None
             f"{np.round(cp.position, 4).tolist()}, {cp.distance_to_curve:.4g} m from the curve: the deployment "
             "flow (2.22) converges to it from nearby; start the robots near the curve (closer than the acnode) "
             "or change the shape",
-            AcnodeWarning, stacklevel=stacklevel + 1,
+            AcnodeWarning,
+            stacklevel=stacklevel + 1,
         )

@@ -66,8 +66,9 @@ class OffsetFunction:
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(
+        self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(h, hdot)`` at every time of ``times (T,)``, each ``(T, n, N)``.
 
         Every entry is computed elementwise (no reduction whose order depends on ``T``), so the
@@ -78,8 +79,11 @@ class OffsetFunction:
         ``out``: two ``(T, n, N)`` arrays (views allowed) to write into and return, instead of new ones.
         """
         times = np.asarray(times, dtype=float)
-        h, hdot = out if out is not None else (np.empty((times.size, self.n, self.n_followers)),
-                                               np.empty((times.size, self.n, self.n_followers)))
+        h, hdot = (
+            out
+            if out is not None
+            else (np.empty((times.size, self.n, self.n_followers)), np.empty((times.size, self.n, self.n_followers)))
+        )
         for k, t in enumerate(times):
             h[k], hdot[k] = self.evaluate(float(t))
         return h, hdot
@@ -129,15 +133,17 @@ class ExpressionOffsets(OffsetFunction):
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         both = self._both.stacked(t, self._i)
-        return both[: self.n], both[self.n:]
+        return both[: self.n], both[self.n :]
 
-    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(
+        self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         times = np.asarray(times, dtype=float)
-        both = np.broadcast_to(self._both.stacked(times[:, None], self._i[None, :]),
-                               (2 * self.n, times.size, self.n_followers))
-        both = both.transpose(1, 0, 2)                                  # (T, 2n, N)
-        return _deliver(both[:, : self.n], both[:, self.n:], out)
+        both = np.broadcast_to(
+            self._both.stacked(times[:, None], self._i[None, :]), (2 * self.n, times.size, self.n_followers)
+        )
+        both = both.transpose(1, 0, 2)  # (T, 2n, N)
+        return _deliver(both[:, : self.n], both[:, self.n :], out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,29 +244,32 @@ class PolygonOffsets(OffsetFunction):
         q, K = self.q, self.order + 1
         c = self._coeffs(float(t))
         M = np.zeros((K * q, K * q))
-        M[self._mix_cols, self._mix_rows] = c[1:][self._mix_coeff]   # kron(C, I_q), C[m, k] of the chain rule
-        d = M @ self._curve.stacked(c[0] + self._beta)               # rows p, p', ..., p^(order); anchors
+        M[self._mix_cols, self._mix_rows] = c[1:][self._mix_coeff]  # kron(C, I_q), C[m, k] of the chain rule
+        d = M @ self._curve.stacked(c[0] + self._beta)  # rows p, p', ..., p^(order); anchors
         if self._W is not None:
-            d = np.ascontiguousarray((self._W @ d.T).T)              # follower = mean of its anchors
+            d = np.ascontiguousarray((self._W @ d.T).T)  # follower = mean of its anchors
         return d[: self.n], d[q:]
 
-    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(
+        self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         # as evaluate, with the chain-rule mix written as a sum of elementwise products (see the base class)
         times = np.asarray(times, dtype=float)
         q, K, T = self.q, self.order + 1, times.size
         c = np.broadcast_to(self._coeffs.stacked(times), (len(self._coeffs), T))
         M = np.zeros((K * q, K * q, T))
         M[self._mix_cols, self._mix_rows] = c[1:][self._mix_coeff]
-        curve = np.broadcast_to(self._curve.stacked(c[0][:, None] + self._beta[None, :]),
-                                (K * q, T, self.n_anchors))
+        curve = np.broadcast_to(self._curve.stacked(c[0][:, None] + self._beta[None, :]), (K * q, T, self.n_anchors))
         d = np.zeros((K * q, T, self.n_anchors))
         for a, b in zip(*np.nonzero(M.any(axis=2))):
             d[a] += M[a, b][:, None] * curve[b]
-        if self._W is not None:                                       # follower = mean of its anchors
-            d = (self._W @ d.transpose(2, 0, 1).reshape(self.n_anchors, -1)).reshape(
-                len(self.groups), K * q, T).transpose(1, 2, 0)
-        d = d.transpose(1, 0, 2)                                      # (T, K q, N)
+        if self._W is not None:  # follower = mean of its anchors
+            d = (
+                (self._W @ d.transpose(2, 0, 1).reshape(self.n_anchors, -1))
+                .reshape(len(self.groups), K * q, T)
+                .transpose(1, 2, 0)
+            )
+        d = d.transpose(1, 0, 2)  # (T, K q, N)
         return _deliver(d[:, : self.n], d[:, q:], out)
 
 
@@ -280,6 +289,17 @@ class Formation:
     ``h(t)`` uses the phase with ``start <= t < end``; the last phase extends
     to infinity.  A formation is pure data (no cache: one plan's formation is
     shared by every run and thread; the runtime caches per run).
+
+    Parameters
+    ----------
+    phases : tuple of FormationPhase
+        The phases in time order, at least one; all of the same number of followers ``N``
+        and state size ``n``.
+
+    Raises
+    ------
+    ScenarioError
+        No phase, or phases that disagree on ``(N, n)``.
     """
 
     phases: tuple[FormationPhase, ...]
@@ -310,23 +330,62 @@ class Formation:
         return len(self.phases) == 1 and self.phases[0].offsets.time_invariant
 
     def phase_index(self, t: float) -> int:
+        """Index into :attr:`phases` of the phase in force at ``t``, the one with ``start <= t < end``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        int
+        """
         return int(np.searchsorted(self._ends, t, side="right"))
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(h(t), h'(t))``, each ``(n, N)``."""
+        """``(h(t), h'(t))``, each ``(n, N)``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s]; the phase in force at ``t`` gives the offsets (:meth:`phase_index`).
+
+        Returns
+        -------
+        h, hdot : (n, N) array
+            The offsets of the followers, one column each, and their time derivatives.
+        """
         phases = self.phases
         return (phases[0] if len(phases) == 1 else phases[self.phase_index(t)]).offsets.evaluate(t)
 
-    def evaluate_many(self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate_many(
+        self, times: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(h, h')`` at every time of ``times (T,)``, each ``(T, n, N)``, written into ``out`` if given
-        (see :meth:`OffsetFunction.evaluate_many`)."""
+        (see :meth:`OffsetFunction.evaluate_many`).
+
+        Parameters
+        ----------
+        times : (T,) array
+            Times [s], in any order; each takes the phase in force at it.
+        out : tuple of two (T, n, N) arrays, optional
+            Arrays (views allowed) to write ``h`` and ``h'`` into and return, instead of new ones.
+
+        Returns
+        -------
+        h, hdot : (T, n, N) array
+            The offsets and their time derivatives at every time.
+        """
         times = np.asarray(times, dtype=float)
         if len(self.phases) == 1:
             return self.phases[0].offsets.evaluate_many(times, out)
         index = np.searchsorted(self._ends, times, side="right")
-        h, hdot = out if out is not None else (np.empty((times.size, self.n, self.n_followers)),
-                                               np.empty((times.size, self.n, self.n_followers)))
+        h, hdot = (
+            out
+            if out is not None
+            else (np.empty((times.size, self.n, self.n_followers)), np.empty((times.size, self.n, self.n_followers)))
+        )
         for k in np.unique(index):
             at = index == k
             h[at], hdot[at] = self.phases[k].offsets.evaluate_many(times[at])
@@ -404,7 +463,7 @@ def check_compatibility(
             end = start + 1.0
         ts = start + (end - start) * (np.arange(samples) + 0.5) / samples
         H, D = zip(*(phase.offsets.evaluate(float(t)) for t in ts))
-        H = np.concatenate([h.T for h in H])       # (samples * N, n), rows: time-major, then follower
+        H = np.concatenate([h.T for h in H])  # (samples * N, n), rows: time-major, then follower
         D = np.concatenate([d.T for d in D])
         rhs = D - H @ A.T
         ur = rhs @ Bp.T

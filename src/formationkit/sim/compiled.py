@@ -45,8 +45,19 @@ from ..synthesis.specs import SimulationSettings
 from .recording import Recording, RunStatus, Status, divergence_status
 from .runtime import Runtime
 
-__all__ = ["AUTO_MAX_NODES", "CHUNK_FLOATS", "CompiledBatch", "compiled_support", "integrate_compiled", "plan_support",
-           "plant_kind", "plant_support", "protocol_mode", "quadrotor_parameters", "uses_compiled"]
+__all__ = [
+    "AUTO_MAX_NODES",
+    "CHUNK_FLOATS",
+    "CompiledBatch",
+    "compiled_support",
+    "integrate_compiled",
+    "plan_support",
+    "plant_kind",
+    "plant_support",
+    "protocol_mode",
+    "quadrotor_parameters",
+    "uses_compiled",
+]
 
 #: Floats of references (``h``, ``h'``) one chunk may hold: bounds the chunk's steps for large fleets.
 CHUNK_FLOATS = 1_000_000
@@ -81,7 +92,7 @@ def _threadsafe_layer() -> bool:
 
         parallel._launch_threads()
         return numba.threading_layer() != "workqueue"
-    except (ImportError, AttributeError, ValueError, RuntimeError):   # another numba: serial off the main thread
+    except (ImportError, AttributeError, ValueError, RuntimeError):  # another numba: serial off the main thread
         return False
 
 
@@ -136,8 +147,12 @@ def plant_support(plant) -> str | None:
         return f"the team's plant {type(plant).__name__} has no kernel (linear agents and quadrotor groups have)"
     if kind != LINEAR:
         c = plant.controller
-        if plant.path is not None or c.mode is not GuidanceMode.ACCELERATION or \
-                c.attitude_map is not AttitudeMap.FEEDBACK_LINEARIZATION or plant.altitude is None:
+        if (
+            plant.path is not None
+            or c.mode is not GuidanceMode.ACCELERATION
+            or c.attitude_map is not AttitudeMap.FEEDBACK_LINEARIZATION
+            or plant.altitude is None
+        ):
             return "the quadrotors are not flown in acceleration mode with the map (4.76) (chapter 4's case)"
     return None
 
@@ -155,21 +170,33 @@ def quadrotor_parameters(controller: CascadeController) -> np.ndarray:
     qp[k.QP_MASS], qp[k.QP_G], qp[k.QP_IX], qp[k.QP_IY], qp[k.QP_IZ] = P.mass, P.g, P.Ix, P.Iy, P.Iz
     qp[k.QP_B], qp[k.QP_BL], qp[k.QP_SIGMA] = P.b, P.b * P.arm, P.sigma
     qp[k.QP_KFX], qp[k.QP_KFY], qp[k.QP_KFZ] = P.Kf
-    qp[k.QP_WMIN], qp[k.QP_WMAX], qp[k.QP_WMIN2], qp[k.QP_WMAX2] = (P.omega_min, P.omega_max, P.omega_min**2,
-                                                                   P.omega_max**2)
+    qp[k.QP_WMIN], qp[k.QP_WMAX], qp[k.QP_WMIN2], qp[k.QP_WMAX2] = (
+        P.omega_min,
+        P.omega_max,
+        P.omega_min**2,
+        P.omega_max**2,
+    )
     qp[k.QP_TILT] = controller.reference_tilt
     qp[k.QP_ROLL_C], qp[k.QP_PITCH_C], qp[k.QP_YAW_C] = (P.Iy - P.Iz) / P.Ix, (P.Iz - P.Ix) / P.Iy, (P.Ix - P.Iy) / P.Iz
     qp[k.QP_JR_X], qp[k.QP_JR_Y], qp[k.QP_JR] = P.Jr / P.Ix, P.Jr / P.Iy, P.Jr
     for offset, pid in ((k.QP_ALT, controller.altitude), (k.QP_YAW, controller.yaw), (k.QP_ATT, controller.attitude)):
-        qp[offset: offset + k.PID_SIZE] = _pid_parameters(pid)
+        qp[offset : offset + k.PID_SIZE] = _pid_parameters(pid)
     return qp
 
 
 def _pid_parameters(pid: PidGains) -> list[float]:
     limited = not (pid.u_min == -math.inf and pid.u_max == math.inf)
-    return [pid.kp, pid.ki, pid.kd, pid.tau, pid.u_min, pid.u_max,
-            1.0 / (pid.ki * pid.tracking_tau) if pid.ki > 0.0 else 0.0, 1.0 / pid.tau if pid.tau > 0.0 else 0.0,
-            1.0 if limited else 0.0]
+    return [
+        pid.kp,
+        pid.ki,
+        pid.kd,
+        pid.tau,
+        pid.u_min,
+        pid.u_max,
+        1.0 / (pid.ki * pid.tracking_tau) if pid.ki > 0.0 else 0.0,
+        1.0 / pid.tau if pid.tau > 0.0 else 0.0,
+        1.0 if limited else 0.0,
+    ]
 
 
 def compiled_support(loop, settings: SimulationSettings) -> str | None:
@@ -248,8 +275,12 @@ def _csr(topology) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     order = np.argsort(topology.targets, kind="stable")
     counts = np.bincount(np.asarray(topology.targets, dtype=np.int64), minlength=topology.n_nodes)
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return (indptr, np.asarray(topology.sources, dtype=np.int64)[order],
-            np.asarray(topology.weights, dtype=float)[order], order.astype(np.int64))
+    return (
+        indptr,
+        np.asarray(topology.sources, dtype=np.int64)[order],
+        np.asarray(topology.weights, dtype=float)[order],
+        order.astype(np.int64),
+    )
 
 
 def _unsigned(a: np.ndarray) -> np.ndarray:
@@ -260,8 +291,9 @@ def _unsigned(a: np.ndarray) -> np.ndarray:
 def _formation_key(loop: Runtime) -> str:
     """Equal keys, equal references ``h(t)``: the formation table and what it is built for."""
     sc = loop.plan.scenario
-    return json.dumps([sc.formation.model_dump(mode="json"), sc.graph.followers, loop.agent.n, loop.agent.q],
-                      sort_keys=True)
+    return json.dumps(
+        [sc.formation.model_dump(mode="json"), sc.graph.followers, loop.agent.n, loop.agent.q], sort_keys=True
+    )
 
 
 def _leader_key(loop: Runtime) -> str | None:
@@ -283,8 +315,17 @@ def _altitude_key(loop: Runtime) -> str | None:
 def _block_key(mats: tuple, loop: Runtime, qp: np.ndarray | None) -> bytes:
     """Runs with equal keys share every matrix, scalar gain and vehicle: they can be stacked into one block."""
     proto = loop.protocol
-    parts = [np.asarray([loop.start, float(getattr(proto, "alpha", 0.0)), float(getattr(proto, "epsilon", 0.0)),
-                         float(getattr(proto, "k", 0.0))]).tobytes(), b"-" if qp is None else qp.tobytes()]
+    parts = [
+        np.asarray(
+            [
+                loop.start,
+                float(getattr(proto, "alpha", 0.0)),
+                float(getattr(proto, "epsilon", 0.0)),
+                float(getattr(proto, "k", 0.0)),
+            ]
+        ).tobytes(),
+        b"-" if qp is None else qp.tobytes(),
+    ]
     for M in mats:
         parts.append(b"-" if M is None else np.asarray(M, dtype=float).tobytes() + str(np.shape(M)).encode())
     return b"|".join(parts)
@@ -324,10 +365,19 @@ class CompiledBatch:
         self.ns = first.blocks[0].plant.n_states if self.plant != LINEAR else self.n
         for loop in self.loops[1:]:
             b = loop.agent
-            if (protocol_mode(loop.protocol), plant_kind(loop.blocks[0].plant), b.n, b.p, b.q, loop.n_nodes,
-                    loop.size) != (mode, self.plant, self.n, self.p, self.q, self.N1, self.size):
-                raise ValueError("runs of different structure cannot share a compiled batch "
-                                 "(protocol kind, plant kind, model sizes, fleet size and state size must agree)")
+            if (
+                protocol_mode(loop.protocol),
+                plant_kind(loop.blocks[0].plant),
+                b.n,
+                b.p,
+                b.q,
+                loop.n_nodes,
+                loop.size,
+            ) != (mode, self.plant, self.n, self.p, self.q, self.N1, self.size):
+                raise ValueError(
+                    "runs of different structure cannot share a compiled batch "
+                    "(protocol kind, plant kind, model sizes, fleet size and state size must agree)"
+                )
         smooth = {bool(loop.protocol.smooth) for loop in self.loops}
         if len(smooth) != 1:
             raise ValueError("smooth and discontinuous (4.56) runs cannot share a compiled batch")
@@ -361,8 +411,8 @@ class CompiledBatch:
             ptr = [np.zeros(1, dtype=np.int64)]
             for b, k in enumerate(block):
                 X0 = X0s[k]
-                node[:, b * self.N1: (b + 1) * self.N1] = X0[:rows].reshape(rows // self.N1, self.N1)
-                Xb[rows * nb + b * self.E: rows * nb + (b + 1) * self.E] = X0[rows:]
+                node[:, b * self.N1 : (b + 1) * self.N1] = X0[:rows].reshape(rows // self.N1, self.N1)
+                Xb[rows * nb + b * self.E : rows * nb + (b + 1) * self.E] = X0[rows:]
                 indptr, src, w, order = _csr(self.loops[k].topology)
                 ptr.append(indptr[1:] + edge_base)
                 srcs.append(src + b * self.N1)
@@ -379,18 +429,21 @@ class CompiledBatch:
         self.w = np.concatenate(ws)
         self.eidx = _unsigned(np.concatenate(eidxs))
         self._refs: dict[str, int] = {}
-        self.refidx = np.array([self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops],
-                               dtype=np.int64)
+        self.refidx = np.array(
+            [self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops], dtype=np.int64
+        )
         self._ref_loops = {r: loop for loop, r in zip(self.loops, self.refidx)}
         static = all(loop.formation.time_invariant for loop in self._ref_loops.values())
         self._static = self._formation_references(np.zeros(1)) if static else None
         self._u0s: dict[str | None, int] = {}
-        self.u0idx = np.array([self._u0s.setdefault(_leader_key(loop), len(self._u0s)) for loop in self.loops],
-                              dtype=np.int64)
+        self.u0idx = np.array(
+            [self._u0s.setdefault(_leader_key(loop), len(self._u0s)) for loop in self.loops], dtype=np.int64
+        )
         self._u0_loops = {r: loop for loop, r in zip(self.loops, self.u0idx)}
         self._alts: dict[str | None, int] = {}
-        self.altidx = np.array([self._alts.setdefault(_altitude_key(loop), len(self._alts)) for loop in self.loops],
-                               dtype=np.int64)
+        self.altidx = np.array(
+            [self._alts.setdefault(_altitude_key(loop), len(self._alts)) for loop in self.loops], dtype=np.int64
+        )
         self._alt_loops = {r: loop for loop, r in zip(self.loops, self.altidx)}
         self.bad_step = np.full(M, -1, dtype=np.int64)
         self.bad_X = np.zeros((M, self.size))
@@ -403,7 +456,7 @@ class CompiledBatch:
         """``h``, ``h'`` of the distinct formations at the stage times ``tt``, each ``(R, T, n, N1)``."""
         H = np.empty((len(self._refs), tt.size, self.n, self.N1))
         Hd = np.empty((len(self._refs), tt.size, self.n, self.N1))
-        H[..., 0] = 0.0                                       # the leader's columns: h_0 = 0
+        H[..., 0] = 0.0  # the leader's columns: h_0 = 0
         Hd[..., 0] = 0.0
         for r, loop in self._ref_loops.items():
             loop.formation.evaluate_many(tt, out=(H[r, :, :, 1:], Hd[r, :, :, 1:]))
@@ -428,7 +481,7 @@ class CompiledBatch:
         """Stage times ``tt``, steps and record slots of the chunk of steps ``k0..k1`` (see ``run_chunk``)."""
         T = k1 - k0
         ks = np.arange(k0, k1 + 1)
-        t = ks * dt                                           # t_k = k dt, as the NumPy engine computes it
+        t = ks * dt  # t_k = k dt, as the NumPy engine computes it
         hstep = t[1:] - t[:-1]
         tt = np.empty(2 * T + 1)
         tt[0::2] = t
@@ -466,11 +519,51 @@ class CompiledBatch:
                 H, Hd, U0, ALT = pending.result()
                 if c + 1 < len(chunks):
                     pending = pool.submit(self._references, grids[c + 1][0])
-                run_chunk(self.mode, self.n, self.p, self.q, self.N1, self.E, self.X, self.xoff, self.runs_ptr,
-                          self.runs, tt, hstep, k1 - k0, k1 == n_total, slot, H, Hd, self.refidx, U0, self.u0idx,
-                          self.start, self.alpha, self.eps, self.kgain, self.smooth, float(s.divergence_limit),
-                          self.mats, self.indptr, self.iptr, self.src, self.w, self.eidx, rec_X, rec_u,
-                          self.bad_step, self.bad_X, k0, self.plant, self.ns, self.qp, ALT, self.altidx, threads)
+                run_chunk(
+                    self.mode,
+                    self.n,
+                    self.p,
+                    self.q,
+                    self.N1,
+                    self.E,
+                    self.X,
+                    self.xoff,
+                    self.runs_ptr,
+                    self.runs,
+                    tt,
+                    hstep,
+                    k1 - k0,
+                    k1 == n_total,
+                    slot,
+                    H,
+                    Hd,
+                    self.refidx,
+                    U0,
+                    self.u0idx,
+                    self.start,
+                    self.alpha,
+                    self.eps,
+                    self.kgain,
+                    self.smooth,
+                    float(s.divergence_limit),
+                    self.mats,
+                    self.indptr,
+                    self.iptr,
+                    self.src,
+                    self.w,
+                    self.eidx,
+                    rec_X,
+                    rec_u,
+                    self.bad_step,
+                    self.bad_X,
+                    k0,
+                    self.plant,
+                    self.ns,
+                    self.qp,
+                    ALT,
+                    self.altidx,
+                    threads,
+                )
                 if progress is not None:
                     progress(float(k1 * dt))
                 if np.all(self.bad_step >= 0):
@@ -488,8 +581,9 @@ class CompiledBatch:
         return out
 
 
-def integrate_compiled(loop: Runtime, X0: np.ndarray, settings: SimulationSettings, *,
-                       progress: Callable[[float], None] | None = None) -> Recording:
+def integrate_compiled(
+    loop: Runtime, X0: np.ndarray, settings: SimulationSettings, *, progress: Callable[[float], None] | None = None
+) -> Recording:
     """One run on the compiled kernel (a batch of one); see :func:`formationkit.sim.engine.integrate`."""
     rec = CompiledBatch([(loop, X0)], settings).run(progress)[0]
     if progress is not None:

@@ -44,8 +44,9 @@ def integrate(
     if engine != Engine.NUMPY:
         reason = compiled_support(loop, settings)
         if engine == Engine.COMPILED and reason is not None:
-            raise SimulationError(f"simulation.engine = 'compiled' cannot run this scenario: {reason}; "
-                                  "use 'auto' or 'numpy'")
+            raise SimulationError(
+                f"simulation.engine = 'compiled' cannot run this scenario: {reason}; use 'auto' or 'numpy'"
+            )
         if reason is None and uses_compiled(loop.plan, settings):
             return integrate_compiled(loop, X0, settings, progress=progress)
     if settings.integrator == Integrator.ADAPTIVE:
@@ -74,7 +75,7 @@ def integrate(
         if begin_step is not None and k < settings.n_steps:
             begin_step(t, X)
         first = f(t, X, None)
-        if k % stride == 0 or k == settings.n_steps:     # t_end is always recorded
+        if k % stride == 0 or k == settings.n_steps:  # t_end is always recorded
             rec.add(t, X, first)
         if k == settings.n_steps:
             break
@@ -103,17 +104,32 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
 
     exploded.terminal = True
     times = settings.save_times
-    sol = solve_ivp(rhs, (0.0, settings.t_end), np.asarray(X0, float), method="RK45", t_eval=times,
-                    rtol=settings.rtol, atol=settings.atol, first_step=settings.dt, events=exploded)
+    sol = solve_ivp(
+        rhs,
+        (0.0, settings.t_end),
+        np.asarray(X0, float),
+        method="RK45",
+        t_eval=times,
+        rtol=settings.rtol,
+        atol=settings.atol,
+        first_step=settings.dt,
+        events=exploded,
+    )
     rec = Recording(max(1, sol.t.size))
     for t, X in zip(sol.t, sol.y.T):
         rec.add(float(t), X, loop.evaluate(float(t), X, None))
     if sol.status == 1 or not sol.success:
-        t_bad = float(sol.t_events[0][0]) if sol.status == 1 and sol.t_events[0].size else float(sol.t[-1] if sol.t.size else 0)
+        t_bad = (
+            float(sol.t_events[0][0])
+            if sol.status == 1 and sol.t_events[0].size
+            else float(sol.t[-1] if sol.t.size else 0)
+        )
         X_bad = sol.y_events[0][0] if sol.status == 1 and sol.y_events[0].size else sol.y[:, -1]
         rec.status = _divergence(loop, X_bad, t_bad, limit, Integrator.ADAPTIVE)
         if not sol.success and sol.status != 1:
-            rec.status = RunStatus(Status.DIVERGED, t_bad, rec.status.agent, f"adaptive integrator failed: {sol.message}")
+            rec.status = RunStatus(
+                Status.DIVERGED, t_bad, rec.status.agent, f"adaptive integrator failed: {sol.message}"
+            )
     if progress is not None:
         progress(float(rec.times[-1]) if rec.times.size else 0.0)
     return rec

@@ -56,8 +56,23 @@ def batch_key(plan) -> Hashable | None:
     s = plan.settings
     n_edges = plan.topology.n_edges if proto.edge_fields else 0
     plant = plan.team[0].plant
-    return ("compiled", protocol_mode(proto), bool(proto.smooth), plant_kind(plant), plant.n_states, a.n, a.p, a.q,
-            plan.topology.n_nodes, n_edges, s.t_end, s.dt, s.save_every, s.divergence_limit, s.engine.value)
+    return (
+        "compiled",
+        protocol_mode(proto),
+        bool(proto.smooth),
+        plant_kind(plant),
+        plant.n_states,
+        a.n,
+        a.p,
+        a.q,
+        plan.topology.n_nodes,
+        n_edges,
+        s.t_end,
+        s.dt,
+        s.save_every,
+        s.divergence_limit,
+        s.engine.value,
+    )
 
 
 def _record_floats(plan: Plan) -> int:
@@ -103,7 +118,7 @@ def simulate_ensemble(plans: Sequence, progress: Callable[[int, int], None] | No
     for members in groups.values():
         per_batch = max(1, RECORD_FLOATS // max(1, _record_floats(plans[members[0]])))
         for lo in range(0, len(members), per_batch):
-            batch = members[lo: lo + per_batch]
+            batch = members[lo : lo + per_batch]
             built = [build_runtime(plans[k]) for k in batch]
             recordings = CompiledBatch(built, plans[batch[0]].settings).run()
             for k, (runtime, _), rec in zip(batch, built, recordings):
@@ -117,4 +132,3 @@ def simulate_ensemble(plans: Sequence, progress: Callable[[int, int], None] | No
         if progress is not None:
             progress(done, total)
     return out  # type: ignore[return-value]
-

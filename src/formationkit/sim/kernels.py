@@ -76,7 +76,7 @@ def matvec(mats, k, m, x, out, lo, hi):
     t = start
     for r in range(out.shape[0]):
         o = out[r, lo:hi]
-        if t < stop and rows[t] == r:                 # the row's first nonzero sets it (0 + v x would add nothing)
+        if t < stop and rows[t] == r:  # the row's first nonzero sets it (0 + v x would add nothing)
             v = vals[t]
             xc = x[cols[t], lo:hi]
             for i in range(L):
@@ -178,8 +178,36 @@ def _messages(mode, m, n, q, x, z, h, mats, work, lo, hi):
 
 
 @njit(cache=True)
-def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
-              mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m):
+def _protocol(
+    mode,
+    m,
+    n,
+    p,
+    q,
+    z,
+    dz,
+    U,
+    ce,
+    dce,
+    h,
+    hd,
+    use_hold,
+    save_hold,
+    held_z,
+    held_w,
+    mats,
+    indptr,
+    src,
+    w,
+    eidx,
+    alpha,
+    eps,
+    kgain,
+    work,
+    lo,
+    hi,
+    N1m,
+):
     """The protocol's inputs ``U`` and state rates ``dz`` of nodes ``lo..hi-1``.
 
     Node-indexed throughout (every array ``(rows, N+1)``, contiguous rows): the leader's column, when
@@ -201,10 +229,10 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
             o[i] = a[i] - o[i]
     matvec(mats, Bp, m, ah, ur, lo, hi)
     matvec(mats, K, m, z[:n], kv, lo, hi)
-    if mode == OBSERVER or mode == LEADER_INPUT:
+    if mode in (OBSERVER, LEADER_INPUT):
         pi = rel[:q]
-        dvw = dz[: 2 * n]                              # the rates of v and w, built in place
-        matvec(mats, Q, m, z[n: 2 * n], qw, lo, hi)
+        dvw = dz[: 2 * n]  # the rates of v and w, built in place
+        matvec(mats, Q, m, z[n : 2 * n], qw, lo, hi)
         matvec(mats, Mz, m, z[: 2 * n], dvw, lo, hi)
         matvec(mats, FF, m, pi, drive, lo, hi)
         gain = accs[0, lo:hi]
@@ -216,15 +244,15 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                 gain[i] += a[i] * b[i]
         cz = z[2 * n, lo:hi]
         for i in range(L):
-            gain[i] = cz[i] + gain[i]                  # c_i + mu_i
-        dc = dz[2 * n, lo:hi]                          # c_i' = pi_i^T pi_i
+            gain[i] = cz[i] + gain[i]  # c_i + mu_i
+        dc = dz[2 * n, lo:hi]  # c_i' = pi_i^T pi_i
         for i in range(L):
             dc[i] = 0.0
         for r in range(q):
             a = pi[r, lo:hi]
             for i in range(L):
                 dc[i] += a[i] * a[i]
-        for c in range(n):                             # v' += (c_i + mu_i) F pi_i
+        for c in range(n):  # v' += (c_i + mu_i) F pi_i
             o, a = dvw[c, lo:hi], drive[c, lo:hi]
             for i in range(L):
                 o[i] += a[i] * gain[i]
@@ -239,9 +267,9 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
         if mode == LEADER_INPUT:
             bp = bz[:p]
             if not use_hold:
-                matvec(mats, BtS, m, rel[q: q + n], bp, lo, hi)      # B^T S zeta_i (4.57)
+                matvec(mats, BtS, m, rel[q : q + n], bp, lo, hi)  # B^T S zeta_i (4.57)
                 unit_columns(bp, eps, xz, lo, hi, accs[1])
-                matvec(mats, BtQ, m, z[n: 2 * n], bp, lo, hi)        # B^T Q w_i
+                matvec(mats, BtQ, m, z[n : 2 * n], bp, lo, hi)  # B^T Q w_i
                 unit_columns(bp, eps, xw, lo, hi, accs[1])
                 if save_hold:
                     held_z[:, lo:hi] = xz[:, lo:hi]
@@ -253,12 +281,12 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                 o, a = bp[r, lo:hi], xz[r, lo:hi]
                 for i in range(L):
                     o[i] = alpha * a[i]
-            matvec(mats, B, m, bp, bu, lo, hi)                       # alpha B X(zeta)
+            matvec(mats, B, m, bp, bu, lo, hi)  # alpha B X(zeta)
             for r in range(p):
                 o, a = bp[r, lo:hi], xw[r, lo:hi]
                 for i in range(L):
                     o[i] = alpha * a[i]
-            matvec(mats, B, m, bp, bx, lo, hi)                       # alpha B X(w)
+            matvec(mats, B, m, bp, bx, lo, hi)  # alpha B X(w)
             for c in range(n):
                 o1, o2, a, b = dvw[c, lo:hi], dvw[n + c, lo:hi], bu[c, lo:hi], bx[c, lo:hi]
                 for i in range(L):
@@ -271,7 +299,7 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
     elif mode == FULL_ACCESS:
         # pi = C rel(v) - rel(yh); mu = (xhat - v)^T Q (xhat - v)
         v = z[:n]
-        xhat = z[n: 2 * n]
+        xhat = z[n : 2 * n]
         rv = rates[:n]
         dv = drive[:n]
         matvec(mats, C, m, rel[:n], cv, lo, hi)
@@ -282,7 +310,7 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
         for c in range(n):
             for i in range(lo, hi):
                 tmp_n[c, i] = xhat[c, i] - v[c, i]
-        matvec(mats, Q, m, tmp_n, ah, lo, hi)                        # Q (xhat - v); ah is free after u_r
+        matvec(mats, Q, m, tmp_n, ah, lo, hi)  # Q (xhat - v); ah is free after u_r
         gp = bz[:q]
         for i in range(lo, hi):
             acc = 0.0
@@ -345,7 +373,6 @@ def _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, h
                 U[r, i] = ur[r, i] + kv[r, i]
 
 
-
 # ------------------------------------------------------------------------------------- quadrotor plants
 #: Plant kinds of a block: linear agents (4.4), or quadrotors with their cascade in acceleration mode
 #: (Example-2, (4.74)-(4.77)) on the thesis model (2.9) or on the rigid body (2.6)-(2.7).
@@ -353,8 +380,31 @@ LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
 
 #: Entries of a quadrotor block's parameter vector (see :func:`formationkit.sim.compiled.quadrotor_parameters`):
 #: the vehicle, the reference tilt bound, then the altitude, yaw and attitude PIDs, :data:`PID_SIZE` each.
-(QP_MASS, QP_G, QP_IX, QP_IY, QP_IZ, QP_B, QP_BL, QP_SIGMA, QP_KFX, QP_KFY, QP_KFZ, QP_WMIN, QP_WMAX, QP_WMIN2,
- QP_WMAX2, QP_TILT, QP_ROLL_C, QP_PITCH_C, QP_YAW_C, QP_JR_X, QP_JR_Y, QP_JR, QP_ALT) = range(23)
+(
+    QP_MASS,
+    QP_G,
+    QP_IX,
+    QP_IY,
+    QP_IZ,
+    QP_B,
+    QP_BL,
+    QP_SIGMA,
+    QP_KFX,
+    QP_KFY,
+    QP_KFZ,
+    QP_WMIN,
+    QP_WMAX,
+    QP_WMIN2,
+    QP_WMAX2,
+    QP_TILT,
+    QP_ROLL_C,
+    QP_PITCH_C,
+    QP_YAW_C,
+    QP_JR_X,
+    QP_JR_Y,
+    QP_JR,
+    QP_ALT,
+) = range(23)
 #: Per PID: ``kp, ki, kd, tau, u_min, u_max, 1 / (ki T_t)`` (0 without integral), ``1 / tau`` (0 without filter),
 #: then 1.0 where the output is limited (0.0 for ``(-inf, inf)``).
 PID_SIZE = 9
@@ -432,7 +482,7 @@ def _cascade_column(kind, qp, P, dP, i, ux, uy, zr, zdr, zddr):
         phid = wp + a0 * math.tan(theta)
         thetad = wq * cphi0 - wr * sphi0
         psid = a0 / math.cos(theta)
-    c = nv                                                   # first controller row
+    c = nv  # first controller row
     # ---- altitude: a_z, then the thrust with gravity compensation
     ez = zr - P[2, i]
     rz = zdr - P[5, i]
@@ -502,7 +552,7 @@ def _cascade_column(kind, qp, P, dP, i, ux, uy, zr, zdr, zddr):
     c4 = min(max(sq4, lo2), hi2)
     sat = c1 != sq1 or c2 != sq2 or c3 != sq3 or c4 != sq4
     v1, v2, v3, v4 = math.sqrt(c1), math.sqrt(c2), math.sqrt(c3), math.sqrt(c4)
-    a_z, a_phi_f, a_theta_f, a_psi_f = _forces(b, bl, sigma, v1, v2, v3, v4)      # achieved
+    a_z, a_phi_f, a_theta_f, a_psi_f = _forces(b, bl, sigma, v1, v2, v3, v4)  # achieved
     # the model clips the speeds again (QuadrotorBase.derivative): idempotent up to sqrt's rounding
     wlo, whi = qp[QP_WMIN], qp[QP_WMAX]
     w1, w2, w3, w4 = min(max(v1, wlo), whi), min(max(v2, wlo), whi), min(max(v3, wlo), whi), min(max(v4, wlo), whi)
@@ -528,12 +578,12 @@ def _cascade_column(kind, qp, P, dP, i, ux, uy, zr, zdr, zddr):
         az_ach = az_pid
         aphi_ach, atheta_ach, apsi_ach = a_phi, a_theta, apsi
     for r in range(4):
-        dP[c + r, i] = 0.0                                   # the position PID rests in acceleration mode
+        dP[c + r, i] = 0.0  # the position PID rests in acceleration mode
     dP[c + 4, i], dP[c + 5, i] = _pid_rates(qp, QP_ALT, ez, P[c + 5, i], az_u, az_ach, rz)
     dP[c + 6, i], dP[c + 7, i] = _pid_rates(qp, QP_YAW, epsi, P[c + 7, i], apsi_u, apsi_ach, rpsi)
     dP[c + 8, i], dP[c + 10, i] = _pid_rates(qp, QP_ATT, e_phi, P[c + 10, i], a_phi_u, aphi_ach, r_phi)
     dP[c + 9, i], dP[c + 11, i] = _pid_rates(qp, QP_ATT, e_theta, P[c + 11, i], a_theta_u, atheta_ach, r_theta)
-    dP[c + 12, i] = 1.0 if sat else 0.0                      # the saturation clock
+    dP[c + 12, i] = 1.0 if sat else 0.0  # the saturation clock
     # ---- the vehicle model, driven by the clipped rotor speeds
     xd, yd, zd = P[3, i], P[4, i], P[5, i]
     if kind == QUAD_THESIS:
@@ -588,8 +638,36 @@ def _gather_formation(P, x, lo, hi):
 
 
 @njit(cache=True, inline="always")
-def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains, work,
-          plant, qp, alt, lo, hi):
+def _tile(
+    mode,
+    m,
+    n,
+    p,
+    q,
+    x,
+    P,
+    z,
+    dx,
+    dz,
+    U,
+    ce,
+    dce,
+    h,
+    hd,
+    u0,
+    N1m,
+    active,
+    holds,
+    mats,
+    graph,
+    gains,
+    work,
+    plant,
+    qp,
+    alt,
+    lo,
+    hi,
+):
     """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of :func:`_evaluate`, inlined there:
     a call would pass, and count references to, some forty arrays per tile).
 
@@ -602,9 +680,37 @@ def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active,
     alpha, eps, kgain = gains
     wz = 2 * n + 1 if mode != EDGE else n
     if active:
-        _protocol(mode, m, n, p, q, z, dz, U, ce, dce, h, hd, use_hold, save_hold, held_z, held_w,
-                  mats, indptr, src, w, eidx, alpha, eps, kgain, work, lo, hi, N1m)
-    else:                                          # before protocol.start: no input, the protocol at rest
+        _protocol(
+            mode,
+            m,
+            n,
+            p,
+            q,
+            z,
+            dz,
+            U,
+            ce,
+            dce,
+            h,
+            hd,
+            use_hold,
+            save_hold,
+            held_z,
+            held_w,
+            mats,
+            indptr,
+            src,
+            w,
+            eidx,
+            alpha,
+            eps,
+            kgain,
+            work,
+            lo,
+            hi,
+            N1m,
+        )
+    else:  # before protocol.start: no input, the protocol at rest
         for c in range(wz):
             for i in range(lo, hi):
                 dz[c, i] = 0.0
@@ -615,7 +721,7 @@ def _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active,
             for i in range(lo, hi):
                 for e in range(indptr[i], indptr[i + 1]):
                     dce[eidx[e]] = 0.0
-    for b in range((lo + N1m - 1) // N1m, (hi + N1m - 1) // N1m):    # the leaders: u_0, protocol rows at rest
+    for b in range((lo + N1m - 1) // N1m, (hi + N1m - 1) // N1m):  # the leaders: u_0, protocol rows at rest
         col = b * N1m
         for r in range(p):
             U[r, col] = u0[b, r]
@@ -672,7 +778,7 @@ def _finite_within(x, limit):
     """Every entry of ``x`` finite and inside ``(-limit, limit)``."""
     ok = True
     for i in range(x.size):
-        ok &= x[i] < limit and x[i] > -limit                      # NaN fails both
+        ok &= x[i] < limit and x[i] > -limit  # NaN fails both
     return ok
 
 
@@ -699,13 +805,13 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
     L = hi - lo
     for r in range(rows):
         a0 = r * N1 + lo
-        x = X[a0: a0 + L]
-        _rk4_update(stage, x, Xs[a0: a0 + L], K[a0: a0 + L], A1[a0: a0 + L], A2[a0: a0 + L], dt)
+        x = X[a0 : a0 + L]
+        _rk4_update(stage, x, Xs[a0 : a0 + L], K[a0 : a0 + L], A1[a0 : a0 + L], A2[a0 : a0 + L], dt)
         if stage == 4 and not _finite_within(x, limit):
             for i in range(L):
                 if not (x[i] < limit and x[i] > -limit):
                     bad[(lo + i) // N1m] = True
-    if E == 0:                                                  # no per-edge protocol states
+    if E == 0:  # no per-edge protocol states
         return
     half = 0.5 * dt
     sixth = dt / 6.0
@@ -745,23 +851,121 @@ def _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1):
 
 
 @njit(cache=True, inline="always")
-def _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains,
-                 work, plant, qp, alt, rk, t, N1):
+def _second_pass(
+    mode,
+    m,
+    n,
+    p,
+    q,
+    x,
+    P,
+    z,
+    dx,
+    dz,
+    U,
+    ce,
+    dce,
+    h,
+    hd,
+    u0,
+    N1m,
+    active,
+    holds,
+    mats,
+    graph,
+    gains,
+    work,
+    plant,
+    qp,
+    alt,
+    rk,
+    t,
+    N1,
+):
     """Tile ``t``'s second pass of :func:`_evaluate`: :func:`_tile`, then its RK4 update
     (``rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E)``, none at stage 0)."""
     lo = t * TILE
     hi = min(N1, lo + TILE)
-    _tile(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph, gains, work,
-          plant, qp, alt, lo, hi)
+    _tile(
+        mode,
+        m,
+        n,
+        p,
+        q,
+        x,
+        P,
+        z,
+        dx,
+        dz,
+        U,
+        ce,
+        dce,
+        h,
+        hd,
+        u0,
+        N1m,
+        active,
+        holds,
+        mats,
+        graph,
+        gains,
+        work,
+        plant,
+        qp,
+        alt,
+        lo,
+        hi,
+    )
     stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E = rk
     if stage > 0:
         _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, N1, N1m, E, graph[0], graph[3], lo, hi)
 
 
 @njit(cache=True, parallel=True)
-def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, save_hold, held_z, held_w,
-              mats, indptr, src, w, eidx, alpha, eps, kgain, work, plant, ns, qp, alt, xq,
-              stage, Xb, Xs, A1, A2, dt, limit, bad, E, threads):
+def _evaluate(
+    mode,
+    m,
+    n,
+    p,
+    q,
+    N1,
+    X,
+    dX,
+    U,
+    h,
+    hd,
+    u0,
+    N1m,
+    active,
+    use_hold,
+    save_hold,
+    held_z,
+    held_w,
+    mats,
+    indptr,
+    src,
+    w,
+    eidx,
+    alpha,
+    eps,
+    kgain,
+    work,
+    plant,
+    ns,
+    qp,
+    alt,
+    xq,
+    stage,
+    Xb,
+    Xs,
+    A1,
+    A2,
+    dt,
+    limit,
+    bad,
+    E,
+    threads,
+):
     """The closed-loop derivative of block ``m`` at one stage: writes ``dX`` and the node inputs ``U (p, N1)``.
 
     A block is one run or several stacked on the node axis (block-diagonal graph), ``N1m`` nodes
@@ -787,10 +991,10 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
     P = X[:nN].reshape((ns, N1))
     dx = dX[:nN].reshape((ns, N1))
     x = P if plant == LINEAR else xq
-    z = X[nN: nN + wz * N1].reshape((wz, N1))
-    dz = dX[nN: nN + wz * N1].reshape((wz, N1))
-    ce = X[nN + wz * N1:]
-    dce = dX[nN + wz * N1:]
+    z = X[nN : nN + wz * N1].reshape((wz, N1))
+    dz = dX[nN : nN + wz * N1].reshape((wz, N1))
+    ce = X[nN + wz * N1 :]
+    dce = dX[nN + wz * N1 :]
     tiles = (N1 + TILE - 1) // TILE
     holds = (use_hold, save_hold, held_z, held_w)
     graph = (indptr, src, w, eidx)
@@ -800,14 +1004,72 @@ def _evaluate(mode, m, n, p, q, N1, X, dX, U, h, hd, u0, N1m, active, use_hold, 
         for t in prange(tiles):
             _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
         for t in prange(tiles):
-            _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph,
-                         gains, work, plant, qp, alt, rk, t, N1)
+            _second_pass(
+                mode,
+                m,
+                n,
+                p,
+                q,
+                x,
+                P,
+                z,
+                dx,
+                dz,
+                U,
+                ce,
+                dce,
+                h,
+                hd,
+                u0,
+                N1m,
+                active,
+                holds,
+                mats,
+                graph,
+                gains,
+                work,
+                plant,
+                qp,
+                alt,
+                rk,
+                t,
+                N1,
+            )
     else:
         for t in range(tiles):
             _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
         for t in range(tiles):
-            _second_pass(mode, m, n, p, q, x, P, z, dx, dz, U, ce, dce, h, hd, u0, N1m, active, holds, mats, graph,
-                         gains, work, plant, qp, alt, rk, t, N1)
+            _second_pass(
+                mode,
+                m,
+                n,
+                p,
+                q,
+                x,
+                P,
+                z,
+                dx,
+                dz,
+                U,
+                ce,
+                dce,
+                h,
+                hd,
+                u0,
+                N1m,
+                active,
+                holds,
+                mats,
+                graph,
+                gains,
+                work,
+                plant,
+                qp,
+                alt,
+                rk,
+                t,
+                N1,
+            )
 
 
 @njit(cache=True)
@@ -836,9 +1098,51 @@ def _stack(Xb, Xm, b, n, wz, N1m, nb, E, size, to_block):
 
 
 @njit(cache=True, nogil=True)
-def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_steps, final, slot, H, Hd, refidx,
-              U0, u0idx, start, alpha, eps, kgain, smooth, limit, mats, indptr_all, iptr, src, w, eidx,
-              rec_X, rec_u, bad_step, bad_X, k0, plant, ns, QP, ALT, altidx, threads):
+def run_chunk(
+    mode,
+    n,
+    p,
+    q,
+    N1m,
+    E,
+    Xall,
+    xoff,
+    runs_ptr,
+    runs,
+    tt,
+    hstep,
+    n_steps,
+    final,
+    slot,
+    H,
+    Hd,
+    refidx,
+    U0,
+    u0idx,
+    start,
+    alpha,
+    eps,
+    kgain,
+    smooth,
+    limit,
+    mats,
+    indptr_all,
+    iptr,
+    src,
+    w,
+    eidx,
+    rec_X,
+    rec_u,
+    bad_step,
+    bad_X,
+    k0,
+    plant,
+    ns,
+    QP,
+    ALT,
+    altidx,
+    threads,
+):
     """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
     evaluation at the run's last time that is only recorded).
 
@@ -898,13 +1202,28 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         if alive == 0:
             continue
         N1 = nb * N1m
-        work = (np.empty((n, N1)), np.empty((q, N1)), np.empty((q, N1)), np.empty((kmsg, N1)),
-                np.empty((kmsg, N1)), np.empty((n, N1)), np.empty((2 * n, N1)), np.empty((2 * n, N1)),
-                np.empty((p, N1)), np.empty((n, N1)), np.empty((p, N1)), np.empty((max(p, q), N1)),
-                np.empty((p, N1)), np.empty((p, N1)), np.empty((n, N1)), np.empty((n, N1)), np.empty((2, N1)))
+        work = (
+            np.empty((n, N1)),
+            np.empty((q, N1)),
+            np.empty((q, N1)),
+            np.empty((kmsg, N1)),
+            np.empty((kmsg, N1)),
+            np.empty((n, N1)),
+            np.empty((2 * n, N1)),
+            np.empty((2 * n, N1)),
+            np.empty((p, N1)),
+            np.empty((n, N1)),
+            np.empty((p, N1)),
+            np.empty((max(p, q), N1)),
+            np.empty((p, N1)),
+            np.empty((p, N1)),
+            np.empty((n, N1)),
+            np.empty((n, N1)),
+            np.empty((2, N1)),
+        )
         held_z = np.zeros((p, N1))
         held_w = np.zeros((p, N1))
-        X = Xall[xoff[g]: xoff[g + 1]].copy()
+        X = Xall[xoff[g] : xoff[g + 1]].copy()
         bsize = X.size
         Xt = np.empty(bsize)
         K = np.empty(bsize)
@@ -919,17 +1238,17 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
         xq = np.empty((n, N1))
         bad = np.zeros(nb, dtype=np.bool_)
         Xm = np.empty(size)
-        ip = indptr_all[iptr[g]: iptr[g + 1]]
+        ip = indptr_all[iptr[g] : iptr[g + 1]]
         for j in range(n_steps + 1):
             if j == n_steps and not final:
                 break
             last = 1 if j == n_steps else 3
-            for a in range(last):                         # this step's references, each run's columns
+            for a in range(last):  # this step's references, each run's columns
                 ti = 2 * j + a
                 th = ti if hT > 1 else 0
                 for b in range(nb):
                     run = runs[r_lo + b]
-                    if nb > 1 and (hT > 1 or j == 0):     # one run reads its references in place (below)
+                    if nb > 1 and (hT > 1 or j == 0):  # one run reads its references in place (below)
                         hr = H[refidx[run], th]
                         hdr = Hd[refidx[run], th]
                         for c in range(n):
@@ -958,11 +1277,52 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
             dt = hstep[j] if j < n_steps else 0.0
             t = tt[2 * j]
             active = t >= start[g]
-            hold = (not smooth) and active              # (a variable: numba takes no control flow in a long call)
-            stage = 1 if j < n_steps else 0             # the last evaluation is only recorded
-            _evaluate(mode, g, n, p, q, N1, X, K, U, h0, hd0, u0s[0], N1m, active, False, hold, held_z,
-                      held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g], alts[0], xq,
-                      stage, X, Xt, A1, A2, dt, limit, bad, E, threads)
+            hold = (not smooth) and active  # (a variable: numba takes no control flow in a long call)
+            stage = 1 if j < n_steps else 0  # the last evaluation is only recorded
+            _evaluate(
+                mode,
+                g,
+                n,
+                p,
+                q,
+                N1,
+                X,
+                K,
+                U,
+                h0,
+                hd0,
+                u0s[0],
+                N1m,
+                active,
+                False,
+                hold,
+                held_z,
+                held_w,
+                mats,
+                ip,
+                src,
+                w,
+                eidx,
+                alpha[g],
+                eps[g],
+                kgain[g],
+                work,
+                plant,
+                ns,
+                QP[g],
+                alts[0],
+                xq,
+                stage,
+                X,
+                Xt,
+                A1,
+                A2,
+                dt,
+                limit,
+                bad,
+                E,
+                threads,
+            )
             s = slot[j]
             if s >= 0:
                 for b in range(nb):
@@ -978,15 +1338,97 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                 break
             active = tt[2 * j + 1] >= start[g]
             for stage in range(2, 4):
-                _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h1, hd1, u0s[1], N1m, active, hold, False,
-                          held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                          alts[1], xq, stage, X, Xt, A1, A2, dt, limit, bad, E, threads)
+                _evaluate(
+                    mode,
+                    g,
+                    n,
+                    p,
+                    q,
+                    N1,
+                    Xt,
+                    K,
+                    Uj,
+                    h1,
+                    hd1,
+                    u0s[1],
+                    N1m,
+                    active,
+                    hold,
+                    False,
+                    held_z,
+                    held_w,
+                    mats,
+                    ip,
+                    src,
+                    w,
+                    eidx,
+                    alpha[g],
+                    eps[g],
+                    kgain[g],
+                    work,
+                    plant,
+                    ns,
+                    QP[g],
+                    alts[1],
+                    xq,
+                    stage,
+                    X,
+                    Xt,
+                    A1,
+                    A2,
+                    dt,
+                    limit,
+                    bad,
+                    E,
+                    threads,
+                )
             active = tt[2 * j + 2] >= start[g]
             for b in range(nb):
                 bad[b] = False
-            _evaluate(mode, g, n, p, q, N1, Xt, K, Uj, h2, hd2, u0s[2], N1m, active, hold, False,
-                      held_z, held_w, mats, ip, src, w, eidx, alpha[g], eps[g], kgain[g], work, plant, ns, QP[g],
-                      alts[2], xq, 4, X, Xt, A1, A2, dt, limit, bad, E, threads)
+            _evaluate(
+                mode,
+                g,
+                n,
+                p,
+                q,
+                N1,
+                Xt,
+                K,
+                Uj,
+                h2,
+                hd2,
+                u0s[2],
+                N1m,
+                active,
+                hold,
+                False,
+                held_z,
+                held_w,
+                mats,
+                ip,
+                src,
+                w,
+                eidx,
+                alpha[g],
+                eps[g],
+                kgain[g],
+                work,
+                plant,
+                ns,
+                QP[g],
+                alts[2],
+                xq,
+                4,
+                X,
+                Xt,
+                A1,
+                A2,
+                dt,
+                limit,
+                bad,
+                E,
+                threads,
+            )
             for b in range(nb):
                 run = runs[r_lo + b]
                 if bad[b] and bad_step[run] < 0:
@@ -996,4 +1438,4 @@ def run_chunk(mode, n, p, q, N1m, E, Xall, xoff, runs_ptr, runs, tt, hstep, n_st
                     alive -= 1
             if alive == 0:
                 break
-        Xall[xoff[g]: xoff[g + 1]] = X
+        Xall[xoff[g] : xoff[g + 1]] = X

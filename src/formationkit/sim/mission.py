@@ -58,8 +58,11 @@ class MissionRuntime:
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray):
         """``(leader (n_q, 1), robots (6, N), z (4, N))`` views."""
-        return (X[: self._nl].reshape(self._nl, 1), X[self._robot_slice].reshape(6, self.N),
-                X[self._z_slice].reshape(4, self.N))
+        return (
+            X[: self._nl].reshape(self._nl, 1),
+            X[self._robot_slice].reshape(6, self.N),
+            X[self._z_slice].reshape(4, self.N),
+        )
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         init = self.plan.initial
@@ -109,7 +112,7 @@ class MissionRuntime:
             self.delta = self.law.curve_parameters(R[:3], self.broadcast(t, X))
 
     def _delta_at(self, t: float, X: np.ndarray) -> None:
-        if self.delta is None and self.law.in_task2(t):   # an evaluation past T_d before its step began (adaptive)
+        if self.delta is None and self.law.in_task2(t):  # an evaluation past T_d before its step began (adaptive)
             self.begin_step(t, X)
 
     def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
@@ -140,8 +143,9 @@ class MissionRuntime:
         L, R, z = self.views(X)
         if not (np.all(np.isfinite(L)) and np.abs(L).max() <= limit):
             return 0
-        bad = (~np.isfinite(R) | (np.abs(np.nan_to_num(R, nan=np.inf)) > limit)).any(axis=0) | \
-              (~np.isfinite(z) | (np.abs(np.nan_to_num(z, nan=np.inf)) > limit)).any(axis=0)
+        bad = (~np.isfinite(R) | (np.abs(np.nan_to_num(R, nan=np.inf)) > limit)).any(axis=0) | (
+            ~np.isfinite(z) | (np.abs(np.nan_to_num(z, nan=np.inf)) > limit)
+        ).any(axis=0)
         return int(np.flatnonzero(bad)[0]) + 1
 
     # ------------------------------------------------------------------ recording
@@ -150,7 +154,7 @@ class MissionRuntime:
         L, R, z = self.views(X)
         self._delta_at(t, X)
         b = self.broadcast(t, X)
-        vc, _, ref, e = self.command(t, R[:3], z, b)
+        _vc, _, ref, e = self.command(t, R[:3], z, b)
         _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
         H = self.law.H.value(R[0], R[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
@@ -160,14 +164,19 @@ class MissionRuntime:
             curve = np.vstack([b[0] + c * o[0] - s_ * o[1], b[1] + s_ * o[0] + c * o[1]])
         else:
             curve = self.plan.efd.points(grid).T
-        out = {"pose": np.column_stack([b[:3], R[:3]]),
-               "reference": np.column_stack([np.full(3, np.nan), ref]),
-               "tracking_error": np.column_stack([np.full(3, np.nan), e]),
-               "ipf": np.concatenate([[np.nan], H])[None, :], "curve": curve,
-               "regularized": np.concatenate([[np.nan], regularized & ~self.law.in_task2(t)])[None, :]}
+        out = {
+            "pose": np.column_stack([b[:3], R[:3]]),
+            "reference": np.column_stack([np.full(3, np.nan), ref]),
+            "tracking_error": np.column_stack([np.full(3, np.nan), e]),
+            "ipf": np.concatenate([[np.nan], H])[None, :],
+            "curve": curve,
+            "regularized": np.concatenate([[np.nan], regularized & ~self.law.in_task2(t)])[None, :],
+        }
         out["tracking_error"][2] = np.remainder(out["tracking_error"][2] + np.pi, 2 * np.pi) - np.pi
-        for group, plant, block, inputs in ((self.leader_group, self.leader, L, self._leader_input(t, L, R)),
-                                            (self.robot_group, self.robots, R, u)):
+        for group, plant, block, inputs in (
+            (self.leader_group, self.leader, L, self._leader_input(t, L, R)),
+            (self.robot_group, self.robots, R, u),
+        ):
             for name, values in plant.records(t, block, inputs).items():
                 full = out.setdefault(name, np.full((values.shape[0], self.n_nodes), np.nan))
                 full[:, group.nodes] = values
@@ -183,13 +192,26 @@ class MissionRuntime:
 
 _MISSION_VARS = {
     "pose": ("posture", ("x", "y", "theta"), "m, m, rad", "posture: leader [X, Y, psi], robots [x, y, theta] (2.11)"),
-    "reference": ("posture", ("x", "y", "theta"), "m, m, rad", "robot reference q_jr: task 1 (2.17)-(2.18), "
-                                                             "task 2 (2.25)-(2.27)"),
-    "tracking_error": ("error", ("e_x", "e_y", "e_theta"), "m, m, rad",
-                       "robot-frame tracking error (2.23), e_theta wrapped to (-pi, pi]"),
+    "reference": (
+        "posture",
+        ("x", "y", "theta"),
+        "m, m, rad",
+        "robot reference q_jr: task 1 (2.17)-(2.18), task 2 (2.25)-(2.27)",
+    ),
+    "tracking_error": (
+        "error",
+        ("e_x", "e_y", "e_theta"),
+        "m, m, rad",
+        "robot-frame tracking error (2.23), e_theta wrapped to (-pi, pi]",
+    ),
     "ipf": (None, (), "m", "H at the robot, the deployment error (2.16) (H ~ signed distance near the curve)"),
-    "regularized": (None, (), "1", "1 while the robot's reference particle is where |grad H|^2 < 10 epsilon: "
-                                   "the force (2.22) is regularized there (near a critical point of H)"),
+    "regularized": (
+        None,
+        (),
+        "1",
+        "1 while the robot's reference particle is where |grad H|^2 < 10 epsilon: "
+        "the force (2.22) is regularized there (near a critical point of H)",
+    ),
 }
 
 
@@ -197,9 +219,12 @@ def build_mission_dataset(loop: MissionRuntime, rec: Recording, attrs: dict) -> 
     """The mission's Dataset: poses, references, errors, H, the task in force and the plants' signals."""
     times = np.asarray(rec.times)
     snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
-    coords = {"time": times, "agent": np.arange(loop.n_nodes),
-              "kind": ("agent", np.array([loop.leader_group.kind] + [loop.robot_group.kind] * loop.N)),
-              "group": ("agent", np.array([loop.leader_group.name] + [loop.robot_group.name] * loop.N))}
+    coords = {
+        "time": times,
+        "agent": np.arange(loop.n_nodes),
+        "kind": ("agent", np.array([loop.leader_group.kind] + [loop.robot_group.kind] * loop.N)),
+        "group": ("agent", np.array([loop.leader_group.name] + [loop.robot_group.name] * loop.N)),
+    }
     data = {}
     for name, (dim, labels, units, text) in _MISSION_VARS.items():
         values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
@@ -210,13 +235,22 @@ def build_mission_dataset(loop: MissionRuntime, rec: Recording, attrs: dict) -> 
             coords[dim] = list(labels)
     u = np.stack(rec.applied).transpose(0, 2, 1) if times.size else np.zeros((0, loop.n_nodes, 4))
     u[:, 0, :] = np.nan
-    data["u"] = (("time", "agent", "command"), u,
-                 {"long_name": "velocity command [v_c, w_c] and its derivative (2.24)/(2.31)-(2.33)"})
+    data["u"] = (
+        ("time", "agent", "command"),
+        u,
+        {"long_name": "velocity command [v_c, w_c] and its derivative (2.24)/(2.31)-(2.33)"},
+    )
     coords["command"] = ["v_c", "w_c", "vd_c", "wd_c"]
-    data["task"] = (("time",), np.where(times >= loop.law.switch_time, 2, 1),
-                    {"long_name": "task in force: 1 deployment, 2 TVF tracking"})
-    data["curve"] = (("time", "curve_point", "plane"), np.stack([s["curve"].T for s in snaps]),
-                     {"long_name": "the desired curve: task 1 fixed, task 2 carried by the leader (2.25)", "units": "m"})
+    data["task"] = (
+        ("time",),
+        np.where(times >= loop.law.switch_time, 2, 1),
+        {"long_name": "task in force: 1 deployment, 2 TVF tracking"},
+    )
+    data["curve"] = (
+        ("time", "curve_point", "plane"),
+        np.stack([s["curve"].T for s in snaps]),
+        {"long_name": "the desired curve: task 1 fixed, task 2 carried by the leader (2.25)", "units": "m"},
+    )
     coords["plane"] = ["X", "Y"]
     delta = np.full(loop.n_nodes, np.nan)
     if loop.delta is not None:

@@ -75,8 +75,9 @@ class Recording:
         self.status = RunStatus(Status.FINISHED)
 
     @classmethod
-    def from_arrays(cls, times: np.ndarray, states: np.ndarray, inputs: np.ndarray, applied: np.ndarray,
-                    status: RunStatus) -> Recording:
+    def from_arrays(
+        cls, times: np.ndarray, states: np.ndarray, inputs: np.ndarray, applied: np.ndarray, status: RunStatus
+    ) -> Recording:
         """A recording of arrays filled elsewhere (the compiled engine's record buffers)."""
         rec = cls(times.shape[0])
         rec._times, rec._states, rec._inputs, rec._applied = times, states, inputs, applied
@@ -128,7 +129,9 @@ def divergence_status(loop, X: np.ndarray, t: float, limit: float, scheme: Integ
         else "the closed loop itself is unstable: check the gains, alpha and the initial coupling weights"
     )
     return RunStatus(
-        Status.DIVERGED, float(t), agent,
+        Status.DIVERGED,
+        float(t),
+        agent,
         f"state of agent {agent} exceeded {limit:g} or became non-finite at t = {t:.6g} s "
         f"(adaptive coupling weights can grow fast from poor initial conditions); {hint}",
     )

@@ -44,8 +44,8 @@ class Evaluation(NamedTuple):
     """One evaluation of the closed loop: the derivative and the inputs applied."""
 
     dX: np.ndarray
-    u: np.ndarray        # (p, N) follower inputs, as commanded by the protocol
-    u0: np.ndarray       # (p,) leader input
+    u: np.ndarray  # (p, N) follower inputs, as commanded by the protocol
+    u0: np.ndarray  # (p,) leader input
     held: object
     applied: np.ndarray  # (p, N) follower inputs as the plants receive them (input delay)
 
@@ -67,7 +67,7 @@ class _Block:
         return self.group.nodes
 
     def view(self, X: np.ndarray) -> np.ndarray:
-        return X[self.start: self.stop].reshape(self.plant.n_states, self.nodes.size)
+        return X[self.start : self.stop].reshape(self.plant.n_states, self.nodes.size)
 
 
 class Runtime:
@@ -138,11 +138,11 @@ class Runtime:
 
     def protocol_states(self, X: np.ndarray) -> np.ndarray:
         """Protocol fields ``z (width_z, N+1)`` (a view)."""
-        return X[self.z_offset: self.node_size].reshape(self.width_z, self.n_nodes)
+        return X[self.z_offset : self.node_size].reshape(self.width_z, self.n_nodes)
 
     def edge_states(self, X: np.ndarray) -> np.ndarray:
         """Per-in-edge protocol states ``(width_e, E)`` (a view)."""
-        return X[self.node_size:].reshape(self.width_e, self.n_edge_states)
+        return X[self.node_size :].reshape(self.width_e, self.n_edge_states)
 
     def field_rows(self) -> dict[str, slice]:
         """Rows of each protocol field within :meth:`protocol_states`."""
@@ -257,20 +257,20 @@ class Runtime:
         y = a.output(x)
         noise = self.channel.noise
         if noise is not None:
-            y = y + noise                           # measured outputs
+            y = y + noise  # measured outputs
         uses_state = proto.uses_state
         own = Measurements(y, h, u_r, x if uses_state else None)
         received = self.channel.receive(t, proto.transmit(own, z))
         own_f = Measurements(y[:, 1:], h[:, 1:], u_r, x[:, 1:] if uses_state else None)
         zf = z[:, 1:]
-        if t < self.start:                           # before protocol.start: no input, the protocol at rest
+        if t < self.start:  # before protocol.start: no input, the protocol at rest
             u, dz, dze = np.zeros((a.p, zf.shape[1])), np.zeros_like(zf), np.zeros_like(ze)
         else:
             if held is None and not proto.smooth:
                 held = proto.hold(own_f, zf, ze, received)
             u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u0 = self.leader_u(t)
-        dX = np.zeros(X.shape)                      # the leader's protocol rows stay zero
+        dX = np.zeros(X.shape)  # the leader's protocol rows stay zero
         applied = u if self._input_history is None else self._applied_input(t, u)
         inputs = self._node_inputs(u0, applied)
         only = self._single
@@ -281,7 +281,7 @@ class Runtime:
                 b.plant.derivative_into(t, b.view(dX), b.view(X), inputs[:, b.nodes])
         self.protocol_states(dX)[:, 1:] = dz
         if self.width_e:
-            dX[self.node_size:] = dze.ravel()
+            dX[self.node_size :] = dze.ravel()
         return Evaluation(dX, u, u0, held, applied)
 
     # ------------------------------------------------------------------ recording
@@ -313,6 +313,7 @@ class Runtime:
 
     def first_bad_node(self, X: np.ndarray, limit: float) -> int:
         """The lowest node whose state (plant, protocol or an in-edge's) is non-finite or beyond ``limit``."""
+
         def bad(a: np.ndarray) -> np.ndarray:
             return ~np.isfinite(a) | (np.abs(np.nan_to_num(a, nan=np.inf)) > limit)
 

@@ -12,8 +12,8 @@ from ..synthesis.plan import Plan
 from ..synthesis.space import SpacePlan
 from .engine import Recording, integrate
 from .mission import MissionRuntime, build_mission_dataset
-from .space import SpaceRuntime, build_space_dataset
 from .runtime import Runtime
+from .space import SpaceRuntime, build_space_dataset
 from .trajectory import Trajectory, build_dataset
 
 __all__ = ["simulate", "build_runtime", "trajectory_of"]
@@ -26,7 +26,7 @@ def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[R
     initial-state samples ``eta``; the network's randomness gets a stream spawned from it.
     """
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = Runtime(plan, rng.spawn(1)[0])    # spawning draws nothing: eta below is the same
+    runtime = Runtime(plan, rng.spawn(1)[0])  # spawning draws nothing: eta below is the same
     return runtime, runtime.initial_state(rng)
 
 
@@ -82,8 +82,13 @@ def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
 
 
 def _base_attrs(plan) -> dict:
-    return {"scenario": plan.scenario.name, "plan_key": plan.key, "protocol": plan.law.equation,
-            "integrator": plan.settings.integrator.value, "dt": plan.settings.dt}
+    return {
+        "scenario": plan.scenario.name,
+        "plan_key": plan.key,
+        "protocol": plan.law.equation,
+        "integrator": plan.settings.integrator.value,
+        "dt": plan.settings.dt,
+    }
 
 
 def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progress) -> Trajectory:
@@ -93,8 +98,11 @@ def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progre
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
-        "mission": plan.scenario.mission.kind, "switch_time": plan.law.switch_time, "lambda1": plan.law.lambda1,
-        "floats_sent_by_leader_step": floats, "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
+        "mission": plan.scenario.mission.kind,
+        "switch_time": plan.law.switch_time,
+        "lambda1": plan.law.lambda1,
+        "floats_sent_by_leader_step": floats,
+        "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
         "floats_received_per_agent_step": floats,
     }
     return Trajectory(build_mission_dataset(runtime, rec, attrs), rec.status, None)
@@ -107,8 +115,11 @@ def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) 
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
-        "mission": "space-curve", "lambda1": plan.law.lambda1, "lambda2": plan.law.lambda2,
-        "secure_distance": plan.law.secure_distance, "floats_sent_per_agent_step": floats,
+        "mission": "space-curve",
+        "lambda1": plan.law.lambda1,
+        "lambda2": plan.law.lambda2,
+        "secure_distance": plan.law.secure_distance,
+        "floats_sent_per_agent_step": floats,
         "floats_received_per_agent_step": floats * plan.law.neighbours,
     }
     return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, None)

@@ -23,7 +23,7 @@ __all__ = ["SpaceRuntime", "build_space_dataset"]
 
 CURVE_POINTS = 96
 """Points of the curve in force recorded at every saved time (figures, animation)."""
-_DENSE = np.linspace(0, 2 * np.pi, 4096, endpoint=False)   # polyline for distances to the curve (sagitta ~1e-5 m)
+_DENSE = np.linspace(0, 2 * np.pi, 4096, endpoint=False)  # polyline for distances to the curve (sagitta ~1e-5 m)
 
 
 class SpaceRuntime:
@@ -47,7 +47,7 @@ class SpaceRuntime:
     def views(self, X: np.ndarray):
         """``(vehicles (n_states, N), reference particles (3, N) or the positions)``."""
         V = X[: self._nv].reshape(self.plant.n_states, self.N)
-        return V, (V[:3] if self.holonomic else X[self._nv:].reshape(3, self.N))
+        return V, (V[:3] if self.holonomic else X[self._nv :].reshape(3, self.N))
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         eta = rng.random(self.N)
@@ -120,12 +120,14 @@ class SpaceRuntime:
         out = {
             "ipf": nodes(self.law.ipf(pos, t)[None, :]),
             "plane_distance": nodes(self.law.plane_distance(pos, t)[None, :]),
-            "u_parallel": nodes(u_par), "u_normal": nodes(u_nor), "u_coordination": nodes(u_coo),
+            "u_parallel": nodes(u_par),
+            "u_normal": nodes(u_nor),
+            "u_coordination": nodes(u_coo),
             "reference": nodes(P),
-            "distance_to_curve": nodes(distance_to_closed_curve(
-                pos.T, self.law.curve_points(t, _DENSE, self.plan.curve).T)[None, :]),
-            "curve": self.law.curve_points(t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False),
-                                           self.plan.curve),
+            "distance_to_curve": nodes(
+                distance_to_closed_curve(pos.T, self.law.curve_points(t, _DENSE, self.plan.curve).T)[None, :]
+            ),
+            "curve": self.law.curve_points(t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False), self.plan.curve),
         }
         records = self.plant.records(t, V, applied)
         for name, values in records.items():
@@ -152,16 +154,26 @@ def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.D
     """The Dataset of a chapter-3 run: H, plane distances, the three terms, the curve in force, the signals."""
     times = np.asarray(rec.times)
     snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
-    coords = {"time": times, "agent": np.arange(loop.n_nodes),
-              "kind": ("agent", np.array(["virtual"] + [loop.group.kind] * loop.N)),
-              "group": ("agent", np.array(["centre"] + [loop.group.name] * loop.N)),
-              "axis": ["x", "y", "z"], "xyz": ["X", "Y", "Z"]}
+    coords = {
+        "time": times,
+        "agent": np.arange(loop.n_nodes),
+        "kind": ("agent", np.array(["virtual"] + [loop.group.kind] * loop.N)),
+        "group": ("agent", np.array(["centre"] + [loop.group.name] * loop.N)),
+        "axis": ["x", "y", "z"],
+        "xyz": ["X", "Y", "Z"],
+    }
     data = {}
     for name, (dim, units, text) in _VARS.items():
         values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
-        data[name] = (("time", "agent") if dim is None else ("time", "agent", dim),
-                      values[:, :, 0] if dim is None else values, {"long_name": text, "units": units})
-    data["curve"] = (("time", "curve_point", "xyz"), np.stack([s["curve"].T for s in snaps]),
-                     {"long_name": "the desired curve in force (3.1)", "units": "m"})
+        data[name] = (
+            ("time", "agent") if dim is None else ("time", "agent", dim),
+            values[:, :, 0] if dim is None else values,
+            {"long_name": text, "units": units},
+        )
+    data["curve"] = (
+        ("time", "curve_point", "xyz"),
+        np.stack([s["curve"].T for s in snaps]),
+        {"long_name": "the desired curve in force (3.1)", "units": "m"},
+    )
     add_signals(data, coords, loop.signals(), snaps)
     return assemble_dataset(data, coords, attrs, rec.status)

@@ -59,18 +59,30 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
     output_error = _leader_nan(y - y[:, :1, :] - h @ a.C.T)
     u = np.stack(rec.inputs).transpose(0, 2, 1) if T else np.zeros((0, N1, a.p))
     kinds, groups = loop.node_kinds()
-    coords = {"time": times, "agent": np.arange(N1), "component": np.arange(n),
-              "output": np.arange(a.q), "input": np.arange(a.p),
-              "kind": ("agent", kinds), "group": ("agent", groups)}
+    coords = {
+        "time": times,
+        "agent": np.arange(N1),
+        "component": np.arange(n),
+        "output": np.arange(a.q),
+        "input": np.arange(a.p),
+        "kind": ("agent", kinds),
+        "group": ("agent", groups),
+    }
     data = {
         "x": (("time", "agent", "component"), x, {"long_name": "state x_i", "units": "SI"}),
         "y": (("time", "agent", "output"), y, {"long_name": "output y_i = C x_i", "units": "SI"}),
         "h": (("time", "agent", "component"), h, {"long_name": "formation offset h_i(t)", "units": "SI"}),
         "u": (("time", "agent", "input"), u, {"long_name": "control input u_i (agent 0: leader u_0)"}),
-        "state_error": (("time", "agent", "component"), state_error,
-                        {"long_name": "TVF tracking error x_i - x_0 - h_i (4.13)"}),
-        "output_error": (("time", "agent", "output"), output_error,
-                         {"long_name": "output TVF tracking error y_i - y_0 - C h_i (Definition 4.10)"}),
+        "state_error": (
+            ("time", "agent", "component"),
+            state_error,
+            {"long_name": "TVF tracking error x_i - x_0 - h_i (4.13)"},
+        ),
+        "output_error": (
+            ("time", "agent", "output"),
+            output_error,
+            {"long_name": "output TVF tracking error y_i - y_0 - C h_i (Definition 4.10)"},
+        ),
     }
     for f in loop.protocol.fields:
         values = _leader_nan(z[:, :, loop.field_rows()[f.name]])
@@ -82,18 +94,24 @@ def build_dataset(loop: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
         # q_i of (4.38) from the recorded states, and the local observer error w_i - q_i (Fig. 4.10),
         # with the graph in force at each saved time
         v_minus_x = np.nan_to_num(data["v"][1][:, 1:, :]) - state_error[:, 1:, :]
-        q = _follower_sums(loop, times, v_minus_x)                                            # (4.40)
+        q = _follower_sums(loop, times, v_minus_x)  # (4.40)
         err = np.full((T, N1, n), np.nan)
         err[:, 1:, :] = data["w"][1][:, 1:, :] - q
-        data["local_observer_error"] = (("time", "agent", "component"), err,
-                                        {"long_name": "local observer error w_i - q_i (4.54)"})
+        data["local_observer_error"] = (
+            ("time", "agent", "component"),
+            err,
+            {"long_name": "local observer error w_i - q_i (4.54)"},
+        )
     signals = loop.signals()
     if signals and T:
         per_time = [loop.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
         add_signals(data, coords, signals, per_time)
     if loop.width_e:
-        edges = np.stack([loop.edge_states(X).T for X in rec.states]) if T else \
-            np.zeros((0, loop.n_edge_states, loop.width_e))
+        edges = (
+            np.stack([loop.edge_states(X).T for X in rec.states])
+            if T
+            else np.zeros((0, loop.n_edge_states, loop.width_e))
+        )
         coords["edge"] = np.arange(loop.n_edge_states)
         coords["edge_source"] = ("edge", loop.topology.sources)
         coords["edge_target"] = ("edge", loop.topology.targets)
@@ -136,15 +154,21 @@ def _link_record(loop: Runtime, times: np.ndarray):
     if not isinstance(channel, NetworkChannel) or not channel.topology_log:
         return link_states(times, [(0.0, np.inf, loop.topology)], loop.topology)
     pieces = channel.topology_pieces(float(times[-1]) if times.size else 0.0)
-    return link_states(times, pieces, loop.topology, faults=loop.plan.scenario.network.faults,
-                       ranged=channel.schedule is None and channel.link_range is not None,
-                       loss=channel.loss, delay=channel.output_delay)
+    return link_states(
+        times,
+        pieces,
+        loop.topology,
+        faults=loop.plan.scenario.network.faults,
+        ranged=channel.schedule is None and channel.link_range is not None,
+        loss=channel.loss,
+        delay=channel.output_delay,
+    )
 
 
 def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None:
     """Add each declared signal as ``(time, agent[, dim])`` from per-saved-time ``{name: (size, N+1)}`` dicts."""
     for sig in signals:
-        values = np.stack([r[sig.name] for r in per_time]).transpose(0, 2, 1)     # (time, agent, k)
+        values = np.stack([r[sig.name] for r in per_time]).transpose(0, 2, 1)  # (time, agent, k)
         if sig.dim is None:
             data[sig.name] = (("time", "agent"), values[:, :, 0], sig.to_attrs())
         else:
@@ -157,7 +181,12 @@ def assemble_dataset(data: dict, coords: dict, attrs: dict, status: RunStatus) -
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
     ds.time.attrs["units"] = "s"
     ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
-    ds.attrs.update({"status": status.status.value, "status_message": status.message,
-                     "status_time": np.nan if status.time is None else status.time,
-                     "status_agent": -1 if status.agent is None else status.agent})
+    ds.attrs.update(
+        {
+            "status": status.status.value,
+            "status_message": status.message,
+            "status_time": np.nan if status.time is None else status.time,
+            "status_agent": -1 if status.agent is None else status.agent,
+        }
+    )
     return ds

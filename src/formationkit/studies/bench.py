@@ -95,8 +95,15 @@ UNICYCLE_DT = 0.02
 UNICYCLE_SWITCH_TIME = 1000.0
 
 #: Chapter 3's Example-1 curve (``ch3-ex1``: the 3-D EFD vectors of L1105-1107, centred at the origin).
-SPACE_SHAPE = {"center": [0.0, 0.0, 0.0], "A": [16.21, -0.89], "B": [4.22, 0.54], "C": [-2.39, -2.85],
-               "D": [8.56, -1.74], "E": [1.38, 1.65], "F": [-4.94, 1.0]}
+SPACE_SHAPE = {
+    "center": [0.0, 0.0, 0.0],
+    "A": [16.21, -0.89],
+    "B": [4.22, 0.54],
+    "C": [-2.39, -2.85],
+    "D": [8.56, -1.74],
+    "E": [1.38, 1.65],
+    "F": [-4.94, 1.0],
+}
 #: Example 1's gains (``ch3-ex1``, L1111-1115), but for the secure distance.
 SPACE_GAINS = {"lambda1": 1.4, "lambda2": 1.1, "spring": "one-sided", "Krr_near": 2.0, "Krr_far": 6.0, "H0": 15.0}
 #: D_s of the benchmark [m]; Example 1's 25 m makes the one-sided spring push at up to K D_s^2 / 4 = 312 m/s.
@@ -118,15 +125,24 @@ def bench_scenario(n_followers: int, *, seed: int = 0, mean_in_degree: float = 4
     return {
         "name": f"bench-{n_followers}",
         "seed": seed,
-        "agents": {"A": [[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]],
-                   "B": [[0, 0], [0, 0], [1, 0], [0, 1]], "C": [[1, 0, 0, 0], [0, 1, 0, 0]]},
+        "agents": {
+            "A": [[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]],
+            "B": [[0, 0], [0, 0], [1, 0], [0, 1]],
+            "C": [[1, 0, 0, 0], [0, 1, 0, 0]],
+        },
         "graph": {"followers": n_followers, "edges": edges},
         "leader": {"x0": [0.0, 0.0, 0.0, 0.0]},
         "formation": {"omega": 0.1, "phases": [{"groups": "polygon", "scale": 10.0}]},
         "protocol": {"kind": "observer", "c0": 1.0},
         # start near the formation (a poor start makes the adaptive gains stiff, see the engine's status)
-        "initial": {"x": [f"10*cos(2*pi*(i-1)/{n_followers}) + 0.2*eta - 0.1",
-                          f"10*sin(2*pi*(i-1)/{n_followers}) + 0.1 - 0.2*eta", "0", "0"]},
+        "initial": {
+            "x": [
+                f"10*cos(2*pi*(i-1)/{n_followers}) + 0.2*eta - 0.1",
+                f"10*sin(2*pi*(i-1)/{n_followers}) + 0.1 - 0.2*eta",
+                "0",
+                "0",
+            ]
+        },
         "simulation": {"t_end": 1.0, "dt": 0.01, "save_every": 0.1},
     }
 
@@ -154,8 +170,9 @@ def bench_unicycle_scenario(n_robots: int, seed: int = 0, *, distance: tuple[flo
     10 steps.
     """
     rng = np.random.default_rng(seed)
-    efd = EFD(UNICYCLE_SHAPE["center"], UNICYCLE_SHAPE["A"], UNICYCLE_SHAPE["B"], UNICYCLE_SHAPE["C"],
-              UNICYCLE_SHAPE["D"])
+    efd = EFD(
+        UNICYCLE_SHAPE["center"], UNICYCLE_SHAPE["A"], UNICYCLE_SHAPE["B"], UNICYCLE_SHAPE["C"], UNICYCLE_SHAPE["D"]
+    )
     s = rng.uniform(0.0, 2 * np.pi, n_robots)
     point, tangent = efd.points(s), efd.derivative(s)
     outward = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.hypot(tangent[:, 0], tangent[:, 1])[:, None]
@@ -169,14 +186,21 @@ def bench_unicycle_scenario(n_robots: int, seed: int = 0, *, distance: tuple[flo
         "seed": seed,
         "groups": [
             {"name": "uav", "kind": "quadrotor", "nodes": [0]},
-            {"name": "ugv", "kind": "unicycle", "nodes": list(range(1, n_robots + 1)),
-             "initial": np.column_stack([xy, heading]).tolist(),
-             "params": {"loop": "kinematic", "disturbed": False}},
+            {
+                "name": "ugv",
+                "kind": "unicycle",
+                "nodes": list(range(1, n_robots + 1)),
+                "initial": np.column_stack([xy, heading]).tolist(),
+                "params": {"loop": "kinematic", "disturbed": False},
+            },
         ],
         "graph": {"followers": n_robots, "edges": [[0, i] for i in range(1, n_robots + 1)]},
         "leader": {"x0": [10.0, 20.0, 5.0] + [0.0] * 9},
-        "mission": {"switch_time": UNICYCLE_SWITCH_TIME, "shape": UNICYCLE_SHAPE,
-                    "path": [{"x": "10 + 5*t", "y": "20", "z": "5", "psi": "0"}]},
+        "mission": {
+            "switch_time": UNICYCLE_SWITCH_TIME,
+            "shape": UNICYCLE_SHAPE,
+            "path": [{"x": "10 + 5*t", "y": "20", "z": "5", "psi": "0"}],
+        },
         "simulation": {"t_end": 1.0, "dt": UNICYCLE_DT, "save_every": 10 * UNICYCLE_DT},
     }
 
@@ -199,32 +223,42 @@ def bench_space_scenario(n_robots: int, seed: int = 0, *, noise: float = 1.5, in
         raise ValueError(f"n_robots = {n_robots}: the coordination term needs at least 2 robots")
     rng = np.random.default_rng(seed)
     scale = (n_robots * SPACE_SECURE_DISTANCE) / (SPACE_EXAMPLE_ROBOTS * SPACE_EXAMPLE_SECURE_DISTANCE)
-    shape = {"center": list(SPACE_SHAPE["center"]),
-             **{k: [scale * a for a in SPACE_SHAPE[k]] for k in "ABCDEF"}}
+    shape = {"center": list(SPACE_SHAPE["center"]), **{k: [scale * a for a in SPACE_SHAPE[k]] for k in "ABCDEF"}}
     efd = EFD3D(shape["center"], *(shape[k] for k in "ABCDEF"))
     starts = efd.points(rng.uniform(0.0, 2 * np.pi, n_robots)) + rng.normal(0.0, noise, (n_robots, 3))
     return {
         "name": f"bench-space-{n_robots}",
         "seed": seed,
-        "groups": [{"name": "robots", "kind": "holonomic", "nodes": list(range(1, n_robots + 1)),
-                    "initial": starts.tolist()}],
+        "groups": [
+            {"name": "robots", "kind": "holonomic", "nodes": list(range(1, n_robots + 1)), "initial": starts.tolist()}
+        ],
         "graph": {"followers": n_robots, "edges": [[0, i] for i in range(1, n_robots + 1)]},
         "leader": {"x0": [0.0, 0.0, 0.0]},
-        "mission": {"kind": "space-curve", **SPACE_GAINS, "secure_distance": SPACE_SECURE_DISTANCE,
-                    "neighbours": min(2, n_robots - 1), "shape": shape},
+        "mission": {
+            "kind": "space-curve",
+            **SPACE_GAINS,
+            "secure_distance": SPACE_SECURE_DISTANCE,
+            "neighbours": min(2, n_robots - 1),
+            "shape": shape,
+        },
         "simulation": {"t_end": 1.0, "dt": SPACE_DT, "save_every": 10 * SPACE_DT, "integrator": integrator},
     }
 
 
 def _row(case: str, n: int, engine_rate: float, naive_rate: float) -> dict:
-    return {"case": case, "n": n, "agent_steps_per_s": engine_rate, "naive_agent_steps_per_s": naive_rate,
-            "ratio": engine_rate / naive_rate}
+    return {
+        "case": case,
+        "n": n,
+        "agent_steps_per_s": engine_rate,
+        "naive_agent_steps_per_s": naive_rate,
+        "ratio": engine_rate / naive_rate,
+    }
 
 
 def _observer_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
-    steps = int(np.clip(2e6 / n, 20, 2000)) // 10 * 10       # 200 steps at N = 1e4: long enough to pipeline
+    steps = int(np.clip(2e6 / n, 20, 2000)) // 10 * 10  # 200 steps at N = 1e4: long enough to pipeline
     settings = SimulationSettings(t_end=steps * 0.01, dt=0.01, save_every=0.1, engine=Engine.COMPILED)
     status = integrate(loop, X0, settings).status
     if status.status.value != "finished":
@@ -257,8 +291,11 @@ def bench_quadrotor_scenario(n_followers: int, seed: int = 0) -> dict:
         topo = Topology.random_spanning(n_followers, 4.0, np.random.default_rng(seed))
         d["graph"] = {"followers": n_followers, "edges": [[int(j), int(i)] for j, i in zip(topo.sources, topo.targets)]}
         r = 0.5 * n_followers
-        d["formation"] = {"anchor": ["cos(theta)", "sin(theta)"], "omega": 0.0,
-                          "phases": [{"groups": "polygon", "scale": r}]}
+        d["formation"] = {
+            "anchor": ["cos(theta)", "sin(theta)"],
+            "omega": 0.0,
+            "phases": [{"groups": "polygon", "scale": r}],
+        }
         d["initial"]["x"][0] = f"3 + {r}*cos(2*pi*(i-1)/{n_followers}) + 0.5 - eta"
         d["initial"]["x"][1] = f"4 + {r}*sin(2*pi*(i-1)/{n_followers}) + 0.5 - eta"
     d["protocol"].update(switching="boundary-layer", epsilon=0.01)
@@ -273,16 +310,24 @@ def _quadrotor_row(n: int, min_seconds: float) -> dict:
     rates = {}
     for engine, budget in ((Engine.COMPILED, 1e6), (Engine.NUMPY, 2e4)):
         steps = int(np.clip(budget / n, 20, 2000)) // 10 * 10
-        settings = SimulationSettings(t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT,
-                                      engine=engine)
+        settings = SimulationSettings(
+            t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT, engine=engine
+        )
         status = integrate(loop, X0, settings).status
         if status.status.value != "finished":
             raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
         t_engine, _ = _time(lambda s=settings: integrate(loop, X0, s), min_seconds)
         rates[engine] = n * steps / t_engine
     compiled, numpy_rate = rates[Engine.COMPILED], rates[Engine.NUMPY]
-    return {"kind": "quadrotor-fleet", "case": QUADROTOR_CASE, "n": n, "vehicle_steps_per_s": compiled,
-            "engine": "compiled", "numpy_vehicle_steps_per_s": numpy_rate, "ratio_to_numpy": compiled / numpy_rate}
+    return {
+        "kind": "quadrotor-fleet",
+        "case": QUADROTOR_CASE,
+        "n": n,
+        "vehicle_steps_per_s": compiled,
+        "engine": "compiled",
+        "numpy_vehicle_steps_per_s": numpy_rate,
+        "ratio_to_numpy": compiled / numpy_rate,
+    }
 
 
 def seed_variants(plan, seeds):
@@ -309,7 +354,7 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
     steps = plan.settings.n_steps
     agent_steps = runs * n * steps
     members = [build_runtime(p) for p in plans]
-    CompiledBatch(members[:2], plan.settings).run()                      # load the kernel
+    CompiledBatch(members[:2], plan.settings).run()  # load the kernel
     start = time.perf_counter()
     recordings = CompiledBatch(members, plan.settings).run()
     t_batch = time.perf_counter() - start
@@ -338,12 +383,21 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
     for p in numpy_plans:
         simulate(p)
     t_seq = (time.perf_counter() - start) / k
-    return {"kind": "ensemble", "case": "ensemble-observer-4.34", "runs": runs, "n": n, "steps": steps,
-            "agent_steps_per_s": rate, "sequential_agent_steps_per_s": numpy_rate, "speedup": rate / numpy_rate,
-            "sequential_compiled_agent_steps_per_s": kc * n * steps / t_compiled,
-            "speedup_over_compiled": rate / (kc * n * steps / t_compiled),
-            "end_to_end_s_per_run": t_ens, "sequential_end_to_end_s_per_run": t_seq,
-            "end_to_end_speedup": t_seq / t_ens}
+    return {
+        "kind": "ensemble",
+        "case": "ensemble-observer-4.34",
+        "runs": runs,
+        "n": n,
+        "steps": steps,
+        "agent_steps_per_s": rate,
+        "sequential_agent_steps_per_s": numpy_rate,
+        "speedup": rate / numpy_rate,
+        "sequential_compiled_agent_steps_per_s": kc * n * steps / t_compiled,
+        "speedup_over_compiled": rate / (kc * n * steps / t_compiled),
+        "end_to_end_s_per_run": t_ens,
+        "sequential_end_to_end_s_per_run": t_seq,
+        "end_to_end_speedup": t_seq / t_ens,
+    }
 
 
 def _unicycle_row(n: int, min_seconds: float) -> dict:
@@ -385,18 +439,29 @@ def _space_row(n: int, min_seconds: float) -> dict:
         status = integrate(runtime, X0, settings).status
         share = searching[0] / (time.perf_counter() - t0)
     finally:
-        del runtime.begin_step                         # back to the class's method
+        del runtime.begin_step  # back to the class's method
     if status.status.value != "finished":
         raise RuntimeError(f"space benchmark run for N = {n} did not finish: {status.message}")
     t_engine, _ = _time(lambda: integrate(runtime, X0, settings), min_seconds)
     naive_steps = max(1, int(200 / n))
     t_naive, _ = _time(lambda: simulate_naive_space(runtime, X0, dt, naive_steps), min_seconds)
-    return {**_row(SPACE_CASE, n, n * steps / t_engine, n * naive_steps / t_naive), "design_s": design_s,
-            "neighbour_share": share}
+    return {
+        **_row(SPACE_CASE, n, n * steps / t_engine, n * naive_steps / t_naive),
+        "design_s": design_s,
+        "neighbour_share": share,
+    }
 
 
-def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_sizes=(), ensemble_runs: int = 0,
-              quadrotor_sizes=(), min_seconds: float = 0.5, progress=None) -> list[dict]:
+def run_bench(
+    sizes=OBSERVER_SIZES,
+    *,
+    unicycle_sizes=UNICYCLE_SIZES,
+    space_sizes=(),
+    ensemble_runs: int = 0,
+    quadrotor_sizes=(),
+    min_seconds: float = 0.5,
+    progress=None,
+) -> list[dict]:
     """Measure the engine and the naive loop for each fleet size; see the module docstring.
 
     Parameters
@@ -426,8 +491,12 @@ def run_bench(sizes=OBSERVER_SIZES, *, unicycle_sizes=UNICYCLE_SIZES, space_size
         ``design_s`` and ``neighbour_share``); the observer rows first, then the unicycles, then space.
     """
     rows = []
-    for ns, measure in ((sizes, _observer_row), (unicycle_sizes, _unicycle_row), (space_sizes, _space_row),
-                        (quadrotor_sizes, _quadrotor_row)):
+    for ns, measure in (
+        (sizes, _observer_row),
+        (unicycle_sizes, _unicycle_row),
+        (space_sizes, _space_row),
+        (quadrotor_sizes, _quadrotor_row),
+    ):
         for n in ns:
             rows.append(measure(int(n), min_seconds))
             if progress is not None:

@@ -65,18 +65,34 @@ def protocol_tasks(data: dict) -> tuple[list[RunTask], dict[str, dict]]:
         except FormationError as exc:
             refused[kind] = _refused(eq, kind, str(exc))
             continue
-        tasks.append(RunTask(key=scenario_key(scenario), label=f"{eq} {kind}", scenario=scenario,
-                             values={"protocol": eq, "kind": kind, "note": "; ".join(notes)}))
+        tasks.append(
+            RunTask(
+                key=scenario_key(scenario),
+                label=f"{eq} {kind}",
+                scenario=scenario,
+                values={"protocol": eq, "kind": kind, "note": "; ".join(notes)},
+            )
+        )
     return tasks, refused
 
 
 def _refused(eq: str, kind: str, note: str) -> dict:
-    return {"protocol": eq, "kind": kind, "bytes_per_agent_per_s": None, "output_error_final_max": None,
-            "status": "refused", "note": note}
+    return {
+        "protocol": eq,
+        "kind": kind,
+        "bytes_per_agent_per_s": None,
+        "output_error_final_max": None,
+        "status": "refused",
+        "note": note,
+    }
 
 
-def compare_protocols(data: dict, progress: Callable[[SweepProgress], None] | None = None,
-                      pool: Pool | None = None, store: RowStore | None = None) -> list[dict]:
+def compare_protocols(
+    data: dict,
+    progress: Callable[[SweepProgress], None] | None = None,
+    pool: Pool | None = None,
+    store: RowStore | None = None,
+) -> list[dict]:
     """One row per protocol of :data:`PROTOCOLS`: floats and bytes sent per agent, final error, status, notes.
 
     A protocol whose assumptions fail even on its nearest variant is reported as ``refused``
@@ -96,7 +112,15 @@ def compare_protocols(data: dict, progress: Callable[[SweepProgress], None] | No
             rows.append(_refused(eq, kind, r["message"]) | {"status": r["status"]})
             continue
         floats = r["floats_sent_per_agent_step"]
-        rows.append({"protocol": eq, "kind": kind, "bytes_per_agent_per_s": floats * 8 / dt[kind],
-                     "floats_per_agent_step": floats, "output_error_final_max": r["output_error_final_max"],
-                     "status": r["status"], "note": r["note"]})
+        rows.append(
+            {
+                "protocol": eq,
+                "kind": kind,
+                "bytes_per_agent_per_s": floats * 8 / dt[kind],
+                "floats_per_agent_step": floats,
+                "output_error_final_max": r["output_error_final_max"],
+                "status": r["status"],
+                "note": r["note"],
+            }
+        )
     return rows

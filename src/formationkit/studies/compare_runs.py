@@ -23,8 +23,7 @@ from pathlib import Path
 
 from ..errors import FormationError
 
-__all__ = ["FAMILIES", "RATIO", "load_run_metrics", "run_family", "flatten_numbers", "compare_values",
-           "compare_runs"]
+__all__ = ["FAMILIES", "RATIO", "load_run_metrics", "run_family", "flatten_numbers", "compare_values", "compare_runs"]
 
 #: Run families and how they are named in messages.
 FAMILIES = {"mission": "a chapter-2 mission run", "chapter4": "a chapter-4 run"}
@@ -36,11 +35,9 @@ def run_family(metrics: dict) -> str | None:
     """``"mission"`` (chapter 2: ``tvf``/``deployment`` per follower), ``"chapter4"`` or None if neither."""
     followers = metrics.get("followers") or []
     summary = metrics.get("summary") or {}
-    if "switch_time" in summary or any(isinstance(f, dict) and ("tvf" in f or "deployment" in f)
-                                       for f in followers):
+    if "switch_time" in summary or any(isinstance(f, dict) and ("tvf" in f or "deployment" in f) for f in followers):
         return "mission"
-    if "output_error_final_max" in summary or any(isinstance(f, dict) and "output_error_final" in f
-                                                  for f in followers):
+    if "output_error_final_max" in summary or any(isinstance(f, dict) and "output_error_final" in f for f in followers):
         return "chapter4"
     return None
 
@@ -62,8 +59,10 @@ def load_run_metrics(run_dir: str | Path) -> dict:
         raise FormationError(f"{run_dir}: not a directory; expected a run directory written by 'formationkit run'")
     path = run_dir / "metrics.json"
     if not path.is_file():
-        raise FormationError(f"{path}: missing; {run_dir} is not a run directory written by 'formationkit run' "
-                             "(or the run did not finish writing)")
+        raise FormationError(
+            f"{path}: missing; {run_dir} is not a run directory written by 'formationkit run' "
+            "(or the run did not finish writing)"
+        )
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
@@ -71,8 +70,9 @@ def load_run_metrics(run_dir: str | Path) -> dict:
     except json.JSONDecodeError as exc:
         raise FormationError(f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     if not isinstance(data, dict):
-        raise FormationError(f"{path}: expected a JSON object with 'summary' and 'followers', "
-                             f"got {type(data).__name__}")
+        raise FormationError(
+            f"{path}: expected a JSON object with 'summary' and 'followers', got {type(data).__name__}"
+        )
     if not isinstance(data.get("summary"), dict):
         raise FormationError(f"{path}: invalid metrics: 'summary' is missing or not an object")
     followers = data.get("followers")
@@ -87,8 +87,10 @@ def load_run_metrics(run_dir: str | Path) -> dict:
             raise FormationError(f"{path}: invalid metrics: follower id {fid} appears twice")
         seen.add(fid)
     if run_family(data) is None:
-        raise FormationError(f"{path}: not the metrics of a chapter-2 mission (followers with 'tvf'/'deployment') "
-                             "nor of a chapter-4 run (followers with 'output_error_final')")
+        raise FormationError(
+            f"{path}: not the metrics of a chapter-2 mission (followers with 'tvf'/'deployment') "
+            "nor of a chapter-4 run (followers with 'output_error_final')"
+        )
     return data
 
 
@@ -119,8 +121,7 @@ def flatten_numbers(d: dict, prefix: str = "") -> dict[str, float | None]:
 def compare_values(a: float | None, b: float | None) -> dict:
     """``{"a", "b", "diff": B - A, "ratio": |B| / |A|}``; diff/ratio None where undefined."""
     known = a is not None and b is not None
-    return {"a": a, "b": b, "diff": b - a if known else None,
-            "ratio": abs(b) / abs(a) if known and a != 0 else None}
+    return {"a": a, "b": b, "diff": b - a if known else None, "ratio": abs(b) / abs(a) if known and a != 0 else None}
 
 
 def _compare_flat(fa: dict, fb: dict) -> tuple[list[dict], list[str], list[str]]:
@@ -151,11 +152,15 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
     fam_a, fam_b = run_family(metrics_a), run_family(metrics_b)
     la, lb = labels
     if fam_a != fam_b:
+
         def name(f):
             return FAMILIES.get(f, "of no known family")
-        raise FormationError(f"cannot compare runs of different families: {la} is {name(fam_a)}, "
-                             f"{lb} is {name(fam_b)}; compare missions with missions and chapter-4 runs "
-                             "with chapter-4 runs")
+
+        raise FormationError(
+            f"cannot compare runs of different families: {la} is {name(fam_a)}, "
+            f"{lb} is {name(fam_b)}; compare missions with missions and chapter-4 runs "
+            "with chapter-4 runs"
+        )
     fa = {f["id"]: f for f in metrics_a.get("followers", [])}
     fb = {f["id"]: f for f in metrics_b.get("followers", [])}
     followers = []
@@ -164,10 +169,19 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
             continue
         rb = fb[fid]
         rows, only_a, only_b = _compare_flat(flatten_numbers(ra), flatten_numbers(rb))
-        followers.append({"id": fid, "kind_a": ra.get("kind"), "kind_b": rb.get("kind"), "metrics": rows,
-                          "only_in_a": only_a, "only_in_b": only_b})
-    summary, s_only_a, s_only_b = _compare_flat(flatten_numbers(metrics_a.get("summary") or {}),
-                                                flatten_numbers(metrics_b.get("summary") or {}))
+        followers.append(
+            {
+                "id": fid,
+                "kind_a": ra.get("kind"),
+                "kind_b": rb.get("kind"),
+                "metrics": rows,
+                "only_in_a": only_a,
+                "only_in_b": only_b,
+            }
+        )
+    summary, s_only_a, s_only_b = _compare_flat(
+        flatten_numbers(metrics_a.get("summary") or {}), flatten_numbers(metrics_b.get("summary") or {})
+    )
 
     def side(m: dict) -> dict:
         return {"status": m.get("status"), "family": fam_a, "followers": len(m.get("followers", []))}

@@ -47,8 +47,12 @@ class MarginSearch:
 
     def task(self, delay: float) -> RunTask:
         variant = with_network(self.plan, delay_network(self.plan.scenario.network, self.which, delay))
-        return RunTask(key=variant.key, label=f"{self.label}: {self.which} = {delay * 1e3:.1f} ms", plan=variant,
-                       values={"graph": self.label, "which": self.which, "delay": float(delay)})
+        return RunTask(
+            key=variant.key,
+            label=f"{self.label}: {self.which} = {delay * 1e3:.1f} ms",
+            plan=variant,
+            values={"graph": self.label, "which": self.which, "delay": float(delay)},
+        )
 
 
 def _settles(row: dict, band: float) -> bool:
@@ -65,7 +69,10 @@ class _Rounds:
 
     def __call__(self, s: SweepProgress) -> None:
         self.state.done, self.state.failed, self.state.reused = (
-            self.base[0] + s.done, self.base[1] + s.failed, self.base[2] + s.reused)
+            self.base[0] + s.done,
+            self.base[1] + s.failed,
+            self.base[2] + s.reused,
+        )
         if self.progress is not None:
             self.progress(self.state)
 
@@ -73,10 +80,17 @@ class _Rounds:
         self.base = (self.state.done, self.state.failed, self.state.reused)
 
 
-def delay_margins(plans: Mapping[str, Plan], band: float, upper: float, iterations: int,
-                  kinds: Sequence[str] = DELAY_KINDS, pool: Pool | None = None, store: RowStore | None = None,
-                  progress: Callable[[SweepProgress], None] | None = None,
-                  require_settled: bool = True) -> list[MarginSearch]:
+def delay_margins(
+    plans: Mapping[str, Plan],
+    band: float,
+    upper: float,
+    iterations: int,
+    kinds: Sequence[str] = DELAY_KINDS,
+    pool: Pool | None = None,
+    store: RowStore | None = None,
+    progress: Callable[[SweepProgress], None] | None = None,
+    require_settled: bool = True,
+) -> list[MarginSearch]:
     """Bisection for the largest uniform delay of each kind under which each plan's run finishes within ``band``.
 
     All searches advance in lock step: each round is one batch of runs on ``pool`` (delay 0, then
@@ -111,7 +125,7 @@ def delay_margins(plans: Mapping[str, Plan], band: float, upper: float, iteratio
         return out
 
     unsettled = set()
-    for k, row in round_({k: 0.0 for k in range(len(searches))}).items():
+    for k, row in round_(dict.fromkeys(range(len(searches)), 0.0)).items():
         if not _settles(row, band):
             if require_settled:
                 raise FormationError(

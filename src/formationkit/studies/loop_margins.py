@@ -89,8 +89,11 @@ class LoopDelayMargins:
     attitude: float
 
     def to_dict(self) -> dict:
-        return {"formation_s": self.formation, "formation_without_attitude_lag_s": self.formation_without_attitude_lag,
-                "attitude_s": self.attitude}
+        return {
+            "formation_s": self.formation,
+            "formation_without_attitude_lag_s": self.formation_without_attitude_lag,
+            "attitude_s": self.attitude,
+        }
 
 
 def loop_delay_margins(K: np.ndarray, gains: PidGains) -> LoopDelayMargins:
@@ -99,6 +102,8 @@ def loop_delay_margins(K: np.ndarray, gains: PidGains) -> LoopDelayMargins:
     m = K.shape[1] // 2
     s = ct.tf("s")
     ideal = (-K[0, m] * s - K[0, 0]) / s**2
-    return LoopDelayMargins(formation=delay_margin_of(formation_loop(K, gains)),
-                            formation_without_attitude_lag=delay_margin_of(ideal),
-                            attitude=delay_margin_of(attitude_loop(gains)))
+    return LoopDelayMargins(
+        formation=delay_margin_of(formation_loop(K, gains)),
+        formation_without_attitude_lag=delay_margin_of(ideal),
+        attitude=delay_margin_of(attitude_loop(gains)),
+    )

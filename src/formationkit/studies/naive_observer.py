@@ -32,14 +32,18 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
         in_nbrs[int(i)].append((int(j), float(w)))
 
     def unpack(X):
-        x, z = loop.formation_states(X), loop.protocol_states(X)     # the engine's layout: one column per agent
-        return [x[:, i] for i in range(N + 1)], [z[:n, i] for i in range(N + 1)], \
-               [z[n:2 * n, i] for i in range(N + 1)], [z[2 * n, i] for i in range(N + 1)]
+        x, z = loop.formation_states(X), loop.protocol_states(X)  # the engine's layout: one column per agent
+        return (
+            [x[:, i] for i in range(N + 1)],
+            [z[:n, i] for i in range(N + 1)],
+            [z[n : 2 * n, i] for i in range(N + 1)],
+            [z[2 * n, i] for i in range(N + 1)],
+        )
 
     def rhs(t, X):
         x, v, w, c = unpack(X)
         h, hdot = loop.formation.evaluate(t)
-        h, hdot = h.T, hdot.T                                          # one row per follower
+        h, hdot = h.T, hdot.T  # one row per follower
         s = [-(C @ x[0])]
         for i in range(1, N + 1):
             s.append(C @ (v[i] + h[i - 1]) - C @ x[i])
@@ -55,7 +59,7 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
             u = u_r + K @ v[i]
             dx[:, i] = A @ x[i] + B @ u
             dz[:n, i] = Acl @ v[i] + F @ ((c[i] + mu) * pi)
-            dz[n:2 * n, i] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
+            dz[n : 2 * n, i] = A @ w[i] + B @ (K @ v[i]) + F @ (C @ w[i] - pi)
             dz[2 * n, i] = pi @ pi
         return dX
 

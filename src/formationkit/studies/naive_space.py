@@ -52,8 +52,9 @@ def nearest_naive(P: np.ndarray, i: int, k: int) -> list[int]:
     return [j for _, j in order[:k]]
 
 
-def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
-                         integrator: Integrator | str | None = None) -> np.ndarray:
+def simulate_naive_space(
+    runtime, X0: np.ndarray, dt: float, n_steps: int, integrator: Integrator | str | None = None
+) -> np.ndarray:
     """Integrate a :class:`~formationkit.sim.space.SpaceRuntime` of holonomic robots robot by robot.
 
     Parameters
@@ -76,15 +77,16 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
     """
     law = runtime.law
     if not isinstance(runtime.plant, HolonomicPlant):
-        raise SimulationError("the naive space deployment loop needs holonomic robots (kind = 'holonomic'), got "
-                              f"{runtime.group.kind!r}")
+        raise SimulationError(
+            f"the naive space deployment loop needs holonomic robots (kind = 'holonomic'), got {runtime.group.kind!r}"
+        )
     if law.frame.moving:
         raise SimulationError("the naive space deployment loop covers a fixed curve only ([mission.motion] is set)")
     scheme = Integrator(integrator if integrator is not None else runtime.plan.settings.integrator)
     if scheme not in (Integrator.EULER, Integrator.RK4):
         raise SimulationError(f"the naive space deployment loop integrates with 'euler' or 'rk4', got {scheme.value!r}")
     H = law.H
-    H2 = H.planar                       # the in-plane polynomial, evaluated at one robot's (u, v) at a time
+    H2 = H.planar  # the in-plane polynomial, evaluated at one robot's (u, v) at a time
     R = [[float(H.R[a, b]) for b in range(3)] for a in range(3)]
     o = [float(c) for c in H.p]
     mu = [R[0][2], R[1][2], R[2][2]]
@@ -95,7 +97,7 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
 
     def velocity(x, y, z, nbrs, P):
         """(3.11) + (3.12) + (3.13) for one robot at ``(x, y, z)`` with neighbours ``nbrs`` (columns of ``P``)."""
-        dx, dy, dz = x - o[0], y - o[1], z - o[2]              # plane coordinates, summed as PlanarImplicit3D does
+        dx, dy, dz = x - o[0], y - o[1], z - o[2]  # plane coordinates, summed as PlanarImplicit3D does
         u = dx * R[0][0] + dy * R[1][0] + dz * R[2][0]
         v = dx * R[0][1] + dy * R[1][1] + dz * R[2][1]
         w = dx * R[0][2] + dy * R[1][2] + dz * R[2][2]
@@ -103,10 +105,10 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
         Hv, gu, gv = float(value), float(grad[0]), float(grad[1])
         g = [gu * R[0][0] + gv * R[0][1], gu * R[1][0] + gv * R[1][1], gu * R[2][0] + gv * R[2][1]]
         norm2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
-        a = -(lam1 * Hv + 0.0) / (norm2 + eps)                   # (3.11), a fixed curve: dH/dt = 0
-        b = -(lam2 * w + 0.0)                                    # (3.12), a fixed plane
+        a = -(lam1 * Hv + 0.0) / (norm2 + eps)  # (3.11), a fixed curve: dH/dt = 0
+        b = -(lam2 * w + 0.0)  # (3.12), a fixed plane
         K = K_near if abs(Hv) < H0 else K_far
-        c = [0.0, 0.0, 0.0]                                      # (3.13)
+        c = [0.0, 0.0, 0.0]  # (3.13)
         p = (x, y, z)
         for j in nbrs:
             diff = [p[0] - P[0][j], p[1] - P[1][j], p[2] - P[2][j]]
@@ -121,10 +123,10 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
         return [a * g[m] + b * mu[m] + c[m] for m in range(3)]
 
     def rhs(X, nbrs):
-        cols = runtime.views(X)[1].tolist()                       # the positions (3, N)
+        cols = runtime.views(X)[1].tolist()  # the positions (3, N)
         rates = [velocity(cols[0][i], cols[1][i], cols[2][i], nbrs[i], cols) for i in range(N)]
         dX = np.empty_like(X)
-        runtime.views(dX)[0][:] = np.array(rates, dtype=float).T   # (3.4): p' = u
+        runtime.views(dX)[0][:] = np.array(rates, dtype=float).T  # (3.4): p' = u
         return dX
 
     X = np.array(X0, dtype=float)
@@ -132,7 +134,7 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
         t, t_next = k * dt, (k + 1) * dt
         step = t_next - t
         P = runtime.views(X)[1]
-        nbrs = [nearest_naive(P, i, k_nb) for i in range(N)]    # once per step, held over the stages
+        nbrs = [nearest_naive(P, i, k_nb) for i in range(N)]  # once per step, held over the stages
         k1 = rhs(X, nbrs)
         if scheme is Integrator.EULER:
             X = X + step * k1
@@ -140,5 +142,5 @@ def simulate_naive_space(runtime, X0: np.ndarray, dt: float, n_steps: int,
         k2 = rhs(X + (0.5 * step) * k1, nbrs)
         k3 = rhs(X + (0.5 * step) * k2, nbrs)
         k4 = rhs(X + step * k3, nbrs)
-        X = X + (step / 6.0) * (2.0 * (k2 + k3) + k1 + k4)       # RK4 summed in the engine's order
+        X = X + (step / 6.0) * (2.0 * (k2 + k3) + k1 + k4)  # RK4 summed in the engine's order
     return X

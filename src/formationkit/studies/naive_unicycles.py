@@ -59,16 +59,19 @@ def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -
     law = runtime.law
     robots = runtime.robots
     if robots.loop is not InnerLoop.KINEMATIC:
-        raise SimulationError(f"the naive deployment loop needs kinematic robots (loop = 'kinematic'), "
-                              f"got loop = {robots.loop.value!r}")
+        raise SimulationError(
+            f"the naive deployment loop needs kinematic robots (loop = 'kinematic'), got loop = {robots.loop.value!r}"
+        )
     if n_steps * dt + _H >= law.switch_time:
-        raise SimulationError(f"the naive deployment loop covers task 1 only: {n_steps} steps of {dt:g} s reach "
-                              f"switch_time = {law.switch_time:g} s")
+        raise SimulationError(
+            f"the naive deployment loop covers task 1 only: {n_steps} steps of {dt:g} s reach "
+            f"switch_time = {law.switch_time:g} s"
+        )
     H = law.H
     lam, eps, tau_f = law.lambda1, law.epsilon, law.filter_time
     Kx, Ky, Kth, Kv = law.gains.Kx, law.gains.Ky, law.gains.Ktheta, law.gains.Kv
     d = robots.model.params.offset
-    rest2 = REST_SPEED ** 2
+    rest2 = REST_SPEED**2
     N = runtime.N
     zero_input = np.zeros((2, 1))
 
@@ -95,18 +98,19 @@ def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -
         dX = np.zeros_like(X)
         L, R, z = runtime.views(X)
         dL, dR, dz = runtime.views(dX)
-        runtime.leader.derivative_into(t, dL, L, zero_input)                 # the leader (not measured)
+        runtime.leader.derivative_into(t, dL, L, zero_input)  # the leader (not measured)
         h = -_H if (not law.in_task2(t) and law.in_task2(t + _H)) else _H
         for j in range(N):
             x, y, th = float(R[0, j]), float(R[1, j]), float(R[2, j])
             prx, pry, pfx, pfy = float(z[0, j]), float(z[1, j]), float(z[2, j]), float(z[3, j])
             v, w, Fx, Fy, pdx, pdy = command(x, y, th, prx, pry, pfx, pfy)
             c, s = float(_cos(th)), float(_sin(th))
-            xd, yd, thd = c * v - d * s * w, s * v + d * c * w, w              # (2.11), v = v_c (kinematic)
-            vh, wh, _, _, _, _ = command(x + h * xd, y + h * yd, th + h * thd,
-                                         prx + h * Fx, pry + h * Fy, pfx + h * pdx, pfy + h * pdy)
+            xd, yd, thd = c * v - d * s * w, s * v + d * c * w, w  # (2.11), v = v_c (kinematic)
+            vh, wh, _, _, _, _ = command(
+                x + h * xd, y + h * yd, th + h * thd, prx + h * Fx, pry + h * Fy, pfx + h * pdx, pfy + h * pdy
+            )
             dR[0, j], dR[1, j], dR[2, j] = xd, yd, thd
-            dR[3, j], dR[4, j] = (vh - v) / h, (wh - w) / h                   # the velocity rows follow the command
+            dR[3, j], dR[4, j] = (vh - v) / h, (wh - w) / h  # the velocity rows follow the command
             dz[0, j], dz[1, j], dz[2, j], dz[3, j] = Fx, Fy, pdx, pdy
         return dX
 

@@ -35,8 +35,19 @@ from ..scenarios.schema import Scenario
 from ..sim.simulate import simulate
 from ..synthesis.plan import Plan, design
 
-__all__ = ["RunTask", "SweepProgress", "RowStore", "Pool", "InProcessPool", "DaskPool", "open_pool",
-           "execute", "run_chunk", "FAILED_STATUSES", "ensemble_available"]
+__all__ = [
+    "RunTask",
+    "SweepProgress",
+    "RowStore",
+    "Pool",
+    "InProcessPool",
+    "DaskPool",
+    "open_pool",
+    "execute",
+    "run_chunk",
+    "FAILED_STATUSES",
+    "ensemble_available",
+]
 
 FAILED_STATUSES = frozenset({"refused", "failed", "diverged"})
 """Row statuses counted as failed by the progress report (``degraded`` runs finished, with a flag)."""
@@ -106,7 +117,7 @@ def _scalar(value):
         return value
     if isinstance(value, float):
         return None if not math.isfinite(value) else value
-    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:    # numpy scalars
+    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:  # numpy scalars
         return _scalar(value.item())
     return json.dumps(value, separators=(",", ":"))
 
@@ -118,8 +129,11 @@ def cell_values(values: dict) -> dict:
 
 def _headline(metrics_dict: dict) -> dict:
     """The scalar entries of a ``metrics.json`` summary, under their names."""
-    return {k: _scalar(v) for k, v in metrics_dict.get("summary", {}).items()
-            if v is None or isinstance(v, (bool, int, float, str))}
+    return {
+        k: _scalar(v)
+        for k, v in metrics_dict.get("summary", {}).items()
+        if v is None or isinstance(v, (bool, int, float, str))
+    }
 
 
 def _base_row(task: RunTask, seed) -> dict:
@@ -133,8 +147,11 @@ def _failure_row(task: RunTask, status: str, exc: BaseException | str) -> dict:
 
 def _result_row(task: RunTask, plan, trajectory) -> dict:
     metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
-    row = {**_base_row(task, plan.scenario.seed), "status": metrics["status"],
-           "message": metrics["status_detail"].get("message") or ""}
+    row = {
+        **_base_row(task, plan.scenario.seed),
+        "status": metrics["status"],
+        "message": metrics["status_detail"].get("message") or "",
+    }
     report = getattr(plan, "topology_report", None)
     if report is not None and report.lambda0 is not None:
         row["lambda0"] = float(report.lambda0)
@@ -168,7 +185,7 @@ def _simulate_batch(batch: list[tuple[RunTask, object]]) -> list[tuple[RunTask, 
             trajectories = ensemble.simulate_ensemble([plan for _, plan in batch])
             return [(t, p, tr) for (t, p), tr in zip(batch, trajectories)]
         except FormationError:
-            pass                        # one run's trouble must not decide the others': run them singly
+            pass  # one run's trouble must not decide the others': run them singly
     out = []
     for task, plan in batch:
         try:
@@ -200,8 +217,7 @@ def run_chunk(tasks: Sequence[RunTask], keep_trajectories: bool = False) -> list
             if isinstance(outcome, FormationError):
                 results[task.key] = (_failure_row(task, "failed", outcome), None)
             else:
-                results[task.key] = (_result_row(task, plan, outcome),
-                                     outcome.dataset if keep_trajectories else None)
+                results[task.key] = (_result_row(task, plan, outcome), outcome.dataset if keep_trajectories else None)
     return [results[t.key] for t in tasks]
 
 
@@ -228,8 +244,11 @@ class RowStore:
         if self.directory is None or not self._path(key).is_file():
             return None
         row = json.loads(self._path(key).read_text())
-        if self.trajectories is not None and not (self.trajectories / f"{key}.nc").is_file() \
-                and row.get("status") not in ("refused", "failed"):      # those have no trajectory to wait for
+        if (
+            self.trajectories is not None
+            and not (self.trajectories / f"{key}.nc").is_file()
+            and row.get("status") not in ("refused", "failed")
+        ):  # those have no trajectory to wait for
             return None
         self._memory[key] = row
         return row
@@ -286,7 +305,7 @@ class DaskPool(Pool):
                 chunk = chunks[futures[future]]
                 try:
                     yield chunk, future.result()
-                except Exception as exc:        # KilledWorker, lost connection: the chunk's runs fail
+                except Exception as exc:  # KilledWorker, lost connection: the chunk's runs fail
                     if _is_bug(exc):
                         raise
                     yield chunk, exc
@@ -314,7 +333,7 @@ def machine_workers() -> int:
     """Cores this process may use (one worker process each)."""
     try:
         return len(os.sched_getaffinity(0))
-    except AttributeError:      # pragma: no cover - not Linux
+    except AttributeError:  # pragma: no cover - not Linux
         return os.cpu_count() or 1
 
 
@@ -362,11 +381,13 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
         except Exception as exc:
             raise FormationError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:
-            client.wait_for_workers(1, timeout=timeout)     # a cluster without workers would wait for ever
+            client.wait_for_workers(1, timeout=timeout)  # a cluster without workers would wait for ever
         except (TimeoutError, OSError):
             client.close()
-            raise FormationError(f"--scheduler {scheduler}: the scheduler answers but has no workers after "
-                                 f"{timeout:g} s; start some with 'dask worker {scheduler}'") from None
+            raise FormationError(
+                f"--scheduler {scheduler}: the scheduler answers but has no workers after "
+                f"{timeout:g} s; start some with 'dask worker {scheduler}'"
+            ) from None
         return DaskPool(client)
     n = workers or machine_workers()
     if n == 1:
@@ -377,8 +398,14 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
 
     # each worker process gets its share of the cores for the compiled engine's threads (numba)
     threads = max(1, (os.cpu_count() or 1) // n)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": str(threads)})
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env={"NUMBA_NUM_THREADS": str(threads)},
+    )
     return DaskPool(Client(cluster), cluster)
 
 
@@ -388,12 +415,16 @@ def _chunks(tasks: list[RunTask], workers: int) -> list[tuple[RunTask, ...]]:
     if not ensemble_available() or len(tasks) < 2:
         return [(t,) for t in tasks]
     size = 64 if workers == 1 else max(1, min(64, math.ceil(len(tasks) / (4 * workers))))
-    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+    return [tuple(tasks[i : i + size]) for i in range(0, len(tasks), size)]
 
 
-def execute(tasks: Iterable[RunTask], pool: Pool, store: RowStore | None = None,
-            progress: Callable[[SweepProgress], None] | None = None,
-            keep_trajectories: bool = False) -> list[dict]:
+def execute(
+    tasks: Iterable[RunTask],
+    pool: Pool,
+    store: RowStore | None = None,
+    progress: Callable[[SweepProgress], None] | None = None,
+    keep_trajectories: bool = False,
+) -> list[dict]:
     """The rows of ``tasks``, in their order: stored ones reused, missing ones computed on ``pool``.
 
     Each computed row is persisted in ``store`` as soon as its chunk returns, so an interruption
@@ -431,8 +462,10 @@ def execute(tasks: Iterable[RunTask], pool: Pool, store: RowStore | None = None,
     fn = _ChunkRunner(keep)
     for chunk, result in pool.map_unordered(fn, _chunks(pending, pool.workers)):
         if isinstance(result, BaseException):
-            result = [(_failure_row(t, "failed", f"the worker running it died ({type(result).__name__}: "
-                                                  f"{result})"), None) for t in chunk]
+            result = [
+                (_failure_row(t, "failed", f"the worker running it died ({type(result).__name__}: {result})"), None)
+                for t in chunk
+            ]
         for row, dataset in result:
             store.put(row, dataset)
             state.done += 1

@@ -48,9 +48,26 @@ from ..scenarios.overrides import apply_values
 from ..synthesis.specs import scenario_key
 from .runs import Pool, RowStore, RunTask, SweepProgress, execute
 
-__all__ = ["Distribution", "Variant", "RandomAxes", "SweepSpec", "SweepRun", "load_sweep", "parse_sweep",
-           "base_document", "expand", "prepare", "SweepDirectory", "sweep_directory", "run_sweep", "summarize",
-           "write_table", "read_table", "flatten", "DEFAULT_LIMIT"]
+__all__ = [
+    "Distribution",
+    "Variant",
+    "RandomAxes",
+    "SweepSpec",
+    "SweepRun",
+    "load_sweep",
+    "parse_sweep",
+    "base_document",
+    "expand",
+    "prepare",
+    "SweepDirectory",
+    "sweep_directory",
+    "run_sweep",
+    "summarize",
+    "write_table",
+    "read_table",
+    "flatten",
+    "DEFAULT_LIMIT",
+]
 
 DEFAULT_LIMIT = 1000
 """Sweeps of more runs than this need ``--yes`` (``formationkit sweep``)."""
@@ -105,7 +122,7 @@ class Distribution(_Strict):
                 raise ValueError(f"{name} = [{lo}, {hi}]: expected lo < hi")
             if name == "loguniform" and lo <= 0:
                 raise ValueError(f"loguniform = [{lo}, {hi}]: expected 0 < lo")
-        if name == "integers" and not all(-2 ** 63 <= v < 2 ** 63 - 1 for v in self.integers):
+        if name == "integers" and not all(-(2**63) <= v < 2**63 - 1 for v in self.integers):
             raise ValueError(f"integers = {list(self.integers)}: expected bounds within 64-bit integers")
         if name == "integers" and self.integers[0] > self.integers[1]:
             raise ValueError(f"integers = {list(self.integers)}: expected lo <= hi (both included)")
@@ -142,14 +159,15 @@ class RandomAxes(_Strict):
         if isinstance(data, dict) and "keys" not in data:
             rest = {k: v for k, v in data.items() if k not in ("draws", "seed")}
             data = {k: v for k, v in data.items() if k in ("draws", "seed")} | {
-                "keys": flatten(rest, lambda k, v: any(d in v for d in _DISTRIBUTIONS))}
+                "keys": flatten(rest, lambda k, v: any(d in v for d in _DISTRIBUTIONS))
+            }
         return data
 
     @field_validator("keys")
     @classmethod
     def _some(cls, keys):
         if not keys:
-            raise ValueError("[random] has no keys to draw: add e.g. \"protocol.c0\" = { uniform = [0.5, 2.0] }")
+            raise ValueError('[random] has no keys to draw: add e.g. "protocol.c0" = { uniform = [0.5, 2.0] }')
         return keys
 
 
@@ -199,7 +217,7 @@ class SweepSpec(_Strict):
         if isinstance(v, int):
             if v < 1:
                 raise ValueError(f"seeds = {v}: expected at least 1 (the seeds 0..n-1) or a list")
-            if v > 10 ** 6:
+            if v > 10**6:
                 raise ValueError(f"seeds = {v}: expected at most 1000000 seeds")
             return list(range(v))
         if isinstance(v, list) and not v:
@@ -231,8 +249,11 @@ class SweepSpec(_Strict):
         names = [v.name for v in self.variants]
         if len(set(names)) != len(names):
             raise ValueError(f"variants: names must be unique (got {names})")
-        axes = {"[grid]": set(self.grid), "[random]": set(self.random.keys) if self.random else set(),
-                "seeds": {"seed"} if self.seeds is not None else set()}
+        axes = {
+            "[grid]": set(self.grid),
+            "[random]": set(self.random.keys) if self.random else set(),
+            "seeds": {"seed"} if self.seeds is not None else set(),
+        }
         axes["[set]"] = set(self.set)
         for (a, ka), (b, kb) in itertools.combinations(axes.items(), 2):
             if ka & kb:
@@ -246,8 +267,12 @@ class SweepSpec(_Strict):
     @property
     def count(self) -> int:
         """The number of runs, without expanding them."""
-        return (max(1, len(self.variants)) * math.prod(len(v) for v in self.grid.values())
-                * (self.random.draws if self.random else 1) * (len(self.seeds) if self.seeds else 1))
+        return (
+            max(1, len(self.variants))
+            * math.prod(len(v) for v in self.grid.values())
+            * (self.random.draws if self.random else 1)
+            * (len(self.seeds) if self.seeds else 1)
+        )
 
     def resolved(self, base: dict) -> SweepSpec:
         """This spec with its base scenario inline (what ``DIR/sweep.toml`` holds)."""
@@ -258,9 +283,10 @@ class SweepSpec(_Strict):
         data = self.model_dump(mode="json", exclude_none=True)
         if self.random is not None:
             data["random"] = {"draws": self.random.draws, "seed": self.random.seed} | {
-                k: d.model_dump(mode="json", exclude_none=True) for k, d in self.random.keys.items()}
+                k: d.model_dump(mode="json", exclude_none=True) for k, d in self.random.keys.items()
+            }
         base = data.pop("base", None)
-        return tomli_w.dumps(data if base is None else data | {"base": base})    # the axes first, the base last
+        return tomli_w.dumps(data if base is None else data | {"base": base})  # the axes first, the base last
 
     @property
     def hash(self) -> str:
@@ -275,8 +301,10 @@ def _format_errors(source: str, err: ValidationError) -> str:
         loc = ".".join(str(p) for p in e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            msg = ("unknown key; a sweep file has scenario, seeds, [set], [grid], [random] and [[variants]] "
-                   "(the scenario's own keys go under [set] or [grid] as dotted keys)")
+            msg = (
+                "unknown key; a sweep file has scenario, seeds, [set], [grid], [random] and [[variants]] "
+                "(the scenario's own keys go under [set] or [grid] as dotted keys)"
+            )
         shown = "(missing)" if e["type"] == "missing" else repr(e.get("input"))
         if len(shown) > 80:
             shown = shown[:77] + "..."
@@ -326,11 +354,13 @@ def base_document(spec: SweepSpec) -> dict:
     path = Path(spec.scenario)
     try:
         found = path.is_file()
-    except OSError as exc:                  # e.g. a name too long for the file system
+    except OSError as exc:  # e.g. a name too long for the file system
         raise ScenarioError(f"scenario = {spec.scenario[:80]!r}: not a usable file name ({exc.strerror})") from None
     if not found:
-        raise ScenarioError(f"scenario = {spec.scenario!r}: neither a scenario file nor a built-in scenario; "
-                            f"built-in names: {', '.join(builtin_names())}")
+        raise ScenarioError(
+            f"scenario = {spec.scenario!r}: neither a scenario file nor a built-in scenario; "
+            f"built-in names: {', '.join(builtin_names())}"
+        )
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -383,8 +413,9 @@ def expand(spec: SweepSpec) -> list[SweepRun]:
     return runs
 
 
-def prepare(spec: SweepSpec, *, source: str, limit: int = DEFAULT_LIMIT, yes: bool = False,
-            measures: tuple[Callable, ...] = ()) -> list[RunTask]:
+def prepare(
+    spec: SweepSpec, *, source: str, limit: int = DEFAULT_LIMIT, yes: bool = False, measures: tuple[Callable, ...] = ()
+) -> list[RunTask]:
     """Validate every run's scenario before any run starts; one :class:`RunTask` per run.
 
     Raises
@@ -395,8 +426,10 @@ def prepare(spec: SweepSpec, *, source: str, limit: int = DEFAULT_LIMIT, yes: bo
         same scenario.
     """
     if spec.count > limit and not yes:
-        raise ScenarioError(f"{source}: the sweep has {spec.count} runs, more than the limit of {limit}: "
-                            "pass --yes to run it (or --limit N), or shrink the grid")
+        raise ScenarioError(
+            f"{source}: the sweep has {spec.count} runs, more than the limit of {limit}: "
+            "pass --yes to run it (or --limit N), or shrink the grid"
+        )
     base = base_document(spec)
     tasks, seen = [], {}
     for run in expand(spec):
@@ -408,8 +441,10 @@ def prepare(spec: SweepSpec, *, source: str, limit: int = DEFAULT_LIMIT, yes: bo
             raise ScenarioError(text if text.startswith(where) else f"{where}: {text}") from None
         key = scenario_key(scenario)
         if key in seen:
-            raise ScenarioError(f"{source}: {run.label} is the same scenario as {seen[key]} (content key "
-                                f"{key[:12]}...): drop one of the values that make them equal")
+            raise ScenarioError(
+                f"{source}: {run.label} is the same scenario as {seen[key]} (content key "
+                f"{key[:12]}...): drop one of the values that make them equal"
+            )
         seen[key] = run.label
         tasks.append(RunTask(key=key, label=run.label, values=run.values, scenario=scenario, measures=measures))
     return tasks
@@ -427,7 +462,7 @@ def write_table(rows: list[dict], path: Path, leading: tuple[str, ...] = ()) -> 
     cells = {c: [row.get(c) for row in rows] for c in columns}
     for c, values in cells.items():
         kinds = {type(v) for v in values if v is not None}
-        if len(kinds) > 1 and not kinds <= {int, float}:     # e.g. a grid of numbers and expressions
+        if len(kinds) > 1 and not kinds <= {int, float}:  # e.g. a grid of numbers and expressions
             cells[c] = [v if v is None or isinstance(v, str) else json.dumps(v) for v in values]
     table = pa.table(cells) if cells else pa.table({})
     with atomic_file(path, ".parquet") as tmp:
@@ -449,23 +484,33 @@ class SweepDirectory:
     that is not a study directory; nothing is written until :meth:`create`.
     """
 
-    def __init__(self, path: Path, spec_text: str, spec_hash: str, spec_name: str = "sweep.toml",
-                 load_hash: Callable[[Path], str] | None = None) -> None:
+    def __init__(
+        self,
+        path: Path,
+        spec_text: str,
+        spec_hash: str,
+        spec_name: str = "sweep.toml",
+        load_hash: Callable[[Path], str] | None = None,
+    ) -> None:
         self.path, self.spec_text, self.spec_hash, self.spec_name = Path(path), spec_text, spec_hash, spec_name
         spec_file = self.path / spec_name
         if spec_file.is_file():
             try:
                 old = load_hash(spec_file) if load_hash is not None else _text_hash(spec_file.read_text())
             except (FormationError, OSError) as exc:
-                raise FormationError(f"{spec_file}: cannot read the study it holds ({exc}); choose another -o") from None
+                raise FormationError(
+                    f"{spec_file}: cannot read the study it holds ({exc}); choose another -o"
+                ) from None
             if old != spec_hash:
                 raise FormationError(
                     f"{self.path} holds the results of another study ({spec_name} differs: spec hash "
                     f"{old[:12]}... against {spec_hash[:12]}...); choose another -o, or delete {self.path} to start over"
                 )
         elif self.path.exists() and any(self.path.iterdir()):
-            raise FormationError(f"{self.path} exists and is not a study directory (no {spec_name}); "
-                                 "choose another -o (nothing was written)")
+            raise FormationError(
+                f"{self.path} exists and is not a study directory (no {spec_name}); "
+                "choose another -o (nothing was written)"
+            )
 
     @property
     def rows(self) -> Path:
@@ -514,9 +559,15 @@ def summarize(rows: list[dict]) -> dict:
     return counts
 
 
-def run_sweep(spec: SweepSpec, directory: SweepDirectory | None, pool: Pool, tasks: list[RunTask],
-              progress: Callable[[SweepProgress], None] | None = None, trajectories: bool = False,
-              figures: bool = True) -> list[dict]:
+def run_sweep(
+    spec: SweepSpec,
+    directory: SweepDirectory | None,
+    pool: Pool,
+    tasks: list[RunTask],
+    progress: Callable[[SweepProgress], None] | None = None,
+    trajectories: bool = False,
+    figures: bool = True,
+) -> list[dict]:
     """Run the prepared ``tasks`` of ``spec`` and write the directory's table (and figures).
 
     The table is consolidated atomically even when the sweep is interrupted, from the rows
@@ -525,8 +576,16 @@ def run_sweep(spec: SweepSpec, directory: SweepDirectory | None, pool: Pool, tas
     store = directory.store(trajectories) if directory is not None else None
     if directory is not None:
         directory.create()
-    leading = ("run", *(["variant"] if spec.variants else []), *spec.grid,
-               *(spec.random.keys if spec.random else ()), "seed", "key", "status", "message")
+    leading = (
+        "run",
+        *(["variant"] if spec.variants else []),
+        *spec.grid,
+        *(spec.random.keys if spec.random else ()),
+        "seed",
+        "key",
+        "status",
+        "message",
+    )
     finished = False
     try:
         rows = execute(tasks, pool, store, progress, keep_trajectories=trajectories)
@@ -542,4 +601,3 @@ def run_sweep(spec: SweepSpec, directory: SweepDirectory | None, pool: Pool, tas
 
         plot_sweep(rows, [*spec.grid, *(spec.random.keys if spec.random else ())], directory.figures)
     return rows
-

@@ -32,8 +32,10 @@ def random_graphs(n_followers: int, count: int, seed: int = 0, max_degree: float
     draws them all, so a family is reproducible.
     """
     if count < 1 or n_followers < 1 or max_degree < 1:
-        raise FormationError(f"graphs = {count}, followers = {n_followers}, max degree = {max_degree}: "
-                             "expected at least 1 graph, 1 follower and a mean in-degree >= 1")
+        raise FormationError(
+            f"graphs = {count}, followers = {n_followers}, max degree = {max_degree}: "
+            "expected at least 1 graph, 1 follower and a mean in-degree >= 1"
+        )
     rng = np.random.default_rng(seed)
     out = []
     for k, degree in enumerate(np.linspace(1.0, max_degree, count)):
@@ -47,16 +49,28 @@ def topology_measures(plan, trajectory) -> dict:
     """Row columns of the topology studies: mean in-degree, leader links, ``G`` of Lemma 4.2, convergence rate."""
     report, topo = plan.topology_report, plan.topology
     g = np.asarray(report.G, float) if report.G is not None else None
-    return {"mean_in_degree": topo.n_edges / topo.n_followers, "leader_links": len(report.leader_neighbours),
-            "g_min": None if g is None else float(g.min()), "g_max": None if g is None else float(g.max()),
-            "convergence_rate": convergence_rate(trajectory)}
+    return {
+        "mean_in_degree": topo.n_edges / topo.n_followers,
+        "leader_links": len(report.leader_neighbours),
+        "g_min": None if g is None else float(g.min()),
+        "g_max": None if g is None else float(g.max()),
+        "convergence_rate": convergence_rate(trajectory),
+    }
 
 
-def convergence_study(base: str = "ch4-ex1", graphs: int = 12, seed: int = 0, t_end: float = 20.0,
-                      max_degree: float = 3.5, n_followers: int = 8) -> SweepSpec:
+def convergence_study(
+    base: str = "ch4-ex1",
+    graphs: int = 12,
+    seed: int = 0,
+    t_end: float = 20.0,
+    max_degree: float = 3.5,
+    n_followers: int = 8,
+) -> SweepSpec:
     """The sweep of :func:`convergence_study`'s docstring: one variant per random graph of ``n_followers``."""
-    variants = [Variant(name=name, set={"graph.followers": n_followers, "graph.edges": edges})
-                for name, edges in random_graphs(n_followers, graphs, seed, max_degree)]
+    variants = [
+        Variant(name=name, set={"graph.followers": n_followers, "graph.edges": edges})
+        for name, edges in random_graphs(n_followers, graphs, seed, max_degree)
+    ]
     return SweepSpec(scenario=base, set={"simulation.t_end": float(t_end)}, variants=variants)
 
 
@@ -70,9 +84,18 @@ def rank_correlation(x, y) -> float | None:
     return float(spearmanr([a for a, _ in pairs], [b for _, b in pairs]).statistic)
 
 
-def delay_margin_study(base_document: dict, graphs: int = 5, seed: int = 0, max_degree: float = 3.5,
-                       band: float | None = None, upper: float = 1.0, iterations: int = 6,
-                       pool: Pool | None = None, store: RowStore | None = None, progress=None) -> list[dict]:
+def delay_margin_study(
+    base_document: dict,
+    graphs: int = 5,
+    seed: int = 0,
+    max_degree: float = 3.5,
+    band: float | None = None,
+    upper: float = 1.0,
+    iterations: int = 6,
+    pool: Pool | None = None,
+    store: RowStore | None = None,
+    progress=None,
+) -> list[dict]:
     """Output- and input-delay margins of each graph of a random leader-rooted family, one row per graph.
 
     The base document's follower count and the rest of its scenario are kept; each graph is designed
@@ -95,14 +118,22 @@ def delay_margin_study(base_document: dict, graphs: int = 5, seed: int = 0, max_
         except FormationError as exc:
             raise FormationError(f"graph {name}: {exc}") from None
     band_v = band if band is not None else next(iter(plans.values())).scenario.metrics.settling_band
-    searches = delay_margins(plans, band_v, upper, iterations, pool=pool, store=store, progress=progress,
-                             require_settled=False)
+    searches = delay_margins(
+        plans, band_v, upper, iterations, pool=pool, store=store, progress=progress, require_settled=False
+    )
     rows = []
     for name, plan in plans.items():
         found = {s.which: s.margin for s in searches if s.label == name}
-        rows.append({"graph": name, "lambda0": plan.topology_report.lambda0,
-                     "mean_in_degree": plan.topology.n_edges / n,
-                     "settles": found["output_delay"] is not None,
-                     "output_delay_margin": found["output_delay"], "input_delay_margin": found["input_delay"],
-                     "band": band_v, "upper": upper})
+        rows.append(
+            {
+                "graph": name,
+                "lambda0": plan.topology_report.lambda0,
+                "mean_in_degree": plan.topology.n_edges / n,
+                "settles": found["output_delay"] is not None,
+                "output_delay_margin": found["output_delay"],
+                "input_delay_margin": found["input_delay"],
+                "band": band_v,
+                "upper": upper,
+            }
+        )
     return rows

@@ -24,15 +24,26 @@ from ..shapes.offsets import NAMED_GROUPS, ExpressionOffsets, Formation, Formati
 from .checks import check_delays
 from .specs import ExplicitStates, GroupSpec, SimulationSettings
 
-__all__ = ["keyed_error", "build_settings", "build_team", "build_topology", "build_formation", "build_leader_input",
-           "input_bound", "build_network", "build_initial_states", "check_initial_coupling"]
+__all__ = [
+    "keyed_error",
+    "build_settings",
+    "build_team",
+    "build_topology",
+    "build_formation",
+    "build_leader_input",
+    "input_bound",
+    "build_network",
+    "build_initial_states",
+    "check_initial_coupling",
+]
 
 
 def build_settings(scenario: Scenario) -> SimulationSettings:
     s = scenario.simulation
     try:
-        return SimulationSettings(s.t_end, s.dt, s.save_every or s.dt, s.integrator, s.rtol, s.atol,
-                                  s.divergence_limit, s.engine)
+        return SimulationSettings(
+            s.t_end, s.dt, s.save_every or s.dt, s.integrator, s.rtol, s.atol, s.divergence_limit, s.engine
+        )
     except FormationError as exc:
         raise ScenarioError(str(exc)) from None
 
@@ -62,8 +73,7 @@ def _fleet_tables(scenario: Scenario, virtual_leader: bool = False) -> list[tupl
     for where, name, _, nodes, _ in out:
         for i in nodes:
             if i > N:
-                raise ScenarioError(f"{where}.nodes lists node {i}: the graph has nodes 0..{N} "
-                                    f"(graph.followers = {N})")
+                raise ScenarioError(f"{where}.nodes lists node {i}: the graph has nodes 0..{N} (graph.followers = {N})")
             if i in owner:
                 raise ScenarioError(f"node {i} is in two groups, {owner[i]!r} and {name!r}: give each node one group")
             owner[i] = name
@@ -93,8 +103,11 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
             leader_input=tuple(leader.input) if carries_leader and leader.input is not None else None,
         )
         params = table.plant_params()
-        params_where = where if table.kind == "linear" else (
-            f"{where}.quadrotor" if table.kind == "quadrotor" else f"{where}.params")
+        params_where = (
+            where
+            if table.kind == "linear"
+            else (f"{where}.quadrotor" if table.kind == "quadrotor" else f"{where}.params")
+        )
         try:
             plant = entry.build(params, context)
         except ScenarioError:
@@ -110,8 +123,14 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
     model = groups[0].plant.model
     for g in groups[1:]:
         m = g.plant.model
-        if not (m.A.shape == model.A.shape and m.B.shape == model.B.shape and m.C.shape == model.C.shape
-                and np.allclose(m.A, model.A) and np.allclose(m.B, model.B) and np.allclose(m.C, model.C)):
+        if not (
+            m.A.shape == model.A.shape
+            and m.B.shape == model.B.shape
+            and m.C.shape == model.C.shape
+            and np.allclose(m.A, model.A)
+            and np.allclose(m.B, model.B)
+            and np.allclose(m.C, model.C)
+        ):
             raise ScenarioError(
                 f"group {g.name!r} ({g.kind}) has a linear model (4.4) different from group {groups[0].name!r} "
                 f"({groups[0].kind}): the protocols of chapter 4 need one model (A, B, C) for every agent; "
@@ -122,8 +141,9 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
 
 def build_initial_states(scenario: Scenario, team: tuple[GroupSpec, ...], *, virtual_leader: bool = False):
     """Per group, the initial follower states: expressions in ``(i, eta)`` or explicit states."""
-    tables = {name: (where, nodes, initial) for where, name, _, nodes, initial in
-              _fleet_tables(scenario, virtual_leader)}
+    tables = {
+        name: (where, nodes, initial) for where, name, _, nodes, initial in _fleet_tables(scenario, virtual_leader)
+    }
     out = []
     for g in team:
         where, nodes, initial = tables[g.name]
@@ -134,8 +154,10 @@ def build_initial_states(scenario: Scenario, team: tuple[GroupSpec, ...], *, vir
             out.append(None)
             continue
         if initial is None:
-            raise ScenarioError(f"{key} is missing: give the initial states of group {g.name!r} "
-                                f"({n_states} expressions in i and eta), or a top-level [initial] table")
+            raise ScenarioError(
+                f"{key} is missing: give the initial states of group {g.name!r} "
+                f"({n_states} expressions in i and eta), or a top-level [initial] table"
+            )
         if initial and isinstance(initial[0], list):
             states = np.asarray(initial, dtype=float)
             if states.shape != (m, n_states):
@@ -206,8 +228,15 @@ def build_formation(scenario: Scenario, agent: LinearAgent) -> Formation:
                     f"made of stacked output derivatives (n = {agent.n} a multiple of q); give offsets h instead"
                 )
             n_anchors = fs.n_anchors or N
-            offsets = PolygonOffsets(tuple(fs.anchor), n_anchors, _groups(ph.groups, N, f"{where}.groups"),
-                                     str(ph.scale), str(fs.omega), agent.n // q, where=where)
+            offsets = PolygonOffsets(
+                tuple(fs.anchor),
+                n_anchors,
+                _groups(ph.groups, N, f"{where}.groups"),
+                str(ph.scale),
+                str(fs.omega),
+                agent.n // q,
+                where=where,
+            )
         phases.append(FormationPhase(start, end, offsets))
         start = end
     return Formation(tuple(phases))
@@ -219,10 +248,12 @@ def build_leader_input(scenario: Scenario, agent: LinearAgent, extra: int) -> Ex
     if spec is None:
         return None
     if extra and len(spec) in range(agent.p, agent.p + extra + 1):
-        spec = spec[: agent.p]          # the rest is read by the leader's plant (a quadrotor's vertical acceleration)
+        spec = spec[: agent.p]  # the rest is read by the leader's plant (a quadrotor's vertical acceleration)
     elif len(spec) != agent.p:
-        raise ScenarioError(f"leader.input has {len(spec)} entries: expected p = {agent.p} (one per input)"
-                            + (f" or up to p + {extra} (with the leader vehicle's own inputs)" if extra else ""))
+        raise ScenarioError(
+            f"leader.input has {len(spec)} entries: expected p = {agent.p} (one per input)"
+            + (f" or up to p + {extra} (with the leader vehicle's own inputs)" if extra else "")
+        )
     u0 = ExpressionVector.from_strings(spec, symbols=("t",), where="leader.input")
     return None if u0.is_constant and not np.any(u0(0.0)) else u0
 
@@ -251,9 +282,19 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
     schedule = None
     faults = [(f.time, f.link, f.agent) for f in net.faults]
     if net.schedule is not None or faults:
-        intervals = [(it.start, it.edges) for it in net.schedule] if net.schedule is not None else \
-            [(0.0, [[int(j), int(i), float(w)] for j, i, w in zip(topology.sources, topology.targets,
-                                                                  topology.weights)])]
+        intervals = (
+            [(it.start, it.edges) for it in net.schedule]
+            if net.schedule is not None
+            else [
+                (
+                    0.0,
+                    [
+                        [int(j), int(i), float(w)]
+                        for j, i, w in zip(topology.sources, topology.targets, topology.weights)
+                    ],
+                )
+            ]
+        )
         schedule = TopologySchedule.build(topology.n_followers, intervals, faults)
     output_delay = PiecewiseDelay(net.output_delay, where="network.output_delay")
     input_delay = PiecewiseDelay(net.input_delay, where="network.input_delay")
@@ -306,5 +347,7 @@ def check_initial_coupling(c_expr: ExpressionVector, n_followers: int, lower: fl
     ok = worst >= lower if lower > 0 else worst > 0
     if not ok:
         need = f">= {lower:g} (Theorem 4.27)" if lower > 0 else "> 0"
-        raise AssumptionError(f"protocol.c0 = {c_expr.exprs[0]} gives c_i(0) = {worst:g} for some follower: "
-                              f"the initial coupling weights must be {need}")
+        raise AssumptionError(
+            f"protocol.c0 = {c_expr.exprs[0]} gives c_i(0) = {worst:g} for some follower: "
+            f"the initial coupling weights must be {need}"
+        )

@@ -12,12 +12,30 @@ import numpy as np
 from ..errors import AssumptionError, ScenarioError
 from ..expressions import require_finite
 
-__all__ = ["uncontrollable_modes", "unobservable_modes", "require_stabilizable", "require_detectable",
-           "time_grid", "check_time_expressions", "check_formation_offsets", "check_initial_expressions",
-           "check_coupling_expression", "check_plant_profiles", "check_delays", "check_path", "check_dynamic_shape",
-           "check_shape_table", "check_encloses_area", "require_finite_flow",
-           "check_start_positions", "memory_budget",
-           "recording_floats_per_sample", "check_recording_memory", "DEFAULT_MEMORY_BUDGET", "MAX_GRID_POINTS"]
+__all__ = [
+    "uncontrollable_modes",
+    "unobservable_modes",
+    "require_stabilizable",
+    "require_detectable",
+    "time_grid",
+    "check_time_expressions",
+    "check_formation_offsets",
+    "check_initial_expressions",
+    "check_coupling_expression",
+    "check_plant_profiles",
+    "check_delays",
+    "check_path",
+    "check_dynamic_shape",
+    "check_shape_table",
+    "check_encloses_area",
+    "require_finite_flow",
+    "check_start_positions",
+    "memory_budget",
+    "recording_floats_per_sample",
+    "check_recording_memory",
+    "DEFAULT_MEMORY_BUDGET",
+    "MAX_GRID_POINTS",
+]
 
 
 def _rank_deficient_modes(A: np.ndarray, M: np.ndarray, *, side: str, rtol: float) -> list[complex]:
@@ -28,9 +46,8 @@ def _rank_deficient_modes(A: np.ndarray, M: np.ndarray, *, side: str, rtol: floa
     for s in np.linalg.eigvals(A):
         block = np.hstack([s * np.eye(n) - A, M]) if side == "right" else np.vstack([s * np.eye(n) - A, M])
         sv = np.linalg.svd(block, compute_uv=False)
-        if sv[n - 1] <= rtol * scale:
-            if not any(abs(s - m) <= 1e-8 * scale for m in modes):
-                modes.append(complex(s))
+        if sv[n - 1] <= rtol * scale and not any(abs(s - m) <= 1e-8 * scale for m in modes):
+            modes.append(complex(s))
     return modes
 
 
@@ -101,12 +118,22 @@ def time_grid(settings, start: float = 0.0, end: float | None = None) -> np.ndar
 
 def _grid_text(settings, start: float = 0.0, end: float | None = None, shift: float = 0.0, symbol: str = "t") -> str:
     stop = settings.t_end if end is None else min(float(end), settings.t_end)
-    return (f"for {symbol} in [{start - shift:g}, {stop - shift:g}] s (the run's time grid, "
-            f"dt/2 = {settings.dt / 2:g} s)")
+    return (
+        f"for {symbol} in [{start - shift:g}, {stop - shift:g}] s (the run's time grid, dt/2 = {settings.dt / 2:g} s)"
+    )
 
 
-def check_time_expressions(vector, keys, settings, *, start: float = 0.0, end: float | None = None,
-                           shift: float = 0.0, symbol: str = "t", also_derivatives: int = 0) -> None:
+def check_time_expressions(
+    vector,
+    keys,
+    settings,
+    *,
+    start: float = 0.0,
+    end: float | None = None,
+    shift: float = 0.0,
+    symbol: str = "t",
+    also_derivatives: int = 0,
+) -> None:
     """Refuse expressions in one time symbol that are not finite on the run's grid in ``[start, end)``.
 
     ``shift`` is subtracted from the run's time (a mission's task time ``tau = t - switch_time``);
@@ -149,14 +176,15 @@ def check_formation_offsets(formation, settings, where: str = "formation") -> No
             require_finite(off.h + off.hdot, {"t": grid, "i": followers}, keys=keys, what=what + ", every follower")
             continue
         coeffs, curve = getattr(off, "_coeffs", None), getattr(off, "_curve", None)
-        if coeffs is None or curve is None:                  # an offset kind of its own: sample it
+        if coeffs is None or curve is None:  # an offset kind of its own: sample it
             for t in grid[:: max(1, grid.size // 2000)]:
                 h, hdot = off.evaluate(float(t))
                 if not (np.isfinite(h).all() and np.isfinite(hdot).all()):
                     raise ScenarioError(f"{key}: the formation offsets are not finite at t = {t:g} s")
             continue
         keys = [f"{where}.omega (its integral phi(t))"] + [
-            f"{key}.scale or {where}.omega (derivative coefficient {j})" for j in range(len(coeffs) - 1)]
+            f"{key}.scale or {where}.omega (derivative coefficient {j})" for j in range(len(coeffs) - 1)
+        ]
         require_finite(coeffs, {"t": grid}, keys=keys, what=what)
         sampled = grid[:: max(1, grid.size // 4096)]
         with np.errstate(all="ignore"):
@@ -164,21 +192,26 @@ def check_formation_offsets(formation, settings, where: str = "formation") -> No
         beta = 2 * np.pi * np.arange(off.n_anchors) / off.n_anchors
         theta = (phi[:, None] + beta[None, :]).ravel() if phi.size else beta
         q = len(off.anchor)
-        keys = [f"{where}.anchor[{j % q}]" + ("" if j < q else f" (its derivative {j // q} in theta)")
-                for j in range(len(curve))]
+        keys = [
+            f"{where}.anchor[{j % q}]" + ("" if j < q else f" (its derivative {j // q} in theta)")
+            for j in range(len(curve))
+        ]
         require_finite(curve, {"theta": theta}, keys=keys, what="at the anchors' angles over the run")
 
 
 def check_initial_expressions(followers, team, scenario) -> None:
     """Initial-state expressions finite for every follower of their group and every ``eta`` in [0, 1)."""
-    for k, (group, spec) in enumerate(zip(team, followers)):
+    for _k, (group, spec) in enumerate(zip(team, followers)):
         if spec is None or not hasattr(spec, "exprs"):
             continue
         key = "initial.x" if scenario.agents is not None else _group_key(scenario, group.name, "initial")
         nodes = np.asarray(group.nodes, dtype=float)
-        require_finite(spec, {"i": nodes[nodes > 0], "eta": ETA_GRID},
-                       keys=[f"{key}[{c}]" for c in range(len(spec))],
-                       what="for every follower i of the group and eta in [0, 1)")
+        require_finite(
+            spec,
+            {"i": nodes[nodes > 0], "eta": ETA_GRID},
+            keys=[f"{key}[{c}]" for c in range(len(spec))],
+            what="for every follower i of the group and eta in [0, 1)",
+        )
 
 
 def _group_key(scenario, name: str, leaf: str) -> str:
@@ -190,8 +223,12 @@ def _group_key(scenario, name: str, leaf: str) -> str:
 
 def check_coupling_expression(coupling, n_followers: int, key: str = "protocol.c0") -> None:
     """``c_i(0)`` finite for every follower and ``eta`` in [0, 1)."""
-    require_finite(coupling, {"i": np.arange(1, n_followers + 1, dtype=float), "eta": ETA_GRID}, keys=[key],
-                   what="for every follower i and eta in [0, 1)")
+    require_finite(
+        coupling,
+        {"i": np.arange(1, n_followers + 1, dtype=float), "eta": ETA_GRID},
+        keys=[key],
+        what="for every follower i and eta in [0, 1)",
+    )
 
 
 def check_plant_profiles(team, scenario, settings) -> None:
@@ -201,9 +238,15 @@ def check_plant_profiles(team, scenario, settings) -> None:
         profile = getattr(group.plant, "altitude", None)
         if profile is None or not hasattr(profile, "exprs"):
             continue
-        source = ("leader.input (the leader's vertical acceleration)" if int(group.nodes[0]) == 0 else
-                  (_group_key(scenario, group.name, "quadrotor.altitude") if scenario.groups else
-                   "agents.quadrotor.altitude"))
+        source = (
+            "leader.input (the leader's vertical acceleration)"
+            if int(group.nodes[0]) == 0
+            else (
+                _group_key(scenario, group.name, "quadrotor.altitude")
+                if scenario.groups
+                else "agents.quadrotor.altitude"
+            )
+        )
         names = ("Z_r", "dZ_r/dt", "d2Z_r/dt2")
         keys = [f"{source}: altitude profile {names[j] if j < 3 else j}" for j in range(len(profile))]
         check_time_expressions(profile, keys, settings)
@@ -223,20 +266,21 @@ def check_path(path, settings, switch_time: float, where: str = "mission.path") 
     names = [f"{n}{d}" for d in ("", " (its velocity)", " (its acceleration)") for n in ("x", "y", "z", "psi")]
     for k, stacked in enumerate(path._derivatives):
         keys = [f"{where}[{k}].{n}" for n in names]
-        if k == 0:              # the leader holds the path's start during task 1
+        if k == 0:  # the leader holds the path's start during task 1
             require_finite(stacked, {"t": np.zeros(1)}, keys=keys, what="at the path's start (tau = 0)")
-        check_time_expressions(stacked, keys, settings, start=starts[k], end=ends[k], shift=switch_time,
-                               symbol="t")
+        check_time_expressions(stacked, keys, settings, start=starts[k], end=ends[k], shift=switch_time, symbol="t")
 
 
 def check_dynamic_shape(dynamic, settings, switch_time: float, where: str = "mission.shape") -> None:
     """The time-varying EFD coefficients (2.3) and their two derivatives finite during task 2."""
     d, n = dynamic.dim, dynamic.n_harmonics
     letters = "ABCD" if d == 2 else "ABCDEF"
-    keys = [f"{where}.center[{c}]" for c in range(d)] + [
-        f"{where}.tvf.{L}[{k}]" for L in letters for k in range(n)]
-    for vector, suffix in ((dynamic.coefficients, ""), (dynamic._dt, " (its first time derivative)"),
-                           (dynamic._dt2, " (its second time derivative)")):   # derived once, by DynamicEFD
+    keys = [f"{where}.center[{c}]" for c in range(d)] + [f"{where}.tvf.{L}[{k}]" for L in letters for k in range(n)]
+    for vector, suffix in (
+        (dynamic.coefficients, ""),
+        (dynamic._dt, " (its first time derivative)"),
+        (dynamic._dt2, " (its second time derivative)"),
+    ):  # derived once, by DynamicEFD
         check_time_expressions(vector, [k + suffix for k in keys], settings, shift=switch_time)
 
 
@@ -251,8 +295,10 @@ def check_shape_table(table, letters: str, where: str = "mission.shape") -> None
         values = np.asarray(getattr(table, name), dtype=float)
         if values.size and float(np.abs(values).max()) > MAX_SHAPE_SIZE:
             k = int(np.argmax(np.abs(values)))
-            raise ScenarioError(f"{where}.{name}[{k}] = {values[k]:g}: expected at most {MAX_SHAPE_SIZE:g} m in "
-                                "magnitude (the curve's implicit polynomial would lose all precision)")
+            raise ScenarioError(
+                f"{where}.{name}[{k}] = {values[k]:g}: expected at most {MAX_SHAPE_SIZE:g} m in "
+                "magnitude (the curve's implicit polynomial would lose all precision)"
+            )
 
 
 def check_encloses_area(points: np.ndarray, where: str = "mission.shape") -> None:
@@ -261,8 +307,10 @@ def check_encloses_area(points: np.ndarray, where: str = "mission.shape") -> Non
     x, y = points[:, 0], points[:, 1]
     area = 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
     if not area > 1e-9 * float(np.ptp(points, axis=0).max()) ** 2:
-        raise ScenarioError(f"{where}: the EFD curve encloses no area ({area:.3g} m^2): its coefficients describe a "
-                            "segment or a point; give a closed curve around an area")
+        raise ScenarioError(
+            f"{where}: the EFD curve encloses no area ({area:.3g} m^2): its coefficients describe a "
+            "segment or a point; give a closed curve around an area"
+        )
 
 
 def check_start_positions(starts: np.ndarray, key: str) -> None:
@@ -271,8 +319,9 @@ def check_start_positions(starts: np.ndarray, key: str) -> None:
     far = np.flatnonzero(~(np.abs(starts) <= MAX_SHAPE_SIZE).all(axis=0))
     if far.size:
         j = int(far[0])
-        raise ScenarioError(f"{key}: robot {j + 1} starts at {starts[:, j].tolist()}: expected coordinates within "
-                            f"{MAX_SHAPE_SIZE:g} m")
+        raise ScenarioError(
+            f"{key}: robot {j + 1} starts at {starts[:, j].tolist()}: expected coordinates within {MAX_SHAPE_SIZE:g} m"
+        )
 
 
 def require_finite_flow(ends: np.ndarray, starts: np.ndarray, equation: str, size: float) -> None:
@@ -284,16 +333,32 @@ def require_finite_flow(ends: np.ndarray, starts: np.ndarray, equation: str, siz
         bad = np.flatnonzero(~(np.abs(ends) <= reach).all(axis=0))
     if bad.size:
         j = int(bad[0])
-        raise AssumptionError(f"robot {j + 1} starting at {np.round(starts[:, j], 3).tolist()}: the deployment flow "
-                              f"{equation} diverges from there (to {ends[:, j].tolist()}: the start is too far from "
-                              "the curve for its decay rate lambda1); start it closer to the curve or lower lambda1")
+        raise AssumptionError(
+            f"robot {j + 1} starting at {np.round(starts[:, j], 3).tolist()}: the deployment flow "
+            f"{equation} diverges from there (to {ends[:, j].tolist()}: the start is too far from "
+            "the curve for its decay rate lambda1); start it closer to the curve or lower lambda1"
+        )
 
 
 # --------------------------------------------------------------------------- recording memory
 #: Default memory budget of one run's recording [bytes], overridden by ``FORMATIONKIT_MEMORY_BUDGET``.
-DEFAULT_MEMORY_BUDGET = 4 * 1024 ** 3
-_UNITS = {"": 1, "b": 1, "k": 1024, "kb": 1000, "kib": 1024, "m": 1024 ** 2, "mb": 1000 ** 2, "mib": 1024 ** 2,
-          "g": 1024 ** 3, "gb": 1000 ** 3, "gib": 1024 ** 3, "t": 1024 ** 4, "tb": 1000 ** 4, "tib": 1024 ** 4}
+DEFAULT_MEMORY_BUDGET = 4 * 1024**3
+_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1024,
+    "kb": 1000,
+    "kib": 1024,
+    "m": 1024**2,
+    "mb": 1000**2,
+    "mib": 1024**2,
+    "g": 1024**3,
+    "gb": 1000**3,
+    "gib": 1024**3,
+    "t": 1024**4,
+    "tb": 1000**4,
+    "tib": 1024**4,
+}
 
 
 def memory_budget() -> int:
@@ -312,13 +377,15 @@ def memory_budget() -> int:
     unit = match.group(2).lower() if match else None
     budget = int(float(match.group(1)) * _UNITS[unit]) if match is not None and unit in _UNITS else 0
     if budget < 1:
-        raise ScenarioError(f"FORMATIONKIT_MEMORY_BUDGET = {text!r}: expected a positive size of at least one "
-                            "byte, such as 8GiB, 500MB or a number of bytes")
+        raise ScenarioError(
+            f"FORMATIONKIT_MEMORY_BUDGET = {text!r}: expected a positive size of at least one "
+            "byte, such as 8GiB, 500MB or a number of bytes"
+        )
     return budget
 
 
 def _size(n: float) -> str:
-    for unit, scale in (("GiB", 1024 ** 3), ("MiB", 1024 ** 2), ("KiB", 1024)):
+    for unit, scale in (("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
         if n >= scale:
             return f"{n / scale:.3g} {unit}"
     return f"{n:.0f} B"
@@ -332,7 +399,7 @@ def recording_floats_per_sample(team, protocol, n_nodes: int, n_edges: int = 0) 
     for g in team:
         plant = g.plant
         m = getattr(plant, "model", None)
-        n, q, p = (int(getattr(m, name, 0)) for name in ("n", "q", "p"))   # 0: not a linear model (4.4)
+        n, q, p = (int(getattr(m, name, 0)) for name in ("n", "q", "p"))  # 0: not a linear model (4.4)
         signals = sum(int(getattr(s, "size", 1)) for s in getattr(plant, "signals", ()))
         per += len(g.nodes) * (int(plant.n_states) + signals + 3 * n + 2 * q + 2 * max(p, 1))
     fields = sum(int(f.size) for f in getattr(protocol, "fields", ()))
@@ -340,8 +407,9 @@ def recording_floats_per_sample(team, protocol, n_nodes: int, n_edges: int = 0) 
     return per + n_nodes * fields + n_edges * edge
 
 
-def check_recording_memory(settings, floats_per_sample: int, *, budget: int | None = None,
-                           lower_bound: bool = False) -> None:
+def check_recording_memory(
+    settings, floats_per_sample: int, *, budget: int | None = None, lower_bound: bool = False
+) -> None:
     """Refuse a run whose recording would not fit the memory budget, before anything is simulated.
 
     The estimate is ``2 x 8 bytes x floats_per_sample x saved times`` (the recorded states, then the
@@ -361,11 +429,15 @@ def check_recording_memory(settings, floats_per_sample: int, *, budget: int | No
     fit = max(1, int(budget // (16.0 * max(floats_per_sample, 1))) - 2)
     save_every = settings.t_end / fit
     stride = int(np.ceil(save_every / settings.dt))
-    hint = (f"record less often (simulation.save_every = {stride * settings.dt:.6g} s or more, a multiple of dt) or "
-            f"shorten the run (simulation.t_end = {fit * settings.save_every:.6g} s or less at this save_every)"
-            if fit >= 2 else "the fleet itself is too large for the budget: fewer followers")
+    hint = (
+        f"record less often (simulation.save_every = {stride * settings.dt:.6g} s or more, a multiple of dt) or "
+        f"shorten the run (simulation.t_end = {fit * settings.save_every:.6g} s or less at this save_every)"
+        if fit >= 2
+        else "the fleet itself is too large for the budget: fewer followers"
+    )
     raise ScenarioError(
         f"simulation: the recording would need {'at least ' if lower_bound else 'about '}{_size(need)} "
         f"({samples} saved times of {floats_per_sample} floats: t_end / save_every = {settings.t_end:g} / "
         f"{settings.save_every:g}), above the memory budget of {_size(budget)}: {hint}; or raise the budget with "
-        f"the environment variable FORMATIONKIT_MEMORY_BUDGET (e.g. {int(np.ceil(need / 1024 ** 3))}GiB)")
+        f"the environment variable FORMATIONKIT_MEMORY_BUDGET (e.g. {int(np.ceil(need / 1024**3))}GiB)"
+    )

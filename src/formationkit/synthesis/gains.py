@@ -85,8 +85,7 @@ def feedback_gain(
             gain = -np.asarray(control.lqr(A, B, np.asarray(Qx, float), np.asarray(R, float))[0], float)
         except Exception as exc:
             raise DesignError(
-                f"LQR design failed ({exc}); check that (A, B) is stabilizable (Assumption 4.12), "
-                "Qx >= 0 and R > 0"
+                f"LQR design failed ({exc}); check that (A, B) is stabilizable (Assumption 4.12), Qx >= 0 and R > 0"
             ) from None
         method = "lqr"
     eig = np.linalg.eigvals(A + B @ gain)
@@ -111,5 +110,7 @@ def _check_lqr_weights(Qx: np.ndarray, R: np.ndarray, n: int, p: int) -> None:
         raise DesignError(f"gains.lqr.Q has the eigenvalue {q_min:.6g} < 0: expected Q >= 0 (positive semidefinite)")
     r_min = float(np.linalg.eigvalsh(R).min())
     if r_min <= 0:
-        raise DesignError(f"gains.lqr.R has the eigenvalue {r_min:.6g} <= 0: expected R > 0 (positive definite), "
-                          "e.g. R = [[1, 0], [0, 1]]")
+        raise DesignError(
+            f"gains.lqr.R has the eigenvalue {r_min:.6g} <= 0: expected R > 0 (positive definite), "
+            "e.g. R = [[1, 0], [0, 1]]"
+        )

@@ -154,8 +154,9 @@ def verify_observer_lmi(A: np.ndarray, C: np.ndarray, Q) -> LmiSolution:
         raise AssumptionError(f"gains.Q is {Q.shape[0]}x{Q.shape[1]}: expected {A.shape[0]}x{A.shape[0]} (n x n)")
     lhs = float(np.linalg.eigvalsh(Q @ A + A.T @ Q - 2 * C.T @ C).max())
     if not lhs < 0:
-        raise AssumptionError(f"gains.Q fails LMI (4.41): the largest eigenvalue of Q A + A^T Q - 2 C^T C is "
-                              f"{lhs:.4g}, not < 0")
+        raise AssumptionError(
+            f"gains.Q fails LMI (4.41): the largest eigenvalue of Q A + A^T Q - 2 C^T C is {lhs:.4g}, not < 0"
+        )
     return LmiSolution(Q, lhs, float(np.linalg.eigvalsh(Q).min()))
 
 
@@ -167,6 +168,7 @@ def verify_lyapunov_lmi(Acl: np.ndarray, S) -> LmiSolution:
         raise AssumptionError(f"gains.S is {S.shape[0]}x{S.shape[1]}: expected {Acl.shape[0]}x{Acl.shape[0]}")
     lhs = float(np.linalg.eigvalsh(S @ Acl + Acl.T @ S).max())
     if not lhs < 0:
-        raise AssumptionError(f"gains.S fails LMI (4.59): the largest eigenvalue of S (A + BK) + (A + BK)^T S is "
-                              f"{lhs:.4g}, not < 0")
+        raise AssumptionError(
+            f"gains.S fails LMI (4.59): the largest eigenvalue of S (A + BK) + (A + BK)^T S is {lhs:.4g}, not < 0"
+        )
     return LmiSolution(S, lhs, float(np.linalg.eigvalsh(S).min()))

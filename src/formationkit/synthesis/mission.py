@@ -27,11 +27,11 @@ from ..plants.registry import PlantContext, plant_entry
 from ..plants.virtual import VirtualLeader
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
-from ..shapes.efd import EFD, DynamicEFD
 from ..shapes.deployment import flow_endpoints
+from ..shapes.efd import EFD, DynamicEFD
 from ..shapes.geometry import self_intersections
 from ..shapes.implicit import ImplicitPolynomial, curve_residual, implicitize
-from .builders import keyed_error, build_initial_states, build_settings, build_topology
+from .builders import build_initial_states, build_settings, build_topology, keyed_error
 from .checks import (
     check_dynamic_shape,
     check_encloses_area,
@@ -94,11 +94,19 @@ class MissionPlan:
             "key": self.key,
             "mission": self.scenario.mission.kind,
             "team": [{"name": t.name, "kind": t.kind, "nodes": t.nodes.tolist()} for t in self.team],
-            "protocol": {"equation": self.law.equation,
-                         "messages": [{"name": m.name, "floats": m.size, "content": m.description}
-                                      for m in self.law.messages]},
-            "gains": {"Kx": g.Kx, "Ky": g.Ky, "Ktheta": g.Ktheta, "Kv": g.Kv, "lambda1": self.law.lambda1,
-                      "filter_time": self.law.filter_time, "switch_time": self.law.switch_time},
+            "protocol": {
+                "equation": self.law.equation,
+                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in self.law.messages],
+            },
+            "gains": {
+                "Kx": g.Kx,
+                "Ky": g.Ky,
+                "Ktheta": g.Ktheta,
+                "Kv": g.Kv,
+                "lambda1": self.law.lambda1,
+                "filter_time": self.law.filter_time,
+                "switch_time": self.law.switch_time,
+            },
             "shape": self.efd.to_dict(),
             "implicit": {"degree": self.law.H.degree, "curve_residual": curve_residual(self.law.H, self.efd)},
             "diagnostics": {"path_jumps": [j.to_dict() for j in self.path_jumps], "warnings": list(self.warnings)},
@@ -118,8 +126,9 @@ def _path(scenario: Scenario) -> PiecewisePath:
             last = float(piece.until)
             if k != len(path) - 1:
                 ends.append(last)
-        pieces.append(ExpressionVector.from_strings([piece.x, piece.y, piece.z, piece.psi], symbols=("t",),
-                                                    where=where))
+        pieces.append(
+            ExpressionVector.from_strings([piece.x, piece.y, piece.z, piece.psi], symbols=("t",), where=where)
+        )
     return PiecewisePath(tuple(ends), tuple(pieces))
 
 
@@ -127,8 +136,10 @@ def _shape(scenario: Scenario) -> tuple[EFD, DynamicEFD]:
     sh = scenario.mission.shape
     sizes = {len(sh.A), len(sh.B), len(sh.C), len(sh.D)}
     if len(sizes) != 1:
-        raise ScenarioError(f"mission.shape: A, B, C, D have {len(sh.A)}, {len(sh.B)}, {len(sh.C)}, {len(sh.D)} "
-                            "entries: expected one per harmonic, the same number for each")
+        raise ScenarioError(
+            f"mission.shape: A, B, C, D have {len(sh.A)}, {len(sh.B)}, {len(sh.C)}, {len(sh.D)} "
+            "entries: expected one per harmonic, the same number for each"
+        )
     check_shape_table(sh, "ABCD")
     try:
         efd = EFD(sh.center, sh.A, sh.B, sh.C, sh.D)
@@ -151,8 +162,9 @@ def _implicit(scenario: Scenario, efd: EFD):
     if given is None:
         return implicitize(efd)
     try:
-        return ImplicitPolynomial.from_terms([t.model_dump() for t in given], center=efd.center,
-                                             scale=0.5 * _size(efd), where="mission.shape.implicit")
+        return ImplicitPolynomial.from_terms(
+            [t.model_dump() for t in given], center=efd.center, scale=0.5 * _size(efd), where="mission.shape.implicit"
+        )
     except FormationError as exc:
         raise ScenarioError(f"mission.shape.implicit: {exc}") from None
 
@@ -161,24 +173,30 @@ def _check_simple(efd: EFD, dynamic: DynamicEFD, horizon: float, samples: int = 
     """The curve must not cross itself: the task-1 curve, and the moving one every 0.25 s of task 2."""
     grid = np.linspace(0, 2 * np.pi, samples, endpoint=False)
     if self_intersections(efd.points(grid)):
-        raise ScenarioError("mission.shape: the EFD curve crosses itself: the deployment needs a simple closed curve "
-                            "(its implicit polynomial has a branch through the crossing); change A, B, C, D")
-    if dynamic.coefficients.is_constant:    # the curve does not move: task 1's test holds for task 2
+        raise ScenarioError(
+            "mission.shape: the EFD curve crosses itself: the deployment needs a simple closed curve "
+            "(its implicit polynomial has a branch through the crossing); change A, B, C, D"
+        )
+    if dynamic.coefficients.is_constant:  # the curve does not move: task 1's test holds for task 2
         return
     taus = np.arange(0.0, max(horizon, 0.0) + 1e-9, 0.25) if horizon <= 500.0 else np.linspace(0.0, horizon, 2001)
-    for tau in taus:                        # every 0.25 s, at most 2001 times
+    for tau in taus:  # every 0.25 s, at most 2001 times
         if self_intersections(dynamic.offsets(grid, float(tau))):
-            raise ScenarioError(f"mission.shape.tvf: the curve starts crossing itself at task time {tau:g} s "
-                                f"(t = {tau:g} s after switch_time): change the time-varying vectors or shorten the run")
+            raise ScenarioError(
+                f"mission.shape.tvf: the curve starts crossing itself at task time {tau:g} s "
+                f"(t = {tau:g} s after switch_time): change the time-varying vectors or shorten the run"
+            )
 
 
 def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: float):
     """Where every robot's deployment flow (2.22) ends, and how far that is from the curve [m]."""
     _, grad = H.value_and_gradient(starts[0], starts[1])
     for j in np.flatnonzero(np.hypot(grad[:, 0], grad[:, 1]) < 1e-9):
-        raise ScenarioError(f"robot {j + 1} starts at ({starts[0, j]:g}, {starts[1, j]:g}), where grad H vanishes: "
-                            "the deployment force (2.22) is undefined there; move it")
-    with np.errstate(all="ignore"):         # a flow that overflows is refused below, not warned about
+        raise ScenarioError(
+            f"robot {j + 1} starts at ({starts[0, j]:g}, {starts[1, j]:g}), where grad H vanishes: "
+            "the deployment force (2.22) is undefined there; move it"
+        )
+    with np.errstate(all="ignore"):  # a flow that overflows is refused below, not warned about
         ends = flow_endpoints(H, starts, lambda1, epsilon)
     require_finite_flow(ends, starts, "(2.22)", _size(efd))
     curve = cKDTree(efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False)))
@@ -199,32 +217,44 @@ def design_mission(scenario: Scenario) -> MissionPlan:
     check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
     ms = scenario.mission
     if scenario.network is not None:
-        raise ScenarioError("a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
-                            "not supported for chapter-2 missions yet")
+        raise ScenarioError(
+            "a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
+            "not supported for chapter-2 missions yet"
+        )
     if scenario.groups is None or len(scenario.groups) != 2:
-        raise ScenarioError("a [mission] needs two [[groups]]: the leader (nodes = [0], kind = 'quadrotor') and "
-                            "the ground robots (every other node, kind = 'unicycle')")
+        raise ScenarioError(
+            "a [mission] needs two [[groups]]: the leader (nodes = [0], kind = 'quadrotor') and "
+            "the ground robots (every other node, kind = 'unicycle')"
+        )
     leader_table, robots_table = sorted(scenario.groups, key=lambda g: min(g.nodes))
     N = scenario.graph.followers
     if leader_table.nodes != [0] or leader_table.kind not in ("quadrotor", "virtual"):
-        raise ScenarioError(f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor or a "
-                            f"virtual leader (got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})")
+        raise ScenarioError(
+            f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor or a "
+            f"virtual leader (got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})"
+        )
     if sorted(robots_table.nodes) != list(range(1, N + 1)) or robots_table.kind != "unicycle":
-        raise ScenarioError(f"group {robots_table.name!r}: the ground robots are nodes 1..{N}, kind = 'unicycle' "
-                            f"(got kind = {robots_table.kind!r}, nodes = {robots_table.nodes})")
+        raise ScenarioError(
+            f"group {robots_table.name!r}: the ground robots are nodes 1..{N}, kind = 'unicycle' "
+            f"(got kind = {robots_table.kind!r}, nodes = {robots_table.nodes})"
+        )
     topology = build_topology(scenario)
     deaf = [i for i in range(1, N + 1) if topology.leader_weights[i - 1] <= 0]
     if deaf:
-        raise AssumptionError(f"followers {deaf} do not hear the leader: chapter 2's robots need its broadcast "
-                              f"(Assumption 1); add edges [0, i] for i in {deaf}")
+        raise AssumptionError(
+            f"followers {deaf} do not hear the leader: chapter 2's robots need its broadcast "
+            f"(Assumption 1); add edges [0, i] for i in {deaf}"
+        )
     k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
     with working_on("mission.path"):
         path = _path(scenario)
     check_path(path, settings, ms.switch_time)
     if leader_table.kind == "virtual":
         if ms.cross_coupling:
-            raise ScenarioError("mission.cross_coupling (Remark 2.8) feeds the robots' errors into a quadrotor "
-                                "leader's roll and pitch loops: a virtual leader has none; set it to 0")
+            raise ScenarioError(
+                "mission.cross_coupling (Remark 2.8) feeds the robots' errors into a quadrotor "
+                "leader's roll and pitch loops: a virtual leader has none; set it to 0"
+            )
         leader_plant = VirtualLeader(path, ms.switch_time)
     else:
         try:
@@ -233,7 +263,8 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             raise keyed_error(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
     try:
         robots_plant = plant_entry("unicycle", where=f"{k_robots}.kind").build(
-            robots_table.plant_params(), PlantContext(dt=settings.dt))
+            robots_table.plant_params(), PlantContext(dt=settings.dt)
+        )
     except FormationError as exc:
         raise keyed_error(f"{k_robots}.params", robots_table.plant_params(), exc) from None
     for where, plant in ((k_leader, leader_plant), (k_robots, robots_plant)):
@@ -241,13 +272,20 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             plant.check_step(settings.dt)
         except FormationError as exc:
             raise ScenarioError(f"simulation.dt: {exc} ({where})") from None
-    team = (GroupSpec(leader_table.name, leader_table.kind, np.array([0]), leader_plant),
-            GroupSpec(robots_table.name, "unicycle", np.arange(1, N + 1), robots_plant))
+    team = (
+        GroupSpec(leader_table.name, leader_table.kind, np.array([0]), leader_plant),
+        GroupSpec(robots_table.name, "unicycle", np.arange(1, N + 1), robots_plant),
+    )
     if len(scenario.leader.x0) != leader_plant.n_vehicle_states:
-        what = ("X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates" if leader_table.kind == "quadrotor"
-                else "x, y, z, psi and their rates")
-        raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
-                            f"{leader_plant.n_vehicle_states} states {what}")
+        what = (
+            "X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates"
+            if leader_table.kind == "quadrotor"
+            else "x, y, z, psi and their rates"
+        )
+        raise ScenarioError(
+            f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
+            f"{leader_plant.n_vehicle_states} states {what}"
+        )
     with working_on("mission.shape (its tvf expressions)"):
         efd, dynamic = _shape(scenario)
     check_dynamic_shape(dynamic, settings, ms.switch_time)
@@ -258,22 +296,41 @@ def design_mission(scenario: Scenario) -> MissionPlan:
     except FormationError as exc:
         raise ScenarioError(f"mission: {exc}") from None
     if ms.filter_time < 2 * settings.dt:
-        raise ScenarioError(f"mission.filter_time = {ms.filter_time:g} s is too small for simulation.dt = "
-                            f"{settings.dt:g} s: expected filter_time >= 2 dt")
-    law = UavUgvLaw(H, dynamic, gains, ms.lambda1, ms.filter_time, ms.epsilon, ms.switch_time,
-                    robots_plant.model.params.offset, CurveParameter(ms.curve_parameter), ms.cross_coupling)
+        raise ScenarioError(
+            f"mission.filter_time = {ms.filter_time:g} s is too small for simulation.dt = "
+            f"{settings.dt:g} s: expected filter_time >= 2 dt"
+        )
+    law = UavUgvLaw(
+        H,
+        dynamic,
+        gains,
+        ms.lambda1,
+        ms.filter_time,
+        ms.epsilon,
+        ms.switch_time,
+        robots_plant.model.params.offset,
+        CurveParameter(ms.curve_parameter),
+        ms.cross_coupling,
+    )
     jumps = tuple(path.jumps())
-    warnings = [f"the leader's path jumps at tau = {j.time:g} s by (x, y, z, psi) = "
-                f"({', '.join(f'{v:.3g}' for v in j.jump)}) [m, m, m, rad]: the cascade will see a step (Table 2.1 "
-                "as printed has such jumps; erratum E10)" for j in jumps]
+    warnings = [
+        f"the leader's path jumps at tau = {j.time:g} s by (x, y, z, psi) = "
+        f"({', '.join(f'{v:.3g}' for v in j.jump)}) [m, m, m, rad]: the cascade will see a step (Table 2.1 "
+        "as printed has such jumps; erratum E10)"
+        for j in jumps
+    ]
     start = path.evaluate(0.0)[0]
     x0 = np.asarray(scenario.leader.x0, float)
     if np.hypot(*(x0[:2] - start[:2])) > 1e-6:
-        warnings.append(f"leader.x0 ({x0[0]:g}, {x0[1]:g}) is not at the path's start ({start[0]:g}, {start[1]:g}): "
-                        "it flies there during the deployment")
+        warnings.append(
+            f"leader.x0 ({x0[0]:g}, {x0[1]:g}) is not at the path's start ({start[0]:g}, {start[1]:g}): "
+            "it flies there during the deployment"
+        )
     if np.hypot(*(start[:2] - efd.center)) > 1e-6:
-        warnings.append("the task-1 curve is not centred on the leader's hover point: the robots deploy around "
-                        f"({efd.center[0]:g}, {efd.center[1]:g}), the leader waits at ({start[0]:g}, {start[1]:g})")
+        warnings.append(
+            "the task-1 curve is not centred on the leader's hover point: the robots deploy around "
+            f"({efd.center[0]:g}, {efd.center[1]:g}), the leader waits at ({start[0]:g}, {start[1]:g})"
+        )
     followers = build_initial_states(scenario, team)
     check_initial_expressions(followers, team, scenario)
     check_recording_memory(settings, recording_floats_per_sample(team, law, N + 1))
@@ -282,19 +339,22 @@ def design_mission(scenario: Scenario) -> MissionPlan:
     ends, dist = _deployment_ends(H, efd, starts, ms.lambda1, ms.epsilon)
     size = _size(efd)
     residual = curve_residual(H, efd)
-    if residual > 1e-6 * size:              # a given polynomial (mission.shape.implicit): say what it does
-        warnings.append(f"the implicit polynomial does not vanish on its curve: max |H| = {residual:.3g} on the EFD "
-                        "curve (the printed IPF of section 2.7 lacks the y^4 term and is rounded, erratum E12): the "
-                        "robots deploy onto its zero set, ending "
-                        + ", ".join(f"{d:.2g} m" for d in dist) + " from the curve")
+    if residual > 1e-6 * size:  # a given polynomial (mission.shape.implicit): say what it does
+        warnings.append(
+            f"the implicit polynomial does not vanish on its curve: max |H| = {residual:.3g} on the EFD "
+            "curve (the printed IPF of section 2.7 lacks the y^4 term and is rounded, erratum E12): the "
+            "robots deploy onto its zero set, ending " + ", ".join(f"{d:.2g} m" for d in dist) + " from the curve"
+        )
     else:
         for j in np.flatnonzero(dist > 1e-3 * size):
             raise AssumptionError(
                 f"robot {j + 1} starting at ({starts[0, j]:g}, {starts[1, j]:g}) would deploy to "
                 f"({ends[0, j]:.4g}, {ends[1, j]:.4g}), {dist[j]:.3g} m from the curve (the flow (2.22) stops at a "
                 "point where H and grad H vanish, an acnode of the implicit polynomial): start it elsewhere or "
-                "change the shape")
+                "change the shape"
+            )
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
-    return MissionPlan(scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps,
-                       tuple(warnings))
+    return MissionPlan(
+        scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps, tuple(warnings)
+    )

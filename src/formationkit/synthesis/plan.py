@@ -15,7 +15,7 @@ import numpy as np
 
 from ..dynamics.linear import LinearAgent
 from ..errors import AssumptionError, ScenarioError
-from ..expressions import ExpressionVector
+from ..expressions import ExpressionVector, time_limit, working_on
 from ..graphs import Topology, TopologyReport
 from ..network.schedule import CutOffInterval
 from ..network.spec import NetworkSpec
@@ -33,7 +33,6 @@ from .builders import (
     check_initial_coupling,
     input_bound,
 )
-from ..expressions import time_limit, working_on
 from .checks import (
     check_coupling_expression,
     check_formation_offsets,
@@ -47,8 +46,8 @@ from .checks import (
 )
 from .gains import feedback_gain
 from .lmi import solve_observer_lmi, verify_observer_lmi
-from .protocols import ProtocolRequest, protocol_entry
 from .mission import MissionPlan, design_mission
+from .protocols import ProtocolRequest, protocol_entry
 from .space import SpacePlan, design_space
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
@@ -61,13 +60,20 @@ class Gains:
 
     Attributes
     ----------
-    K : (p, n) array      ``A + B K`` Hurwitz
-    Q : (n, n) array      LMI (4.41)
-    F : (n, q) array      ``-Q^-1 C^T``
-    P : (n, n) array      ``Q^-1``, the ``P`` of (4.15) and Theorems 4.16/4.18
-    S : (n, n) array or None   LMI (4.59), protocol (4.56) only
-    alpha : float or None      switching gain of (4.56)
-    Gamma : (q, q) array  ``I_q``
+    K : (p, n) array
+        Feedback gain with ``A + B K`` Hurwitz.
+    Q : (n, n) array
+        Solution of LMI (4.41).
+    F : (n, q) array
+        ``-Q^-1 C^T`` (Algorithm 4.21, step 3).
+    P : (n, n) array
+        ``Q^-1``, the ``P`` of (4.15) and Theorems 4.16/4.18.
+    S : (n, n) array or None
+        Solution of LMI (4.59), protocol (4.56) only.
+    alpha : float or None
+        Switching gain of (4.56).
+    Gamma : (q, q) array
+        ``I_q``.
     given : tuple of str
         The gains the scenario gave (verified, not designed), e.g. ``("K", "Q", "F", "S", "alpha")``.
     """
@@ -82,12 +88,33 @@ class Gains:
     given: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
-        out = {k: (None if v is None else np.asarray(v).tolist()) for k, v in
-               (("K", self.K), ("F", self.F), ("Q", self.Q), ("P", self.P), ("S", self.S), ("Gamma", self.Gamma))}
+        """The gains as JSON-ready lists (``plan.json["gains"]``).
+
+        Returns
+        -------
+        dict
+            ``K``, ``F``, ``Q``, ``P``, ``S``, ``Gamma`` as nested lists (None when absent),
+            ``alpha``, ``given`` and ``designed`` (those of ``K``, ``Q``, ``F``, ``S``, ``alpha`` that
+            were designed, not given).
+        """
+        out = {
+            k: (None if v is None else np.asarray(v).tolist())
+            for k, v in (
+                ("K", self.K),
+                ("F", self.F),
+                ("Q", self.Q),
+                ("P", self.P),
+                ("S", self.S),
+                ("Gamma", self.Gamma),
+            )
+        }
         out["alpha"] = self.alpha
         out["given"] = list(self.given)
-        out["designed"] = [k for k in ("K", "Q", "F", "S", "alpha") if k not in self.given
-                           and (k not in ("S", "alpha") or out[k] is not None)]
+        out["designed"] = [
+            k
+            for k in ("K", "Q", "F", "S", "alpha")
+            if k not in self.given and (k not in ("S", "alpha") or out[k] is not None)
+        ]
         return out
 
 
@@ -101,14 +128,22 @@ class Diagnostics:
 
     Attributes
     ----------
-    closed_loop_eigenvalues : eigenvalues of ``A + B K``
-    observer_eigenvalues : eigenvalues of ``A + F C`` (Hurwitz by (4.55))
-    lmi_4_41 : dict with ``max_eig_W`` (< 0) and ``min_eig_Q`` (> 0)
-    lmi_4_59 : dict or None, ``max_eig`` (< 0) and ``min_eig_S`` (> 0)
-    leader_input_bound : float, ``max ||u_0(t)||`` sampled over the run
-    compatibility : per phase, the (4.5) residual and fitted ``K_h``
-    no_spanning_tree : intervals of the network schedule in which Assumption 4.17 fails
-    warnings : conditions outside the theorem that do not stop the run
+    closed_loop_eigenvalues : (n,) array
+        Eigenvalues of ``A + B K``.
+    observer_eigenvalues : (n,) array
+        Eigenvalues of ``A + F C`` (Hurwitz by (4.55)).
+    lmi_4_41 : dict
+        Margins of LMI (4.41): ``max_eig_W`` (< 0) and ``min_eig_Q`` (> 0).
+    lmi_4_59 : dict or None
+        Margins of LMI (4.59), protocol (4.56) only: ``max_eig`` (< 0) and ``min_eig_S`` (> 0).
+    leader_input_bound : float
+        ``max ||u_0(t)||`` sampled over the run (0 for no leader input).
+    compatibility : tuple of PhaseCompatibility
+        Per formation phase, the (4.5) residual and the fitted ``K_h`` of (4.6).
+    no_spanning_tree : tuple of CutOffInterval
+        Intervals of the network schedule in which Assumption 4.17 fails.
+    warnings : tuple of str
+        Conditions outside the theorem that do not stop the run.
     """
 
     closed_loop_eigenvalues: np.ndarray
@@ -121,6 +156,14 @@ class Diagnostics:
     warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
+        """The diagnostics as JSON-ready values (``plan.json["diagnostics"]``).
+
+        Returns
+        -------
+        dict
+            The attributes by name, eigenvalues as sorted ``[real, imag]`` pairs, phases and
+            intervals as dicts; ``no_spanning_tree`` under the key ``no_spanning_tree_intervals``.
+        """
         return {
             "closed_loop_eigenvalues": _eig_list(self.closed_loop_eigenvalues),
             "observer_eigenvalues": _eig_list(self.observer_eigenvalues),
@@ -182,14 +225,19 @@ class Plan:
             "scenario": self.scenario.name,
             "key": self.key,
             "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
-            "protocol": {"kind": str(self.scenario.protocol.kind), "equation": p.equation,
-                         "output_only": not p.uses_state,
-                         "messages": [{"name": m.name, "floats": m.size, "content": m.description}
-                                      for m in p.messages]},
+            "protocol": {
+                "kind": str(self.scenario.protocol.kind),
+                "equation": p.equation,
+                "output_only": not p.uses_state,
+                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in p.messages],
+            },
             "gains": self.gains.to_dict(),
             "diagnostics": self.diagnostics.to_dict(),
-            "topology": {**self.topology_report.to_dict(), "followers": self.topology.n_followers,
-                         "edges": self.topology.n_edges},
+            "topology": {
+                **self.topology_report.to_dict(),
+                "followers": self.topology.n_followers,
+                "edges": self.topology.n_edges,
+            },
         }
 
 
@@ -200,9 +248,11 @@ def _given_F(F: np.ndarray, expected: np.ndarray, rtol: float) -> np.ndarray:
     gap = float(np.abs(F - expected).max())
     scale = float(np.abs(expected).max())
     if gap > rtol * scale:
-        raise AssumptionError(f"gains.F is not -Q^-1 C^T for the given Q: they differ by up to {gap:.4g} "
-                              f"({gap / scale:.3g} relative, above gains.F_rtol = {rtol:g}); -Q^-1 C^T = "
-                              f"{np.round(expected, 4).tolist()}")
+        raise AssumptionError(
+            f"gains.F is not -Q^-1 C^T for the given Q: they differ by up to {gap:.4g} "
+            f"({gap / scale:.3g} relative, above gains.F_rtol = {rtol:g}); -Q^-1 C^T = "
+            f"{np.round(expected, 4).tolist()}"
+        )
     return F
 
 
@@ -210,11 +260,15 @@ def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | No
     warnings = []
     for c in cut_off:
         end = "the end" if c.end is None else f"{c.end:g} s"
-        warnings.append(f"from {c.start:g} s to {end} the graph has no spanning tree rooted at the leader "
-                        f"(Assumption 4.17 fails): followers {list(c.cut_off)} are cut off")
+        warnings.append(
+            f"from {c.start:g} s to {end} the graph has no spanning tree rooted at the leader "
+            f"(Assumption 4.17 fails): followers {list(c.cut_off)} are cut off"
+        )
     if network is not None and network.range is not None:
-        warnings.append("links follow inter-agent distances (network.range): Assumption 4.17 is checked during the "
-                        "run and reported in metrics.json")
+        warnings.append(
+            "links follow inter-agent distances (network.range): Assumption 4.17 is checked during the "
+            "run and reported in metrics.json"
+        )
     return warnings
 
 
@@ -236,6 +290,16 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     follower) and the recording's size is checked against the memory budget
     (:mod:`~formationkit.synthesis.checks`); the symbolic work runs under
     :func:`~formationkit.expressions.time_limit`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario (:func:`formationkit.load_scenario`).
+
+    Returns
+    -------
+    Plan or MissionPlan or SpacePlan
+        The checked design: :class:`Plan` for chapter 4, a mission plan for chapters 2 and 3.
 
     Raises
     ------
@@ -265,8 +329,10 @@ def _design(scenario: Scenario) -> Plan:
     leader_group = team[0]
     n_leader = leader_group.plant.n_vehicle_states
     if len(scenario.leader.x0) != n_leader:
-        raise ScenarioError(f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {n_leader} "
-                            f"(the state of a {leader_group.kind} vehicle)")
+        raise ScenarioError(
+            f"leader.x0 has {len(scenario.leader.x0)} entries: expected n = {n_leader} "
+            f"(the state of a {leader_group.kind} vehicle)"
+        )
     followers = build_initial_states(scenario, team)
     check_initial_expressions(followers, team, scenario)
     with working_on("formation (its offsets h, scale, omega and anchor)"):
@@ -276,7 +342,8 @@ def _design(scenario: Scenario) -> Plan:
 
     g = scenario.gains
     fb = feedback_gain(
-        agent.A, agent.B,
+        agent.A,
+        agent.B,
         poles=None if g.poles is None else np.asarray(g.poles, float),
         lqr_weights=None if g.lqr is None else (np.asarray(g.lqr.Q, float), np.asarray(g.lqr.R, float)),
         K=None if g.K is None else np.asarray(g.K, float),
@@ -294,8 +361,10 @@ def _design(scenario: Scenario) -> Plan:
         check_time_expressions(u0, [f"leader.input[{k}]" for k in range(len(u0))], settings)
     e0 = input_bound(u0, settings.t_end)
     if g.S is not None and scenario.protocol.kind != "observer-leader-input":
-        raise ScenarioError(f"gains.S is the S of LMI (4.59), used by protocol (4.56) only; protocol.kind = "
-                            f"{scenario.protocol.kind!r}: omit it")
+        raise ScenarioError(
+            f"gains.S is the S of LMI (4.59), used by protocol (4.56) only; protocol.kind = "
+            f"{scenario.protocol.kind!r}: omit it"
+        )
     S_given = None if g.S is None else np.asarray(g.S, float)
     built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0, S_given))
     protocol = built.protocol
@@ -315,11 +384,26 @@ def _design(scenario: Scenario) -> Plan:
         warnings=tuple(built.warnings) + tuple(_cut_off_warnings(cut_off, scenario.network)),
     )
     given = tuple(k for k, v in (("K", g.K), ("Q", g.Q), ("F", g.F), ("S", g.S)) if v is not None) + (
-        ("alpha",) if built.alpha is not None and scenario.protocol.alpha != "auto" else ())
+        ("alpha",) if built.alpha is not None and scenario.protocol.alpha != "auto" else ()
+    )
     gains = Gains(K=fb.K, Q=Q, F=F, P=P, S=built.S, alpha=built.alpha, Gamma=np.eye(agent.q), given=given)
     initial = InitialStates(np.asarray(scenario.leader.x0, float), followers, coupling)
-    return Plan(scenario, scenario_key(scenario), agent, team, topology, report, formation, protocol, u0,
-                network, gains, diagnostics, settings, initial)
+    return Plan(
+        scenario,
+        scenario_key(scenario),
+        agent,
+        team,
+        topology,
+        report,
+        formation,
+        protocol,
+        u0,
+        network,
+        gains,
+        diagnostics,
+        settings,
+        initial,
+    )
 
 
 def with_network(plan: Plan, network: Network | None) -> Plan:
@@ -327,11 +411,34 @@ def with_network(plan: Plan, network: Network | None) -> Plan:
 
     The gains of chapter 4 do not depend on the network, so studies that vary only the network
     (delay margins, loss sweeps) design once and call this per variant.
+
+    Parameters
+    ----------
+    plan : Plan
+        A chapter-4 design (:func:`design`).
+    network : Network or None
+        The scenario's ``[network]`` table to use instead of ``plan``'s; None for a perfect network.
+
+    Returns
+    -------
+    Plan
+        ``plan`` with the new network in its scenario, key and network spec, and its diagnostics'
+        cut-off intervals and their warnings recomputed.
+
+    Raises
+    ------
+    ScenarioError, AssumptionError
+        As :func:`design` for a network (bad schedules or delays, a time-varying topology for a
+        protocol that cannot run on one).
     """
     scenario = plan.scenario.model_copy(update={"network": network})
     spec, cut_off = build_network(scenario, plan.topology, plan.protocol, plan.settings)
-    kept = tuple(w for w in plan.diagnostics.warnings if w not in _cut_off_warnings(
-        plan.diagnostics.no_spanning_tree, plan.scenario.network))
-    diagnostics = replace(plan.diagnostics, no_spanning_tree=cut_off,
-                          warnings=kept + tuple(_cut_off_warnings(cut_off, network)))
+    kept = tuple(
+        w
+        for w in plan.diagnostics.warnings
+        if w not in _cut_off_warnings(plan.diagnostics.no_spanning_tree, plan.scenario.network)
+    )
+    diagnostics = replace(
+        plan.diagnostics, no_spanning_tree=cut_off, warnings=kept + tuple(_cut_off_warnings(cut_off, network))
+    )
     return replace(plan, scenario=scenario, key=scenario_key(scenario), network=spec, diagnostics=diagnostics)

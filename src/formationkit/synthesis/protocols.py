@@ -18,16 +18,22 @@ from ..errors import AssumptionError, ScenarioError
 from ..expressions import parse
 from ..graphs import Topology
 from ..protocols.common import ObserverGains
-from ..registry import Registry
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
 from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
+from ..registry import Registry
 from ..scenarios.schema import Protocol as ProtocolTable
 from ..scenarios.schema import ProtocolKind, SwitchingKind
 from .lmi import solve_lyapunov_lmi, verify_lyapunov_lmi
 
-__all__ = ["ProtocolRequest", "ProtocolDesign", "ProtocolEntry", "register_protocol", "protocol_entry",
-           "registered_protocols"]
+__all__ = [
+    "ProtocolRequest",
+    "ProtocolDesign",
+    "ProtocolEntry",
+    "register_protocol",
+    "protocol_entry",
+    "registered_protocols",
+]
 
 
 @dataclass(frozen=True)
@@ -36,10 +42,12 @@ class ProtocolRequest:
 
     Attributes
     ----------
-    table : the scenario's ``[protocol]`` table
+    table : Protocol
+        The scenario's ``[protocol]`` table (:class:`formationkit.scenarios.schema.Protocol`).
     observer : ObserverGains
         ``K``, ``F``, ``Q`` of Algorithm 4.21 for the team's model.
     agent : LinearAgent
+        The team's common linear model (4.4).
     leader_input_bound : float
         ``sup ||u_0(t)||`` on ``[0, t_end]`` (0 for no leader input).
     S : (n, n) array or None
@@ -60,10 +68,16 @@ class ProtocolDesign:
     Attributes
     ----------
     protocol : Protocol
-    S : (n, n) array or None        LMI (4.59)
-    alpha : float or None           switching gain of (4.56)
-    lmi_4_59 : dict or None         its margins
+        The protocol the simulation runs.
+    S : (n, n) array or None
+        Solution of LMI (4.59) (protocol (4.56) only).
+    alpha : float or None
+        Switching gain of (4.56).
+    lmi_4_59 : dict or None
+        The margins of LMI (4.59): ``max_eig`` (< 0) and ``min_eig_S`` (> 0).
     warnings : tuple of str
+        Conditions outside the theorem that do not stop the run (a nonzero leader input for
+        (4.11), (4.25), (4.34)).
     coupling_lower : float
         ``c_i(0) >= coupling_lower`` (Theorem 4.27: 1); 0 means ``c_i(0) > 0``.
     """
@@ -106,8 +120,10 @@ def protocol_entry(kind: str) -> ProtocolEntry:
 def _zero_input_warnings(request: ProtocolRequest) -> tuple[str, ...]:
     e0 = request.leader_input_bound
     if e0 > 0:
-        return (f"the leader input is not zero (sup ||u_0|| = {e0:.4g}); Theorems 4.16, 4.18 and 4.22 assume "
-                "u_0 = 0, expect a residual tracking error; protocol 'observer-leader-input' (4.56) handles it",)
+        return (
+            f"the leader input is not zero (sup ||u_0|| = {e0:.4g}); Theorems 4.16, 4.18 and 4.22 assume "
+            "u_0 = 0, expect a residual tracking error; protocol 'observer-leader-input' (4.56) handles it",
+        )
     return ()
 
 
@@ -116,6 +132,24 @@ def _any_topology(topology: Topology) -> None:
 
 
 def _edge_adaptive(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.11): :class:`EdgeAdaptiveProtocol` with the adaptation gain ``protocol.k`` (Theorem 4.16).
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table, the observer gains ``K``, ``F``, ``Q`` of Algorithm 4.21,
+        the team's model and ``sup ||u_0||``.
+
+    Returns
+    -------
+    ProtocolDesign
+        The protocol, with a warning when the leader input is not zero.
+
+    Raises
+    ------
+    ScenarioError
+        ``protocol.c0`` is not one number (``c_ij(0) = c_ji(0)`` on every link).
+    """
     pc = request.table
     c0 = parse(pc.c0, allowed=("i", "eta"), where="protocol.c0")
     if not c0.is_number:
@@ -126,15 +160,65 @@ def _edge_adaptive(request: ProtocolRequest) -> ProtocolDesign:
 
 
 def _full_access(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.25): :class:`FullAccessProtocol` (Theorem 4.18).
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table, the observer gains ``K``, ``F``, ``Q`` of Algorithm 4.21,
+        the team's model and ``sup ||u_0||``.
+
+    Returns
+    -------
+    ProtocolDesign
+        The protocol, with a warning when the leader input is not zero.
+    """
     return ProtocolDesign(FullAccessProtocol(request.observer), warnings=_zero_input_warnings(request))
 
 
 def _observer(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.34) with the local observer (4.53): :class:`ObserverProtocol` (Theorem 4.22).
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table, the observer gains ``K``, ``F``, ``Q`` of Algorithm 4.21,
+        the team's model and ``sup ||u_0||``.
+
+    Returns
+    -------
+    ProtocolDesign
+        The protocol, with a warning when the leader input is not zero.
+    """
     return ProtocolDesign(ObserverProtocol(request.observer), warnings=_zero_input_warnings(request))
 
 
 def _leader_input(request: ProtocolRequest) -> ProtocolDesign:
-    """(4.56): ``S`` from LMI (4.59), ``alpha >= sup ||u_0||`` (Assumption 4.25), ``c_i(0) >= 1``."""
+    """(4.56): ``S`` from LMI (4.59), ``alpha >= sup ||u_0||`` (Assumption 4.25), ``c_i(0) >= 1``.
+
+    ``alpha = "auto"`` takes ``protocol.alpha_margin * sup ||u_0||``; a given ``S`` is verified
+    instead of designed; ``switching = "boundary-layer"`` uses ``protocol.epsilon``.
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table, the observer gains ``K``, ``F``, ``Q`` of Algorithm 4.21,
+        the team's model, ``sup ||u_0||`` and a given ``S`` of LMI (4.59) (None: design it).
+
+    Returns
+    -------
+    ProtocolDesign
+        :class:`LeaderInputProtocol`, ``S``, ``alpha``, the margins of LMI (4.59) and
+        ``coupling_lower = 1`` (Theorem 4.27).
+
+    Raises
+    ------
+    AssumptionError
+        ``alpha = "auto"`` with a zero leader input, a given ``alpha`` below ``sup ||u_0||``, a
+        numeric ``c0 < 1``, or a given ``S`` that fails LMI (4.59).
+    DesignError
+        LMI (4.59) has no solution (``A + B K`` is not Hurwitz).
+    """
     pc, agent, e0 = request.table, request.agent, request.leader_input_bound
     Acl = agent.A + agent.B @ request.observer.K
     sol = solve_lyapunov_lmi(Acl) if request.S is None else verify_lyapunov_lmi(Acl, request.S)
@@ -157,16 +241,44 @@ def _leader_input(request: ProtocolRequest) -> ProtocolDesign:
         raise AssumptionError(f"protocol.c0 = {float(c0):g}: Theorem 4.27 needs c_i(0) >= 1")
     eps = pc.epsilon if pc.switching == SwitchingKind.BOUNDARY_LAYER else 0.0
     protocol = LeaderInputProtocol(request.observer, S=sol.X, alpha=alpha, epsilon=eps)
-    return ProtocolDesign(protocol, S=sol.X, alpha=alpha,
-                          lmi_4_59={"max_eig": sol.lhs_max_eigenvalue, "min_eig_S": sol.min_eigenvalue},
-                          coupling_lower=1.0)
+    return ProtocolDesign(
+        protocol,
+        S=sol.X,
+        alpha=alpha,
+        lmi_4_59={"max_eig": sol.lhs_max_eigenvalue, "min_eig_S": sol.min_eigenvalue},
+        coupling_lower=1.0,
+    )
 
 
-register_protocol(ProtocolEntry(ProtocolKind.EDGE_ADAPTIVE.value, "edge-based adaptive protocol (4.11), Theorem 4.16",
-                                Topology.require_undirected_followers, _edge_adaptive))
-register_protocol(ProtocolEntry(ProtocolKind.FULL_ACCESS.value, "full leader access (4.25), Theorem 4.18",
-                                Topology.require_full_leader_access, _full_access))
-register_protocol(ProtocolEntry(ProtocolKind.OBSERVER.value, "observer-based, reduced exchange (4.34) + (4.53), "
-                                "Theorem 4.22", _any_topology, _observer))
-register_protocol(ProtocolEntry(ProtocolKind.LEADER_INPUT.value, "bounded unknown leader input (4.56), Theorem 4.27",
-                                _any_topology, _leader_input))
+register_protocol(
+    ProtocolEntry(
+        ProtocolKind.EDGE_ADAPTIVE.value,
+        "edge-based adaptive protocol (4.11), Theorem 4.16",
+        Topology.require_undirected_followers,
+        _edge_adaptive,
+    )
+)
+register_protocol(
+    ProtocolEntry(
+        ProtocolKind.FULL_ACCESS.value,
+        "full leader access (4.25), Theorem 4.18",
+        Topology.require_full_leader_access,
+        _full_access,
+    )
+)
+register_protocol(
+    ProtocolEntry(
+        ProtocolKind.OBSERVER.value,
+        "observer-based, reduced exchange (4.34) + (4.53), Theorem 4.22",
+        _any_topology,
+        _observer,
+    )
+)
+register_protocol(
+    ProtocolEntry(
+        ProtocolKind.LEADER_INPUT.value,
+        "bounded unknown leader input (4.56), Theorem 4.27",
+        _any_topology,
+        _leader_input,
+    )
+)

@@ -78,16 +78,30 @@ class SpacePlan:
     def to_dict(self) -> dict:
         law = self.law
         return {
-            "scenario": self.scenario.name, "key": self.key, "mission": "space-curve",
+            "scenario": self.scenario.name,
+            "key": self.key,
+            "mission": "space-curve",
             "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
-            "protocol": {"equation": law.equation,
-                         "messages": [{"name": m.name, "floats": m.size, "content": m.description}
-                                      for m in law.messages]},
-            "gains": {"lambda1": law.lambda1, "lambda2": law.lambda2, "secure_distance": law.secure_distance,
-                      "neighbours": law.neighbours, "spring": law.spring.value, "Krr_near": law.Krr_near,
-                      "Krr_far": law.Krr_far, "H0": law.H0},
-            "curve": {"normal": self.curve.normal.tolist(), "origin": self.curve.p.tolist(),
-                      "planarity_residual": self.planarity_residual, "in_plane_efd": self.curve.efd.to_dict()},
+            "protocol": {
+                "equation": law.equation,
+                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in law.messages],
+            },
+            "gains": {
+                "lambda1": law.lambda1,
+                "lambda2": law.lambda2,
+                "secure_distance": law.secure_distance,
+                "neighbours": law.neighbours,
+                "spring": law.spring.value,
+                "Krr_near": law.Krr_near,
+                "Krr_far": law.Krr_far,
+                "H0": law.H0,
+            },
+            "curve": {
+                "normal": self.curve.normal.tolist(),
+                "origin": self.curve.p.tolist(),
+                "planarity_residual": self.planarity_residual,
+                "in_plane_efd": self.curve.efd.to_dict(),
+            },
             "diagnostics": {"warnings": list(self.warnings)},
         }
 
@@ -96,8 +110,10 @@ def _curve(scenario: Scenario) -> tuple[PlanarEFD3D, float]:
     sh = scenario.mission.shape
     sizes = {len(getattr(sh, k)) for k in "ABCDEF"}
     if len(sizes) != 1:
-        raise ScenarioError(f"mission.shape: A..F have {[len(getattr(sh, k)) for k in 'ABCDEF']} entries: expected "
-                            "one per harmonic, the same number for each")
+        raise ScenarioError(
+            f"mission.shape: A..F have {[len(getattr(sh, k)) for k in 'ABCDEF']} entries: expected "
+            "one per harmonic, the same number for each"
+        )
     check_shape_table(sh, "ABCDEF")
     efd = EFD3D(sh.center, sh.A, sh.B, sh.C, sh.D, sh.E, sh.F)
     M = np.vstack([efd.cos_coefficients, efd.sin_coefficients])
@@ -106,8 +122,10 @@ def _curve(scenario: Scenario) -> tuple[PlanarEFD3D, float]:
     try:
         planar = efd.planar(tol=sh.planarity_tol)
     except FormationError as exc:
-        raise ScenarioError(f"mission.shape: {exc} (planarity residual {residual:.3g} > mission.shape.planarity_tol "
-                            f"= {sh.planarity_tol:g})") from None
+        raise ScenarioError(
+            f"mission.shape: {exc} (planarity residual {residual:.3g} > mission.shape.planarity_tol "
+            f"= {sh.planarity_tol:g})"
+        ) from None
     check_encloses_area(planar.efd.points(np.linspace(0, 2 * np.pi, 512, endpoint=False)))
     return planar, residual
 
@@ -116,13 +134,15 @@ def _frame(scenario: Scenario) -> tuple[CurveFrame, bool]:
     m = scenario.mission.motion
     if m is None:
         return CurveFrame(), True
-    center = None if m.center is None else ExpressionVector.from_strings(m.center, symbols=("t",),
-                                                                          where="mission.motion.center")
+    center = (
+        None
+        if m.center is None
+        else ExpressionVector.from_strings(m.center, symbols=("t",), where="mission.motion.center")
+    )
     spin = ExpressionVector.from_strings([m.spin], symbols=("t",), where="mission.motion.spin")
     settings = build_settings(scenario)
     if center is not None:
-        check_time_expressions(center, [f"mission.motion.center[{k}]" for k in range(3)], settings,
-                               also_derivatives=1)
+        check_time_expressions(center, [f"mission.motion.center[{k}]" for k in range(3)], settings, also_derivatives=1)
     check_time_expressions(spin, ["mission.motion.spin"], settings, also_derivatives=1)
     return CurveFrame(center, None if spin.is_constant and not np.any(spin(0.0)) else spin), m.feedforward
 
@@ -140,22 +160,28 @@ def design_space(scenario: Scenario) -> SpacePlan:
     if scenario.network is not None:
         raise ScenarioError("chapter-3 deployments run on distance-based neighbours: [network] is not supported")
     if scenario.groups is None or len(scenario.groups) != 1:
-        raise ScenarioError("a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, kind "
-                            "'holonomic' or 'quadrotor' (node 0, the curve's centre, is virtual)")
+        raise ScenarioError(
+            "a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, kind "
+            "'holonomic' or 'quadrotor' (node 0, the curve's centre, is virtual)"
+        )
     (table,) = scenario.groups
     N = scenario.graph.followers
     if sorted(table.nodes) != list(range(1, N + 1)) or table.kind not in ("holonomic", "quadrotor"):
-        raise ScenarioError(f"groups[0]: the robots are nodes 1..{N}, kind 'holonomic' or 'quadrotor' (got kind = "
-                            f"{table.kind!r}, nodes = {table.nodes})")
+        raise ScenarioError(
+            f"groups[0]: the robots are nodes 1..{N}, kind 'holonomic' or 'quadrotor' (got kind = "
+            f"{table.kind!r}, nodes = {table.nodes})"
+        )
     if ms.neighbours > N - 1:
         raise ScenarioError(f"mission.neighbours = {ms.neighbours}: expected at most {N - 1} (the other robots)")
     if settings.integrator is Integrator.EULER:
         for name in ("lambda1", "lambda2"):
             lam = getattr(ms, name)
             if lam * settings.dt >= 1:
-                raise ScenarioError(f"mission.{name} = {lam:g} with simulation.dt = {settings.dt:g}: explicit Euler's "
-                                    f"decay factor 1 - {name} dt = {1 - lam * settings.dt:.3g} is not in (0, 1), the "
-                                    "decay would overshoot or oscillate; reduce dt below 1/lambda")
+                raise ScenarioError(
+                    f"mission.{name} = {lam:g} with simulation.dt = {settings.dt:g}: explicit Euler's "
+                    f"decay factor 1 - {name} dt = {1 - lam * settings.dt:.3g} is not in (0, 1), the "
+                    "decay would overshoot or oscillate; reduce dt below 1/lambda"
+                )
     topology = build_topology(scenario)
     try:
         if table.kind == "holonomic":
@@ -166,26 +192,44 @@ def design_space(scenario: Scenario) -> SpacePlan:
             plant = tracking_quadrotor_plant(table.plant_params(), ms.KP, ms.KD, ms.max_tilt)
         plant.check_step(settings.dt)
     except FormationError as exc:
-        raise keyed_error("groups[0].quadrotor" if table.kind == "quadrotor" else "groups[0].params",
-                          table.plant_params(), exc) from None
+        raise keyed_error(
+            "groups[0].quadrotor" if table.kind == "quadrotor" else "groups[0].params", table.plant_params(), exc
+        ) from None
     team = (GroupSpec(table.name, table.kind, np.arange(1, N + 1), plant),)
     curve, residual = _curve(scenario)
     H = PlanarImplicit3D.of(curve)
     frame, feedforward = _frame(scenario)
-    law = SpaceDeploymentLaw(H, ms.lambda1, ms.lambda2, ms.secure_distance, ms.neighbours, Spring(ms.spring),
-                             ms.Krr_near, ms.Krr_far, ms.H0, ms.epsilon, frame, feedforward)
+    law = SpaceDeploymentLaw(
+        H,
+        ms.lambda1,
+        ms.lambda2,
+        ms.secure_distance,
+        ms.neighbours,
+        Spring(ms.spring),
+        ms.Krr_near,
+        ms.Krr_far,
+        ms.H0,
+        ms.epsilon,
+        frame,
+        feedforward,
+    )
     followers = build_initial_states(scenario, team, virtual_leader=True)
     check_initial_expressions(followers, team, scenario)
     check_recording_memory(settings, recording_floats_per_sample(team, law, N + 1))
     starts = followers[0].stacked(np.arange(1, N + 1, dtype=float), np.full(N, 0.5))[:3]
     check_start_positions(starts, "groups[0].initial" if table.initial is not None else "initial.x")
-    warnings = [f"the 3-D EFD vectors are planar to {residual:.2g} (relative): the plane through them is used"
-                ] if residual > 1e-12 else []
+    warnings = (
+        [f"the 3-D EFD vectors are planar to {residual:.2g} (relative): the plane through them is used"]
+        if residual > 1e-12
+        else []
+    )
     _check_starts(starts, law, curve, ms, settings, warnings)
-    initial = InitialStates(np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"),
-                                                                                  where="mission"))
-    return SpacePlan(scenario, scenario_key(scenario), team, topology, law, curve, residual, settings, initial,
-                     tuple(warnings))
+    initial = InitialStates(
+        np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
+    )
+    return SpacePlan(
+        scenario, scenario_key(scenario), team, topology, law, curve, residual, settings, initial, tuple(warnings)
+    )
 
 
 def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3D, ms, settings, warnings) -> None:
@@ -194,16 +238,22 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
     pairs = sorted(tree.query_pairs(1e-9))
     if pairs:
         i, j = pairs[0]
-        raise ScenarioError(f"robots {i + 1} and {j + 1} start at the same point {starts[:, i].tolist()}: the "
-                            "coordination term (3.13) has no direction there; move one")
+        raise ScenarioError(
+            f"robots {i + 1} and {j + 1} start at the same point {starts[:, i].tolist()}: the "
+            "coordination term (3.13) has no direction there; move one"
+        )
     if ms.spring == "printed":
         spread = float(np.max(np.ptp(starts, axis=1))) if N > 1 else 0.0
         estimate = ms.Krr_far * spread * settings.dt
-        message = (f"the printed two-sided spring (3.13) grows like K_rr D: K_rr_far D_max dt = {ms.Krr_far:g} x "
-                   f"{spread:.3g} m x {settings.dt:g} s = {estimate:.3g}")
+        message = (
+            f"the printed two-sided spring (3.13) grows like K_rr D: K_rr_far D_max dt = {ms.Krr_far:g} x "
+            f"{spread:.3g} m x {settings.dt:g} s = {estimate:.3g}"
+        )
         if estimate >= 1:
-            raise ScenarioError(message + " >= 1: the step would explode (spec A5: it diverges within 0.04 s); use "
-                                "spring = 'one-sided' or 'unit', or a much smaller dt")
+            raise ScenarioError(
+                message + " >= 1: the step would explode (spec A5: it diverges within 0.04 s); use "
+                "spring = 'one-sided' or 'unit', or a much smaller dt"
+            )
         if estimate > 0.1:
             warnings.append(message + ": close to the explicit step's limit")
     # the deployment flow without coordination, onto the curve at rest, ends on it, not at an acnode (spec 1.5)
@@ -211,11 +261,11 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
     none = np.zeros((N, 0), dtype=np.int64)
     still = replace(law, frame=CurveFrame())
 
-    def deployment(p: np.ndarray) -> np.ndarray:            # u^DP + u^DN: the flow without springs
+    def deployment(p: np.ndarray) -> np.ndarray:  # u^DP + u^DN: the flow without springs
         u_par, u_nor, _, _ = still.terms(0.0, p, none, p)
         return u_par + u_nor
 
-    with np.errstate(all="ignore"):         # a flow that overflows is refused below, not warned about
+    with np.errstate(all="ignore"):  # a flow that overflows is refused below, not warned about
         ends = integrate_flow(deployment, starts, 8 * np.log(10.0) / lam)
     points = curve.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
     size = float(np.ptp(points, axis=0).max())
@@ -225,10 +275,14 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
     for j in np.flatnonzero(dist > 1e-3 * size):
         near = min(found, key=lambda a: np.linalg.norm(np.asarray(a.position) - ends[:, j]), default=None)
         where = "" if near is None else f" (the acnode at {np.round(near.position, 3).tolist()})"
-        raise AssumptionError(f"robot {j + 1} starting at {np.round(starts[:, j], 3).tolist()} would deploy to "
-                              f"{np.round(ends[:, j], 3).tolist()}, {dist[j]:.3g} m from the curve{where}: the flow "
-                              "(3.11) stops where H and grad H vanish; start it elsewhere or change the shape")
+        raise AssumptionError(
+            f"robot {j + 1} starting at {np.round(starts[:, j], 3).tolist()} would deploy to "
+            f"{np.round(ends[:, j], 3).tolist()}, {dist[j]:.3g} m from the curve{where}: the flow "
+            "(3.11) stops where H and grad H vanish; start it elsewhere or change the shape"
+        )
     for a in found:
-        warnings.append(f"the in-plane implicit polynomial has an acnode at {np.round(a.position, 3).tolist()}, "
-                        f"{a.distance_to_curve:.3g} m from the curve: it attracts the deployment flow (no robot "
-                        "starts in its basin)")
+        warnings.append(
+            f"the in-plane implicit polynomial has an acnode at {np.round(a.position, 3).tolist()}, "
+            f"{a.distance_to_curve:.3g} m from the curve: it attracts the deployment flow (no robot "
+            "starts in its basin)"
+        )

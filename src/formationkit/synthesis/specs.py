@@ -66,10 +66,12 @@ class SimulationSettings:
             raise SimulationError(f"simulation.t_end = {self.t_end!r}: expected a finite time > 0 [s]")
         if not (0 < self.dt <= self.t_end):
             raise SimulationError(f"simulation.dt = {self.dt!r}: expected 0 < dt <= t_end = {self.t_end}")
-        for name in ("t_end", "save_every"):        # step counts must be exact integers in a double
+        for name in ("t_end", "save_every"):  # step counts must be exact integers in a double
             if not (getattr(self, name) / self.dt <= MAX_STEPS):
-                raise SimulationError(f"simulation.{name} / dt = {getattr(self, name):g} / {self.dt:g} is more than "
-                                      f"{MAX_STEPS:g} steps: choose a larger simulation.dt")
+                raise SimulationError(
+                    f"simulation.{name} / dt = {getattr(self, name):g} / {self.dt:g} is more than "
+                    f"{MAX_STEPS:g} steps: choose a larger simulation.dt"
+                )
         if abs(self.n_steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
             raise SimulationError(
                 f"simulation.t_end = {self.t_end} is not a multiple of dt = {self.dt}: choose t_end = "
@@ -83,11 +85,11 @@ class SimulationSettings:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.t_end / self.dt))
+        return round(self.t_end / self.dt)
 
     @property
     def save_stride(self) -> int:
-        return int(round(self.save_every / self.dt))
+        return round(self.save_every / self.dt)
 
     @property
     def save_times(self) -> np.ndarray:
@@ -96,7 +98,6 @@ class SimulationSettings:
         if steps[-1] != self.n_steps:
             steps = np.append(steps, self.n_steps)
         return steps * self.dt
-
 
 
 @dataclass(frozen=True, eq=False)

@@ -41,11 +41,15 @@ def _check_run(ds: xr.Dataset, path: Path) -> None:
     if not missing and "curve" not in ds:
         missing = [v for v in ("y", "output_error") if v not in ds]
     if missing:
-        raise InputFileError(f"{path}: not a formationkit trajectory (it lacks {', '.join(missing)}); "
-                             "animate a directory written by 'formationkit run'")
+        raise InputFileError(
+            f"{path}: not a formationkit trajectory (it lacks {', '.join(missing)}); "
+            "animate a directory written by 'formationkit run'"
+        )
     if ds.sizes["time"] < 2 or ds.sizes["agent"] < 2:
-        raise InputFileError(f"{path}: {ds.sizes['time']} saved time(s) and {ds.sizes['agent']} node(s); an "
-                             "animation needs at least 2 of each")
+        raise InputFileError(
+            f"{path}: {ds.sizes['time']} saved time(s) and {ds.sizes['agent']} node(s); an "
+            "animation needs at least 2 of each"
+        )
 
 
 def ffmpeg_executable() -> str | None:
@@ -58,12 +62,23 @@ def ffmpeg_executable() -> str | None:
         return shutil.which("ffmpeg")
 
 
-def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail: float = 5.0, mp4: bool = True,
-                overwrite: bool = True, progress: Callable[[int, int], None] | None = None) -> list[Path]:
+def animate_run(
+    run_dir: str | Path,
+    *,
+    frames: int = 150,
+    fps: int = 15,
+    trail: float = 5.0,
+    mp4: bool = True,
+    overwrite: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
     """Render ``run_dir/animation.gif`` and ``run_dir/animation.mp4`` from ``run_dir/trajectory.nc``.
 
     Parameters
     ----------
+    run_dir : str or Path
+        The run's output directory (``formationkit run SCENARIO -o run_dir``), holding
+        ``trajectory.nc``; the animations are written there.
     frames : int
         Number of frames (the run is subsampled evenly).
     fps : int
@@ -125,8 +140,7 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
         ax.set_aspect("equal", adjustable="box")
     leader = ax.plot(*[[v] for v in pos[0, 0, :dims]], "k*", ms=14, label="leader")[0]
     followers = [ax.plot(*[[v] for v in pos[0, i + 1, :dims]], "o", color=colors[i])[0] for i in range(n_f)]
-    trails = [ax.plot([], [], *([[]] if three_d else []), "-", color=colors[i], lw=1, alpha=0.6)[0]
-              for i in range(n_f)]
+    trails = [ax.plot([], [], *([[]] if three_d else []), "-", color=colors[i], lw=1, alpha=0.6)[0] for i in range(n_f)]
     ring = ax.plot([], [], *([[]] if three_d else []), "k:", lw=1, label="desired formation")[0]
     title = ax.set_title("")
     ax.legend(loc="upper left", fontsize="small")
@@ -149,7 +163,7 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
         start = np.searchsorted(t, t[k] - trail)
         for i in range(n_f):
             set_data(followers[i], [np.atleast_1d(c) for c in coords(pos[k, i + 1])])
-            set_data(trails[i], coords(pos[start:k + 1, i + 1]))
+            set_data(trails[i], coords(pos[start : k + 1, i + 1]))
         closed = np.vstack([desired[k], desired[k][:1]])
         set_data(ring, coords(closed))
         title.set_text(f"{scenario}  t = {t[k]:.1f} s")
@@ -163,8 +177,9 @@ def animate_run(run_dir: str | Path, *, frames: int = 150, fps: int = 15, trail:
     if ffmpeg is not None:
         matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
         # yuv420p: H.264 that every player opens; even pixel sizes are guaranteed by 7 x 6 in at 100 dpi
-        writers.append(("animation.mp4", animation.FFMpegWriter(fps=fps, codec="libx264",
-                                                                extra_args=["-pix_fmt", "yuv420p"])))
+        writers.append(
+            ("animation.mp4", animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]))
+        )
     for name, writer in writers:
         target = run_dir / name
         if not overwrite and target.exists():

@@ -22,8 +22,16 @@ from ..errors import FormationError
 
 __all__ = ["CHROMIUM_ARGS", "INSTALL_HINT", "PageLog", "chromium_path", "launch", "open_page", "screenshot", "wait_for"]
 
-CHROMIUM_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync")
+CHROMIUM_ARGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
 INSTALL_HINT = "sudo apt-get install chromium (Debian/Ubuntu; or set FORMATIONKIT_CHROMIUM) and pip install playwright"
 
 
@@ -58,8 +66,12 @@ def launch(viewport: tuple[int, int] = (1300, 1000)) -> Iterator[object]:
     try:
         with sync_playwright() as p:
             context = p.chromium.launch_persistent_context(
-                profile, executable_path=executable, headless=True, args=list(CHROMIUM_ARGS),
-                viewport={"width": viewport[0], "height": viewport[1]})
+                profile,
+                executable_path=executable,
+                headless=True,
+                args=list(CHROMIUM_ARGS),
+                viewport={"width": viewport[0], "height": viewport[1]},
+            )
             try:
                 yield context
             finally:
@@ -105,12 +117,15 @@ def wait_for(page, predicate: str):
 
     (``page.wait_for_function`` evaluates strings, which the pages' Content-Security-Policy forbids.)
     """
-    return page.evaluate(f"() => new Promise(resolve => {{ const f = {predicate}; (function check() {{ "
-                         "const v = f(); if (v) resolve(v); else setTimeout(check, 16); })(); })")
+    return page.evaluate(
+        f"() => new Promise(resolve => {{ const f = {predicate}; (function check() {{ "
+        "const v = f(); if (v) resolve(v); else setTimeout(check, 16); })(); })"
+    )
 
 
-def screenshot(html: str | Path, png: str | Path, *, time: float | None = None, select: int | None = None,
-               height: int = 1000) -> Path:
+def screenshot(
+    html: str | Path, png: str | Path, *, time: float | None = None, select: int | None = None, height: int = 1000
+) -> Path:
     """Save a PNG of a viewer page (the top ``height`` pixels), at ``time`` [s] with agent ``select`` highlighted.
 
     Raises

@@ -16,8 +16,21 @@ __all__ = ["plot_run"]
 def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
     """Write the PNG figures of one run into ``directory`` and return their paths.
 
-    A chapter-2 mission (``ds.attrs["mission"]``) gets :func:`~formationkit.viz.mission.plot_mission`, every
-    other run :func:`~formationkit.viz.plots.plot_tvf_run`.
+    A chapter-2 mission (``ds.attrs["mission"]``) gets :func:`~formationkit.viz.mission.plot_mission`, a
+    chapter-3 one (``ds.attrs["mission"] == "space-curve"``) :func:`~formationkit.viz.space.plot_space`,
+    every other run :func:`~formationkit.viz.plots.plot_tvf_run`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The run's record (``Trajectory.dataset``, or ``trajectory.nc`` opened).
+    directory : str or pathlib.Path
+        Where the figures are written; created if missing.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
     """
     if ds.attrs.get("mission") == "space-curve":
         return plot_space(ds, directory)

@@ -27,8 +27,7 @@ def _paths(v) -> Figure:
     pose = ds["pose"].values
     curve = ds["curve"].values
     task = ds["task"].values
-    fig = _figure(v, "Paths of the leader and the ground robots, with the desired curve (cf. Fig. 2.11)", 2,
-                  width=8.0)
+    fig = _figure(v, "Paths of the leader and the ground robots, with the desired curve (cf. Fig. 2.11)", 2, width=8.0)
     ax = fig.add_subplot()
     lines = _lines(ax, pose[:, 1:, 0], pose[:, 1:, 1], v.labels)
     ax.plot(pose[:, 0, 0], pose[:, 0, 1], "k-", lw=2.5, label="leader")
@@ -72,9 +71,16 @@ def plot_mission(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
     figures = [
         ("paths", True, lambda: _paths(v)),
         ("ipf", True, lambda: _ipf(v)),
-        ("tracking_errors", True, lambda: _component_figure(
-            v, "tracking_error", "Robot-frame tracking errors $e_x, e_y$ [m], $e_\\theta$ [rad] (2.23) "
-                                 "(cf. Fig. 2.14)", "e_j")),
+        (
+            "tracking_errors",
+            True,
+            lambda: _component_figure(
+                v,
+                "tracking_error",
+                "Robot-frame tracking errors $e_x, e_y$ [m], $e_\\theta$ [rad] (2.23) (cf. Fig. 2.14)",
+                "e_j",
+            ),
+        ),
     ]
     figures += declared_figures(v)
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]

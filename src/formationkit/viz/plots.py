@@ -77,7 +77,7 @@ def _unit(ds: xr.Dataset, name: str, j: int | None = None) -> str:
     (:class:`~formationkit.plants.base.Signal`) has its own unit.
     """
     attrs = ds[name].attrs if name in ds else {}
-    if attrs.get("fk_signal"):                       # a plant's declared signal carries its own unit
+    if attrs.get("fk_signal"):  # a plant's declared signal carries its own unit
         unit = str(attrs.get("units", ""))
         return "-" if unit in ("", "1") else unit
     kinds = set(map(str, ds["kind"].values)) if "kind" in ds.coords else set()
@@ -102,8 +102,12 @@ def _snapshots(v: _View, count: int = 4) -> Figure:
         ax = fig.add_subplot(1, len(idx), k + 1, projection="3d")
         ax.plot(*pos[: ti + 1, 0].T, "k-", lw=1)
         ax.scatter(*pos[ti, 0], c="k", marker="*", s=80, label="target")
-        ax.scatter(*pos[ti, 1:].T, c=_COLORS[: pos.shape[1] - 1] if pos.shape[1] - 1 <= len(_COLORS) else "C0",
-                   s=25, label="followers")
+        ax.scatter(
+            *pos[ti, 1:].T,
+            c=_COLORS[: pos.shape[1] - 1] if pos.shape[1] - 1 <= len(_COLORS) else "C0",
+            s=25,
+            label="followers",
+        )
         desired = pos[ti, 0][None, :] + np.column_stack([h[ti, 1:, :2], np.zeros(pos.shape[1] - 1)])
         ring = np.vstack([desired, desired[:1]])
         ax.plot(*ring.T, "k:", lw=1, label="desired")
@@ -158,9 +162,7 @@ def _legend(ax: Axes, shown: int, loc: str = "upper right") -> None:
         ax.legend(loc=loc, fontsize="small", ncol=min(4, 1 + shown // 4))
 
 
-def _component_figure(
-    v: _View, name: str, title: str, symbol: str, *, leader: bool = False, extra: int = 0
-) -> Figure:
+def _component_figure(v: _View, name: str, title: str, symbol: str, *, leader: bool = False, extra: int = 0) -> Figure:
     """One subplot per component of ``name(time, agent, *)``, one line per follower.
 
     `extra` further (empty) subplots are appended below for the caller to fill.
@@ -212,8 +214,16 @@ def _trajectories(v: _View) -> Figure:
     else:
         colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, 1:, 0], v.labels)])
         ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader")
-        ax.scatter(np.full(len(v.labels), v.t[-1]), desired[:, 0], facecolors="none", edgecolors=colors,
-                   s=80, lw=1.5, zorder=4, label="desired $y_0 + C h_i$ at $t_f$")
+        ax.scatter(
+            np.full(len(v.labels), v.t[-1]),
+            desired[:, 0],
+            facecolors="none",
+            edgecolors=colors,
+            s=80,
+            lw=1.5,
+            zorder=4,
+            label="desired $y_0 + C h_i$ at $t_f$",
+        )
         ax.set(xlabel="time [s]", ylabel=f"$y_i$ [{_unit(ds, 'y')}]", title="outputs $y_i$")
     ax.grid(alpha=0.3)
     _legend(ax, len(v.labels), loc="best")
@@ -225,8 +235,12 @@ def _trajectories(v: _View) -> Figure:
         ax3.plot(*x[:, 0].T, "k-", lw=2.5)
         _endpoints(ax3, x, np.vstack([to_rgba_array("k"), colors]))
         _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, 1:], colors)  # x_0 + h_i
-        ax3.set(xlabel=f"$x_i[0]$ [{_unit(ds, 'x', 0)}]", ylabel=f"$x_i[1]$ [{_unit(ds, 'x', 1)}]",
-                zlabel=f"$x_i[2]$ [{_unit(ds, 'x', 2)}]", title="states $x_i$")
+        ax3.set(
+            xlabel=f"$x_i[0]$ [{_unit(ds, 'x', 0)}]",
+            ylabel=f"$x_i[1]$ [{_unit(ds, 'x', 1)}]",
+            zlabel=f"$x_i[2]$ [{_unit(ds, 'x', 2)}]",
+            title="states $x_i$",
+        )
     return fig
 
 
@@ -259,8 +273,9 @@ def _coupling(v: _View) -> Figure:
         src = ds["edge_source"].values[pick] if "edge_source" in ds.coords else pick
         dst = ds["edge_target"].values[pick] if "edge_target" in ds.coords else pick
         labels = [f"edge {s}\u2192{d}" for s, d in zip(src, dst)]
-        fig = _figure(v, "Adaptive edge coupling weights $c_{ij}$ (cf. Fig. 4.11)", 1,
-                      note=_note(len(pick), count, "edges"))
+        fig = _figure(
+            v, "Adaptive edge coupling weights $c_{ij}$ (cf. Fig. 4.11)", 1, note=_note(len(pick), count, "edges")
+        )
         ax = fig.subplots()
         _lines(ax, v.t, _values(ds["c_edge"], "time", "edge")[:, pick], labels)
         ax.set_ylabel("$c_{ij}$ [-]")
@@ -317,14 +332,20 @@ def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
     figures = [
         ("trajectories", True, lambda: _trajectories(v)),
         ("tracking_errors", True, lambda: _tracking_errors(v)),
-        ("observer", "v" in ds,
-         lambda: _component_figure(v, "v", "Distributed observer states $v_i$ (cf. Fig. 4.9)", "v_i")),
-        ("local_observer", "local_observer_error" in ds,
-         lambda: _component_figure(v, "local_observer_error",
-                                   "Local-observer errors $w_i - q_i$ (cf. Fig. 4.10)", "(w_i - q_i)")),
+        (
+            "observer",
+            "v" in ds,
+            lambda: _component_figure(v, "v", "Distributed observer states $v_i$ (cf. Fig. 4.9)", "v_i"),
+        ),
+        (
+            "local_observer",
+            "local_observer_error" in ds,
+            lambda: _component_figure(
+                v, "local_observer_error", "Local-observer errors $w_i - q_i$ (cf. Fig. 4.10)", "(w_i - q_i)"
+            ),
+        ),
         ("coupling", "c" in ds or "c_edge" in ds, lambda: _coupling(v)),
-        ("inputs", True,
-         lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
+        ("inputs", True, lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
     ]
     figures += declared_figures(v)
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
@@ -338,8 +359,13 @@ def declared_figures(v: _View) -> list:
             figures.append(("snapshots", True, lambda: _snapshots(v)))
         if signal.figure is not None:
             f = signal.figure
-            figures.append((f.stem, True, lambda name=signal.name, f=f: _component_figure(
-                v, name, f.title, f.symbol, leader=f.leader)))
+            figures.append(
+                (
+                    f.stem,
+                    True,
+                    lambda name=signal.name, f=f: _component_figure(v, name, f.title, f.symbol, leader=f.leader),
+                )
+            )
     return figures
 
 
@@ -366,8 +392,9 @@ def plot_delay_margin(curves: dict, band: float, path: str | pathlib.Path, *, ov
     for which, points in curves.items():
         pts = sorted(points)
         d = np.array([p[0] for p in pts]) * 1e3
-        e = np.array([p[1] if p[2] in ("finished", "degraded") and p[1] is not None else np.nan for p in pts],
-                     dtype=float)
+        e = np.array(
+            [p[1] if p[2] in ("finished", "degraded") and p[1] is not None else np.nan for p in pts], dtype=float
+        )
         ax.semilogy(d, e, "o-", label=which.replace("_", " "))
         bad = [p[0] * 1e3 for p in pts if p[2] == "diverged"]
         if bad:

@@ -39,7 +39,7 @@ def desired_formation(ds: xr.Dataset, pos: np.ndarray) -> np.ndarray:
     """
     if "curve" in ds:
         curve = np.asarray(ds["curve"].values, dtype=float)
-        if curve.shape[2] == 2:                      # a curve in the ground plane (chapter 2)
+        if curve.shape[2] == 2:  # a curve in the ground plane (chapter 2)
             curve = np.concatenate([curve, np.zeros(curve.shape[:2] + (1,))], axis=2)
         return curve
     y = np.asarray(ds["y"].values, dtype=float)

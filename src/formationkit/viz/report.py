@@ -43,12 +43,14 @@ def directory_kind(directory: str | Path) -> str:
     d = Path(directory)
     if not d.is_dir():
         raise InputFileError(f"{d}: no such directory (expected a run directory or a sweep directory)")
-    if (d / "trajectory.nc").exists() or is_run_directory(d) and not is_sweep_directory(d):
+    if (d / "trajectory.nc").exists() or (is_run_directory(d) and not is_sweep_directory(d)):
         return "run"
     if is_sweep_directory(d):
         return "sweep"
-    raise InputFileError(f"{d}: not a run directory (expected {', '.join(RUN_FILES)}, written by 'formationkit run') "
-                         f"nor a sweep directory ({', '.join(SWEEP_FILES)}, written by 'formationkit sweep')")
+    raise InputFileError(
+        f"{d}: not a run directory (expected {', '.join(RUN_FILES)}, written by 'formationkit run') "
+        f"nor a sweep directory ({', '.join(SWEEP_FILES)}, written by 'formationkit sweep')"
+    )
 
 
 # ---------------------------------------------------------------------------------------------- rendering
@@ -67,19 +69,19 @@ def _num(v) -> str:
 
 
 def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) or v is None
+    return (isinstance(v, (int, float)) and not isinstance(v, bool)) or v is None
 
 
 def _matrix(rows: list) -> str:
     body = "".join("<tr>" + "".join(f"<td>{_num(v)}</td>" for v in row) + "</tr>" for row in rows)
-    return f"<table class=\"fk-matrix\">{body}</table>"
+    return f'<table class="fk-matrix">{body}</table>'
 
 
 def _table(rows: list[dict], sortable: bool = False, limit: int | None = None) -> str:
     columns: list[str] = []
     for r in rows:
         columns.extend(k for k in r if k not in columns)
-    cls = " class=\"fk-sortable\"" if sortable else ""
+    cls = ' class="fk-sortable"' if sortable else ""
     head = "".join(f"<th{cls}{'' if _column_numeric(rows, c) else ' data-text=1'}>{escape(c)}</th>" for c in columns)
     shown = rows if limit is None else rows[:limit]
     body = []
@@ -88,13 +90,15 @@ def _table(rows: list[dict], sortable: bool = False, limit: int | None = None) -
         for c in columns:
             v = r.get(c)
             text = _num(v) if _is_number(v) or isinstance(v, bool) else _value(v)
-            raw = "" if not _is_number(v) or v is None else f" data-v=\"{v!r}\""
+            raw = "" if not _is_number(v) or v is None else f' data-v="{v!r}"'
             cells.append(f"<td{raw}{'' if _is_number(v) else ' class=fk-text'}>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     more = f"<p>{len(rows) - len(shown)} more rows not shown</p>" if len(shown) < len(rows) else ""
     table_cls = "fk-data fk-sort" if sortable else "fk-data"
-    return (f"<div class=\"fk-scroll\"><table class=\"{table_cls}\"><thead><tr>{head}</tr></thead>"
-            f"<tbody>{''.join(body)}</tbody></table></div>{more}")
+    return (
+        f'<div class="fk-scroll"><table class="{table_cls}"><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(body)}</tbody></table></div>{more}"
+    )
 
 
 def _column_numeric(rows: list[dict], c: str) -> bool:
@@ -135,21 +139,41 @@ def run_checks(plan: dict) -> list[tuple[str, bool, str]]:
     out = []
     topo, diag, gains = plan.get("topology") or {}, plan.get("diagnostics") or {}, plan.get("gains") or {}
     if "spanning_tree" in topo:
-        out.append(("Assumption 4.17: directed spanning tree rooted at the leader", bool(topo["spanning_tree"]),
-                    f"leader heard by {topo.get('leader_neighbours')}; unreachable {topo.get('unreachable') or 'none'}"))
+        out.append(
+            (
+                "Assumption 4.17: directed spanning tree rooted at the leader",
+                bool(topo["spanning_tree"]),
+                f"leader heard by {topo.get('leader_neighbours')}; unreachable {topo.get('unreachable') or 'none'}",
+            )
+        )
     if topo.get("lambda0") is not None:
         out.append(("Lemma 4.2: lambda_0 > 0", topo["lambda0"] > 0, f"lambda_0 = {topo['lambda0']:.6g}"))
     lmi = diag.get("lmi_4_41")
     if lmi:
-        out.append(("LMI (4.41): W < 0, Q > 0", lmi["max_eig_W"] < 0 and lmi["min_eig_Q"] > 0,
-                    f"max eig W = {lmi['max_eig_W']:.4g}, min eig Q = {lmi['min_eig_Q']:.4g}"))
+        out.append(
+            (
+                "LMI (4.41): W < 0, Q > 0",
+                lmi["max_eig_W"] < 0 and lmi["min_eig_Q"] > 0,
+                f"max eig W = {lmi['max_eig_W']:.4g}, min eig Q = {lmi['min_eig_Q']:.4g}",
+            )
+        )
     lmi = diag.get("lmi_4_59")
     if lmi:
-        out.append(("LMI (4.59): S > 0", lmi["max_eig"] < 0 and lmi["min_eig_S"] > 0,
-                    f"max eig = {lmi['max_eig']:.4g}, min eig S = {lmi['min_eig_S']:.4g}"))
+        out.append(
+            (
+                "LMI (4.59): S > 0",
+                lmi["max_eig"] < 0 and lmi["min_eig_S"] > 0,
+                f"max eig = {lmi['max_eig']:.4g}, min eig S = {lmi['min_eig_S']:.4g}",
+            )
+        )
     if diag.get("leader_input_bound") is not None and gains.get("alpha") is not None:
-        out.append(("Assumption 4.25: sup ||u_0|| <= alpha", diag["leader_input_bound"] <= gains["alpha"],
-                    f"sup ||u_0|| = {diag['leader_input_bound']:.6g}, alpha = {gains['alpha']:.6g}"))
+        out.append(
+            (
+                "Assumption 4.25: sup ||u_0|| <= alpha",
+                diag["leader_input_bound"] <= gains["alpha"],
+                f"sup ||u_0|| = {diag['leader_input_bound']:.6g}, alpha = {gains['alpha']:.6g}",
+            )
+        )
     for k, c in enumerate(diag.get("compatibility") or []):
         rel = c.get("relative_residual", c.get("residual", 0.0)) or 0.0
         out.append((f"(4.5) formation compatibility, phase {k}", rel < 1e-6, f"residual {c.get('residual', 0):.2e}"))
@@ -180,8 +204,10 @@ def _figures(paths) -> str:
     items = []
     for p in paths:
         data = base64.b64encode(Path(p).read_bytes()).decode("ascii")
-        items.append(f"<figure><img alt=\"{escape(p.stem)}\" src=\"data:image/png;base64,{data}\">"
-                     f"<figcaption>{escape(p.name)}</figcaption></figure>")
+        items.append(
+            f'<figure><img alt="{escape(p.stem)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{escape(p.name)}</figcaption></figure>"
+        )
     return "".join(items) or "<p>no figures (the run was written with --no-figures)</p>"
 
 
@@ -193,28 +219,42 @@ def _run_report(run: RunFiles, decimation: Decimation) -> str:
     if sc.get("description"):
         parts.append(f"<p>{escape(sc['description'])}</p>")
     status = metrics.get("status", data["meta"]["status"])
-    parts.append(f"<p>status: <b class=\"{'fk-ok' if status == 'finished' else 'fk-bad'}\">{escape(str(status))}</b>"
-                 f"; plan key <code>{escape(str(plan.get('key', '')))[:16]}</code></p>")
-    summary = {"team": plan.get("team"), "protocol": plan.get("protocol"), "simulation": sc.get("simulation"),
-               "network": sc.get("network"), "mission": plan.get("mission")}
+    parts.append(
+        f'<p>status: <b class="{"fk-ok" if status == "finished" else "fk-bad"}">{escape(str(status))}</b>'
+        f"; plan key <code>{escape(str(plan.get('key', '')))[:16]}</code></p>"
+    )
+    summary = {
+        "team": plan.get("team"),
+        "protocol": plan.get("protocol"),
+        "simulation": sc.get("simulation"),
+        "network": sc.get("network"),
+        "mission": plan.get("mission"),
+    }
     parts.append("<h2>Scenario</h2>" + _value({k: v for k, v in summary.items() if v is not None}))
     checks = run_checks(plan)
     parts.append("<h2>Assumption checks and gains</h2>")
     if checks:
-        rows = "".join(f"<tr><td class=\"fk-text\">{escape(c)}</td><td class=\"{'fk-ok' if ok else 'fk-bad'}\">"
-                       f"{'ok' if ok else 'fails'}</td><td class=\"fk-text\">{escape(d)}</td></tr>" for c, ok, d in checks)
-        parts.append(f"<table class=\"fk-checks\"><tr><th class=fk-text>check</th><th>result</th>"
-                     f"<th class=fk-text>detail</th></tr>{rows}</table>")
+        rows = "".join(
+            f'<tr><td class="fk-text">{escape(c)}</td><td class="{"fk-ok" if ok else "fk-bad"}">'
+            f'{"ok" if ok else "fails"}</td><td class="fk-text">{escape(d)}</td></tr>'
+            for c, ok, d in checks
+        )
+        parts.append(
+            f'<table class="fk-checks"><tr><th class=fk-text>check</th><th>result</th>'
+            f"<th class=fk-text>detail</th></tr>{rows}</table>"
+        )
     for key in ("gains", "topology", "diagnostics", "curve", "shape", "implicit"):
         if plan.get(key):
             parts.append(f"<h3>{escape(key)}</h3>" + _value(plan[key]))
     parts.append("<h2>Metrics</h2>")
     warnings = _warnings(run)
-    parts.extend(f"<div class=\"fk-warn\">warning: {escape(w)}</div>" for w in warnings)
+    parts.extend(f'<div class="fk-warn">warning: {escape(w)}</div>' for w in warnings)
     if metrics.get("summary"):
         parts.append(_table([{"metric": k, "value": v} for k, v in _flat(metrics["summary"]).items()]))
     if metrics.get("followers"):
-        parts.append("<h3>per follower</h3>" + _table([_flat(f) for f in metrics["followers"]], sortable=True, limit=500))
+        parts.append(
+            "<h3>per follower</h3>" + _table([_flat(f) for f in metrics["followers"]], sortable=True, limit=500)
+        )
     if metrics.get("network"):
         parts.append("<h3>network</h3>" + _value(metrics["network"]))
     parts.append("<h2>Figures</h2>" + _figures(run.figures))
@@ -241,8 +281,11 @@ def _sweep_report(d: Path) -> str:
     parts.append("<h2>Figures</h2>" + _figures(figures))
     spec = d / "sweep.toml"
     if spec.is_file():
-        parts.append("<h2>Spec</h2><details><summary>sweep.toml (resolved: every default filled in)</summary><pre>"
-                     + escape(spec.read_text()) + "</pre></details>")
+        parts.append(
+            "<h2>Spec</h2><details><summary>sweep.toml (resolved: every default filled in)</summary><pre>"
+            + escape(spec.read_text())
+            + "</pre></details>"
+        )
     return "".join(parts)
 
 
@@ -263,5 +306,7 @@ def report_html(directory: str | Path, decimation: Decimation | None = None) -> 
         title, body = f"{run.dataset.attrs.get('scenario', d.name)}: formationkit report", _run_report(run, decimation)
     else:
         title, body = f"sweep {d.name}: formationkit report", _sweep_report(d)
-    return (page_head(title) + "<body class=\"fk-page\"><div class=\"fk-report\">" + body + "</div>"
-            f"<script>{asset('report.js')}</script></body></html>\n")
+    return (
+        page_head(title) + '<body class="fk-page"><div class="fk-report">' + body + "</div>"
+        f"<script>{asset('report.js')}</script></body></html>\n"
+    )

@@ -17,8 +17,7 @@ from ..shapes.efd import EFD
 __all__ = ["shape_figure", "save_png"]
 
 
-def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: float = 0.4,
-                 acnodes=()) -> Figure:
+def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: float = 0.4, acnodes=()) -> Figure:
     """Contour points, the EFD reconstruction and, when given, ``H`` as a contour map and a surface.
 
     Parameters
@@ -65,7 +64,7 @@ def shape_figure(efd: EFD, H=None, points=None, *, grid: int = 120, margin: floa
     ax2 = fig.add_subplot(1, 3, 2)
     cs = ax2.contourf(X, Y, np.clip(Z, -lim, lim), levels=30, cmap="RdBu_r")
     ax2.contour(X, Y, Z, levels=[0.0], colors="k", linewidths=1.2)
-    ax2.plot([], [], "-", color="k", lw=1.2, label="H = 0 (zero set)")    # contour sets have no legend entry
+    ax2.plot([], [], "-", color="k", lw=1.2, label="H = 0 (zero set)")  # contour sets have no legend entry
     ax2.plot(C[:, 0], C[:, 1], "--", color="yellow", lw=0.8, label="EFD curve")
     fig.colorbar(cs, ax=ax2, shrink=0.8, label="H(x, y) [m] (mean |grad H| = 1 on the curve)")
     _mark_acnodes(ax2, acnodes, xs, ys)
@@ -100,13 +99,31 @@ def _mark_acnodes(ax, acnodes, xs, ys) -> None:
         inside = t <= 1.0
         shown = q if inside else mid + r / t * 0.97
         marker = "X" if inside else (3, 0, float(np.degrees(np.arctan2(r[1], r[0]))) - 90.0)  # points at it
-        ax.plot(*shown, marker=marker, ls="none", color="magenta", ms=8, mec="k", mew=0.6,
-                label="acnode (H = 0, grad H = 0)" if k == 0 else None)
-        text = (f"acnode ({q[0]:.3g}, {q[1]:.3g}){'' if inside else ', off view'}\n"
-                f"{cp.distance_to_curve:.3g} m from curve")
+        ax.plot(
+            *shown,
+            marker=marker,
+            ls="none",
+            color="magenta",
+            ms=8,
+            mec="k",
+            mew=0.6,
+            label="acnode (H = 0, grad H = 0)" if k == 0 else None,
+        )
+        text = (
+            f"acnode ({q[0]:.3g}, {q[1]:.3g}){'' if inside else ', off view'}\n{cp.distance_to_curve:.3g} m from curve"
+        )
         offset = (0.0, 14.0) if inside else tuple(-42.0 * r / max(float(np.linalg.norm(r)), 1e-300))
-        ax.annotate(text, shown, xytext=offset, textcoords="offset points", fontsize=7, color="magenta",
-                    ha="center", va="center", bbox={"boxstyle": "round", "fc": "white", "alpha": 0.75, "lw": 0})
+        ax.annotate(
+            text,
+            shown,
+            xytext=offset,
+            textcoords="offset points",
+            fontsize=7,
+            color="magenta",
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.75, "lw": 0},
+        )
     ax.set_xlim(xs[0], xs[-1])
     ax.set_ylim(ys[0], ys[-1])
     ax.legend(loc="upper right", fontsize=7)

@@ -42,7 +42,7 @@ def _snapshots(v) -> Figure:
         ring = np.vstack([curve[k], curve[k][:1]])
         ax.plot(*ring.T, "k:", lw=1.2)
         for j in range(1, pos.shape[1]):
-            line, = ax.plot(*pos[:, j].T, lw=1)
+            (line,) = ax.plot(*pos[:, j].T, lw=1)
             ax.scatter(*pos[-1, j], color=line.get_color(), s=20)
             ax.scatter(*pos[0, j], color=line.get_color(), s=12, marker="o", alpha=0.5)
         ax.view_init(elev=elev, azim=azim)
@@ -69,11 +69,9 @@ def _ipf_plane(v) -> Figure:
 
 def _control_terms(v, robot: int) -> Figure:
     ds = v.ds
-    fig = _figure(v, f"Control terms of robot {robot}: (3.11), (3.12), (3.13) (cf. Figs. 3.7, 3.13)", 3,
-                  note="")
+    fig = _figure(v, f"Control terms of robot {robot}: (3.11), (3.12), (3.13) (cf. Figs. 3.7, 3.13)", 3, note="")
     axes = fig.subplots(3, 1, sharex=True)
-    for ax, name, label in zip(axes, ("u_parallel", "u_normal", "u_coordination"),
-                               ("$u^{DP}$", "$u^{DN}$", "$u^{C}$")):
+    for ax, name, label in zip(axes, ("u_parallel", "u_normal", "u_coordination"), ("$u^{DP}$", "$u^{DN}$", "$u^{C}$")):
         values = ds[name].sel(agent=robot).values
         for c, comp in enumerate("xyz"):
             ax.plot(v.t, values[:, c], label=comp)
@@ -92,16 +90,23 @@ def plot_space(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Pa
     robot = int(ds["agent"].values[min(2, ds.sizes["agent"] - 1)])
     quad = "attitude_error" in ds
     if quad:
-        ds = ds.assign(position_error=ds["reference"] - ds["position"].rename(xyz="axis").assign_coords(
-            axis=ds["reference"]["axis"]))
+        ds = ds.assign(
+            position_error=ds["reference"]
+            - ds["position"].rename(xyz="axis").assign_coords(axis=ds["reference"]["axis"])
+        )
         ds["position_error"].attrs["long_name"] = "reference particle minus position"
         v = _view(ds)
     figures = [
         ("snapshots", True, lambda: _snapshots(v)),
         ("ipf_plane", True, lambda: _ipf_plane(v)),
         ("control_terms", True, lambda: _control_terms(v, robot)),
-        ("position_errors", quad, lambda: _component_figure(
-            v, "position_error", "Position errors $\\chi^r_i - \\chi_i$ [m] (cf. Fig. 3.12)", "\\tilde\\chi_i")),
+        (
+            "position_errors",
+            quad,
+            lambda: _component_figure(
+                v, "position_error", "Position errors $\\chi^r_i - \\chi_i$ [m] (cf. Fig. 3.12)", "\\tilde\\chi_i"
+            ),
+        ),
     ]
     figures += [f for f in declared_figures(v) if f[0] != "snapshots"]
     return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]

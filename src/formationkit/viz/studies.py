@@ -22,8 +22,9 @@ def _numeric(rows: list[dict], key: str) -> np.ndarray | None:
     return np.asarray(values, float)
 
 
-def plot_sweep(rows: list[dict], axes: Sequence[str], directory: str | pathlib.Path,
-               metric: str = METRIC) -> list[pathlib.Path]:
+def plot_sweep(
+    rows: list[dict], axes: Sequence[str], directory: str | pathlib.Path, metric: str = METRIC
+) -> list[pathlib.Path]:
     """One figure per numeric swept key: ``metric`` of every run against the key (``figures/<metric>-vs-<key>.png``).
 
     Runs that did not finish are drawn as red crosses at the bottom of the axis; the line joins the
@@ -88,8 +89,13 @@ def plot_delay_margins(rows: list[dict], path: str | pathlib.Path) -> pathlib.Pa
     for which, marker in (("output_delay_margin", "o"), ("input_delay_margin", "s")):
         ax.plot(lam, np.asarray([r[which] for r in rows], float) * 1e3, marker, label=which.replace("_", " "))
     for r in rows:
-        ax.annotate(r["graph"], (r["lambda0"], r["output_delay_margin"] * 1e3), fontsize=7,
-                    textcoords="offset points", xytext=(3, 3))
+        ax.annotate(
+            r["graph"],
+            (r["lambda0"], r["output_delay_margin"] * 1e3),
+            fontsize=7,
+            textcoords="offset points",
+            xytext=(3, 3),
+        )
     ax.set_xlabel(r"$\lambda_0$ of Lemma 4.2")
     ax.set_ylabel("largest delay that still settles [ms]")
     ax.set_title("Delay margins over a graph family")

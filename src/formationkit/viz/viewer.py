@@ -76,10 +76,16 @@ FORMATION_SERIES = (
 )
 
 #: Colours of the link states, in flag order (the legend is built from them).
-LINK_COLOURS = {"up": "#1f9d55", "lossy": "#e69500", "delayed": "#8e44ad", "cut_by_schedule": "#9aa0a6",
-                "cut_by_fault": "#d62728", "out_of_range": "#c7c7c7"}
+LINK_COLOURS = {
+    "up": "#1f9d55",
+    "lossy": "#e69500",
+    "delayed": "#8e44ad",
+    "cut_by_schedule": "#9aa0a6",
+    "cut_by_fault": "#d62728",
+    "out_of_range": "#c7c7c7",
+}
 
-_B64 = 4 / 3           # base64 bytes per byte
+_B64 = 4 / 3  # base64 bytes per byte
 _FIXED_BYTES = 200_000  # script, style, metadata
 
 
@@ -122,13 +128,14 @@ class Decimation:
         budget = self.max_megabytes * 1e6 - _FIXED_BYTES
         fit = int(budget // bytes_per_frame) if budget > 0 else 0
         F = min(self.max_frames, n_times, fit)
-        if min(fit, n_times) < min(self.MIN_FRAMES, n_times):   # the size budget, not --max-frames, is too small
+        if min(fit, n_times) < min(self.MIN_FRAMES, n_times):  # the size budget, not --max-frames, is too small
             need = (min(self.MIN_FRAMES, n_times) * bytes_per_frame + _FIXED_BYTES) / 1e6
             raise FormationError(
                 f"the run is too large to display: {min(self.MIN_FRAMES, n_times)} frames of it need {need:.0f} MB, "
                 f"more than --max-size-mb {self.max_megabytes:g}; show fewer agents (--agents, e.g. --agents 0-199) "
-                f"or allow a larger page (--max-size-mb {math.ceil(need) + 1})")
-        if F >= n_times:
+                f"or allow a larger page (--max-size-mb {math.ceil(need) + 1})"
+            )
+        if n_times <= F:
             return np.arange(n_times)
         stride = math.ceil(n_times / (F - 1))
         return np.unique(np.r_[np.arange(0, n_times, stride), n_times - 1])
@@ -177,19 +184,24 @@ def read_run(directory: str | Path) -> RunFiles:
     if not d.is_dir():
         raise InputFileError(f"{d}: no such directory (expected a run directory written by 'formationkit run')")
     if not is_run_directory(d):
-        raise InputFileError(f"{d}: not a run directory (expected {', '.join(RUN_FILES)}, written by "
-                             f"'formationkit run SCENARIO -o {d}') nor a sweep directory ({', '.join(SWEEP_FILES)})")
+        raise InputFileError(
+            f"{d}: not a run directory (expected {', '.join(RUN_FILES)}, written by "
+            f"'formationkit run SCENARIO -o {d}') nor a sweep directory ({', '.join(SWEEP_FILES)})"
+        )
     nc = d / "trajectory.nc"
     if not nc.is_file():
-        raise InputFileError(f"{nc}: missing; the run directory is incomplete (write it again with "
-                             f"'formationkit run SCENARIO -o {d} --overwrite')")
+        raise InputFileError(
+            f"{nc}: missing; the run directory is incomplete (write it again with "
+            f"'formationkit run SCENARIO -o {d} --overwrite')"
+        )
     try:
         ds = read_dataset(nc)
     except FormationError as exc:
         raise InputFileError(str(exc)) from None
     if "time" not in ds.dims or "agent" not in ds.dims:
-        raise InputFileError(f"{nc}: not a formationkit trajectory (expected dimensions time and agent, "
-                             f"found {sorted(ds.dims)})")
+        raise InputFileError(
+            f"{nc}: not a formationkit trajectory (expected dimensions time and agent, found {sorted(ds.dims)})"
+        )
     text = ""
     scenario: dict = {}
     toml_path = d / "scenario.resolved.toml"
@@ -228,6 +240,7 @@ def _clean(value):
 # ---------------------------------------------------------------------------------------------- content
 def _series_choices(ds: xr.Dataset) -> list[tuple[str, str, bool]]:
     """``(variable, title, as_norm)`` of every time series to draw, formation-level first."""
+
     def per_agent(name: str) -> bool:
         v = ds[name]
         return v.dims[:2] == ("time", "agent") and len(v.dims) <= 3
@@ -251,7 +264,7 @@ def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray)
         states = ds["link_state"].values[frames].astype(np.uint8)
     elif mission == "space-curve" and "reference" in ds:
         k = int(run.plan.get("gains", {}).get("neighbours", 0))
-        ref = ds["reference"].transpose("time", "agent", ...).values[frames, 1:, :]      # robots
+        ref = ds["reference"].transpose("time", "agent", ...).values[frames, 1:, :]  # robots
         m = ref.shape[1]
         if k < 1 or m < 2:
             return np.zeros(0, int), np.zeros(0, int), np.zeros((frames.size, 0), np.uint8)
@@ -262,7 +275,7 @@ def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray)
             if not good.all():
                 keys_t.append(np.zeros(0, np.int64))
                 continue
-            nb = nearest_neighbours(P.T, k) + 1                      # node ids of each robot's neighbours
+            nb = nearest_neighbours(P.T, k) + 1  # node ids of each robot's neighbours
             target = np.repeat(np.arange(1, m + 1), k)
             keys_t.append(nb.ravel().astype(np.int64) * (m + 1) + target)
         keys = np.unique(np.concatenate(keys_t)) if keys_t else np.zeros(0, np.int64)
@@ -349,7 +362,7 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
         desired_values = ds.sizes.get("curve_point", ds["curve"].shape[1]) * 3 + (12 if mission == "space-curve" else 0)
     else:
         desired_values = (n - 1) * 3
-    n_links = int(ds.sizes.get("link", n))              # an upper bound elsewhere (leader broadcast, neighbours)
+    n_links = int(ds.sizes.get("link", n))  # an upper bound elsewhere (leader broadcast, neighbours)
     if mission == "space-curve":
         n_links = 2 * int(run.plan.get("gains", {}).get("neighbours", 1)) * n
     bytes_per_frame = (4 * (n * 3 + desired_values + n * sum(widths) + 1) + n_links) * _B64
@@ -363,8 +376,11 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
             desired["plane"] = _encode(_plane_quads(desired_formation(ds, pos_all)[frames]))
     elif {"y", "output_error"} <= set(ds.data_vars):
         followers = shown[shown > 0]
-        desired = {"kind": "points", "agents": followers.tolist(),
-                   "points": _encode(desired_formation(ds, pos_all)[frames][:, followers - 1])}
+        desired = {
+            "kind": "points",
+            "agents": followers.tolist(),
+            "points": _encode(desired_formation(ds, pos_all)[frames][:, followers - 1]),
+        }
     else:
         desired = {"kind": "none"}
     src, dst, states = _links(ds, run, frames, shown)
@@ -372,8 +388,15 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
     for (name, title, norm), width in zip(choices, widths):
         values = ds[name].transpose("time", "agent", ...).values[frames][:, shown]
         values = values.reshape(values.shape[0], n, width)
-        series.append({"name": name, "title": title, "norm": bool(norm and width > 1), "labels": _labels(ds, name),
-                       "values": _encode(values)})
+        series.append(
+            {
+                "name": name,
+                "title": title,
+                "norm": bool(norm and width > 1),
+                "labels": _labels(ds, name),
+                "values": _encode(values),
+            }
+        )
     kinds = ds["kind"].values[shown].tolist() if "kind" in ds.coords else [""] * n
     groups = ds["group"].values[shown].tolist() if "group" in ds.coords else [""] * n
     times = ds["time"].values.astype(float)
@@ -390,30 +413,44 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
         "protocol": str(ds.attrs.get("protocol", "")),
         "mission": mission,
         "status": str(run.metrics.get("status") or ds.attrs.get("status", "")),
-        "status_message": "; ".join(str(r) for r in run.metrics.get("degraded_reasons") or ()) or str(
-            (run.metrics.get("status_detail") or {}).get("message") or ds.attrs.get("status_message", "")),
-        "agents": shown.tolist(), "kinds": [str(k) for k in kinds], "groups": [str(g) for g in groups],
-        "leader_label": leader, "three_d": bool(three_d),
-        "decimation": {"saved_times": int(T), "frames": int(frames.size),
-                       "stride": int(frames[1] - frames[0]) if frames.size > 1 else 1,
-                       "max_frames": decimation.max_frames, "max_megabytes": decimation.max_megabytes,
-                       "all_agents": int(ds.sizes["agent"]),
-                       "rule": "every s-th saved time plus the last, s = ceil(T / (F - 1)), F = min(max_frames, "
-                               "frames within max_megabytes)"},
-        "link_flags": [{"name": f.name.lower(), "bit": int(f), "colour": LINK_COLOURS[f.name.lower()]}
-                       for f in LinkState],
+        "status_message": "; ".join(str(r) for r in run.metrics.get("degraded_reasons") or ())
+        or str((run.metrics.get("status_detail") or {}).get("message") or ds.attrs.get("status_message", "")),
+        "agents": shown.tolist(),
+        "kinds": [str(k) for k in kinds],
+        "groups": [str(g) for g in groups],
+        "leader_label": leader,
+        "three_d": bool(three_d),
+        "decimation": {
+            "saved_times": int(T),
+            "frames": int(frames.size),
+            "stride": int(frames[1] - frames[0]) if frames.size > 1 else 1,
+            "max_frames": decimation.max_frames,
+            "max_megabytes": decimation.max_megabytes,
+            "all_agents": int(ds.sizes["agent"]),
+            "rule": "every s-th saved time plus the last, s = ceil(T / (F - 1)), F = min(max_frames, "
+            "frames within max_megabytes)",
+        },
+        "link_flags": [
+            {"name": f.name.lower(), "bit": int(f), "colour": LINK_COLOURS[f.name.lower()]} for f in LinkState
+        ],
     }
-    return _clean({
-        "meta": meta,
-        "times": times[frames].tolist(),
-        "positions": _encode(pos),
-        "desired": desired,
-        "links": {"sources": src.tolist(), "targets": dst.tolist(), "states": _encode(states, "u1"),
-                  "delay": ds["message_delay"].values[frames].tolist() if "message_delay" in ds else None},
-        "series": series,
-        "intervals": _cut_off_intervals(run),
-        "marks": marks,
-    })
+    return _clean(
+        {
+            "meta": meta,
+            "times": times[frames].tolist(),
+            "positions": _encode(pos),
+            "desired": desired,
+            "links": {
+                "sources": src.tolist(),
+                "targets": dst.tolist(),
+                "states": _encode(states, "u1"),
+                "delay": ds["message_delay"].values[frames].tolist() if "message_delay" in ds else None,
+            },
+            "series": series,
+            "intervals": _cut_off_intervals(run),
+            "marks": marks,
+        }
+    )
 
 
 # ---------------------------------------------------------------------------------------------- HTML
@@ -430,20 +467,24 @@ def page_head(title: str) -> str:
     """The ``<head>`` of a self-contained page: no request may leave it (CSP ``default-src 'none'``)."""
     from html import escape
 
-    return ("<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; "
-            "script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:\">"
-            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-            f"<title>{escape(title)}</title><style>{asset('viewer.css')}</style></head>\n")
+    return (
+        '<!doctype html>\n<html lang="en"><head><meta charset="utf-8">'
+        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
+        "script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:\">"
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{escape(title)}</title><style>{asset('viewer.css')}</style></head>\n"
+    )
 
 
 def viewer_fragment(data: dict, element_id: str = "fk-viewer") -> str:
     """The viewer's element, its data and its script, to place in a page made by :func:`page_head`."""
-    return (f"<div id=\"{element_id}\" class=\"fk-viewer\"></div>\n"
-            f"<script type=\"application/json\" id=\"{element_id}-data\">{_script_json(data)}</script>\n"
-            f"<script>{asset('viewer.js')}</script>\n"
-            f"<script>FKViewer.mount(document.getElementById(\"{element_id}\"), "
-            f"JSON.parse(document.getElementById(\"{element_id}-data\").textContent));</script>\n")
+    return (
+        f'<div id="{element_id}" class="fk-viewer"></div>\n'
+        f'<script type="application/json" id="{element_id}-data">{_script_json(data)}</script>\n'
+        f"<script>{asset('viewer.js')}</script>\n"
+        f'<script>FKViewer.mount(document.getElementById("{element_id}"), '
+        f'JSON.parse(document.getElementById("{element_id}-data").textContent));</script>\n'
+    )
 
 
 def viewer_html(run: RunFiles, decimation: Decimation | None = None) -> str:
@@ -453,5 +494,9 @@ def viewer_html(run: RunFiles, decimation: Decimation | None = None) -> str:
 
 def viewer_page(data: dict) -> str:
     """The viewer page of :func:`page_data`'s ``data``."""
-    return (page_head(f"{data['meta']['scenario']}: formationkit viewer") + "<body class=\"fk-page\">\n"
-            + viewer_fragment(data) + "</body></html>\n")
+    return (
+        page_head(f"{data['meta']['scenario']}: formationkit viewer")
+        + '<body class="fk-page">\n'
+        + viewer_fragment(data)
+        + "</body></html>\n"
+    )
