@@ -203,5 +203,5 @@ def test_remark_2_8_cross_coupling_is_off_by_default_and_moves_the_leader_when_o
     assert not np.array_equal(on["pose"].values[~task1, 0], off["pose"].values[~task1, 0])
     err = lambda ds: np.linalg.norm(ds["tracking_error"].values[~task1, 1:, :2], axis=-1).mean()  # noqa: E731
     assert err(on) < err(off)
-    with pytest.raises(ScenarioError, match="a virtual leader has none"):
+    with pytest.raises(ScenarioError, match="a 'virtual' leader has none"):
         design(load_scenario("ch2-robotino-tvf", overrides=["mission.cross_coupling=0.5"]))

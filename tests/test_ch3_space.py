@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
+import formationkit as fk
 from formationkit import evaluate, simulate
+from formationkit.enums import MissionKind
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
 from formationkit.synthesis.plan import design
@@ -154,3 +156,19 @@ def test_the_given_vectors_are_planar_to_rounding():
     plan = design(load_scenario("ch3-ex1"))
     assert 0 < plan.planarity_residual < 1e-3
     np.testing.assert_allclose(plan.curve.normal, [0.0, 0.5, math.sqrt(3) / 2], atol=2e-3)  # -30 deg about x
+
+
+def test_chapter_3_metrics_have_the_plants_summaries_and_can_be_degraded():
+    """What the quadrotor plant declares (peak tilt, rotor saturation) and the degradation that follows from it
+    are the same in chapter 3 as in chapter 4 (one metrics type for every mission)."""
+    quick = ["simulation.t_end=2.0"]
+    calm = fk.evaluate(fk.simulate(fk.design(fk.load_scenario("ch3-ex2", quick))))
+    assert calm.mission is MissionKind.SPACE_CURVE and calm.outcome == "finished" and not calm.degraded
+    assert {"peak_tilt_rad", "rotor_saturation_time", "attitude_error_final_max"} <= set(calm.summary)
+    assert 0 < calm.summary["peak_tilt_rad"] <= np.pi / 2
+    # rotors barely able to hover: saturated for most of the climb, so (4.76)'s premise fails and it is said
+    weak = fk.load_scenario("ch3-ex2", [*quick, "groups[0].quadrotor.omega_max=205.0"])
+    metrics = fk.evaluate(fk.simulate(fk.design(weak)))
+    assert metrics.summary["rotor_saturation_time"] > 0.1 * 2.0
+    assert metrics.outcome == "degraded" and metrics.to_dict()["status"] == "degraded"
+    assert any("rotor_saturation_time" in reason for reason in metrics.degraded)

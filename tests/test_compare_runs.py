@@ -125,8 +125,8 @@ def test_compare_values_ratio_of_magnitudes_and_undefined_cases():
 
 
 def test_families():
-    assert run_family(mission([robot(1, "ugv")])) == "mission"
-    assert run_family(ch4()) == "chapter4"
+    assert run_family(mission([robot(1, "ugv")])) == "uav-ugv"
+    assert run_family(ch4()) == "tvf"
     assert run_family({"summary": {}, "followers": []}) is None
 
 
@@ -134,7 +134,7 @@ def test_mission_ratios_known_numbers():
     a = mission([robot(1, "ugv"), robot(2, "ugv"), robot(3, "robotino")])
     b = mission([robot(1, "ugv", 2.0), robot(2, "ugv", 0.5), robot(3, "robotino", 4.0)], tvf_mean_abs_ex_max=0.3)
     cmp = compare_runs(a, b)
-    assert cmp["family"] == "mission" and cmp["ratio"] == "|B| / |A|"
+    assert cmp["family"] == "uav-ugv" and cmp["ratio"] == "|B| / |A|"
     assert [f["id"] for f in cmp["followers"]] == [1, 2, 3]
     f1, f2, f3 = cmp["followers"]
     names = [r["metric"] for r in f1["metrics"]]
@@ -187,7 +187,7 @@ def test_nulls_and_zero_give_no_ratio():
 
 def test_chapter4_flat_fields_and_null_settling_time():
     cmp = compare_runs(ch4(2), ch4(2, scale=2.0))
-    assert cmp["family"] == "chapter4"
+    assert cmp["family"] == "tvf"
     f1, f2 = cmp["followers"]
     assert row(f1["metrics"], "output_error_rms")["ratio"] == pytest.approx(2.0)
     assert row(f1["metrics"], "control_effort")["ratio"] == pytest.approx(2.0)
@@ -271,7 +271,7 @@ def test_load_errors_name_the_problem(tmp_path):
     with pytest.raises(FormationError, match="follower id 1 appears twice"):
         load_run_metrics(tmp_path / "dup")
     write_run(tmp_path / "alien", {"summary": {"x": 1}, "followers": [{"id": 1, "y": 2}]})
-    with pytest.raises(FormationError, match=r"alien[/\\]metrics\.json: not the metrics of a chapter-2 mission"):
+    with pytest.raises(FormationError, match=r"alien[/\\]metrics\.json: not the metrics of a known mission"):
         load_run_metrics(tmp_path / "alien")
 
 
@@ -308,7 +308,7 @@ def test_cli_json(missions):
     assert r.exit_code == 0, r.output
     cmp = json.loads(r.stdout)
     assert cmp["run_a"] == str(a) and cmp["run_b"] == str(b)
-    assert cmp["ratio"] == "|B| / |A|" and cmp["family"] == "mission"
+    assert cmp["ratio"] == "|B| / |A|" and cmp["family"] == "uav-ugv"
     assert row(cmp["followers"][1]["metrics"], "tvf.ex_overshoot")["ratio"] == pytest.approx(3.0)
     assert cmp["followers_only_in_a"] == [3] and cmp["followers_only_in_b"] == [4]
 
@@ -333,3 +333,30 @@ def test_cli_errors_exit_2(tmp_path, missions):
     (tmp_path / "empty").mkdir()
     r = invoke("compare", tmp_path / "empty", a, "--json")
     assert r.exit_code == 2 and "metrics.json" in r.output
+
+
+# ---------------------------------------------------------------- real runs of every mission
+
+
+def _short_run(tmp_path: Path, name: str, *sets: str) -> Path:
+    out = tmp_path / name.replace(".", "-")
+    r = invoke("run", name, "-o", out, "--no-figures", *(a for s in sets for a in ("--set", s)))
+    assert r.exit_code in (0, 1), r.output  # 1: finished but degraded is still a run to compare
+    return out
+
+
+def test_every_mission_names_itself_and_chapter_3_runs_compare(tmp_path):
+    """metrics.json says which mission a run flew; two chapter-3 deployments compare (they were refused)."""
+    short = "simulation.t_end=2.0"
+    ch3_a = _short_run(tmp_path, "ch3-ex1", short)
+    ch3_b = _short_run(tmp_path / "b", "ch3-ex1", short, "mission.lambda1=0.4")
+    ch4 = _short_run(tmp_path, "ch4-ex1", short)
+    assert json.loads((ch3_a / "metrics.json").read_text())["mission"] == "space-curve"
+    assert json.loads((ch4 / "metrics.json").read_text())["mission"] == "tvf"
+    cmp = json.loads(invoke("compare", ch3_a, ch3_b, "--json").stdout)
+    assert cmp["family"] == "space-curve" and cmp["followers"]
+    assert all(r["a"] == r["b"] for r in cmp["summary"] if r["metric"] == "t_end")
+    moved = [r for f in cmp["followers"] for r in f["metrics"] if r["diff"] not in (0, None)]
+    assert moved, "a slower decay rate must change the chapter-3 metrics"
+    r = invoke("compare", ch3_a, ch4)
+    assert r.exit_code == 2 and "chapter-3 deployment run" in r.output and "chapter-4 run" in r.output

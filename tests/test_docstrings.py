@@ -53,7 +53,10 @@ def _public_objects() -> dict[str, object]:
         if inspect.isclass(obj) and issubclass(obj, Exception):
             continue  # an exception's docstring says when it is raised; it takes a message only
         roots.append(obj)
-    roots += [plant_registry.plant_entry(kind, where="test").build for kind in plant_registry.registered_kinds()]
+    for kind in plant_registry.registered_kinds():  # every builder of every chapter
+        entry = plant_registry.plant_entry(kind, where="test")
+        builders = (entry.build, entry.build_point, entry.build_ground, entry.build_path_leader)
+        roots += [b for b in builders if b is not None and b not in roots]
     roots += [protocol_registry.protocol_entry(kind).build for kind in protocol_registry.registered_protocols()]
     roots += _vehicle_and_law_classes()
     objects = {}

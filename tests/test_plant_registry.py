@@ -22,7 +22,7 @@ from conftest import builtin_dict
 from formationkit.cli import app
 from formationkit.errors import ModelError, ScenarioError
 from formationkit.io.netcdf import read_dataset
-from formationkit.plants.base import FigureSpec, Reduction, Signal, Summary
+from formationkit.plants.base import FigureSpec, Reduction, Signal, SignalRole, Summary
 from formationkit.plants.quadrotor import double_integrator_xy
 from formationkit.plants.registry import PlantEntry, register_plant, registered_kinds, unregister_plant
 from formationkit.scenarios.load import parse_scenario
@@ -136,7 +136,7 @@ def test_an_unknown_kind_names_the_registered_ones():
     with pytest.raises(
         ScenarioError,
         match=r"agents\.kind = 'lagged-point': unknown vehicle kind; registered: "
-        r"\['holonomic', 'linear', 'quadrotor', 'unicycle'\]",
+        r"\['holonomic', 'linear', 'quadrotor', 'unicycle', 'virtual'\]",
     ):
         design(parse_scenario(d, source="t"))
 
@@ -144,3 +144,132 @@ def test_an_unknown_kind_names_the_registered_ones():
 def test_a_kind_cannot_be_registered_twice(lagged_kind):
     with pytest.raises(ValueError, match="already registered"):
         register_plant(PlantEntry("lagged-point", build_lagged_point, "again"))
+
+
+# ------------------------------------------------------------------ chapter 3: vehicles that deploy in space
+def _space_run(name: str, kind: str | None = None, **params):
+    """A short run of the chapter-3 built-in ``name``, its robots of ``kind`` (default: as built in)."""
+    d = builtin_dict(name)
+    d["simulation"]["t_end"] = 1.0
+    if kind is not None:
+        d["groups"][0]["kind"] = kind
+        d["groups"][0].pop("quadrotor", None)
+        d["groups"][0]["params"] = params or None
+        if not params:
+            d["groups"][0].pop("params")
+    from formationkit import simulate
+
+    return simulate(design(parse_scenario(d, source="test"))).dataset
+
+
+@pytest.mark.parametrize(("name", "kind"), [("ch3-ex1", "holonomic"), ("ch3-ex2", "quadrotor")])
+def test_a_registered_copy_deploys_in_space_exactly_as_the_original(name, kind):
+    from formationkit.plants.registry import plant_entry
+
+    original = plant_entry(kind, where="test")
+    register_plant(PlantEntry(f"copy-of-{kind}", original.build, "a copy", build_point=original.build_point))
+    try:
+        copy, builtin = _space_run(name, f"copy-of-{kind}"), _space_run(name)
+    finally:
+        unregister_plant(f"copy-of-{kind}")
+    assert set(copy.data_vars) == set(builtin.data_vars)
+    for var in builtin.data_vars:
+        np.testing.assert_array_equal(copy[var].values, builtin[var].values, err_msg=var)
+    assert copy["kind"].values[1] == f"copy-of-{kind}"
+
+
+@dataclass(frozen=True, eq=False)
+class DraggedPoint:
+    """A point robot whose velocity lags the command, ``v' = (u - v) / tau``: ``[p, v]``, the point ``p``."""
+
+    tau: float
+    n_states = 6
+    n_vehicle_states = 3
+    leader_extra_inputs = 0
+    signals = (Signal("position", "position", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),)
+
+    def check_step(self, dt: float) -> None:
+        if dt > self.tau / 2:
+            raise ModelError(f"dt = {dt} is too large for tau = {self.tau} s")
+
+    def initial_state(self, vehicles, eta):
+        return np.vstack([vehicles, np.zeros_like(vehicles)])
+
+    def point(self, X):
+        return X[:3]
+
+    def formation_state(self, X):
+        return X
+
+    def derivative_into(self, t, out, X, u):
+        out[:3] = X[3:]
+        out[3:] = (u - X[3:]) / self.tau
+
+    def records(self, t, X, u):
+        return {"position": X[:3]}
+
+
+def test_a_vehicle_defined_here_deploys_onto_a_space_curve():
+    """Only its registry entry's build_point is needed; a kind without one is refused, naming those that can."""
+
+    def build(params: Mapping, context) -> DraggedPoint:
+        return DraggedPoint(float(params.get("tau", 0.1)))
+
+    register_plant(PlantEntry("dragged-point", build, "a point robot with a velocity lag", build_point=build))
+    try:
+        fast = _space_run("ch3-ex1", "dragged-point", tau=0.02)
+        slow = _space_run("ch3-ex1", "dragged-point", tau=0.5)
+    finally:
+        unregister_plant("dragged-point")
+    start = fast["ipf"].values[0, 1:]
+    assert np.all(np.abs(fast["ipf"].values[-1, 1:]) < np.abs(start))  # every robot moves towards the curve
+    assert np.abs(slow["ipf"].values[-1, 1:]).sum() > np.abs(fast["ipf"].values[-1, 1:]).sum()  # a lag slows it
+    with pytest.raises(
+        ScenarioError,
+        match=r"groups\[0\]\.kind = 'unicycle': this vehicle kind cannot deploy onto a space curve .*build_point.*"
+        r"kinds that can: 'holonomic', 'quadrotor'$",
+    ):
+        _space_run("ch3-ex1", "unicycle")
+
+
+# ------------------------------------------------------------------ every chapter: a copy is the original
+def _as_copies(table: dict) -> None:
+    """Make a scenario's vehicle table name the copy of its kind, its parameters in ``params``."""
+    params = table.pop("quadrotor", None) or table.pop("params", None)
+    table["kind"] = f"copy-of-{table['kind']}"
+    if params:
+        table["params"] = params
+
+
+@pytest.mark.parametrize(
+    ("name", "t_end"), [("ch4-ex2-designed", 1.0), ("ch2-uav-ugv", 6.0), ("ch2-robotino-tvf", 6.0), ("ch3-ex2", 1.0)]
+)
+def test_registered_copies_give_every_chapter_the_original_results(name, t_end):
+    """Each built-in vehicle kind registered again under a new name (every builder of its entry) flies the
+    same run bit for bit: chapter 4's quadrotors, chapter 2's quadrotor or virtual leader and unicycles,
+    chapter 3's quadrotors; nothing in formationkit tells the kinds apart by their names."""
+    from dataclasses import replace
+
+    from formationkit import simulate
+    from formationkit.plants.registry import plant_entry
+
+    originals = builtin_dict(name)
+    originals["simulation"]["t_end"] = t_end
+    copies = builtin_dict(name)
+    copies["simulation"]["t_end"] = t_end
+    tables = copies["groups"] if "groups" in copies else [copies["agents"]]
+    kinds = {t["kind"] for t in tables}
+    for table in tables:
+        _as_copies(table)
+    for kind in kinds:
+        register_plant(replace(plant_entry(kind, where="test"), kind=f"copy-of-{kind}"))
+    try:
+        copy = simulate(design(parse_scenario(copies, source="test"))).dataset
+    finally:
+        for kind in kinds:
+            unregister_plant(f"copy-of-{kind}")
+    builtin = simulate(design(parse_scenario(originals, source="test"))).dataset
+    assert set(copy.data_vars) == set(builtin.data_vars)
+    for var in builtin.data_vars:
+        np.testing.assert_array_equal(copy[var].values, builtin[var].values, err_msg=f"{name}: {var}")
+    assert all(str(k) == f"copy-of-{b}" for k, b in zip(copy["kind"].values[1:], builtin["kind"].values[1:]))

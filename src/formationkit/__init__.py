@@ -33,6 +33,8 @@ _EXPORTS = {
     "Metrics": "formationkit.analysis.metrics",
     "plot_run": "formationkit.viz.figures",
     "animate_run": "formationkit.viz.animation",
+    "RunDirectory": "formationkit.io.run_directory",
+    "MissionKind": "formationkit.enums",
     "register_plant": "formationkit.plants.registry",
     "PlantEntry": "formationkit.plants.registry",
     "Signal": "formationkit.plants.base",

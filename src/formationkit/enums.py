@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import Enum
 
-__all__ = ["Integrator", "Engine"]
+__all__ = ["Integrator", "Engine", "MissionKind"]
 
 
 class Integrator(str, Enum):
@@ -26,3 +27,36 @@ class Engine(str, Enum):
     AUTO = "auto"
     NUMPY = "numpy"
     COMPILED = "compiled"
+
+
+class MissionKind(str, Enum):
+    """What a run flies: the chapter whose law closes the loop.
+
+    Resolved once from the scenario (:attr:`formationkit.scenarios.schema.Scenario.mission_kind`); every
+    plan carries it in its scenario (``plan.scenario.mission_kind``), every run's Dataset as ``attrs["mission"]`` and every
+    ``metrics.json`` as ``"mission"``, and each layer looks up its part of the mission (design, run,
+    metrics, figures, printout) by it.
+    """
+
+    TVF = "tvf"
+    """Chapter 4: time-varying formation tracking of linear agents or quadrotors (4.11)-(4.56)."""
+    UAV_UGV = "uav-ugv"
+    """Chapter 2: ground robots deploy onto a curve around a quadrotor leader, then track its TVF."""
+    SPACE_CURVE = "space-curve"
+    """Chapter 3: robots or quadrotors deploy onto a planar curve in space (3.11)-(3.13)."""
+
+    @classmethod
+    def of(cls, attrs: Mapping) -> MissionKind:
+        """The mission recorded in ``attrs``.
+
+        Parameters
+        ----------
+        attrs : mapping
+            A Dataset's attributes or a ``metrics.json`` document; runs written before the mission was
+            recorded have no ``mission`` and are chapter 4's.
+
+        Returns
+        -------
+        MissionKind
+        """
+        return cls(str(attrs.get("mission") or cls.TVF.value))

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
 
-from ..plants.base import Reduction, Summary, declared_signals
+from ..enums import MissionKind
 from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
-from .mission import MissionMetrics, evaluate_mission
-from .space import SpaceMetrics, evaluate_space
+from .mission import evaluate_mission
+from .run_metrics import MAX_SATURATION_FRACTION, MIN_DELIVERED_FRACTION, Metrics, degradation, run_metrics
+from .space import evaluate_space
 
 __all__ = [
     "FollowerMetrics",
@@ -23,11 +25,6 @@ __all__ = [
     "MIN_DELIVERED_FRACTION",
     "MAX_SATURATION_FRACTION",
 ]
-
-#: A finished run is ``degraded`` when its network delivered less than this fraction of the link-steps.
-MIN_DELIVERED_FRACTION = 0.5
-#: ... or when some follower had a saturated rotor for more than this fraction of the run.
-MAX_SATURATION_FRACTION = 0.1
 
 
 def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: float = 1.0) -> float:
@@ -93,135 +90,6 @@ class FollowerMetrics:
     control_effort: float
 
 
-def _spans(seconds: float) -> str:
-    return f"{seconds:.3g} s"
-
-
-def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str, ...]:
-    """Why a run that finished was nevertheless degraded (empty: it was not).
-
-    A finished run is degraded when
-
-    * its network had no directed spanning tree rooted at the leader for a while
-      (Assumption 4.17 failed on an interval: the cut-off followers cannot track, Theorem 4.19
-      does not apply there);
-    * the network delivered less than :data:`MIN_DELIVERED_FRACTION` of its link-steps
-      (``network.delivered_fraction``), or nothing at all, or some followers never heard the
-      leader through links that delivered (``network.cut_off_by_loss``);
-    * some follower had a saturated rotor (``rotor_saturation_time``) for more than
-      :data:`MAX_SATURATION_FRACTION` of the run: the feedback linearization (4.76) behind
-      the protocol's double integrator did not hold.
-
-    Parameters
-    ----------
-    status : dict
-        The engine's status (``RunStatus.to_dict()``); only ``"finished"`` runs can be degraded.
-    summary : dict
-        The run's summary metrics (``t_end``, optional ``rotor_saturation_time``).
-    network : dict or None
-        ``metrics.json["network"]`` (:func:`formationkit.network.accounting.network_report`).
-
-    Returns
-    -------
-    tuple of str
-        One sentence per reason, each naming the metric and its value.
-    """
-    if status.get("status") != "finished":
-        return ()
-    reasons = []
-    t_end = float(summary.get("t_end") or 0.0)
-    if network:
-        intervals = network.get("no_spanning_tree_intervals") or []
-        if intervals:
-            total = sum((t_end if iv.get("end") is None else min(iv["end"], t_end)) - iv["start"] for iv in intervals)
-            shown = "; ".join(
-                f"{iv['start']:g}-{'end' if iv.get('end') is None else format(iv['end'], 'g')} s "
-                f"(cut off: {', '.join(map(str, iv.get('cut_off', [])))})"
-                for iv in intervals[:5]
-            )
-            more = f"; {len(intervals) - 5} more" if len(intervals) > 5 else ""
-            reasons.append(
-                f"the network had no spanning tree rooted at the leader for {_spans(total)} of "
-                f"{_spans(t_end)} (Assumption 4.17): {shown}{more} "
-                "(network.no_spanning_tree_intervals)"
-            )
-        delivered = network.get("delivered_fraction")
-        if delivered is not None and delivered == 0.0:
-            reasons.append("the network delivered no message at all (network.delivered_fraction = 0)")
-        elif delivered is not None and delivered < MIN_DELIVERED_FRACTION:
-            reasons.append(
-                f"the network delivered {100 * delivered:.1f} % of its messages, less than "
-                f"{100 * MIN_DELIVERED_FRACTION:.0f} % (network.delivered_fraction)"
-            )
-        cut = network.get("cut_off_by_loss") or []
-        if cut and delivered != 0.0:
-            reasons.append(
-                f"followers {', '.join(map(str, cut))} never heard the leader through the links that "
-                "delivered (network.cut_off_by_loss)"
-            )
-    saturated = summary.get("rotor_saturation_time")
-    if saturated is not None and t_end > 0 and saturated > MAX_SATURATION_FRACTION * t_end:
-        reasons.append(
-            f"a follower's rotors were saturated for {_spans(saturated)} of {_spans(t_end)}, more than "
-            f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
-            "feedback linearization (4.76) did not hold"
-        )
-    return tuple(reasons)
-
-
-@dataclass(frozen=True)
-class Metrics:
-    """Summary of a run; ``to_dict()`` is ``metrics.json``.
-
-    Attributes
-    ----------
-    status : dict
-        The engine's outcome (``RunStatus.to_dict()``: ``finished`` or ``diverged``, with time,
-        agent and message).
-    summary : dict
-        Team-wide metrics: ``t_end`` [s], the final, mean and maximum output and state errors,
-        ``settling_band`` and ``settling_time_max`` [s], coupling weights, ``control_effort_total``,
-        exchanged floats per agent and step, ``chattering_index`` and the metrics the plants declare.
-    followers : tuple of FollowerMetrics
-        One per follower, in node order ``1..N``.
-    network : dict or None
-        The network report (:func:`formationkit.network.accounting.network_report`,
-        ``Trajectory.network``); None when the scenario has no ``[network]`` table.
-    degraded : tuple of str
-        Why a finished run was degraded (:func:`degradation`); ``metrics.json["status"]`` is
-        ``"degraded"`` when it is not empty.
-    """
-
-    status: dict
-    summary: dict
-    followers: tuple[FollowerMetrics, ...]
-    network: dict | None = None
-    degraded: tuple[str, ...] = ()
-
-    @property
-    def outcome(self) -> str:
-        """``finished``, ``degraded`` or ``diverged``: ``metrics.json["status"]``."""
-        return "degraded" if self.degraded else self.status["status"]
-
-    def to_dict(self) -> dict:
-        """``metrics.json``: ``status`` (:attr:`outcome`), ``status_detail``, ``summary`` and ``followers``.
-
-        ``degraded_reasons`` is added when the run was degraded and ``network`` when there is a
-        network report.
-        """
-        out = {
-            "status": self.outcome,
-            "status_detail": self.status,
-            "summary": self.summary,
-            "followers": [asdict(f) for f in self.followers],
-        }
-        if self.degraded:
-            out["degraded_reasons"] = list(self.degraded)
-        if self.network is not None:
-            out["network"] = self.network
-        return out
-
-
 def _trapezoid(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     if t.size < 2:
         return np.zeros(values.shape[1:])
@@ -253,23 +121,7 @@ def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float, finished: bool) -> tup
     return c[-1], bool(np.all(change <= rtol))
 
 
-def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
-    """One declared metric of a signal ``values (time, agent[, component])`` over the followers."""
-    v = values[:, 1:]
-    if v.ndim == 2:
-        v = v[:, :, None]
-    if summary.components is not None:
-        v = v[:, :, list(summary.components)]
-    if summary.reduction is Reduction.PEAK_ABS:
-        return float(np.nanmax(np.abs(v)))
-    if summary.reduction is Reduction.FINAL_ABS_MAX:
-        return float(np.nanmax(np.abs(v[-1])))
-    step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    active = np.nan_to_num(v, nan=0.0).max(axis=2) > 0  # (time, follower)
-    return float((active.sum(axis=0) * step).max())
-
-
-def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics | MissionMetrics | SpaceMetrics:
+def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
     """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
 
     ``summary.chattering_index`` (:func:`chattering_index`) measures the
@@ -294,17 +146,18 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
 
     Returns
     -------
-    Metrics or MissionMetrics or SpaceMetrics
-        :class:`Metrics` for chapter 4; a run with a ``mission`` attribute gives
-        :class:`~formationkit.analysis.space.SpaceMetrics` (``space-curve``, chapter 3) or
-        :class:`~formationkit.analysis.mission.MissionMetrics` (chapter 2).
+    Metrics
+        Of the run's mission (``ds.attrs["mission"]``, :data:`EVALUATIONS`): chapter 4's below, chapter 2's
+        :func:`~formationkit.analysis.mission.evaluate_mission`, chapter 3's
+        :func:`~formationkit.analysis.space.evaluate_space`; every one with the plants' declared summaries
+        and the degradation reasons (:func:`~formationkit.analysis.run_metrics.run_metrics`).
     """
+    return EVALUATIONS[MissionKind.of(trajectory.dataset.attrs)](trajectory, options or MetricsOptions())
+
+
+def evaluate_tvf(trajectory: Trajectory, options: MetricsOptions) -> Metrics:
+    """The metrics of a chapter-4 run (see :func:`evaluate`)."""
     ds = trajectory.dataset
-    if ds.attrs.get("mission") == "space-curve":  # chapter 3: distances to the curve, separations
-        return evaluate_space(trajectory)
-    if ds.attrs.get("mission"):  # chapter 2: deployment and TVF tracking metrics
-        return evaluate_mission(trajectory)
-    options = options or MetricsOptions()
     t = ds["time"].values
     ey = np.linalg.norm(ds["output_error"].values[:, 1:, :], axis=-1)  # (T, N)
     ex = np.linalg.norm(ds["state_error"].values[:, 1:, :], axis=-1)
@@ -332,7 +185,6 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         )
     settle = [f.settling_time for f in followers]
     chattering = chattering_index(t, u)
-    summary_values: dict[str, float] = {}
     summary = {
         "t_end": float(t[-1]) if t.size else 0.0,
         "output_error_final_max": float(ey[-1].max()),
@@ -348,16 +200,12 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         "floats_received_per_agent_step": float(ds.attrs.get("floats_received_per_agent_step", 0.0)),
         "chattering_index": chattering,
     }
-    for signal in declared_signals(ds.data_vars):
-        # what the plants declared (quadrotors: peak tilt, rotor saturation time, final altitude/attitude errors)
-        for declared in signal.summaries:
-            summary_values[declared.name] = _reduce(ds[signal.name].values, t, declared)
-    summary.update(summary_values)
-    status = trajectory.status.to_dict()
-    return Metrics(
-        status=status,
-        summary=summary,
-        followers=tuple(followers),
-        network=trajectory.network,
-        degraded=degradation(status, summary, trajectory.network),
-    )
+    return run_metrics(trajectory, MissionKind.TVF, summary, followers)
+
+
+EVALUATIONS: dict[MissionKind, Callable[[Trajectory, MetricsOptions], Metrics]] = {
+    MissionKind.TVF: evaluate_tvf,
+    MissionKind.UAV_UGV: evaluate_mission,
+    MissionKind.SPACE_CURVE: evaluate_space,
+}
+"""The metrics of each mission (the run's ``attrs["mission"]``)."""

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..enums import MissionKind
+from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
+from .run_metrics import Metrics, run_metrics
 
-__all__ = ["RobotMetrics", "MissionMetrics", "evaluate_mission", "signed_peak"]
+__all__ = ["RobotMetrics", "evaluate_mission", "signed_peak"]
 
 
 def signed_peak(values: np.ndarray) -> float:
@@ -34,25 +37,16 @@ class RobotMetrics:
     deployment: dict
 
 
-@dataclass(frozen=True)
-class MissionMetrics:
-    """Summary of a mission; ``to_dict()`` is ``metrics.json``."""
+def evaluate_mission(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+    """Deployment and tracking metrics of every robot (see :class:`RobotMetrics`).
 
-    status: dict
-    summary: dict
-    followers: tuple[RobotMetrics, ...]
-
-    def to_dict(self) -> dict:
-        return {
-            "status": self.status["status"],
-            "status_detail": self.status,
-            "summary": self.summary,
-            "followers": [asdict(f) for f in self.followers],
-        }
-
-
-def evaluate_mission(trajectory: Trajectory) -> MissionMetrics:
-    """Deployment and tracking metrics of every robot (see :class:`RobotMetrics`)."""
+    Parameters
+    ----------
+    trajectory : Trajectory
+        A chapter-2 run.
+    options : MetricsOptions, optional
+        Unused: a mission's metrics have no options (the signature is :func:`formationkit.evaluate`'s).
+    """
     ds = trajectory.dataset
     t = ds["time"].values
     task2 = ds["task"].values == 2
@@ -88,4 +82,4 @@ def evaluate_mission(trajectory: Trajectory) -> MissionMetrics:
         "deployment_error_at_switch_max": worst("error_at_switch", "deployment"),
         "floats_sent_by_leader_step": int(ds.attrs.get("floats_sent_by_leader_step", 0)),
     }
-    return MissionMetrics(trajectory.status.to_dict(), summary, tuple(robots))
+    return run_metrics(trajectory, MissionKind.UAV_UGV, summary, robots)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.distance import pdist
 
+from ..enums import MissionKind
+from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
+from .run_metrics import Metrics, run_metrics
 
-__all__ = ["AgentMetrics", "SpaceMetrics", "evaluate_space"]
+__all__ = ["AgentMetrics", "evaluate_space"]
 
 #: Within this distance of the curve [m] an agent counts as on it (``time_to_curve``).
 ON_CURVE = 0.05
@@ -30,21 +33,6 @@ class AgentMetrics:
     attitude_error_final: float | None
 
 
-@dataclass(frozen=True)
-class SpaceMetrics:
-    status: dict
-    summary: dict
-    followers: tuple[AgentMetrics, ...]
-
-    def to_dict(self) -> dict:
-        return {
-            "status": self.status["status"],
-            "status_detail": self.status,
-            "summary": self.summary,
-            "followers": [asdict(f) for f in self.followers],
-        }
-
-
 def _settled(t: np.ndarray, d: np.ndarray, band: float) -> float | None:
     outside = np.flatnonzero(~(d <= band))
     if outside.size == 0:
@@ -52,7 +40,16 @@ def _settled(t: np.ndarray, d: np.ndarray, band: float) -> float | None:
     return None if outside[-1] == t.size - 1 else float(t[outside[-1] + 1])
 
 
-def evaluate_space(trajectory: Trajectory) -> SpaceMetrics:
+def evaluate_space(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+    """Distances to the curve and to its plane, separations and settling of every robot of a chapter-3 run.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        A chapter-3 run.
+    options : MetricsOptions, optional
+        Unused: a mission's metrics have no options (the signature is :func:`formationkit.evaluate`'s).
+    """
     ds = trajectory.dataset
     t = ds["time"].values
     dist = ds["distance_to_curve"].values[:, 1:]
@@ -87,4 +84,4 @@ def evaluate_space(trajectory: Trajectory) -> SpaceMetrics:
         "coordination_active_fraction": float(np.mean(coordination > 0)),
         "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
     }
-    return SpaceMetrics(trajectory.status.to_dict(), summary, tuple(agents))
+    return run_metrics(trajectory, MissionKind.SPACE_CURVE, summary, agents)

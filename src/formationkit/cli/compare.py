@@ -50,7 +50,7 @@ def compare_runs_command(
     """Per-follower and summary metrics of two runs side by side, with the ratios |B| / |A|.
 
     The analogue of the thesis's Table 2.2 (case 1 against case 2) for any two
-    run directories of the same family (chapter-2 missions, or chapter-4 runs).
+    run directories of the same mission (chapter 2, 3 or 4).
     Followers are matched by id; nested fields are named with dots
     (tvf.mean_abs_ex).  The ratio is of magnitudes, as signed peaks may be
     negative; it is '-' where A is 0 or either value is missing.
@@ -66,7 +66,9 @@ def compare_runs_command(
         sys.stdout.write(json.dumps(cmp, indent=2, allow_nan=False) + "\n")
         return
 
-    family = {"mission": "chapter-2 missions", "chapter4": "chapter-4 runs"}.get(cmp["family"], "runs")
+    family = {"tvf": "chapter-4 runs", "uav-ugv": "chapter-2 missions", "space-curve": "chapter-3 deployments"}.get(
+        cmp["family"], "runs"
+    )
     for tag in ("a", "b"):
         s = cmp[tag]
         out.print(

@@ -9,7 +9,9 @@ from typing import Annotated
 
 import typer
 
+from ..enums import MissionKind
 from ..errors import FormationError, OutputError
+from ..io.run_directory import RunDirectory
 from .common import (
     EXIT_DEGRADED,
     LazyProgress,
@@ -109,15 +111,12 @@ def _print_space(plan) -> None:
 
 
 def _print_plan(plan) -> None:
-    from ..synthesis.mission import MissionPlan
-    from ..synthesis.space import SpacePlan
+    """What ``check`` prints: the mission's own report of its design."""
+    printers = {MissionKind.TVF: _print_tvf, MissionKind.UAV_UGV: _print_mission, MissionKind.SPACE_CURVE: _print_space}
+    printers[plan.scenario.mission_kind](plan)
 
-    if isinstance(plan, MissionPlan):
-        _print_mission(plan)
-        return
-    if isinstance(plan, SpacePlan):
-        _print_space(plan)
-        return
+
+def _print_tvf(plan) -> None:
     import numpy as np
 
     d = plan.to_dict()
@@ -284,53 +283,68 @@ def _metrics_table(metrics):
     return table
 
 
-def _print_metrics(metrics) -> None:
-    s = metrics.summary
+def _print_metrics(metrics, mission) -> None:
+    """What ``run`` prints of a run's metrics: the mission's own table and notes."""
+    printers = {
+        MissionKind.TVF: _print_tvf_metrics,
+        MissionKind.UAV_UGV: _print_mission_metrics,
+        MissionKind.SPACE_CURVE: _print_space_metrics,
+    }
+    printers[mission](metrics)
     more = len(metrics.followers) - MAX_ROWS
-    if "min_separation" in s:
-        out.print(_space_table(metrics))
-        out.print(
-            f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
-            f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
-            f"{100 * s['coordination_active_fraction']:.1f} % of the time",
-            highlight=False,
-        )
-        if any(a.time_to_curve is None for a in metrics.followers):
-            out.print(
-                "time to curve '-': the robot was not within 0.05 m of the curve for good by the end of the run",
-                highlight=False,
-            )
-    elif "switch_time" in s:
-        out.print(_mission_table(metrics))
-        out.print(
-            f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
-            f"per step: {s['floats_sent_by_leader_step']}",
-            highlight=False,
-        )
-        if any(r.tvf["mean_abs_ex"] is None for r in metrics.followers):
-            out.print(
-                f"'-': task 2 (TVF tracking) had not begun by the end of the run (it begins at "
-                f"{s['switch_time']:g} s, mission.switch_time)",
-                highlight=False,
-            )
-    else:
-        out.print(_metrics_table(metrics))
-        out.print(
-            f"max final output error {s['output_error_final_max']:.3e}; coupling settled: "
-            f"{s['coupling_settled']}; floats sent per agent per step: {s['floats_sent_per_agent_step']}",
-            highlight=False,
-        )
-        unsettled = [f.id for f in metrics.followers if f.settling_time is None]
-        if unsettled:
-            out.print(
-                f"settling '-': ||e_y|| had not stayed within the settling band "
-                f"({s['settling_band']:g}, metrics.settling_band) for good by the end of the run "
-                f"(followers {', '.join(map(str, unsettled[:12]))}{', ...' if len(unsettled) > 12 else ''}); "
-                "a longer simulation.t_end or a wider band would show when",
-                highlight=False,
-            )
     if more > 0:
         out.print(f"({more} more followers in metrics.json)", highlight=False)
+
+
+def _print_space_metrics(metrics) -> None:
+    s = metrics.summary
+    out.print(_space_table(metrics))
+    out.print(
+        f"max final distance to the curve {s['distance_to_curve_final_max']:.3e} m; min separation "
+        f"{s['min_separation']:.3g} m (final {s['min_separation_final']:.3g} m); coordination active "
+        f"{100 * s['coordination_active_fraction']:.1f} % of the time",
+        highlight=False,
+    )
+    if any(a.time_to_curve is None for a in metrics.followers):
+        out.print(
+            "time to curve '-': the robot was not within 0.05 m of the curve for good by the end of the run",
+            highlight=False,
+        )
+
+
+def _print_mission_metrics(metrics) -> None:
+    s = metrics.summary
+    out.print(_mission_table(metrics))
+    out.print(
+        f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
+        f"per step: {s['floats_sent_by_leader_step']}",
+        highlight=False,
+    )
+    if any(r.tvf["mean_abs_ex"] is None for r in metrics.followers):
+        out.print(
+            f"'-': task 2 (TVF tracking) had not begun by the end of the run (it begins at "
+            f"{s['switch_time']:g} s, mission.switch_time)",
+            highlight=False,
+        )
+
+
+def _print_tvf_metrics(metrics) -> None:
+    s = metrics.summary
+    out.print(_metrics_table(metrics))
+    out.print(
+        f"max final output error {s['output_error_final_max']:.3e}; coupling settled: "
+        f"{s['coupling_settled']}; floats sent per agent per step: {s['floats_sent_per_agent_step']}",
+        highlight=False,
+    )
+    unsettled = [f.id for f in metrics.followers if f.settling_time is None]
+    if unsettled:
+        out.print(
+            f"settling '-': ||e_y|| had not stayed within the settling band "
+            f"({s['settling_band']:g}, metrics.settling_band) for good by the end of the run "
+            f"(followers {', '.join(map(str, unsettled[:12]))}{', ...' if len(unsettled) > 12 else ''}); "
+            "a longer simulation.t_end or a wider band would show when",
+            highlight=False,
+        )
 
 
 def _print_degraded(metrics_dict: dict) -> None:
@@ -390,15 +404,16 @@ def run(
             trajectory = simulate(plan, progress=bar)
         metrics = evaluate(trajectory, sc.metrics)
         doc = metrics.to_dict()
-        (tmp / "scenario.resolved.toml").write_text(scenario_to_toml(sc))
-        write_json(tmp / "plan.json", plan.to_dict())
-        write_dataset(trajectory.dataset, tmp / "trajectory.nc")
-        write_json(tmp / "metrics.json", doc)
+        files = RunDirectory(tmp)
+        files.scenario.write_text(scenario_to_toml(sc))
+        write_json(files.plan, plan.to_dict())
+        write_dataset(trajectory.dataset, files.trajectory)
+        write_json(files.metrics, doc)
         if figures:
             from ..viz.figures import plot_run
 
-            plot_run(trajectory.dataset, tmp / "figures")
-    _print_metrics(metrics)
+            plot_run(trajectory.dataset, files.figures)
+    _print_metrics(metrics, plan.scenario.mission_kind)
     out.print(f"wrote {escape(str(target))}/", highlight=False)
     if trajectory.status.status.value != "finished":
         err.print(
@@ -426,7 +441,7 @@ def animate(
     """
     if frames < 2 or fps < 1:
         fail(FormationError(f"--frames = {frames}, --fps = {fps}: expected frames >= 2 and fps >= 1"))
-    if not (run_dir / "trajectory.nc").is_file():
+    if not RunDirectory(run_dir).trajectory.is_file():
         what = "is not a directory" if run_dir.exists() and not run_dir.is_dir() else "holds no trajectory.nc"
         fail(FormationError(f"{run_dir} {what}; make a run directory first: formationkit run SCENARIO -o {run_dir}"))
     names = ("animation.gif", "animation.mp4") if mp4 else ("animation.gif",)

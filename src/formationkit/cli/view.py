@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ..errors import FormationError
+from ..io.run_directory import RunDirectory
 from .common import fail, out
 
 __all__ = ["parse_agents", "report", "view"]
@@ -67,7 +68,7 @@ def view(
     from ..viz.viewer import Decimation, is_sweep_directory, read_run, viewer_html
 
     try:
-        if is_sweep_directory(run_dir) and not (run_dir / "trajectory.nc").exists():
+        if is_sweep_directory(run_dir) and not RunDirectory(run_dir).trajectory.exists():
             raise FormationError(
                 f"{run_dir} is a sweep directory, not a run: 'formationkit report {run_dir}' shows "
                 "its results; 'formationkit view' one of its runs"

@@ -34,6 +34,10 @@ class HolonomicPlant:
     def formation_state(self, X: np.ndarray) -> np.ndarray:
         return X
 
+    def point(self, X: np.ndarray) -> np.ndarray:
+        """The robots' positions ``p (3, m)`` [m]: where chapter 3's law is evaluated and what it steers."""
+        return X
+
     def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray) -> None:
         out[:] = u
 

@@ -54,6 +54,9 @@ __all__ = [
     "build_quadrotor_plant",
     "path_quadrotor_plant",
     "tracking_quadrotor_plant",
+    "build_path_quadrotor_plant",
+    "ParticleQuadrotorPlant",
+    "build_particle_quadrotor_plant",
     "quadrotor_model",
 ]
 
@@ -190,6 +193,8 @@ class QuadrotorPlant:
     n_vehicle_states = N_STATES
     leader_extra_inputs = 1
     signals = QUADROTOR_SIGNALS
+    vehicle_states = "X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates"
+    accepts_acceleration_feedforward = True  # on a path: Remark 2.8's term, added to the acceleration feed-forward
 
     def __post_init__(self) -> None:
         waypoint = self.controller.mode is GuidanceMode.WAYPOINT
@@ -290,6 +295,106 @@ def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> 
     _require_builtin_plant(params, "a chapter-2 leader on its path")
     controller = CascadeController(quadrotor_model(params), mode=GuidanceMode.WAYPOINT)
     return QuadrotorPlant(controller, None, path=path, path_start=float(start))
+
+
+@dataclass(frozen=True, eq=False)
+class ParticleQuadrotorPlant:
+    """Chapter 3's quadrotors: each tracks its own reference particle ``chi^r`` (3.15), steered by the law.
+
+    The law of (3.5)-(3.13) is evaluated at the particles (spec A7) and commands their velocity,
+    ``chi^r' = u``; the vehicle's cascade tracks the particle with the PD (3.16) in waypoint mode, the
+    particle's velocity as feed-forward (references ``[chi^r, psi_r = 0, u_z, 0, u_x, u_y, 0, 0]``).
+
+    State per vehicle: :attr:`tracker`'s rows (the quadrotor and its cascade), then ``chi^r (3,)`` [m].
+
+    Attributes
+    ----------
+    tracker : QuadrotorPlant
+        The vehicles and their cascade in waypoint mode (:func:`tracking_quadrotor_plant`).
+    """
+
+    tracker: QuadrotorPlant
+    n_vehicle_states = N_STATES
+    leader_extra_inputs = 0
+    signals = QUADROTOR_SIGNALS
+
+    @property
+    def model(self) -> LinearAgent:
+        return self.tracker.model
+
+    @property
+    def n_states(self) -> int:
+        return self.tracker.n_states + 3
+
+    def point(self, X: np.ndarray) -> np.ndarray:
+        """The reference particles ``chi^r (3, m)`` [m]: where the law is evaluated and what it steers."""
+        return X[self.tracker.n_states :]
+
+    def formation_state(self, X: np.ndarray) -> np.ndarray:
+        return self.tracker.formation_state(X[: self.tracker.n_states])
+
+    def initial_state(self, vehicles: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        """The vehicles at rest with their controllers, each particle on its vehicle's position."""
+        n = self.tracker.n_states
+        X = np.empty((n + 3, vehicles.shape[1]))
+        X[:n] = self.tracker.initial_state(vehicles, eta)
+        X[n:] = X[:3]
+        return X
+
+    def references(self, X: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The cascade's references ``(10, m)``: the particles, ``psi_r = 0``, and their velocity ``u`` as feed-forward."""
+        refs = np.zeros((10, u.shape[1]))
+        refs[:3] = self.point(X)
+        refs[4] = u[2]
+        refs[6:8] = u[:2]
+        return refs
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a step ``dt`` [s] too large for the attitude loop."""
+        self.tracker.check_step(dt)
+
+    def derivative_into(self, t: float, out: np.ndarray, X: np.ndarray, u: np.ndarray) -> None:
+        """The vehicles tracking their particles, and the particles moving at ``u (3, m)`` [m/s]."""
+        n = self.tracker.n_states
+        self.tracker.derivative_into(t, out[:n], X[:n], self.references(X, u))
+        out[n:] = u
+
+    def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        return self.tracker.records(t, X[: self.tracker.n_states], self.references(X, u))
+
+
+def build_particle_quadrotor_plant(params: Mapping, context) -> ParticleQuadrotorPlant:
+    """``kind = "quadrotor"`` in chapter 3: :class:`ParticleQuadrotorPlant` with the mission's PD and tilt limit.
+
+    Parameters
+    ----------
+    params : Mapping
+        Vehicle overrides as for :func:`build_quadrotor_plant` (no ``altitude``: the particles give it).
+    context : PointContext
+        The mission's tracking gains ``KP``, ``KD`` and ``max_tilt``.
+
+    Returns
+    -------
+    ParticleQuadrotorPlant
+    """
+    return ParticleQuadrotorPlant(tracking_quadrotor_plant(params, context.KP, context.KD, context.max_tilt))
+
+
+def build_path_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
+    """``kind = "quadrotor"`` as chapter 2's leader: :func:`path_quadrotor_plant` on the mission's path.
+
+    Parameters
+    ----------
+    params : Mapping
+        Vehicle overrides as for :func:`build_quadrotor_plant` (no ``altitude``: the path has it).
+    context : PathContext
+        The path and when it starts.
+
+    Returns
+    -------
+    QuadrotorPlant
+    """
+    return path_quadrotor_plant(params, context.path, context.start)
 
 
 def tracking_quadrotor_plant(params: Mapping, KP: float, KD: float, max_tilt: float) -> QuadrotorPlant:

@@ -10,16 +10,30 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from ..errors import ModelError
+from ..controllers.path import PiecewisePath
+from ..errors import ModelError, ScenarioError
 from ..registry import Registry
 from .base import Plant
 from .holonomic import build_holonomic_plant
 from .linear import build_linear_plant
-from .quadrotor import build_quadrotor_plant
+from .quadrotor import build_particle_quadrotor_plant, build_path_quadrotor_plant, build_quadrotor_plant
 from .rotorpy import rotorpy_plant
 from .unicycle import build_unicycle_plant
+from .virtual import build_virtual_leader
 
-__all__ = ["PlantContext", "PlantEntry", "register_plant", "unregister_plant", "plant_entry", "registered_kinds"]
+__all__ = [
+    "PlantContext",
+    "PointContext",
+    "PathContext",
+    "PlantEntry",
+    "capable_entry",
+    "kinds_with",
+    "point_kinds",
+    "register_plant",
+    "unregister_plant",
+    "plant_entry",
+    "registered_kinds",
+]
 
 
 @dataclass(frozen=True)
@@ -42,24 +56,86 @@ class PlantContext:
 
 
 @dataclass(frozen=True)
+class PointContext:
+    """What a chapter-3 plant builder may know besides its parameters: the mission's tracking loop.
+
+    Vehicles whose velocity is commanded directly (holonomic robots) ignore it; vehicles that track a
+    reference particle (quadrotors, (3.15)-(3.17)) take their PD gains and tilt limit from it.
+
+    Attributes
+    ----------
+    dt : float
+        The fixed step [s].
+    KP : float
+        ``mission.KP``, the PD (3.16) position gain [1/s^2].
+    KD : float
+        ``mission.KD``, its velocity gain [1/s].
+    max_tilt : float
+        ``mission.max_tilt`` [rad].
+    """
+
+    dt: float
+    KP: float
+    KD: float
+    max_tilt: float
+
+
+@dataclass(frozen=True)
+class PathContext:
+    """What a chapter-2 leader builder may know besides its parameters: the path it flies.
+
+    Attributes
+    ----------
+    dt : float
+        The fixed step [s].
+    path : PiecewisePath
+        The leader's path (``mission.path``).
+    start : float
+        When the path starts [s] (``mission.switch_time``: the leader waits at its start during the deployment).
+    """
+
+    dt: float
+    path: PiecewisePath
+    start: float
+
+
+@dataclass(frozen=True)
 class PlantEntry:
-    """A registered vehicle kind.
+    """A registered vehicle kind, with what it can be in each chapter.
 
     Attributes
     ----------
     kind : str
         The name scenarios use.
-    build : callable
-        ``build(params: Mapping, context: PlantContext) -> Plant``; ``params`` is the
-        group's parameter table.  Raises :class:`~formationkit.errors.FormationError`
-        subclasses; ``design`` prefixes the scenario key.
+    build : callable or None
+        ``build(params: Mapping, context: PlantContext) -> Plant``, the vehicle as a chapter-4 agent: it
+        exposes the linear model (4.4) its protocol is designed for.  ``params`` is the group's parameter
+        table.  Every builder raises :class:`~formationkit.errors.FormationError` subclasses; ``design``
+        prefixes the scenario key.  None: the kind cannot be a chapter-4 agent.
     description : str
         One line for ``formationkit check`` and the docs.
+    build_point : callable or None
+        ``build_point(params: Mapping, context: PointContext) -> Plant``, the vehicle as a chapter-3 robot:
+        a plant with ``point(X) -> (3, m)``, the point the deployment law (3.11)-(3.13) is evaluated at, whose
+        input is that point's velocity ``(3, m)`` [m/s].  None: the kind cannot deploy onto a space curve.
+    build_ground : callable or None
+        ``build_ground(params: Mapping, context: PlantContext) -> Plant``, the vehicle as a chapter-2 ground
+        robot: a plant with ``posture(X) -> (3, m)`` (``[x, y, theta]`` of its controlled point),
+        ``posture_rate(X, v_c)``, ``smooth`` and ``hold(X, u)``, whose input is the velocity command and its
+        rate ``[v_c, w_c, v_c', w_c'] (4, m)`` of (2.24)/(2.31)-(2.33).  None: not a chapter-2 robot.
+    build_path_leader : callable or None
+        ``build_path_leader(params: Mapping, context: PathContext) -> Plant``, the vehicle as chapter 2's
+        leader on its path: a plant with ``broadcast(X, dX)`` (Assumption 2), ``vehicle_states`` (what its
+        ``leader.x0`` holds, for messages) and ``accepts_acceleration_feedforward`` (Remark 2.8), whose
+        input is an acceleration feed-forward ``(2, 1)``.  None: it cannot lead a chapter-2 mission.
     """
 
     kind: str
-    build: Callable[[Mapping, PlantContext], Plant]
+    build: Callable[[Mapping, PlantContext], Plant] | None
     description: str
+    build_point: Callable[[Mapping, PointContext], Plant] | None = None
+    build_ground: Callable[[Mapping, PlantContext], Plant] | None = None
+    build_path_leader: Callable[[Mapping, PathContext], Plant] | None = None
 
 
 _PLANTS: Registry[PlantEntry] = Registry("vehicle kind", "formationkit.plants.registry.register_plant")
@@ -96,6 +172,29 @@ def unregister_plant(kind: str) -> None:
 
 def registered_kinds() -> list[str]:
     return _PLANTS.kinds()
+
+
+def kinds_with(capability: str) -> list[str]:
+    """The registered kinds whose entry has the builder ``capability`` (``"build_point"``, ...)."""
+    return [kind for kind in registered_kinds() if getattr(_PLANTS.get(kind, where="kind"), capability) is not None]
+
+
+def capable_entry(kind: str, capability: str, *, where: str, role: str) -> PlantEntry:
+    """The entry of ``kind`` if it has the builder ``capability``; a ScenarioError naming ``where``, the
+    ``role`` (``"deploy onto a space curve"``) and the kinds that can, otherwise."""
+    entry = plant_entry(kind, where=where)
+    if getattr(entry, capability) is None:
+        able = ", ".join(map(repr, kinds_with(capability))) or "none"
+        raise ScenarioError(
+            f"{where} = {kind!r}: this vehicle kind cannot {role} (its registry entry has no {capability}); "
+            f"kinds that can: {able}"
+        )
+    return entry
+
+
+def point_kinds() -> list[str]:
+    """The registered kinds that can be chapter-3 robots (their entry has ``build_point``)."""
+    return kinds_with("build_point")
 
 
 def plant_entry(kind: str, *, where: str) -> PlantEntry:
@@ -150,13 +249,31 @@ register_plant(
         "nonlinear quadrotors (2.6)-(2.9) with the cascade of Fig. 2.10, x-y motion "
         "linearized to the double integrator of Example-2 (4.76); plant = 'rotorpy': "
         "RotorPy's Multirotor behind the same cascade",
+        build_point=build_particle_quadrotor_plant,
+        build_path_leader=build_path_quadrotor_plant,
     )
 )
 register_plant(
     PlantEntry(
         "unicycle",
-        build_unicycle_plant,
+        None,
         "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)",
+        build_ground=build_unicycle_plant,
     )
 )
-register_plant(PlantEntry("holonomic", build_holonomic_plant, "holonomic point robots in space (3.4): p' = u"))
+register_plant(
+    PlantEntry(
+        "virtual",
+        None,
+        "a virtual leader: a reference point moving exactly along chapter 2's path (the Robotino experiments)",
+        build_path_leader=build_virtual_leader,
+    )
+)
+register_plant(
+    PlantEntry(
+        "holonomic",
+        build_holonomic_plant,
+        "holonomic point robots in space (3.4): p' = u",
+        build_point=build_holonomic_plant,
+    )
+)

@@ -120,6 +120,15 @@ class UnicyclePlant:
     def formation_state(self, X: np.ndarray) -> np.ndarray:
         return X[:3]
 
+    def posture(self, X: np.ndarray) -> np.ndarray:
+        """The postures ``q = [x, y, theta] (3, m)`` of the controlled points (2.11), what chapter 2's laws read."""
+        return X[:3]
+
+    def posture_rate(self, X: np.ndarray, vc: np.ndarray) -> np.ndarray:
+        """``q'`` (2.11) ``(3, m)`` under the velocity command ``vc = [v_c, w_c] (2, m)``: the robots move with
+        their body velocities (the command itself for the kinematic loop)."""
+        return self.model.kinematics(X[:3], vc if self.loop is InnerLoop.KINEMATIC else X[3:5])
+
     def _forces(self, t: float, X: np.ndarray):
         if not self.disturbed:
             zero = np.zeros((2, X.shape[1]))

@@ -7,14 +7,16 @@ itself (to the integrator's accuracy) and the broadcast is exact.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..controllers.path import PiecewisePath
+from ..errors import ModelError
 from .base import Signal, SignalRole
 
-__all__ = ["VirtualLeader"]
+__all__ = ["VirtualLeader", "build_virtual_leader"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,6 +28,8 @@ class VirtualLeader:
     n_states = 8
     n_vehicle_states = 8
     leader_extra_inputs = 0
+    vehicle_states = "x, y, z, psi and their rates"
+    accepts_acceleration_feedforward = False  # a point on its path has no attitude loops to feed
     signals = (Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),)
 
     def check_step(self, dt: float) -> None:
@@ -48,3 +52,27 @@ class VirtualLeader:
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         return {"position": X[:3]}
+
+
+def build_virtual_leader(params: Mapping, context) -> VirtualLeader:
+    """``kind = "virtual"`` as chapter 2's leader: a point moving exactly along the mission's path.
+
+    Parameters
+    ----------
+    params : Mapping
+        Must be empty: the point has no parameters.
+    context : PathContext
+        The path and when it starts.
+
+    Returns
+    -------
+    VirtualLeader
+
+    Raises
+    ------
+    ModelError
+        ``params`` names any parameter.
+    """
+    if params:
+        raise ModelError(f"{sorted(params)[0]} is not a virtual-leader parameter: a point on its path has none")
+    return VirtualLeader(context.path, context.start)

@@ -25,7 +25,7 @@ from pydantic import (
     model_validator,
 )
 
-from ..enums import Engine, Integrator
+from ..enums import Engine, Integrator, MissionKind
 
 __all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
 
@@ -173,6 +173,10 @@ class Agents(_Strict):
         """The parameter table the plant registry's builder of ``kind`` receives."""
         return _plant_params(self)
 
+    def plant_params_key(self, where: str) -> str:
+        """The scenario key of :meth:`plant_params` for this table at ``where`` (``agents``)."""
+        return _plant_params_key(self, where)
+
 
 def _check_kind_tables(table, where: str) -> None:
     given = [m is not None for m in (table.A, table.B, table.C)]
@@ -187,6 +191,12 @@ def _check_kind_tables(table, where: str) -> None:
             f"{where}.params is for registered vehicle kinds; kind = {table.kind!r} takes "
             + ("A, B, C" if table.kind == "linear" else f"a [{where}.quadrotor] table")
         )
+
+
+def _plant_params_key(table, where: str) -> str:
+    if table.kind == "linear":
+        return where
+    return f"{where}.quadrotor" if table.kind == "quadrotor" else f"{where}.params"
 
 
 def _plant_params(table) -> dict:
@@ -229,7 +239,12 @@ class Group(_Strict):
         return self
 
     def plant_params(self) -> dict:
+        """The parameter table the plant registry's builder of ``kind`` receives."""
         return _plant_params(self)
+
+    def plant_params_key(self, where: str) -> str:
+        """The scenario key of :meth:`plant_params` for a table at ``where`` (``groups[1]``)."""
+        return _plant_params_key(self, where)
 
 
 class Graph(_Strict):
@@ -658,6 +673,11 @@ class Scenario(_Strict):
     simulation: Simulation
     network: Network | None = None
     metrics: MetricsOptions = MetricsOptions()
+
+    @property
+    def mission_kind(self) -> MissionKind:
+        """The mission this scenario flies: chapter 4's ``tvf`` with a ``[formation]``, else its ``[mission]``'s."""
+        return MissionKind.TVF if self.mission is None else MissionKind(self.mission.kind)
 
     @model_validator(mode="after")
     def _one_fleet(self):

@@ -35,7 +35,7 @@ import numpy as np
 from ..controllers.pid import PidGains
 from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
 from ..dynamics.quadrotor import RotationalModel
-from ..enums import Engine, Integrator
+from ..enums import Engine, Integrator, MissionKind
 from ..plants.linear import LinearPlant
 from ..plants.quadrotor import QuadrotorPlant
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
@@ -108,10 +108,8 @@ def protocol_mode(protocol) -> int | None:
 
 def plan_support(plan, settings: SimulationSettings | None = None) -> str | None:
     """Why the compiled kernel cannot integrate ``plan`` (with ``settings``, default the plan's); None when it can."""
-    from ..synthesis.plan import Plan
-
     settings = plan.settings if settings is None else settings
-    if type(plan) is not Plan:
+    if plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     if settings.integrator != Integrator.RK4:
         return f"simulation.integrator = {settings.integrator.value!r} (the kernel is RK4)"
@@ -201,7 +199,7 @@ def _pid_parameters(pid: PidGains) -> list[float]:
 
 def compiled_support(loop, settings: SimulationSettings) -> str | None:
     """Why the compiled kernel cannot integrate the runtime ``loop`` with ``settings``; None when it can."""
-    if type(loop) is not Runtime:
+    if loop.plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     reason = plan_support(loop.plan, settings)
     if reason is None and (loop.stepped or loop._single is None):

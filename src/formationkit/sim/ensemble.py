@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Hashable, Sequence
 
+from ..enums import MissionKind
 from ..synthesis.plan import Plan
 from .compiled import CompiledBatch, plant_kind, protocol_mode, uses_compiled
 from .simulate import build_runtime, simulate, trajectory_of
@@ -49,7 +50,7 @@ def batch_key(plan) -> Hashable | None:
     -------
     hashable or None
     """
-    if not isinstance(plan, Plan) or not uses_compiled(plan):
+    if plan.scenario.mission_kind is not MissionKind.TVF or not uses_compiled(plan):
         return None
     a = plan.agent
     proto = plan.protocol

@@ -2,8 +2,11 @@
 
 State layout (flat, component-major)::
 
-    X = [ leader (n_q, 1) | robots (6, N) | z (4, N) ]
+    X = [ leader (n_l, 1) | robots (n_r, N) | z (4, N) ]
     z = [p_r; p_f]: the deployment reference particle and its filtered copy (2.22)
+
+with ``n_l`` and ``n_r`` the leader's and the robots' plant states (a quadrotor with its cascade, a unicycle
+with its inner loop: ``n_r = 6``); the laws read the robots' postures (``plant.posture``).
 
 One evaluation, in causal order: the leader's derivative (its cascade on the
 path), its broadcast (pose, velocities, and the accelerations of its model,
@@ -45,10 +48,11 @@ class MissionRuntime:
         self.robots = self.robot_group.plant
         self.n_nodes = plan.topology.n_nodes
         self.N = N = self.n_nodes - 1
-        self._nl = self.leader.n_states
-        self._robot_slice = slice(self._nl, self._nl + 6 * N)
-        self._z_slice = slice(self._nl + 6 * N, self._nl + 10 * N)
-        self.size = self._nl + 10 * N
+        self._nl = nl = self.leader.n_states
+        self._nr = nr = self.robots.n_states
+        self._robot_slice = slice(nl, nl + nr * N)
+        self._z_slice = slice(nl + nr * N, nl + (nr + 4) * N)
+        self.size = nl + (nr + 4) * N
         self.delta: np.ndarray | None = None
         self.stepped = True
         self.smooth = self.robots.smooth
@@ -57,10 +61,10 @@ class MissionRuntime:
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray):
-        """``(leader (n_q, 1), robots (6, N), z (4, N))`` views."""
+        """``(leader (n_l, 1), robots (n_r, N), z (4, N))`` views."""
         return (
             X[: self._nl].reshape(self._nl, 1),
-            X[self._robot_slice].reshape(6, self.N),
+            X[self._robot_slice].reshape(self._nr, self.N),
             X[self._z_slice].reshape(4, self.N),
         )
 
@@ -72,7 +76,7 @@ class MissionRuntime:
         L[:] = self.leader.initial_state(init.leader[:, None], np.full(1, np.nan))
         ids = np.arange(1, self.N + 1, dtype=float)
         R[:] = self.robots.initial_state(init.followers[1].stacked(ids, eta), eta)
-        z[:] = self.law.initial_fields(R[:3])
+        z[:] = self.law.initial_fields(self.robots.posture(R))
         return X
 
     # ------------------------------------------------------------------ the leader
@@ -83,7 +87,9 @@ class MissionRuntime:
             return self._zero
         dL = np.empty_like(L)
         self.leader.derivative_into(t, dL, L, self._zero)
-        return self.law.leader_feedforward(t - self.law.switch_time, R[:3], self.leader.broadcast(L, dL), self.delta)
+        return self.law.leader_feedforward(
+            t - self.law.switch_time, self.robots.posture(R), self.leader.broadcast(L, dL), self.delta
+        )
 
     def _leader(self, t: float, L: np.ndarray, R: np.ndarray):
         """The leader's derivative and its broadcast (the accelerations from its model and inputs)."""
@@ -109,7 +115,7 @@ class MissionRuntime:
         """Fix every robot's curve parameter at the first step of task 2 (spec A6)."""
         if self.delta is None and self.law.in_task2(t):
             _, R, _ = self.views(X)
-            self.delta = self.law.curve_parameters(R[:3], self.broadcast(t, X))
+            self.delta = self.law.curve_parameters(self.robots.posture(R), self.broadcast(t, X))
 
     def _delta_at(self, t: float, X: np.ndarray) -> None:
         if self.delta is None and self.law.in_task2(t):  # an evaluation past T_d before its step began (adaptive)
@@ -119,13 +125,12 @@ class MissionRuntime:
         L, R, z = self.views(X)
         self._delta_at(t, X)
         dL, b = self._leader(t, L, R)
-        q = R[:3]
+        q = self.robots.posture(R)
         vc, dz, _, _ = self.command(t, q, z, b)
         # the command's rate along the flow, on the side of t that stays in the same task
         side = -1.0 if (not self.law.in_task2(t) and self.law.in_task2(t + _H)) else 1.0
         h = side * _H
-        v = self.robots.velocities(R, np.vstack([vc, np.zeros_like(vc)]))
-        qdot = self.robots.model.kinematics(q, v)
+        qdot = self.robots.posture_rate(R, vc)
         b_rate = np.concatenate([b[3:9], np.zeros(3)])
         vc_h, _, _, _ = self.command(t + h, q + h * qdot, z + h * dz, b + h * b_rate)
         u = np.vstack([vc, (vc_h - vc) / h])
@@ -154,9 +159,10 @@ class MissionRuntime:
         L, R, z = self.views(X)
         self._delta_at(t, X)
         b = self.broadcast(t, X)
-        _vc, _, ref, e = self.command(t, R[:3], z, b)
+        q = self.robots.posture(R)
+        _vc, _, ref, e = self.command(t, q, z, b)
         _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
-        H = self.law.H.value(R[0], R[1])
+        H = self.law.H.value(q[0], q[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
         if self.law.in_task2(t):
             o = self.law.shape.offsets(grid, t - self.law.switch_time).T
@@ -165,7 +171,7 @@ class MissionRuntime:
         else:
             curve = self.plan.efd.points(grid).T
         out = {
-            "pose": np.column_stack([b[:3], R[:3]]),
+            "pose": np.column_stack([b[:3], q]),
             "reference": np.column_stack([np.full(3, np.nan), ref]),
             "tracking_error": np.column_stack([np.full(3, np.nan), e]),
             "ipf": np.concatenate([[np.nan], H])[None, :],

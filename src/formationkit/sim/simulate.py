@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..enums import MissionKind
 from ..network.accounting import exchange_per_step, network_report
 from ..synthesis.mission import MissionPlan
 from ..synthesis.plan import Plan
@@ -53,10 +54,11 @@ def simulate(
     progress : callable, optional
         Called with the simulated time [s] as the run advances.
     """
-    if isinstance(plan, MissionPlan):
-        return _simulate_mission(plan, rng, progress)
-    if isinstance(plan, SpacePlan):
-        return _simulate_space(plan, rng, progress)
+    return RUNS[plan.scenario.mission_kind](plan, rng, progress)
+
+
+def _simulate_tvf(plan: Plan, rng: np.random.Generator | None, progress) -> Trajectory:
+    """A chapter-4 run: the team, its protocol and the network closed into one :class:`Runtime`."""
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
     return trajectory_of(plan, runtime, rec)
@@ -65,12 +67,7 @@ def simulate(
 def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
     """The :class:`Trajectory` of a chapter-4 run from its runtime and recording (shared with ensembles)."""
     ex = exchange_per_step(plan.protocol, plan.topology)
-    attrs = {
-        "scenario": plan.scenario.name,
-        "plan_key": plan.key,
-        "protocol": plan.protocol.equation,
-        "integrator": plan.settings.integrator.value,
-        "dt": plan.settings.dt,
+    attrs = _base_attrs(plan) | {
         "floats_sent_per_agent_step": ex.floats_sent_per_agent,
         "floats_received_per_agent_step": ex.floats_received_per_agent,
     }
@@ -81,11 +78,13 @@ def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
 
 
-def _base_attrs(plan) -> dict:
+def _base_attrs(plan: Plan | MissionPlan | SpacePlan) -> dict:
+    """The attributes every run's Dataset has, ``mission`` (:class:`~formationkit.enums.MissionKind`) first."""
     return {
+        "mission": plan.scenario.mission_kind.value,
         "scenario": plan.scenario.name,
         "plan_key": plan.key,
-        "protocol": plan.law.equation,
+        "protocol": plan.protocol.equation,
         "integrator": plan.settings.integrator.value,
         "dt": plan.settings.dt,
     }
@@ -98,7 +97,6 @@ def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progre
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
-        "mission": plan.scenario.mission.kind,
         "switch_time": plan.law.switch_time,
         "lambda1": plan.law.lambda1,
         "floats_sent_by_leader_step": floats,
@@ -115,7 +113,6 @@ def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) 
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
-        "mission": "space-curve",
         "lambda1": plan.law.lambda1,
         "lambda2": plan.law.lambda2,
         "secure_distance": plan.law.secure_distance,
@@ -123,3 +120,11 @@ def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) 
         "floats_received_per_agent_step": floats * plan.law.neighbours,
     }
     return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, None)
+
+
+RUNS: dict[MissionKind, Callable[..., Trajectory]] = {
+    MissionKind.TVF: _simulate_tvf,
+    MissionKind.UAV_UGV: _simulate_mission,
+    MissionKind.SPACE_CURVE: _simulate_space,
+}
+"""How each mission is run: ``RUNS[kind](plan, rng, progress) -> Trajectory``."""

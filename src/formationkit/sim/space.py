@@ -1,10 +1,10 @@
 """The runtime of a chapter-3 deployment: robots flowing onto a planar curve in space.
 
-State (flat, component-major): holonomic robots ``X = [p (3, N)]``; quadrotors
-``X = [vehicles and cascades (24, N) | reference particles chi^r (3, N)]``.  For quadrotors every term
-of (3.5)-(3.13) is evaluated at the reference particles (spec A7): ``chi^r' = u(chi^r)``, and the
-vehicles track ``chi^r`` with the PD (3.16) of their cascade.  Run state: each robot's nearest
-neighbours, recomputed at the start of every step (their positions are what they transmit).
+State (flat, component-major): the robots' plant states ``X = [V (n_states, N)]``.  The law of
+(3.5)-(3.13) is evaluated at each robot's point (``plant.point(V)``: a holonomic robot's position; a
+quadrotor's reference particle ``chi^r``, spec A7, a state of its plant) and commands that point's
+velocity, which is the plant's input.  Run state: each robot's nearest neighbours, recomputed at the
+start of every step (their points are what they transmit).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..plants.holonomic import HolonomicPlant
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.space import SpacePlan
 from .engine import Recording
@@ -36,31 +35,27 @@ class SpaceRuntime:
         self.plant = self.group.plant
         self.N = N = plan.topology.n_followers
         self.n_nodes = N + 1
-        self.holonomic = isinstance(self.plant, HolonomicPlant)
-        self._nv = self.plant.n_states * N
-        self.size = self._nv + (0 if self.holonomic else 3 * N)
+        self.size = self.plant.n_states * N
         self.neighbours: np.ndarray | None = None
         self.stepped = True
         self.smooth = True
         self.discontinuity = ""
 
     def views(self, X: np.ndarray):
-        """``(vehicles (n_states, N), reference particles (3, N) or the positions)``."""
-        V = X[: self._nv].reshape(self.plant.n_states, self.N)
-        return V, (V[:3] if self.holonomic else X[self._nv :].reshape(3, self.N))
+        """``(plant states (n_states, N), the points the law steers (3, N))``, views of ``X``."""
+        V = X.reshape(self.plant.n_states, self.N)
+        return V, self.plant.point(V)
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         eta = rng.random(self.N)
         X = np.zeros(self.size)
-        V, P = self.views(X)
+        V, _ = self.views(X)
         vehicles = self.plan.initial.followers[0].stacked(np.arange(1, self.N + 1, dtype=float), eta)
         V[:] = self.plant.initial_state(vehicles, eta)
-        if not self.holonomic:
-            P[:] = V[:3]
         return X
 
     def begin_step(self, t: float, X: np.ndarray) -> None:
-        """The nearest neighbours of every robot (of its reference particle, for quadrotors), for this step."""
+        """The nearest neighbours of every robot's point, for this step."""
         self.neighbours = self.law.nearest(self.views(X)[1])
 
     def _neighbours(self, X: np.ndarray) -> np.ndarray:
@@ -69,36 +64,21 @@ class SpaceRuntime:
         return self.neighbours
 
     def rates(self, t: float, X: np.ndarray):
-        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the positions or reference particles."""
+        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the robots' points."""
         P = self.views(X)[1]
         u_par, u_nor, u_coo, H = self.law.terms(t, P, self._neighbours(X), P)
         return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H
 
-    def references(self, P: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Cascade references ``(10, N)``: the particles, psi_r = 0, and their rates as feed-forward."""
-        refs = np.zeros((10, self.N))
-        refs[:3] = P
-        refs[4] = u[2]
-        refs[6:8] = u[:2]
-        return refs
-
     def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
-        V, P = self.views(X)
+        V, _ = self.views(X)
         u, _, _ = self.rates(t, X)
         dX = np.empty_like(X)
-        dV, dP = self.views(dX)
-        if self.holonomic:
-            self.plant.derivative_into(t, dV, V, u)
-            return Evaluation(dX, u, np.zeros(3), None, u)
-        refs = self.references(P, u)
-        self.plant.derivative_into(t, dV, V, refs)
-        dP[:] = u
-        return Evaluation(dX, refs, np.zeros(10), None, refs)
+        self.plant.derivative_into(t, self.views(dX)[0], V, u)
+        return Evaluation(dX, u, np.zeros(3), None, u)
 
     def first_bad_node(self, X: np.ndarray, limit: float) -> int:
-        bad = np.zeros(self.N, dtype=bool)
-        for block in self.views(X):
-            bad |= (~np.isfinite(block) | (np.abs(np.nan_to_num(block, nan=np.inf)) > limit)).any(axis=0)
+        V, _ = self.views(X)
+        bad = (~np.isfinite(V) | (np.abs(np.nan_to_num(V, nan=np.inf)) > limit)).any(axis=0)
         return int(np.flatnonzero(bad)[0]) + 1
 
     # ------------------------------------------------------------------ recording

@@ -5,8 +5,8 @@ directories written by ``formationkit run SCENARIO -o DIR``.  Pure logic on the
 ``metrics.json`` dictionaries; printing lives in :mod:`formationkit.cli.compare`.
 
 Every follower's numeric fields are flattened to dotted names (``tvf.mean_abs_ex``,
-``deployment.ipf_log_slope`` for chapter-2 missions; ``output_error_rms``,
-``settling_time`` ... for chapter-4 runs), and so are the top-level ``summary``
+``deployment.ipf_log_slope`` for chapter-2 missions; ``distance_to_curve_final`` ... for chapter 3;
+``output_error_rms``, ``settling_time`` ... for chapter-4 runs), and so are the top-level ``summary``
 numbers.  Metrics both runs have are compared for followers matched by ``id``.
 
 ``ratio`` is the ratio of magnitudes ``|B| / |A|`` (run B over run A): the
@@ -21,24 +21,37 @@ import json
 import math
 from pathlib import Path
 
+from ..enums import MissionKind
 from ..errors import FormationError
+from ..io.run_directory import RunDirectory
 
 __all__ = ["FAMILIES", "RATIO", "load_run_metrics", "run_family", "flatten_numbers", "compare_values", "compare_runs"]
 
-#: Run families and how they are named in messages.
-FAMILIES = {"mission": "a chapter-2 mission run", "chapter4": "a chapter-4 run"}
+#: Run families (the runs' missions) and how they are named in messages.
+FAMILIES = {
+    MissionKind.TVF.value: "a chapter-4 run",
+    MissionKind.UAV_UGV.value: "a chapter-2 mission run",
+    MissionKind.SPACE_CURVE.value: "a chapter-3 deployment run",
+}
 #: What ``ratio`` means, for headers and the JSON output.
 RATIO = "|B| / |A|"
 
 
 def run_family(metrics: dict) -> str | None:
-    """``"mission"`` (chapter 2: ``tvf``/``deployment`` per follower), ``"chapter4"`` or None if neither."""
+    """The run's mission (:class:`~formationkit.enums.MissionKind` value), or None if it is of no known family.
+
+    ``metrics.json`` names it (``"mission"``); for runs written before it did, it is told from the metrics:
+    ``tvf``/``deployment`` per follower for chapter 2, ``output_error_final`` for chapter 4.
+    """
+    if "mission" in metrics:
+        mission = metrics["mission"]
+        return mission if mission in FAMILIES else None
     followers = metrics.get("followers") or []
     summary = metrics.get("summary") or {}
     if "switch_time" in summary or any(isinstance(f, dict) and ("tvf" in f or "deployment" in f) for f in followers):
-        return "mission"
+        return MissionKind.UAV_UGV.value
     if "output_error_final_max" in summary or any(isinstance(f, dict) and "output_error_final" in f for f in followers):
-        return "chapter4"
+        return MissionKind.TVF.value
     return None
 
 
@@ -57,7 +70,7 @@ def load_run_metrics(run_dir: str | Path) -> dict:
         raise FormationError(f"{run_dir}: no such run directory (write one with 'formationkit run SCENARIO -o DIR')")
     if not run_dir.is_dir():
         raise FormationError(f"{run_dir}: not a directory; expected a run directory written by 'formationkit run'")
-    path = run_dir / "metrics.json"
+    path = RunDirectory(run_dir).metrics
     if not path.is_file():
         raise FormationError(
             f"{path}: missing; {run_dir} is not a run directory written by 'formationkit run' "
@@ -88,8 +101,8 @@ def load_run_metrics(run_dir: str | Path) -> dict:
         seen.add(fid)
     if run_family(data) is None:
         raise FormationError(
-            f"{path}: not the metrics of a chapter-2 mission (followers with 'tvf'/'deployment') "
-            "nor of a chapter-4 run (followers with 'output_error_final')"
+            f"{path}: not the metrics of a known mission ('mission' = {data.get('mission')!r}; expected one of "
+            f"{sorted(FAMILIES)}, or followers with 'tvf'/'deployment' or 'output_error_final')"
         )
     return data
 
@@ -147,7 +160,7 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
     Raises
     ------
     FormationError
-        The runs are of different families (a chapter-2 mission against a chapter-4 run).
+        The runs are of different families (missions: a chapter-2 mission against a chapter-4 run, say).
     """
     fam_a, fam_b = run_family(metrics_a), run_family(metrics_b)
     la, lb = labels
@@ -158,8 +171,8 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
 
         raise FormationError(
             f"cannot compare runs of different families: {la} is {name(fam_a)}, "
-            f"{lb} is {name(fam_b)}; compare missions with missions and chapter-4 runs "
-            "with chapter-4 runs"
+            f"{lb} is {name(fam_b)}; compare runs of one mission (chapter 2 with chapter 2, chapter 3 with "
+            "chapter 3, chapter 4 with chapter 4)"
         )
     fa = {f["id"]: f for f in metrics_a.get("followers", [])}
     fb = {f["id"]: f for f in metrics_b.get("followers", [])}

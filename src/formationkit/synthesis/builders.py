@@ -18,7 +18,7 @@ from ..graphs import Topology
 from ..network.history import PiecewiseDelay
 from ..network.schedule import TopologySchedule
 from ..network.spec import NetworkSpec
-from ..plants.registry import PlantContext, plant_entry
+from ..plants.registry import PlantContext, capable_entry
 from ..scenarios.schema import Scenario
 from ..shapes.offsets import NAMED_GROUPS, ExpressionOffsets, Formation, FormationPhase, PolygonOffsets
 from .checks import check_delays
@@ -95,7 +95,9 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
     leader = scenario.leader
     groups = []
     for where, name, table, nodes, _ in _fleet_tables(scenario):
-        entry = plant_entry(table.kind, where=f"{where}.kind")
+        entry = capable_entry(
+            table.kind, "build", where=f"{where}.kind", role="be a chapter-4 agent (it exposes no linear model (4.4))"
+        )
         carries_leader = nodes[0] == 0
         context = PlantContext(
             dt=settings.dt,
@@ -103,11 +105,7 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
             leader_input=tuple(leader.input) if carries_leader and leader.input is not None else None,
         )
         params = table.plant_params()
-        params_where = (
-            where
-            if table.kind == "linear"
-            else (f"{where}.quadrotor" if table.kind == "quadrotor" else f"{where}.params")
-        )
+        params_where = table.plant_params_key(where)
         try:
             plant = entry.build(params, context)
         except ScenarioError:

@@ -22,9 +22,7 @@ from ..controllers.unicycle import TrackingGains
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector, working_on
 from ..graphs import Topology
-from ..plants.quadrotor import path_quadrotor_plant
-from ..plants.registry import PlantContext, plant_entry
-from ..plants.virtual import VirtualLeader
+from ..plants.registry import PathContext, PlantContext, capable_entry, kinds_with
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
 from ..shapes.deployment import flow_endpoints
@@ -92,7 +90,7 @@ class MissionPlan:
         return {
             "scenario": self.scenario.name,
             "key": self.key,
-            "mission": self.scenario.mission.kind,
+            "mission": self.scenario.mission_kind.value,
             "team": [{"name": t.name, "kind": t.kind, "nodes": t.nodes.tolist()} for t in self.team],
             "protocol": {
                 "equation": self.law.equation,
@@ -221,23 +219,27 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             "a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
             "not supported for chapter-2 missions yet"
         )
+    leaders, robots = kinds_with("build_path_leader"), kinds_with("build_ground")
     if scenario.groups is None or len(scenario.groups) != 2:
         raise ScenarioError(
-            "a [mission] needs two [[groups]]: the leader (nodes = [0], kind = 'quadrotor') and "
-            "the ground robots (every other node, kind = 'unicycle')"
+            f"a [mission] needs two [[groups]]: the leader (nodes = [0], kind one of {leaders}) and "
+            f"the ground robots (every other node, kind one of {robots})"
         )
     leader_table, robots_table = sorted(scenario.groups, key=lambda g: min(g.nodes))
     N = scenario.graph.followers
-    if leader_table.nodes != [0] or leader_table.kind not in ("quadrotor", "virtual"):
+    k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
+    if leader_table.nodes != [0]:
         raise ScenarioError(
-            f"group {leader_table.name!r}: the mission's leader is node 0 alone, a quadrotor or a "
-            f"virtual leader (got kind = {leader_table.kind!r}, nodes = {leader_table.nodes})"
+            f"group {leader_table.name!r}: the mission's leader is node 0 alone (got nodes = {leader_table.nodes})"
         )
-    if sorted(robots_table.nodes) != list(range(1, N + 1)) or robots_table.kind != "unicycle":
+    if sorted(robots_table.nodes) != list(range(1, N + 1)):
         raise ScenarioError(
-            f"group {robots_table.name!r}: the ground robots are nodes 1..{N}, kind = 'unicycle' "
-            f"(got kind = {robots_table.kind!r}, nodes = {robots_table.nodes})"
+            f"group {robots_table.name!r}: the ground robots are nodes 1..{N} (got nodes = {robots_table.nodes})"
         )
+    leader_entry = capable_entry(
+        leader_table.kind, "build_path_leader", where=f"{k_leader}.kind", role="lead a chapter-2 mission on its path"
+    )
+    robots_entry = capable_entry(robots_table.kind, "build_ground", where=f"{k_robots}.kind", role="be a ground robot")
     topology = build_topology(scenario)
     deaf = [i for i in range(1, N + 1) if topology.leader_weights[i - 1] <= 0]
     if deaf:
@@ -245,28 +247,24 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             f"followers {deaf} do not hear the leader: chapter 2's robots need its broadcast "
             f"(Assumption 1); add edges [0, i] for i in {deaf}"
         )
-    k_leader, k_robots = (f"groups[{scenario.groups.index(t)}]" for t in (leader_table, robots_table))
     with working_on("mission.path"):
         path = _path(scenario)
     check_path(path, settings, ms.switch_time)
-    if leader_table.kind == "virtual":
-        if ms.cross_coupling:
-            raise ScenarioError(
-                "mission.cross_coupling (Remark 2.8) feeds the robots' errors into a quadrotor "
-                "leader's roll and pitch loops: a virtual leader has none; set it to 0"
-            )
-        leader_plant = VirtualLeader(path, ms.switch_time)
-    else:
-        try:
-            leader_plant = path_quadrotor_plant(leader_table.plant_params(), path, ms.switch_time)
-        except FormationError as exc:
-            raise keyed_error(f"{k_leader}.quadrotor", leader_table.plant_params(), exc) from None
     try:
-        robots_plant = plant_entry("unicycle", where=f"{k_robots}.kind").build(
-            robots_table.plant_params(), PlantContext(dt=settings.dt)
+        leader_plant = leader_entry.build_path_leader(
+            leader_table.plant_params(), PathContext(dt=settings.dt, path=path, start=ms.switch_time)
         )
     except FormationError as exc:
-        raise keyed_error(f"{k_robots}.params", robots_table.plant_params(), exc) from None
+        raise keyed_error(leader_table.plant_params_key(k_leader), leader_table.plant_params(), exc) from None
+    if ms.cross_coupling and not leader_plant.accepts_acceleration_feedforward:
+        raise ScenarioError(
+            "mission.cross_coupling (Remark 2.8) feeds the robots' errors into the leader's roll and pitch "
+            f"loops: a {leader_table.kind!r} leader has none; set it to 0"
+        )
+    try:
+        robots_plant = robots_entry.build_ground(robots_table.plant_params(), PlantContext(dt=settings.dt))
+    except FormationError as exc:
+        raise keyed_error(robots_table.plant_params_key(k_robots), robots_table.plant_params(), exc) from None
     for where, plant in ((k_leader, leader_plant), (k_robots, robots_plant)):
         try:
             plant.check_step(settings.dt)
@@ -274,17 +272,12 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             raise ScenarioError(f"simulation.dt: {exc} ({where})") from None
     team = (
         GroupSpec(leader_table.name, leader_table.kind, np.array([0]), leader_plant),
-        GroupSpec(robots_table.name, "unicycle", np.arange(1, N + 1), robots_plant),
+        GroupSpec(robots_table.name, robots_table.kind, np.arange(1, N + 1), robots_plant),
     )
     if len(scenario.leader.x0) != leader_plant.n_vehicle_states:
-        what = (
-            "X, Y, Z, Xd, Yd, Zd, phi, theta, psi and their rates"
-            if leader_table.kind == "quadrotor"
-            else "x, y, z, psi and their rates"
-        )
         raise ScenarioError(
             f"leader.x0 has {len(scenario.leader.x0)} entries: expected the "
-            f"{leader_plant.n_vehicle_states} states {what}"
+            f"{leader_plant.n_vehicle_states} states {leader_plant.vehicle_states}"
         )
     with working_on("mission.shape (its tvf expressions)"):
         efd, dynamic = _shape(scenario)

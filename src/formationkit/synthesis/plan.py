@@ -9,11 +9,13 @@ from it afresh for every run.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..dynamics.linear import LinearAgent
+from ..enums import MissionKind
 from ..errors import AssumptionError, ScenarioError
 from ..expressions import ExpressionVector, time_limit, working_on
 from ..graphs import Topology, TopologyReport
@@ -224,6 +226,7 @@ class Plan:
         return {
             "scenario": self.scenario.name,
             "key": self.key,
+            "mission": self.scenario.mission_kind.value,
             "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
             "protocol": {
                 "kind": str(self.scenario.protocol.kind),
@@ -306,9 +309,7 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     ScenarioError, AssumptionError, DesignError
     """
     with time_limit(f"design of scenario {scenario.name!r}"):
-        if scenario.mission is not None:
-            return design_space(scenario) if scenario.mission.kind == "space-curve" else design_mission(scenario)
-        return _design(scenario)
+        return DESIGNS[scenario.mission_kind](scenario)
 
 
 def _design(scenario: Scenario) -> Plan:
@@ -404,6 +405,14 @@ def _design(scenario: Scenario) -> Plan:
         settings,
         initial,
     )
+
+
+DESIGNS: dict[MissionKind, Callable[[Scenario], Plan | MissionPlan | SpacePlan]] = {
+    MissionKind.TVF: _design,
+    MissionKind.UAV_UGV: design_mission,
+    MissionKind.SPACE_CURVE: design_space,
+}
+"""The design of each mission (:attr:`Scenario.mission_kind`): the one place that tells the chapters apart."""
 
 
 def with_network(plan: Plan, network: Network | None) -> Plan:

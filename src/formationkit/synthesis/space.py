@@ -18,8 +18,7 @@ from ..enums import Integrator
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector
 from ..graphs import Topology
-from ..plants.holonomic import HolonomicPlant
-from ..plants.quadrotor import tracking_quadrotor_plant
+from ..plants.registry import PointContext, capable_entry, point_kinds
 from ..protocols.space_deployment import CurveFrame, SpaceDeploymentLaw, Spring
 from ..scenarios.schema import Scenario
 from ..shapes.deployment import integrate_flow
@@ -80,7 +79,7 @@ class SpacePlan:
         return {
             "scenario": self.scenario.name,
             "key": self.key,
-            "mission": "space-curve",
+            "mission": self.scenario.mission_kind.value,
             "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
             "protocol": {
                 "equation": law.equation,
@@ -161,16 +160,14 @@ def design_space(scenario: Scenario) -> SpacePlan:
         raise ScenarioError("chapter-3 deployments run on distance-based neighbours: [network] is not supported")
     if scenario.groups is None or len(scenario.groups) != 1:
         raise ScenarioError(
-            "a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, kind "
-            "'holonomic' or 'quadrotor' (node 0, the curve's centre, is virtual)"
+            "a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, of a kind that can "
+            f"deploy in space ({', '.join(map(repr, point_kinds()))}; node 0, the curve's centre, is virtual)"
         )
     (table,) = scenario.groups
     N = scenario.graph.followers
-    if sorted(table.nodes) != list(range(1, N + 1)) or table.kind not in ("holonomic", "quadrotor"):
-        raise ScenarioError(
-            f"groups[0]: the robots are nodes 1..{N}, kind 'holonomic' or 'quadrotor' (got kind = "
-            f"{table.kind!r}, nodes = {table.nodes})"
-        )
+    if sorted(table.nodes) != list(range(1, N + 1)):
+        raise ScenarioError(f"groups[0]: the robots are nodes 1..{N} (got nodes = {table.nodes})")
+    entry = capable_entry(table.kind, "build_point", where="groups[0].kind", role="deploy onto a space curve")
     if ms.neighbours > N - 1:
         raise ScenarioError(f"mission.neighbours = {ms.neighbours}: expected at most {N - 1} (the other robots)")
     if settings.integrator is Integrator.EULER:
@@ -184,17 +181,13 @@ def design_space(scenario: Scenario) -> SpacePlan:
                 )
     topology = build_topology(scenario)
     try:
-        if table.kind == "holonomic":
-            plant = HolonomicPlant()
-            if table.plant_params():
-                raise FormationError(f"{sorted(table.plant_params())[0]} is not a holonomic-robot parameter")
-        else:
-            plant = tracking_quadrotor_plant(table.plant_params(), ms.KP, ms.KD, ms.max_tilt)
+        context = PointContext(dt=settings.dt, KP=ms.KP, KD=ms.KD, max_tilt=ms.max_tilt)
+        plant = entry.build_point(table.plant_params(), context)
         plant.check_step(settings.dt)
+    except ScenarioError:
+        raise
     except FormationError as exc:
-        raise keyed_error(
-            "groups[0].quadrotor" if table.kind == "quadrotor" else "groups[0].params", table.plant_params(), exc
-        ) from None
+        raise keyed_error(table.plant_params_key("groups[0]"), table.plant_params(), exc) from None
     team = (GroupSpec(table.name, table.kind, np.arange(1, N + 1), plant),)
     curve, residual = _curve(scenario)
     H = PlanarImplicit3D.of(curve)

@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from ..errors import FormationError, InputFileError, OutputError
 from ..io.atomic import atomic_file
 from ..io.netcdf import read_dataset
+from ..io.run_directory import RunDirectory
 from .positions import desired_formation, world_positions
 
 __all__ = ["animate_run", "ffmpeg_executable"]
@@ -107,7 +108,7 @@ def animate_run(
         If an animation exists and ``overwrite`` is False, or cannot be written.
     """
     run_dir = Path(run_dir)
-    path = run_dir / "trajectory.nc"
+    path = RunDirectory(run_dir).trajectory
     if not path.is_file():
         raise FormationError(f"{run_dir}: no trajectory.nc here (run 'formationkit run SCENARIO -o {run_dir}' first)")
     try:

@@ -1,11 +1,13 @@
-"""``plot_run``: the figures of any run, chosen by what the run is (chapter 4's TVF tracking, chapter 2's mission)."""
+"""``plot_run``: the figures of any run, chosen by its mission (chapter 4's TVF tracking, chapter 2's or 3's deployment)."""
 
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable
 
 import xarray as xr
 
+from ..enums import MissionKind
 from .mission import plot_mission
 from .plots import plot_tvf_run
 from .space import plot_space
@@ -16,9 +18,9 @@ __all__ = ["plot_run"]
 def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
     """Write the PNG figures of one run into ``directory`` and return their paths.
 
-    A chapter-2 mission (``ds.attrs["mission"]``) gets :func:`~formationkit.viz.mission.plot_mission`, a
-    chapter-3 one (``ds.attrs["mission"] == "space-curve"``) :func:`~formationkit.viz.space.plot_space`,
-    every other run :func:`~formationkit.viz.plots.plot_tvf_run`.
+    The figures are the mission's (:data:`FIGURES`, by ``ds.attrs["mission"]``): chapter 4's
+    :func:`~formationkit.viz.plots.plot_tvf_run`, chapter 2's :func:`~formationkit.viz.mission.plot_mission`,
+    chapter 3's :func:`~formationkit.viz.space.plot_space`.
 
     Parameters
     ----------
@@ -32,8 +34,12 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     list of pathlib.Path
         The files written.
     """
-    if ds.attrs.get("mission") == "space-curve":
-        return plot_space(ds, directory)
-    if ds.attrs.get("mission"):
-        return plot_mission(ds, directory)
-    return plot_tvf_run(ds, directory)
+    return FIGURES[MissionKind.of(ds.attrs)](ds, directory)
+
+
+FIGURES: dict[MissionKind, Callable[[xr.Dataset, pathlib.Path | str], list[pathlib.Path]]] = {
+    MissionKind.TVF: plot_tvf_run,
+    MissionKind.UAV_UGV: plot_mission,
+    MissionKind.SPACE_CURVE: plot_space,
+}
+"""The figures of each mission (the run's ``attrs["mission"]``)."""

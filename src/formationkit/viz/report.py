@@ -15,6 +15,7 @@ from html import escape
 from pathlib import Path
 
 from ..errors import InputFileError
+from ..io.run_directory import RunDirectory
 from .viewer import (
     RUN_FILES,
     SWEEP_FILES,
@@ -43,7 +44,7 @@ def directory_kind(directory: str | Path) -> str:
     d = Path(directory)
     if not d.is_dir():
         raise InputFileError(f"{d}: no such directory (expected a run directory or a sweep directory)")
-    if (d / "trajectory.nc").exists() or (is_run_directory(d) and not is_sweep_directory(d)):
+    if RunDirectory(d).trajectory.exists() or (is_run_directory(d) and not is_sweep_directory(d)):
         return "run"
     if is_sweep_directory(d):
         return "sweep"

@@ -36,8 +36,10 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from ..enums import MissionKind
 from ..errors import FormationError, InputFileError
 from ..io.netcdf import read_dataset
+from ..io.run_directory import RunDirectory
 from ..network.links import LinkState
 from ..plants.base import SignalRole, declared_signals
 from ..protocols.space_deployment import nearest_neighbours
@@ -60,7 +62,7 @@ __all__ = [
     "viewer_page",
 ]
 
-RUN_FILES = ("scenario.resolved.toml", "plan.json", "trajectory.nc", "metrics.json")
+RUN_FILES = RunDirectory.FILES
 SWEEP_FILES = ("sweep.toml", "results.parquet")
 
 #: Formation-level variables the runtimes record (not plant signals), drawn first when present:
@@ -155,7 +157,8 @@ class RunFiles:
 
 
 def is_run_directory(path: Path) -> bool:
-    return path.is_dir() and any((path / f).exists() for f in RUN_FILES)
+    """True if ``path`` is a directory with a file of a run directory (:class:`RunDirectory`)."""
+    return RunDirectory(path).looks_like_a_run()
 
 
 def is_sweep_directory(path: Path) -> bool:
@@ -188,7 +191,8 @@ def read_run(directory: str | Path) -> RunFiles:
             f"{d}: not a run directory (expected {', '.join(RUN_FILES)}, written by "
             f"'formationkit run SCENARIO -o {d}') nor a sweep directory ({', '.join(SWEEP_FILES)})"
         )
-    nc = d / "trajectory.nc"
+    files = RunDirectory(d)
+    nc = files.trajectory
     if not nc.is_file():
         raise InputFileError(
             f"{nc}: missing; the run directory is incomplete (write it again with "
@@ -204,15 +208,14 @@ def read_run(directory: str | Path) -> RunFiles:
         )
     text = ""
     scenario: dict = {}
-    toml_path = d / "scenario.resolved.toml"
+    toml_path = files.scenario
     if toml_path.is_file():
         try:
             text = toml_path.read_text()
             scenario = tomllib.loads(text)
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise InputFileError(f"{toml_path}: not a readable TOML file ({exc})") from None
-    figures = tuple(sorted((d / "figures").glob("*.png"))) if (d / "figures").is_dir() else ()
-    return RunFiles(d, ds, _read_json(d / "plan.json"), _read_json(d / "metrics.json"), scenario, text, figures)
+    return RunFiles(d, ds, _read_json(files.plan), _read_json(files.metrics), scenario, text, files.figure_files())
 
 
 # ---------------------------------------------------------------------------------------------- encoding
@@ -257,12 +260,12 @@ def _series_choices(ds: xr.Dataset) -> list[tuple[str, str, bool]]:
 
 def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray):
     """``(sources, targets, states (F, L))`` of the links between shown nodes at the kept frames."""
-    mission = ds.attrs.get("mission", "")
+    mission = MissionKind.of(ds.attrs)
     if "link_state" in ds:
         src = ds["link_source"].values.astype(int)
         dst = ds["link_target"].values.astype(int)
         states = ds["link_state"].values[frames].astype(np.uint8)
-    elif mission == "space-curve" and "reference" in ds:
+    elif mission is MissionKind.SPACE_CURVE and "reference" in ds:
         k = int(run.plan.get("gains", {}).get("neighbours", 0))
         ref = ds["reference"].transpose("time", "agent", ...).values[frames, 1:, :]  # robots
         m = ref.shape[1]
@@ -281,7 +284,7 @@ def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray)
         keys = np.unique(np.concatenate(keys_t)) if keys_t else np.zeros(0, np.int64)
         src, dst = keys // (m + 1), keys % (m + 1)
         states = np.stack([np.isin(keys, kt) for kt in keys_t]).astype(np.uint8) * np.uint8(LinkState.UP)
-    elif mission:
+    elif mission is MissionKind.UAV_UGV:
         # chapter 2: every robot hears the leader's broadcast (Assumption 1)
         n = ds.sizes["agent"]
         src, dst = np.zeros(n - 1, int), np.arange(1, n)
@@ -355,15 +358,17 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
     shown = _shown_nodes(ds, decimation.agents)
     n = shown.size
     T = ds.sizes["time"]
-    mission = str(ds.attrs.get("mission", ""))
+    mission = MissionKind.of(ds.attrs)
     choices = _series_choices(ds)
     widths = [1 if len(ds[name].dims) == 2 else ds[name].shape[2] for name, _, _ in choices]
     if "curve" in ds:
-        desired_values = ds.sizes.get("curve_point", ds["curve"].shape[1]) * 3 + (12 if mission == "space-curve" else 0)
+        desired_values = ds.sizes.get("curve_point", ds["curve"].shape[1]) * 3 + (
+            12 if mission is MissionKind.SPACE_CURVE else 0
+        )
     else:
         desired_values = (n - 1) * 3
     n_links = int(ds.sizes.get("link", n))  # an upper bound elsewhere (leader broadcast, neighbours)
-    if mission == "space-curve":
+    if mission is MissionKind.SPACE_CURVE:
         n_links = 2 * int(run.plan.get("gains", {}).get("neighbours", 1)) * n
     bytes_per_frame = (4 * (n * 3 + desired_values + n * sum(widths) + 1) + n_links) * _B64
     frames = decimation.frames(T, bytes_per_frame)
@@ -372,7 +377,7 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
     pos = pos_all[frames][:, shown]
     if "curve" in ds:
         desired = {"kind": "curve", "points": _encode(desired_formation(ds, pos_all)[frames])}
-        if mission == "space-curve":
+        if mission is MissionKind.SPACE_CURVE:
             desired["plane"] = _encode(_plane_quads(desired_formation(ds, pos_all)[frames]))
     elif {"y", "output_error"} <= set(ds.data_vars):
         followers = shown[shown > 0]
@@ -401,17 +406,17 @@ def page_data(run: RunFiles, decimation: Decimation | None = None) -> dict:
     groups = ds["group"].values[shown].tolist() if "group" in ds.coords else [""] * n
     times = ds["time"].values.astype(float)
     marks = []
-    if "switch_time" in ds.attrs and mission:
+    if "switch_time" in ds.attrs and mission is MissionKind.UAV_UGV:
         marks.append({"time": float(ds.attrs["switch_time"]), "label": "task 2"})
     start = (run.scenario.get("protocol") or {}).get("start")
     if start:
         marks.append({"time": float(start), "label": "protocol starts"})
-    leader = {"space-curve": "curve centre"}.get(mission, "leader")
+    leader = "curve centre" if mission is MissionKind.SPACE_CURVE else "leader"
     meta = {
         "scenario": str(ds.attrs.get("scenario", run.directory.name)),
         "description": str(run.scenario.get("description", "")).split("\n")[0],
         "protocol": str(ds.attrs.get("protocol", "")),
-        "mission": mission,
+        "mission": mission.value,
         "status": str(run.metrics.get("status") or ds.attrs.get("status", "")),
         "status_message": "; ".join(str(r) for r in run.metrics.get("degraded_reasons") or ())
         or str((run.metrics.get("status_detail") or {}).get("message") or ds.attrs.get("status_message", "")),
