@@ -13,7 +13,7 @@ from formationkit.errors import SimulationError
 from formationkit.plants.unicycle import InnerLoop
 from formationkit.scenarios.load import load_scenario, parse_scenario
 from formationkit.sim.engine import integrate
-from formationkit.sim.mission import MissionRuntime
+from formationkit.sim.uav_ugv import UavUgvRuntime
 from formationkit.studies.bench import (
     OBSERVER_CASE,
     UNICYCLE_CASE,
@@ -28,7 +28,7 @@ from formationkit.synthesis.specs import SimulationSettings
 
 def _runtime(n: int, seed: int = 0):
     plan = design(parse_scenario(bench_unicycle_scenario(n, seed), source="bench-unicycles"))
-    runtime = MissionRuntime(plan)
+    runtime = UavUgvRuntime(plan)
     return plan, runtime, runtime.initial_state(np.random.default_rng(1))
 
 
@@ -68,7 +68,7 @@ def test_the_scenario_is_task_1_of_kinematic_robots_a_few_metres_from_the_curve(
 
 def test_the_naive_loop_refuses_what_it_does_not_implement():
     plan = design(load_scenario("ch2-uav-ugv"))  # robust torque loop
-    runtime = MissionRuntime(plan)
+    runtime = UavUgvRuntime(plan)
     with pytest.raises(SimulationError, match="kinematic"):
         simulate_naive_unicycles(runtime, runtime.initial_state(np.random.default_rng(0)), 0.02, 1)
     _, runtime, X0 = _runtime(2)

@@ -16,7 +16,7 @@ from formationkit import evaluate, simulate
 from formationkit.cli import app
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
-from formationkit.sim.mission import MissionRuntime
+from formationkit.sim.uav_ugv import UavUgvRuntime
 from formationkit.synthesis.plan import design
 
 
@@ -89,16 +89,16 @@ def test_a_fleet_equals_robots_run_alone_bit_for_bit():
 @pytest.mark.parametrize("t", [1.0, 7.0])  # task 1 and task 2
 def test_a_robot_does_not_react_to_another_robot(t):
     plan = design(load_scenario("ch2-uav-ugv"))
-    loop = MissionRuntime(plan)
+    loop = UavUgvRuntime(plan)
     X = loop.initial_state(np.random.default_rng(0))
     if plan.law.in_task2(t):
         loop.begin_step(t, X)
-    base = loop.evaluate(t, X).dX
+    base = loop.derivative(t, X).dX
     Y = X.copy()
     _, R, z = loop.views(Y)
     R[:3, 1] += [0.7, -0.3, 0.2]  # move robot 2 ...
     z[:, 1] += 0.5
-    d = loop.evaluate(t, Y).dX
+    d = loop.derivative(t, Y).dX
     for j in (0, 2):  # ... robots 1 and 3 do not notice
         np.testing.assert_array_equal(loop.views(d)[1][:, j], loop.views(base)[1][:, j])
         np.testing.assert_array_equal(loop.views(d)[2][:, j], loop.views(base)[2][:, j])

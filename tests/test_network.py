@@ -180,14 +180,14 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
     for k in range(200):
         t = k * dt
         loop.begin_step(t, X)
-        first = loop.evaluate(t, X)
+        first = loop.derivative(t, X)
         h, _ = loop.references(t)
         x, z = loop.formation_states(X), loop.protocol_states(X)
         from formationkit.protocols.base import Measurements
 
         own = Measurements(loop.agent.output(x), h, None, None)
         sent_log.append((t, loop.protocol.transmit(own, z)["s"].copy()))
-        X = rk4_step(loop.evaluate, t, X, (k + 1) * dt, first)
+        X = rk4_step(loop.derivative, t, X, (k + 1) * dt, first)
     # the channel's delayed copy at the last step, against the log
     t_now, s_now = sent_log[-1]
     delayed = loop.channel._histories["s"].at(t_now - tau, t_now, s_now)

@@ -19,9 +19,9 @@ from conftest import builtin_dict
 from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 from formationkit.scenarios.schema import Network
 from formationkit.sim.simulate import simulate
-from formationkit.synthesis.mission import MissionPlan
 from formationkit.synthesis.plan import design, scenario_key, with_network
 from formationkit.synthesis.space import SpacePlan
+from formationkit.synthesis.uav_ugv import UavUgvPlan
 
 
 def _short(name: str, t_end: float, **network) -> object:
@@ -57,7 +57,7 @@ def test_every_builtin_plan_pickles(name):
                 copy.law.curve_points(t, delta, copy.curve), plan.law.curve_points(t, delta, plan.curve)
             )
         return
-    if isinstance(plan, MissionPlan):
+    if isinstance(plan, UavUgvPlan):
         np.testing.assert_array_equal(copy.law.H.chebyshev, plan.law.H.chebyshev)
         for t in (0.0, 3.3, 12.0, 19.5):  # the path and the moving shape are rebuilt alike
             np.testing.assert_array_equal(copy.path.references(t), plan.path.references(t))

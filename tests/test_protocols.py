@@ -168,7 +168,7 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
     nodes[n:, 0] = 0.0
     if loop.width_e:
         edges[:] = np.abs(edges) + 0.5
-    base = loop.evaluate(0.7, X).dX
+    base = loop.derivative(0.7, X).dX
     topo = plan.topology
     checked_changed = False
     for i in range(1, topo.n_nodes):
@@ -181,7 +181,7 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
                 ny[n:, 0] = 0.0
             if loop.width_e:  # also perturb every link weight not into i
                 ey[:, topo.targets != i] += 1.0
-            d_col = _views(loop, loop.evaluate(0.7, Y).dX)[0][:, i]
+            d_col = _views(loop, loop.derivative(0.7, Y).dX)[0][:, i]
             b_col = _views(loop, base)[0][:, i]
             if k != i and k not in hears:
                 assert np.array_equal(d_col, b_col), f"agent {i} reacts to non-neighbour {k}"

@@ -11,9 +11,9 @@ import xarray as xr
 from ..enums import MissionKind
 from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
-from .mission import evaluate_mission
 from .run_metrics import MAX_SATURATION_FRACTION, MIN_DELIVERED_FRACTION, Metrics, degradation, run_metrics
 from .space import evaluate_space
+from .uav_ugv import evaluate_uav_ugv
 
 __all__ = [
     "FollowerMetrics",
@@ -148,7 +148,7 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     -------
     Metrics
         Of the run's mission (``ds.attrs["mission"]``, :data:`EVALUATIONS`): chapter 4's below, chapter 2's
-        :func:`~formationkit.analysis.mission.evaluate_mission`, chapter 3's
+        :func:`~formationkit.analysis.uav_ugv.evaluate_uav_ugv`, chapter 3's
         :func:`~formationkit.analysis.space.evaluate_space`; every one with the plants' declared summaries
         and the degradation reasons (:func:`~formationkit.analysis.run_metrics.run_metrics`).
     """
@@ -205,7 +205,7 @@ def evaluate_tvf(trajectory: Trajectory, options: MetricsOptions) -> Metrics:
 
 EVALUATIONS: dict[MissionKind, Callable[[Trajectory, MetricsOptions], Metrics]] = {
     MissionKind.TVF: evaluate_tvf,
-    MissionKind.UAV_UGV: evaluate_mission,
+    MissionKind.UAV_UGV: evaluate_uav_ugv,
     MissionKind.SPACE_CURVE: evaluate_space,
 }
 """The metrics of each mission (the run's ``attrs["mission"]``)."""

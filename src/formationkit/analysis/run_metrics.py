@@ -1,7 +1,7 @@
 """What every run's metrics share: one :class:`Metrics` type, the plants' declared summaries, degradation.
 
 Each mission computes its own summary entries and per-follower numbers (:mod:`formationkit.analysis.metrics`
-for chapter 4, :mod:`~formationkit.analysis.mission` for chapter 2, :mod:`~formationkit.analysis.space` for
+for chapter 4, :mod:`~formationkit.analysis.uav_ugv` for chapter 2, :mod:`~formationkit.analysis.space` for
 chapter 3); :func:`run_metrics` adds what the plants declare and why a finished run was degraded, the same
 for all of them.
 """
@@ -128,7 +128,7 @@ class Metrics:
     followers : tuple
         One per follower, in node order ``1..N``: the mission's per-follower dataclass
         (:class:`~formationkit.analysis.metrics.FollowerMetrics`,
-        :class:`~formationkit.analysis.mission.RobotMetrics`, :class:`~formationkit.analysis.space.AgentMetrics`).
+        :class:`~formationkit.analysis.uav_ugv.RobotMetrics`, :class:`~formationkit.analysis.space.AgentMetrics`).
     network : dict or None
         The network report (:func:`formationkit.network.accounting.network_report`,
         ``Trajectory.network``); None when the scenario has no ``[network]`` table.

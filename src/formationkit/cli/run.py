@@ -58,7 +58,7 @@ def _ranges(nodes: list[int]) -> str:
     return ", ".join(parts)
 
 
-def _print_mission(plan) -> None:
+def _print_uav_ugv(plan) -> None:
     d = plan.to_dict()
     team = ", ".join(f"{g['name']} ({g['kind']}, nodes {_ranges(g['nodes'])})" for g in d["team"])
     out.print(
@@ -112,7 +112,7 @@ def _print_space(plan) -> None:
 
 def _print_plan(plan) -> None:
     """What ``check`` prints: the mission's own report of its design."""
-    printers = {MissionKind.TVF: _print_tvf, MissionKind.UAV_UGV: _print_mission, MissionKind.SPACE_CURVE: _print_space}
+    printers = {MissionKind.TVF: _print_tvf, MissionKind.UAV_UGV: _print_uav_ugv, MissionKind.SPACE_CURVE: _print_space}
     printers[plan.scenario.mission_kind](plan)
 
 
@@ -214,7 +214,7 @@ def _table(title: str, columns: tuple[str, ...]):
 MAX_ROWS = 30
 
 
-def _mission_table(metrics):
+def _uav_ugv_table(metrics):
     table = _table(
         "UGV deployment (task 1) and TVF tracking (task 2), robot-frame errors (2.23), cf. Table 2.2",
         (
@@ -287,7 +287,7 @@ def _print_metrics(metrics, mission) -> None:
     """What ``run`` prints of a run's metrics: the mission's own table and notes."""
     printers = {
         MissionKind.TVF: _print_tvf_metrics,
-        MissionKind.UAV_UGV: _print_mission_metrics,
+        MissionKind.UAV_UGV: _print_uav_ugv_metrics,
         MissionKind.SPACE_CURVE: _print_space_metrics,
     }
     printers[mission](metrics)
@@ -312,9 +312,9 @@ def _print_space_metrics(metrics) -> None:
         )
 
 
-def _print_mission_metrics(metrics) -> None:
+def _print_uav_ugv_metrics(metrics) -> None:
     s = metrics.summary
-    out.print(_mission_table(metrics))
+    out.print(_uav_ugv_table(metrics))
     out.print(
         f"max final tracking error {s['tvf_final_error_max']:.3e} m; floats broadcast by the leader "
         f"per step: {s['floats_sent_by_leader_step']}",

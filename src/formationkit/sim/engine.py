@@ -62,7 +62,7 @@ def integrate(
             )
         return _integrate_adaptive(loop, X0, settings, progress)
     step = rk4_step if settings.integrator == Integrator.RK4 else euler_step
-    f = loop.evaluate
+    f = loop.derivative
     dt = settings.dt
     stride = settings.save_stride
     limit = settings.divergence_limit
@@ -96,7 +96,7 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
     def rhs(t, X):
         if progress is not None:
             progress(t)
-        return loop.evaluate(t, X, None).dX
+        return loop.derivative(t, X, None).dX
 
     def exploded(t, X):
         m = np.max(np.abs(X))
@@ -117,7 +117,7 @@ def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
     )
     rec = Recording(max(1, sol.t.size))
     for t, X in zip(sol.t, sol.y.T):
-        rec.add(float(t), X, loop.evaluate(float(t), X, None))
+        rec.add(float(t), X, loop.derivative(float(t), X, None))
     if sol.status == 1 or not sol.success:
         t_bad = (
             float(sol.t_events[0][0])

@@ -44,7 +44,7 @@ def batch_key(plan) -> Hashable | None:
 
     Parameters
     ----------
-    plan : Plan, MissionPlan or SpacePlan
+    plan : Plan, UavUgvPlan or SpacePlan
 
     Returns
     -------
@@ -95,7 +95,7 @@ def simulate_ensemble(plans: Sequence, progress: Callable[[int, int], None] | No
 
     Parameters
     ----------
-    plans : sequence of Plan (or MissionPlan, SpacePlan)
+    plans : sequence of Plan (or UavUgvPlan, SpacePlan)
     progress : callable, optional
         Called as ``progress(done, total)`` with the number of runs finished whenever some finish.
 

@@ -242,7 +242,7 @@ class Runtime:
         return u
 
     # ------------------------------------------------------------------ dynamics
-    def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+    def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         """The closed-loop derivative at ``(t, X)``.
 
         ``held`` carries the discontinuous terms evaluated at the start of

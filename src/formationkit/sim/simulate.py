@@ -8,14 +8,14 @@ import numpy as np
 
 from ..enums import MissionKind
 from ..network.accounting import exchange_per_step, network_report
-from ..synthesis.mission import MissionPlan
 from ..synthesis.plan import Plan
 from ..synthesis.space import SpacePlan
+from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording, integrate
-from .mission import MissionRuntime, build_mission_dataset
 from .runtime import Runtime
 from .space import SpaceRuntime, build_space_dataset
 from .trajectory import Trajectory, build_dataset
+from .uav_ugv import UavUgvRuntime, build_uav_ugv_dataset
 
 __all__ = ["simulate", "build_runtime", "trajectory_of"]
 
@@ -32,7 +32,7 @@ def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[R
 
 
 def simulate(
-    plan: Plan | MissionPlan | SpacePlan,
+    plan: Plan | UavUgvPlan | SpacePlan,
     *,
     rng: np.random.Generator | None = None,
     progress: Callable[[float], None] | None = None,
@@ -78,7 +78,7 @@ def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
 
 
-def _base_attrs(plan: Plan | MissionPlan | SpacePlan) -> dict:
+def _base_attrs(plan: Plan | UavUgvPlan | SpacePlan) -> dict:
     """The attributes every run's Dataset has, ``mission`` (:class:`~formationkit.enums.MissionKind`) first."""
     return {
         "mission": plan.scenario.mission_kind.value,
@@ -90,10 +90,10 @@ def _base_attrs(plan: Plan | MissionPlan | SpacePlan) -> dict:
     }
 
 
-def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progress) -> Trajectory:
+def _simulate_mission(plan: UavUgvPlan, rng: np.random.Generator | None, progress) -> Trajectory:
     """A chapter-2 mission: the robots' ``eta`` (friction and disturbance) are drawn from ``rng``."""
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = MissionRuntime(plan)
+    runtime = UavUgvRuntime(plan)
     rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
@@ -103,7 +103,7 @@ def _simulate_mission(plan: MissionPlan, rng: np.random.Generator | None, progre
         "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
         "floats_received_per_agent_step": floats,
     }
-    return Trajectory(build_mission_dataset(runtime, rec, attrs), rec.status, None)
+    return Trajectory(build_uav_ugv_dataset(runtime, rec, attrs), rec.status, None)
 
 
 def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) -> Trajectory:

@@ -69,7 +69,7 @@ class SpaceRuntime:
         u_par, u_nor, u_coo, H = self.law.terms(t, P, self._neighbours(X), P)
         return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H
 
-    def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+    def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         V, _ = self.views(X)
         u, _, _ = self.rates(t, X)
         dX = np.empty_like(X)

@@ -53,9 +53,9 @@ from ..shapes.efd import EFD, EFD3D
 from ..sim.compiled import CompiledBatch
 from ..sim.engine import integrate
 from ..sim.ensemble import simulate_ensemble
-from ..sim.mission import MissionRuntime
 from ..sim.simulate import build_runtime, simulate
 from ..sim.space import SpaceRuntime
+from ..sim.uav_ugv import UavUgvRuntime
 from ..synthesis.plan import design
 from ..synthesis.specs import SimulationSettings, scenario_key
 from .naive_observer import simulate_naive
@@ -402,7 +402,7 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
 
 def _unicycle_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_unicycle_scenario(n), source=f"bench-unicycles-{n}"))
-    runtime = MissionRuntime(plan)
+    runtime = UavUgvRuntime(plan)
     X0 = runtime.initial_state(np.random.default_rng(0))
     dt = UNICYCLE_DT
     steps = int(np.clip(5e5 / n, 20, 200)) // 10 * 10

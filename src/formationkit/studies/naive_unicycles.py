@@ -17,7 +17,7 @@ robot at a time, scalars only:
 
 A kinematic robot's velocity rows integrate the command's rate, which the
 runtime takes as a one-sided difference along the flow (step ``h = 1e-6`` s,
-see :mod:`formationkit.sim.mission`); the loop here does the same per robot,
+see :mod:`formationkit.sim.uav_ugv`); the loop here does the same per robot,
 since it changes the state.  The leader (one node, not what is measured) is
 advanced with its own plant's derivative; in task 1 its broadcast does not
 enter the robots' law.  It is deliberately not vectorized over robots; it is
@@ -33,7 +33,7 @@ import numpy as np
 from ..controllers.unicycle import REST_SPEED
 from ..errors import SimulationError
 from ..plants.unicycle import InnerLoop
-from ..sim.mission import _H
+from ..sim.uav_ugv import _H
 
 __all__ = ["simulate_naive_unicycles"]
 
@@ -44,7 +44,7 @@ _atan2, _cos, _sin = np.arctan2, np.cos, np.sin
 
 
 def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
-    """Integrate a :class:`~formationkit.sim.mission.MissionRuntime` of kinematic unicycles in task 1 with RK4,
+    """Integrate a :class:`~formationkit.sim.uav_ugv.UavUgvRuntime` of kinematic unicycles in task 1 with RK4,
     robot by robot.
 
     Only the runtime's layout (where each robot's posture, velocities and fields live in the flat

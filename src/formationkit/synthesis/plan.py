@@ -48,10 +48,10 @@ from .checks import (
 )
 from .gains import feedback_gain
 from .lmi import solve_observer_lmi, verify_observer_lmi
-from .mission import MissionPlan, design_mission
 from .protocols import ProtocolRequest, protocol_entry
 from .space import SpacePlan, design_space
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
+from .uav_ugv import UavUgvPlan, design_uav_ugv
 
 __all__ = ["Gains", "Diagnostics", "Plan", "design", "with_network", "scenario_key"]
 
@@ -276,7 +276,7 @@ def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | No
 
 
 # ---------------------------------------------------------------------- design
-def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
+def design(scenario: Scenario) -> Plan | UavUgvPlan | SpacePlan:
     """Check the assumptions of the chosen protocol's theorem and design its gains.
 
     Steps: the team's plants and their common model, PBH tests (Assumptions
@@ -285,7 +285,7 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
     ``K``; LMI (4.41) giving ``Q``, ``F``; the protocol's extra design (LMI
     (4.59) and ``alpha >= sup ||u_0||`` for (4.56), Assumption 4.25); the network.
 
-    A scenario with a ``[mission]`` gives a :class:`~formationkit.synthesis.mission.MissionPlan`
+    A scenario with a ``[mission]`` gives a :class:`~formationkit.synthesis.uav_ugv.UavUgvPlan`
     (chapter 2) or, with ``kind = "space-curve"``, a :class:`~formationkit.synthesis.space.SpacePlan`
     (chapter 3) instead.
 
@@ -301,7 +301,7 @@ def design(scenario: Scenario) -> Plan | MissionPlan | SpacePlan:
 
     Returns
     -------
-    Plan or MissionPlan or SpacePlan
+    Plan or UavUgvPlan or SpacePlan
         The checked design: :class:`Plan` for chapter 4, a mission plan for chapters 2 and 3.
 
     Raises
@@ -407,9 +407,9 @@ def _design(scenario: Scenario) -> Plan:
     )
 
 
-DESIGNS: dict[MissionKind, Callable[[Scenario], Plan | MissionPlan | SpacePlan]] = {
+DESIGNS: dict[MissionKind, Callable[[Scenario], Plan | UavUgvPlan | SpacePlan]] = {
     MissionKind.TVF: _design,
-    MissionKind.UAV_UGV: design_mission,
+    MissionKind.UAV_UGV: design_uav_ugv,
     MissionKind.SPACE_CURVE: design_space,
 }
 """The design of each mission (:attr:`Scenario.mission_kind`): the one place that tells the chapters apart."""

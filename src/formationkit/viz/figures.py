@@ -8,9 +8,9 @@ from collections.abc import Callable
 import xarray as xr
 
 from ..enums import MissionKind
-from .mission import plot_mission
 from .plots import plot_tvf_run
 from .space import plot_space
+from .uav_ugv import plot_uav_ugv
 
 __all__ = ["plot_run"]
 
@@ -19,7 +19,7 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     """Write the PNG figures of one run into ``directory`` and return their paths.
 
     The figures are the mission's (:data:`FIGURES`, by ``ds.attrs["mission"]``): chapter 4's
-    :func:`~formationkit.viz.plots.plot_tvf_run`, chapter 2's :func:`~formationkit.viz.mission.plot_mission`,
+    :func:`~formationkit.viz.plots.plot_tvf_run`, chapter 2's :func:`~formationkit.viz.uav_ugv.plot_uav_ugv`,
     chapter 3's :func:`~formationkit.viz.space.plot_space`.
 
     Parameters
@@ -39,7 +39,7 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
 
 FIGURES: dict[MissionKind, Callable[[xr.Dataset, pathlib.Path | str], list[pathlib.Path]]] = {
     MissionKind.TVF: plot_tvf_run,
-    MissionKind.UAV_UGV: plot_mission,
+    MissionKind.UAV_UGV: plot_uav_ugv,
     MissionKind.SPACE_CURVE: plot_space,
 }
 """The figures of each mission (the run's ``attrs["mission"]``)."""

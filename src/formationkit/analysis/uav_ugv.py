@@ -11,7 +11,7 @@ from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
 from .run_metrics import Metrics, run_metrics
 
-__all__ = ["RobotMetrics", "evaluate_mission", "signed_peak"]
+__all__ = ["RobotMetrics", "evaluate_uav_ugv", "signed_peak"]
 
 
 def signed_peak(values: np.ndarray) -> float:
@@ -37,7 +37,7 @@ class RobotMetrics:
     deployment: dict
 
 
-def evaluate_mission(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
     """Deployment and tracking metrics of every robot (see :class:`RobotMetrics`).
 
     Parameters

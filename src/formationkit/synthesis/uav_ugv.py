@@ -43,11 +43,11 @@ from .checks import (
 )
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
-__all__ = ["MissionPlan", "design_mission"]
+__all__ = ["UavUgvPlan", "design_uav_ugv"]
 
 
 @dataclass(frozen=True, eq=False)
-class MissionPlan:
+class UavUgvPlan:
     """A checked chapter-2 mission, ready to simulate (pure data).
 
     Attributes
@@ -201,7 +201,7 @@ def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: f
     return ends, curve.query(ends.T)[0]
 
 
-def design_mission(scenario: Scenario) -> MissionPlan:
+def design_uav_ugv(scenario: Scenario) -> UavUgvPlan:
     """Check a chapter-2 scenario and build its plan.
 
     Raises
@@ -348,6 +348,6 @@ def design_mission(scenario: Scenario) -> MissionPlan:
             )
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
-    return MissionPlan(
+    return UavUgvPlan(
         scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps, tuple(warnings)
     )

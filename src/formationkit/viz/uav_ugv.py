@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from .plots import _component_figure, _figure, _legend, _lines, _save, _view, declared_figures
 
-__all__ = ["plot_mission"]
+__all__ = ["plot_uav_ugv"]
 
 
 def _paths(v) -> Figure:
@@ -63,7 +63,7 @@ def _ipf(v) -> Figure:
     return fig
 
 
-def plot_mission(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+def plot_uav_ugv(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
     """Write the PNG figures of a mission run (see the module docstring); returns the files written."""
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

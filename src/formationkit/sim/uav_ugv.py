@@ -25,22 +25,22 @@ import numpy as np
 import xarray as xr
 
 from ..shapes.deployment import deployment_velocity
-from ..synthesis.mission import MissionPlan
+from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording
 from .runtime import Evaluation
 from .trajectory import add_signals, assemble_dataset
 
-__all__ = ["MissionRuntime", "build_mission_dataset"]
+__all__ = ["UavUgvRuntime", "build_uav_ugv_dataset"]
 
 _H = 1e-6
 CURVE_POINTS = 96
 """Points of the desired curve recorded at every saved time (figures, animation)."""
 
 
-class MissionRuntime:
-    """A mission plan ready to integrate, with fresh run state."""
+class UavUgvRuntime:
+    """A chapter-2 plan ready to integrate, with fresh run state."""
 
-    def __init__(self, plan: MissionPlan) -> None:
+    def __init__(self, plan: UavUgvPlan) -> None:
         self.plan = plan
         self.law = plan.law
         self.leader_group, self.robot_group = plan.team
@@ -121,7 +121,7 @@ class MissionRuntime:
         if self.delta is None and self.law.in_task2(t):  # an evaluation past T_d before its step began (adaptive)
             self.begin_step(t, X)
 
-    def evaluate(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+    def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         L, R, z = self.views(X)
         self._delta_at(t, X)
         dL, b = self._leader(t, L, R)
@@ -221,7 +221,7 @@ _MISSION_VARS = {
 }
 
 
-def build_mission_dataset(loop: MissionRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
+def build_uav_ugv_dataset(loop: UavUgvRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
     """The mission's Dataset: poses, references, errors, H, the task in force and the plants' signals."""
     times = np.asarray(rec.times)
     snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
