@@ -283,7 +283,7 @@ class Phase(_Strict):
         return self
 
 
-class Formation(_Strict):
+class FormationTable(_Strict):
     anchor: list[str] = Field(
         default_factory=lambda: ["cos(theta)", "sin(theta)"], description="polygon curve a(theta) in output space"
     )
@@ -292,7 +292,7 @@ class Formation(_Strict):
     phases: list[Phase] = Field(min_length=1)
 
 
-class Protocol(_Strict):
+class ProtocolTable(_Strict):
     kind: str = Field(
         default=ProtocolKind.OBSERVER.value,
         description="a registered protocol (formationkit.synthesis.protocols): "
@@ -317,7 +317,7 @@ class Lqr(_Strict):
     R: Matrix
 
 
-class Gains(_Strict):
+class GainsTable(_Strict):
     """``K`` by poles, LQR or given; ``Q`` (LMI (4.41)), ``F = -Q^-1 C^T`` and ``S`` (LMI (4.59), protocol
     (4.56)) designed unless given, and every given one verified."""
 
@@ -630,14 +630,14 @@ class Scenario(_Strict):
         The interaction topology: ``followers`` and ``edges`` or ``adjacency`` (node 0 the leader).
     leader : Leader
         The leader's initial state ``x0`` and input ``u_0(t)`` (omitted: zero).
-    formation : Formation or None
+    formation : FormationTable or None
         The time-varying formation of chapter 4: offsets ``h_i(t)`` by phase.
     mission : Mission or SpaceMission or None
         A mission of chapter 2 (``kind = "uav-ugv"``, the default) or chapter 3
         (``kind = "space-curve"``), instead of ``formation``.
-    protocol : Protocol
+    protocol : ProtocolTable
         The protocol kind (a registered one: (4.11), (4.25), (4.34), (4.56)) and its parameters.
-    gains : Gains
+    gains : GainsTable
         ``K`` by poles, LQR or given; ``Q``, ``F``, ``S`` designed unless given.
     initial : Initial or None
         The followers' initial states ``x_i(0)`` (expressions in ``i`` and ``eta``, or one state per
@@ -659,7 +659,7 @@ class Scenario(_Strict):
     )
     graph: Graph
     leader: Leader
-    formation: Formation | None = None
+    formation: FormationTable | None = None
     mission: (
         Annotated[
             Annotated[Mission, Tag("uav-ugv")] | Annotated[SpaceMission, Tag("space-curve")],
@@ -667,8 +667,8 @@ class Scenario(_Strict):
         ]
         | None
     ) = None
-    protocol: Protocol = Protocol()
-    gains: Gains = Gains()
+    protocol: ProtocolTable = ProtocolTable()
+    gains: GainsTable = GainsTable()
     initial: Initial | None = None
     simulation: Simulation
     network: Network | None = None

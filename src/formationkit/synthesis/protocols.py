@@ -22,8 +22,7 @@ from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
 from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
 from ..registry import Registry
-from ..scenarios.schema import Protocol as ProtocolTable
-from ..scenarios.schema import ProtocolKind, SwitchingKind
+from ..scenarios.schema import ProtocolKind, ProtocolTable, SwitchingKind
 from .lmi import solve_lyapunov_lmi, verify_lyapunov_lmi
 
 __all__ = [
@@ -43,7 +42,7 @@ class ProtocolRequest:
     Attributes
     ----------
     table : Protocol
-        The scenario's ``[protocol]`` table (:class:`formationkit.scenarios.schema.Protocol`).
+        The scenario's ``[protocol]`` table (:class:`formationkit.scenarios.schema.ProtocolTable`).
     observer : ObserverGains
         ``K``, ``F``, ``Q`` of Algorithm 4.21 for the team's model.
     agent : LinearAgent
