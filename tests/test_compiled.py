@@ -90,6 +90,23 @@ def rounding_tolerance(plan, reference) -> tuple[float, float]:
     return per_run * kappa_x, per_run * kappa_u
 
 
+def summation_tolerance(abs_terms: np.ndarray, m: int) -> np.ndarray:
+    """How far two evaluations of sums of ``m`` products may differ when only their order differs.
+
+    Each evaluation is within ``gamma_m sum |terms|`` of the exact sum (``gamma_m = m u / (1 - m u)``, the
+    bound of summation in any order, Higham, *Accuracy and Stability of Numerical Algorithms*, 3.1), so the two
+    are within twice that; ``abs_terms`` is ``sum |terms|`` per element.
+    """
+    return 2 * m * U / (1 - m * U) * abs_terms
+
+
+def assert_within(actual: np.ndarray, desired: np.ndarray, tolerance: np.ndarray) -> None:
+    """``|actual - desired| <= tolerance`` element by element (an array of tolerances), naming the worst element."""
+    gap = np.abs(actual - desired)
+    worst = np.unravel_index(np.argmax(gap - tolerance), gap.shape)
+    assert np.all(gap <= tolerance), f"at {worst}: |difference| {gap[worst]:.3g} > tolerance {tolerance[worst]:.3g}"
+
+
 def assert_close(plan, compiled, reference) -> None:
     """Same status and times; states and inputs within :func:`rounding_tolerance` of the reference."""
     assert compiled.status == reference.status
@@ -187,7 +204,11 @@ def test_relative_sums_kernel_equals_the_channel():
         out = np.empty((5, n_followers + 1))
         kernels.relative_sums(indptr, src, w, s, out, 0, n_followers + 1)
         np.testing.assert_array_equal(out[:, 0], 0.0)  # the leader hears no one
-        np.testing.assert_allclose(out[:, 1:], Links.of(topo).relative(s), rtol=0, atol=1e-14 * np.abs(s).max() * 10)
+        # sum_j a_ij (s_i - s_j): two products per in-edge, summed
+        rows = abs(topo.follower_rows)
+        m = 2 * int((rows != 0).sum(axis=1).max())
+        tol = summation_tolerance((rows @ np.abs(s).T).T + np.abs(s[:, 1:]) * np.asarray(rows.sum(axis=1)).T, m)
+        assert_within(out[:, 1:], Links.of(topo).relative(s), tol)
 
 
 def test_matvec_and_unit_columns_equal_numpy():
@@ -198,20 +219,22 @@ def test_matvec_and_unit_columns_equal_numpy():
     for m, M in enumerate(mats):
         out = np.full((4, 9), np.nan)
         kernels.matvec(trip, 0, m, x, out, 0, 9)
-        np.testing.assert_allclose(out, M @ x, rtol=0, atol=1e-14)
+        assert_within(out, M @ x, summation_tolerance(np.abs(M) @ np.abs(x), 6))
         square = np.empty((6, 9))
         kernels.matvec(trip, 1, m, x, square, 0, 9)
-        np.testing.assert_allclose(square, M.T @ M @ x, rtol=0, atol=1e-13)
+        MtM = M.T @ M  # the kernel's matrix is this product, formed once
+        assert_within(square, MtM @ x, summation_tolerance(np.abs(MtM) @ np.abs(x), 6))
         part = np.full((4, 9), 7.0)
         kernels.matvec(trip, 0, m, x, part, 2, 5)  # only the columns asked for
         np.testing.assert_array_equal(part[:, :2], 7.0)
-        np.testing.assert_allclose(part[:, 2:5], (M @ x)[:, 2:5], rtol=0, atol=1e-14)
+        assert_within(part[:, 2:5], (M @ x)[:, 2:5], summation_tolerance(np.abs(M) @ np.abs(x), 6)[:, 2:5])
     z = rng.normal(size=(3, 8))
     z[:, 2] = 0.0
     for eps in (0.0, 0.01):
         out = np.empty_like(z)
         kernels.unit_columns(z, eps, out, 0, 8, np.empty(8))
-        np.testing.assert_allclose(out, switching_unit(z, eps), rtol=1e-15, atol=0)
+        # z / (||z|| + eps): three squares, two sums, a root, a sum and a division, each rounded once per side
+        np.testing.assert_allclose(out, switching_unit(z, eps), rtol=2 * 8 * U, atol=0)
 
 
 def test_formation_references_evaluated_in_chunks_equal_time_by_time():
@@ -222,8 +245,12 @@ def test_formation_references_evaluated_in_chunks_equal_time_by_time():
         h, hd = formation.evaluate_many(times)
         for k in (0, 17, 40):
             ref_h, ref_hd = formation.evaluate(float(times[k]))
-            np.testing.assert_allclose(h[k], ref_h, rtol=0, atol=1e-14 * max(1, np.abs(ref_h).max()))
-            np.testing.assert_allclose(hd[k], ref_hd, rtol=0, atol=1e-14 * max(1, np.abs(ref_hd).max()))
+            # the same expressions (a few sines and cosines of t, under 20 operations), vectorized over time
+            # against one time: NumPy's array and scalar elementary functions may differ by an ulp each, so the
+            # two agree to 2 x 20 ulps of the largest value
+            ulps = 2 * 20 * U
+            np.testing.assert_allclose(h[k], ref_h, rtol=0, atol=ulps * max(1, np.abs(ref_h).max()))
+            np.testing.assert_allclose(hd[k], ref_hd, rtol=0, atol=ulps * max(1, np.abs(ref_hd).max()))
         part_h, part_hd = formation.evaluate_many(times[15:22])
         np.testing.assert_array_equal(part_h, h[15:22])
         np.testing.assert_array_equal(part_hd, hd[15:22])
