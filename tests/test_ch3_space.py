@@ -172,3 +172,26 @@ def test_chapter_3_metrics_have_the_plants_summaries_and_can_be_degraded():
     assert metrics.summary["rotor_saturation_time"] > 0.1 * 2.0
     assert metrics.outcome == "degraded" and metrics.to_dict()["status"] == "degraded"
     assert any("rotor_saturation_time" in reason for reason in metrics.degraded)
+
+
+def test_every_saved_time_records_the_links_of_its_neighbour_sets():
+    """link_state is recorded as in chapter 4: robot i hears the shape broadcast (0 -> i) and, at each saved time,
+    exactly its k nearest robots then (the neighbour rule of (3.13) on the recorded reference points)."""
+    from formationkit.network.links import LinkState
+    from formationkit.protocols.space_deployment import nearest_neighbours
+
+    plan = design(load_scenario("ch3-ex2", ["simulation.t_end=3.0"]))
+    ds = simulate(plan).dataset
+    src, dst = ds["link_source"].values, ds["link_target"].values
+    up = ds["link_state"].values == LinkState.UP
+    points = ds["reference"].transpose("time", "agent", "axis").values[:, 1:, :]
+    changed = 0
+    for k in range(ds.sizes["time"]):
+        nb = nearest_neighbours(points[k].T, plan.law.neighbours) + 1
+        expected = {(0, i) for i in range(1, nb.shape[0] + 1)} | {
+            (int(j), i + 1) for i, row in enumerate(nb) for j in row
+        }
+        assert {(int(s), int(d)) for s, d in zip(src[up[k]], dst[up[k]])} == expected
+        changed += k > 0 and not np.array_equal(up[k], up[k - 1])
+    assert changed > 0, "the neighbour sets change during the deployment: the record follows them"
+    assert set(np.unique(ds["link_state"].values)) <= {LinkState.UP, LinkState.OUT_OF_RANGE}

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ..graphs import Topology
+from ..network.links import link_states
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.space import SpacePlan
 from .engine import Recording
@@ -63,10 +65,12 @@ class SpaceRuntime:
             self.begin_step(0.0, X)
         return self.neighbours
 
-    def rates(self, t: float, X: np.ndarray):
-        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the robots' points."""
+    def rates(self, t: float, X: np.ndarray, neighbours: np.ndarray | None = None):
+        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the robots' points, with the step's
+        neighbour sets (or the given ``neighbours (N, k)``)."""
         P = self.views(X)[1]
-        u_par, u_nor, u_coo, H = self.law.terms(t, P, self._neighbours(X), P)
+        nb = self._neighbours(X) if neighbours is None else neighbours
+        u_par, u_nor, u_coo, H = self.law.terms(t, P, nb, P)
         return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H
 
     def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
@@ -87,8 +91,11 @@ class SpaceRuntime:
         return self.law.H.p.copy() if f.center is None else np.asarray(f.center(float(t)), dtype=float)
 
     def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray) -> dict[str, np.ndarray]:
+        """What a saved time records; the neighbour sets are those of the step that starts at it (a saved time
+        is a step's start), found again from the saved state, not the runtime's last ones."""
         V, P = self.views(X)
-        _, (u_par, u_nor, u_coo), _ = self.rates(t, X)
+        neighbours = self.law.nearest(P)
+        _, (u_par, u_nor, u_coo), _ = self.rates(t, X, neighbours)
         pos = V[:3]
 
         def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
@@ -113,6 +120,7 @@ class SpaceRuntime:
         for name, values in records.items():
             out[name] = nodes(values)
         out["position"][:, 0] = self.centre(t)
+        out["neighbours"] = neighbours
         return out
 
     def signals(self):
@@ -155,5 +163,20 @@ def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.D
         np.stack([s["curve"].T for s in snaps]),
         {"long_name": "the desired curve in force (3.1)", "units": "m"},
     )
+    links, link_coords = _neighbour_links(loop, times, [s["neighbours"] for s in snaps]).to_variables()
+    data.update(links)
+    coords.update(link_coords)
     add_signals(data, coords, loop.signals(), snaps)
     return assemble_dataset(data, coords, attrs, rec.status)
+
+
+def _neighbour_links(loop: SpaceRuntime, times: np.ndarray, neighbours: list[np.ndarray]):
+    """The links of every saved time: the shape's broadcast ``0 -> i`` (always up) and ``j -> i`` for each of robot
+    i's nearest neighbours j then (up while j is one of them, out of range otherwise), as the viewer draws them."""
+    N = loop.N
+    broadcast = [(0, i) for i in range(1, N + 1)]
+    pieces = []
+    for t, nb in zip(times, neighbours):
+        edges = broadcast + [(int(j) + 1, i + 1) for i, row in enumerate(nb) for j in row]
+        pieces.append((float(t), np.inf, Topology.from_edges(N, edges)))
+    return link_states(times, pieces or [(0.0, np.inf, loop.plan.topology)], loop.plan.topology, ranged=True)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ..network.links import link_states
 from ..shapes.deployment import deployment_velocity
 from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording
@@ -262,5 +263,9 @@ def build_uav_ugv_dataset(loop: UavUgvRuntime, rec: Recording, attrs: dict) -> x
     if loop.delta is not None:
         delta[1:] = loop.delta
     data["curve_parameter"] = (("agent",), delta, {"long_name": "delta_j held in task 2", "units": "rad"})
+    # every robot hears the leader's broadcast (Assumption 1), on a perfect channel for now
+    links, link_coords = link_states(times, [(0.0, np.inf, loop.plan.topology)], loop.plan.topology).to_variables()
+    data.update(links)
+    coords.update(link_coords)
     add_signals(data, coords, loop.signals(), snaps)
     return assemble_dataset(data, coords, attrs, rec.status)

@@ -266,6 +266,7 @@ def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray)
         dst = ds["link_target"].values.astype(int)
         states = ds["link_state"].values[frames].astype(np.uint8)
     elif mission is MissionKind.SPACE_CURVE and "reference" in ds:
+        # a chapter-3 run written before its links were recorded: the neighbour rule on the recorded points
         k = int(run.plan.get("gains", {}).get("neighbours", 0))
         ref = ds["reference"].transpose("time", "agent", ...).values[frames, 1:, :]  # robots
         m = ref.shape[1]
@@ -285,7 +286,7 @@ def _links(ds: xr.Dataset, run: RunFiles, frames: np.ndarray, shown: np.ndarray)
         src, dst = keys // (m + 1), keys % (m + 1)
         states = np.stack([np.isin(keys, kt) for kt in keys_t]).astype(np.uint8) * np.uint8(LinkState.UP)
     elif mission is MissionKind.UAV_UGV:
-        # chapter 2: every robot hears the leader's broadcast (Assumption 1)
+        # a chapter-2 run written before its links were recorded: every robot hears the leader's broadcast (Assumption 1)
         n = ds.sizes["agent"]
         src, dst = np.zeros(n - 1, int), np.arange(1, n)
         states = np.full((frames.size, n - 1), np.uint8(LinkState.UP))
