@@ -130,15 +130,15 @@ def test_distance_links_form_and_break_with_hysteresis():
     y = np.zeros((2, 9))
     y[0] = np.arange(9) * 100.0  # everyone far apart ...
     y[0, 2] = y[0, 1] + 12.5  # ... but 1 and 2 within radius + hysteresis, outside radius
-    assert (1, 2) not in set(zip(channel._range_topology(y).sources, channel._range_topology(y).targets))
+    assert (1, 2) not in set(zip(channel.rule.at(0.0, y).sources, channel.rule.at(0.0, y).targets))
     y[0, 2] = y[0, 1] + 11.0  # within radius: the link forms (both ways)
-    links = set(zip(*(a.tolist() for a in (channel._range_topology(y).sources, channel._range_topology(y).targets))))
+    links = set(zip(*(a.tolist() for a in (channel.rule.at(0.0, y).sources, channel.rule.at(0.0, y).targets))))
     assert {(1, 2), (2, 1)} <= links
     y[0, 2] = y[0, 1] + 12.5  # back in the hysteresis band: the link stays
-    topo = channel._range_topology(y)
+    topo = channel.rule.at(0.0, y)
     assert (1, 2) in set(zip(topo.sources.tolist(), topo.targets.tolist()))
     y[0, 2] = y[0, 1] + 13.5  # beyond radius + hysteresis: it breaks
-    topo = channel._range_topology(y)
+    topo = channel.rule.at(0.0, y)
     assert (1, 2) not in set(zip(topo.sources.tolist(), topo.targets.tolist()))
 
 
@@ -190,7 +190,7 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
         X = rk4_step(loop.derivative, t, X, (k + 1) * dt, first)
     # the channel's delayed copy at the last step, against the log
     t_now, s_now = sent_log[-1]
-    delayed = loop.channel._histories["s"].at(t_now - tau, t_now, s_now)
+    delayed = loop.channel.output_delay._histories["s"].at(t_now - tau, t_now, s_now)
     times = np.array([t for t, _ in sent_log])
     values = np.stack([s for _, s in sent_log])
     expected = np.array(
@@ -355,6 +355,7 @@ def test_a_schedule_that_ends_before_t_end_is_refused():
 def test_gilbert_elliott_state_survives_topology_switches():
     from formationkit.graphs import Topology
     from formationkit.network.channel import NetworkChannel
+    from formationkit.network.rules import ScheduledLinks
 
     d = _short_ex1(1.0)
     d["network"] = {
@@ -372,8 +373,8 @@ def test_gilbert_elliott_state_survives_topology_switches():
     from formationkit.network.schedule import TopologySchedule
 
     spec = NetworkSpec(schedule=TopologySchedule((0.0, 0.05), (g1, g2)), loss=plan.scenario.network.loss)
-    ch = NetworkChannel(g1, plan.protocol, spec, dt=0.01, rng=np.random.default_rng(0))
+    ch = NetworkChannel(ScheduledLinks(spec.schedule), plan.protocol, spec, dt=0.01, rng=np.random.default_rng(0))
     y = np.zeros((2, 9))
     for k in range(10):
         ch.begin_step(0.01 * k, y)
-    assert not ch._mask.any(), "bad is absorbing: no link may deliver after the switch either"
+    assert not ch.loss.mask.any(), "bad is absorbing: no link may deliver after the switch either"

@@ -32,7 +32,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .errors import AssumptionError, TopologyError
 
-__all__ = ["Topology", "TopologyReport"]
+__all__ = ["Topology", "TopologyReport", "nearest_neighbours"]
 
 
 @dataclass(frozen=True)
@@ -419,3 +419,22 @@ class Topology:
         keep = src != dst
         pairs = np.unique(dst[keep] * (n + 1) + src[keep])
         return cls(n, pairs % (n + 1), pairs // (n + 1), np.ones(pairs.size))
+
+
+def nearest_neighbours(positions: np.ndarray, k: int) -> np.ndarray:
+    """Each point's ``k`` nearest other points, ``(m, k)`` indices, of ``positions (d, m)`` (KD-tree, O(m log m)).
+
+    The neighbour rule of (3.13), nearest first; the viewer applies it to the recorded positions of runs
+    written before the links were recorded.
+    """
+    from scipy.spatial import cKDTree
+
+    # an unbalanced, non-compacted tree builds faster and queries as fast for points that move a little
+    tree = cKDTree(positions.T, balanced_tree=False, compact_nodes=False)
+    _, idx = tree.query(positions.T, k=k + 1, workers=-1)
+    idx = np.atleast_2d(idx)
+    own = np.arange(positions.shape[1])[:, None]
+    # drop each robot itself (the first hit, or wherever a tie put it)
+    keep = idx != own
+    first = np.argsort(~keep, axis=1, kind="stable")[:, :k]
+    return np.take_along_axis(idx, first, axis=1)

@@ -69,7 +69,6 @@ def network_report(channel, protocol: Protocol, topology: Topology, dt: float, t
         ``delivered_fraction`` and ``cut_off_by_loss`` (followers that no message from the
         leader reached through links that delivered at least once).
     """
-    from .channel import NetworkChannel
     from .schedule import cut_off_intervals
 
     ex = exchange_per_step(protocol, topology)
@@ -80,14 +79,15 @@ def network_report(channel, protocol: Protocol, topology: Topology, dt: float, t
         "no_spanning_tree_intervals": [],
         "delivered_fraction": 1.0,
     }
-    if isinstance(channel, NetworkChannel):
-        pieces = channel.topology_pieces(t_end)
+    measured = channel.measured(t_end)
+    if measured:
+        pieces = measured["pieces"]
         report["no_spanning_tree_intervals"] = [c.to_dict() for c in cut_off_intervals(pieces)]
-        if channel.link_steps:
-            report["delivered_fraction"] = channel.link_steps_delivered / channel.link_steps
+        if measured["delivered_fraction"] is not None:
+            report["delivered_fraction"] = measured["delivered_fraction"]
         report["topology_switches"] = max(0, len(pieces) - 1)
         # followers that no message could reach: links that never delivered anything are absent
-        reached = Topology.from_edges(topology.n_followers, channel.links_ever_delivered())
+        reached = Topology.from_edges(topology.n_followers, measured["ever_delivered"])
         report["cut_off_by_loss"] = [
             i for i in reached.unreachable if all(i not in c.cut_off for c in cut_off_intervals(pieces))
         ]

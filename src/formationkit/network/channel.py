@@ -1,82 +1,115 @@
-"""What each agent receives from its in-neighbours.
+"""What each agent receives from its in-neighbours, in every chapter.
 
-The channel is the only place where the graph meets the protocols: it turns
-what every node transmitted (``(size, N+1)`` arrays, column 0 the leader) into
-what each follower receives (:class:`~formationkit.protocols.base.Received`).
+The channel is the only place where the graph meets the laws: it turns what every node transmitted
+(``(size, N+1)`` arrays, column 0 the leader) into what each follower receives
+(:class:`~formationkit.protocols.base.Received`).  It is two things kept apart:
 
-* :class:`PerfectChannel`: the fixed, instantaneous, lossless network of
-  chapter 4.  ``sum_j a_ij (m_i - m_j)`` is one product with the follower
-  rows ``[L2 L1]`` of the Laplacian (4.8) for all messages at once (dense up
-  to 256 nodes, where a sparse product's fixed cost would dominate; CSR
-  beyond), so no Python loop runs over agents or edges.
-* :class:`NetworkChannel`: the same over an imperfect network (a
-  :class:`~formationkit.network.spec.NetworkSpec`): a topology that
-  switches on a schedule, follows inter-agent distances or loses links and
-  agents to faults; delayed messages (agent i hears at t what j sent at
-  t - tau); per-link packet loss with the receiver holding the last message;
-  measurement noise.  Where no effect is active at a step it computes exactly
-  what :class:`PerfectChannel` computes, bit for bit.
+* a **link rule** (:mod:`formationkit.network.rules`) says which links are in force at a step: the
+  scenario's fixed graph (chapter 4, and chapter 2's leader broadcast), a schedule, distances, or
+  chapter 3's ``k`` nearest neighbours;
+* **effects** (:mod:`formationkit.network.effects`) say what those links do to the messages: delay,
+  loss (the receiver holds the last message), noise.
+
+:func:`open_channel` builds one for a run.  :class:`PerfectChannel` is the fixed, instantaneous,
+lossless network: ``sum_j a_ij (m_i - m_j)`` is one product with the follower rows ``[L2 L1]`` of the
+Laplacian (4.8) for all messages at once (dense up to 256 nodes, where a sparse product's fixed cost
+would dominate; CSR beyond), so no Python loop runs over agents or edges.  :class:`NetworkChannel` is
+any other: where no effect is active at a step it computes exactly what :class:`PerfectChannel`
+computes, bit for bit.  Both offer the same interface (``stepped``, ``begin_step``, ``receive``,
+``noise``, ``topology_pieces``, ``link_record``, ``measured``), so nothing above asks which it has.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from ..graphs import Topology
 from ..protocols.base import Protocol, Received
-from .history import History
+from .effects import OutputDelay, OutputNoise, PacketLoss, is_lossy
+from .links import LinkRecord, link_states
+from .rules import FixedLinks, LinkRule, RangeLinks, ScheduledLinks
 from .spec import NetworkSpec
 
-__all__ = ["PerfectChannel", "NetworkChannel", "Links"]
+__all__ = ["PerfectChannel", "NetworkChannel", "Links", "open_channel", "rule_of"]
 
 #: Fleets up to this many nodes use dense matrices for the neighbour sums.
 DENSE_LIMIT = 256
 
 
-@dataclass(frozen=True, eq=False)
 class Links:
-    """Precomputed structures of one topology for the channel."""
+    """Structures of one topology for the channel, each built on first use.
 
-    topology: Topology
-    rows_T: np.ndarray | None  # dense [L2 L1]^T, (N+1, N), small fleets
-    rows: sp.csr_matrix | None  # sparse [L2 L1], (N, N+1), large fleets
-    src: np.ndarray
-    dst: np.ndarray
-    weights: np.ndarray
-    gather: sp.csr_matrix  # (N, E): sums per-edge values into receivers
-    gather_weighted: sp.csr_matrix  # the same with a_ij
-    degree: np.ndarray  # (N,) in-degrees sum_j a_ij (leader included)
-    leader_mask: np.ndarray  # (N,) 1 where a_i0 > 0, NaN elsewhere
-    leader_edge: np.ndarray  # (N,) index of edge 0 -> i, or -1
+    Parameters
+    ----------
+    topology : Topology
+    """
+
+    def __init__(self, topology: Topology) -> None:
+        self.topology = topology
+        self.src = topology.sources
+        self.dst = topology.targets
+        self.weights = topology.weights
 
     @classmethod
     def of(cls, topology: Topology) -> Links:
-        rows = topology.follower_rows
-        small = topology.n_nodes <= DENSE_LIMIT
-        n, e = topology.n_followers, topology.n_edges
-        dst, src, w = topology.targets, topology.sources, topology.weights
-        gather = sp.csr_matrix((np.ones(e), (dst - 1, np.arange(e))), shape=(n, e))
-        gather_w = sp.csr_matrix((w, (dst - 1, np.arange(e))), shape=(n, e))
-        leader_edge = np.full(n, -1, dtype=np.int64)
-        from_leader = np.flatnonzero(src == 0)
-        leader_edge[dst[from_leader] - 1] = from_leader
-        return cls(
-            topology,
-            rows.T.toarray() if small else None,
-            None if small else rows,
-            src,
-            dst,
-            w,
-            gather,
-            gather_w,
-            np.asarray(gather_w.sum(axis=1)).ravel(),
-            np.where(topology.leader_weights > 0, 1.0, np.nan),
-            leader_edge,
-        )
+        return cls(topology)
+
+    @cached_property
+    def rows_T(self) -> np.ndarray | None:
+        """Dense ``[L2 L1]^T``, ``(N+1, N)``, for small fleets (None beyond :data:`DENSE_LIMIT` nodes)."""
+        t = self.topology
+        return t.follower_rows.T.toarray() if t.n_nodes <= DENSE_LIMIT else None
+
+    @cached_property
+    def rows(self) -> sp.csr_matrix:
+        """Sparse ``[L2 L1]``, ``(N, N+1)``."""
+        return self.topology.follower_rows
+
+    @cached_property
+    def gather(self) -> sp.csr_matrix:
+        """``(N, E)``: sums per-edge values into their receivers."""
+        n, e = self.topology.n_followers, self.topology.n_edges
+        return sp.csr_matrix((np.ones(e), (self.dst - 1, np.arange(e))), shape=(n, e))
+
+    @cached_property
+    def gather_weighted(self) -> sp.csr_matrix:
+        """:attr:`gather` with the weights ``a_ij``."""
+        n, e = self.topology.n_followers, self.topology.n_edges
+        return sp.csr_matrix((self.weights, (self.dst - 1, np.arange(e))), shape=(n, e))
+
+    @cached_property
+    def degree(self) -> np.ndarray:
+        """``(N,)`` in-degrees ``sum_j a_ij`` (leader included)."""
+        return np.asarray(self.gather_weighted.sum(axis=1)).ravel()
+
+    @cached_property
+    def leader_mask(self) -> np.ndarray:
+        """``(N,)`` 1 where ``a_i0 > 0``, NaN elsewhere."""
+        return np.where(self.topology.leader_weights > 0, 1.0, np.nan)
+
+    @cached_property
+    def leader_edge(self) -> np.ndarray:
+        """``(N,)`` index of edge ``0 -> i``, or -1."""
+        out = np.full(self.topology.n_followers, -1, dtype=np.int64)
+        from_leader = np.flatnonzero(self.src == 0)
+        out[self.dst[from_leader] - 1] = from_leader
+        return out
+
+    @cached_property
+    def keys(self) -> np.ndarray:
+        """``(E,)`` sorted edge keys ``target (N+1) + source`` (the topology's edge order)."""
+        return self.dst * self.topology.n_nodes + self.src
+
+    def edge_index(self, sources: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Indices of the edges ``sources -> targets`` (arrays of any equal shape), -1 where absent."""
+        wanted = np.asarray(targets) * self.topology.n_nodes + np.asarray(sources)
+        idx = np.searchsorted(self.keys, wanted)
+        found = idx < self.keys.size
+        found[found] = self.keys[idx[found]] == wanted[found]
+        return np.where(found, idx, -1)
 
     def relative(self, m: np.ndarray) -> np.ndarray:
         """``sum_j a_ij (m_i - m_j)`` for ``m (k, N+1)``; returns ``(k, N)``."""
@@ -98,6 +131,42 @@ def _per_edge_sum(G: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
     return np.vstack([G @ row for row in values])
 
 
+class _Views:
+    """Which views of the messages a law reads, from its declared flags."""
+
+    def __init__(self, protocol: Protocol) -> None:
+        self.names = [m.name for m in protocol.messages]
+        self.splits = np.cumsum([m.size for m in protocol.messages])[:-1]
+        self.relative = protocol.needs_relative
+        self.edges = protocol.needs_edges
+        self.leader = protocol.needs_leader_difference
+        self.heard = protocol.needs_heard
+        self.per_edge = self.edges or self.leader or self.heard
+
+    def received(self, links: Links, sent: dict, relative: dict, heard: dict | None, mask) -> Received:
+        """The :class:`Received` of one delivery: ``heard`` is what each in-edge delivered (None: ``sent`` as is)."""
+        if not self.per_edge:
+            return Received(relative)
+        if heard is None:
+            heard = {name: m[:, links.src] for name, m in sent.items()}
+        kwargs: dict = {"links": links}
+        if self.edges:
+            kwargs["edge_difference"] = {name: sent[name][:, links.dst] - v for name, v in heard.items()}
+            kwargs["edge_weights"] = links.weights
+        if self.leader:
+            from_leader = {}
+            has = links.leader_edge >= 0
+            for name, v in heard.items():
+                out = np.full((v.shape[0], links.leader_edge.size), np.nan)
+                out[:, has] = sent[name][:, 1:][:, has] - v[:, links.leader_edge[has]]
+                from_leader[name] = out
+            kwargs["from_leader"] = from_leader
+        if self.heard:
+            kwargs["heard"] = heard
+            kwargs["delivered"] = mask
+        return Received(relative, **kwargs)
+
+
 class PerfectChannel:
     """A fixed topology without delay or loss (the network assumed in chapter 4).
 
@@ -108,78 +177,83 @@ class PerfectChannel:
         Decides which views of the messages are built.
     """
 
+    stepped = False
+    noise = None
+
     def __init__(self, topology: Topology, protocol: Protocol) -> None:
         self.topology = topology
         self.links = Links.of(topology)
-        self._names = [m.name for m in protocol.messages]
-        self._splits = np.cumsum([m.size for m in protocol.messages])[:-1]
-        self._needs_edges = protocol.needs_edges
-        self._needs_leader = protocol.needs_leader_difference
-        self._plain_single = len(self._names) == 1 and not (self._needs_edges or self._needs_leader)
+        self._views = v = _Views(protocol)
+        self._plain_single = len(v.names) == 1 and v.relative and not v.per_edge
 
-    noise = None
+    def begin_step(self, t: float, y: np.ndarray) -> None:
+        """Nothing changes between steps on a perfect network."""
 
     def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
         """Deliver ``sent`` (name -> ``(size, N+1)``) to every follower."""
         links = self.links
+        v = self._views
         if self._plain_single:  # the common case, kept short: one message, sums only
-            name = self._names[0]
+            name = v.names[0]
             return Received({name: links.relative(sent[name])})
-        relative = _relative_all(links, self._names, self._splits, sent)
-        if not (self._needs_edges or self._needs_leader):
-            return Received(relative)
-        kwargs = {}
-        if self._needs_edges:
-            kwargs["edge_difference"] = {name: m[:, links.dst] - m[:, links.src] for name, m in sent.items()}
-            kwargs["edge_weights"] = links.weights
-            kwargs["gather"] = links.gather
-        if self._needs_leader:
-            kwargs["from_leader"] = {name: (m[:, 1:] - m[:, :1]) * links.leader_mask for name, m in sent.items()}
-        return Received(relative, **kwargs)
+        relative = _relative_all(links, v.names, v.splits, sent) if v.relative else {}
+        return v.received(links, sent, relative, None, None)
+
+    def topology_pieces(self, t_end: float) -> list[tuple[float, float, Topology]]:
+        """The topologies in force during the run: the one graph."""
+        return [(0.0, np.inf, self.topology)]
+
+    def link_record(self, times: np.ndarray, base: Topology, faults=()) -> LinkRecord:
+        """Every link's state at the saved times: up."""
+        return link_states(times, self.topology_pieces(np.inf), base)
+
+    def measured(self, t_end: float) -> dict:
+        """What the channel measured during the run, for ``metrics.json["network"]``: nothing on a perfect one."""
+        return {}
 
 
 class NetworkChannel:
-    """An imperfect network (see the module docstring); one per run, it holds that run's state.
+    """Links of a rule, with effects (see the module docstring); one per run, it holds that run's state.
 
     Parameters
     ----------
-    base : Topology
-        The scenario's graph (used when there is neither a schedule nor range links).
+    rule : LinkRule
+        Which links are in force at each step.
     protocol : Protocol
     spec : NetworkSpec
-        Schedule, range links, output delay, loss and noise.
+        The effects: output delay, loss and noise (and the schedule or range the rule was built from).
     dt : float
         Step [s], to size the history buffers.
     rng : numpy.random.Generator
         Drives loss and noise.
+    base : Topology, optional
+        The scenario's graph (default: the rule's first topology), for the traffic counts.
     """
 
+    stepped = True
+
     def __init__(
-        self, base: Topology, protocol: Protocol, spec: NetworkSpec, *, dt: float, rng: np.random.Generator
+        self,
+        rule: LinkRule,
+        protocol: Protocol,
+        spec: NetworkSpec,
+        *,
+        dt: float,
+        rng: np.random.Generator,
+        base: Topology | None = None,
     ) -> None:
-        self.base = base
-        self.schedule = spec.schedule
-        self.link_range = spec.link_range
+        self.rule = rule
         delay = spec.output_delay
-        self.output_delay = delay if delay is not None and delay.active else None
-        self.loss = spec.loss if spec.loss is not None and _lossy(spec.loss) else None
-        self.noise_std = float(spec.noise_std)
+        self.output_delay = OutputDelay(delay, spec.horizon, dt) if delay is not None and delay.active else None
+        self.loss = PacketLoss(spec.loss, rng) if is_lossy(spec.loss) else None
+        self.noise_effect = OutputNoise(float(spec.noise_std), rng) if spec.noise_std > 0 else None
         self.dt = dt
-        self.horizon = spec.horizon
         self._messages = protocol.messages
-        self._names = [m.name for m in protocol.messages]
-        self._splits = np.cumsum([m.size for m in protocol.messages])[:-1]
-        self._needs_edges = protocol.needs_edges
-        self._needs_leader = protocol.needs_leader_difference
-        self._links_cache: dict[int, Links] = {}
-        self.rng = rng
-        self.links = self._links_for(self.schedule.at(0.0) if self.schedule else self.base)
+        self._views = _Views(protocol)
+        self._links_of: tuple[int, Links] | None = None
+        self.links: Links | None = None
+        self.base = base
         self.topology_log: list[tuple[float, Topology]] = []
-        self._range_active: set[tuple[int, int]] | None = None
-        self._histories: dict[str, History] = {}
-        self._held: dict[str, np.ndarray] = {}
-        self._mask = None
-        self._bad_state = None
         self._commit_at: float | None = None
         self.noise = None
         self.floats_sent = 0
@@ -187,51 +261,26 @@ class NetworkChannel:
         self.link_steps = 0
         self.link_steps_delivered = 0
         self._delivered_links: dict[tuple[int, int], int] = {}
-        self._delivered_now = np.zeros(self.links.src.size, dtype=np.int64)
-
-    def _links_for(self, topology: Topology) -> Links:
-        links = self._links_cache.get(id(topology))
-        if links is None:
-            links = Links.of(topology)
-            self._links_cache[id(topology)] = links
-        return links
-
-    def _range_topology(self, y: np.ndarray) -> Topology:
-        radius, hysteresis = self.link_range
-        pts = y[:2].T if y.shape[0] >= 2 else np.column_stack([y[0], np.zeros(y.shape[1])])
-        pairs = cKDTree(pts).query_pairs(radius + hysteresis, output_type="ndarray")
-        d = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1)
-        prev = self._range_active
-        keep = d < radius
-        if prev is not None:
-            keep |= np.array([(int(a), int(b)) in prev for a, b in pairs], dtype=bool) & (d <= radius + hysteresis)
-        chosen = pairs[keep]
-        self._range_active = {(int(a), int(b)) for a, b in chosen}
-        edges = [(int(a), int(b)) for a, b in chosen if b != 0] + [(int(b), int(a)) for a, b in chosen if a != 0]
-        return Topology.from_edges(self.base.n_followers, edges)
+        self._delivered_now: np.ndarray | None = None
 
     def begin_step(self, t: float, y: np.ndarray) -> None:
         """Called once at the start of every integration step, with the true outputs ``y (q, N+1)``."""
-        if self.schedule is not None:
-            topology = self.schedule.at(t)
-        elif self.link_range is not None:
-            topology = self._range_topology(y)
-        else:
-            topology = self.links.topology
-        if not self.topology_log or not _same(self.topology_log[-1][1], topology):
-            self._switch(topology)
-            self.topology_log.append((float(t), topology))
+        topology = self.rule.at(t, y)
+        if self.links is None or topology is not self.links.topology:
+            if not self.topology_log or not _same(self.topology_log[-1][1], topology):
+                self._switch(topology)
+                self.topology_log.append((float(t), topology))
         n_edges = self.links.src.size
-        if self.loss is not None:
-            self._mask = self._draw_loss(n_edges)
-        if self.noise_std > 0:
-            self.noise = self.rng.normal(0.0, self.noise_std, size=y.shape)
+        mask = None if self.loss is None else self.loss.draw(self.links.src)
+        if self.noise_effect is not None:
+            self.noise = self.noise_effect.draw(y.shape)
+        n_nodes = (self.base or self.links.topology).n_nodes
         per_msg = sum(m.size for m in self._messages)
-        delivered = n_edges if self._mask is None else int(self._mask.sum())
-        self._delivered_now += 1 if self._mask is None else self._mask
+        delivered = n_edges if mask is None else int(mask.sum())
+        self._delivered_now += 1 if mask is None else mask
         self.link_steps += n_edges
         self.link_steps_delivered += delivered
-        self.floats_sent += per_msg * self.base.n_nodes
+        self.floats_sent += per_msg * n_nodes
         self.floats_delivered += per_msg * delivered
         self._commit_at = t
 
@@ -248,103 +297,41 @@ class NetworkChannel:
 
     def _switch(self, topology: Topology) -> None:
         old = self.links
-        new = self._links_for(topology)
-        if self.topology_log:
+        new = Links.of(topology)
+        if old is not None:
             self._fold_deliveries()
+            if self.loss is not None:
+                self.loss.carry(old.edge_index(new.src, new.dst))
         self._delivered_now = np.zeros(new.src.size, dtype=np.int64)
-        key_old = {(int(s), int(d)): k for k, (s, d) in enumerate(zip(old.src, old.dst))}
-        idx = np.array([key_old.get((int(s), int(d)), -1) for s, d in zip(new.src, new.dst)], dtype=np.int64)
-        ok = idx >= 0
-        if self._bad_state is not None:  # Gilbert-Elliott: persisting links keep their state
-            bad = np.zeros(new.src.size, dtype=bool)
-            bad[ok] = self._bad_state[idx[ok]]
-            self._bad_state = bad
-        if self._held:
-            for name, held in self._held.items():
-                carried = np.full((held.shape[0], new.src.size), np.nan)
-                carried[:, ok] = held[:, idx[ok]]
-                self._held[name] = carried  # NaN: a new link, filled at its first reception
         self.links = new
 
-    def _draw_loss(self, n_edges: int) -> np.ndarray:
-        loss = self.loss
-        lossy = np.ones(n_edges, dtype=bool) if loss.links == "all" else (self.links.src == 0)
-        if loss.model == "bernoulli":
-            lost = self.rng.random(n_edges) < loss.probability
-        else:
-            if self._bad_state is None or self._bad_state.size != n_edges:
-                self._bad_state = np.zeros(n_edges, dtype=bool)
-            r = self.rng.random(n_edges)
-            bad = self._bad_state
-            bad = np.where(bad, r >= loss.p_bad_to_good, r < loss.p_good_to_bad)
-            self._bad_state = bad
-            p = np.where(bad, loss.loss_bad, loss.loss_good)
-            lost = self.rng.random(n_edges) < p
-        return ~(lost & lossy)
-
     # ------------------------------------------------------------------ delivery
-    def _delayed(self, t: float, sent: dict[str, np.ndarray], commit: bool) -> dict[str, np.ndarray]:
-        if self.output_delay is None:
-            return sent
-        if commit:
-            for name, m in sent.items():
-                hist = self._histories.get(name)
-                if hist is None:
-                    hist = self._histories[name] = History(m.shape, self.horizon, self.dt)
-                hist.commit(t, m)
-        tau = self.output_delay(t)
-        if tau <= 0:
-            return sent
-        return {name: self._histories[name].at(t - tau, t, m) for name, m in sent.items()}
-
     def receive(self, t: float, sent: dict[str, np.ndarray]) -> Received:
         """Deliver ``sent`` (name -> ``(size, N+1)``) over the network as it is at ``t``."""
         commit = self._commit_at == t
         self._commit_at = None if commit else self._commit_at
-        heard = self._delayed(t, sent, commit)
+        heard = sent if self.output_delay is None else self.output_delay.heard(t, sent, commit)
         links = self.links
+        v = self._views
         if heard is sent and self.loss is None:
             # nothing delays or drops messages now: exactly the perfect channel's arithmetic
-            relative = _relative_all(links, self._names, self._splits, sent)
-            edge_values = (
-                {name: m[:, links.src] for name, m in sent.items()}
-                if (self._needs_edges or self._needs_leader)
-                else None
-            )
-        else:
-            edge_values = {}
-            for name, m in heard.items():
-                v = m[:, links.src]
-                if self.loss is not None:
-                    held = self._held.get(name)
-                    if held is None or held.shape[1] != v.shape[1]:
-                        held = v.copy()
-                    held = np.where(np.isnan(held), v, held)
-                    if commit:
-                        held[:, self._mask] = v[:, self._mask]
-                        self._held[name] = held
-                    v = np.where(self._mask, v, held)
-                edge_values[name] = v
-            relative = {
-                name: sent[name][:, 1:] * links.degree - _per_edge_sum(links.gather_weighted, v)
-                for name, v in edge_values.items()
+            relative = _relative_all(links, v.names, v.splits, sent) if v.relative else {}
+            return v.received(links, sent, relative, None, None)
+        edge_values = {}
+        for name, m in heard.items():
+            values = m[:, links.src]
+            if self.loss is not None:
+                values = self.loss.deliver(name, values, commit)
+            edge_values[name] = values
+        relative = (
+            {
+                name: sent[name][:, 1:] * links.degree - _per_edge_sum(links.gather_weighted, values)
+                for name, values in edge_values.items()
             }
-        if not (self._needs_edges or self._needs_leader):
-            return Received(relative)
-        kwargs = {}
-        if self._needs_edges:
-            kwargs["edge_difference"] = {name: sent[name][:, links.dst] - v for name, v in edge_values.items()}
-            kwargs["edge_weights"] = links.weights
-            kwargs["gather"] = links.gather
-        if self._needs_leader:
-            from_leader = {}
-            has = links.leader_edge >= 0
-            for name, v in edge_values.items():
-                out = np.full((v.shape[0], links.leader_edge.size), np.nan)
-                out[:, has] = sent[name][:, 1:][:, has] - v[:, links.leader_edge[has]]
-                from_leader[name] = out
-            kwargs["from_leader"] = from_leader
-        return Received(relative, **kwargs)
+            if v.relative
+            else {}
+        )
+        return v.received(links, sent, relative, edge_values, None if self.loss is None else self.loss.mask)
 
     # ------------------------------------------------------------------ reports
     def topology_pieces(self, t_end: float) -> list[tuple[float, float, Topology]]:
@@ -353,11 +340,69 @@ class NetworkChannel:
         ends = [t for t, _ in log[1:]] + [t_end]
         return [(s, e, g) for (s, g), e in zip(log, ends)]
 
+    def link_record(self, times: np.ndarray, base: Topology, faults=()) -> LinkRecord:
+        """Every candidate link's :class:`~formationkit.network.links.LinkState` at the saved times."""
+        pieces = self.topology_pieces(float(times[-1]) if len(times) else 0.0) or [(0.0, np.inf, base)]
+        return link_states(
+            times,
+            pieces,
+            base,
+            faults=faults,
+            ranged=self.rule.ranged,
+            loss=None if self.loss is None else self.loss.loss,
+            delay=self.output_delay,
+        )
 
-def _lossy(loss) -> bool:
-    if loss.model == "bernoulli":
-        return loss.probability > 0
-    return loss.loss_good > 0 or (loss.loss_bad > 0 and loss.p_good_to_bad > 0)
+    def measured(self, t_end: float) -> dict:
+        """What the channel measured during the run, for ``metrics.json["network"]``: the topologies in force
+        (``pieces``), the fraction of link-steps that delivered and the links that ever delivered."""
+        return {
+            "pieces": self.topology_pieces(t_end),
+            "delivered_fraction": self.link_steps_delivered / self.link_steps if self.link_steps else None,
+            "ever_delivered": self.links_ever_delivered(),
+        }
+
+
+def rule_of(spec: NetworkSpec | None, topology: Topology) -> LinkRule:
+    """The link rule of a ``[network]`` table: its schedule, its range links, else the scenario's graph."""
+    if spec is not None and spec.schedule is not None:
+        return ScheduledLinks(spec.schedule)
+    if spec is not None and spec.link_range is not None:
+        return RangeLinks(topology.n_followers, *spec.link_range)
+    return FixedLinks(topology)
+
+
+def open_channel(
+    topology: Topology,
+    protocol: Protocol,
+    spec: NetworkSpec | None,
+    *,
+    dt: float,
+    rng: np.random.Generator,
+    rule: LinkRule | None = None,
+) -> PerfectChannel | NetworkChannel:
+    """The channel of one run: perfect where the rule is fixed and no effect is active, else a
+    :class:`NetworkChannel`.
+
+    Parameters
+    ----------
+    topology : Topology
+        The scenario's graph.
+    protocol : Protocol
+        The law (its messages and the views it reads).
+    spec : NetworkSpec or None
+        The designed ``[network]`` table (None: a perfect network).
+    dt : float
+        Step [s].
+    rng : numpy.random.Generator
+        Drives loss and noise.
+    rule : LinkRule, optional
+        The law's own link rule (chapter 3's nearest neighbours); default :func:`rule_of` ``spec``.
+    """
+    rule = rule_of(spec, topology) if rule is None else rule
+    if rule.fixed and (spec is None or not spec.channel_effects):
+        return PerfectChannel(rule.at(0.0, np.zeros((0, 0))), protocol)
+    return NetworkChannel(rule, protocol, spec or NetworkSpec(), dt=dt, rng=rng, base=topology)
 
 
 def _same(a: Topology, b: Topology) -> bool:

@@ -95,16 +95,21 @@ class Received:
     Attributes
     ----------
     relative : mapping of name to (size, N) arrays
-        ``sum_{j in N_i, leader included} a_ij (m_i - m_j)`` for each message.
+        ``sum_{j in N_i, leader included} a_ij (m_i - m_j)`` for each message (laws that read it).
     edge_difference : mapping of name to (size, E) arrays
         ``m_i - m_j`` for every in-edge ``j -> i`` (edge-based protocols only).
     edge_weights : (E,) array or None
         ``a_ij`` of those edges, as each receiver knows its own in-links.
     from_leader : mapping of name to (size, N) arrays
         ``m_i - m_0`` for followers that hear the leader (NaN for the others).
+    heard : mapping of name to (size, E) arrays
+        ``m_j`` as receiver i holds it, for every in-edge ``j -> i`` in force (delayed, or the last one
+        received where the link lost this step's); laws that declare ``needs_heard``.
+    delivered : (E,) bool array or None
+        Which in-edges delivered this step's message (None: all of them).
     """
 
-    __slots__ = ("_gather", "edge_difference", "edge_weights", "from_leader", "relative")
+    __slots__ = ("_links", "delivered", "edge_difference", "edge_weights", "from_leader", "heard", "relative")
 
     def __init__(
         self,
@@ -112,18 +117,47 @@ class Received:
         *,
         edge_difference: Mapping | None = None,
         edge_weights: np.ndarray | None = None,
-        gather=None,
         from_leader: Mapping | None = None,
+        heard: Mapping | None = None,
+        delivered: np.ndarray | None = None,
+        links=None,
     ) -> None:
         self.relative = relative
         self.edge_difference = edge_difference or {}
         self.edge_weights = edge_weights
         self.from_leader = from_leader or {}
-        self._gather = gather
+        self.heard = heard or {}
+        self.delivered = delivered
+        self._links = links
 
     def sum_into_followers(self, per_edge: np.ndarray) -> np.ndarray:
         """Sum ``(k, E)`` per-in-edge values into their receiving followers, ``(k, N)``."""
-        return np.vstack([self._gather @ row for row in per_edge])
+        gather = self._links.gather
+        return np.vstack([gather @ row for row in per_edge])
+
+    def heard_from(self, name: str, senders: np.ndarray) -> np.ndarray:
+        """``(size, N, k)``: message ``name`` of ``senders[i - 1, :]`` (node ids, ``(N, k)``) as follower i holds
+        it; NaN where i does not hear that sender."""
+        values = self.heard[name]
+        receivers = np.arange(1, senders.shape[0] + 1)[:, None]
+        idx = self._links.edge_index(senders, receivers)
+        out = values[:, idx]
+        if (idx < 0).any():
+            out[:, idx < 0] = np.nan
+        return out
+
+    def from_leader_heard(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(m_0 as each follower holds it (size, N), delivered this step (N,) bool)``; NaN and False for
+        followers that do not hear the leader."""
+        values = self.heard[name]
+        edge = self._links.leader_edge
+        has = edge >= 0
+        out = np.full((values.shape[0], edge.size), np.nan)
+        out[:, has] = values[:, edge[has]]
+        fresh = has.copy()
+        if self.delivered is not None:
+            fresh[has] = self.delivered[edge[has]]
+        return out, fresh
 
 
 class Protocol(TypingProtocol):
@@ -140,8 +174,9 @@ class Protocol(TypingProtocol):
         Per-in-edge protocol states (edge-based protocols only).
     uses_state : bool
         True if the protocol reads full states (not output-only).
-    needs_edges, needs_leader_difference : bool
-        Which views of :class:`Received` the protocol reads.
+    needs_relative, needs_edges, needs_leader_difference, needs_heard : bool
+        Which views of :class:`Received` the protocol reads (``relative``, ``edge_difference``,
+        ``from_leader``, ``heard``).
     smooth : bool
         False if the right-hand side has discontinuous terms (held over a step).
     """
@@ -151,8 +186,10 @@ class Protocol(TypingProtocol):
     fields: tuple[Field, ...]
     edge_fields: tuple[Field, ...]
     uses_state: bool
+    needs_relative: bool
     needs_edges: bool
     needs_leader_difference: bool
+    needs_heard: bool
     smooth: bool
 
     def transmit(self, own: Measurements, z: np.ndarray) -> dict[str, np.ndarray]:

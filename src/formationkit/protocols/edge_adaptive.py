@@ -42,6 +42,8 @@ class EdgeAdaptiveProtocol:
 
     equation = "(4.11)"
     uses_state = False
+    needs_relative = True
+    needs_heard = False
     needs_edges = True
     needs_leader_difference = False
     smooth = True

@@ -47,6 +47,8 @@ class FullAccessProtocol:
 
     equation = "(4.25)"
     uses_state = False
+    needs_relative = True
+    needs_heard = False
     needs_edges = False
     needs_leader_difference = True
     smooth = True

@@ -54,6 +54,8 @@ class ObserverProtocol:
 
     equation = "(4.34)"
     uses_state = False
+    needs_relative = True
+    needs_heard = False
     needs_edges = False
     needs_leader_difference = False
     smooth = True

@@ -22,10 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..graphs import nearest_neighbours
 from ..shapes.implicit import PlanarImplicit3D
 from .base import Message
 
-__all__ = ["Spring", "SpaceDeploymentLaw", "CurveFrame", "nearest_neighbours"]
+__all__ = ["Spring", "SpaceDeploymentLaw", "CurveFrame"]
 
 
 class Spring(str, enum.Enum):
@@ -168,21 +169,3 @@ class SpaceDeploymentLaw:
 
     def ipf(self, p: np.ndarray, t: float) -> np.ndarray:
         return self._H_and_plane(p, t)[0]
-
-
-def nearest_neighbours(positions: np.ndarray, k: int) -> np.ndarray:
-    """Each point's ``k`` nearest other points, ``(m, k)`` indices, of ``positions (3, m)`` (KD-tree, O(m log m)).
-
-    The neighbour rule of (3.13); the viewer applies it to recorded positions to draw the links.
-    """
-    from scipy.spatial import cKDTree
-
-    # an unbalanced, non-compacted tree builds faster and queries as fast for points that move a little
-    tree = cKDTree(positions.T, balanced_tree=False, compact_nodes=False)
-    _, idx = tree.query(positions.T, k=k + 1, workers=-1)
-    idx = np.atleast_2d(idx)
-    own = np.arange(positions.shape[1])[:, None]
-    # drop each robot itself (the first hit, or wherever a tie put it)
-    keep = idx != own
-    first = np.argsort(~keep, axis=1, kind="stable")[:, :k]
-    return np.take_along_axis(idx, first, axis=1)

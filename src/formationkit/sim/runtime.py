@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..network.channel import NetworkChannel, PerfectChannel
+from ..network.channel import open_channel
 from ..network.history import History
 from ..plants.base import Signal
 from ..plants.linear import LinearPlant
@@ -110,16 +110,13 @@ class Runtime:
         self._u0_cache: list = [None, None]
         dt = plan.settings.dt
         spec = plan.network
-        if spec is not None and spec.channel_effects:
-            self.channel = NetworkChannel(plan.topology, proto, spec, dt=dt, rng=rng)
-        else:
-            self.channel = PerfectChannel(plan.topology, proto)
+        self.channel = open_channel(plan.topology, proto, spec, dt=dt, rng=rng)
         self.input_delay = spec.input_delay if spec is not None else None
         self._input_history = None
         self._commit_input_at: float | None = None
         if self.input_delay is not None:
             self._input_history = History((a.p, plan.topology.n_followers), spec.input_horizon, dt)
-        self.stepped = isinstance(self.channel, NetworkChannel) or self._input_history is not None
+        self.stepped = self.channel.stepped or self._input_history is not None
         self.start = float(plan.scenario.protocol.start)
         self.smooth = proto.smooth
         self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
@@ -209,11 +206,8 @@ class Runtime:
 
     def topology_at(self, t: float):
         """The graph in force at ``t`` during this run (the scenario's graph on a perfect network)."""
-        log = getattr(self.channel, "topology_log", None)
-        if not log:
-            return self.topology
-        current = log[0][1]
-        for start, topo in log:
+        current = self.topology
+        for start, _, topo in self.channel.topology_pieces(np.inf):
             if start > t:
                 break
             current = topo
@@ -222,7 +216,7 @@ class Runtime:
     # ------------------------------------------------------------------ run state
     def begin_step(self, t: float, X: np.ndarray) -> None:
         """Start an integration step at ``t``: the network updates links, losses and noise."""
-        if isinstance(self.channel, NetworkChannel):
+        if self.channel.stepped:
             self.channel.begin_step(t, self.agent.output(self.formation_states(X)))
         self._commit_input_at = t
 

@@ -147,22 +147,8 @@ def _follower_sums(loop: Runtime, times: np.ndarray, m: np.ndarray) -> np.ndarra
 
 def _link_record(loop: Runtime, times: np.ndarray):
     """Every link's :class:`~formationkit.network.links.LinkState` at the saved times (what the viewer draws)."""
-    from ..network.channel import NetworkChannel
-    from ..network.links import link_states
-
-    channel = loop.channel
-    if not isinstance(channel, NetworkChannel) or not channel.topology_log:
-        return link_states(times, [(0.0, np.inf, loop.topology)], loop.topology)
-    pieces = channel.topology_pieces(float(times[-1]) if times.size else 0.0)
-    return link_states(
-        times,
-        pieces,
-        loop.topology,
-        faults=loop.plan.scenario.network.faults,
-        ranged=channel.schedule is None and channel.link_range is not None,
-        loss=channel.loss,
-        delay=channel.output_delay,
-    )
+    network = loop.plan.scenario.network
+    return loop.channel.link_record(times, loop.topology, faults=network.faults if network is not None else ())
 
 
 def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None:

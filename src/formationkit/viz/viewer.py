@@ -42,7 +42,7 @@ from ..io.netcdf import read_dataset
 from ..io.run_directory import RunDirectory
 from ..network.links import LinkState
 from ..plants.base import SignalRole, declared_signals
-from ..protocols.space_deployment import nearest_neighbours
+from ..graphs import nearest_neighbours
 from .positions import desired_formation, world_positions
 
 __all__ = [
