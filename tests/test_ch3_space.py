@@ -177,8 +177,8 @@ def test_chapter_3_metrics_have_the_plants_summaries_and_can_be_degraded():
 def test_every_saved_time_records_the_links_of_its_neighbour_sets():
     """link_state is recorded as in chapter 4: robot i hears the shape broadcast (0 -> i) and, at each saved time,
     exactly its k nearest robots then (the neighbour rule of (3.13) on the recorded reference points)."""
-    from formationkit.network.links import LinkState
     from formationkit.graphs import nearest_neighbours
+    from formationkit.network.links import LinkState
 
     plan = design(load_scenario("ch3-ex2", ["simulation.t_end=3.0"]))
     ds = simulate(plan).dataset

@@ -266,10 +266,10 @@ class NetworkChannel:
     def begin_step(self, t: float, y: np.ndarray) -> None:
         """Called once at the start of every integration step, with the true outputs ``y (q, N+1)``."""
         topology = self.rule.at(t, y)
-        if self.links is None or topology is not self.links.topology:
-            if not self.topology_log or not _same(self.topology_log[-1][1], topology):
-                self._switch(topology)
-                self.topology_log.append((float(t), topology))
+        changed = self.links is None or topology is not self.links.topology
+        if changed and (not self.topology_log or not _same(self.topology_log[-1][1], topology)):
+            self._switch(topology)
+            self.topology_log.append((float(t), topology))
         n_edges = self.links.src.size
         mask = None if self.loss is None else self.loss.draw(self.links.src)
         if self.noise_effect is not None:

@@ -38,11 +38,11 @@ import xarray as xr
 
 from ..enums import MissionKind
 from ..errors import FormationError, InputFileError
+from ..graphs import nearest_neighbours
 from ..io.netcdf import read_dataset
 from ..io.run_directory import RunDirectory
 from ..network.links import LinkState
 from ..plants.base import SignalRole, declared_signals
-from ..graphs import nearest_neighbours
 from .positions import desired_formation, world_positions
 
 __all__ = [
