@@ -63,9 +63,9 @@ def _law_and_points(n: int = 8, seed: int = 4):
 def test_batched_terms_equal_per_agent_terms_bit_for_bit():
     law, P = _law_and_points()
     nbr = law.nearest(P)
-    batched = law.terms(3.0, P, nbr, P)
+    batched = law.terms(3.0, P, P[:, nbr])
     for j in range(P.shape[1]):
-        single = law.terms(3.0, P[:, j : j + 1], nbr[j : j + 1], P)
+        single = law.terms(3.0, P[:, j : j + 1], P[:, nbr[j : j + 1]])
         for b, s in zip(batched, single):
             assert np.array_equal(b[..., j], s[..., 0])
 
@@ -78,14 +78,15 @@ def test_a_robot_ignores_robots_that_are_not_its_nearest_neighbours():
     Q = P.copy()
     Q[:, others] += 0.01  # small: the neighbour sets do not change
     assert np.array_equal(law.nearest(Q)[i], nbr[i])
-    before = law.coordination(P, law.ipf(P, 0.0), nbr, P)[:, i]
-    after = law.coordination(Q, law.ipf(Q, 0.0), law.nearest(Q), Q)[:, i]
+    before = law.coordination(P, law.ipf(P, 0.0), P[:, nbr])[:, i]
+    after = law.coordination(Q, law.ipf(Q, 0.0), Q[:, law.nearest(Q)])[:, i]
     assert np.array_equal(before, after)
     Q = P.copy()
     Q[:, nbr[i][0]] += 0.01  # a neighbour does count (when the spring acts)
     law_near = type(law)(**{**law.__dict__, "secure_distance": 1e3})
     assert not np.array_equal(
-        law_near.coordination(P, law.ipf(P, 0.0), nbr, P)[:, i], law_near.coordination(Q, law.ipf(Q, 0.0), nbr, Q)[:, i]
+        law_near.coordination(P, law.ipf(P, 0.0), P[:, nbr])[:, i],
+        law_near.coordination(Q, law.ipf(Q, 0.0), Q[:, nbr])[:, i],
     )
 
 

@@ -12,7 +12,9 @@
   ``K (D_s - D)(p_i - p_j)``, ``UNIT`` ``K (D_s - D)(p_i - p_j) / D``.
 
 A robot uses its own position, the shape broadcast and its neighbours' positions: it declares its
-position as its message (3 floats), so the exchange is counted and locality can be tested.
+position as its message (3 floats), so the exchange is counted and locality can be tested.  Who hears
+whom is the network's link rule (:class:`~formationkit.network.rules.NearestLinks`), and the positions
+reach the law as the channel delivers them (delayed, or held after a loss, under ``[network]``).
 """
 
 from __future__ import annotations
@@ -76,6 +78,12 @@ class SpaceDeploymentLaw:
     feedforward: bool = True
 
     equation = "(3.5)-(3.13)"
+    fields = ()
+    edge_fields = ()
+    needs_relative = False  # a robot reads its neighbours' positions themselves (heard), not sums
+    needs_heard = True
+    needs_edges = False
+    needs_leader_difference = False
 
     @property
     def messages(self) -> tuple[Message, ...]:
@@ -118,17 +126,16 @@ class SpaceDeploymentLaw:
         return np.asarray(Hv, dtype=float), g, np.asarray(D, dtype=float)
 
     # ------------------------------------------------------------------ the three terms
-    def terms(self, t: float, p: np.ndarray, neighbours: np.ndarray, positions: np.ndarray):
+    def terms(self, t: float, p: np.ndarray, heard: np.ndarray):
         """``(u_parallel, u_normal, u_coordination)``, each ``(3, m)`` [m/s], and ``H (m,)``.
 
         Parameters
         ----------
         p : (3, m) array
             The robots' positions (or reference particles) [m].
-        neighbours : (m, k) int array
-            Each robot's nearest neighbours (columns of ``positions``).
-        positions : (3, m) array
-            What the neighbours transmitted (their positions).
+        heard : (3, m, k) array
+            The positions each robot holds of its ``k`` nearest neighbours (what they transmitted, as the
+            network delivered it), nearest first.
         """
         Hv, g, D = self._H_and_plane(p, t)
         mu = self.H.normal[:, None]  # a spin about the normal keeps the plane
@@ -142,15 +149,16 @@ class SpaceDeploymentLaw:
         norm2 = (g * g).sum(axis=0)
         u_par = -(self.lambda1 * Hv + rate_H) / (norm2 + self.epsilon) * g
         u_nor = -(self.lambda2 * D + rate_D) * mu
-        u_coo = self.coordination(p, Hv, neighbours, positions)
+        u_coo = self.coordination(p, Hv, heard)
         return u_par, u_nor, u_coo, Hv
 
-    def coordination(self, p: np.ndarray, Hv: np.ndarray, neighbours: np.ndarray, positions: np.ndarray) -> np.ndarray:
-        """(3.13) with the adaptive gain, summed over each robot's neighbours, ``(3, m)``."""
+    def coordination(self, p: np.ndarray, Hv: np.ndarray, heard: np.ndarray) -> np.ndarray:
+        """(3.13) with the adaptive gain, summed over each robot's neighbours (their positions ``heard
+        (3, m, k)``), ``(3, m)``."""
         K = np.where(np.abs(Hv) < self.H0, self.Krr_near, self.Krr_far)
         out = np.zeros_like(p)
-        for k in range(neighbours.shape[1]):  # a few neighbours; each a vectorized pass over the fleet
-            diff = p - positions[:, neighbours[:, k]]
+        for k in range(heard.shape[2]):  # a few neighbours; each a vectorized pass over the fleet
+            diff = p - heard[:, :, k]
             dist = np.sqrt((diff * diff).sum(axis=0))
             gap = self.secure_distance - dist
             if self.spring is Spring.ONE_SIDED:

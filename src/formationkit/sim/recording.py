@@ -62,6 +62,8 @@ class Recording:
         Node inputs as commanded, column 0 the leader's ``u_0``.
     applied : (T, p, N+1) array
         As the plants received them (input delay).
+    heard : (T, size) array
+        What the law used of the network (the evaluation's ``heard``), for laws that report it.
     status : RunStatus
     """
 
@@ -72,6 +74,7 @@ class Recording:
         self._states: np.ndarray | None = None
         self._inputs: np.ndarray | None = None
         self._applied: np.ndarray | None = None
+        self._heard: np.ndarray | None = None
         self.status = RunStatus(Status.FINISHED)
 
     @classmethod
@@ -93,6 +96,8 @@ class Recording:
             self._states = np.empty((self.capacity, X.size))
             self._inputs = np.empty((self.capacity, p, n_followers + 1))
             self._applied = np.empty((self.capacity, p, n_followers + 1))
+            if ev.heard is not None:
+                self._heard = np.empty((self.capacity, ev.heard.size))
         if k >= self.capacity:
             raise RuntimeError(f"recording is full ({self.capacity} saved times)")
         self._times[k] = t
@@ -101,6 +106,8 @@ class Recording:
         self._inputs[k, :, 1:] = ev.u
         self._applied[k, :, 0] = ev.u0
         self._applied[k, :, 1:] = ev.applied
+        if self._heard is not None:
+            self._heard[k] = ev.heard
         self.count = k + 1
 
     @property
@@ -118,6 +125,11 @@ class Recording:
     @property
     def applied(self) -> np.ndarray:
         return np.zeros((0, 0, 0)) if self._applied is None else self._applied[: self.count]
+
+    @property
+    def heard(self) -> np.ndarray:
+        """``(T, size)``: what the law used of the network at each saved time (laws that report it)."""
+        return np.zeros((0, 0)) if self._heard is None else self._heard[: self.count]
 
 
 def divergence_status(loop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:

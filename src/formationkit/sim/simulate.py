@@ -20,14 +20,14 @@ from .uav_ugv import UavUgvRuntime, build_uav_ugv_dataset
 __all__ = ["simulate", "build_runtime", "trajectory_of"]
 
 
-def build_runtime(plan: Plan, rng: np.random.Generator | None = None) -> tuple[Runtime, np.ndarray]:
+def build_runtime(plan, rng: np.random.Generator | None = None):
     """The runtime of one run and its initial state.
 
     ``rng`` (default ``numpy.random.default_rng(scenario.seed)``) first draws the
     initial-state samples ``eta``; the network's randomness gets a stream spawned from it.
     """
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = Runtime(plan, rng.spawn(1)[0])  # spawning draws nothing: eta below is the same
+    runtime = RUNTIMES[plan.scenario.mission_kind](plan, rng.spawn(1)[0])  # spawning draws nothing: eta is the same
     return runtime, runtime.initial_state(rng)
 
 
@@ -54,14 +54,9 @@ def simulate(
     progress : callable, optional
         Called with the simulated time [s] as the run advances.
     """
-    return RUNS[plan.scenario.mission_kind](plan, rng, progress)
-
-
-def _simulate_tvf(plan: Plan, rng: np.random.Generator | None, progress) -> Trajectory:
-    """A chapter-4 run: the team, its protocol and the network closed into one :class:`Runtime`."""
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
-    return trajectory_of(plan, runtime, rec)
+    return TRAJECTORIES[plan.scenario.mission_kind](plan, runtime, rec)
 
 
 def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
@@ -71,11 +66,15 @@ def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
         "floats_sent_per_agent_step": ex.floats_sent_per_agent,
         "floats_received_per_agent_step": ex.floats_received_per_agent,
     }
-    network = None
-    if plan.network is not None:
-        t_end = float(rec.times[-1]) if rec.times.size else 0.0
-        network = network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
-    return Trajectory(build_dataset(runtime, rec, attrs), rec.status, network)
+    return Trajectory(build_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
+
+
+def _network(plan, runtime, rec: Recording) -> dict | None:
+    """``metrics.json["network"]`` of a run on a ``[network]`` (None on a perfect one)."""
+    if plan.network is None:
+        return None
+    t_end = float(rec.times[-1]) if rec.times.size else 0.0
+    return network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
 
 
 def _base_attrs(plan: Plan | UavUgvPlan | SpacePlan) -> dict:
@@ -90,11 +89,8 @@ def _base_attrs(plan: Plan | UavUgvPlan | SpacePlan) -> dict:
     }
 
 
-def _simulate_mission(plan: UavUgvPlan, rng: np.random.Generator | None, progress) -> Trajectory:
-    """A chapter-2 mission: the robots' ``eta`` (friction and disturbance) are drawn from ``rng``."""
-    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = UavUgvRuntime(plan)
-    rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
+def _uav_ugv_trajectory(plan: UavUgvPlan, runtime: UavUgvRuntime, rec: Recording) -> Trajectory:
+    """A chapter-2 mission's :class:`Trajectory` (the robots' ``eta`` drew their friction and disturbance)."""
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
         "switch_time": plan.law.switch_time,
@@ -103,14 +99,11 @@ def _simulate_mission(plan: UavUgvPlan, rng: np.random.Generator | None, progres
         "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
         "floats_received_per_agent_step": floats,
     }
-    return Trajectory(build_uav_ugv_dataset(runtime, rec, attrs), rec.status, None)
+    return Trajectory(build_uav_ugv_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
 
 
-def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) -> Trajectory:
-    """A chapter-3 deployment; ``rng`` draws the ``eta`` the initial-state expressions may use."""
-    rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = SpaceRuntime(plan)
-    rec = integrate(runtime, runtime.initial_state(rng), plan.settings, progress=progress)
+def _space_trajectory(plan: SpacePlan, runtime: SpaceRuntime, rec: Recording) -> Trajectory:
+    """A chapter-3 deployment's :class:`Trajectory`."""
     floats = sum(m.size for m in plan.law.messages)
     attrs = _base_attrs(plan) | {
         "lambda1": plan.law.lambda1,
@@ -119,12 +112,19 @@ def _simulate_space(plan: SpacePlan, rng: np.random.Generator | None, progress) 
         "floats_sent_per_agent_step": floats,
         "floats_received_per_agent_step": floats * plan.law.neighbours,
     }
-    return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, None)
+    return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
 
 
-RUNS: dict[MissionKind, Callable[..., Trajectory]] = {
-    MissionKind.TVF: _simulate_tvf,
-    MissionKind.UAV_UGV: _simulate_mission,
-    MissionKind.SPACE_CURVE: _simulate_space,
+RUNTIMES: dict[MissionKind, Callable] = {
+    MissionKind.TVF: Runtime,
+    MissionKind.UAV_UGV: UavUgvRuntime,
+    MissionKind.SPACE_CURVE: SpaceRuntime,
 }
-"""How each mission is run: ``RUNS[kind](plan, rng, progress) -> Trajectory``."""
+"""Each mission's runtime: ``RUNTIMES[kind](plan, network_rng)``."""
+
+TRAJECTORIES: dict[MissionKind, Callable[..., Trajectory]] = {
+    MissionKind.TVF: trajectory_of,
+    MissionKind.UAV_UGV: _uav_ugv_trajectory,
+    MissionKind.SPACE_CURVE: _space_trajectory,
+}
+"""How each mission's recording becomes a :class:`Trajectory`: ``TRAJECTORIES[kind](plan, runtime, recording)``."""

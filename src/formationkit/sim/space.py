@@ -3,8 +3,11 @@
 State (flat, component-major): the robots' plant states ``X = [V (n_states, N)]``.  The law of
 (3.5)-(3.13) is evaluated at each robot's point (``plant.point(V)``: a holonomic robot's position; a
 quadrotor's reference particle ``chi^r``, spec A7, a state of its plant) and commands that point's
-velocity, which is the plant's input.  Run state: each robot's nearest neighbours, recomputed at the
-start of every step (their points are what they transmit).
+velocity, which is the plant's input.  The robots transmit their points over the run's channel, whose
+link rule is the law's (:class:`~formationkit.network.rules.NearestLinks`: each robot hears its ``k``
+nearest others, found again at the start of every step, and the shape broadcast ``0 -> i``); the law
+reads its neighbours' points as the channel delivers them (delayed, or held after a loss, under
+``[network]``).
 """
 
 from __future__ import annotations
@@ -12,8 +15,9 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..graphs import Topology
-from ..network.links import link_states
+from ..graphs import nearest_neighbours
+from ..network.channel import open_channel
+from ..network.rules import NearestLinks
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.space import SpacePlan
 from .engine import Recording
@@ -28,9 +32,16 @@ _DENSE = np.linspace(0, 2 * np.pi, 4096, endpoint=False)  # polyline for distanc
 
 
 class SpaceRuntime:
-    """A chapter-3 plan ready to integrate, with fresh run state."""
+    """A chapter-3 plan ready to integrate, with fresh run state.
 
-    def __init__(self, plan: SpacePlan) -> None:
+    Parameters
+    ----------
+    plan : SpacePlan
+    rng : numpy.random.Generator, optional
+        Drives the network's loss and noise (default: a stream of the scenario's seed).
+    """
+
+    def __init__(self, plan: SpacePlan, rng: np.random.Generator | None = None) -> None:
         self.plan = plan
         self.law = plan.law
         (self.group,) = plan.team
@@ -38,7 +49,9 @@ class SpaceRuntime:
         self.N = N = plan.topology.n_followers
         self.n_nodes = N + 1
         self.size = self.plant.n_states * N
-        self.neighbours: np.ndarray | None = None
+        self.rule = NearestLinks(N, self.law.neighbours)
+        rng = np.random.default_rng(plan.scenario.seed).spawn(1)[0] if rng is None else rng
+        self.channel = open_channel(plan.topology, self.law, plan.network, dt=plan.settings.dt, rng=rng, rule=self.rule)
         self.stepped = True
         self.smooth = True
         self.discontinuity = ""
@@ -56,29 +69,36 @@ class SpaceRuntime:
         V[:] = self.plant.initial_state(vehicles, eta)
         return X
 
+    def transmitted(self, t: float, X: np.ndarray) -> np.ndarray:
+        """What the nodes transmit, ``(3, N+1)``: the curve's centre, then every robot's point (as it
+        measures it, under ``network.noise``)."""
+        out = np.empty((3, self.n_nodes))
+        out[:, 0] = self.centre(t)
+        out[:, 1:] = self.views(X)[1]
+        return out
+
     def begin_step(self, t: float, X: np.ndarray) -> None:
-        """The nearest neighbours of every robot's point, for this step."""
-        self.neighbours = self.law.nearest(self.views(X)[1])
+        """The network's links for this step: every robot's nearest neighbours, from the true points."""
+        self.channel.begin_step(t, self.transmitted(t, X))
 
-    def _neighbours(self, X: np.ndarray) -> np.ndarray:
-        if self.neighbours is None:
-            self.begin_step(0.0, X)
-        return self.neighbours
-
-    def rates(self, t: float, X: np.ndarray, neighbours: np.ndarray | None = None):
-        """``(u (3, N), (u_parallel, u_normal, u_coordination), H)`` at the robots' points, with the step's
-        neighbour sets (or the given ``neighbours (N, k)``)."""
-        P = self.views(X)[1]
-        nb = self._neighbours(X) if neighbours is None else neighbours
-        u_par, u_nor, u_coo, H = self.law.terms(t, P, nb, P)
-        return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H
+    def rates(self, t: float, X: np.ndarray):
+        """``(u (3, N), (u_parallel, u_normal, u_coordination), H, heard (3, N, k), points (3, N))`` at the
+        robots' points as they measure them, with the neighbours' points as the channel delivers them."""
+        sent = self.transmitted(t, X)
+        noise = self.channel.noise
+        if noise is not None:
+            sent = sent + noise
+        P = sent[:, 1:]
+        heard = self.channel.receive(t, {"position": sent}).heard_from("position", self.rule.neighbours + 1)
+        u_par, u_nor, u_coo, H = self.law.terms(t, P, heard)
+        return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H, heard, P
 
     def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
         V, _ = self.views(X)
-        u, _, _ = self.rates(t, X)
+        u, _, _, heard, P = self.rates(t, X)
         dX = np.empty_like(X)
         self.plant.derivative_into(t, self.views(dX)[0], V, u)
-        return Evaluation(dX, u, np.zeros(3), None, u)
+        return Evaluation(dX, u, np.zeros(3), None, u, np.concatenate([P.ravel(), heard.ravel()]))
 
     def first_bad_node(self, X: np.ndarray, limit: float) -> int:
         V, _ = self.views(X)
@@ -90,12 +110,14 @@ class SpaceRuntime:
         f = self.law.frame
         return self.law.H.p.copy() if f.center is None else np.asarray(f.center(float(t)), dtype=float)
 
-    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray) -> dict[str, np.ndarray]:
-        """What a saved time records; the neighbour sets are those of the step that starts at it (a saved time
-        is a step's start), found again from the saved state, not the runtime's last ones."""
+    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray, heard: np.ndarray) -> dict[str, np.ndarray]:
+        """What a saved time records, from the saved state and what the robots used then: ``heard``, as the
+        run recorded it, is their own measured points ``(3, N)`` and their neighbours' as delivered
+        ``(3, N, k)``, flattened."""
         V, P = self.views(X)
-        neighbours = self.law.nearest(P)
-        _, (u_par, u_nor, u_coo), _ = self.rates(t, X, neighbours)
+        N, k = self.N, self.law.neighbours
+        measured = heard[: 3 * N].reshape(3, N)
+        u_par, u_nor, u_coo, _ = self.law.terms(t, measured, heard[3 * N :].reshape(3, N, k))
         pos = V[:3]
 
         def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
@@ -120,7 +142,6 @@ class SpaceRuntime:
         for name, values in records.items():
             out[name] = nodes(values)
         out["position"][:, 0] = self.centre(t)
-        out["neighbours"] = neighbours
         return out
 
     def signals(self):
@@ -141,7 +162,9 @@ _VARS = {
 def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
     """The Dataset of a chapter-3 run: H, plane distances, the three terms, the curve in force, the signals."""
     times = np.asarray(rec.times)
-    snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
+    snaps = [
+        loop.snapshot(float(t), X, u[:, 1:], heard) for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
+    ]
     coords = {
         "time": times,
         "agent": np.arange(loop.n_nodes),
@@ -163,20 +186,11 @@ def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.D
         np.stack([s["curve"].T for s in snaps]),
         {"long_name": "the desired curve in force (3.1)", "units": "m"},
     )
-    links, link_coords = _neighbour_links(loop, times, [s["neighbours"] for s in snaps]).to_variables()
+    network = loop.plan.scenario.network
+    links, link_coords = loop.channel.link_record(
+        times, loop.plan.topology, faults=network.faults if network is not None else ()
+    ).to_variables()
     data.update(links)
     coords.update(link_coords)
     add_signals(data, coords, loop.signals(), snaps)
     return assemble_dataset(data, coords, attrs, rec.status)
-
-
-def _neighbour_links(loop: SpaceRuntime, times: np.ndarray, neighbours: list[np.ndarray]):
-    """The links of every saved time: the shape's broadcast ``0 -> i`` (always up) and ``j -> i`` for each of robot
-    i's nearest neighbours j then (up while j is one of them, out of range otherwise), as the viewer draws them."""
-    N = loop.N
-    broadcast = [(0, i) for i in range(1, N + 1)]
-    pieces = []
-    for t, nb in zip(times, neighbours):
-        edges = broadcast + [(int(j) + 1, i + 1) for i, row in enumerate(nb) for j in row]
-        pieces.append((float(t), np.inf, Topology.from_edges(N, edges)))
-    return link_states(times, pieces or [(0.0, np.inf, loop.plan.topology)], loop.plan.topology, ranged=True)

@@ -33,6 +33,7 @@ __all__ = [
     "build_leader_input",
     "input_bound",
     "build_network",
+    "build_law_network",
     "build_initial_states",
     "check_initial_coupling",
 ]
@@ -335,6 +336,38 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
     )
     cut = tuple(schedule.no_spanning_tree(settings.t_end)) if schedule is not None else ()
     return spec, cut
+
+
+def build_law_network(
+    scenario: Scenario, topology: Topology, law, settings: SimulationSettings, *, unsupported: dict[str, str]
+) -> NetworkSpec | None:
+    """The ``[network]`` table of a mission whose law allows only some of its entries (chapters 2 and 3).
+
+    Parameters
+    ----------
+    unsupported : mapping of entry name to reason
+        ``[network]`` entries (``schedule``, ``range``, ``output_delay``, ``input_delay``, ``loss``,
+        ``faults``, ``noise``, or ``loss.links=leader``) the mission refuses, with why.
+
+    Raises
+    ------
+    ScenarioError
+        An unsupported entry is given (the message names it and says why), or any error of
+        :func:`build_network`.
+    """
+    net = scenario.network
+    if net is None:
+        return None
+    entries = ("schedule", "range", "output_delay", "input_delay", "loss", "faults", "noise")
+    given = {name for name in entries if getattr(net, name)}
+    if net.loss is not None and net.loss.links == "leader":
+        given.add("loss.links=leader")
+    for name, reason in unsupported.items():
+        if name in given:
+            shown = "network.loss.links = 'leader'" if name == "loss.links=leader" else f"network.{name}"
+            raise ScenarioError(f"{shown}: {reason}")
+    spec, _ = build_network(scenario, topology, law, settings)
+    return spec
 
 
 def check_initial_coupling(c_expr: ExpressionVector, n_followers: int, lower: float) -> None:

@@ -18,6 +18,7 @@ from ..enums import Integrator
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector
 from ..graphs import Topology
+from ..network.spec import NetworkSpec
 from ..plants.registry import PointContext, capable_entry, point_kinds
 from ..protocols.space_deployment import CurveFrame, SpaceDeploymentLaw, Spring
 from ..scenarios.schema import Scenario
@@ -25,7 +26,7 @@ from ..shapes.deployment import integrate_flow
 from ..shapes.efd import EFD3D, PlanarEFD3D
 from ..shapes.geometry import distance_to_closed_curve
 from ..shapes.implicit import PlanarImplicit3D, acnodes
-from .builders import build_initial_states, build_settings, build_topology, keyed_error
+from .builders import build_initial_states, build_law_network, build_settings, build_topology, keyed_error
 from .checks import (
     check_encloses_area,
     check_initial_expressions,
@@ -39,6 +40,16 @@ from .checks import (
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["SpacePlan", "design_space"]
+
+#: The ``[network]`` entries a chapter-3 deployment refuses, and why.
+NETWORK_UNSUPPORTED = {
+    "schedule": "chapter 3's links follow the k nearest neighbours (mission.neighbours), found again every step",
+    "range": "chapter 3's links follow the k nearest neighbours (mission.neighbours), found again every step",
+    "faults": "faults are not supported in chapter-3 deployments yet",
+    "input_delay": "chapter-3 robots apply their velocity commands at once; an input delay is not supported yet",
+    "loss.links=leader": "the shape broadcast 0 -> i is the curve (3.1), a program of time every robot knows; "
+    "loss applies to the neighbours' positions: use network.loss.links = 'all'",
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +68,8 @@ class SpacePlan:
     planarity_residual : float
         Third over first singular value of the coefficient vectors (0 for an exactly planar curve).
     settings, initial, warnings
+    network : NetworkSpec or None
+        Delay, loss and noise on the neighbours' positions (``[network]``); None for a perfect network.
     """
 
     scenario: Scenario
@@ -69,6 +82,7 @@ class SpacePlan:
     settings: SimulationSettings
     initial: InitialStates
     warnings: tuple[str, ...]
+    network: NetworkSpec | None = None
 
     @property
     def protocol(self) -> SpaceDeploymentLaw:
@@ -156,8 +170,6 @@ def design_space(scenario: Scenario) -> SpacePlan:
     settings = build_settings(scenario)
     check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
     ms = scenario.mission
-    if scenario.network is not None:
-        raise ScenarioError("chapter-3 deployments run on distance-based neighbours: [network] is not supported")
     if scenario.groups is None or len(scenario.groups) != 1:
         raise ScenarioError(
             "a space-curve [mission] needs one [[groups]] table: the robots, nodes 1..N, of a kind that can "
@@ -206,6 +218,7 @@ def design_space(scenario: Scenario) -> SpacePlan:
         frame,
         feedforward,
     )
+    network = build_law_network(scenario, topology, law, settings, unsupported=NETWORK_UNSUPPORTED)
     followers = build_initial_states(scenario, team, virtual_leader=True)
     check_initial_expressions(followers, team, scenario)
     check_recording_memory(settings, recording_floats_per_sample(team, law, N + 1))
@@ -221,7 +234,17 @@ def design_space(scenario: Scenario) -> SpacePlan:
         np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     )
     return SpacePlan(
-        scenario, scenario_key(scenario), team, topology, law, curve, residual, settings, initial, tuple(warnings)
+        scenario,
+        scenario_key(scenario),
+        team,
+        topology,
+        law,
+        curve,
+        residual,
+        settings,
+        initial,
+        tuple(warnings),
+        network,
     )
 
 
@@ -251,11 +274,10 @@ def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3
             warnings.append(message + ": close to the explicit step's limit")
     # the deployment flow without coordination, onto the curve at rest, ends on it, not at an acnode (spec 1.5)
     lam = min(ms.lambda1, ms.lambda2)
-    none = np.zeros((N, 0), dtype=np.int64)
     still = replace(law, frame=CurveFrame())
 
     def deployment(p: np.ndarray) -> np.ndarray:  # u^DP + u^DN: the flow without springs
-        u_par, u_nor, _, _ = still.terms(0.0, p, none, p)
+        u_par, u_nor, _, _ = still.terms(0.0, p, np.zeros(p.shape + (0,)))
         return u_par + u_nor
 
     with np.errstate(all="ignore"):  # a flow that overflows is refused below, not warned about
