@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..graphs import nearest_neighbours
 from ..network.channel import open_channel
 from ..network.rules import NearestLinks
 from ..shapes.geometry import distance_to_closed_curve
