@@ -15,6 +15,10 @@ unicycle and (2.24) tracks it.  Protocol fields: ``p_r`` and ``p_f`` (2 + 2).
 **Task 2, TVF tracking** (2.25)-(2.33), ``t >= T_d``: robot j's reference is
 ``p_q + R(psi_q) EFDs(delta_j, tau)`` with ``delta_j`` fixed at ``T_d``
 (:meth:`UavUgvLaw.curve_parameters`), tracked with (2.31)-(2.33).
+
+The broadcast reaches the robots over the run's channel (:meth:`UavUgvLaw.transmit`): on a perfect one
+every robot holds the leader's message of now; under ``[network]`` a delayed one, or the last one it
+received.  A robot then uses the leader's pose of that message and the shape at its time stamp.
 """
 
 from __future__ import annotations
@@ -87,6 +91,11 @@ class UavUgvLaw:
     cross_coupling: float = 0.0
 
     equation = "(2.22)-(2.33)"
+    edge_fields = ()
+    needs_relative = False  # a robot reads the leader's broadcast itself (heard), not sums
+    needs_heard = True
+    needs_edges = False
+    needs_leader_difference = False
     fields = (
         Field("p_r", 2, "deployment reference particle (2.22) [m]"),
         Field("p_f", 2, "low-pass filtered reference [m]"),
@@ -99,6 +108,21 @@ class UavUgvLaw:
             Message("leader_state", len(LEADER_BROADCAST), "leader pose, velocities, accelerations (leader only)"),
             Message("efd", 3 * n, "A, B, C, D(tau) and their first two time derivatives (leader only)"),
         )
+
+    def transmit(self, t: float, broadcast: np.ndarray, n_nodes: int) -> dict[str, np.ndarray]:
+        """What the nodes send, name -> ``(size, N+1)``: the leader's broadcast in column 0, nothing (NaN) from
+        the robots.
+
+        The EFD vectors (2.4) are a program of the task time known in advance, so the message carries their
+        time stamp ``t`` (one float) in their place: a robot evaluates the vectors at the stamp of the message
+        it holds, which is what receiving them (late, or an old one after a loss) would give.  The exchange
+        is counted at the declared size.
+        """
+        state = np.full((broadcast.size, n_nodes), np.nan)
+        state[:, 0] = broadcast
+        stamp = np.full((1, n_nodes), np.nan)
+        stamp[0, 0] = t
+        return {"leader_state": state, "efd": stamp}
 
     def initial_fields(self, q: np.ndarray) -> np.ndarray:
         """``[p_r; p_f] (4, m)`` at the robots' positions (spec A3)."""

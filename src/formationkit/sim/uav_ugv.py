@@ -17,6 +17,14 @@ one-sided difference along the flow, ``(g(t + h, q + h q', z + h z', b + h b') -
 g(t, q, z, b)) / h`` with ``h = 1e-6`` s, never straddling the task switch; the
 broadcast's own rate ``b'`` takes the leader's jerk as zero (it is not
 broadcast).  Run state: the curve parameters ``delta_j``, fixed at the switch.
+
+The broadcast goes through the run's channel (the scenario's links from node 0, with the effects of
+``[network]``): each robot acts on the message it holds, ``(b_j, s_j)``, the leader's state and its time
+stamp (:meth:`~formationkit.protocols.uav_ugv.UavUgvLaw.transmit`).  Robots holding messages of the same
+stamp hold the same message, so the law runs once per distinct stamp (once on a perfect or a delayed
+network; a few times after losses), never per robot.  A message held after a loss does not change along
+the flow, so its rate in ``v_c'`` is zero.  The leader's feed-forward (Remark 2.8) reads the robots'
+postures over a perfect link.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..network.links import link_states
+from ..network.channel import open_channel
 from ..shapes.deployment import deployment_velocity
 from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording
@@ -39,9 +47,16 @@ CURVE_POINTS = 96
 
 
 class UavUgvRuntime:
-    """A chapter-2 plan ready to integrate, with fresh run state."""
+    """A chapter-2 plan ready to integrate, with fresh run state.
 
-    def __init__(self, plan: UavUgvPlan) -> None:
+    Parameters
+    ----------
+    plan : UavUgvPlan
+    rng : numpy.random.Generator, optional
+        Drives the network's loss (default: a stream of the scenario's seed).
+    """
+
+    def __init__(self, plan: UavUgvPlan, rng: np.random.Generator | None = None) -> None:
         self.plan = plan
         self.law = plan.law
         self.leader_group, self.robot_group = plan.team
@@ -59,6 +74,8 @@ class UavUgvRuntime:
         self.smooth = self.robots.smooth
         self.discontinuity = "the robots' torque law (2.45) with its sign term"
         self._zero = np.zeros((2, 1))
+        rng = np.random.default_rng(plan.scenario.seed).spawn(1)[0] if rng is None else rng
+        self.channel = open_channel(plan.topology, self.law, plan.network, dt=plan.settings.dt, rng=rng)
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray):
@@ -103,20 +120,64 @@ class UavUgvRuntime:
         L, R, _ = self.views(X)
         return self._leader(t, L, R)[1]
 
+    # ------------------------------------------------------------------ what the robots hear
+    def heard(self, t: float, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(b_j (9, N), s_j (N,), fresh (N,))`` at ``t``, the leader broadcasting ``b`` now: the leader's
+        message each robot holds, its time stamp, and whether it arrived this step (False: held after a loss)."""
+        received = self.channel.receive(t, self.law.transmit(t, b, self.n_nodes))
+        state, fresh = received.from_leader_heard("leader_state")
+        stamp, _ = received.from_leader_heard("efd")
+        return state, stamp[0], fresh
+
+    def _groups(self, b: np.ndarray, stamps: np.ndarray) -> list[tuple[slice | np.ndarray, np.ndarray, float]]:
+        """The robots holding one message, ``[(columns, message (9,), stamp)]``: one entry (every robot)
+        unless losses left robots with older messages."""
+        if np.all(stamps == stamps[0]):
+            return [(slice(None), b[:, 0], float(stamps[0]))]
+        groups = []
+        for s in np.unique(stamps):
+            cols = np.flatnonzero(stamps == s)
+            groups.append((cols, b[:, cols[0]], float(s)))
+        return groups
+
+    def _task_time(self, stamp: float) -> float:
+        """The task-2 time ``tau`` of a message stamped ``stamp`` (0 for one sent before the switch)."""
+        return max(stamp, self.law.switch_time) - self.law.switch_time
+
     # ------------------------------------------------------------------ the robots' law
-    def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray):
-        """``(v_c (2, N), z' (4, N), reference (3, N), e (3, N))`` in the task in force at ``t``."""
+    def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray, stamps: np.ndarray):
+        """``(v_c (2, N), z' (4, N), reference (3, N), e (3, N))`` in the task in force at ``t``, each robot
+        acting on the message it holds, ``b (9, N)`` stamped ``stamps (N,)``."""
         law = self.law
-        if law.in_task2(t):
-            vc, ref, e = law.tracking(t - law.switch_time, q, b, self.delta)
-            return vc, np.zeros_like(z), ref, e
-        return law.deployment(q, z)
+        if not law.in_task2(t):
+            return law.deployment(q, z)
+        groups = self._groups(b, stamps)
+        if len(groups) == 1:
+            _, m, s = groups[0]
+            vc, ref, e = law.tracking(self._task_time(s), q, m, self.delta)
+        else:
+            vc, ref, e = np.empty((2, self.N)), np.empty((3, self.N)), np.empty((3, self.N))
+            for cols, m, s in groups:
+                vc[:, cols], ref[:, cols], e[:, cols] = law.tracking(
+                    self._task_time(s), q[:, cols], m, self.delta[cols]
+                )
+        return vc, np.zeros_like(z), ref, e
 
     def begin_step(self, t: float, X: np.ndarray) -> None:
-        """Fix every robot's curve parameter at the first step of task 2 (spec A6)."""
+        """Start a step on the channel; at the first step of task 2, fix every robot's curve parameter from
+        the message it holds (spec A6)."""
+        L, R, _ = self.views(X)
+        b = None
+        if self.channel.stepped:
+            b = self._leader(t, L, R)[1]
+            self.channel.begin_step(t, self.law.transmit(t, b, self.n_nodes)["leader_state"])
         if self.delta is None and self.law.in_task2(t):
-            _, R, _ = self.views(X)
-            self.delta = self.law.curve_parameters(self.robots.posture(R), self.broadcast(t, X))
+            held, stamps, _ = self.heard(t, self._leader(t, L, R)[1] if b is None else b)
+            q = self.robots.posture(R)
+            delta = np.empty(self.N)
+            for cols, m, _ in self._groups(held, stamps):
+                delta[cols] = self.law.curve_parameters(q[:, cols], m)
+            self.delta = delta
 
     def _delta_at(self, t: float, X: np.ndarray) -> None:
         if self.delta is None and self.law.in_task2(t):  # an evaluation past T_d before its step began (adaptive)
@@ -126,14 +187,17 @@ class UavUgvRuntime:
         L, R, z = self.views(X)
         self._delta_at(t, X)
         dL, b = self._leader(t, L, R)
+        messages, stamps, fresh = self.heard(t, b)
         q = self.robots.posture(R)
-        vc, dz, _, _ = self.command(t, q, z, b)
-        # the command's rate along the flow, on the side of t that stays in the same task
+        vc, dz, _, _ = self.command(t, q, z, messages, stamps)
+        # the command's rate along the flow, on the side of t that stays in the same task; a held message
+        # does not change, a delivered one changes as the leader moves (its jerk taken as zero)
         side = -1.0 if (not self.law.in_task2(t) and self.law.in_task2(t + _H)) else 1.0
         h = side * _H
         qdot = self.robots.posture_rate(R, vc)
-        b_rate = np.concatenate([b[3:9], np.zeros(3)])
-        vc_h, _, _, _ = self.command(t + h, q + h * qdot, z + h * dz, b + h * b_rate)
+        rate = fresh.astype(float)
+        message_rate = np.concatenate([messages[3:9], np.zeros((3, self.N))]) * rate
+        vc_h, _, _, _ = self.command(t + h, q + h * qdot, z + h * dz, messages + h * message_rate, stamps + h * rate)
         u = np.vstack([vc, (vc_h - vc) / h])
         if held is None and not self.smooth:
             held = self.robots.hold(R, u)
@@ -143,7 +207,7 @@ class UavUgvRuntime:
         self.robots.derivative_into(t, dR, R, u, held)
         dZ[:] = dz
         u_nodes = np.zeros((4, 1))
-        return Evaluation(dX, u, u_nodes[:, 0], held, u)
+        return Evaluation(dX, u, u_nodes[:, 0], held, u, np.concatenate([messages.ravel(), stamps]))
 
     def first_bad_node(self, X: np.ndarray, limit: float) -> int:
         L, R, z = self.views(X)
@@ -155,13 +219,16 @@ class UavUgvRuntime:
         return int(np.flatnonzero(bad)[0]) + 1
 
     # ------------------------------------------------------------------ recording
-    def snapshot(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """What a saved time records: poses, references, errors, H at the robots, the plants' signals."""
+    def snapshot(self, t: float, X: np.ndarray, u: np.ndarray, heard: np.ndarray) -> dict[str, np.ndarray]:
+        """What a saved time records: poses, references, errors, H at the robots, the plants' signals; the
+        references from the messages the robots held then (``heard``, as the run recorded it: ``b_j (9, N)``
+        then the stamps ``(N,)``, flattened)."""
         L, R, z = self.views(X)
         self._delta_at(t, X)
         b = self.broadcast(t, X)
         q = self.robots.posture(R)
-        _vc, _, ref, e = self.command(t, q, z, b)
+        N = self.N
+        _vc, _, ref, e = self.command(t, q, z, heard[: 9 * N].reshape(9, N), heard[9 * N :])
         _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
         H = self.law.H.value(q[0], q[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
@@ -225,7 +292,9 @@ _MISSION_VARS = {
 def build_uav_ugv_dataset(loop: UavUgvRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
     """The mission's Dataset: poses, references, errors, H, the task in force and the plants' signals."""
     times = np.asarray(rec.times)
-    snaps = [loop.snapshot(float(t), X, u[:, 1:]) for t, X, u in zip(times, rec.states, rec.applied)]
+    snaps = [
+        loop.snapshot(float(t), X, u[:, 1:], heard) for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
+    ]
     coords = {
         "time": times,
         "agent": np.arange(loop.n_nodes),
@@ -263,8 +332,8 @@ def build_uav_ugv_dataset(loop: UavUgvRuntime, rec: Recording, attrs: dict) -> x
     if loop.delta is not None:
         delta[1:] = loop.delta
     data["curve_parameter"] = (("agent",), delta, {"long_name": "delta_j held in task 2", "units": "rad"})
-    # every robot hears the leader's broadcast (Assumption 1), on a perfect channel for now
-    links, link_coords = link_states(times, [(0.0, np.inf, loop.plan.topology)], loop.plan.topology).to_variables()
+    # every robot hears the leader's broadcast (Assumption 1), with the channel's effects
+    links, link_coords = loop.channel.link_record(times, loop.plan.topology).to_variables()
     data.update(links)
     coords.update(link_coords)
     add_signals(data, coords, loop.signals(), snaps)

@@ -22,6 +22,7 @@ from ..controllers.unicycle import TrackingGains
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector, working_on
 from ..graphs import Topology
+from ..network.spec import NetworkSpec
 from ..plants.registry import PathContext, PlantContext, capable_entry, kinds_with
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
@@ -29,7 +30,7 @@ from ..shapes.deployment import flow_endpoints
 from ..shapes.efd import EFD, DynamicEFD
 from ..shapes.geometry import self_intersections
 from ..shapes.implicit import ImplicitPolynomial, curve_residual, implicitize
-from .builders import build_initial_states, build_settings, build_topology, keyed_error
+from .builders import build_initial_states, build_law_network, build_settings, build_topology, keyed_error
 from .checks import (
     check_dynamic_shape,
     check_encloses_area,
@@ -44,6 +45,17 @@ from .checks import (
 from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
 
 __all__ = ["UavUgvPlan", "design_uav_ugv"]
+
+_BROADCAST = "chapter 2's robots hear the leader's broadcast at every step (Assumption 1)"
+#: The ``[network]`` entries a chapter-2 mission refuses, and why.
+NETWORK_UNSUPPORTED = {
+    "schedule": f"{_BROADCAST}; a schedule of links is not supported (delay and loss are)",
+    "range": f"{_BROADCAST}; range links are not supported (delay and loss are)",
+    "faults": f"{_BROADCAST}; faults are not supported (delay and loss are)",
+    "input_delay": "the robots' torque loops apply their commands at once; an input delay is not supported yet",
+    "noise": "network.noise is noise on measured outputs; the broadcast mixes positions, angles and their rates, "
+    "so one standard deviation does not fit it: not supported",
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +78,8 @@ class UavUgvPlan:
     initial : InitialStates
     path_jumps : tuple of PathJump
     warnings : tuple of str
+    network : NetworkSpec or None
+        Delay and loss on the leader's broadcast (``[network]``); None for a perfect broadcast.
     """
 
     scenario: Scenario
@@ -79,6 +93,7 @@ class UavUgvPlan:
     initial: InitialStates
     path_jumps: tuple[PathJump, ...]
     warnings: tuple[str, ...]
+    network: NetworkSpec | None = None
 
     @property
     def protocol(self) -> UavUgvLaw:
@@ -214,11 +229,6 @@ def design_uav_ugv(scenario: Scenario) -> UavUgvPlan:
     settings: SimulationSettings = build_settings(scenario)
     check_recording_memory(settings, scenario.graph.followers + 1, lower_bound=True)
     ms = scenario.mission
-    if scenario.network is not None:
-        raise ScenarioError(
-            "a [mission] runs on the leader's perfect broadcast: imperfect networks ([network]) are "
-            "not supported for chapter-2 missions yet"
-        )
     leaders, robots = kinds_with("build_path_leader"), kinds_with("build_ground")
     if scenario.groups is None or len(scenario.groups) != 2:
         raise ScenarioError(
@@ -348,6 +358,18 @@ def design_uav_ugv(scenario: Scenario) -> UavUgvPlan:
             )
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
+    network = build_law_network(scenario, topology, law, settings, unsupported=NETWORK_UNSUPPORTED)
     return UavUgvPlan(
-        scenario, scenario_key(scenario), team, topology, law, path, efd, settings, initial, jumps, tuple(warnings)
+        scenario,
+        scenario_key(scenario),
+        team,
+        topology,
+        law,
+        path,
+        efd,
+        settings,
+        initial,
+        jumps,
+        tuple(warnings),
+        network,
     )
