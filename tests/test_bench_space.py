@@ -14,7 +14,7 @@ from formationkit.errors import SimulationError
 from formationkit.scenarios.load import load_scenario, parse_scenario
 from formationkit.shapes.geometry import distance_to_closed_curve
 from formationkit.sim.engine import integrate
-from formationkit.sim.space import SpaceRuntime
+from formationkit.sim.simulate import build_runtime
 from formationkit.studies.bench import (
     OBSERVER_CASE,
     SPACE_CASE,
@@ -33,13 +33,13 @@ from formationkit.synthesis.specs import SimulationSettings
 
 def _runtime(n: int, seed: int = 0, integrator: str = "euler"):
     plan = design(parse_scenario(bench_space_scenario(n, seed, integrator=integrator), source="bench-space"))
-    runtime = SpaceRuntime(plan)
-    return plan, runtime, runtime.initial_state(np.random.default_rng(1))
+    runtime, X0 = build_runtime(plan, np.random.default_rng(1))
+    return plan, runtime, X0
 
 
 def _coordination(runtime, X):
     runtime.begin_step(0.0, X)
-    return runtime.rates(0.0, X)[1][2]
+    return runtime.mission.rates(0.0, X)[1][2]
 
 
 @pytest.mark.parametrize("integrator", ["euler", "rk4"])
@@ -90,7 +90,7 @@ def test_the_scenario_is_example_1_grown_to_the_fleet():
     length = np.linalg.norm(np.diff(np.vstack([curve, curve[:1]]), axis=0), axis=1).sum()
     assert length / (60 * SPACE_SECURE_DISTANCE) == pytest.approx(91.18 / 75.0, rel=1e-3)
     # starts a few metres from the curve, and crowded enough along it that most springs act
-    P0 = runtime.views(X0)[1]
+    P0 = runtime.mission.views(X0)[1]
     dist = distance_to_closed_curve(P0.T, curve)
     assert np.all(dist < 8.0) and np.median(dist) > 1.0
     assert 0.5 < np.mean(np.linalg.norm(_coordination(runtime, X0), axis=0) > 0) < 1.0
@@ -101,7 +101,7 @@ def test_the_scenario_is_example_1_grown_to_the_fleet():
         SimulationSettings(t_end=3.0, dt=SPACE_DT, save_every=10 * SPACE_DT, integrator=plan.settings.integrator),
     )
     assert rec.status.status.value == "finished"
-    P = runtime.views(rec.states[-1])[1]
+    P = runtime.mission.views(rec.states[-1])[1]
     assert np.median(distance_to_closed_curve(P.T, curve)) < 0.5 * np.median(dist)
     assert np.mean(np.linalg.norm(_coordination(runtime, rec.states[-1]), axis=0) > 0) > 0.5
     nearest = np.linalg.norm(P - P[:, plan.law.nearest(P)[:, 0]], axis=0)
@@ -113,9 +113,9 @@ def test_the_scenario_is_example_1_grown_to_the_fleet():
 
 def test_the_naive_loop_refuses_what_it_does_not_implement():
     for name, match in (("ch3-ex2", "holonomic"), ("ch3-moving-curve", "fixed curve")):
-        runtime = SpaceRuntime(design(load_scenario(name)))
+        runtime, X0 = build_runtime(design(load_scenario(name)))
         with pytest.raises(SimulationError, match=match):
-            simulate_naive_space(runtime, runtime.initial_state(np.random.default_rng(0)), 0.01, 1)
+            simulate_naive_space(runtime, X0, 0.01, 1)
     _, runtime, X0 = _runtime(4)
     with pytest.raises(SimulationError, match="'euler' or 'rk4'"):
         simulate_naive_space(runtime, X0, 0.01, 1, integrator="adaptive")

@@ -13,7 +13,7 @@ from formationkit.errors import SimulationError
 from formationkit.plants.unicycle import InnerLoop
 from formationkit.scenarios.load import load_scenario, parse_scenario
 from formationkit.sim.engine import integrate
-from formationkit.sim.uav_ugv import UavUgvRuntime
+from formationkit.sim.simulate import build_runtime
 from formationkit.studies.bench import (
     OBSERVER_CASE,
     UNICYCLE_CASE,
@@ -28,8 +28,8 @@ from formationkit.synthesis.specs import SimulationSettings
 
 def _runtime(n: int, seed: int = 0):
     plan = design(parse_scenario(bench_unicycle_scenario(n, seed), source="bench-unicycles"))
-    runtime = UavUgvRuntime(plan)
-    return plan, runtime, runtime.initial_state(np.random.default_rng(1))
+    runtime, X0 = build_runtime(plan, np.random.default_rng(1))
+    return plan, runtime, X0
 
 
 def test_batched_mission_runtime_matches_naive_per_robot_loop():
@@ -39,8 +39,8 @@ def test_batched_mission_runtime_matches_naive_per_robot_loop():
     assert rec.status.status.value == "finished"
     batched = rec.states[-1]
     naive = simulate_naive_unicycles(runtime, X0, dt, steps)
-    _, R0, z0 = runtime.views(X0)
-    _, R, z = runtime.views(batched)
+    _, R0, z0 = runtime.mission.views(X0)
+    _, R, z = runtime.mission.views(batched)
     assert np.min(np.hypot(*(R[:2] - R0[:2]))) > 1e-2, "every robot must actually move"
     assert np.max(np.abs(z - z0)) > 1e-2 and np.max(np.abs(R[3:5] - R0[3:5])) > 1e-2
     assert np.max(np.abs(batched - naive)) < 1e-10
@@ -53,14 +53,14 @@ def test_the_scenario_is_task_1_of_kinematic_robots_a_few_metres_from_the_curve(
     assert robots.loop is InnerLoop.KINEMATIC and not robots.disturbed
     assert plan.law.switch_time > 100 * plan.settings.t_end
     np.testing.assert_allclose(plan.efd.center, [10.0, 20.0])
-    _, R0, _ = runtime.views(X0)
+    _, R0, _ = runtime.mission.views(X0)
     curve = plan.efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
     dist = np.sqrt(((R0[:2].T[:, None, :] - curve[None]) ** 2).sum(axis=2)).min(axis=1)
     assert np.all(dist < 3.0 + 1e-9) and np.all(dist > 0.2)
     assert np.any(plan.law.H.value(R0[0], R0[1]) > 0) and np.any(plan.law.H.value(R0[0], R0[1]) < 0)  # both sides
     # the leader hovers at (10, 20, 5) and the robots approach the curve
     rec = integrate(runtime, X0, SimulationSettings(t_end=2.0, dt=UNICYCLE_DT, save_every=10 * UNICYCLE_DT))
-    L, R, _ = runtime.views(rec.states[-1])
+    L, R, _ = runtime.mission.views(rec.states[-1])
     np.testing.assert_allclose(L[[0, 1, 2], 0], [10.0, 20.0, 5.0], atol=1e-9)
     H0, H1 = np.abs(plan.law.H.value(R0[0], R0[1])), np.abs(plan.law.H.value(R[0], R[1]))
     assert np.median(H1 / H0) < 0.8
@@ -68,9 +68,9 @@ def test_the_scenario_is_task_1_of_kinematic_robots_a_few_metres_from_the_curve(
 
 def test_the_naive_loop_refuses_what_it_does_not_implement():
     plan = design(load_scenario("ch2-uav-ugv"))  # robust torque loop
-    runtime = UavUgvRuntime(plan)
+    runtime, X0 = build_runtime(plan)
     with pytest.raises(SimulationError, match="kinematic"):
-        simulate_naive_unicycles(runtime, runtime.initial_state(np.random.default_rng(0)), 0.02, 1)
+        simulate_naive_unicycles(runtime, X0, 0.02, 1)
     _, runtime, X0 = _runtime(2)
     with pytest.raises(SimulationError, match="task 1 only"):
         simulate_naive_unicycles(runtime, X0, 100.0, 20)

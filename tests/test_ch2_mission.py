@@ -16,7 +16,7 @@ from formationkit import evaluate, simulate
 from formationkit.cli import app
 from formationkit.errors import AssumptionError, ScenarioError
 from formationkit.scenarios.load import load_scenario
-from formationkit.sim.uav_ugv import UavUgvRuntime
+from formationkit.sim.simulate import build_runtime
 from formationkit.synthesis.plan import design
 
 
@@ -89,20 +89,35 @@ def test_a_fleet_equals_robots_run_alone_bit_for_bit():
 @pytest.mark.parametrize("t", [1.0, 7.0])  # task 1 and task 2
 def test_a_robot_does_not_react_to_another_robot(t):
     plan = design(load_scenario("ch2-uav-ugv"))
-    loop = UavUgvRuntime(plan)
-    X = loop.initial_state(np.random.default_rng(0))
+    loop, X = build_runtime(plan, np.random.default_rng(0))
     if plan.law.in_task2(t):
         loop.begin_step(t, X)
     base = loop.derivative(t, X).dX
     Y = X.copy()
-    _, R, z = loop.views(Y)
+    _, R, z = loop.mission.views(Y)
     R[:3, 1] += [0.7, -0.3, 0.2]  # move robot 2 ...
     z[:, 1] += 0.5
     d = loop.derivative(t, Y).dX
     for j in (0, 2):  # ... robots 1 and 3 do not notice
-        np.testing.assert_array_equal(loop.views(d)[1][:, j], loop.views(base)[1][:, j])
-        np.testing.assert_array_equal(loop.views(d)[2][:, j], loop.views(base)[2][:, j])
-    assert not np.array_equal(loop.views(d)[1][:, 1], loop.views(base)[1][:, 1])
+        np.testing.assert_array_equal(loop.mission.views(d)[1][:, j], loop.mission.views(base)[1][:, j])
+        np.testing.assert_array_equal(loop.mission.views(d)[2][:, j], loop.mission.views(base)[2][:, j])
+    assert not np.array_equal(loop.mission.views(d)[1][:, 1], loop.mission.views(base)[1][:, 1])
+
+
+def test_the_curve_parameters_are_fixed_from_the_state_at_the_switch():
+    """delta_j (spec A6) comes from the robots' postures and the leader's broadcast at T_d itself, also when
+    T_d is a step's end, where the last Runge-Kutta stage of the step before is evaluated (at T_d, from a
+    stage state, which must not fix it)."""
+    from formationkit.sim.engine import integrate
+
+    plan = design(load_scenario("ch2-robotino-tvf", ["simulation.t_end=20.5"]))
+    runtime, X0 = build_runtime(plan)
+    rec = integrate(runtime, X0, plan.settings)
+    k = int(np.flatnonzero(np.isclose(rec.times, plan.law.switch_time, rtol=0, atol=1e-9))[0])
+    mission, X = runtime.mission, rec.states[k]
+    _, R, _ = mission.views(X)
+    expected = plan.law.curve_parameters(mission.robots.posture(R), mission.broadcast(rec.times[k], X, None))
+    assert np.array_equal(runtime.step, expected)
 
 
 def test_check_and_run_through_the_cli(tmp_path):

@@ -33,7 +33,7 @@ NOTHING_DELIVERED = (
 def _run(name: str, overrides: list[str]):
     plan = design(load_scenario(name, overrides))
     runtime, X0 = build_runtime(plan)
-    return plan, runtime, integrate(runtime, X0, plan.settings)
+    return plan, runtime, integrate(runtime, X0, plan.settings)  # runtime.mission: the chapter's closed loop
 
 
 @pytest.mark.parametrize(("name", "overrides"), [CH2, CH3], ids=["chapter-2", "chapter-3"])
@@ -59,11 +59,11 @@ def test_chapter_2_robots_hear_the_leaders_broadcast_tau_late():
     """The message a robot acts on at a saved time is the leader's broadcast ``tau`` earlier, stamp included."""
     tau = 0.2  # four saved times (save_every = 0.05 s)
     plan, runtime, rec = _run(CH2[0], [*CH2[1], f"network.output_delay=[{{start = 0.0, delay = {tau}}}]"])
-    N, lag = runtime.N, round(tau / plan.settings.save_every)
+    N, lag = runtime.mission.N, round(tau / plan.settings.save_every)
     for k in range(lag, rec.times.size, 7):
         t, heard = rec.times[k], rec.heard[k]
         messages, stamps = heard[: 9 * N].reshape(9, N), heard[9 * N :]
-        sent = runtime.broadcast(float(rec.times[k - lag]), rec.states[k - lag])
+        sent = runtime.mission.broadcast(float(rec.times[k - lag]), rec.states[k - lag], runtime.step)
         np.testing.assert_allclose(stamps, t - tau, rtol=0, atol=1e-12)
         for j in range(N):  # interpolated at a committed step start: exact to the weight's rounding
             np.testing.assert_allclose(messages[:, j], sent, rtol=1e-9, atol=1e-9)
@@ -76,22 +76,22 @@ def test_chapter_3_robots_hear_their_neighbours_positions_tau_late():
 
     tau = 0.1  # two saved times
     plan, runtime, rec = _run(CH3[0], [*CH3[1], f"network.output_delay=[{{start = 0.0, delay = {tau}}}]"])
-    N, k_nb, lag = runtime.N, plan.law.neighbours, round(tau / plan.settings.save_every)
+    N, k_nb, lag = runtime.mission.N, plan.law.neighbours, round(tau / plan.settings.save_every)
     for k in range(lag, rec.times.size, 5):
         heard = rec.heard[k][3 * N :].reshape(3, N, k_nb)
-        earlier, now = runtime.views(rec.states[k - lag])[1], runtime.views(rec.states[k])[1]
+        earlier, now = runtime.mission.views(rec.states[k - lag])[1], runtime.mission.views(rec.states[k])[1]
         np.testing.assert_allclose(heard, earlier[:, nearest_neighbours(now, k_nb)], rtol=1e-9, atol=1e-9)
         assert not np.allclose(earlier, now, rtol=0, atol=1e-3), "the robots move, so the delay is visible"
 
 
 def test_a_link_that_loses_everything_leaves_the_first_message():
     plan, runtime, rec = _run(CH2[0], [*CH2[1], NOTHING_DELIVERED])
-    N = runtime.N
+    N = runtime.mission.N
     stamps = rec.heard[:, 9 * N :]
     assert np.array_equal(stamps, np.zeros_like(stamps)), "every robot acts on the message of t = 0"
     plan, runtime, rec = _run(CH3[0], [*CH3[1], NOTHING_DELIVERED])
-    N, k_nb = runtime.N, plan.law.neighbours
-    first = runtime.views(rec.states[0])[1]
+    N, k_nb = runtime.mission.N, plan.law.neighbours
+    first = runtime.mission.views(rec.states[0])[1]
     for heard in rec.heard[1:]:
         positions = heard[3 * N :].reshape(3, N, k_nb)
         for i in range(N):

@@ -181,11 +181,11 @@ def test_a_delayed_message_is_the_senders_output_tau_earlier():
         t = k * dt
         loop.begin_step(t, X)
         first = loop.derivative(t, X)
-        h, _ = loop.references(t)
-        x, z = loop.formation_states(X), loop.protocol_states(X)
+        h, _ = loop.mission.references(t)
+        x, z = loop.mission.formation_states(X), loop.law_states(X)
         from formationkit.protocols.base import Measurements
 
-        own = Measurements(loop.agent.output(x), h, None, None)
+        own = Measurements(loop.mission.agent.output(x), h, None, None)
         sent_log.append((t, loop.protocol.transmit(own, z)["s"].copy()))
         X = rk4_step(loop.derivative, t, X, (k + 1) * dt, first)
     # the channel's delayed copy at the last step, against the log

@@ -14,7 +14,17 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "formationkit"
-PLAN_AND_RUNTIME_TYPES = {"Plan", "UavUgvPlan", "SpacePlan", "Runtime", "UavUgvRuntime", "SpaceRuntime"}
+PLAN_AND_RUNTIME_TYPES = {
+    "Plan",
+    "UavUgvPlan",
+    "SpacePlan",
+    "Runtime",
+    "TvfLoop",
+    "UavUgvLoop",
+    "SpaceLoop",
+    "PerfectChannel",
+    "NetworkChannel",
+}
 VEHICLE_KINDS = {"linear", "quadrotor", "unicycle", "holonomic", "virtual", "rotorpy"}
 
 

@@ -153,7 +153,7 @@ LOCALITY_CASES = {
 
 def _views(loop, X):
     """``(nodes (width, N+1), edges)``: with one group of linear agents, plant and protocol rows of each node."""
-    return X[: loop.node_size].reshape(-1, loop.n_nodes), loop.edge_states(X)
+    return X[: loop.layout.node_size].reshape(-1, loop.n_nodes), loop.edge_states(X)
 
 
 @pytest.mark.parametrize("case", sorted(LOCALITY_CASES))
@@ -164,9 +164,9 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
     rng = np.random.default_rng(3)
     X = rng.normal(size=loop.size)
     nodes, edges = _views(loop, X)  # (width, N+1): one column per agent
-    n = loop.agent.n
+    n = loop.mission.agent.n
     nodes[n:, 0] = 0.0
-    if loop.width_e:
+    if loop.layout.width_e:
         edges[:] = np.abs(edges) + 0.5
     base = loop.derivative(0.7, X).dX
     topo = plan.topology
@@ -179,7 +179,7 @@ def test_perturbing_a_non_neighbour_changes_nothing(case):
             ny[:, k] += rng.normal(size=ny.shape[0])
             if k == 0:
                 ny[n:, 0] = 0.0
-            if loop.width_e:  # also perturb every link weight not into i
+            if loop.layout.width_e:  # also perturb every link weight not into i
                 ey[:, topo.targets != i] += 1.0
             d_col = _views(loop, loop.derivative(0.7, Y).dX)[0][:, i]
             b_col = _views(loop, base)[0][:, i]

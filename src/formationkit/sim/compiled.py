@@ -202,7 +202,7 @@ def compiled_support(loop, settings: SimulationSettings) -> str | None:
     if loop.plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     reason = plan_support(loop.plan, settings)
-    if reason is None and (loop.stepped or loop._single is None):
+    if reason is None and (loop.stepped or loop.layout.single is None):
         reason = "the runtime has run state the kernel does not model"
     return reason
 
@@ -256,7 +256,7 @@ def _triplets(per_kind: Sequence[Sequence[np.ndarray | None]]) -> tuple:
 
 def _member_matrices(loop: Runtime, mode: int) -> tuple:
     """``(C, A, B, K, Q, Mz, FF, B^+, B^T S, B^T Q)`` of one run (None where the mode needs none)."""
-    a = loop.agent
+    a = loop.mission.agent
     proto = loop.protocol
     g = proto.gains
     if mode in (0, 1):
@@ -265,7 +265,7 @@ def _member_matrices(loop: Runtime, mode: int) -> tuple:
         Mz, FF = g.Acl, g.F
     BtS = proto._BtS if mode == 1 else None
     BtQ = proto._BtQ if mode == 1 else None
-    return (a.C, a.A, a.B, g.K, g.Q, Mz, FF, loop._Bpinv, BtS, BtQ)
+    return (a.C, a.A, a.B, g.K, g.Q, Mz, FF, loop.mission._Bpinv, BtS, BtQ)
 
 
 def _csr(topology) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -290,12 +290,13 @@ def _formation_key(loop: Runtime) -> str:
     """Equal keys, equal references ``h(t)``: the formation table and what it is built for."""
     sc = loop.plan.scenario
     return json.dumps(
-        [sc.formation.model_dump(mode="json"), sc.graph.followers, loop.agent.n, loop.agent.q], sort_keys=True
+        [sc.formation.model_dump(mode="json"), sc.graph.followers, loop.mission.agent.n, loop.mission.agent.q],
+        sort_keys=True,
     )
 
 
 def _leader_key(loop: Runtime) -> str | None:
-    u0 = loop.leader_input
+    u0 = loop.mission.leader_input
     return None if u0 is None else repr([str(e) for e in u0.exprs])
 
 
@@ -316,7 +317,7 @@ def _block_key(mats: tuple, loop: Runtime, qp: np.ndarray | None) -> bytes:
     parts = [
         np.asarray(
             [
-                loop.start,
+                loop.mission.start,
                 float(getattr(proto, "alpha", 0.0)),
                 float(getattr(proto, "epsilon", 0.0)),
                 float(getattr(proto, "k", 0.0)),
@@ -355,14 +356,14 @@ class CompiledBatch:
         self.loops = [loop for loop, _ in members]
         first = self.loops[0]
         self.mode = mode = protocol_mode(first.protocol)
-        a = first.agent
+        a = first.mission.agent
         self.n, self.p, self.q, self.N1 = a.n, a.p, a.q, first.n_nodes
         self.size = first.size
-        self.E = first.n_edge_states
+        self.E = first.layout.n_edge_states
         self.plant = plant_kind(first.blocks[0].plant)
         self.ns = first.blocks[0].plant.n_states if self.plant != LINEAR else self.n
         for loop in self.loops[1:]:
-            b = loop.agent
+            b = loop.mission.agent
             if (
                 protocol_mode(loop.protocol),
                 plant_kind(loop.blocks[0].plant),
@@ -393,7 +394,7 @@ class CompiledBatch:
         self.runs_ptr = np.cumsum([0] + [len(b) for b in self.blocks]).astype(np.int64)
         heads = [b[0] for b in self.blocks]
         self.mats = _triplets([[per_run[h][k] for h in heads] for k in range(10)])
-        self.start = np.array([self.loops[h].start for h in heads], dtype=float)
+        self.start = np.array([self.loops[h].mission.start for h in heads], dtype=float)
         self.alpha = np.array([float(getattr(self.loops[h].protocol, "alpha", 0.0)) for h in heads])
         self.eps = np.array([float(getattr(self.loops[h].protocol, "epsilon", 0.0)) for h in heads])
         self.kgain = np.array([float(getattr(self.loops[h].protocol, "k", 0.0)) for h in heads])
@@ -431,7 +432,7 @@ class CompiledBatch:
             [self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops], dtype=np.int64
         )
         self._ref_loops = {r: loop for loop, r in zip(self.loops, self.refidx)}
-        static = all(loop.formation.time_invariant for loop in self._ref_loops.values())
+        static = all(loop.mission.formation.time_invariant for loop in self._ref_loops.values())
         self._static = self._formation_references(np.zeros(1)) if static else None
         self._u0s: dict[str | None, int] = {}
         self.u0idx = np.array(
@@ -457,7 +458,7 @@ class CompiledBatch:
         H[..., 0] = 0.0  # the leader's columns: h_0 = 0
         Hd[..., 0] = 0.0
         for r, loop in self._ref_loops.items():
-            loop.formation.evaluate_many(tt, out=(H[r, :, :, 1:], Hd[r, :, :, 1:]))
+            loop.mission.formation.evaluate_many(tt, out=(H[r, :, :, 1:], Hd[r, :, :, 1:]))
         return H, Hd
 
     def _references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -466,8 +467,8 @@ class CompiledBatch:
         H, Hd = self._static if self._static is not None else self._formation_references(tt)
         U0 = np.zeros((len(self._u0s), T, self.p))
         for r, loop in self._u0_loops.items():
-            if loop.leader_input is not None:
-                U0[r] = np.broadcast_to(loop.leader_input.stacked(tt), (self.p, T)).T
+            if loop.mission.leader_input is not None:
+                U0[r] = np.broadcast_to(loop.mission.leader_input.stacked(tt), (self.p, T)).T
         ALT = np.zeros((len(self._alts), T, 3))
         for r, loop in self._alt_loops.items():
             if self.plant != LINEAR:

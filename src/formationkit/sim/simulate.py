@@ -13,21 +13,23 @@ from ..synthesis.space import SpacePlan
 from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording, integrate
 from .runtime import Runtime
-from .space import SpaceRuntime, build_space_dataset
+from .space import SpaceLoop
 from .trajectory import Trajectory, build_dataset
-from .uav_ugv import UavUgvRuntime, build_uav_ugv_dataset
+from .tvf import TvfLoop
+from .uav_ugv import UavUgvLoop
 
 __all__ = ["simulate", "build_runtime", "trajectory_of"]
 
 
-def build_runtime(plan, rng: np.random.Generator | None = None):
-    """The runtime of one run and its initial state.
+def build_runtime(plan, rng: np.random.Generator | None = None) -> tuple[Runtime, np.ndarray]:
+    """The runtime of one run (its mission's closed loop, :data:`LOOPS`) and its initial state.
 
     ``rng`` (default ``numpy.random.default_rng(scenario.seed)``) first draws the
     initial-state samples ``eta``; the network's randomness gets a stream spawned from it.
     """
     rng = np.random.default_rng(plan.scenario.seed) if rng is None else rng
-    runtime = RUNTIMES[plan.scenario.mission_kind](plan, rng.spawn(1)[0])  # spawning draws nothing: eta is the same
+    loop = LOOPS[plan.scenario.mission_kind](plan)
+    runtime = Runtime(plan, rng.spawn(1)[0], loop)  # spawning draws nothing: eta below is the same
     return runtime, runtime.initial_state(rng)
 
 
@@ -56,20 +58,16 @@ def simulate(
     """
     runtime, X0 = build_runtime(plan, rng)
     rec = integrate(runtime, X0, plan.settings, progress=progress)
-    return TRAJECTORIES[plan.scenario.mission_kind](plan, runtime, rec)
+    return trajectory_of(plan, runtime, rec)
 
 
-def trajectory_of(plan: Plan, runtime: Runtime, rec: Recording) -> Trajectory:
-    """The :class:`Trajectory` of a chapter-4 run from its runtime and recording (shared with ensembles)."""
-    ex = exchange_per_step(plan.protocol, plan.topology)
-    attrs = _base_attrs(plan) | {
-        "floats_sent_per_agent_step": ex.floats_sent_per_agent,
-        "floats_received_per_agent_step": ex.floats_received_per_agent,
-    }
+def trajectory_of(plan, runtime: Runtime, rec: Recording) -> Trajectory:
+    """The :class:`Trajectory` of a run from its runtime and recording (shared with ensembles)."""
+    attrs = _base_attrs(plan) | ATTRS[plan.scenario.mission_kind](plan)
     return Trajectory(build_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
 
 
-def _network(plan, runtime, rec: Recording) -> dict | None:
+def _network(plan, runtime: Runtime, rec: Recording) -> dict | None:
     """``metrics.json["network"]`` of a run on a ``[network]`` (None on a perfect one)."""
     if plan.network is None:
         return None
@@ -77,7 +75,7 @@ def _network(plan, runtime, rec: Recording) -> dict | None:
     return network_report(runtime.channel, plan.protocol, plan.topology, plan.settings.dt, t_end)
 
 
-def _base_attrs(plan: Plan | UavUgvPlan | SpacePlan) -> dict:
+def _base_attrs(plan) -> dict:
     """The attributes every run's Dataset has, ``mission`` (:class:`~formationkit.enums.MissionKind`) first."""
     return {
         "mission": plan.scenario.mission_kind.value,
@@ -89,42 +87,49 @@ def _base_attrs(plan: Plan | UavUgvPlan | SpacePlan) -> dict:
     }
 
 
-def _uav_ugv_trajectory(plan: UavUgvPlan, runtime: UavUgvRuntime, rec: Recording) -> Trajectory:
-    """A chapter-2 mission's :class:`Trajectory` (the robots' ``eta`` drew their friction and disturbance)."""
+def _tvf_attrs(plan) -> dict:
+    """Chapter 4: the floats each agent sends and receives per step on the scenario's graph."""
+    ex = exchange_per_step(plan.protocol, plan.topology)
+    return {
+        "floats_sent_per_agent_step": ex.floats_sent_per_agent,
+        "floats_received_per_agent_step": ex.floats_received_per_agent,
+    }
+
+
+def _uav_ugv_attrs(plan) -> dict:
+    """Chapter 2: the switch time, the deployment rate and the leader's broadcast per step."""
     floats = sum(m.size for m in plan.law.messages)
-    attrs = _base_attrs(plan) | {
+    return {
         "switch_time": plan.law.switch_time,
         "lambda1": plan.law.lambda1,
         "floats_sent_by_leader_step": floats,
         "floats_sent_per_agent_step": floats / plan.topology.n_nodes,
         "floats_received_per_agent_step": floats,
     }
-    return Trajectory(build_uav_ugv_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
 
 
-def _space_trajectory(plan: SpacePlan, runtime: SpaceRuntime, rec: Recording) -> Trajectory:
-    """A chapter-3 deployment's :class:`Trajectory`."""
+def _space_attrs(plan) -> dict:
+    """Chapter 3: the law's rates and secure distance, and each robot's position to its neighbours per step."""
     floats = sum(m.size for m in plan.law.messages)
-    attrs = _base_attrs(plan) | {
+    return {
         "lambda1": plan.law.lambda1,
         "lambda2": plan.law.lambda2,
         "secure_distance": plan.law.secure_distance,
         "floats_sent_per_agent_step": floats,
         "floats_received_per_agent_step": floats * plan.law.neighbours,
     }
-    return Trajectory(build_space_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
 
 
-RUNTIMES: dict[MissionKind, Callable] = {
-    MissionKind.TVF: Runtime,
-    MissionKind.UAV_UGV: UavUgvRuntime,
-    MissionKind.SPACE_CURVE: SpaceRuntime,
+LOOPS: dict[MissionKind, Callable] = {
+    MissionKind.TVF: TvfLoop,
+    MissionKind.UAV_UGV: UavUgvLoop,
+    MissionKind.SPACE_CURVE: SpaceLoop,
 }
-"""Each mission's runtime: ``RUNTIMES[kind](plan, network_rng)``."""
+"""Each mission's closed loop: ``LOOPS[kind](plan)``, one per run."""
 
-TRAJECTORIES: dict[MissionKind, Callable[..., Trajectory]] = {
-    MissionKind.TVF: trajectory_of,
-    MissionKind.UAV_UGV: _uav_ugv_trajectory,
-    MissionKind.SPACE_CURVE: _space_trajectory,
+ATTRS: dict[MissionKind, Callable[..., dict]] = {
+    MissionKind.TVF: _tvf_attrs,
+    MissionKind.UAV_UGV: _uav_ugv_attrs,
+    MissionKind.SPACE_CURVE: _space_attrs,
 }
-"""How each mission's recording becomes a :class:`Trajectory`: ``TRAJECTORIES[kind](plan, runtime, recording)``."""
+"""What each mission adds to its Dataset's attributes: ``ATTRS[kind](plan)``."""

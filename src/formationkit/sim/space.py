@@ -13,60 +13,57 @@ reads its neighbours' points as the channel delivers them (delayed, or held afte
 from __future__ import annotations
 
 import numpy as np
-import xarray as xr
 
-from ..network.channel import open_channel
 from ..network.rules import NearestLinks
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.space import SpacePlan
 from .engine import Recording
-from .runtime import Evaluation
-from .trajectory import add_signals, assemble_dataset
+from .runtime import Evaluation, Runtime
 
-__all__ = ["SpaceRuntime", "build_space_dataset"]
+__all__ = ["SpaceLoop"]
 
 CURVE_POINTS = 96
 """Points of the curve in force recorded at every saved time (figures, animation)."""
 _DENSE = np.linspace(0, 2 * np.pi, 4096, endpoint=False)  # polyline for distances to the curve (sagitta ~1e-5 m)
 
 
-class SpaceRuntime:
-    """A chapter-3 plan ready to integrate, with fresh run state.
+class SpaceLoop:
+    """How a chapter-3 plan closes its loop (see the module docstring); one per run.
+
+    Its link rule (each robot's ``k`` nearest neighbours, found again at every step) is the step's state,
+    held by the rule the channel applies.
 
     Parameters
     ----------
     plan : SpacePlan
-    rng : numpy.random.Generator, optional
-        Drives the network's loss and noise (default: a stream of the scenario's seed).
     """
 
-    def __init__(self, plan: SpacePlan, rng: np.random.Generator | None = None) -> None:
+    stepped = True
+    smooth = True
+    discontinuity = ""
+    ungrouped = ("virtual", "centre")
+
+    def __init__(self, plan: SpacePlan) -> None:
         self.plan = plan
         self.law = plan.law
         (self.group,) = plan.team
         self.plant = self.group.plant
         self.N = N = plan.topology.n_followers
         self.n_nodes = N + 1
-        self.size = self.plant.n_states * N
-        self.rule = NearestLinks(N, self.law.neighbours)
-        rng = np.random.default_rng(plan.scenario.seed).spawn(1)[0] if rng is None else rng
-        self.channel = open_channel(plan.topology, self.law, plan.network, dt=plan.settings.dt, rng=rng, rule=self.rule)
-        self.stepped = True
-        self.smooth = True
-        self.discontinuity = ""
+        self.rule = self.link_rule = NearestLinks(N, self.law.neighbours)
+
+    def bind(self, runtime: Runtime) -> None:
+        self.runtime = runtime
+        self.channel = runtime.channel
+        (self._block,) = runtime.layout.blocks
 
     def views(self, X: np.ndarray):
         """``(plant states (n_states, N), the points the law steers (3, N))``, views of ``X``."""
-        V = X.reshape(self.plant.n_states, self.N)
+        V = self._block.view(X)
         return V, self.plant.point(V)
 
-    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
-        eta = rng.random(self.N)
-        X = np.zeros(self.size)
-        V, _ = self.views(X)
-        vehicles = self.plan.initial.followers[0].stacked(np.arange(1, self.N + 1, dtype=float), eta)
-        V[:] = self.plant.initial_state(vehicles, eta)
-        return X
+    def initial_fields(self, X: np.ndarray, eta: np.ndarray) -> None:
+        """The law has no fields of its own."""
 
     def transmitted(self, t: float, X: np.ndarray) -> np.ndarray:
         """What the nodes transmit, ``(3, N+1)``: the curve's centre, then every robot's point (as it
@@ -76,9 +73,12 @@ class SpaceRuntime:
         out[:, 1:] = self.views(X)[1]
         return out
 
-    def begin_step(self, t: float, X: np.ndarray) -> None:
-        """The network's links for this step: every robot's nearest neighbours, from the true points."""
-        self.channel.begin_step(t, self.transmitted(t, X))
+    def outputs(self, t: float, X: np.ndarray) -> np.ndarray:
+        """The true points, from which the link rule finds every robot's nearest neighbours for the step."""
+        return self.transmitted(t, X)
+
+    def begin_step(self, t: float, X: np.ndarray, step: object) -> None:
+        """Nothing beyond the channel's links (the rule's neighbour sets)."""
 
     def rates(self, t: float, X: np.ndarray):
         """``(u (3, N), (u_parallel, u_normal, u_coordination), H, heard (3, N, k), points (3, N))`` at the
@@ -92,17 +92,12 @@ class SpaceRuntime:
         u_par, u_nor, u_coo, H = self.law.terms(t, P, heard)
         return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H, heard, P
 
-    def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+    def derivative(self, t: float, X: np.ndarray, held: object, step: object) -> Evaluation:
         V, _ = self.views(X)
         u, _, _, heard, P = self.rates(t, X)
         dX = np.empty_like(X)
         self.plant.derivative_into(t, self.views(dX)[0], V, u)
         return Evaluation(dX, u, np.zeros(3), None, u, np.concatenate([P.ravel(), heard.ravel()]))
-
-    def first_bad_node(self, X: np.ndarray, limit: float) -> int:
-        V, _ = self.views(X)
-        bad = (~np.isfinite(V) | (np.abs(np.nan_to_num(V, nan=np.inf)) > limit)).any(axis=0)
-        return int(np.flatnonzero(bad)[0]) + 1
 
     # ------------------------------------------------------------------ recording
     def centre(self, t: float) -> np.ndarray:
@@ -143,8 +138,29 @@ class SpaceRuntime:
         out["position"][:, 0] = self.centre(t)
         return out
 
-    def signals(self):
-        return list(self.plant.signals)
+    def record(self, rec: Recording) -> tuple[dict, dict, list[dict]]:
+        """The mission's variables (H, plane distances, the three terms, the curve in force), their
+        coordinates, and the plants' signals at every saved time."""
+        times = np.asarray(rec.times)
+        snaps = [
+            self.snapshot(float(t), X, u[:, 1:], heard)
+            for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
+        ]
+        coords = {"axis": ["x", "y", "z"], "xyz": ["X", "Y", "Z"]}
+        data = {}
+        for name, (dim, units, text) in _VARS.items():
+            values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
+            data[name] = (
+                ("time", "agent") if dim is None else ("time", "agent", dim),
+                values[:, :, 0] if dim is None else values,
+                {"long_name": text, "units": units},
+            )
+        data["curve"] = (
+            ("time", "curve_point", "xyz"),
+            np.stack([s["curve"].T for s in snaps]),
+            {"long_name": "the desired curve in force (3.1)", "units": "m"},
+        )
+        return data, coords, snaps
 
 
 _VARS = {
@@ -156,40 +172,3 @@ _VARS = {
     "reference": ("axis", "m", "reference particle chi^r (3.15) (holonomic robots: the position)"),
     "distance_to_curve": (None, "m", "Euclidean distance to the curve in force (not |H|: H also vanishes at acnodes)"),
 }
-
-
-def build_space_dataset(loop: SpaceRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
-    """The Dataset of a chapter-3 run: H, plane distances, the three terms, the curve in force, the signals."""
-    times = np.asarray(rec.times)
-    snaps = [
-        loop.snapshot(float(t), X, u[:, 1:], heard) for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
-    ]
-    coords = {
-        "time": times,
-        "agent": np.arange(loop.n_nodes),
-        "kind": ("agent", np.array(["virtual"] + [loop.group.kind] * loop.N)),
-        "group": ("agent", np.array(["centre"] + [loop.group.name] * loop.N)),
-        "axis": ["x", "y", "z"],
-        "xyz": ["X", "Y", "Z"],
-    }
-    data = {}
-    for name, (dim, units, text) in _VARS.items():
-        values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
-        data[name] = (
-            ("time", "agent") if dim is None else ("time", "agent", dim),
-            values[:, :, 0] if dim is None else values,
-            {"long_name": text, "units": units},
-        )
-    data["curve"] = (
-        ("time", "curve_point", "xyz"),
-        np.stack([s["curve"].T for s in snaps]),
-        {"long_name": "the desired curve in force (3.1)", "units": "m"},
-    )
-    network = loop.plan.scenario.network
-    links, link_coords = loop.channel.link_record(
-        times, loop.plan.topology, faults=network.faults if network is not None else ()
-    ).to_variables()
-    data.update(links)
-    coords.update(link_coords)
-    add_signals(data, coords, loop.signals(), snaps)
-    return assemble_dataset(data, coords, attrs, rec.status)

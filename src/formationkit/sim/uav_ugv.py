@@ -30,95 +30,88 @@ postures over a perfect link.
 from __future__ import annotations
 
 import numpy as np
-import xarray as xr
 
-from ..network.channel import open_channel
 from ..shapes.deployment import deployment_velocity
 from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording
-from .runtime import Evaluation
-from .trajectory import add_signals, assemble_dataset
+from .runtime import Evaluation, Runtime
 
-__all__ = ["UavUgvRuntime", "build_uav_ugv_dataset"]
+__all__ = ["UavUgvLoop"]
 
 _H = 1e-6
 CURVE_POINTS = 96
 """Points of the desired curve recorded at every saved time (figures, animation)."""
 
 
-class UavUgvRuntime:
-    """A chapter-2 plan ready to integrate, with fresh run state.
+class UavUgvLoop:
+    """How a chapter-2 plan closes its loop (see the module docstring); one per run.
+
+    Step state: the robots' curve parameters ``delta_j (N,)``, fixed at the first step of task 2 (None
+    before).
 
     Parameters
     ----------
     plan : UavUgvPlan
-    rng : numpy.random.Generator, optional
-        Drives the network's loss (default: a stream of the scenario's seed).
     """
 
-    def __init__(self, plan: UavUgvPlan, rng: np.random.Generator | None = None) -> None:
+    link_rule = None
+    stepped = True
+    ungrouped = ("virtual", "virtual")
+    discontinuity = "the robots' torque law (2.45) with its sign term"
+
+    def __init__(self, plan: UavUgvPlan) -> None:
         self.plan = plan
         self.law = plan.law
         self.leader_group, self.robot_group = plan.team
         self.leader = self.leader_group.plant
         self.robots = self.robot_group.plant
         self.n_nodes = plan.topology.n_nodes
-        self.N = N = self.n_nodes - 1
-        self._nl = nl = self.leader.n_states
-        self._nr = nr = self.robots.n_states
-        self._robot_slice = slice(nl, nl + nr * N)
-        self._z_slice = slice(nl + nr * N, nl + (nr + 4) * N)
-        self.size = nl + (nr + 4) * N
-        self.delta: np.ndarray | None = None
-        self.stepped = True
+        self.N = self.n_nodes - 1
         self.smooth = self.robots.smooth
-        self.discontinuity = "the robots' torque law (2.45) with its sign term"
         self._zero = np.zeros((2, 1))
-        rng = np.random.default_rng(plan.scenario.seed).spawn(1)[0] if rng is None else rng
-        self.channel = open_channel(plan.topology, self.law, plan.network, dt=plan.settings.dt, rng=rng)
+
+    def bind(self, runtime: Runtime) -> None:
+        self.runtime = runtime
+        self.channel = runtime.channel
+        self._leader_block, self._robot_block = runtime.layout.blocks
+        self._layout = runtime.layout
 
     # ------------------------------------------------------------------ layout
     def views(self, X: np.ndarray):
-        """``(leader (n_l, 1), robots (n_r, N), z (4, N))`` views."""
-        return (
-            X[: self._nl].reshape(self._nl, 1),
-            X[self._robot_slice].reshape(self._nr, self.N),
-            X[self._z_slice].reshape(4, self.N),
-        )
+        """``(leader (n_l, 1), robots (n_r, N), z (4, N))`` views (``z``: the robots' columns of the law's fields)."""
+        return self._leader_block.view(X), self._robot_block.view(X), self._layout.law_states(X)[:, 1:]
 
-    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
-        init = self.plan.initial
-        eta = rng.random(self.N)
-        X = np.zeros(self.size)
-        L, R, z = self.views(X)
-        L[:] = self.leader.initial_state(init.leader[:, None], np.full(1, np.nan))
-        ids = np.arange(1, self.N + 1, dtype=float)
-        R[:] = self.robots.initial_state(init.followers[1].stacked(ids, eta), eta)
+    def initial_fields(self, X: np.ndarray, eta: np.ndarray) -> None:
+        """The reference particles and their filtered copies at the robots' positions (spec A3)."""
+        _, R, z = self.views(X)
         z[:] = self.law.initial_fields(self.robots.posture(R))
-        return X
+
+    def outputs(self, t: float, X: np.ndarray) -> np.ndarray:
+        """The leader's broadcast in column 0 (what the link rule sees)."""
+        return self.law.transmit(t, self.broadcast(t, X, self.runtime.step), self.n_nodes)["leader_state"]
 
     # ------------------------------------------------------------------ the leader
-    def _leader_input(self, t: float, L: np.ndarray, R: np.ndarray) -> np.ndarray:
+    def _leader_input(self, t: float, L: np.ndarray, R: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
         """The leader's acceleration feed-forward ``(2, 1)``: Remark 2.8's term from the robots' errors in task 2
         (computed from its pose and velocities), else zero."""
-        if not (self.law.cross_coupling and self.law.in_task2(t) and self.delta is not None):
+        if not (self.law.cross_coupling and self.law.in_task2(t) and delta is not None):
             return self._zero
         dL = np.empty_like(L)
         self.leader.derivative_into(t, dL, L, self._zero)
         return self.law.leader_feedforward(
-            t - self.law.switch_time, self.robots.posture(R), self.leader.broadcast(L, dL), self.delta
+            t - self.law.switch_time, self.robots.posture(R), self.leader.broadcast(L, dL), delta
         )
 
-    def _leader(self, t: float, L: np.ndarray, R: np.ndarray):
+    def _leader(self, t: float, L: np.ndarray, R: np.ndarray, delta: np.ndarray | None):
         """The leader's derivative and its broadcast (the accelerations from its model and inputs)."""
         dL = np.empty_like(L)
-        self.leader.derivative_into(t, dL, L, self._leader_input(t, L, R))
+        self.leader.derivative_into(t, dL, L, self._leader_input(t, L, R, delta))
         return dL, self.leader.broadcast(L, dL)
 
-    def broadcast(self, t: float, X: np.ndarray) -> np.ndarray:
+    def broadcast(self, t: float, X: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
         """The leader's broadcast ``(9,)`` at ``(t, X)`` (see :data:`~formationkit.protocols.uav_ugv.LEADER_BROADCAST`)."""
         L, R, _ = self.views(X)
-        return self._leader(t, L, R)[1]
+        return self._leader(t, L, R, delta)[1]
 
     # ------------------------------------------------------------------ what the robots hear
     def heard(self, t: float, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,51 +138,47 @@ class UavUgvRuntime:
         return max(stamp, self.law.switch_time) - self.law.switch_time
 
     # ------------------------------------------------------------------ the robots' law
-    def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray, stamps: np.ndarray):
+    def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray, stamps: np.ndarray, delta):
         """``(v_c (2, N), z' (4, N), reference (3, N), e (3, N))`` in the task in force at ``t``, each robot
-        acting on the message it holds, ``b (9, N)`` stamped ``stamps (N,)``."""
+        acting on the message it holds, ``b (9, N)`` stamped ``stamps (N,)``, with its curve parameter
+        ``delta (N,)`` in task 2."""
         law = self.law
         if not law.in_task2(t):
             return law.deployment(q, z)
         groups = self._groups(b, stamps)
         if len(groups) == 1:
             _, m, s = groups[0]
-            vc, ref, e = law.tracking(self._task_time(s), q, m, self.delta)
+            vc, ref, e = law.tracking(self._task_time(s), q, m, delta)
         else:
             vc, ref, e = np.empty((2, self.N)), np.empty((3, self.N)), np.empty((3, self.N))
             for cols, m, s in groups:
-                vc[:, cols], ref[:, cols], e[:, cols] = law.tracking(
-                    self._task_time(s), q[:, cols], m, self.delta[cols]
-                )
+                vc[:, cols], ref[:, cols], e[:, cols] = law.tracking(self._task_time(s), q[:, cols], m, delta[cols])
         return vc, np.zeros_like(z), ref, e
 
-    def begin_step(self, t: float, X: np.ndarray) -> None:
-        """Start a step on the channel; at the first step of task 2, fix every robot's curve parameter from
-        the message it holds (spec A6)."""
+    def begin_step(self, t: float, X: np.ndarray, delta: np.ndarray | None) -> np.ndarray | None:
+        """The curve parameters: fixed at the first step of task 2 from the message each robot holds then
+        (spec A6), kept after."""
+        if delta is not None or not self.law.in_task2(t):
+            return delta
         L, R, _ = self.views(X)
-        b = None
-        if self.channel.stepped:
-            b = self._leader(t, L, R)[1]
-            self.channel.begin_step(t, self.law.transmit(t, b, self.n_nodes)["leader_state"])
-        if self.delta is None and self.law.in_task2(t):
-            held, stamps, _ = self.heard(t, self._leader(t, L, R)[1] if b is None else b)
-            q = self.robots.posture(R)
-            delta = np.empty(self.N)
-            for cols, m, _ in self._groups(held, stamps):
-                delta[cols] = self.law.curve_parameters(q[:, cols], m)
-            self.delta = delta
+        held, stamps, _ = self.heard(t, self._leader(t, L, R, None)[1])
+        q = self.robots.posture(R)
+        delta = np.empty(self.N)
+        for cols, m, _ in self._groups(held, stamps):
+            delta[cols] = self.law.curve_parameters(q[:, cols], m)
+        return delta
 
-    def _delta_at(self, t: float, X: np.ndarray) -> None:
-        if self.delta is None and self.law.in_task2(t):  # an evaluation past T_d before its step began (adaptive)
-            self.begin_step(t, X)
+    def _delta(self, t: float, X: np.ndarray, delta: np.ndarray | None) -> np.ndarray | None:
+        """``delta``, or the parameters an evaluation past ``T_d`` before its step began would fix."""
+        return self.begin_step(t, X, None) if delta is None and self.law.in_task2(t) else delta
 
-    def derivative(self, t: float, X: np.ndarray, held: object = None) -> Evaluation:
+    def derivative(self, t: float, X: np.ndarray, held: object, delta: np.ndarray | None) -> Evaluation:
         L, R, z = self.views(X)
-        self._delta_at(t, X)
-        dL, b = self._leader(t, L, R)
+        delta = self._delta(t, X, delta)
+        dL, b = self._leader(t, L, R, delta)
         messages, stamps, fresh = self.heard(t, b)
         q = self.robots.posture(R)
-        vc, dz, _, _ = self.command(t, q, z, messages, stamps)
+        vc, dz, _, _ = self.command(t, q, z, messages, stamps, delta)
         # the command's rate along the flow, on the side of t that stays in the same task; a held message
         # does not change, a delivered one changes as the leader moves (its jerk taken as zero)
         side = -1.0 if (not self.law.in_task2(t) and self.law.in_task2(t + _H)) else 1.0
@@ -197,11 +186,13 @@ class UavUgvRuntime:
         qdot = self.robots.posture_rate(R, vc)
         rate = fresh.astype(float)
         message_rate = np.concatenate([messages[3:9], np.zeros((3, self.N))]) * rate
-        vc_h, _, _, _ = self.command(t + h, q + h * qdot, z + h * dz, messages + h * message_rate, stamps + h * rate)
+        vc_h, _, _, _ = self.command(
+            t + h, q + h * qdot, z + h * dz, messages + h * message_rate, stamps + h * rate, delta
+        )
         u = np.vstack([vc, (vc_h - vc) / h])
         if held is None and not self.smooth:
             held = self.robots.hold(R, u)
-        dX = np.empty_like(X)
+        dX = np.zeros_like(X)  # the leader's column of the law's fields stays zero
         dLv, dR, dZ = self.views(dX)
         dLv[:] = dL
         self.robots.derivative_into(t, dR, R, u, held)
@@ -209,26 +200,17 @@ class UavUgvRuntime:
         u_nodes = np.zeros((4, 1))
         return Evaluation(dX, u, u_nodes[:, 0], held, u, np.concatenate([messages.ravel(), stamps]))
 
-    def first_bad_node(self, X: np.ndarray, limit: float) -> int:
-        L, R, z = self.views(X)
-        if not (np.all(np.isfinite(L)) and np.abs(L).max() <= limit):
-            return 0
-        bad = (~np.isfinite(R) | (np.abs(np.nan_to_num(R, nan=np.inf)) > limit)).any(axis=0) | (
-            ~np.isfinite(z) | (np.abs(np.nan_to_num(z, nan=np.inf)) > limit)
-        ).any(axis=0)
-        return int(np.flatnonzero(bad)[0]) + 1
-
     # ------------------------------------------------------------------ recording
-    def snapshot(self, t: float, X: np.ndarray, u: np.ndarray, heard: np.ndarray) -> dict[str, np.ndarray]:
+    def snapshot(self, t: float, X: np.ndarray, u: np.ndarray, heard: np.ndarray, delta) -> dict[str, np.ndarray]:
         """What a saved time records: poses, references, errors, H at the robots, the plants' signals; the
         references from the messages the robots held then (``heard``, as the run recorded it: ``b_j (9, N)``
         then the stamps ``(N,)``, flattened)."""
         L, R, z = self.views(X)
-        self._delta_at(t, X)
-        b = self.broadcast(t, X)
+        delta = self._delta(t, X, delta)
+        b = self.broadcast(t, X, delta)
         q = self.robots.posture(R)
         N = self.N
-        _vc, _, ref, e = self.command(t, q, z, heard[: 9 * N].reshape(9, N), heard[9 * N :])
+        _vc, _, ref, e = self.command(t, q, z, heard[: 9 * N].reshape(9, N), heard[9 * N :], delta)
         _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
         H = self.law.H.value(q[0], q[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
@@ -248,7 +230,7 @@ class UavUgvRuntime:
         }
         out["tracking_error"][2] = np.remainder(out["tracking_error"][2] + np.pi, 2 * np.pi) - np.pi
         for group, plant, block, inputs in (
-            (self.leader_group, self.leader, L, self._leader_input(t, L, R)),
+            (self.leader_group, self.leader, L, self._leader_input(t, L, R, delta)),
             (self.robot_group, self.robots, R, u),
         ):
             for name, values in plant.records(t, block, inputs).items():
@@ -256,12 +238,51 @@ class UavUgvRuntime:
                 full[:, group.nodes] = values
         return out
 
-    def signals(self):
-        seen = {}
-        for plant in (self.leader, self.robots):
-            for s in plant.signals:
-                seen.setdefault(s.name, s)
-        return list(seen.values())
+    def record(self, rec: Recording) -> tuple[dict, dict, list[dict]]:
+        """The mission's variables (poses, references, errors, H, the task in force, the curve, the curve
+        parameters), their coordinates, and the plants' signals at every saved time."""
+        times = np.asarray(rec.times)
+        delta = self.runtime.step
+        snaps = [
+            self.snapshot(float(t), X, u[:, 1:], heard, delta)
+            for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
+        ]
+        coords, data = {}, {}
+        for name, (dim, labels, units, text) in _MISSION_VARS.items():
+            values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
+            if dim is None:
+                data[name] = (("time", "agent"), values[:, :, 0], {"long_name": text, "units": units})
+            else:
+                data[name] = (("time", "agent", dim), values, {"long_name": text, "units": units})
+                coords[dim] = list(labels)
+        u = np.stack(rec.applied).transpose(0, 2, 1) if times.size else np.zeros((0, self.n_nodes, 4))
+        u[:, 0, :] = np.nan
+        data["u"] = (
+            ("time", "agent", "command"),
+            u,
+            {"long_name": "velocity command [v_c, w_c] and its derivative (2.24)/(2.31)-(2.33)"},
+        )
+        coords["command"] = ["v_c", "w_c", "vd_c", "wd_c"]
+        data["task"] = (
+            ("time",),
+            np.where(times >= self.law.switch_time, 2, 1),
+            {"long_name": "task in force: 1 deployment, 2 TVF tracking"},
+        )
+        data["curve"] = (
+            ("time", "curve_point", "plane"),
+            np.stack([s["curve"].T for s in snaps]),
+            {"long_name": "the desired curve: task 1 fixed, task 2 carried by the leader (2.25)", "units": "m"},
+        )
+        coords["plane"] = ["X", "Y"]
+        curve_parameter = np.full(self.n_nodes, np.nan)
+        if delta is not None:
+            curve_parameter[1:] = delta
+        data["curve_parameter"] = (
+            ("agent",),
+            curve_parameter,
+            {"long_name": "delta_j held in task 2", "units": "rad"},
+        )
+        return data, coords, snaps
 
 
 _MISSION_VARS = {
@@ -287,54 +308,3 @@ _MISSION_VARS = {
         "the force (2.22) is regularized there (near a critical point of H)",
     ),
 }
-
-
-def build_uav_ugv_dataset(loop: UavUgvRuntime, rec: Recording, attrs: dict) -> xr.Dataset:
-    """The mission's Dataset: poses, references, errors, H, the task in force and the plants' signals."""
-    times = np.asarray(rec.times)
-    snaps = [
-        loop.snapshot(float(t), X, u[:, 1:], heard) for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
-    ]
-    coords = {
-        "time": times,
-        "agent": np.arange(loop.n_nodes),
-        "kind": ("agent", np.array([loop.leader_group.kind] + [loop.robot_group.kind] * loop.N)),
-        "group": ("agent", np.array([loop.leader_group.name] + [loop.robot_group.name] * loop.N)),
-    }
-    data = {}
-    for name, (dim, labels, units, text) in _MISSION_VARS.items():
-        values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
-        if dim is None:
-            data[name] = (("time", "agent"), values[:, :, 0], {"long_name": text, "units": units})
-        else:
-            data[name] = (("time", "agent", dim), values, {"long_name": text, "units": units})
-            coords[dim] = list(labels)
-    u = np.stack(rec.applied).transpose(0, 2, 1) if times.size else np.zeros((0, loop.n_nodes, 4))
-    u[:, 0, :] = np.nan
-    data["u"] = (
-        ("time", "agent", "command"),
-        u,
-        {"long_name": "velocity command [v_c, w_c] and its derivative (2.24)/(2.31)-(2.33)"},
-    )
-    coords["command"] = ["v_c", "w_c", "vd_c", "wd_c"]
-    data["task"] = (
-        ("time",),
-        np.where(times >= loop.law.switch_time, 2, 1),
-        {"long_name": "task in force: 1 deployment, 2 TVF tracking"},
-    )
-    data["curve"] = (
-        ("time", "curve_point", "plane"),
-        np.stack([s["curve"].T for s in snaps]),
-        {"long_name": "the desired curve: task 1 fixed, task 2 carried by the leader (2.25)", "units": "m"},
-    )
-    coords["plane"] = ["X", "Y"]
-    delta = np.full(loop.n_nodes, np.nan)
-    if loop.delta is not None:
-        delta[1:] = loop.delta
-    data["curve_parameter"] = (("agent",), delta, {"long_name": "delta_j held in task 2", "units": "rad"})
-    # every robot hears the leader's broadcast (Assumption 1), with the channel's effects
-    links, link_coords = loop.channel.link_record(times, loop.plan.topology).to_variables()
-    data.update(links)
-    coords.update(link_coords)
-    add_signals(data, coords, loop.signals(), snaps)
-    return assemble_dataset(data, coords, attrs, rec.status)

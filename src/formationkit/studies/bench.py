@@ -54,8 +54,6 @@ from ..sim.compiled import CompiledBatch
 from ..sim.engine import integrate
 from ..sim.ensemble import simulate_ensemble
 from ..sim.simulate import build_runtime, simulate
-from ..sim.space import SpaceRuntime
-from ..sim.uav_ugv import UavUgvRuntime
 from ..synthesis.plan import design
 from ..synthesis.specs import SimulationSettings, scenario_key
 from .naive_observer import simulate_naive
@@ -402,8 +400,7 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
 
 def _unicycle_row(n: int, min_seconds: float) -> dict:
     plan = design(parse_scenario(bench_unicycle_scenario(n), source=f"bench-unicycles-{n}"))
-    runtime = UavUgvRuntime(plan)
-    X0 = runtime.initial_state(np.random.default_rng(0))
+    runtime, X0 = build_runtime(plan, np.random.default_rng(0))
     dt = UNICYCLE_DT
     steps = int(np.clip(5e5 / n, 20, 200)) // 10 * 10
     settings = SimulationSettings(t_end=steps * dt, dt=dt, save_every=10 * dt)
@@ -420,8 +417,7 @@ def _space_row(n: int, min_seconds: float) -> dict:
     start = time.perf_counter()
     plan = design(parse_scenario(bench_space_scenario(n), source=f"bench-space-{n}"))
     design_s = time.perf_counter() - start
-    runtime = SpaceRuntime(plan)
-    X0 = runtime.initial_state(np.random.default_rng(0))
+    runtime, X0 = build_runtime(plan, np.random.default_rng(0))
     dt = SPACE_DT
     steps = int(np.clip(5e5 / n, 20, 200)) // 10 * 10
     settings = SimulationSettings(t_end=steps * dt, dt=dt, save_every=10 * dt, integrator=plan.settings.integrator)

@@ -19,7 +19,7 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
     Only the runtime's layout (where each agent's state lives in the flat vector) is borrowed.
     Returns the final flat state in the engine's layout.
     """
-    a = loop.agent
+    a = loop.mission.agent
     A, B, C = a.A, a.B, a.C
     g = loop.protocol.gains
     K, F, Q = g.K, g.F, g.Q
@@ -32,7 +32,7 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
         in_nbrs[int(i)].append((int(j), float(w)))
 
     def unpack(X):
-        x, z = loop.formation_states(X), loop.protocol_states(X)  # the engine's layout: one column per agent
+        x, z = loop.mission.formation_states(X), loop.law_states(X)  # the engine's layout: one column per agent
         return (
             [x[:, i] for i in range(N + 1)],
             [z[:n, i] for i in range(N + 1)],
@@ -42,13 +42,13 @@ def simulate_naive(loop, X0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
 
     def rhs(t, X):
         x, v, w, c = unpack(X)
-        h, hdot = loop.formation.evaluate(t)
+        h, hdot = loop.mission.formation.evaluate(t)
         h, hdot = h.T, hdot.T  # one row per follower
         s = [-(C @ x[0])]
         for i in range(1, N + 1):
             s.append(C @ (v[i] + h[i - 1]) - C @ x[i])
         dX = np.zeros_like(X)
-        dx, dz = loop.formation_states(dX), loop.protocol_states(dX)
+        dx, dz = loop.mission.formation_states(dX), loop.law_states(dX)
         dx[:, 0] = A @ x[0]
         for i in range(1, N + 1):
             pi = np.zeros(C.shape[0])

@@ -59,7 +59,7 @@ def simulate_naive_space(
 
     Parameters
     ----------
-    runtime : SpaceRuntime
+    runtime : Runtime
     X0 : array
         Flat initial state in the runtime's layout.
     dt : float
@@ -75,14 +75,15 @@ def simulate_naive_space(
     SimulationError
         The robots are not holonomic, the curve moves, or the integrator is adaptive.
     """
-    law = runtime.law
-    if not isinstance(runtime.plant, HolonomicPlant):
+    mission = runtime.mission  # the chapter's closed loop: its views of the flat state
+    law = mission.law
+    if not isinstance(mission.plant, HolonomicPlant):
         raise SimulationError(
-            f"the naive space deployment loop needs holonomic robots (kind = 'holonomic'), got {runtime.group.kind!r}"
+            f"the naive space deployment loop needs holonomic robots (kind = 'holonomic'), got {mission.group.kind!r}"
         )
     if law.frame.moving:
         raise SimulationError("the naive space deployment loop covers a fixed curve only ([mission.motion] is set)")
-    scheme = Integrator(integrator if integrator is not None else runtime.plan.settings.integrator)
+    scheme = Integrator(integrator if integrator is not None else mission.plan.settings.integrator)
     if scheme not in (Integrator.EULER, Integrator.RK4):
         raise SimulationError(f"the naive space deployment loop integrates with 'euler' or 'rk4', got {scheme.value!r}")
     H = law.H
@@ -93,7 +94,7 @@ def simulate_naive_space(
     lam1, lam2, eps = law.lambda1, law.lambda2, law.epsilon
     Ds, k_nb, H0, K_near, K_far = law.secure_distance, law.neighbours, law.H0, law.Krr_near, law.Krr_far
     spring = law.spring
-    N = runtime.N
+    N = mission.N
 
     def velocity(x, y, z, nbrs, P):
         """(3.11) + (3.12) + (3.13) for one robot at ``(x, y, z)`` with neighbours ``nbrs`` (columns of ``P``)."""
@@ -123,17 +124,17 @@ def simulate_naive_space(
         return [a * g[m] + b * mu[m] + c[m] for m in range(3)]
 
     def rhs(X, nbrs):
-        cols = runtime.views(X)[1].tolist()  # the positions (3, N)
+        cols = mission.views(X)[1].tolist()  # the positions (3, N)
         rates = [velocity(cols[0][i], cols[1][i], cols[2][i], nbrs[i], cols) for i in range(N)]
         dX = np.empty_like(X)
-        runtime.views(dX)[0][:] = np.array(rates, dtype=float).T  # (3.4): p' = u
+        mission.views(dX)[0][:] = np.array(rates, dtype=float).T  # (3.4): p' = u
         return dX
 
     X = np.array(X0, dtype=float)
     for k in range(n_steps):
         t, t_next = k * dt, (k + 1) * dt
         step = t_next - t
-        P = runtime.views(X)[1]
+        P = mission.views(X)[1]
         nbrs = [nearest_naive(P, i, k_nb) for i in range(N)]  # once per step, held over the stages
         k1 = rhs(X, nbrs)
         if scheme is Integrator.EULER:

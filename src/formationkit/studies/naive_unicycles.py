@@ -56,8 +56,9 @@ def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -
     SimulationError
         The robots are not kinematic, or the run reaches the task switch (only task 1 is implemented).
     """
-    law = runtime.law
-    robots = runtime.robots
+    mission = runtime.mission  # the chapter's closed loop: its views of the flat state
+    law = mission.law
+    robots = mission.robots
     if robots.loop is not InnerLoop.KINEMATIC:
         raise SimulationError(
             f"the naive deployment loop needs kinematic robots (loop = 'kinematic'), got loop = {robots.loop.value!r}"
@@ -72,7 +73,7 @@ def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -
     Kx, Ky, Kth, Kv = law.gains.Kx, law.gains.Ky, law.gains.Ktheta, law.gains.Kv
     d = robots.model.params.offset
     rest2 = REST_SPEED**2
-    N = runtime.N
+    N = mission.N
     zero_input = np.zeros((2, 1))
 
     def command(x, y, th, prx, pry, pfx, pfy):
@@ -96,9 +97,9 @@ def simulate_naive_unicycles(runtime, X0: np.ndarray, dt: float, n_steps: int) -
 
     def rhs(t, X):
         dX = np.zeros_like(X)
-        L, R, z = runtime.views(X)
-        dL, dR, dz = runtime.views(dX)
-        runtime.leader.derivative_into(t, dL, L, zero_input)  # the leader (not measured)
+        L, R, z = mission.views(X)
+        dL, dR, dz = mission.views(dX)
+        mission.leader.derivative_into(t, dL, L, zero_input)  # the leader (not measured)
         h = -_H if (not law.in_task2(t) and law.in_task2(t + _H)) else _H
         for j in range(N):
             x, y, th = float(R[0, j]), float(R[1, j]), float(R[2, j])
