@@ -18,7 +18,7 @@ def test_readme_pipeline(tmp_path):
     trajectory = fk.simulate(plan)
     metrics = fk.evaluate(trajectory)
     assert metrics.status["status"] == "finished"
-    assert plan.topology_report.lambda0 > 0
+    assert plan.design.topology_report.lambda0 > 0
     paths = fk.plot_run(trajectory.dataset, tmp_path)
     assert paths and all(p.exists() for p in paths)
 
@@ -34,4 +34,4 @@ def test_readme_scenario_example_designs():
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     plan = fk.design(parse_scenario(tomllib.loads(block), source="README.md"))
     assert plan.scenario.network is not None
-    assert [c.cut_off for c in plan.diagnostics.no_spanning_tree] == [(4,), (2, 3, 4)]
+    assert [c.cut_off for c in plan.design.diagnostics.no_spanning_tree] == [(4,), (2, 3, 4)]

@@ -86,7 +86,7 @@ def test_the_scenario_is_example_1_grown_to_the_fleet():
     assert plan.settings.dt == SPACE_DT and plan.settings.save_stride == 10
     assert plan.settings.integrator is Integrator.EULER
     # as much curve per robot, in units of D_s, as Example 1's three robots have (91.2 m for 3 x 25 m)
-    curve = plan.curve.points(np.linspace(0, 2 * np.pi, 8192, endpoint=False))
+    curve = plan.design.curve.points(np.linspace(0, 2 * np.pi, 8192, endpoint=False))
     length = np.linalg.norm(np.diff(np.vstack([curve, curve[:1]]), axis=0), axis=1).sum()
     assert length / (60 * SPACE_SECURE_DISTANCE) == pytest.approx(91.18 / 75.0, rel=1e-3)
     # starts a few metres from the curve, and crowded enough along it that most springs act

@@ -52,9 +52,9 @@ def test_the_scenario_is_task_1_of_kinematic_robots_a_few_metres_from_the_curve(
     robots = plan.team[1].plant
     assert robots.loop is InnerLoop.KINEMATIC and not robots.disturbed
     assert plan.law.switch_time > 100 * plan.settings.t_end
-    np.testing.assert_allclose(plan.efd.center, [10.0, 20.0])
+    np.testing.assert_allclose(plan.design.efd.center, [10.0, 20.0])
     _, R0, _ = runtime.mission.views(X0)
-    curve = plan.efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
+    curve = plan.design.efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False))
     dist = np.sqrt(((R0[:2].T[:, None, :] - curve[None]) ** 2).sum(axis=2)).min(axis=1)
     assert np.all(dist < 3.0 + 1e-9) and np.all(dist > 0.2)
     assert np.any(plan.law.H.value(R0[0], R0[1]) > 0) and np.any(plan.law.H.value(R0[0], R0[1]) < 0)  # both sides

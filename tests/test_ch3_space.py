@@ -155,8 +155,8 @@ def test_a_start_in_an_acnode_basin_is_refused():
 
 def test_the_given_vectors_are_planar_to_rounding():
     plan = design(load_scenario("ch3-ex1"))
-    assert 0 < plan.planarity_residual < 1e-3
-    np.testing.assert_allclose(plan.curve.normal, [0.0, 0.5, math.sqrt(3) / 2], atol=2e-3)  # -30 deg about x
+    assert 0 < plan.design.planarity_residual < 1e-3
+    np.testing.assert_allclose(plan.design.curve.normal, [0.0, 0.5, math.sqrt(3) / 2], atol=2e-3)  # -30 deg about x
 
 
 def test_chapter_3_metrics_have_the_plants_summaries_and_can_be_degraded():

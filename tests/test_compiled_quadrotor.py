@@ -141,7 +141,9 @@ def _bench_fleet(n: int, t_end: float = 0.1) -> dict:
 
 def test_time_invariant_formation_is_evaluated_once_and_equals_reference():
     plan = _plan(_bench_fleet(12, t_end=1.0))
-    assert plan.formation.time_invariant and not design(load_scenario("ch4-ex2-designed")).formation.time_invariant
+    assert (
+        plan.design.formation.time_invariant and not design(load_scenario("ch4-ex2-designed")).formation.time_invariant
+    )
     batch = CompiledBatch([build_runtime(plan)], plan.settings)
     H, Hd = batch._references(np.linspace(0.0, 0.1, 21))[:2]
     assert H.shape[1] == 1 and not Hd.any()  # one time slot, h' = 0 exactly

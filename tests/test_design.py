@@ -237,8 +237,8 @@ def test_builtin_names():
 @pytest.mark.parametrize("name", ["ch4-ex1-designed", "double-integrator-leader-input"])
 def test_design_diagnostics_agree_with_the_facts(plans, name):
     plan = plans[name]
-    A, B, C = plan.agent.A, plan.agent.B, plan.agent.C
-    g, d = plan.gains, plan.diagnostics
+    A, B, C = plan.design.agent.A, plan.design.agent.B, plan.design.agent.C
+    g, d = plan.design.gains, plan.design.diagnostics
     # K: A + B K Hurwitz, with the requested poles
     eig = np.linalg.eigvals(A + B @ g.K)
     assert eig.real.max() < 0
@@ -264,24 +264,24 @@ def test_design_diagnostics_agree_with_the_facts(plans, name):
         assert c.residual < 1e-9
         assert c.K_h_residual < 1e-9
     # topology
-    rep = plan.topology_report
+    rep = plan.design.topology_report
     assert rep.spanning_tree and rep.lambda0 > 0
     assert rep.G is not None and np.all(rep.G > 0)
 
 
 def test_design_ch4_ex1_specifics(plans):
     plan = plans["ch4-ex1"]
-    rep = plan.topology_report
+    rep = plan.design.topology_report
     assert rep.leader_neighbours == (1,)
     assert rep.spanning_tree is True
     assert rep.strongly_connected_followers is False
     assert rep.undirected_followers is False
     assert rep.unreachable == ()
-    np.testing.assert_allclose(plan.gains.K, K_THESIS, atol=1e-10)
-    assert plan.gains.S is None and plan.gains.alpha is None
-    assert plan.diagnostics.lmi_4_59 is None
-    assert plan.diagnostics.leader_input_bound == 0.0
-    assert plan.diagnostics.warnings == ()
+    np.testing.assert_allclose(plan.design.gains.K, K_THESIS, atol=1e-10)
+    assert plan.design.gains.S is None and plan.design.gains.alpha is None
+    assert plan.design.diagnostics.lmi_4_59 is None
+    assert plan.design.diagnostics.leader_input_bound == 0.0
+    assert plan.design.diagnostics.warnings == ()
     out = plan.to_dict()
     assert out["topology"]["followers"] == 8 and out["topology"]["edges"] == 11
     assert out["protocol"]["kind"] == "observer"
@@ -289,7 +289,7 @@ def test_design_ch4_ex1_specifics(plans):
 
 def test_design_leader_input_specifics(plans):
     plan = plans["double-integrator-leader-input"]
-    d, g = plan.diagnostics, plan.gains
+    d, g = plan.design.diagnostics, plan.design.gains
     t_end = plan.scenario.simulation.t_end
     # u0 = (0.04, 0.06 - 0.1 e^{-0.2 t}); ||u0|| is largest at t_end (the bound -> sqrt(0.04^2 + 0.06^2))
     analytic = float(np.hypot(0.04, 0.06 - 0.1 * np.exp(-0.2 * t_end)))
@@ -301,11 +301,11 @@ def test_design_leader_input_specifics(plans):
     assert g.alpha == pytest.approx(1.05 * d.leader_input_bound, rel=1e-12)
     # LMI (4.59)
     S = g.S
-    Acl = plan.agent.A + plan.agent.B @ g.K
+    Acl = plan.design.agent.A + plan.design.agent.B @ g.K
     assert np.linalg.eigvalsh(S).min() > 0
     assert np.linalg.eigvalsh(S @ Acl + Acl.T @ S).max() < 0
     assert d.lmi_4_59["max_eig"] < 0 and d.lmi_4_59["min_eig_S"] > 0
-    rep = plan.topology_report
+    rep = plan.design.topology_report
     assert rep.leader_neighbours == (1, 4)
     assert rep.strongly_connected_followers is True  # the directed ring 1 -> ... -> 6 -> 1
 
@@ -333,8 +333,8 @@ def test_design_edge_adaptive_accepts_undirected_followers():
     ring = [[i, i % 8 + 1, 1.0] for i in range(1, 9)]
     data["graph"]["edges"] = [[0, 1, 1.0]] + ring + [[j, i, w] for i, j, w in ring]
     plan = _design_dict(data)
-    assert plan.topology_report.undirected_followers is True
-    assert plan.topology_report.strongly_connected_followers is True
+    assert plan.design.topology_report.undirected_followers is True
+    assert plan.design.topology_report.strongly_connected_followers is True
 
 
 def test_design_full_access_refuses_missing_leader_edges():
@@ -350,7 +350,7 @@ def test_design_full_access_accepts_full_leader_access():
     data["protocol"]["kind"] = "full-access"
     data["graph"]["edges"] = data["graph"]["edges"] + [[0, i, 0.5] for i in range(2, 9)]
     plan = _design_dict(data)
-    assert plan.topology_report.leader_neighbours == tuple(range(1, 9))
+    assert plan.design.topology_report.leader_neighbours == tuple(range(1, 9))
 
 
 def test_design_leader_input_alpha_below_bound():
@@ -367,7 +367,7 @@ def test_design_leader_input_alpha_below_bound():
     # an alpha above the bound is accepted as given
     data["protocol"]["alpha"] = 0.08
     plan = _design_dict(data)
-    assert plan.gains.alpha == 0.08
+    assert plan.design.gains.alpha == 0.08
 
 
 def test_design_leader_input_auto_alpha_needs_nonzero_input():
@@ -381,9 +381,9 @@ def test_design_warns_on_leader_input_with_observer_protocol():
     data = copy.deepcopy(_raw("double-integrator-leader-input"))
     data["protocol"] = {"kind": "observer", "c0": 1.0}
     plan = _design_dict(data)
-    assert plan.gains.S is None
-    assert len(plan.diagnostics.warnings) == 1
-    assert "u_0 = 0" in plan.diagnostics.warnings[0]
+    assert plan.design.gains.S is None
+    assert len(plan.design.diagnostics.warnings) == 1
+    assert "u_0 = 0" in plan.design.diagnostics.warnings[0]
 
 
 def test_design_refuses_unstabilizable_and_undetectable_agents():

@@ -51,7 +51,7 @@ def test_leader_follows_the_matrix_exponential_through_the_engine(ex1_dict):
     """x_0(t) = expm(A t) x_0(0) (u_0 = 0): the recorded leader state, to RK4 accuracy."""
     plan = _ex1(ex1_dict, t_end=4.0, dt=0.01, save_every=0.5)
     ds = simulate(plan).dataset
-    A = plan.agent.A
+    A = plan.design.agent.A
     x00 = np.asarray(plan.scenario.leader.x0)
     for t, x0 in zip(ds.time.values, ds.x.values[:, 0, :]):
         assert np.allclose(x0, expm(A * t) @ x00, rtol=0, atol=1e-9)

@@ -24,7 +24,7 @@ def designed():
 
 
 def test_given_gains_equal_to_the_designed_ones_are_accepted_and_reported(designed):
-    g = designed.gains
+    g = designed.design.gains
     table = ", ".join(f"{k} = {_matrix(v)}" for k, v in (("K", g.K), ("Q", g.Q), ("F", g.F), ("S", g.S)))
     res = CliRunner().invoke(
         app, ["check", "ch4-ex2-designed", "--json", "--set", "protocol.alpha=0.08", "--set", f"gains={{{table}}}"]
@@ -49,13 +49,13 @@ def test_a_given_Q_is_checked_against_lmi_4_41(designed):
     ):
         design(_with_gains(Q=np.eye(4)))
     with pytest.raises(AssumptionError, match="gains.Q is not symmetric"):
-        design(_with_gains(Q=designed.gains.Q + np.triu(np.ones((4, 4)), 1)))
+        design(_with_gains(Q=designed.design.gains.Q + np.triu(np.ones((4, 4)), 1)))
     with pytest.raises(AssumptionError, match="gains.Q is not positive definite: its smallest eigenvalue is -1"):
         design(_with_gains(Q=-np.eye(4)))
 
 
 def test_a_given_F_must_be_minus_Q_inverse_C_transpose(designed):
-    g = designed.gains
+    g = designed.design.gains
     design(_with_gains(Q=g.Q, F=g.F * (1 + 1e-3)))  # printed rounding passes
     with pytest.raises(AssumptionError, match=r"gains.F is not -Q\^-1 C\^T for the given Q"):
         design(_with_gains(Q=g.Q, F=2 * g.F))
@@ -75,6 +75,6 @@ def test_a_given_S_is_checked_against_lmi_4_59(designed):
 
 
 def test_check_says_which_gains_were_given(designed):
-    res = CliRunner().invoke(app, ["check", "ch4-ex2-designed", "--set", f"gains.S={_matrix(designed.gains.S)}"])
+    res = CliRunner().invoke(app, ["check", "ch4-ex2-designed", "--set", f"gains.S={_matrix(designed.design.gains.S)}"])
     assert res.exit_code == 0, res.output
     assert "gains given by the scenario (each verified): S; designed: K, Q, F, alpha" in res.output

@@ -64,7 +64,7 @@ def designs(request):
 
 def test_recorded_gains_satisfy_the_lmis_strictly_with_their_margins(designs):
     recorded, plan, _ = designs
-    A, B, C = plan.agent.A, plan.agent.B, plan.agent.C
+    A, B, C = plan.design.agent.A, plan.design.agent.B, plan.design.agent.C
     Q = _numbers(recorded["gains"]["Q"])
     W = Q @ A + A.T @ Q - 2 * C.T @ C  # LMI (4.41)
     # eigvalsh is backward stable: a symmetric eigenvalue moves by at most ~ n u ||W|| under rounding
@@ -87,12 +87,12 @@ def test_design_reproduces_K_G_and_lambda0_to_rounding(designs):
     K_rec, K_new = _numbers(recorded["gains"]["K"]), _numbers(fresh["gains"]["K"])
     # pole placement is direct linear algebra: its result moves under rounding by about n u times the
     # condition of the closed-loop eigenvector matrix X (the sensitivity of the placed eigenvalues)
-    X = np.linalg.eig(plan.agent.A + plan.agent.B @ K_rec)[1]
+    X = np.linalg.eig(plan.design.agent.A + plan.design.agent.B @ K_rec)[1]
     n = len(X)
     k_tol = n * n * U * np.linalg.cond(X) * np.linalg.norm(K_rec)
     assert np.linalg.norm(K_new - K_rec) <= k_tol
     # the placed eigenvalues: Bauer-Fike, |d lambda| <= cond(X) ||E||_2 for the rounding E ~ n u ||A + B K||
-    M = plan.agent.A + plan.agent.B @ K_rec
+    M = plan.design.agent.A + plan.design.agent.B @ K_rec
     poles = np.sort_complex(np.asarray(plan.scenario.gains.poles, complex))
     placed = np.sort_complex(np.linalg.eigvals(M))
     np.testing.assert_allclose(placed, poles, rtol=0, atol=np.linalg.cond(X) * n * n * U * np.linalg.norm(M, 2))
@@ -109,7 +109,7 @@ def test_design_reproduces_K_G_and_lambda0_to_rounding(designs):
 
 def test_design_reproduces_the_lmi_solutions_to_the_solvers_accuracy(designs):
     recorded, plan, fresh = designs
-    A, C = plan.agent.A, plan.agent.C
+    A, C = plan.design.agent.A, plan.design.agent.C
     # Q maximises log det Q over {W <= -m*/2 I, Q <= I}: -log det is 1-strongly convex there (its Hessian
     # Q^-1 (x) Q^-1 >= I when Q <= I), so an eps-optimal Q lies within sqrt(2 eps) of the optimum, and two
     # eps-optimal solutions within 2 sqrt(2 eps) of each other (Frobenius norm); their objectives within 2 eps.
@@ -172,15 +172,15 @@ def test_given_gains_reproduce_the_designed_run_bit_for_bit():
     gains = design_record(designed)["gains"]
     document["gains"] = {key: gains[key] for key in ("K", "Q", "F", "S")}
     given = fk.design(parse_scenario(document, source="test"))
-    assert set(given.gains.given) == {"K", "Q", "F", "S"}
+    assert set(given.design.gains.given) == {"K", "Q", "F", "S"}
     for a, b in [
-        (designed.gains.K, given.gains.K),
-        (designed.gains.Q, given.gains.Q),
-        (designed.gains.F, given.gains.F),
-        (designed.gains.S, given.gains.S),
+        (designed.design.gains.K, given.design.gains.K),
+        (designed.design.gains.Q, given.design.gains.Q),
+        (designed.design.gains.F, given.design.gains.F),
+        (designed.design.gains.S, given.design.gains.S),
     ]:
         np.testing.assert_array_equal(a, b)
-    assert designed.gains.alpha == given.gains.alpha
+    assert designed.design.gains.alpha == given.design.gains.alpha
     one, two = fk.simulate(designed).dataset, fk.simulate(given).dataset
     for var in one.data_vars:
         np.testing.assert_array_equal(one[var].values, two[var].values, err_msg=var)

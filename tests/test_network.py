@@ -97,8 +97,8 @@ def test_interval_without_spanning_tree_is_reported_exactly():
     # 3 and 5 hear nobody; the cycle 6 -> 7 -> 8 -> 6 is fed only by 5, so it is cut off too
     expected = [{"start": 2.0, "end": 4.0, "cut_off": [3, 5, 6, 7, 8]}]
     # before the run (check) ...
-    assert [c.to_dict() for c in plan.diagnostics.no_spanning_tree] == expected
-    assert any("followers [3, 5, 6, 7, 8] are cut off" in w for w in plan.diagnostics.warnings)
+    assert [c.to_dict() for c in plan.design.diagnostics.no_spanning_tree] == expected
+    assert any("followers [3, 5, 6, 7, 8] are cut off" in w for w in plan.design.diagnostics.warnings)
     # ... and after it (metrics.json)
     m = evaluate(simulate(plan))
     assert m.to_dict()["network"]["no_spanning_tree_intervals"] == expected
@@ -108,7 +108,7 @@ def test_agent_failure_and_link_cut_are_reported():
     d = _short_ex1(3.0)
     d["network"] = {"faults": [{"time": 1.0, "agent": 4}, {"time": 2.0, "link": [0, 1]}]}
     plan = _plan(d)
-    got = [c.to_dict() for c in plan.diagnostics.no_spanning_tree]
+    got = [c.to_dict() for c in plan.design.diagnostics.no_spanning_tree]
     # agent 4 feeds 5 (and 5 feeds 6, 7, 8 only through the ring): from 1 s, 5..8 are cut off;
     # 3 -> 5 keeps 5 reachable in the ch4-ex1 graph, so compute the expectation from the graph itself
     from formationkit.graphs import Topology

@@ -16,12 +16,11 @@ import pytest
 import xarray as xr
 
 from conftest import builtin_dict
+from formationkit.enums import MissionKind
 from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
 from formationkit.scenarios.schema import Network
 from formationkit.sim.simulate import simulate
 from formationkit.synthesis.plan import design, scenario_key, with_network
-from formationkit.synthesis.space import SpacePlan
-from formationkit.synthesis.uav_ugv import UavUgvPlan
 
 
 def _short(name: str, t_end: float, **network) -> object:
@@ -49,30 +48,31 @@ def test_every_builtin_plan_pickles(name):
     assert [(g.name, g.kind, g.nodes.tolist()) for g in copy.team] == [
         (g.name, g.kind, g.nodes.tolist()) for g in plan.team
     ]
-    if isinstance(plan, SpacePlan):
+    assert type(copy) is type(plan)
+    if plan.mission is MissionKind.SPACE_CURVE:
         np.testing.assert_array_equal(copy.law.H.planar.chebyshev, plan.law.H.planar.chebyshev)
         delta = np.linspace(0, 6, 7)
         for t in (0.0, 3.3, 12.0):  # the moving curve is rebuilt alike
             np.testing.assert_array_equal(
-                copy.law.curve_points(t, delta, copy.curve), plan.law.curve_points(t, delta, plan.curve)
+                copy.law.curve_points(t, delta, copy.design.curve), plan.law.curve_points(t, delta, plan.design.curve)
             )
         return
-    if isinstance(plan, UavUgvPlan):
+    if plan.mission is MissionKind.UAV_UGV:
         np.testing.assert_array_equal(copy.law.H.chebyshev, plan.law.H.chebyshev)
         for t in (0.0, 3.3, 12.0, 19.5):  # the path and the moving shape are rebuilt alike
-            np.testing.assert_array_equal(copy.path.references(t), plan.path.references(t))
+            np.testing.assert_array_equal(copy.design.path.references(t), plan.design.path.references(t))
             np.testing.assert_array_equal(
                 copy.law.shape.offsets_dt2(np.linspace(0, 6, 7), t), plan.law.shape.offsets_dt2(np.linspace(0, 6, 7), t)
             )
         return
     for field in ("K", "F", "Q"):
-        np.testing.assert_array_equal(getattr(copy.gains, field), getattr(plan.gains, field))
+        np.testing.assert_array_equal(getattr(copy.design.gains, field), getattr(plan.design.gains, field))
     # the compiled expressions are rebuilt and give the same values
     for t in (0.0, 7.3, 31.0):
-        for a, b in zip(copy.formation.evaluate(t), plan.formation.evaluate(t)):
+        for a, b in zip(copy.design.formation.evaluate(t), plan.design.formation.evaluate(t)):
             np.testing.assert_array_equal(a, b)
-        if plan.leader_input is not None:
-            np.testing.assert_array_equal(copy.leader_input(t), plan.leader_input(t))
+        if plan.design.leader_input is not None:
+            np.testing.assert_array_equal(copy.design.leader_input(t), plan.design.leader_input(t))
 
 
 def test_a_pickled_plan_simulates_like_the_original(stateful_plans):
@@ -128,6 +128,6 @@ def test_the_content_key_follows_the_resolved_scenario():
 def test_with_network_swaps_the_network_and_keeps_the_gains():
     plan = design(load_scenario("ch4-ex1"))
     delayed = with_network(plan, Network.model_validate({"output_delay": [{"start": 0.0, "delay": 0.1}]}))
-    assert delayed.gains is plan.gains and delayed.network.output_delay is not None
+    assert delayed.design.gains is plan.design.gains and delayed.network.output_delay is not None
     assert delayed.key != plan.key and plan.network is None
     assert with_network(delayed, None).key == plan.key

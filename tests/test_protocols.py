@@ -117,7 +117,9 @@ def test_leader_input_protocol_tracks_and_the_printed_sign_does_not():
     good = evaluate(simulate(plan)).summary["output_error_final_max"]
     from dataclasses import replace
 
-    printed = replace(plan, protocol=_PrintedSign(plan.protocol.gains, S=plan.gains.S, alpha=plan.gains.alpha))
+    printed = replace(
+        plan, protocol=_PrintedSign(plan.protocol.gains, S=plan.design.gains.S, alpha=plan.design.gains.alpha)
+    )
     bad = evaluate(simulate(printed)).summary["output_error_final_max"]
     assert good < 0.05
     assert bad > 0.2
@@ -129,7 +131,7 @@ def test_leader_input_without_compensation_leaves_an_error():
     d = _leader_input_case()
     d["protocol"] = {"kind": "observer", "c0": "1 + 1.5*eta"}
     plan = _plan(d)
-    assert plan.diagnostics.warnings, "a non-zero leader input with (4.34) must be warned about"
+    assert plan.design.diagnostics.warnings, "a non-zero leader input with (4.34) must be warned about"
     assert evaluate(simulate(plan)).summary["output_error_final_max"] > 0.05
 
 

@@ -115,8 +115,8 @@ def test_alpha_covers_the_xy_part_of_the_target_input():
     plan = design(parse_scenario(builtin_dict("ch4-ex2"), source="test"))
     t = np.linspace(0, 45, 100001)
     xy = np.hypot(2 / 50, 3 / 50 - np.exp(-0.2 * t) / 10)
-    assert plan.diagnostics.leader_input_bound == pytest.approx(xy.max(), abs=1e-6)
-    assert plan.gains.alpha >= plan.diagnostics.leader_input_bound
+    assert plan.design.diagnostics.leader_input_bound == pytest.approx(xy.max(), abs=1e-6)
+    assert plan.design.gains.alpha >= plan.design.diagnostics.leader_input_bound
 
 
 def test_the_thesis_exact_example_2_uses_the_printed_gains_and_tracks(tmp_path):

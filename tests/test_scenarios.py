@@ -62,16 +62,16 @@ def test_builtin_loads_and_designs(name):
     if sc.mission is not None:  # chapters 2 and 3: tests/test_ch2_mission.py, test_ch3_space.py
         assert plan.to_dict()["mission"] == sc.mission.kind and plan.key
         return
-    n = plan.agent.n
-    assert plan.gains.K.shape == (plan.agent.p, n)
-    assert plan.gains.F.shape == (n, plan.agent.q)
+    n = plan.design.agent.n
+    assert plan.design.gains.K.shape == (plan.design.agent.p, n)
+    assert plan.design.gains.F.shape == (n, plan.design.agent.q)
     # A + BK and A + FC are Hurwitz, LMI (4.41) holds strictly.
-    assert np.all(np.real(plan.diagnostics.closed_loop_eigenvalues) < 0)
-    assert np.all(np.real(plan.diagnostics.observer_eigenvalues) < 0)
-    assert plan.diagnostics.lmi_4_41["max_eig_W"] < 0
-    assert plan.diagnostics.lmi_4_41["min_eig_Q"] > 0
-    np.testing.assert_allclose(plan.gains.P @ plan.gains.Q, np.eye(n), atol=1e-8)
-    assert plan.topology_report.to_dict()["spanning_tree"] is True
+    assert np.all(np.real(plan.design.diagnostics.closed_loop_eigenvalues) < 0)
+    assert np.all(np.real(plan.design.diagnostics.observer_eigenvalues) < 0)
+    assert plan.design.diagnostics.lmi_4_41["max_eig_W"] < 0
+    assert plan.design.diagnostics.lmi_4_41["min_eig_Q"] > 0
+    np.testing.assert_allclose(plan.design.gains.P @ plan.design.gains.Q, np.eye(n), atol=1e-8)
+    assert plan.design.topology_report.to_dict()["spanning_tree"] is True
     # the plan serializes (what `check --json` prints)
     d = plan.to_dict()
     assert d["scenario"] == name
@@ -80,11 +80,13 @@ def test_builtin_loads_and_designs(name):
 
 def test_ch4_ex1_matches_thesis_gain():
     plan = design(load_scenario("ch4-ex1"))
-    np.testing.assert_allclose(plan.gains.K, THESIS_K, atol=1e-9)
+    np.testing.assert_allclose(plan.design.gains.K, THESIS_K, atol=1e-9)
     np.testing.assert_allclose(
-        np.sort(np.linalg.eigvals(EX1_A + plan.agent.B @ plan.gains.K).real), [-2.5, -1.5, -1.5], atol=1e-6
+        np.sort(np.linalg.eigvals(EX1_A + plan.design.agent.B @ plan.design.gains.K).real),
+        [-2.5, -1.5, -1.5],
+        atol=1e-6,
     )
-    assert plan.gains.S is None and plan.gains.alpha is None
+    assert plan.design.gains.S is None and plan.design.gains.alpha is None
     assert plan.topology.n_followers == 8
 
 

@@ -244,7 +244,7 @@ def test_runs_that_share_a_batch_key_go_through_simulate_ensemble(tmp_path, monk
     calls = []
     fake = types.ModuleType(runs_module.ENSEMBLE_MODULE)
     fake.__spec__ = importlib.machinery.ModuleSpec(runs_module.ENSEMBLE_MODULE, None)
-    fake.batch_key = lambda plan: None if plan.scenario.protocol.c0 == 0.5 else plan.agent.n
+    fake.batch_key = lambda plan: None if plan.scenario.protocol.c0 == 0.5 else plan.design.agent.n
     fake.simulate_ensemble = lambda plans: calls.append(len(plans)) or [simulate(p) for p in plans]
     spec = resolved(
         write(

@@ -62,7 +62,7 @@ def builtin_document(name: str) -> dict:
 
 def design_record(plan) -> dict:
     """What a design decided: the gains, ``G`` and ``lambda_0``, the LMI margins and objectives."""
-    g, report, diag = plan.gains, plan.topology_report, plan.diagnostics
+    g, report, diag = plan.design.gains, plan.design.topology_report, plan.design.diagnostics
     return {
         "gains": {
             "K": g.K.tolist(),

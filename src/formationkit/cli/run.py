@@ -68,7 +68,7 @@ def _print_uav_ugv(plan) -> None:
     out.print("  Assumption 1 every robot hears the leader ... [green]ok[/]")
     out.print("  Assumption 5 gamma > disturbance bound ..... [green]ok[/]")
     out.print(
-        f"  shape: {plan.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
+        f"  shape: {plan.design.efd.n_harmonics} harmonics, implicit degree {d['implicit']['degree']}, "
         f"max |H| on the curve {d['implicit']['curve_residual']:.2e}"
     )
     g = d["gains"]

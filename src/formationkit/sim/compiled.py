@@ -124,7 +124,7 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
         return "the [network] table has effects (schedule, range, delay, loss, noise or input delay)"
     if protocol_mode(plan.protocol) is None:
         return f"protocol {plan.protocol.equation} of type {type(plan.protocol).__name__} has no kernel"
-    if plan.leader_input is not None and len(plan.leader_input) != plan.agent.p:
+    if plan.design.leader_input is not None and len(plan.design.leader_input) != plan.design.agent.p:
         return "the leader input has entries beyond the model's p"
     return None
 

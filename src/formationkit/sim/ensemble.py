@@ -44,7 +44,7 @@ def batch_key(plan) -> Hashable | None:
 
     Parameters
     ----------
-    plan : Plan, UavUgvPlan or SpacePlan
+    plan : Plan
 
     Returns
     -------
@@ -52,7 +52,7 @@ def batch_key(plan) -> Hashable | None:
     """
     if plan.scenario.mission_kind is not MissionKind.TVF or not uses_compiled(plan):
         return None
-    a = plan.agent
+    a = plan.design.agent
     proto = plan.protocol
     s = plan.settings
     n_edges = plan.topology.n_edges if proto.edge_fields else 0
@@ -80,7 +80,7 @@ def _record_floats(plan: Plan) -> int:
     """Floats of one run's saved states and inputs."""
     n_saves = plan.settings.save_times.size
     n_nodes = plan.topology.n_nodes
-    a = plan.agent
+    a = plan.design.agent
     width = sum(f.size for f in plan.protocol.fields)
     size = (plan.team[0].plant.n_states + width) * n_nodes + (plan.topology.n_edges if plan.protocol.edge_fields else 0)
     return n_saves * (size + a.p * n_nodes)
@@ -95,7 +95,7 @@ def simulate_ensemble(plans: Sequence, progress: Callable[[int, int], None] | No
 
     Parameters
     ----------
-    plans : sequence of Plan (or UavUgvPlan, SpacePlan)
+    plans : sequence of Plan
     progress : callable, optional
         Called as ``progress(done, total)`` with the number of runs finished whenever some finish.
 

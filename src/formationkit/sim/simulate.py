@@ -9,8 +9,6 @@ import numpy as np
 from ..enums import MissionKind
 from ..network.accounting import exchange_per_step, network_report
 from ..synthesis.plan import Plan
-from ..synthesis.space import SpacePlan
-from ..synthesis.uav_ugv import UavUgvPlan
 from .engine import Recording, integrate
 from .runtime import Runtime
 from .space import SpaceLoop
@@ -34,7 +32,7 @@ def build_runtime(plan, rng: np.random.Generator | None = None) -> tuple[Runtime
 
 
 def simulate(
-    plan: Plan | UavUgvPlan | SpacePlan,
+    plan: Plan,
     *,
     rng: np.random.Generator | None = None,
     progress: Callable[[float], None] | None = None,

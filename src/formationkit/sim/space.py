@@ -16,7 +16,7 @@ import numpy as np
 
 from ..network.rules import NearestLinks
 from ..shapes.geometry import distance_to_closed_curve
-from ..synthesis.space import SpacePlan
+from ..synthesis.specs import Plan
 from .engine import Recording
 from .runtime import Evaluation, Runtime
 
@@ -35,7 +35,7 @@ class SpaceLoop:
 
     Parameters
     ----------
-    plan : SpacePlan
+    plan : Plan
     """
 
     stepped = True
@@ -43,7 +43,7 @@ class SpaceLoop:
     discontinuity = ""
     ungrouped = ("virtual", "centre")
 
-    def __init__(self, plan: SpacePlan) -> None:
+    def __init__(self, plan: Plan) -> None:
         self.plan = plan
         self.law = plan.law
         (self.group,) = plan.team
@@ -128,9 +128,11 @@ class SpaceLoop:
             "u_coordination": nodes(u_coo),
             "reference": nodes(P),
             "distance_to_curve": nodes(
-                distance_to_closed_curve(pos.T, self.law.curve_points(t, _DENSE, self.plan.curve).T)[None, :]
+                distance_to_closed_curve(pos.T, self.law.curve_points(t, _DENSE, self.plan.design.curve).T)[None, :]
             ),
-            "curve": self.law.curve_points(t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False), self.plan.curve),
+            "curve": self.law.curve_points(
+                t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False), self.plan.design.curve
+            ),
         }
         records = self.plant.records(t, V, applied)
         for name, values in records.items():

@@ -32,10 +32,10 @@ class TvfLoop:
 
     def __init__(self, plan) -> None:
         self.plan = plan
-        self.agent = a = plan.agent
-        self.formation = plan.formation
+        self.agent = a = plan.design.agent
+        self.formation = plan.design.formation
         self.protocol = proto = plan.protocol
-        self.leader_input = plan.leader_input
+        self.leader_input = plan.design.leader_input
         self.n_nodes = plan.topology.n_nodes
         self._Bpinv = np.linalg.pinv(a.B)
         self._zero_u0 = np.zeros(a.p)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..shapes.deployment import deployment_velocity
-from ..synthesis.uav_ugv import UavUgvPlan
+from ..synthesis.specs import Plan
 from .engine import Recording
 from .runtime import Evaluation, Runtime
 
@@ -51,7 +51,7 @@ class UavUgvLoop:
 
     Parameters
     ----------
-    plan : UavUgvPlan
+    plan : Plan
     """
 
     link_rule = None
@@ -59,7 +59,7 @@ class UavUgvLoop:
     ungrouped = ("virtual", "virtual")
     discontinuity = "the robots' torque law (2.45) with its sign term"
 
-    def __init__(self, plan: UavUgvPlan) -> None:
+    def __init__(self, plan: Plan) -> None:
         self.plan = plan
         self.law = plan.law
         self.leader_group, self.robot_group = plan.team
@@ -219,7 +219,7 @@ class UavUgvLoop:
             c, s_ = np.cos(b[2]), np.sin(b[2])
             curve = np.vstack([b[0] + c * o[0] - s_ * o[1], b[1] + s_ * o[0] + c * o[1]])
         else:
-            curve = self.plan.efd.points(grid).T
+            curve = self.plan.design.efd.points(grid).T
         out = {
             "pose": np.column_stack([b[:3], q]),
             "reference": np.column_stack([np.full(3, np.nan), ref]),

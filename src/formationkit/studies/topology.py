@@ -47,7 +47,7 @@ def random_graphs(n_followers: int, count: int, seed: int = 0, max_degree: float
 
 def topology_measures(plan, trajectory) -> dict:
     """Row columns of the topology studies: mean in-degree, leader links, ``G`` of Lemma 4.2, convergence rate."""
-    report, topo = plan.topology_report, plan.topology
+    report, topo = plan.design.topology_report, plan.topology
     g = np.asarray(report.G, float) if report.G is not None else None
     return {
         "mean_in_degree": topo.n_edges / topo.n_followers,
@@ -127,7 +127,7 @@ def delay_margin_study(
         rows.append(
             {
                 "graph": name,
-                "lambda0": plan.topology_report.lambda0,
+                "lambda0": plan.design.topology_report.lambda0,
                 "mean_in_degree": plan.topology.n_edges / n,
                 "settles": found["output_delay"] is not None,
                 "output_delay_margin": found["output_delay"],

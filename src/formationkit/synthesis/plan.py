@@ -18,9 +18,8 @@ from ..dynamics.linear import LinearAgent
 from ..enums import MissionKind
 from ..errors import AssumptionError, ScenarioError
 from ..expressions import ExpressionVector, time_limit, working_on
-from ..graphs import Topology, TopologyReport
+from ..graphs import TopologyReport
 from ..network.schedule import CutOffInterval
-from ..network.spec import NetworkSpec
 from ..protocols.common import ObserverGains
 from ..scenarios.schema import Network, Scenario
 from ..shapes.offsets import Formation, PhaseCompatibility, check_compatibility
@@ -49,11 +48,11 @@ from .checks import (
 from .gains import feedback_gain
 from .lmi import solve_observer_lmi, verify_observer_lmi
 from .protocols import ProtocolRequest, protocol_entry
-from .space import SpacePlan, design_space
-from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
-from .uav_ugv import UavUgvPlan, design_uav_ugv
+from .space import design_space
+from .specs import InitialStates, Plan, law_dict, scenario_key
+from .uav_ugv import design_uav_ugv
 
-__all__ = ["Gains", "Diagnostics", "Plan", "design", "with_network", "scenario_key"]
+__all__ = ["Gains", "Diagnostics", "Plan", "TvfDesign", "design", "with_network", "scenario_key"]
 
 
 @dataclass(frozen=True)
@@ -179,67 +178,47 @@ class Diagnostics:
 
 
 @dataclass(frozen=True, eq=False)
-class Plan:
-    """A checked design, ready to simulate: pure data (the analogue of SciPy's ``place_poles`` result).
+class TvfDesign:
+    """What chapter 4's design produces besides the law: the plan's :attr:`~Plan.design` for a ``tvf`` mission.
 
     Attributes
     ----------
-    scenario : Scenario
-    key : str
-        :func:`scenario_key` of ``scenario``: equal keys, equal plans.
     agent : LinearAgent
         The linear model (4.4) every plant exposes and the protocol is designed for.
-    team : tuple of GroupSpec
-        The vehicle groups, sorted by their first node (the leader's group first).
-    topology : Topology
     topology_report : TopologyReport
     formation : Formation
-    protocol : Protocol
     leader_input : ExpressionVector or None
         ``u_0(t)``; None for zero.
-    network : NetworkSpec or None
-        None for the perfect network of chapter 4.
     gains : Gains
     diagnostics : Diagnostics
-    settings : SimulationSettings
-    initial : InitialStates
     """
 
-    scenario: Scenario
-    key: str
     agent: LinearAgent
-    team: tuple[GroupSpec, ...]
-    topology: Topology
     topology_report: TopologyReport
     formation: Formation
-    protocol: object
     leader_input: ExpressionVector | None
-    network: NetworkSpec | None
     gains: Gains
     diagnostics: Diagnostics
-    settings: SimulationSettings
-    initial: InitialStates
 
-    def to_dict(self) -> dict:
-        """Everything ``formationkit check --json`` prints (and ``plan.json`` holds)."""
-        p = self.protocol
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return self.diagnostics.warnings
+
+    def to_dict(self, plan: Plan) -> dict:
+        p = plan.law
         return {
-            "scenario": self.scenario.name,
-            "key": self.key,
-            "mission": self.scenario.mission_kind.value,
-            "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
             "protocol": {
-                "kind": str(self.scenario.protocol.kind),
+                "kind": str(plan.scenario.protocol.kind),
                 "equation": p.equation,
                 "output_only": not p.uses_state,
-                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in p.messages],
+                "messages": law_dict(p)["messages"],
             },
             "gains": self.gains.to_dict(),
             "diagnostics": self.diagnostics.to_dict(),
             "topology": {
                 **self.topology_report.to_dict(),
-                "followers": self.topology.n_followers,
-                "edges": self.topology.n_edges,
+                "followers": plan.topology.n_followers,
+                "edges": plan.topology.n_edges,
             },
         }
 
@@ -276,7 +255,7 @@ def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | No
 
 
 # ---------------------------------------------------------------------- design
-def design(scenario: Scenario) -> Plan | UavUgvPlan | SpacePlan:
+def design(scenario: Scenario) -> Plan:
     """Check the assumptions of the chosen protocol's theorem and design its gains.
 
     Steps: the team's plants and their common model, PBH tests (Assumptions
@@ -285,9 +264,9 @@ def design(scenario: Scenario) -> Plan | UavUgvPlan | SpacePlan:
     ``K``; LMI (4.41) giving ``Q``, ``F``; the protocol's extra design (LMI
     (4.59) and ``alpha >= sup ||u_0||`` for (4.56), Assumption 4.25); the network.
 
-    A scenario with a ``[mission]`` gives a :class:`~formationkit.synthesis.uav_ugv.UavUgvPlan`
-    (chapter 2) or, with ``kind = "space-curve"``, a :class:`~formationkit.synthesis.space.SpacePlan`
-    (chapter 3) instead.
+    A scenario with a ``[mission]`` is designed by chapter 2's rules
+    (:func:`~formationkit.synthesis.uav_ugv.design_uav_ugv`) or, with ``kind = "space-curve"``, chapter 3's
+    (:func:`~formationkit.synthesis.space.design_space`); every chapter returns a :class:`Plan`.
 
     Every expression of the scenario is evaluated on its domain (the run's time grid, every
     follower) and the recording's size is checked against the memory budget
@@ -301,8 +280,10 @@ def design(scenario: Scenario) -> Plan | UavUgvPlan | SpacePlan:
 
     Returns
     -------
-    Plan or UavUgvPlan or SpacePlan
-        The checked design: :class:`Plan` for chapter 4, a mission plan for chapters 2 and 3.
+    Plan
+        The checked design; its :attr:`~Plan.design` holds what the chapter's design produced
+        (:class:`TvfDesign`, :class:`~formationkit.synthesis.uav_ugv.UavUgvDesign`,
+        :class:`~formationkit.synthesis.space.SpaceDesign`).
 
     Raises
     ------
@@ -392,22 +373,17 @@ def _design(scenario: Scenario) -> Plan:
     return Plan(
         scenario,
         scenario_key(scenario),
-        agent,
         team,
         topology,
-        report,
-        formation,
         protocol,
-        u0,
         network,
-        gains,
-        diagnostics,
         settings,
         initial,
+        TvfDesign(agent, report, formation, u0, gains, diagnostics),
     )
 
 
-DESIGNS: dict[MissionKind, Callable[[Scenario], Plan | UavUgvPlan | SpacePlan]] = {
+DESIGNS: dict[MissionKind, Callable[[Scenario], Plan]] = {
     MissionKind.TVF: _design,
     MissionKind.UAV_UGV: design_uav_ugv,
     MissionKind.SPACE_CURVE: design_space,
@@ -442,12 +418,13 @@ def with_network(plan: Plan, network: Network | None) -> Plan:
     """
     scenario = plan.scenario.model_copy(update={"network": network})
     spec, cut_off = build_network(scenario, plan.topology, plan.protocol, plan.settings)
-    kept = tuple(
-        w
-        for w in plan.diagnostics.warnings
-        if w not in _cut_off_warnings(plan.diagnostics.no_spanning_tree, plan.scenario.network)
+    old = plan.design.diagnostics
+    kept = tuple(w for w in old.warnings if w not in _cut_off_warnings(old.no_spanning_tree, plan.scenario.network))
+    diagnostics = replace(old, no_spanning_tree=cut_off, warnings=kept + tuple(_cut_off_warnings(cut_off, network)))
+    return replace(
+        plan,
+        scenario=scenario,
+        key=scenario_key(scenario),
+        network=spec,
+        design=replace(plan.design, diagnostics=diagnostics),
     )
-    diagnostics = replace(
-        plan.diagnostics, no_spanning_tree=cut_off, warnings=kept + tuple(_cut_off_warnings(cut_off, network))
-    )
-    return replace(plan, scenario=scenario, key=scenario_key(scenario), network=spec, diagnostics=diagnostics)

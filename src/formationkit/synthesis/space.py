@@ -17,8 +17,6 @@ from scipy.spatial import cKDTree
 from ..enums import Integrator
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector
-from ..graphs import Topology
-from ..network.spec import NetworkSpec
 from ..plants.registry import PointContext, capable_entry, point_kinds
 from ..protocols.space_deployment import CurveFrame, SpaceDeploymentLaw, Spring
 from ..scenarios.schema import Scenario
@@ -37,9 +35,9 @@ from .checks import (
     recording_floats_per_sample,
     require_finite_flow,
 )
-from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
+from .specs import GroupSpec, InitialStates, Plan, law_dict, scenario_key
 
-__all__ = ["SpacePlan", "design_space"]
+__all__ = ["SpaceDesign", "design_space"]
 
 #: The ``[network]`` entries a chapter-3 deployment refuses, and why.
 NETWORK_UNSUPPORTED = {
@@ -53,52 +51,26 @@ NETWORK_UNSUPPORTED = {
 
 
 @dataclass(frozen=True, eq=False)
-class SpacePlan:
-    """A checked chapter-3 deployment (pure data).
+class SpaceDesign:
+    """What chapter 3's design produces besides the law: the plan's :attr:`~formationkit.synthesis.specs.Plan.design`
+    for a ``space-curve`` mission.
 
     Attributes
     ----------
-    scenario, key
-    team : (GroupSpec,)
-        The robots (nodes 1..N), holonomic or quadrotors; node 0 is the virtual leader, the curve's centre.
-    topology : Topology
-        The shape broadcast (0 -> every robot); neighbour links follow distances during the run.
-    law : SpaceDeploymentLaw
     curve : PlanarEFD3D
     planarity_residual : float
         Third over first singular value of the coefficient vectors (0 for an exactly planar curve).
-    settings, initial, warnings
-    network : NetworkSpec or None
-        Delay, loss and noise on the neighbours' positions (``[network]``); None for a perfect network.
+    warnings : tuple of str
     """
 
-    scenario: Scenario
-    key: str
-    team: tuple[GroupSpec, ...]
-    topology: Topology
-    law: SpaceDeploymentLaw
     curve: PlanarEFD3D
     planarity_residual: float
-    settings: SimulationSettings
-    initial: InitialStates
     warnings: tuple[str, ...]
-    network: NetworkSpec | None = None
 
-    @property
-    def protocol(self) -> SpaceDeploymentLaw:
-        return self.law
-
-    def to_dict(self) -> dict:
-        law = self.law
+    def to_dict(self, plan: Plan) -> dict:
+        law = plan.law
         return {
-            "scenario": self.scenario.name,
-            "key": self.key,
-            "mission": self.scenario.mission_kind.value,
-            "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
-            "protocol": {
-                "equation": law.equation,
-                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in law.messages],
-            },
+            "protocol": law_dict(law),
             "gains": {
                 "lambda1": law.lambda1,
                 "lambda2": law.lambda2,
@@ -160,7 +132,7 @@ def _frame(scenario: Scenario) -> tuple[CurveFrame, bool]:
     return CurveFrame(center, None if spin.is_constant and not np.any(spin(0.0)) else spin), m.feedforward
 
 
-def design_space(scenario: Scenario) -> SpacePlan:
+def design_space(scenario: Scenario) -> Plan:
     """Check a chapter-3 scenario and build its plan (see the module docstring).
 
     Raises
@@ -233,18 +205,16 @@ def design_space(scenario: Scenario) -> SpacePlan:
     initial = InitialStates(
         np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     )
-    return SpacePlan(
+    return Plan(
         scenario,
         scenario_key(scenario),
         team,
         topology,
         law,
-        curve,
-        residual,
+        network,
         settings,
         initial,
-        tuple(warnings),
-        network,
+        SpaceDesign(curve, residual, tuple(warnings)),
     )
 
 

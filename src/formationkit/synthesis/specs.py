@@ -1,4 +1,5 @@
-"""The designed parts of a plan that are not gains: settings, the team's groups, initial states.
+"""The plan every chapter's design returns, and its parts that are not gains: settings, the team's groups,
+initial states.
 
 Everything here is immutable data (frozen dataclasses of numbers, arrays,
 expressions and plant parameters): a plan pickles, ships to worker processes
@@ -18,7 +19,7 @@ from ..errors import SimulationError
 from ..expressions import ExpressionVector
 from ..plants.base import Plant
 
-__all__ = ["SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates", "scenario_key"]
+__all__ = ["Plan", "SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates", "scenario_key", "law_dict"]
 
 
 def scenario_key(scenario) -> str:
@@ -152,3 +153,78 @@ class InitialStates:
     leader: np.ndarray
     followers: tuple[ExpressionVector | ExplicitStates | None, ...]
     coupling: ExpressionVector
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A checked design, ready to simulate, in any chapter: pure data (the analogue of SciPy's
+    ``place_poles`` result).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    key : str
+        :func:`scenario_key` of ``scenario``: equal keys, equal plans.
+    team : tuple of GroupSpec
+        The vehicle groups, sorted by their first node.
+    topology : Topology
+        The scenario's graph (chapter 2: who hears the leader's broadcast; chapter 3: the shape
+        broadcast, the neighbour links following distances during the run).
+    law
+        The control law: a protocol of chapter 4 ((4.25), (4.34), (4.56)), chapter 2's
+        :class:`~formationkit.protocols.uav_ugv.UavUgvLaw` or chapter 3's
+        :class:`~formationkit.protocols.space_deployment.SpaceDeploymentLaw`.
+    network : NetworkSpec or None
+        The designed ``[network]`` table; None for a perfect network.
+    settings : SimulationSettings
+    initial : InitialStates
+    design
+        What the chapter's design produced besides: ``TvfDesign`` (the linear model (4.4), the graph's
+        report, the formation, the leader's input, the gains and their diagnostics), ``UavUgvDesign``
+        (the leader's path, the task-1 curve, the path's jumps) or ``SpaceDesign`` (the planar curve in
+        space and its planarity residual).
+    """
+
+    scenario: object
+    key: str
+    team: tuple[GroupSpec, ...]
+    topology: object
+    law: object
+    network: object
+    settings: SimulationSettings
+    initial: InitialStates
+    design: object
+
+    @property
+    def protocol(self):
+        """The law, by chapter 4's name for it."""
+        return self.law
+
+    @property
+    def mission(self):
+        """The :class:`~formationkit.enums.MissionKind` of the scenario."""
+        return self.scenario.mission_kind
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What the design warns about (it still runs)."""
+        return tuple(self.design.warnings)
+
+    def to_dict(self) -> dict:
+        """Everything ``formationkit check --json`` prints (and ``plan.json`` holds): the scenario, key,
+        mission and team, then the chapter's design."""
+        return {
+            "scenario": self.scenario.name,
+            "key": self.key,
+            "mission": self.mission.value,
+            "team": [{"name": g.name, "kind": g.kind, "nodes": g.nodes.tolist()} for g in self.team],
+            **self.design.to_dict(self),
+        }
+
+
+def law_dict(law) -> dict:
+    """A law's equation and declared messages, for ``plan.json``."""
+    return {
+        "equation": law.equation,
+        "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in law.messages],
+    }

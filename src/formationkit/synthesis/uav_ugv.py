@@ -21,8 +21,6 @@ from ..controllers.path import PathJump, PiecewisePath
 from ..controllers.unicycle import TrackingGains
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector, working_on
-from ..graphs import Topology
-from ..network.spec import NetworkSpec
 from ..plants.registry import PathContext, PlantContext, capable_entry, kinds_with
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
@@ -42,9 +40,9 @@ from .checks import (
     recording_floats_per_sample,
     require_finite_flow,
 )
-from .specs import GroupSpec, InitialStates, SimulationSettings, scenario_key
+from .specs import GroupSpec, InitialStates, Plan, SimulationSettings, law_dict, scenario_key
 
-__all__ = ["UavUgvPlan", "design_uav_ugv"]
+__all__ = ["UavUgvDesign", "design_uav_ugv"]
 
 _BROADCAST = "chapter 2's robots hear the leader's broadcast at every step (Assumption 1)"
 #: The ``[network]`` entries a chapter-2 mission refuses, and why.
@@ -59,69 +57,41 @@ NETWORK_UNSUPPORTED = {
 
 
 @dataclass(frozen=True, eq=False)
-class UavUgvPlan:
-    """A checked chapter-2 mission, ready to simulate (pure data).
+class UavUgvDesign:
+    """What chapter 2's design produces besides the law: the plan's :attr:`~formationkit.synthesis.specs.Plan.design`
+    for a ``uav-ugv`` mission.
 
     Attributes
     ----------
-    scenario : Scenario
-    key : str
-    team : (GroupSpec, GroupSpec)
-        The leader (node 0, a quadrotor on its path) and the robots (nodes 1..N).
-    topology : Topology
-        Who hears the leader's broadcast.
-    law : UavUgvLaw
     path : PiecewisePath
+        The leader's reference path.
     efd : EFD
         The task-1 curve (world coordinates).
-    settings : SimulationSettings
-    initial : InitialStates
     path_jumps : tuple of PathJump
     warnings : tuple of str
-    network : NetworkSpec or None
-        Delay and loss on the leader's broadcast (``[network]``); None for a perfect broadcast.
     """
 
-    scenario: Scenario
-    key: str
-    team: tuple[GroupSpec, ...]
-    topology: Topology
-    law: UavUgvLaw
     path: PiecewisePath
     efd: EFD
-    settings: SimulationSettings
-    initial: InitialStates
     path_jumps: tuple[PathJump, ...]
     warnings: tuple[str, ...]
-    network: NetworkSpec | None = None
 
-    @property
-    def protocol(self) -> UavUgvLaw:
-        return self.law
-
-    def to_dict(self) -> dict:
-        """``plan.json`` / ``check --json``."""
-        g = self.law.gains
+    def to_dict(self, plan: Plan) -> dict:
+        law = plan.law
+        g = law.gains
         return {
-            "scenario": self.scenario.name,
-            "key": self.key,
-            "mission": self.scenario.mission_kind.value,
-            "team": [{"name": t.name, "kind": t.kind, "nodes": t.nodes.tolist()} for t in self.team],
-            "protocol": {
-                "equation": self.law.equation,
-                "messages": [{"name": m.name, "floats": m.size, "content": m.description} for m in self.law.messages],
-            },
+            "protocol": law_dict(law),
             "gains": {
                 "Kx": g.Kx,
                 "Ky": g.Ky,
                 "Ktheta": g.Ktheta,
                 "Kv": g.Kv,
-                "lambda1": self.law.lambda1,
-                "filter_time": self.law.filter_time,
-                "switch_time": self.law.switch_time,
+                "lambda1": law.lambda1,
+                "filter_time": law.filter_time,
+                "switch_time": law.switch_time,
             },
             "shape": self.efd.to_dict(),
-            "implicit": {"degree": self.law.H.degree, "curve_residual": curve_residual(self.law.H, self.efd)},
+            "implicit": {"degree": law.H.degree, "curve_residual": curve_residual(law.H, self.efd)},
             "diagnostics": {"path_jumps": [j.to_dict() for j in self.path_jumps], "warnings": list(self.warnings)},
         }
 
@@ -216,7 +186,7 @@ def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: f
     return ends, curve.query(ends.T)[0]
 
 
-def design_uav_ugv(scenario: Scenario) -> UavUgvPlan:
+def design_uav_ugv(scenario: Scenario) -> Plan:
     """Check a chapter-2 scenario and build its plan.
 
     Raises
@@ -359,17 +329,14 @@ def design_uav_ugv(scenario: Scenario) -> UavUgvPlan:
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
     network = build_law_network(scenario, topology, law, settings, unsupported=NETWORK_UNSUPPORTED)
-    return UavUgvPlan(
+    return Plan(
         scenario,
         scenario_key(scenario),
         team,
         topology,
         law,
-        path,
-        efd,
+        network,
         settings,
         initial,
-        jumps,
-        tuple(warnings),
-        network,
+        UavUgvDesign(path, efd, jumps, tuple(warnings)),
     )
