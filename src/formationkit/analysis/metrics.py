@@ -9,6 +9,7 @@ import numpy as np
 import xarray as xr
 
 from ..enums import MissionKind
+from ..plants.linear import LINEAR
 from ..scenarios.schema import MetricsOptions
 from ..sim.trajectory import Trajectory
 from .run_metrics import MAX_SATURATION_FRACTION, MIN_DELIVERED_FRACTION, Metrics, degradation, run_metrics
@@ -165,7 +166,7 @@ def evaluate_tvf(trajectory: Trajectory, options: MetricsOptions) -> Metrics:
     effort = _trapezoid(np.sum(u**2, axis=-1), t)
     finished = trajectory.status.status.value == "finished"
     c_final, settled = _coupling(ds, t, options.coupling_rtol, finished)
-    kinds = ds["kind"].values[1:] if "kind" in ds.coords else ["linear"] * ey.shape[1]
+    kinds = ds["kind"].values[1:] if "kind" in ds.coords else [LINEAR] * ey.shape[1]  # runs written before kinds
     followers = []
     for k in range(ey.shape[1]):
         followers.append(

@@ -15,11 +15,11 @@ from ..errors import ModelError, ScenarioError
 from ..registry import Registry
 from .base import Plant
 from .holonomic import build_holonomic_plant
-from .linear import build_linear_plant
+from .linear import LINEAR, build_linear_plant
 from .quadrotor import build_particle_quadrotor_plant, build_path_quadrotor_plant, build_quadrotor_plant
 from .rotorpy import rotorpy_plant
 from .unicycle import build_unicycle_plant
-from .virtual import build_virtual_leader
+from .virtual import VIRTUAL, build_virtual_leader
 
 __all__ = [
     "PlantContext",
@@ -128,6 +128,10 @@ class PlantEntry:
         leader on its path: a plant with ``broadcast(X, dX)`` (Assumption 2), ``vehicle_states`` (what its
         ``leader.x0`` holds, for messages) and ``accepts_acceleration_feedforward`` (Remark 2.8), whose
         input is an acceleration feed-forward ``(2, 1)``.  None: it cannot lead a chapter-2 mission.
+    positions : bool
+        The formation-level model (4.4) the kind exposes is the double integrator of positions [m] and
+        velocities [m/s] driven by accelerations [m/s^2] (figures then give SI units); False: the units
+        of the agent's own matrices, which formationkit does not know.
     """
 
     kind: str
@@ -136,6 +140,7 @@ class PlantEntry:
     build_point: Callable[[Mapping, PointContext], Plant] | None = None
     build_ground: Callable[[Mapping, PlantContext], Plant] | None = None
     build_path_leader: Callable[[Mapping, PathContext], Plant] | None = None
+    positions: bool = False
 
 
 _PLANTS: Registry[PlantEntry] = Registry("vehicle kind", "formationkit.plants.registry.register_plant")
@@ -241,7 +246,7 @@ def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
     )
 
 
-register_plant(PlantEntry("linear", build_linear_plant, "general linear agents (4.4) with A, B, C"))
+register_plant(PlantEntry(LINEAR, build_linear_plant, "general linear agents (4.4) with A, B, C"))
 register_plant(
     PlantEntry(
         "quadrotor",
@@ -251,6 +256,7 @@ register_plant(
         "RotorPy's Multirotor behind the same cascade",
         build_point=build_particle_quadrotor_plant,
         build_path_leader=build_path_quadrotor_plant,
+        positions=True,
     )
 )
 register_plant(
@@ -259,14 +265,16 @@ register_plant(
         None,
         "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)",
         build_ground=build_unicycle_plant,
+        positions=True,
     )
 )
 register_plant(
     PlantEntry(
-        "virtual",
+        VIRTUAL,
         None,
         "a virtual leader: a reference point moving exactly along chapter 2's path (the Robotino experiments)",
         build_path_leader=build_virtual_leader,
+        positions=True,
     )
 )
 register_plant(
@@ -275,5 +283,6 @@ register_plant(
         build_holonomic_plant,
         "holonomic point robots in space (3.4): p' = u",
         build_point=build_holonomic_plant,
+        positions=True,
     )
 )

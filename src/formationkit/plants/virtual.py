@@ -16,7 +16,11 @@ from ..controllers.path import PiecewisePath
 from ..errors import ModelError
 from .base import Signal, SignalRole
 
-__all__ = ["VirtualLeader", "build_virtual_leader"]
+__all__ = ["VirtualLeader", "build_virtual_leader", "VIRTUAL"]
+
+#: The kind name of a virtual node: chapter 2's virtual leader, and the label of nodes no vehicle
+#: group holds (chapter 3's curve centre).
+VIRTUAL = "virtual"
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..network.rules import NearestLinks
+from ..plants.virtual import VIRTUAL
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.specs import Plan
 from .engine import Recording
@@ -41,7 +42,7 @@ class SpaceLoop:
     stepped = True
     smooth = True
     discontinuity = ""
-    ungrouped = ("virtual", "centre")
+    ungrouped = (VIRTUAL, "centre")
 
     def __init__(self, plan: Plan) -> None:
         self.plan = plan

@@ -28,7 +28,7 @@ class TvfLoop:
     """
 
     link_rule = None
-    ungrouped = ("virtual", "virtual")
+    ungrouped = ("none", "none")  # every node is in a group
 
     def __init__(self, plan) -> None:
         self.plan = plan

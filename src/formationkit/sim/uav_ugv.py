@@ -56,7 +56,7 @@ class UavUgvLoop:
 
     link_rule = None
     stepped = True
-    ungrouped = ("virtual", "virtual")
+    ungrouped = ("none", "none")  # every node is in a group
     discontinuity = "the robots' torque law (2.45) with its sign term"
 
     def __init__(self, plan: Plan) -> None:

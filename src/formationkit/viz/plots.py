@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 from ..io.atomic import atomic_file
 from ..plants.base import SignalRole, declared_signals
+from ..plants.registry import plant_entry, registered_kinds
 from .positions import world_positions
 
 __all__ = ["plot_tvf_run", "plot_delay_margin", "declared_figures"]
@@ -62,15 +63,17 @@ def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
     return np.where(np.isfinite(a), a, np.nan)
 
 
-#: Vehicle kinds whose formation-level model (4.4) is the double integrator of positions [m] and
-#: velocities [m/s] driven by accelerations [m/s^2] (the feedback linearization (4.76) for quadrotors).
-PHYSICAL_KINDS = frozenset({"quadrotor", "holonomic", "unicycle", "rotorpy"})
+def _positions_model(kinds: set[str]) -> bool:
+    """Whether every kind's registry entry says its formation-level model is positions and velocities
+    (:attr:`~formationkit.plants.registry.PlantEntry.positions`); unknown kinds are not."""
+    known = set(registered_kinds())
+    return bool(kinds) and all(k in known and plant_entry(k, where="kind").positions for k in kinds)
 
 
 def _unit(ds: xr.Dataset, name: str, j: int | None = None) -> str:
     """The unit of component ``j`` of the model variable ``name`` (``x``, ``y``, ``u``, errors, observer states).
 
-    Teams of vehicles (:data:`PHYSICAL_KINDS`) expose a double integrator: the first half of a state are
+    Teams of vehicles whose registry entries say so (``positions``) expose a double integrator: the first half of a state are
     positions [m], the second velocities [m/s], outputs are positions [m] and inputs accelerations [m/s^2].
     A linear agent's units are those of its matrices A, B, C, which formationkit does not know: the
     variable's ``units`` attribute when it names one, else ``model units``.  A signal a plant declares
@@ -81,7 +84,7 @@ def _unit(ds: xr.Dataset, name: str, j: int | None = None) -> str:
         unit = str(attrs.get("units", ""))
         return "-" if unit in ("", "1") else unit
     kinds = set(map(str, ds["kind"].values)) if "kind" in ds.coords else set()
-    if kinds and kinds <= PHYSICAL_KINDS:
+    if _positions_model(kinds):
         if name in ("y", "output_error"):
             return "m"
         if name == "u":
