@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from conftest import builtin_dict
 from formationkit.cli import app
-from formationkit.scenarios.schema import Network
+from formationkit.scenarios.schema import NetworkTable
 from formationkit.studies.compare import protocol_variant
 from formationkit.studies.delay_margin import delay_network
 
@@ -53,7 +53,7 @@ def test_compare_protocols_json_counts_bytes(short_ex1):
 
 def test_delay_network_replaces_delays_only():
     d = builtin_dict("ch4-ex3-switching")
-    base = Network.model_validate(d["network"] | {"output_delay": [{"start": 1.0, "delay": 0.2}]})
+    base = NetworkTable.model_validate(d["network"] | {"output_delay": [{"start": 1.0, "delay": 0.2}]})
     v = delay_network(base, "input_delay", 0.1)
     assert [(s.start, s.delay) for s in v.input_delay] == [(0.0, 0.1)] and v.output_delay == []
     assert v.schedule == base.schedule, "the rest of the network is kept"

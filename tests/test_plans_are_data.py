@@ -18,7 +18,7 @@ import xarray as xr
 from conftest import builtin_dict
 from formationkit.enums import MissionKind
 from formationkit.scenarios.load import builtin_names, load_scenario, parse_scenario
-from formationkit.scenarios.schema import Network
+from formationkit.scenarios.schema import NetworkTable
 from formationkit.sim.simulate import simulate
 from formationkit.synthesis.plan import design, scenario_key, with_network
 
@@ -127,7 +127,7 @@ def test_the_content_key_follows_the_resolved_scenario():
 
 def test_with_network_swaps_the_network_and_keeps_the_gains():
     plan = design(load_scenario("ch4-ex1"))
-    delayed = with_network(plan, Network.model_validate({"output_delay": [{"start": 0.0, "delay": 0.1}]}))
+    delayed = with_network(plan, NetworkTable.model_validate({"output_delay": [{"start": 0.0, "delay": 0.1}]}))
     assert delayed.design.gains is plan.design.gains and delayed.network.output_delay is not None
     assert delayed.key != plan.key and plan.network is None
     assert with_network(delayed, None).key == plan.key

@@ -10,7 +10,7 @@ import xarray as xr
 
 from ..enums import MissionKind
 from ..plants.linear import LINEAR
-from ..scenarios.schema import MetricsOptions
+from ..scenarios.schema import MetricsTable
 from ..sim.trajectory import Trajectory
 from .run_metrics import MAX_SATURATION_FRACTION, MIN_DELIVERED_FRACTION, Metrics, degradation, run_metrics
 from .space import evaluate_space
@@ -122,7 +122,7 @@ def _coupling(ds: xr.Dataset, t: np.ndarray, rtol: float, finished: bool) -> tup
     return c[-1], bool(np.all(change <= rtol))
 
 
-def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+def evaluate(trajectory: Trajectory, options: MetricsTable | None = None) -> Metrics:
     """Tracking errors, settling, coupling weights, effort and exchanged floats of a run.
 
     ``summary.chattering_index`` (:func:`chattering_index`) measures the
@@ -141,7 +141,7 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
     ----------
     trajectory : Trajectory
         The run (:func:`formationkit.simulate`).
-    options : MetricsOptions, optional
+    options : MetricsTable, optional
         The scenario's ``[metrics]`` table: ``settling_band`` [m] and ``coupling_rtol``; the
         defaults when None.  Unused for the missions of chapters 2 and 3.
 
@@ -153,10 +153,10 @@ def evaluate(trajectory: Trajectory, options: MetricsOptions | None = None) -> M
         :func:`~formationkit.analysis.space.evaluate_space`; every one with the plants' declared summaries
         and the degradation reasons (:func:`~formationkit.analysis.run_metrics.run_metrics`).
     """
-    return EVALUATIONS[MissionKind.of(trajectory.dataset.attrs)](trajectory, options or MetricsOptions())
+    return EVALUATIONS[MissionKind.of(trajectory.dataset.attrs)](trajectory, options or MetricsTable())
 
 
-def evaluate_tvf(trajectory: Trajectory, options: MetricsOptions) -> Metrics:
+def evaluate_tvf(trajectory: Trajectory, options: MetricsTable) -> Metrics:
     """The metrics of a chapter-4 run (see :func:`evaluate`)."""
     ds = trajectory.dataset
     t = ds["time"].values
@@ -204,7 +204,7 @@ def evaluate_tvf(trajectory: Trajectory, options: MetricsOptions) -> Metrics:
     return run_metrics(trajectory, MissionKind.TVF, summary, followers)
 
 
-EVALUATIONS: dict[MissionKind, Callable[[Trajectory, MetricsOptions], Metrics]] = {
+EVALUATIONS: dict[MissionKind, Callable[[Trajectory, MetricsTable], Metrics]] = {
     MissionKind.TVF: evaluate_tvf,
     MissionKind.UAV_UGV: evaluate_uav_ugv,
     MissionKind.SPACE_CURVE: evaluate_space,

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from ..enums import MissionKind
-from ..scenarios.schema import MetricsOptions
+from ..scenarios.schema import MetricsTable
 from ..sim.trajectory import Trajectory
 from .run_metrics import Metrics, run_metrics
 
@@ -40,14 +40,14 @@ def _settled(t: np.ndarray, d: np.ndarray, band: float) -> float | None:
     return None if outside[-1] == t.size - 1 else float(t[outside[-1] + 1])
 
 
-def evaluate_space(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+def evaluate_space(trajectory: Trajectory, options: MetricsTable | None = None) -> Metrics:
     """Distances to the curve and to its plane, separations and settling of every robot of a chapter-3 run.
 
     Parameters
     ----------
     trajectory : Trajectory
         A chapter-3 run.
-    options : MetricsOptions, optional
+    options : MetricsTable, optional
         Unused: a mission's metrics have no options (the signature is :func:`formationkit.evaluate`'s).
     """
     ds = trajectory.dataset

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..enums import MissionKind
-from ..scenarios.schema import MetricsOptions
+from ..scenarios.schema import MetricsTable
 from ..sim.trajectory import Trajectory
 from .run_metrics import Metrics, run_metrics
 
@@ -37,14 +37,14 @@ class RobotMetrics:
     deployment: dict
 
 
-def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsOptions | None = None) -> Metrics:
+def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsTable | None = None) -> Metrics:
     """Deployment and tracking metrics of every robot (see :class:`RobotMetrics`).
 
     Parameters
     ----------
     trajectory : Trajectory
         A chapter-2 run.
-    options : MetricsOptions, optional
+    options : MetricsTable, optional
         Unused: a mission's metrics have no options (the signature is :func:`formationkit.evaluate`'s).
     """
     ds = trajectory.dataset

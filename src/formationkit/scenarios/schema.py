@@ -143,7 +143,7 @@ class QuadrotorTable(_Strict):
     )
 
 
-class Agents(_Strict):
+class AgentsTable(_Strict):
     """The fleet when every node is of one vehicle kind.
 
     ``kind = "linear"``: agents (4.4) with ``A``, ``B``, ``C``.  ``kind = "quadrotor"``: nonlinear
@@ -207,7 +207,7 @@ def _plant_params(table) -> dict:
     return dict(table.params or {})
 
 
-class Group(_Strict):
+class GroupTable(_Strict):
     """One group of a team: vehicles of one kind on the given nodes (0 = the leader), batched together.
 
     Parameters as in ``[agents]``; ``initial`` gives the initial states of the group's followers
@@ -247,7 +247,7 @@ class Group(_Strict):
         return _plant_params_key(self, where)
 
 
-class Graph(_Strict):
+class GraphTable(_Strict):
     """Edges ``[source, target]`` or ``[source, target, weight]``: the target hears the source; node 0 is the leader."""
 
     followers: int = Field(ge=1)
@@ -261,12 +261,12 @@ class Graph(_Strict):
         return self
 
 
-class Leader(_Strict):
+class LeaderTable(_Strict):
     x0: list[Number]
     input: list[Expr] | None = Field(default=None, description="u_0(t): p expressions in t; omitted means zero")
 
 
-class Phase(_Strict):
+class PhaseTable(_Strict):
     """One phase of the formation schedule, valid until ``until`` (the last one: for ever)."""
 
     until: PositiveFloat | None = None
@@ -289,7 +289,7 @@ class FormationTable(_Strict):
     )
     n_anchors: int | None = Field(default=None, ge=1, description="default: number of followers")
     omega: Expr = 0.0
-    phases: list[Phase] = Field(min_length=1)
+    phases: list[PhaseTable] = Field(min_length=1)
 
 
 class ProtocolTable(_Strict):
@@ -312,7 +312,7 @@ class ProtocolTable(_Strict):
     )
 
 
-class Lqr(_Strict):
+class LqrTable(_Strict):
     Q: Matrix
     R: Matrix
 
@@ -322,7 +322,7 @@ class GainsTable(_Strict):
     (4.56)) designed unless given, and every given one verified."""
 
     poles: list[float] | None = None
-    lqr: Lqr | None = None
+    lqr: LqrTable | None = None
     K: Matrix | None = None
     Q: Matrix | None = None
     F: Matrix | None = None
@@ -340,13 +340,13 @@ class GainsTable(_Strict):
         return self
 
 
-class Initial(_Strict):
+class InitialTable(_Strict):
     x: list[Expr] | Matrix = Field(
         description="x_i(0): n expressions in i and eta, or an explicit list of N state vectors"
     )
 
 
-class Simulation(_Strict):
+class SimulationTable(_Strict):
     t_end: PositiveFloat
     dt: PositiveFloat
     save_every: PositiveFloat | None = Field(default=None, description="default: dt")
@@ -357,7 +357,7 @@ class Simulation(_Strict):
     engine: Engine = Field(default=Engine.AUTO, description="auto | numpy (reference) | compiled (numba kernel)")
 
 
-class MetricsOptions(_Strict):
+class MetricsTable(_Strict):
     settling_band: PositiveFloat = Field(default=0.05, description="output error band for settling time [m]")
     coupling_rtol: PositiveFloat = Field(
         default=1e-3,
@@ -366,7 +366,7 @@ class MetricsOptions(_Strict):
     )
 
 
-class TopologyInterval(_Strict):
+class TopologyIntervalTable(_Strict):
     """The graph in force on ``[start, end)`` (``end`` omitted: for ever)."""
 
     start: NonNegativeFloat
@@ -374,7 +374,7 @@ class TopologyInterval(_Strict):
     edges: Edges
 
 
-class DelaySegment(_Strict):
+class DelaySegmentTable(_Strict):
     """A delay [s] in force on ``[start, end)``; an expression in ``t`` (>= 0) or a number."""
 
     start: NonNegativeFloat = 0.0
@@ -382,14 +382,14 @@ class DelaySegment(_Strict):
     delay: Expr
 
 
-class RangeLinks(_Strict):
+class RangeTable(_Strict):
     """Distance-based links: j -> i exists while ||y_i - y_j|| < radius (dropped beyond radius + hysteresis)."""
 
     radius: PositiveFloat
     hysteresis: NonNegativeFloat = 0.0
 
 
-class Loss(_Strict):
+class LossTable(_Strict):
     """Per-link packet loss; the receiver holds the last message it received."""
 
     model: Literal["bernoulli", "gilbert-elliott"] = "bernoulli"
@@ -401,7 +401,7 @@ class Loss(_Strict):
     links: Literal["all", "leader"] = "all"
 
 
-class Fault(_Strict):
+class FaultTable(_Strict):
     """From ``time`` on, a link ``[source, target]`` is cut, or an agent stops transmitting."""
 
     time: NonNegativeFloat
@@ -417,7 +417,7 @@ class Fault(_Strict):
         return self
 
 
-class Noise(_Strict):
+class NoiseTable(_Strict):
     """Gaussian noise on every measured output, standard deviation ``std`` [output units]."""
 
     std: NonNegativeFloat
@@ -438,16 +438,16 @@ def _check_intervals(items, what: str) -> None:
         last_end = it.end if it.end is not None else float("inf")
 
 
-class Network(_Strict):
+class NetworkTable(_Strict):
     """The channel between agents (issue: switching, delays, loss, faults); omitted = a perfect network."""
 
-    schedule: list[TopologyInterval] | None = None
-    range: RangeLinks | None = None
-    output_delay: list[DelaySegment] = Field(default_factory=list)
-    input_delay: list[DelaySegment] = Field(default_factory=list)
-    loss: Loss | None = None
-    faults: list[Fault] = Field(default_factory=list)
-    noise: Noise | None = None
+    schedule: list[TopologyIntervalTable] | None = None
+    range: RangeTable | None = None
+    output_delay: list[DelaySegmentTable] = Field(default_factory=list)
+    input_delay: list[DelaySegmentTable] = Field(default_factory=list)
+    loss: LossTable | None = None
+    faults: list[FaultTable] = Field(default_factory=list)
+    noise: NoiseTable | None = None
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -470,7 +470,7 @@ class Network(_Strict):
         return self
 
 
-class PathPiece(_Strict):
+class PathPieceTable(_Strict):
     """One piece of the leader's reference path, valid until ``until`` (the last piece: for ever).
 
     Expressions in ``t``, the task-2 time ``tau = t - switch_time`` [s] (before task 2 the leader
@@ -497,7 +497,7 @@ class TvfTable(_Strict):
     D: list[Expr] | Expr | None = None
 
 
-class ImplicitTerm(_Strict):
+class ImplicitTermTable(_Strict):
     """One term ``coefficient x^i y^j`` of an implicit polynomial (2.5), in world coordinates [m]."""
 
     i: int = Field(ge=0)
@@ -519,10 +519,10 @@ class ShapeTable(_Strict):
     C: list[float] = Field(min_length=1)
     D: list[float] = Field(min_length=1)
     tvf: TvfTable | None = None
-    implicit: list[ImplicitTerm] | None = None
+    implicit: list[ImplicitTermTable] | None = None
 
 
-class Mission(_Strict):
+class MissionTable(_Strict):
     """Chapter 2: ground robots deploy onto a curve around a quadrotor leader (task 1), then track the
     time-varying formation it carries (task 2).  Gains as in the thesis (L771-789); the robots' torque
     loop (case 1 or 2 of section 2.5) is their group's (``[groups.params] loop``)."""
@@ -544,7 +544,7 @@ class Mission(_Strict):
     )
     curve_parameter: Literal["nearest", "polar"] = "nearest"
     shape: ShapeTable
-    path: list[PathPiece] = Field(min_length=1)
+    path: list[PathPieceTable] = Field(min_length=1)
 
 
 class Shape3DTable(_Strict):
@@ -564,7 +564,7 @@ class Shape3DTable(_Strict):
     planarity_tol: PositiveFloat = 2e-3
 
 
-class CurveMotion(_Strict):
+class MotionTable(_Strict):
     """A rigid motion of the curve (section 3.1's moving centre, not in the thesis's examples).
 
     ``center``: the centre's position, three expressions in ``t`` [m] (default: fixed);
@@ -576,7 +576,7 @@ class CurveMotion(_Strict):
     feedforward: bool = Field(default=True, description="dH/dt and the plane's motion in (3.11)-(3.12) (spec A8)")
 
 
-class SpaceMission(_Strict):
+class SpaceMissionTable(_Strict):
     """Chapter 3: robots deploy onto a planar curve in space: (3.11) on the cylinder through the curve,
     (3.12) onto its plane, (3.13) springs between nearest neighbours (Examples 1 and 2, L1096-1142)."""
 
@@ -599,7 +599,7 @@ class SpaceMission(_Strict):
     KD: PositiveFloat = Field(default=2.0, description="quadrotors: PD (3.16) velocity gain [1/s]")
     max_tilt: PositiveFloat = Field(default=0.5236, description="quadrotors: tilt limit [rad] (30 deg, spec M3)")
     shape: Shape3DTable
-    motion: CurveMotion | None = None
+    motion: MotionTable | None = None
 
 
 def _mission_kind(value) -> str:
@@ -622,57 +622,57 @@ class Scenario(_Strict):
     seed : int
         Seeds ``numpy.random.default_rng`` (a non-negative integer), a run's default source of the
         initial-state samples ``eta`` and of the network's loss and noise.
-    agents : Agents or None
+    agents : AgentsTable or None
         The fleet when every node is of one vehicle kind (``[agents]``).
-    groups : list of Group or None
+    groups : list of GroupTable or None
         A team of vehicle groups (``[[groups]]``), instead of ``agents``; names must be distinct.
-    graph : Graph
+    graph : GraphTable
         The interaction topology: ``followers`` and ``edges`` or ``adjacency`` (node 0 the leader).
-    leader : Leader
+    leader : LeaderTable
         The leader's initial state ``x0`` and input ``u_0(t)`` (omitted: zero).
     formation : FormationTable or None
         The time-varying formation of chapter 4: offsets ``h_i(t)`` by phase.
-    mission : Mission or SpaceMission or None
+    mission : MissionTable or SpaceMissionTable or None
         A mission of chapter 2 (``kind = "uav-ugv"``, the default) or chapter 3
         (``kind = "space-curve"``), instead of ``formation``.
     protocol : ProtocolTable
         The protocol kind (a registered one: (4.11), (4.25), (4.34), (4.56)) and its parameters.
     gains : GainsTable
         ``K`` by poles, LQR or given; ``Q``, ``F``, ``S`` designed unless given.
-    initial : Initial or None
+    initial : InitialTable or None
         The followers' initial states ``x_i(0)`` (expressions in ``i`` and ``eta``, or one state per
         follower).
-    simulation : Simulation
+    simulation : SimulationTable
         ``t_end`` and ``dt`` [s], the save interval, the integrator, its tolerances and the engine.
-    network : Network or None
+    network : NetworkTable or None
         The channel (switching, delays, loss, faults, noise); None for a perfect network.
-    metrics : MetricsOptions
+    metrics : MetricsTable
         ``settling_band`` [m] and ``coupling_rtol`` for :func:`formationkit.evaluate`.
     """
 
     name: str
     description: str = ""
     seed: int = Field(default=0, ge=0, description="seeds numpy.random.default_rng (a non-negative integer)")
-    agents: Agents | None = None
-    groups: list[Group] | None = Field(
+    agents: AgentsTable | None = None
+    groups: list[GroupTable] | None = Field(
         default=None, min_length=1, description="a team of vehicle groups, instead of [agents]"
     )
-    graph: Graph
-    leader: Leader
+    graph: GraphTable
+    leader: LeaderTable
     formation: FormationTable | None = None
     mission: (
         Annotated[
-            Annotated[Mission, Tag("uav-ugv")] | Annotated[SpaceMission, Tag("space-curve")],
+            Annotated[MissionTable, Tag("uav-ugv")] | Annotated[SpaceMissionTable, Tag("space-curve")],
             Discriminator(_mission_kind),
         ]
         | None
     ) = None
     protocol: ProtocolTable = ProtocolTable()
     gains: GainsTable = GainsTable()
-    initial: Initial | None = None
-    simulation: Simulation
-    network: Network | None = None
-    metrics: MetricsOptions = MetricsOptions()
+    initial: InitialTable | None = None
+    simulation: SimulationTable
+    network: NetworkTable | None = None
+    metrics: MetricsTable = MetricsTable()
 
     @property
     def mission_kind(self) -> MissionKind:

@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from ..errors import FormationError
-from ..scenarios.schema import Network
+from ..scenarios.schema import NetworkTable
 from ..synthesis.plan import Plan, with_network
 from .runs import InProcessPool, Pool, RowStore, RunTask, SweepProgress, execute
 
@@ -20,7 +20,7 @@ __all__ = ["DELAY_KINDS", "delay_network", "delay_margins", "MarginSearch"]
 DELAY_KINDS = ("output_delay", "input_delay")
 
 
-def delay_network(base: Network | None, which: str, delay: float) -> Network | None:
+def delay_network(base: NetworkTable | None, which: str, delay: float) -> NetworkTable | None:
     """``base`` (or no network) with a uniform ``which`` delay (``output_delay`` or ``input_delay``) over the run.
 
     Both delays of ``base`` are replaced; everything else of it is kept.
@@ -30,7 +30,7 @@ def delay_network(base: Network | None, which: str, delay: float) -> Network | N
     data.pop("input_delay", None)
     if delay > 0:
         data[which] = [{"start": 0.0, "delay": float(delay)}]
-    return Network.model_validate(data) if data or base is not None else None
+    return NetworkTable.model_validate(data) if data or base is not None else None
 
 
 @dataclass

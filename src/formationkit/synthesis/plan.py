@@ -21,7 +21,7 @@ from ..expressions import ExpressionVector, time_limit, working_on
 from ..graphs import TopologyReport
 from ..network.schedule import CutOffInterval
 from ..protocols.common import ObserverGains
-from ..scenarios.schema import Network, Scenario
+from ..scenarios.schema import NetworkTable, Scenario
 from ..shapes.offsets import Formation, PhaseCompatibility, check_compatibility
 from .builders import (
     build_formation,
@@ -238,7 +238,7 @@ def _given_F(F: np.ndarray, expected: np.ndarray, rtol: float) -> np.ndarray:
     return F
 
 
-def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: Network | None) -> list[str]:
+def _cut_off_warnings(cut_off: tuple[CutOffInterval, ...], network: NetworkTable | None) -> list[str]:
     warnings = []
     for c in cut_off:
         end = "the end" if c.end is None else f"{c.end:g} s"
@@ -391,7 +391,7 @@ DESIGNS: dict[MissionKind, Callable[[Scenario], Plan]] = {
 """The design of each mission (:attr:`Scenario.mission_kind`): the one place that tells the chapters apart."""
 
 
-def with_network(plan: Plan, network: Network | None) -> Plan:
+def with_network(plan: Plan, network: NetworkTable | None) -> Plan:
     """``plan`` on another network (``[network]`` table, or None for a perfect one), without redesigning the gains.
 
     The gains of chapter 4 do not depend on the network, so studies that vary only the network
@@ -401,7 +401,7 @@ def with_network(plan: Plan, network: Network | None) -> Plan:
     ----------
     plan : Plan
         A chapter-4 design (:func:`design`).
-    network : Network or None
+    network : NetworkTable or None
         The scenario's ``[network]`` table to use instead of ``plan``'s; None for a perfect network.
 
     Returns
