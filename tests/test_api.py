@@ -35,3 +35,29 @@ def test_readme_scenario_example_designs():
     plan = fk.design(parse_scenario(tomllib.loads(block), source="README.md"))
     assert plan.scenario.network is not None
     assert [c.cut_off for c in plan.design.diagnostics.no_spanning_tree] == [(4,), (2, 3, 4)]
+
+
+SUBPACKAGES = ("analysis", "io", "network", "plants", "protocols", "scenarios", "sim", "synthesis", "viz")
+
+
+def test_every_subpackage_export_resolves_to_its_defining_module():
+    """The curated exports of the subpackages (lazy, PEP 562) name objects their own modules define."""
+    import importlib
+
+    for name in SUBPACKAGES:
+        package = importlib.import_module(f"formationkit.{name}")
+        assert package.__all__, name
+        for attr in package.__all__:
+            obj = getattr(package, attr)
+            assert attr in dir(package)
+            defined_in = getattr(obj, "__module__", "")
+            assert defined_in.startswith(f"formationkit.{name}."), f"formationkit.{name}.{attr} is from {defined_in}"
+
+
+def test_an_unknown_subpackage_name_is_an_attribute_error():
+    import pytest
+
+    import formationkit.network as network
+
+    with pytest.raises(AttributeError, match="formationkit.network.*no_such_name"):
+        network.no_such_name  # noqa: B018

@@ -16,7 +16,7 @@ import pytest
 
 #: Lowest to highest; ``formationkit.X.Y`` belongs to the layer of ``formationkit.X``.
 LAYERS: list[list[str]] = [
-    ["errors", "enums", "expressions", "graphs", "registry", "params"],
+    ["errors", "enums", "expressions", "graphs", "registry", "params", "exports"],
     ["shapes"],
     ["dynamics"],
     ["controllers"],

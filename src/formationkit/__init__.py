@@ -14,7 +14,7 @@ the command line starts quickly.
 
 from __future__ import annotations
 
-import importlib
+from .exports import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -50,17 +50,4 @@ _EXPORTS = {
     "ModelError": "formationkit.errors",
 }
 
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'formationkit' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(list(globals()) + __all__)
+__all__, __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
