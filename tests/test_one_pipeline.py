@@ -56,8 +56,20 @@ def test_no_code_asks_a_plan_or_a_runtime_for_its_type(path):
     assert not found, f"{path.relative_to(SRC)}: type tests on {found}; look the mission up by Scenario.mission_kind"
 
 
-@pytest.mark.parametrize("path", _modules("synthesis"), ids=lambda p: str(p.relative_to(SRC)))
-def test_the_chapters_designs_name_no_vehicle_kind(path):
+#: Modules that write scenario documents (their kinds are scenario content, like the built-in files).
+SCENARIO_WRITERS = {"studies/bench.py"}
+
+
+def _outside_plants() -> list[Path]:
+    return [
+        p
+        for p in _modules(".")
+        if p.relative_to(SRC).parts[0] != "plants" and p.relative_to(SRC).as_posix() not in SCENARIO_WRITERS
+    ]
+
+
+@pytest.mark.parametrize("path", _outside_plants(), ids=lambda p: str(p.relative_to(SRC)))
+def test_no_code_outside_the_plants_names_a_vehicle_kind(path):
     tree = ast.parse(path.read_text(), filename=str(path))
     named = [
         (node.lineno, node.value)

@@ -235,7 +235,7 @@ def test_a_vehicle_defined_here_deploys_onto_a_space_curve():
 # ------------------------------------------------------------------ every chapter: a copy is the original
 def _as_copies(table: dict) -> None:
     """Make a scenario's vehicle table name the copy of its kind, its parameters in ``params``."""
-    params = table.pop("quadrotor", None) or table.pop("params", None)
+    params = table.pop("quadrotor", None) or table.pop("params", None)  # linear kinds keep A, B, C
     table["kind"] = f"copy-of-{table['kind']}"
     if params:
         table["params"] = params
@@ -261,8 +261,9 @@ def test_registered_copies_give_every_chapter_the_original_results(name, t_end):
     kinds = {t["kind"] for t in tables}
     for table in tables:
         _as_copies(table)
-    for kind in kinds:
-        register_plant(replace(plant_entry(kind, where="test"), kind=f"copy-of-{kind}"))
+    for kind in kinds:  # the copy takes its parameters (validated by the original's model) in [params]
+        entry = plant_entry(kind, where="test")
+        register_plant(replace(entry, kind=f"copy-of-{kind}", table=None if entry.table is None else "params"))
     try:
         copy = simulate(design(parse_scenario(copies, source="test"))).dataset
     finally:
@@ -273,3 +274,28 @@ def test_registered_copies_give_every_chapter_the_original_results(name, t_end):
     for var in builtin.data_vars:
         np.testing.assert_array_equal(copy[var].values, builtin[var].values, err_msg=f"{name}: {var}")
     assert all(str(k) == f"copy-of-{b}" for k, b in zip(copy["kind"].values[1:], builtin["kind"].values[1:]))
+
+
+def test_a_registered_kind_with_a_parameter_model_is_validated_with_the_key():
+    """An entry's parameter model (here the quadrotor's) checks ``[groups.params]`` of a kind registered from
+    Python, naming the key and the field; a table of another kind's is refused, naming where its own go."""
+    from dataclasses import replace
+
+    from formationkit.plants.registry import plant_entry
+
+    register_plant(replace(plant_entry("quadrotor", where="test"), kind="typed-copy", table="params"))
+    try:
+        d = builtin_dict("ch3-ex2")
+        d["groups"][0] |= {"kind": "typed-copy", "params": {"omega_max": "fast"}}
+        with pytest.raises(ScenarioError, match=r"^groups\[0\]\.params\.omega_max: Input should be a valid number"):
+            design(parse_scenario(d, source="test"))
+        d["groups"][0] |= {"params": {"omega_max": 400.0, "masss": 1.0}}
+        with pytest.raises(ScenarioError, match=r"^groups\[0\]\.params\.masss: Extra inputs are not permitted"):
+            design(parse_scenario(d, source="test"))
+        d["groups"][0] = {k: v for k, v in d["groups"][0].items() if k != "params"} | {"quadrotor": {"mass": 1.0}}
+        with pytest.raises(
+            ScenarioError, match=r"groups\[0\]\.quadrotor is not for kind = 'typed-copy'.*groups\[0\]\.params"
+        ):
+            design(parse_scenario(d, source="test"))
+    finally:
+        unregister_plant("typed-copy")

@@ -9,7 +9,7 @@ import numpy as np
 import xarray as xr
 
 from ..enums import MissionKind
-from ..plants.linear import LINEAR
+from ..plants.kinds import LINEAR
 from ..scenarios.schema import MetricsTable
 from ..sim.trajectory import Trajectory
 from .run_metrics import MAX_SATURATION_FRACTION, MIN_DELIVERED_FRACTION, Metrics, degradation, run_metrics

@@ -10,10 +10,7 @@ import numpy as np
 from ..dynamics.linear import LinearAgent
 from .base import Signal
 
-__all__ = ["LinearPlant", "build_linear_plant", "LINEAR"]
-
-#: The kind name of general linear agents (4.4), the default of ``agents.kind``.
-LINEAR = "linear"
+__all__ = ["LinearPlant", "build_linear_plant"]
 
 
 @dataclass(frozen=True, eq=False)

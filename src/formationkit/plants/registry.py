@@ -15,11 +15,13 @@ from ..errors import ModelError, ScenarioError
 from ..registry import Registry
 from .base import Plant
 from .holonomic import build_holonomic_plant
-from .linear import LINEAR, build_linear_plant
+from .kinds import LINEAR, VIRTUAL
+from .linear import build_linear_plant
 from .quadrotor import build_particle_quadrotor_plant, build_path_quadrotor_plant, build_quadrotor_plant
+from .quadrotor_params import QuadrotorParams
 from .rotorpy import rotorpy_plant
 from .unicycle import build_unicycle_plant
-from .virtual import VIRTUAL, build_virtual_leader
+from .virtual import build_virtual_leader
 
 __all__ = [
     "PlantContext",
@@ -33,6 +35,8 @@ __all__ = [
     "unregister_plant",
     "plant_entry",
     "registered_kinds",
+    "plant_parameters",
+    "PARAMETER_TABLES",
 ]
 
 
@@ -128,6 +132,13 @@ class PlantEntry:
         leader on its path: a plant with ``broadcast(X, dX)`` (Assumption 2), ``vehicle_states`` (what its
         ``leader.x0`` holds, for messages) and ``accepts_acceleration_feedforward`` (Remark 2.8), whose
         input is an acceleration feed-forward ``(2, 1)``.  None: it cannot lead a chapter-2 mission.
+    table : str or None
+        Where a scenario's ``[agents]`` / ``[[groups]]`` table holds the kind's parameters: a sub-table
+        (``"params"``, the default; ``"quadrotor"``), or None for the table's own ``A``, ``B``, ``C``
+        (general linear agents).
+    params : type or None
+        The parameter model (a pydantic model) the table is validated with; None: the builders validate
+        the free-form table themselves.
     positions : bool
         The formation-level model (4.4) the kind exposes is the double integrator of positions [m] and
         velocities [m/s] driven by accelerations [m/s^2] (figures then give SI units); False: the units
@@ -140,6 +151,8 @@ class PlantEntry:
     build_point: Callable[[Mapping, PointContext], Plant] | None = None
     build_ground: Callable[[Mapping, PlantContext], Plant] | None = None
     build_path_leader: Callable[[Mapping, PathContext], Plant] | None = None
+    table: str | None = "params"
+    params: type | None = None
     positions: bool = False
 
 
@@ -207,6 +220,63 @@ def plant_entry(kind: str, *, where: str) -> PlantEntry:
     return _PLANTS.get(kind, where=where)
 
 
+#: The sub-tables of ``[agents]`` / ``[[groups]]`` that hold a kind's parameters.
+PARAMETER_TABLES = ("quadrotor", "params")
+_MATRICES = ("A", "B", "C")
+
+
+def plant_parameters(entry: PlantEntry, table, where: str) -> tuple[dict, str]:
+    """The parameters ``entry``'s builders receive from a scenario's ``[agents]`` / ``[[groups]]`` table, and
+    their scenario key (for errors).
+
+    Parameters
+    ----------
+    entry : PlantEntry
+    table : AgentsTable or GroupTable
+        The scenario table (``A``, ``B``, ``C`` and the sub-tables of :data:`PARAMETER_TABLES`).
+    where : str
+        Its key (``agents``, ``groups[1]``).
+
+    Returns
+    -------
+    (dict, str)
+        The parameters (validated by ``entry.params`` when the kind has a model), and where they sit.
+
+    Raises
+    ------
+    ScenarioError
+        The table gives parameters that are not its kind's (matrices for a kind with its own model,
+        another kind's table, no matrices for a kind that takes them), or values the model refuses.
+    """
+    matrices = {name: getattr(table, name) for name in _MATRICES}
+    given = [name for name in PARAMETER_TABLES if getattr(table, name) is not None]
+    if entry.table is None:
+        if any(m is None for m in matrices.values()):
+            raise ScenarioError(f"{where}.kind = {entry.kind!r} needs A, B and C (its parameters are the matrices)")
+        if given:
+            raise ScenarioError(f"{where}.{given[0]}: kind = {entry.kind!r} takes A, B and C, not a parameter table")
+        return matrices, where
+    if any(m is not None for m in matrices.values()):
+        raise ScenarioError(f"{where}.kind = {entry.kind!r} implies its own model: omit A, B and C")
+    key = f"{where}.{entry.table}"
+    for name in given:
+        if name != entry.table:
+            raise ScenarioError(f"{where}.{name} is not for kind = {entry.kind!r}: its parameters go in [{key}]")
+    raw = getattr(table, entry.table)
+    if raw is None:
+        return {}, key
+    if hasattr(raw, "model_dump"):  # typed by the schema already (the entry's model)
+        return raw.model_dump(exclude_none=True), key
+    if entry.params is None:
+        return dict(raw), key
+    try:
+        return entry.params.model_validate(raw).model_dump(exclude_none=True), key
+    except ValueError as exc:  # pydantic's ValidationError is a ValueError
+        first = exc.errors()[0] if hasattr(exc, "errors") else {"loc": (), "msg": str(exc)}
+        loc = ".".join(str(part) for part in first["loc"])
+        raise ScenarioError(f"{key}{'.' + loc if loc else ''}: {first['msg']}") from None
+
+
 def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
     """``kind = "quadrotor"``: the built-in plant, or on ``plant = "rotorpy"`` the same cascade flying
     RotorPy's vehicle (:mod:`formationkit.plants.rotorpy`; ``model`` then picks the cascade's torque law).
@@ -246,7 +316,7 @@ def build_quadrotor_group(params: Mapping, context: PlantContext) -> Plant:
     )
 
 
-register_plant(PlantEntry(LINEAR, build_linear_plant, "general linear agents (4.4) with A, B, C"))
+register_plant(PlantEntry(LINEAR, build_linear_plant, "general linear agents (4.4) with A, B, C", table=None))
 register_plant(
     PlantEntry(
         "quadrotor",
@@ -256,6 +326,8 @@ register_plant(
         "RotorPy's Multirotor behind the same cascade",
         build_point=build_particle_quadrotor_plant,
         build_path_leader=build_path_quadrotor_plant,
+        table="quadrotor",
+        params=QuadrotorParams,
         positions=True,
     )
 )

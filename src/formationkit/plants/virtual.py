@@ -16,11 +16,7 @@ from ..controllers.path import PiecewisePath
 from ..errors import ModelError
 from .base import Signal, SignalRole
 
-__all__ = ["VirtualLeader", "build_virtual_leader", "VIRTUAL"]
-
-#: The kind name of a virtual node: chapter 2's virtual leader, and the label of nodes no vehicle
-#: group holds (chapter 3's curve centre).
-VIRTUAL = "virtual"
+__all__ = ["VirtualLeader", "build_virtual_leader"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -26,6 +26,8 @@ from pydantic import (
 )
 
 from ..enums import Engine, Integrator, MissionKind
+from ..plants.kinds import LINEAR
+from ..plants.quadrotor_params import QuadrotorParams
 
 __all__ = ["Scenario", "ProtocolKind", "SwitchingKind"]
 
@@ -114,97 +116,27 @@ class SwitchingKind(str, Enum):
     BOUNDARY_LAYER = "boundary-layer"  # z / (||z|| + epsilon)
 
 
-class QuadrotorTable(_Strict):
-    """Overrides of the default quadrotor parameters (SI units; see formationkit.dynamics.quadrotor)."""
-
-    mass: float | None = None
-    Ix: float | None = None
-    Iy: float | None = None
-    Iz: float | None = None
-    Jr: float | None = None
-    arm: float | None = None
-    b: float | None = None
-    sigma: float | None = None
-    Kf: list[float] | None = None
-    omega_min: float | None = None
-    omega_max: float | None = None
-    model: Literal["thesis", "rigid-body"] = Field(
-        default="thesis",
-        description="'thesis': (2.9) with Euler-angle rates as body rates (the thesis's form); "
-        "'rigid-body': (2.6)-(2.7) integrated exactly with body rates",
-    )
-    plant: Literal["formationkit", "rotorpy"] = Field(
-        default="formationkit",
-        description="'rotorpy': fly each vehicle on RotorPy's Multirotor (pip install formationkit[rotorpy])",
-    )
-    altitude: Expr | None = Field(
-        default=None,
-        description="Z_r(t) [m] of a quadrotor group without the leader (with the leader: set by its state and input)",
-    )
-
-
 class AgentsTable(_Strict):
     """The fleet when every node is of one vehicle kind.
 
-    ``kind = "linear"``: agents (4.4) with ``A``, ``B``, ``C``.  ``kind = "quadrotor"``: nonlinear
-    quadrotors whose x-y motion is the double integrator of Example-2 (``A``, ``B``, ``C`` are implied
-    and must be omitted; ``[agents.quadrotor]`` overrides vehicle parameters).  Any other registered
-    kind (``formationkit.plants.registry``) takes its parameters from ``[agents.params]``.
+    Where a kind's parameters go is its registry entry's (:attr:`~formationkit.plants.registry.PlantEntry.table`):
+    general linear agents (4.4) take ``A``, ``B``, ``C``; quadrotors the ``[agents.quadrotor]`` table
+    (:class:`~formationkit.plants.quadrotor_params.QuadrotorParams`); other kinds ``[agents.params]``.
+    The design checks that a table gives its kind's parameters and no other
+    (:func:`~formationkit.plants.registry.plant_parameters`).
     """
 
-    kind: str = "linear"
+    kind: str = LINEAR
     A: Matrix | None = None
     B: Matrix | None = None
     C: Matrix | None = None
-    quadrotor: QuadrotorTable | None = None
+    quadrotor: QuadrotorParams | None = None
     params: dict[str, Any] | None = Field(default=None, description="parameters of a registered vehicle kind")
 
     @field_validator("params")
     @classmethod
     def _finite(cls, value):
         return _finite_params(value, "params")
-
-    @model_validator(mode="after")
-    def _matrices(self):
-        _check_kind_tables(self, "agents")
-        return self
-
-    def plant_params(self) -> dict:
-        """The parameter table the plant registry's builder of ``kind`` receives."""
-        return _plant_params(self)
-
-    def plant_params_key(self, where: str) -> str:
-        """The scenario key of :meth:`plant_params` for this table at ``where`` (``agents``)."""
-        return _plant_params_key(self, where)
-
-
-def _check_kind_tables(table, where: str) -> None:
-    given = [m is not None for m in (table.A, table.B, table.C)]
-    if table.kind == "linear" and not all(given):
-        raise ValueError(f"{where}.kind = 'linear' needs A, B and C")
-    if table.kind != "linear" and any(given):
-        raise ValueError(f"{where}.kind = {table.kind!r} implies its own model: omit A, B, C")
-    if table.kind != "quadrotor" and table.quadrotor is not None:
-        raise ValueError(f"{where}.quadrotor is only for kind = 'quadrotor'")
-    if table.kind in ("linear", "quadrotor") and table.params is not None:
-        raise ValueError(
-            f"{where}.params is for registered vehicle kinds; kind = {table.kind!r} takes "
-            + ("A, B, C" if table.kind == "linear" else f"a [{where}.quadrotor] table")
-        )
-
-
-def _plant_params_key(table, where: str) -> str:
-    if table.kind == "linear":
-        return where
-    return f"{where}.quadrotor" if table.kind == "quadrotor" else f"{where}.params"
-
-
-def _plant_params(table) -> dict:
-    if table.kind == "linear":
-        return {"A": table.A, "B": table.B, "C": table.C}
-    if table.kind == "quadrotor":
-        return {} if table.quadrotor is None else table.quadrotor.model_dump(exclude_none=True)
-    return dict(table.params or {})
 
 
 class GroupTable(_Strict):
@@ -215,12 +147,12 @@ class GroupTable(_Strict):
     """
 
     name: str = Field(min_length=1)
-    kind: str = "linear"
+    kind: str = LINEAR
     nodes: list[int] = Field(min_length=1, description="node ids of the group; 0 is the leader")
     A: Matrix | None = None
     B: Matrix | None = None
     C: Matrix | None = None
-    quadrotor: QuadrotorTable | None = None
+    quadrotor: QuadrotorParams | None = None
     params: dict[str, Any] | None = None
     initial: list[Expr] | Matrix | None = Field(
         default=None, description="x_i(0) of the group's followers; default: the top-level [initial] table"
@@ -233,18 +165,9 @@ class GroupTable(_Strict):
 
     @model_validator(mode="after")
     def _tables(self):
-        _check_kind_tables(self, f"group {self.name!r}")
         if len(set(self.nodes)) != len(self.nodes) or min(self.nodes) < 0:
             raise ValueError(f"group {self.name!r}: nodes = {self.nodes} must be distinct node ids >= 0")
         return self
-
-    def plant_params(self) -> dict:
-        """The parameter table the plant registry's builder of ``kind`` receives."""
-        return _plant_params(self)
-
-    def plant_params_key(self, where: str) -> str:
-        """The scenario key of :meth:`plant_params` for a table at ``where`` (``groups[1]``)."""
-        return _plant_params_key(self, where)
 
 
 class GraphTable(_Strict):

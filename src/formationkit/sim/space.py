@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..network.rules import NearestLinks
-from ..plants.virtual import VIRTUAL
+from ..plants.kinds import VIRTUAL
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.specs import Plan
 from .engine import Recording

@@ -18,7 +18,7 @@ from ..graphs import Topology
 from ..network.history import PiecewiseDelay
 from ..network.schedule import TopologySchedule
 from ..network.spec import NetworkSpec
-from ..plants.registry import PlantContext, capable_entry
+from ..plants.registry import PlantContext, capable_entry, plant_parameters
 from ..scenarios.schema import Scenario
 from ..shapes.offsets import NAMED_GROUPS, ExpressionOffsets, Formation, FormationPhase, PolygonOffsets
 from .checks import check_delays
@@ -105,8 +105,7 @@ def build_team(scenario: Scenario, settings: SimulationSettings) -> tuple[tuple[
             leader_state=tuple(leader.x0) if carries_leader else None,
             leader_input=tuple(leader.input) if carries_leader and leader.input is not None else None,
         )
-        params = table.plant_params()
-        params_where = table.plant_params_key(where)
+        params, params_where = plant_parameters(entry, table, where)
         try:
             plant = entry.build(params, context)
         except ScenarioError:

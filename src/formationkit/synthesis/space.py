@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from ..enums import Integrator
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector
-from ..plants.registry import PointContext, capable_entry, point_kinds
+from ..plants.registry import PointContext, capable_entry, plant_parameters, point_kinds
 from ..protocols.space_deployment import CurveFrame, SpaceDeploymentLaw, Spring
 from ..scenarios.schema import Scenario
 from ..shapes.deployment import integrate_flow
@@ -166,12 +166,13 @@ def design_space(scenario: Scenario) -> Plan:
     topology = build_topology(scenario)
     try:
         context = PointContext(dt=settings.dt, KP=ms.KP, KD=ms.KD, max_tilt=ms.max_tilt)
-        plant = entry.build_point(table.plant_params(), context)
+        params, params_where = plant_parameters(entry, table, "groups[0]")
+        plant = entry.build_point(params, context)
         plant.check_step(settings.dt)
     except ScenarioError:
         raise
     except FormationError as exc:
-        raise keyed_error(table.plant_params_key("groups[0]"), table.plant_params(), exc) from None
+        raise keyed_error(params_where, params, exc) from None
     team = (GroupSpec(table.name, table.kind, np.arange(1, N + 1), plant),)
     curve, residual = _curve(scenario)
     H = PlanarImplicit3D.of(curve)

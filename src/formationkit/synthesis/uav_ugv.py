@@ -21,7 +21,7 @@ from ..controllers.path import PathJump, PiecewisePath
 from ..controllers.unicycle import TrackingGains
 from ..errors import AssumptionError, FormationError, ScenarioError
 from ..expressions import ExpressionVector, working_on
-from ..plants.registry import PathContext, PlantContext, capable_entry, kinds_with
+from ..plants.registry import PathContext, PlantContext, capable_entry, kinds_with, plant_parameters
 from ..protocols.uav_ugv import CurveParameter, UavUgvLaw
 from ..scenarios.schema import Scenario
 from ..shapes.deployment import flow_endpoints
@@ -230,21 +230,23 @@ def design_uav_ugv(scenario: Scenario) -> Plan:
     with working_on("mission.path"):
         path = _path(scenario)
     check_path(path, settings, ms.switch_time)
+    leader_params, leader_where = plant_parameters(leader_entry, leader_table, k_leader)
     try:
         leader_plant = leader_entry.build_path_leader(
-            leader_table.plant_params(), PathContext(dt=settings.dt, path=path, start=ms.switch_time)
+            leader_params, PathContext(dt=settings.dt, path=path, start=ms.switch_time)
         )
     except FormationError as exc:
-        raise keyed_error(leader_table.plant_params_key(k_leader), leader_table.plant_params(), exc) from None
+        raise keyed_error(leader_where, leader_params, exc) from None
     if ms.cross_coupling and not leader_plant.accepts_acceleration_feedforward:
         raise ScenarioError(
             "mission.cross_coupling (Remark 2.8) feeds the robots' errors into the leader's roll and pitch "
             f"loops: a {leader_table.kind!r} leader has none; set it to 0"
         )
+    robots_params, robots_where = plant_parameters(robots_entry, robots_table, k_robots)
     try:
-        robots_plant = robots_entry.build_ground(robots_table.plant_params(), PlantContext(dt=settings.dt))
+        robots_plant = robots_entry.build_ground(robots_params, PlantContext(dt=settings.dt))
     except FormationError as exc:
-        raise keyed_error(robots_table.plant_params_key(k_robots), robots_table.plant_params(), exc) from None
+        raise keyed_error(robots_where, robots_params, exc) from None
     for where, plant in ((k_leader, leader_plant), (k_robots, robots_plant)):
         try:
             plant.check_step(settings.dt)
