@@ -240,7 +240,7 @@ def test_matvec_and_unit_columns_equal_numpy():
 def test_formation_references_evaluated_in_chunks_equal_time_by_time():
     """``evaluate_many`` (the kernel's references) equals ``evaluate`` and does not depend on the chunk."""
     for name in ("ch4-ex1", "fleet-20", "double-integrator-leader-input"):
-        formation = design(load_scenario(name)).formation
+        formation = design(load_scenario(name)).design.formation
         times = np.linspace(0.0, 30.0, 41)
         h, hd = formation.evaluate_many(times)
         for k in (0, 17, 40):
@@ -261,7 +261,7 @@ def test_formation_references_evaluated_in_chunks_equal_time_by_time():
         np.testing.assert_array_equal(big[0, :, :, 1:], h)
         np.testing.assert_array_equal(big[1, :, :, 1:], hd)
         assert (big[:, :, :, 0] == 7.0).all()
-    switching = design(load_scenario("ch4-ex3-switching")).formation  # several phases
+    switching = design(load_scenario("ch4-ex3-switching")).design.formation  # several phases
     times = np.linspace(0.0, 45.0, 31)
     out = (np.empty((31, switching.n, switching.n_followers)), np.empty((31, switching.n, switching.n_followers)))
     h, hd = switching.evaluate_many(times, out=out)

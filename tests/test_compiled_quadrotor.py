@@ -142,7 +142,8 @@ def _bench_fleet(n: int, t_end: float = 0.1) -> dict:
 def test_time_invariant_formation_is_evaluated_once_and_equals_reference():
     plan = _plan(_bench_fleet(12, t_end=1.0))
     assert (
-        plan.design.formation.time_invariant and not design(load_scenario("ch4-ex2-designed")).formation.time_invariant
+        plan.design.formation.time_invariant
+        and not design(load_scenario("ch4-ex2-designed")).design.formation.time_invariant
     )
     batch = CompiledBatch([build_runtime(plan)], plan.settings)
     H, Hd = batch._references(np.linspace(0.0, 0.1, 21))[:2]

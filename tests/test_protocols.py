@@ -117,9 +117,7 @@ def test_leader_input_protocol_tracks_and_the_printed_sign_does_not():
     good = evaluate(simulate(plan)).summary["output_error_final_max"]
     from dataclasses import replace
 
-    printed = replace(
-        plan, protocol=_PrintedSign(plan.protocol.gains, S=plan.design.gains.S, alpha=plan.design.gains.alpha)
-    )
+    printed = replace(plan, law=_PrintedSign(plan.protocol.gains, S=plan.design.gains.S, alpha=plan.design.gains.alpha))
     bad = evaluate(simulate(printed)).summary["output_error_final_max"]
     assert good < 0.05
     assert bad > 0.2

@@ -152,7 +152,7 @@ def _result_row(task: RunTask, plan, trajectory) -> dict:
         "status": metrics["status"],
         "message": metrics["status_detail"].get("message") or "",
     }
-    report = getattr(plan, "topology_report", None)
+    report = getattr(plan.design, "topology_report", None)  # the graph report of chapter 4's design
     if report is not None and report.lambda0 is not None:
         row["lambda0"] = float(report.lambda0)
     row.update(_headline(metrics))
