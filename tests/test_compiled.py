@@ -208,7 +208,7 @@ def test_relative_sums_kernel_equals_the_channel():
         rows = abs(topo.follower_rows)
         m = 2 * int((rows != 0).sum(axis=1).max())
         tol = summation_tolerance((rows @ np.abs(s).T).T + np.abs(s[:, 1:]) * np.asarray(rows.sum(axis=1)).T, m)
-        assert_within(out[:, 1:], Links.of(topo).relative(s), tol)
+        assert_within(out[:, 1:], Links(topo).relative(s), tol)
 
 
 def test_matvec_and_unit_columns_equal_numpy():

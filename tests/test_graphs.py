@@ -344,3 +344,19 @@ def test_full_leader_access_message_lists_plain_follower_ids():
 def test_bad_weight_message_shows_plain_number():
     with pytest.raises(TopologyError, match=r"edge 1 \(1 -> 3\) has weight -2\.0:"):
         Topology.from_edges(3, [(0, 1), (1, 3, -2.0)])
+
+
+def test_a_nearest_links_topology_equals_the_checked_constructor():
+    """NearestLinks builds its graph in the stored order without the constructor's checks: it must be the
+    graph the constructor would build (same edges, same order)."""
+    from formationkit.network.rules import NearestLinks
+
+    rng = np.random.default_rng(7)
+    rule = NearestLinks(12, 3)
+    points = np.column_stack([np.zeros(3), rng.normal(size=(3, 12))])
+    fast = rule.at(0.0, points)
+    edges = [(0, i) for i in range(1, 13)] + [(int(j) + 1, i + 1) for i, row in enumerate(rule.neighbours) for j in row]
+    checked = Topology.from_edges(12, edges)
+    for name in ("sources", "targets", "weights"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(checked, name))
+    assert fast.n_followers == checked.n_followers and fast.report().spanning_tree

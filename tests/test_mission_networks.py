@@ -62,7 +62,7 @@ def test_chapter_2_robots_hear_the_leaders_broadcast_tau_late():
     N, lag = runtime.mission.N, round(tau / plan.settings.save_every)
     for k in range(lag, rec.times.size, 7):
         t, heard = rec.times[k], rec.heard[k]
-        messages, stamps = heard[: 9 * N].reshape(9, N), heard[9 * N :]
+        messages, stamps = heard[: 9 * N].reshape(9, N), heard[9 * N : 10 * N]
         sent = runtime.mission.broadcast(float(rec.times[k - lag]), rec.states[k - lag], runtime.step)
         np.testing.assert_allclose(stamps, t - tau, rtol=0, atol=1e-12)
         for j in range(N):  # interpolated at a committed step start: exact to the weight's rounding
@@ -87,7 +87,7 @@ def test_chapter_3_robots_hear_their_neighbours_positions_tau_late():
 def test_a_link_that_loses_everything_leaves_the_first_message():
     plan, runtime, rec = _run(CH2[0], [*CH2[1], NOTHING_DELIVERED])
     N = runtime.mission.N
-    stamps = rec.heard[:, 9 * N :]
+    stamps = rec.heard[:, 9 * N : 10 * N]
     assert np.array_equal(stamps, np.zeros_like(stamps)), "every robot acts on the message of t = 0"
     plan, runtime, rec = _run(CH3[0], [*CH3[1], NOTHING_DELIVERED])
     N, k_nb = runtime.mission.N, plan.law.neighbours

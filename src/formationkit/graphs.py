@@ -149,6 +149,20 @@ class Topology:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
+    def from_sorted(cls, n_followers: int, sources: np.ndarray, targets: np.ndarray, weights: np.ndarray) -> Topology:
+        """A topology from edges its builder knows to be valid and already in the stored order (by target,
+        then source): none of the constructor's checks or sorting, for link rules that rebuild the graph at
+        every step (:class:`~formationkit.network.rules.NearestLinks`).  Anything else uses the constructor.
+        """
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "n_followers", int(n_followers))
+        for name, arr in (("sources", sources), ("targets", targets), ("weights", weights)):
+            arr = np.asarray(arr, dtype=float if name == "weights" else np.int64)
+            arr.setflags(write=False)
+            object.__setattr__(obj, name, arr)
+        return obj
+
+    @classmethod
     def from_edges(cls, n_followers: int, edges: Iterable[Sequence[float]]) -> Topology:
         """Build from ``(source, target)`` or ``(source, target, weight)`` triples.
 

@@ -53,10 +53,6 @@ class Links:
         self.dst = topology.targets
         self.weights = topology.weights
 
-    @classmethod
-    def of(cls, topology: Topology) -> Links:
-        return cls(topology)
-
     @cached_property
     def rows_T(self) -> np.ndarray | None:
         """Dense ``[L2 L1]^T``, ``(N+1, N)``, for small fleets (None beyond :data:`DENSE_LIMIT` nodes)."""
@@ -182,7 +178,7 @@ class PerfectChannel:
 
     def __init__(self, topology: Topology, protocol: Protocol) -> None:
         self.topology = topology
-        self.links = Links.of(topology)
+        self.links = Links(topology)
         self._views = v = _Views(protocol)
         self._plain_single = len(v.names) == 1 and v.relative and not v.per_edge
 
@@ -250,7 +246,6 @@ class NetworkChannel:
         self.dt = dt
         self._messages = protocol.messages
         self._views = _Views(protocol)
-        self._links_of: tuple[int, Links] | None = None
         self.links: Links | None = None
         self.base = base
         self.topology_log: list[tuple[float, Topology]] = []
@@ -260,7 +255,7 @@ class NetworkChannel:
         self.floats_delivered = 0
         self.link_steps = 0
         self.link_steps_delivered = 0
-        self._delivered_links: dict[tuple[int, int], int] = {}
+        self._ever_delivered = np.zeros(0, dtype=np.int64)  # sorted keys source (N+1) + target, under loss
         self._delivered_now: np.ndarray | None = None
 
     def begin_step(self, t: float, y: np.ndarray) -> None:
@@ -277,7 +272,8 @@ class NetworkChannel:
         n_nodes = (self.base or self.links.topology).n_nodes
         per_msg = sum(m.size for m in self._messages)
         delivered = n_edges if mask is None else int(mask.sum())
-        self._delivered_now += 1 if mask is None else mask
+        if mask is not None:
+            self._delivered_now |= mask
         self.link_steps += n_edges
         self.link_steps_delivered += delivered
         self.floats_sent += per_msg * n_nodes
@@ -285,24 +281,34 @@ class NetworkChannel:
         self._commit_at = t
 
     def _fold_deliveries(self) -> None:
-        links = self.links
-        for s_, d_, c in zip(links.src.tolist(), links.dst.tolist(), self._delivered_now.tolist()):
-            self._delivered_links[(s_, d_)] = self._delivered_links.get((s_, d_), 0) + c
+        """Add the links in force that delivered since the last switch (under loss: the others all do)."""
+        if self.loss is not None:
+            links = self.links
+            n = links.topology.n_nodes
+            keys = (links.src * n + links.dst)[self._delivered_now]
+            self._ever_delivered = np.union1d(self._ever_delivered, keys)
+            self._delivered_now[:] = False
 
     def links_ever_delivered(self) -> list[tuple[int, int]]:
-        """Links that delivered at least one message during the run."""
-        self._fold_deliveries()
-        self._delivered_now[:] = 0
-        return [k for k, c in self._delivered_links.items() if c > 0]
+        """Links that delivered at least one message during the run (without loss: every link put in force)."""
+        if not self.topology_log:
+            return []
+        n = self.links.topology.n_nodes
+        if self.loss is None:
+            keys = np.unique(np.concatenate([g.sources * n + g.targets for _, g in self.topology_log]))
+        else:
+            self._fold_deliveries()
+            keys = self._ever_delivered
+        return [(int(k // n), int(k % n)) for k in keys]
 
     def _switch(self, topology: Topology) -> None:
         old = self.links
-        new = Links.of(topology)
+        new = Links(topology)
         if old is not None:
             self._fold_deliveries()
             if self.loss is not None:
                 self.loss.carry(old.edge_index(new.src, new.dst))
-        self._delivered_now = np.zeros(new.src.size, dtype=np.int64)
+        self._delivered_now = np.zeros(new.src.size, dtype=bool)
         self.links = new
 
     # ------------------------------------------------------------------ delivery

@@ -143,14 +143,14 @@ class NearestLinks:
         self.k = k
         self.neighbours: np.ndarray | None = None
         self._topology: Topology | None = None
-        self._broadcast = np.zeros(n_followers, dtype=np.int64)
-        self._receivers = np.repeat(np.arange(1, n_followers + 1), k)
+        self._targets = np.repeat(np.arange(1, n_followers + 1), k + 1)  # each receiver: the leader, its k
+        self._weights = np.ones(n_followers * (k + 1))
 
     def at(self, t: float, outputs: np.ndarray) -> Topology:
         nb = nearest_neighbours(outputs[:, 1:], self.k)
         if self._topology is None or not np.array_equal(nb, self.neighbours):
-            sources = np.concatenate([self._broadcast, nb.ravel() + 1])
-            targets = np.concatenate([np.arange(1, self.n_followers + 1), self._receivers])
-            self._topology = Topology(self.n_followers, sources, targets, np.ones(sources.size))
+            # in the stored order (by target, then source) at once: 0 first, then the sorted neighbours
+            sources = np.column_stack([np.zeros(self.n_followers, dtype=np.int64), np.sort(nb, axis=1) + 1]).ravel()
+            self._topology = Topology.from_sorted(self.n_followers, sources, self._targets, self._weights)
         self.neighbours = nb
         return self._topology

@@ -97,7 +97,7 @@ class Recording:
             self._inputs = np.empty((self.capacity, p, n_followers + 1))
             self._applied = np.empty((self.capacity, p, n_followers + 1))
             if ev.heard is not None:
-                self._heard = np.empty((self.capacity, ev.heard.size))
+                self._heard = np.empty((self.capacity, sum(np.size(a) for a in ev.heard)))
         if k >= self.capacity:
             raise RuntimeError(f"recording is full ({self.capacity} saved times)")
         self._times[k] = t
@@ -106,8 +106,8 @@ class Recording:
         self._inputs[k, :, 1:] = ev.u
         self._applied[k, :, 0] = ev.u0
         self._applied[k, :, 1:] = ev.applied
-        if self._heard is not None:
-            self._heard[k] = ev.heard
+        if self._heard is not None:  # flattened here, at saved times only
+            self._heard[k] = np.concatenate([np.ravel(a) for a in ev.heard])
         self.count = k + 1
 
     @property

@@ -42,7 +42,7 @@ class Evaluation(NamedTuple):
     u0: np.ndarray  # (p,) leader input
     held: object
     applied: np.ndarray  # (p, N) follower inputs as the plants receive them (input delay)
-    heard: np.ndarray | None = None  # flat: what the law used of the network at this evaluation, to record
+    heard: tuple | None = None  # arrays: what the law used of the network at this evaluation, recorded flat
 
 
 @dataclass(frozen=True, eq=False)

@@ -98,7 +98,7 @@ class SpaceLoop:
         u, _, _, heard, P = self.rates(t, X)
         dX = np.empty_like(X)
         self.plant.derivative_into(t, self.views(dX)[0], V, u)
-        return Evaluation(dX, u, np.zeros(3), None, u, np.concatenate([P.ravel(), heard.ravel()]))
+        return Evaluation(dX, u, np.zeros(3), None, u, (P, heard))
 
     # ------------------------------------------------------------------ recording
     def centre(self, t: float) -> np.ndarray:

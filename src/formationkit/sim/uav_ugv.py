@@ -122,36 +122,43 @@ class UavUgvLoop:
         stamp, _ = received.from_leader_heard("efd")
         return state, stamp[0], fresh
 
-    def _groups(self, b: np.ndarray, stamps: np.ndarray) -> list[tuple[slice | np.ndarray, np.ndarray, float]]:
-        """The robots holding one message, ``[(columns, message (9,), stamp)]``: one entry (every robot)
-        unless losses left robots with older messages."""
-        if np.all(stamps == stamps[0]):
-            return [(slice(None), b[:, 0], float(stamps[0]))]
+    def _groups(self, b: np.ndarray, stamps: np.ndarray, fresh: np.ndarray) -> list[tuple]:
+        """The robots holding one message, ``[(columns, message (9,), stamp, rate)]`` with ``rate`` 1 where the
+        message arrived this step (it moves with the leader along the flow), 0 where it is held: one entry
+        (every robot) unless losses left robots with older messages."""
+        if np.all(stamps == stamps[0]) and np.all(fresh == fresh[0]):
+            return [(slice(None), b[:, 0], float(stamps[0]), float(fresh[0]))]
         groups = []
-        for s in np.unique(stamps):
-            cols = np.flatnonzero(stamps == s)
-            groups.append((cols, b[:, cols[0]], float(s)))
+        for s, f in sorted(set(zip(stamps.tolist(), fresh.tolist()))):
+            cols = np.flatnonzero((stamps == s) & (fresh == f))
+            groups.append((cols, b[:, cols[0]], float(s), float(f)))
         return groups
+
+    @staticmethod
+    def _along_flow(groups: list[tuple], h: float) -> list[tuple]:
+        """``groups`` a time ``h`` later along the flow: each delivered message advanced by its rates (the
+        leader's jerk taken as zero), each held one unchanged."""
+        zero = np.zeros(3)
+        return [(cols, m + h * r * np.concatenate([m[3:9], zero]), s + h * r, r) for cols, m, s, r in groups]
 
     def _task_time(self, stamp: float) -> float:
         """The task-2 time ``tau`` of a message stamped ``stamp`` (0 for one sent before the switch)."""
         return max(stamp, self.law.switch_time) - self.law.switch_time
 
     # ------------------------------------------------------------------ the robots' law
-    def command(self, t: float, q: np.ndarray, z: np.ndarray, b: np.ndarray, stamps: np.ndarray, delta):
+    def command(self, t: float, q: np.ndarray, z: np.ndarray, groups: list[tuple], delta):
         """``(v_c (2, N), z' (4, N), reference (3, N), e (3, N))`` in the task in force at ``t``, each robot
-        acting on the message it holds, ``b (9, N)`` stamped ``stamps (N,)``, with its curve parameter
-        ``delta (N,)`` in task 2."""
+        acting on the message it holds (``groups``, :meth:`_groups`), with its curve parameter ``delta (N,)``
+        in task 2."""
         law = self.law
         if not law.in_task2(t):
             return law.deployment(q, z)
-        groups = self._groups(b, stamps)
         if len(groups) == 1:
-            _, m, s = groups[0]
+            _, m, s, _ = groups[0]
             vc, ref, e = law.tracking(self._task_time(s), q, m, delta)
         else:
             vc, ref, e = np.empty((2, self.N)), np.empty((3, self.N)), np.empty((3, self.N))
-            for cols, m, s in groups:
+            for cols, m, s, _ in groups:
                 vc[:, cols], ref[:, cols], e[:, cols] = law.tracking(self._task_time(s), q[:, cols], m, delta[cols])
         return vc, np.zeros_like(z), ref, e
 
@@ -161,10 +168,10 @@ class UavUgvLoop:
         if delta is not None or not self.law.in_task2(t):
             return delta
         L, R, _ = self.views(X)
-        held, stamps, _ = self.heard(t, self._leader(t, L, R, None)[1])
+        held, stamps, fresh = self.heard(t, self._leader(t, L, R, None)[1])
         q = self.robots.posture(R)
         delta = np.empty(self.N)
-        for cols, m, _ in self._groups(held, stamps):
+        for cols, m, _, _ in self._groups(held, stamps, fresh):
             delta[cols] = self.law.curve_parameters(q[:, cols], m)
         return delta
 
@@ -177,18 +184,15 @@ class UavUgvLoop:
         delta = self._delta(t, X, delta)
         dL, b = self._leader(t, L, R, delta)
         messages, stamps, fresh = self.heard(t, b)
+        groups = self._groups(messages, stamps, fresh)
         q = self.robots.posture(R)
-        vc, dz, _, _ = self.command(t, q, z, messages, stamps, delta)
+        vc, dz, _, _ = self.command(t, q, z, groups, delta)
         # the command's rate along the flow, on the side of t that stays in the same task; a held message
-        # does not change, a delivered one changes as the leader moves (its jerk taken as zero)
+        # does not change, a delivered one changes as the leader moves
         side = -1.0 if (not self.law.in_task2(t) and self.law.in_task2(t + _H)) else 1.0
         h = side * _H
         qdot = self.robots.posture_rate(R, vc)
-        rate = fresh.astype(float)
-        message_rate = np.concatenate([messages[3:9], np.zeros((3, self.N))]) * rate
-        vc_h, _, _, _ = self.command(
-            t + h, q + h * qdot, z + h * dz, messages + h * message_rate, stamps + h * rate, delta
-        )
+        vc_h, _, _, _ = self.command(t + h, q + h * qdot, z + h * dz, self._along_flow(groups, h), delta)
         u = np.vstack([vc, (vc_h - vc) / h])
         if held is None and not self.smooth:
             held = self.robots.hold(R, u)
@@ -198,19 +202,20 @@ class UavUgvLoop:
         self.robots.derivative_into(t, dR, R, u, held)
         dZ[:] = dz
         u_nodes = np.zeros((4, 1))
-        return Evaluation(dX, u, u_nodes[:, 0], held, u, np.concatenate([messages.ravel(), stamps]))
+        return Evaluation(dX, u, u_nodes[:, 0], held, u, (messages, stamps, fresh))
 
     # ------------------------------------------------------------------ recording
     def snapshot(self, t: float, X: np.ndarray, u: np.ndarray, heard: np.ndarray, delta) -> dict[str, np.ndarray]:
         """What a saved time records: poses, references, errors, H at the robots, the plants' signals; the
-        references from the messages the robots held then (``heard``, as the run recorded it: ``b_j (9, N)``
-        then the stamps ``(N,)``, flattened)."""
+        references from the messages the robots held then (``heard``, as the run recorded it: ``b_j (9, N)``,
+        the stamps ``(N,)`` and whether each arrived that step, flattened)."""
         L, R, z = self.views(X)
         delta = self._delta(t, X, delta)
         b = self.broadcast(t, X, delta)
         q = self.robots.posture(R)
         N = self.N
-        _vc, _, ref, e = self.command(t, q, z, heard[: 9 * N].reshape(9, N), heard[9 * N :], delta)
+        groups = self._groups(heard[: 9 * N].reshape(9, N), heard[9 * N : 10 * N], heard[10 * N :] > 0)
+        _vc, _, ref, e = self.command(t, q, z, groups, delta)
         _, regularized = deployment_velocity(self.law.H, z[:2], self.law.lambda1, self.law.epsilon)
         H = self.law.H.value(q[0], q[1])
         grid = np.linspace(0.0, 2 * np.pi, CURVE_POINTS, endpoint=False)
