@@ -360,3 +360,6 @@ def test_a_nearest_links_topology_equals_the_checked_constructor():
     for name in ("sources", "targets", "weights"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(checked, name))
     assert fast.n_followers == checked.n_followers and fast.report().spanning_tree
+    # the slots name the edges of each robot's neighbours, nearest first
+    np.testing.assert_array_equal(fast.sources[rule.slots], rule.neighbours + 1)
+    np.testing.assert_array_equal(fast.targets[rule.slots], np.repeat(np.arange(1, 13)[:, None], 3, axis=1))

@@ -143,9 +143,11 @@ class _Views:
         """The :class:`Received` of one delivery: ``heard`` is what each in-edge delivered (None: ``sent`` as is)."""
         if not self.per_edge:
             return Received(relative)
-        if heard is None:
-            heard = {name: m[:, links.src] for name, m in sent.items()}
         kwargs: dict = {"links": links}
+        if heard is None:  # delivered as sent: the views that need per-edge values gather them here, heard lazily
+            if self.edges or self.leader:
+                heard = {name: m[:, links.src] for name, m in sent.items()}
+            kwargs["sent"] = sent
         if self.edges:
             kwargs["edge_difference"] = {name: sent[name][:, links.dst] - v for name, v in heard.items()}
             kwargs["edge_weights"] = links.weights

@@ -133,6 +133,9 @@ class NearestLinks:
     neighbours : (N, k) int array or None
         Each follower's neighbours in force (followers' columns ``0..N-1`` of the outputs without the
         leader's), nearest first; None before the first step.
+    slots : (N, k) int array or None
+        The index of edge ``neighbours[i, s] + 1 -> i + 1`` in the topology in force, for
+        :meth:`~formationkit.protocols.base.Received.heard_at`.
     """
 
     fixed = False
@@ -142,6 +145,7 @@ class NearestLinks:
         self.n_followers = n_followers
         self.k = k
         self.neighbours: np.ndarray | None = None
+        self.slots: np.ndarray | None = None
         self._topology: Topology | None = None
         self._targets = np.repeat(np.arange(1, n_followers + 1), k + 1)  # each receiver: the leader, its k
         self._weights = np.ones(n_followers * (k + 1))
@@ -150,7 +154,13 @@ class NearestLinks:
         nb = nearest_neighbours(outputs[:, 1:], self.k)
         if self._topology is None or not np.array_equal(nb, self.neighbours):
             # in the stored order (by target, then source) at once: 0 first, then the sorted neighbours
-            sources = np.column_stack([np.zeros(self.n_followers, dtype=np.int64), np.sort(nb, axis=1) + 1]).ravel()
+            order = np.argsort(nb, axis=1, kind="stable")
+            sources = np.column_stack(
+                [np.zeros(self.n_followers, dtype=np.int64), np.take_along_axis(nb, order, axis=1) + 1]
+            ).ravel()
             self._topology = Topology.from_sorted(self.n_followers, sources, self._targets, self._weights)
+            rank = np.empty_like(order)
+            np.put_along_axis(rank, order, np.arange(self.k)[None, :], axis=1)
+            self.slots = np.arange(self.n_followers)[:, None] * (self.k + 1) + 1 + rank
         self.neighbours = nb
         return self._topology

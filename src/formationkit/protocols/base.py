@@ -107,9 +107,21 @@ class Received:
         received where the link lost this step's); laws that declare ``needs_heard``.
     delivered : (E,) bool array or None
         Which in-edges delivered this step's message (None: all of them).
+    sent : mapping of name to (size, N+1) arrays, or None
+        The messages as sent, where the network delivers them as they are (no delay, no loss): ``heard``
+        then follows from them, built on first use.
     """
 
-    __slots__ = ("_links", "delivered", "edge_difference", "edge_weights", "from_leader", "heard", "relative")
+    __slots__ = (
+        "_heard",
+        "_links",
+        "_sent",
+        "delivered",
+        "edge_difference",
+        "edge_weights",
+        "from_leader",
+        "relative",
+    )
 
     def __init__(
         self,
@@ -121,37 +133,46 @@ class Received:
         heard: Mapping | None = None,
         delivered: np.ndarray | None = None,
         links=None,
+        sent: Mapping | None = None,
     ) -> None:
         self.relative = relative
         self.edge_difference = edge_difference or {}
         self.edge_weights = edge_weights
         self.from_leader = from_leader or {}
-        self.heard = heard or {}
+        self._heard = heard
+        self._sent = sent
         self.delivered = delivered
         self._links = links
+
+    @property
+    def heard(self) -> Mapping:
+        """Each message as every in-edge delivered it, ``(size, E)`` (see the class docstring)."""
+        if self._heard is None:
+            src = self._links.src if self._links is not None else None
+            self._heard = {} if self._sent is None else {name: m[:, src] for name, m in self._sent.items()}
+        return self._heard
 
     def sum_into_followers(self, per_edge: np.ndarray) -> np.ndarray:
         """Sum ``(k, E)`` per-in-edge values into their receiving followers, ``(k, N)``."""
         gather = self._links.gather
         return np.vstack([gather @ row for row in per_edge])
 
-    def heard_from(self, name: str, senders: np.ndarray) -> np.ndarray:
-        """``(size, N, k)``: message ``name`` of ``senders[i - 1, :]`` (node ids, ``(N, k)``) as follower i holds
-        it; NaN where i does not hear that sender."""
-        values = self.heard[name]
-        receivers = np.arange(1, senders.shape[0] + 1)[:, None]
-        idx = self._links.edge_index(senders, receivers)
-        out = values[:, idx]
-        if (idx < 0).any():
-            out[:, idx < 0] = np.nan
-        return out
+    def heard_at(self, name: str, edges: np.ndarray) -> np.ndarray:
+        """``(size, *edges.shape)``: message ``name`` as the receivers of the in-edges ``edges`` (indices into
+        the topology in force, e.g. a link rule's slots) hold it."""
+        if self._sent is not None:  # delivered as sent: one gather from the senders' columns
+            return self._sent[name][:, self._links.src[edges]]
+        return self.heard[name][:, edges]
 
     def from_leader_heard(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """``(m_0 as each follower holds it (size, N), delivered this step (N,) bool)``; NaN and False for
         followers that do not hear the leader."""
-        values = self.heard[name]
         edge = self._links.leader_edge
         has = edge >= 0
+        if self._sent is not None and has.all():  # every follower holds the leader's message as sent: a view
+            m0 = self._sent[name][:, :1]
+            return np.broadcast_to(m0, (m0.shape[0], edge.size)), has
+        values = self.heard[name]
         out = np.full((values.shape[0], edge.size), np.nan)
         out[:, has] = values[:, edge[has]]
         fresh = has.copy()

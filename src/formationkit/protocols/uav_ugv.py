@@ -109,20 +109,23 @@ class UavUgvLaw:
             Message("efd", 3 * n, "A, B, C, D(tau) and their first two time derivatives (leader only)"),
         )
 
-    def transmit(self, t: float, broadcast: np.ndarray, n_nodes: int) -> dict[str, np.ndarray]:
+    def transmit(
+        self, t: float, broadcast: np.ndarray, n_nodes: int, out: dict[str, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
         """What the nodes send, name -> ``(size, N+1)``: the leader's broadcast in column 0, nothing (NaN) from
         the robots.
 
         The EFD vectors (2.4) are a program of the task time known in advance, so the message carries their
         time stamp ``t`` (one float) in their place: a robot evaluates the vectors at the stamp of the message
         it holds, which is what receiving them (late, or an old one after a loss) would give.  The exchange
-        is counted at the declared size.
+        is counted at the declared size.  ``out``, from an earlier call, is filled in place (the robots'
+        columns stay NaN).
         """
-        state = np.full((broadcast.size, n_nodes), np.nan)
-        state[:, 0] = broadcast
-        stamp = np.full((1, n_nodes), np.nan)
-        stamp[0, 0] = t
-        return {"leader_state": state, "efd": stamp}
+        if out is None:
+            out = {"leader_state": np.full((broadcast.size, n_nodes), np.nan), "efd": np.full((1, n_nodes), np.nan)}
+        out["leader_state"][:, 0] = broadcast
+        out["efd"][0, 0] = t
+        return out
 
     def initial_fields(self, q: np.ndarray) -> np.ndarray:
         """``[p_r; p_f] (4, m)`` at the robots' positions (spec A3)."""

@@ -42,7 +42,9 @@ class Evaluation(NamedTuple):
     u0: np.ndarray  # (p,) leader input
     held: object
     applied: np.ndarray  # (p, N) follower inputs as the plants receive them (input delay)
-    heard: tuple | None = None  # arrays: what the law used of the network at this evaluation, recorded flat
+    # arrays: what the law used of the network at this evaluation, recorded flat; they may be views of the
+    # run's message buffers, valid until the next evaluation (the engine records an evaluation at once)
+    heard: tuple | None = None
 
 
 @dataclass(frozen=True, eq=False)

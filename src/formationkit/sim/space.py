@@ -89,7 +89,7 @@ class SpaceLoop:
         if noise is not None:
             sent = sent + noise
         P = sent[:, 1:]
-        heard = self.channel.receive(t, {"position": sent}).heard_from("position", self.rule.neighbours + 1)
+        heard = self.channel.receive(t, {"position": sent}).heard_at("position", self.rule.slots)
         u_par, u_nor, u_coo, H = self.law.terms(t, P, heard)
         return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H, heard, P
 

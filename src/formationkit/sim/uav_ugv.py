@@ -69,6 +69,7 @@ class UavUgvLoop:
         self.N = self.n_nodes - 1
         self.smooth = self.robots.smooth
         self._zero = np.zeros((2, 1))
+        self._sent: dict | None = None
 
     def bind(self, runtime: Runtime) -> None:
         self.runtime = runtime
@@ -117,7 +118,8 @@ class UavUgvLoop:
     def heard(self, t: float, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(b_j (9, N), s_j (N,), fresh (N,))`` at ``t``, the leader broadcasting ``b`` now: the leader's
         message each robot holds, its time stamp, and whether it arrived this step (False: held after a loss)."""
-        received = self.channel.receive(t, self.law.transmit(t, b, self.n_nodes))
+        self._sent = self.law.transmit(t, b, self.n_nodes, self._sent)  # one buffer: the channel copies what it keeps
+        received = self.channel.receive(t, self._sent)
         state, fresh = received.from_leader_heard("leader_state")
         stamp, _ = received.from_leader_heard("efd")
         return state, stamp[0], fresh
