@@ -370,9 +370,8 @@ def _design(scenario: Scenario) -> Plan:
     )
     gains = Gains(K=fb.K, Q=Q, F=F, P=P, S=built.S, alpha=built.alpha, Gamma=np.eye(agent.q), given=given)
     initial = InitialStates(np.asarray(scenario.leader.x0, float), followers, coupling)
-    return Plan(
+    return Plan.of(
         scenario,
-        scenario_key(scenario),
         team,
         topology,
         protocol,

@@ -35,7 +35,7 @@ from .checks import (
     recording_floats_per_sample,
     require_finite_flow,
 )
-from .specs import GroupSpec, InitialStates, Plan, law_dict, scenario_key
+from .specs import GroupSpec, InitialStates, Plan, law_dict
 
 __all__ = ["SpaceDesign", "design_space"]
 
@@ -206,16 +206,8 @@ def design_space(scenario: Scenario) -> Plan:
     initial = InitialStates(
         np.zeros(0), followers, ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     )
-    return Plan(
-        scenario,
-        scenario_key(scenario),
-        team,
-        topology,
-        law,
-        network,
-        settings,
-        initial,
-        SpaceDesign(curve, residual, tuple(warnings)),
+    return Plan.of(
+        scenario, team, topology, law, network, settings, initial, SpaceDesign(curve, residual, tuple(warnings))
     )
 
 

@@ -195,6 +195,11 @@ class Plan:
     initial: InitialStates
     design: object
 
+    @classmethod
+    def of(cls, scenario, team, topology, law, network, settings, initial, design) -> Plan:
+        """The plan of ``scenario``, its key computed (:func:`scenario_key`)."""
+        return cls(scenario, scenario_key(scenario), team, topology, law, network, settings, initial, design)
+
     @property
     def protocol(self):
         """The law, by chapter 4's name for it."""

@@ -40,7 +40,7 @@ from .checks import (
     recording_floats_per_sample,
     require_finite_flow,
 )
-from .specs import GroupSpec, InitialStates, Plan, SimulationSettings, law_dict, scenario_key
+from .specs import GroupSpec, InitialStates, Plan, SimulationSettings, law_dict
 
 __all__ = ["UavUgvDesign", "design_uav_ugv"]
 
@@ -331,14 +331,6 @@ def design_uav_ugv(scenario: Scenario) -> Plan:
     coupling = ExpressionVector.from_strings(["0"], symbols=("i", "eta"), where="mission")
     initial = InitialStates(x0, followers, coupling)
     network = build_law_network(scenario, topology, law, settings, unsupported=NETWORK_UNSUPPORTED)
-    return Plan(
-        scenario,
-        scenario_key(scenario),
-        team,
-        topology,
-        law,
-        network,
-        settings,
-        initial,
-        UavUgvDesign(path, efd, jumps, tuple(warnings)),
+    return Plan.of(
+        scenario, team, topology, law, network, settings, initial, UavUgvDesign(path, efd, jumps, tuple(warnings))
     )
