@@ -153,6 +153,18 @@ class Topology:
         """A topology from edges its builder knows to be valid and already in the stored order (by target,
         then source): none of the constructor's checks or sorting, for link rules that rebuild the graph at
         every step (:class:`~formationkit.network.rules.NearestLinks`).  Anything else uses the constructor.
+
+        Parameters
+        ----------
+        n_followers : int
+        sources, targets : (E,) int arrays
+            Edge ``k`` goes from ``sources[k]`` to ``targets[k]``, sorted by target, then source.
+        weights : (E,) float array
+            ``a_ij > 0``.
+
+        Returns
+        -------
+        Topology
         """
         obj = object.__new__(cls)
         object.__setattr__(obj, "n_followers", int(n_followers))

@@ -257,7 +257,7 @@ def plant_parameters(entry: PlantEntry, table, where: str) -> tuple[dict, str]:
             raise ScenarioError(f"{where}.{given[0]}: kind = {entry.kind!r} takes A, B and C, not a parameter table")
         return matrices, where
     if any(m is not None for m in matrices.values()):
-        raise ScenarioError(f"{where}.kind = {entry.kind!r} implies its own model: omit A, B and C")
+        raise ScenarioError(f"{where}.kind = {entry.kind!r} implies its own model: omit A, B, C")
     key = f"{where}.{entry.table}"
     for name in given:
         if name != entry.table:

@@ -197,7 +197,17 @@ class Plan:
 
     @classmethod
     def of(cls, scenario, team, topology, law, network, settings, initial, design) -> Plan:
-        """The plan of ``scenario``, its key computed (:func:`scenario_key`)."""
+        """The plan of ``scenario``, its key computed (:func:`scenario_key`).
+
+        Parameters
+        ----------
+        scenario, team, topology, law, network, settings, initial, design
+            As the attributes of the same names.
+
+        Returns
+        -------
+        Plan
+        """
         return cls(scenario, scenario_key(scenario), team, topology, law, network, settings, initial, design)
 
     @property
