@@ -148,14 +148,15 @@ def test_compiled_run_equals_reference(case):
     assert_close(plan, *_both(plan))
 
 
-def test_discontinuous_switching_matches_before_chattering_and_stays_on_numpy_by_default():
-    """(4.56) with (4.58): equal while the switching terms keep their direction; ``auto`` keeps the reference."""
+def test_discontinuous_switching_matches_before_chattering_and_is_compiled_by_default():
+    """(4.56) with (4.58): equal while the switching terms keep their direction; ``auto`` compiles it
+    (the compiled engine is the reference there: ``tests/test_compiled_chattering.py``)."""
     d = _leader_input(0.0)
     d["simulation"]["t_end"] = 0.05
     plan = _plan(d)
-    assert plan_support(plan) is None and not uses_compiled(plan)
-    assert uses_compiled(
-        design(parse_scenario({**d, "simulation": {**d["simulation"], "engine": "compiled"}}, source="test"))
+    assert plan_support(plan) is None and uses_compiled(plan)
+    assert not uses_compiled(
+        design(parse_scenario({**d, "simulation": {**d["simulation"], "engine": "numpy"}}, source="test"))
     )
     assert_close(plan, *_both(plan))
 

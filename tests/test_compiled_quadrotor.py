@@ -113,9 +113,9 @@ def test_the_other_models_keep_their_own_batches():
     assert batch_key(thesis) != batch_key(rigid)
 
 
-def test_auto_compiles_smooth_quadrotor_fleets_only():
+def test_auto_compiles_quadrotor_fleets_on_a_perfect_network():
     assert uses_compiled(design(load_scenario("demo")))  # boundary layer
-    assert not uses_compiled(design(load_scenario("ch4-ex2")))  # the switching function (4.58)
+    assert uses_compiled(design(load_scenario("ch4-ex2")))  # the switching function (4.58)
     assert not uses_compiled(design(load_scenario("ch4-ex3-delays")))  # network delays
     reason = plan_support(design(load_scenario("mixed-fleet")))
     assert reason is not None and "several groups" in reason

@@ -447,6 +447,10 @@ class Topology:
         return cls(n, pairs % (n + 1), pairs // (n + 1), np.ones(pairs.size))
 
 
+#: Points from which :func:`nearest_neighbours` queries its KD-tree on every core.
+PARALLEL_KNN_POINTS = 16384
+
+
 def nearest_neighbours(positions: np.ndarray, k: int) -> np.ndarray:
     """Each point's ``k`` nearest other points, ``(m, k)`` indices, of ``positions (d, m)`` (KD-tree, O(m log m)).
 
@@ -455,11 +459,14 @@ def nearest_neighbours(positions: np.ndarray, k: int) -> np.ndarray:
     """
     from scipy.spatial import cKDTree
 
+    m = positions.shape[1]
     # an unbalanced, non-compacted tree builds faster and queries as fast for points that move a little
     tree = cKDTree(positions.T, balanced_tree=False, compact_nodes=False)
-    _, idx = tree.query(positions.T, k=k + 1, workers=-1)
+    # threads pay only for large teams: each query with workers=-1 starts them afresh (measured: 1.5 ms per
+    # query of 4 robots, 8x the search itself); the neighbours are the same whatever the number of workers
+    _, idx = tree.query(positions.T, k=k + 1, workers=-1 if m >= PARALLEL_KNN_POINTS else 1)
     idx = np.atleast_2d(idx)
-    own = np.arange(positions.shape[1])[:, None]
+    own = np.arange(m)[:, None]
     # drop each robot itself (the first hit, or wherever a tie put it)
     keep = idx != own
     first = np.argsort(~keep, axis=1, kind="stable")[:, :k]

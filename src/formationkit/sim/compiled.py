@@ -210,11 +210,12 @@ def compiled_support(loop, settings: SimulationSettings) -> str | None:
 def uses_compiled(plan, settings: SimulationSettings | None = None) -> bool:
     """True if ``simulate(plan)`` integrates on the compiled kernel (``simulation.engine`` and the support).
 
-    ``auto`` keeps discontinuous right-hand sides ((4.56) with the switching function (4.58)) on
-    the NumPy reference: chattering amplifies the kernel's rounding differences (measured: 1.7e-5
-    relative in the states of ``double-integrator-leader-input`` over 45 s), so ``auto`` would not
-    reproduce the reference's results; ``engine = "compiled"`` runs them compiled all the same.
-    ``auto`` also keeps fleets of more than :data:`AUTO_MAX_NODES` linear agents on NumPy, whose
+    ``auto`` compiles every run the kernel supports, discontinuous (4.56) with the switching function
+    (4.58) included.  There the compiled engine is the reference: chattering amplifies rounding, so
+    its results and the NumPy engine's part by more than rounding (measured: 1.7e-5 relative in the
+    states of ``double-integrator-leader-input`` over 45 s) while agreeing on what the run shows
+    (final errors, settling times; ``tests/test_compiled_chattering.py`` states the tolerances).
+    ``auto`` keeps fleets of more than :data:`AUTO_MAX_NODES` linear agents on NumPy, whose
     whole-array operations are as fast there (see the constant).
     """
     settings = plan.settings if settings is None else settings
@@ -222,8 +223,7 @@ def uses_compiled(plan, settings: SimulationSettings | None = None) -> bool:
         return False
     if settings.engine == Engine.COMPILED:
         return True
-    small = plan.topology.n_nodes <= AUTO_MAX_NODES or plant_kind(plan.team[0].plant) != LINEAR
-    return bool(plan.protocol.smooth) and small
+    return plan.topology.n_nodes <= AUTO_MAX_NODES or plant_kind(plan.team[0].plant) != LINEAR
 
 
 # ---------------------------------------------------------------------------------------------- packing
