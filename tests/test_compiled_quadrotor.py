@@ -178,6 +178,46 @@ def test_thread_count_changes_nothing_bit_for_bit():
     np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
 
 
+def test_timing_the_threads_changes_nothing_bit_for_bit(monkeypatch):
+    """A large fleet's run times its tiles on threads and on one thread in two short chunks first
+    (:class:`TileThreads`); cut that way and mixing both modes, it equals the run cut into whole chunks
+    on the calling thread alone."""
+    from formationkit.sim import compiled, kernels
+
+    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.1))  # 20 steps: 2 + 2 + 16
+    calls = []
+    choose = compiled.TileThreads.choose
+    monkeypatch.setattr(compiled.TileThreads, "choose", lambda self: calls.append(choose(self)) or calls[-1])
+    loop, X0 = build_runtime(plan)
+    probed = integrate(loop, X0, plan.settings)
+    probe_calls = list(calls)
+    monkeypatch.setattr(compiled, "parallel_tiles", lambda: False)
+    loop, X0 = build_runtime(plan)
+    serial = integrate(loop, X0, plan.settings)
+    if compiled._thread_count() > 1:
+        assert probe_calls[:2] == [True, False] and len(probe_calls) == 3
+    np.testing.assert_array_equal(probed.states, serial.states)
+    np.testing.assert_array_equal(probed.inputs, serial.inputs)
+
+
+def test_the_faster_tile_mode_is_kept_and_the_other_timed_again_at_a_bounded_cost():
+    from formationkit.sim.compiled import TileThreads
+
+    choice = TileThreads(True, overhead=0.1)
+    assert choice.choose() is True
+    choice.record(True, 10, 3.0)  # 0.3 s per step on threads
+    assert choice.choose() is False
+    choice.record(False, 10, 1.0)  # 0.1 s per step on one thread: kept
+    modes = []
+    for _ in range(40):
+        mode = choice.choose()
+        modes.append(mode)
+        choice.record(mode, 10, 3.0 if mode else 1.0)
+    # timing threads again costs 3 s: once every 30 s spent on one thread (10 % of the run)
+    assert [i for i, m in enumerate(modes) if m] == [30]
+    assert TileThreads(False).choose() is False
+
+
 def test_layouts_agree_with_the_kernel():
     """The constants the kernel spells for itself: plant kinds, the formation rows, the saturation clock."""
     from formationkit.controllers.quadrotor_cascade import SATURATION_CLOCK_ROW

@@ -24,9 +24,11 @@ of its run alone (see :mod:`.kernels`), so a member's recording equals the run's
 from __future__ import annotations
 
 import functools
+import itertools
 import json
 import math
 import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -63,6 +65,8 @@ __all__ = [
 CHUNK_FLOATS = 1_000_000
 #: Most steps one kernel call integrates (a progress report between calls).
 CHUNK_STEPS = 2000
+#: Steps of each of the two short chunks that time the tiles on threads against one thread (:class:`TileThreads`).
+PROBE_STEPS = 1
 
 #: Largest fleet of linear agents (nodes, leader included) that ``engine = "auto"`` integrates on the
 #: kernel.  Measured on the project's 2-core machine (protocol (4.34), double integrators, wall clock, two
@@ -96,9 +100,65 @@ def _threadsafe_layer() -> bool:
         return False
 
 
+def _thread_count() -> int:
+    """numba's thread count (``NUMBA_NUM_THREADS``, or what ``numba.set_num_threads`` set)."""
+    import numba
+
+    return numba.get_num_threads()
+
+
 def parallel_tiles() -> bool:
     """Whether a kernel called from this thread may run its tiles on numba's threads."""
     return threading.current_thread() is threading.main_thread() or _threadsafe_layer()
+
+
+class TileThreads:
+    """Whether the next kernel call runs a large block's tiles on numba's threads: measured, not assumed.
+
+    Threads pay on free cores; with a core busy with another process, each of a step's eight parallel
+    regions waits at its barrier for a descheduled thread (measured: 15x slower than one thread at
+    N = 1e4 on the project's 2-core machine with one busy process).  So a run times two short
+    chunks of :data:`PROBE_STEPS` steps, one on threads and one on the calling thread, keeps the faster,
+    and times the other again once the time spent since its last timing is ``1 / overhead`` times what
+    that timing would cost (so timing the slower mode costs at most ``overhead`` of the run), since
+    the load on a machine changes.  The results are the same bit for bit either way (a tile writes
+    only its own columns): the choice changes the speed of a run, never its numbers.
+
+    Parameters
+    ----------
+    allowed : bool
+        Whether threads may run at all (:func:`parallel_tiles`, a block large enough, more than one thread).
+    overhead : float
+        The largest share of a run spent timing the mode not in use.
+    """
+
+    def __init__(self, allowed: bool, overhead: float = 0.05) -> None:
+        self.allowed = allowed
+        self.overhead = overhead
+        self.per_step = {True: math.inf, False: math.inf}
+        self._since = 0.0  # seconds spent in the chosen mode since the other was last timed
+        self._steps = 1
+
+    def choose(self) -> bool:
+        """The mode of the next call: threads, then one thread, then the faster, the other now and then."""
+        if not self.allowed:
+            return False
+        if math.isinf(self.per_step[True]):
+            return True
+        if math.isinf(self.per_step[False]):
+            return False
+        best = self.per_step[True] <= self.per_step[False]
+        cost = self.per_step[not best] * self._steps
+        return (not best) if self._since * self.overhead >= cost else best
+
+    def record(self, threads: bool, steps: int, seconds: float) -> None:
+        """The time one call with ``threads`` took for ``steps`` steps."""
+        if steps <= 0:
+            return
+        best = self.per_step[True] <= self.per_step[False]
+        self.per_step[threads] = seconds / steps
+        self._steps = steps
+        self._since = self._since + seconds if threads == best else 0.0
 
 
 def protocol_mode(protocol) -> int | None:
@@ -451,6 +511,27 @@ class CompiledBatch:
         per_step = 2 * len(self._refs) * 2 * self.n * self.N1
         return int(max(1, min(CHUNK_STEPS, CHUNK_FLOATS // max(1, per_step))))
 
+    def _threaded_blocks(self) -> bool:
+        """Whether some block is large enough for the kernel to run its tiles on threads."""
+        from .kernels import PARALLEL_NODES
+
+        return any(len(b) * self.N1 >= PARALLEL_NODES for b in self.blocks)
+
+    def _chunks(self, n_total: int, probes: bool) -> list[tuple[int, int]]:
+        """The kernel calls' step ranges ``(k0, k1)``: two probes of :data:`PROBE_STEPS` first where ``probes``.
+
+        Where a run is cut does not change its results (the references are functions of the stage
+        times, the saved states those of the steps).
+        """
+        chunk = self._chunk_steps()
+        bounds = [0]
+        if probes:
+            bounds += [min(n_total, PROBE_STEPS), min(n_total, 2 * PROBE_STEPS)]
+        while bounds[-1] < n_total:
+            bounds.append(min(n_total, bounds[-1] + chunk))
+        spans = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
+        return spans or [(0, 0)]
+
     def _formation_references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``h``, ``h'`` of the distinct formations at the stage times ``tt``, each ``(R, T, n, N1)``."""
         H = np.empty((len(self._refs), tt.size, self.n, self.N1))
@@ -506,9 +587,8 @@ class CompiledBatch:
         M = len(self.loops)
         rec_X = np.empty((M, S, self.size))
         rec_u = np.empty((M, S, self.p, self.N1))
-        threads = parallel_tiles()
-        chunk = self._chunk_steps()
-        chunks = [(k0, min(n_total, k0 + chunk)) for k0 in range(0, max(n_total, 1), chunk)]
+        threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1)
+        chunks = self._chunks(n_total, probes=threads.allowed)
         grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
         # the next chunk's references are evaluated (NumPy, another thread) while the kernel integrates
         # this one (it releases the GIL): they are pure functions of the stage times, so nothing changes
@@ -518,6 +598,8 @@ class CompiledBatch:
                 H, Hd, U0, ALT = pending.result()
                 if c + 1 < len(chunks):
                     pending = pool.submit(self._references, grids[c + 1][0])
+                use_threads = threads.choose()
+                began = time.perf_counter()
                 run_chunk(
                     self.mode,
                     self.n,
@@ -561,8 +643,9 @@ class CompiledBatch:
                     self.qp,
                     ALT,
                     self.altidx,
-                    threads,
+                    use_threads,
                 )
+                threads.record(use_threads, k1 - k0, time.perf_counter() - began)
                 if progress is not None:
                     progress(float(k1 * dt))
                 if np.all(self.bad_step >= 0):

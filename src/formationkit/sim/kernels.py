@@ -1275,69 +1275,29 @@ def run_chunk(
             else:
                 h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[1], hds[1], hs[2], hds[2]
             dt = hstep[j] if j < n_steps else 0.0
-            t = tt[2 * j]
-            active = t >= start[g]
-            hold = (not smooth) and active  # (a variable: numba takes no control flow in a long call)
-            stage = 1 if j < n_steps else 0  # the last evaluation is only recorded
-            _evaluate(
-                mode,
-                g,
-                n,
-                p,
-                q,
-                N1,
-                X,
-                K,
-                U,
-                h0,
-                hd0,
-                u0s[0],
-                N1m,
-                active,
-                False,
-                hold,
-                held_z,
-                held_w,
-                mats,
-                ip,
-                src,
-                w,
-                eidx,
-                alpha[g],
-                eps[g],
-                kgain[g],
-                work,
-                plant,
-                ns,
-                QP[g],
-                alts[0],
-                xq,
-                stage,
-                X,
-                Xt,
-                A1,
-                A2,
-                dt,
-                limit,
-                bad,
-                E,
-                threads,
-            )
-            s = slot[j]
-            if s >= 0:
-                for b in range(nb):
-                    run = runs[r_lo + b]
-                    if bad_step[run] >= 0:
-                        continue
-                    _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
-                    rec_X[run, s] = Xm
-                    for r in range(p):
-                        for i in range(N1m):
-                            rec_u[run, s, r, i] = U[r, b * N1m + i]
-            if j == n_steps:
-                break
-            active = tt[2 * j + 1] >= start[g]
-            for stage in range(2, 4):
+            hold = (not smooth) and tt[2 * j] >= start[g]  # (a variable: numba takes no control flow in a long call)
+            # one call site of _evaluate for the four stages (each call site would be compiled apart): stage 1
+            # evaluates at the step's start (and, at the run's last time, stage 0 only records), 2 and 3 at its
+            # midpoint, 4 at its end
+            stages = 4 if j < n_steps else 1
+            for si in range(stages):
+                if si == 0:
+                    Xe, Ue, he, hde, u0e, alte = X, U, h0, hd0, u0s[0], alts[0]
+                    active = tt[2 * j] >= start[g]
+                    use_hold, save_hold = False, hold
+                    stage = 1 if j < n_steps else 0  # the last evaluation is only recorded
+                elif si < 3:
+                    Xe, Ue, he, hde, u0e, alte = Xt, Uj, h1, hd1, u0s[1], alts[1]
+                    active = tt[2 * j + 1] >= start[g]
+                    use_hold, save_hold = hold, False
+                    stage = si + 1
+                else:
+                    Xe, Ue, he, hde, u0e, alte = Xt, Uj, h2, hd2, u0s[2], alts[2]
+                    active = tt[2 * j + 2] >= start[g]
+                    use_hold, save_hold = hold, False
+                    stage = 4
+                    for b in range(nb):
+                        bad[b] = False
                 _evaluate(
                     mode,
                     g,
@@ -1345,16 +1305,16 @@ def run_chunk(
                     p,
                     q,
                     N1,
-                    Xt,
+                    Xe,
                     K,
-                    Uj,
-                    h1,
-                    hd1,
-                    u0s[1],
+                    Ue,
+                    he,
+                    hde,
+                    u0e,
                     N1m,
                     active,
-                    hold,
-                    False,
+                    use_hold,
+                    save_hold,
                     held_z,
                     held_w,
                     mats,
@@ -1369,7 +1329,7 @@ def run_chunk(
                     plant,
                     ns,
                     QP[g],
-                    alts[1],
+                    alte,
                     xq,
                     stage,
                     X,
@@ -1382,53 +1342,20 @@ def run_chunk(
                     E,
                     threads,
                 )
-            active = tt[2 * j + 2] >= start[g]
-            for b in range(nb):
-                bad[b] = False
-            _evaluate(
-                mode,
-                g,
-                n,
-                p,
-                q,
-                N1,
-                Xt,
-                K,
-                Uj,
-                h2,
-                hd2,
-                u0s[2],
-                N1m,
-                active,
-                hold,
-                False,
-                held_z,
-                held_w,
-                mats,
-                ip,
-                src,
-                w,
-                eidx,
-                alpha[g],
-                eps[g],
-                kgain[g],
-                work,
-                plant,
-                ns,
-                QP[g],
-                alts[2],
-                xq,
-                4,
-                X,
-                Xt,
-                A1,
-                A2,
-                dt,
-                limit,
-                bad,
-                E,
-                threads,
-            )
+                if si == 0:
+                    s = slot[j]
+                    if s >= 0:
+                        for b in range(nb):
+                            run = runs[r_lo + b]
+                            if bad_step[run] >= 0:
+                                continue
+                            _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
+                            rec_X[run, s] = Xm
+                            for r in range(p):
+                                for i in range(N1m):
+                                    rec_u[run, s, r, i] = U[r, b * N1m + i]
+            if j == n_steps:
+                break
             for b in range(nb):
                 run = runs[r_lo + b]
                 if bad[b] and bad_step[run] < 0:
