@@ -33,6 +33,7 @@ from .shape import shape_app
 from .studies import compare_protocols, delay_margin, study_app
 from .sweep import sweep
 from .view import report, view
+from .warmup import warmup
 
 __all__ = ["app", "main"]
 
@@ -77,6 +78,7 @@ app.command()(sweep)
 app.add_typer(study_app, name="study")
 app.command()(view)
 app.command()(report)
+app.command()(warmup)
 
 
 def main() -> None:  # pragma: no cover

@@ -576,9 +576,7 @@ class CompiledBatch:
 
         ``progress`` is called with the simulated time [s] after each chunk.
         """
-        from .kernels import (
-            run_chunk,  # numba is imported (and the kernel loaded) on first use
-        )
+        from .kernels import chunk_kernel  # numba is imported (and the kernel loaded) on first use
 
         s = self.settings
         dt, n_total, stride = s.dt, s.n_steps, s.save_stride
@@ -600,8 +598,7 @@ class CompiledBatch:
                     pending = pool.submit(self._references, grids[c + 1][0])
                 use_threads = threads.choose()
                 began = time.perf_counter()
-                run_chunk(
-                    self.mode,
+                chunk_kernel(self.mode, self.plant, use_threads)(
                     self.n,
                     self.p,
                     self.q,
@@ -638,12 +635,10 @@ class CompiledBatch:
                     self.bad_step,
                     self.bad_X,
                     k0,
-                    self.plant,
                     self.ns,
                     self.qp,
                     ALT,
                     self.altidx,
-                    use_threads,
                 )
                 threads.record(use_threads, k1 - k0, time.perf_counter() - began)
                 if progress is not None:
@@ -671,3 +666,54 @@ def integrate_compiled(
     if progress is not None:
         progress(settings.t_end if rec.status.status == Status.FINISHED else rec.status.time)
     return rec
+
+
+def kernel_of(plan) -> tuple[int, int] | None:
+    """``(protocol mode, plant kind)`` of the compiled kernel ``simulate(plan)`` runs on; None on NumPy."""
+    if not uses_compiled(plan):
+        return None
+    return protocol_mode(plan.protocol), plant_kind(plan.team[0].plant)
+
+
+def warm_up(
+    plans: Sequence, *, threaded: bool = False, report: Callable[[tuple[int, int, bool], float], None] | None = None
+) -> list[tuple[int, int, bool]]:
+    """Compile (or load from numba's cache) the kernels that ``plans`` run on, before any run needs them.
+
+    One step of the first plan of each distinct kernel (:func:`kernel_of`) is integrated, so the kernel
+    is compiled for exactly the argument types a run passes; with ``threaded`` the threaded kernel of
+    each is compiled too, for the same types (fleets of :data:`kernels.PARALLEL_NODES` nodes or more).
+    ``report(kernel, seconds)`` is called after each kernel, ``kernel = (mode, plant, threaded)``.
+
+    Returns
+    -------
+    list of (mode, plant, threaded)
+        The kernels now compiled, in order.
+    """
+    import dataclasses
+
+    from .kernels import chunk_kernel
+    from .simulate import build_runtime
+
+    first: dict[tuple[int, int], object] = {}
+    for plan in plans:
+        key = kernel_of(plan)
+        if key is not None:
+            first.setdefault(key, plan)
+    done = []
+    for (mode, plant), plan in first.items():
+        began = time.perf_counter()
+        settings = dataclasses.replace(plan.settings, t_end=plan.settings.dt, save_every=plan.settings.dt)
+        loop, X0 = build_runtime(plan)
+        CompiledBatch([(loop, X0)], settings).run()
+        done.append((mode, plant, False))
+        if report is not None:
+            report(done[-1], time.perf_counter() - began)
+        if threaded:
+            began = time.perf_counter()
+            serial = chunk_kernel(mode, plant, False)
+            chunk_kernel(mode, plant, True).compile(serial.signatures[0])
+            done.append((mode, plant, True))
+            if report is not None:
+                report(done[-1], time.perf_counter() - began)
+    return done

@@ -31,6 +31,7 @@ column (:func:`_cascade_column`, scalar code: its branches are the mixer's satur
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -46,7 +47,7 @@ __all__ = [
     "TILE",
     "matvec",
     "relative_sums",
-    "run_chunk",
+    "chunk_kernel",
     "unit_columns",
 ]
 
@@ -55,7 +56,7 @@ OBSERVER, LEADER_INPUT, FULL_ACCESS, EDGE = 0, 1, 2, 3
 
 #: Columns (agents) per tile: a tile's operands stay in the first-level caches whatever the fleet size.
 TILE = 256
-#: Nodes of a block from which :func:`_evaluate` runs its tiles on numba's threads (``NUMBA_NUM_THREADS``,
+#: Nodes of a block from which a threaded :func:`chunk_kernel` runs its tiles on numba's threads (``NUMBA_NUM_THREADS``,
 #: default one per core); below it a parallel launch would cost more than it saves.
 PARALLEL_NODES = 2048
 
@@ -177,7 +178,7 @@ def _messages(mode, m, n, q, x, z, h, mats, work, lo, hi):
                     o[i] = a[i] - b[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _protocol(
     mode,
     m,
@@ -215,10 +216,9 @@ def _protocol(
     overwritten by the caller.  ``N1m`` is the nodes of one run: node ``i``'s leader is column
     ``(i // N1m) N1m`` (several runs stacked in one block, see :func:`_evaluate`).
     """
-    C, A, B, K, Q, Mz, FF, Bp, BtS, BtQ = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
-    (tmp_n, _, cv, msg, rel, qw, rates, drive, kv, ah, ur, bz, xz, xw, bu, bx, _) = work
+    A, K, Bp = 1, 3, 7  # the triplet store's matrices (see _observer_law for all ten)
+    msg, rel, kv, ah, ur = work[3], work[4], work[8], work[9], work[10]
     L = hi - lo
-    accs = work[16]
     if mode != EDGE:
         relative_sums(indptr, src, w, msg, rel, lo, hi)
     # u_r = B^+ (h' - A h) (4.5)
@@ -229,148 +229,176 @@ def _protocol(
             o[i] = a[i] - o[i]
     matvec(mats, Bp, m, ah, ur, lo, hi)
     matvec(mats, K, m, z[:n], kv, lo, hi)
-    if mode in (OBSERVER, LEADER_INPUT):
-        pi = rel[:q]
-        dvw = dz[: 2 * n]  # the rates of v and w, built in place
-        matvec(mats, Q, m, z[n : 2 * n], qw, lo, hi)
-        matvec(mats, Mz, m, z[: 2 * n], dvw, lo, hi)
-        matvec(mats, FF, m, pi, drive, lo, hi)
-        gain = accs[0, lo:hi]
-        for i in range(L):
-            gain[i] = 0.0
-        for c in range(n):
-            a, b = qw[c, lo:hi], z[n + c, lo:hi]
-            for i in range(L):
-                gain[i] += a[i] * b[i]
-        cz = z[2 * n, lo:hi]
-        for i in range(L):
-            gain[i] = cz[i] + gain[i]  # c_i + mu_i
-        dc = dz[2 * n, lo:hi]  # c_i' = pi_i^T pi_i
-        for i in range(L):
-            dc[i] = 0.0
-        for r in range(q):
-            a = pi[r, lo:hi]
-            for i in range(L):
-                dc[i] += a[i] * a[i]
-        for c in range(n):  # v' += (c_i + mu_i) F pi_i
-            o, a = dvw[c, lo:hi], drive[c, lo:hi]
-            for i in range(L):
-                o[i] += a[i] * gain[i]
-        for c in range(n, 2 * n):
-            o, a = dvw[c, lo:hi], drive[c, lo:hi]
-            for i in range(L):
-                o[i] += a[i]
-        for r in range(p):
-            o, a, b = U[r, lo:hi], ur[r, lo:hi], kv[r, lo:hi]
-            for i in range(L):
-                o[i] = a[i] + b[i]
-        if mode == LEADER_INPUT:
-            bp = bz[:p]
-            if not use_hold:
-                matvec(mats, BtS, m, rel[q : q + n], bp, lo, hi)  # B^T S zeta_i (4.57)
-                unit_columns(bp, eps, xz, lo, hi, accs[1])
-                matvec(mats, BtQ, m, z[n : 2 * n], bp, lo, hi)  # B^T Q w_i
-                unit_columns(bp, eps, xw, lo, hi, accs[1])
-                if save_hold:
-                    held_z[:, lo:hi] = xz[:, lo:hi]
-                    held_w[:, lo:hi] = xw[:, lo:hi]
-            else:
-                xz[:, lo:hi] = held_z[:, lo:hi]
-                xw[:, lo:hi] = held_w[:, lo:hi]
-            for r in range(p):
-                o, a = bp[r, lo:hi], xz[r, lo:hi]
-                for i in range(L):
-                    o[i] = alpha * a[i]
-            matvec(mats, B, m, bp, bu, lo, hi)  # alpha B X(zeta)
-            for r in range(p):
-                o, a = bp[r, lo:hi], xw[r, lo:hi]
-                for i in range(L):
-                    o[i] = alpha * a[i]
-            matvec(mats, B, m, bp, bx, lo, hi)  # alpha B X(w)
-            for c in range(n):
-                o1, o2, a, b = dvw[c, lo:hi], dvw[n + c, lo:hi], bu[c, lo:hi], bx[c, lo:hi]
-                for i in range(L):
-                    o1[i] -= a[i] + b[i]
-                    o2[i] -= a[i]
-            for r in range(p):
-                o, a = U[r, lo:hi], xz[r, lo:hi]
-                for i in range(L):
-                    o[i] -= alpha * a[i]
+    if mode == OBSERVER or mode == LEADER_INPUT:  # noqa: SIM109 (an equality with a constant is pruned; `in` is not)
+        _observer_law(mode, m, n, p, q, z, dz, U, use_hold, save_hold, held_z, held_w, mats, alpha, eps, work, lo, hi)
     elif mode == FULL_ACCESS:
-        # pi = C rel(v) - rel(yh); mu = (xhat - v)^T Q (xhat - v)
-        v = z[:n]
-        xhat = z[n : 2 * n]
-        rv = rates[:n]
-        dv = drive[:n]
-        matvec(mats, C, m, rel[:n], cv, lo, hi)
-        pi = qw[:q]
-        for r in range(q):
-            for i in range(lo, hi):
-                pi[r, i] = cv[r, i] - rel[n + r, i]
-        for c in range(n):
-            for i in range(lo, hi):
-                tmp_n[c, i] = xhat[c, i] - v[c, i]
-        matvec(mats, Q, m, tmp_n, ah, lo, hi)  # Q (xhat - v); ah is free after u_r
-        gp = bz[:q]
-        for i in range(lo, hi):
-            acc = 0.0
-            for c in range(n):
-                acc += ah[c, i] * tmp_n[c, i]
-            gain = z[2 * n, i] + acc
-            for r in range(q):
-                gp[r, i] = gain * pi[r, i]
-        # v' = (A + BK) v + F ((c + mu) pi): Mz holds A + BK, FF holds F
-        matvec(mats, Mz, m, v, rv, lo, hi)
-        matvec(mats, FF, m, gp, dv, lo, hi)
-        for c in range(n):
-            for i in range(lo, hi):
-                dz[c, i] = rv[c, i] + dv[c, i]
-        # xhat' = A xhat + B K v + F (C xhat - (yh_i - yh_0)) (every follower hears the leader)
-        matvec(mats, A, m, xhat, rv, lo, hi)
-        matvec(mats, B, m, kv, bu, lo, hi)
-        matvec(mats, C, m, xhat, cv, lo, hi)
-        for r in range(q):
-            for i in range(lo, hi):
-                gp[r, i] = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
-        matvec(mats, FF, m, gp, dv, lo, hi)
-        for c in range(n):
-            for i in range(lo, hi):
-                dz[n + c, i] = rv[c, i] + bu[c, i] + dv[c, i]
-        matvec(mats, C, m, v, cv, lo, hi)
-        for i in range(lo, hi):
-            acc = 0.0
-            for r in range(q):
-                d = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
-                acc += d * d
-            dz[2 * n, i] = acc
-        for r in range(p):
-            for i in range(lo, hi):
-                U[r, i] = ur[r, i] + kv[r, i]
+        _full_access_law(m, n, p, q, z, dz, U, mats, work, lo, hi, N1m)
     else:
-        # (4.11): per in-edge weights c_ij, drive_i = sum_e (s_i - s_j) a_e c_e
-        dr = rel[:q]
-        for i in range(lo, hi):
-            for r in range(q):
-                acc = 0.0
-                for e in range(indptr[i], indptr[i + 1]):
-                    acc += (msg[r, i] - msg[r, src[e]]) * (w[e] * ce[eidx[e]])
-                dr[r, i] = acc
-            for e in range(indptr[i], indptr[i + 1]):
-                acc = 0.0
-                for r in range(q):
-                    d = msg[r, i] - msg[r, src[e]]
-                    acc += d * d
-                dce[eidx[e]] = kgain * w[e] * acc
-        rv = rates[:n]
-        dv = drive[:n]
-        matvec(mats, Mz, m, z[:n], rv, lo, hi)
-        matvec(mats, FF, m, dr, dv, lo, hi)
-        for c in range(n):
-            for i in range(lo, hi):
-                dz[c, i] = rv[c, i] + dv[c, i]
+        _edge_law(m, n, p, q, z, dz, U, ce, dce, mats, indptr, src, w, eidx, kgain, work, lo, hi)
+
+
+@njit(cache=True)
+def _observer_law(mode, m, n, p, q, z, dz, U, use_hold, save_hold, held_z, held_w, mats, alpha, eps, work, lo, hi):
+    """(4.34) with the observer (4.53), and for ``mode`` :data:`LEADER_INPUT` the switching terms of (4.56)."""
+    B, Q, Mz, FF, BtS, BtQ = 2, 4, 5, 6, 8, 9  # of C, A, B, K, Q, Mz, FF, B^+, B^T S, B^T Q
+    rel, qw, drive, kv, ur, bz = work[4], work[5], work[7], work[8], work[10], work[11]
+    xz, xw, bu, bx = work[12], work[13], work[14], work[15]
+    L = hi - lo
+    accs = work[16]
+    pi = rel[:q]
+    dvw = dz[: 2 * n]  # the rates of v and w, built in place
+    matvec(mats, Q, m, z[n : 2 * n], qw, lo, hi)
+    matvec(mats, Mz, m, z[: 2 * n], dvw, lo, hi)
+    matvec(mats, FF, m, pi, drive, lo, hi)
+    gain = accs[0, lo:hi]
+    for i in range(L):
+        gain[i] = 0.0
+    for c in range(n):
+        a, b = qw[c, lo:hi], z[n + c, lo:hi]
+        for i in range(L):
+            gain[i] += a[i] * b[i]
+    cz = z[2 * n, lo:hi]
+    for i in range(L):
+        gain[i] = cz[i] + gain[i]  # c_i + mu_i
+    dc = dz[2 * n, lo:hi]  # c_i' = pi_i^T pi_i
+    for i in range(L):
+        dc[i] = 0.0
+    for r in range(q):
+        a = pi[r, lo:hi]
+        for i in range(L):
+            dc[i] += a[i] * a[i]
+    for c in range(n):  # v' += (c_i + mu_i) F pi_i
+        o, a = dvw[c, lo:hi], drive[c, lo:hi]
+        for i in range(L):
+            o[i] += a[i] * gain[i]
+    for c in range(n, 2 * n):
+        o, a = dvw[c, lo:hi], drive[c, lo:hi]
+        for i in range(L):
+            o[i] += a[i]
+    for r in range(p):
+        o, a, b = U[r, lo:hi], ur[r, lo:hi], kv[r, lo:hi]
+        for i in range(L):
+            o[i] = a[i] + b[i]
+    if mode == LEADER_INPUT:
+        bp = bz[:p]
+        if not use_hold:
+            matvec(mats, BtS, m, rel[q : q + n], bp, lo, hi)  # B^T S zeta_i (4.57)
+            unit_columns(bp, eps, xz, lo, hi, accs[1])
+            matvec(mats, BtQ, m, z[n : 2 * n], bp, lo, hi)  # B^T Q w_i
+            unit_columns(bp, eps, xw, lo, hi, accs[1])
+            if save_hold:
+                held_z[:, lo:hi] = xz[:, lo:hi]
+                held_w[:, lo:hi] = xw[:, lo:hi]
+        else:
+            xz[:, lo:hi] = held_z[:, lo:hi]
+            xw[:, lo:hi] = held_w[:, lo:hi]
         for r in range(p):
-            for i in range(lo, hi):
-                U[r, i] = ur[r, i] + kv[r, i]
+            o, a = bp[r, lo:hi], xz[r, lo:hi]
+            for i in range(L):
+                o[i] = alpha * a[i]
+        matvec(mats, B, m, bp, bu, lo, hi)  # alpha B X(zeta)
+        for r in range(p):
+            o, a = bp[r, lo:hi], xw[r, lo:hi]
+            for i in range(L):
+                o[i] = alpha * a[i]
+        matvec(mats, B, m, bp, bx, lo, hi)  # alpha B X(w)
+        for c in range(n):
+            o1, o2, a, b = dvw[c, lo:hi], dvw[n + c, lo:hi], bu[c, lo:hi], bx[c, lo:hi]
+            for i in range(L):
+                o1[i] -= a[i] + b[i]
+                o2[i] -= a[i]
+        for r in range(p):
+            o, a = U[r, lo:hi], xz[r, lo:hi]
+            for i in range(L):
+                o[i] -= alpha * a[i]
+
+
+@njit(cache=True)
+def _full_access_law(m, n, p, q, z, dz, U, mats, work, lo, hi, N1m):
+    """(4.25): the protocol with full access to the leader's output."""
+    C, A, B, Q, Mz, FF = 0, 1, 2, 4, 5, 6
+    tmp_n, cv, msg, rel, qw, rates, drive = work[0], work[2], work[3], work[4], work[5], work[6], work[7]
+    kv, ah, ur, bz, bu = work[8], work[9], work[10], work[11], work[14]
+    # pi = C rel(v) - rel(yh); mu = (xhat - v)^T Q (xhat - v)
+    v = z[:n]
+    xhat = z[n : 2 * n]
+    rv = rates[:n]
+    dv = drive[:n]
+    matvec(mats, C, m, rel[:n], cv, lo, hi)
+    pi = qw[:q]
+    for r in range(q):
+        for i in range(lo, hi):
+            pi[r, i] = cv[r, i] - rel[n + r, i]
+    for c in range(n):
+        for i in range(lo, hi):
+            tmp_n[c, i] = xhat[c, i] - v[c, i]
+    matvec(mats, Q, m, tmp_n, ah, lo, hi)  # Q (xhat - v); ah is free after u_r
+    gp = bz[:q]
+    for i in range(lo, hi):
+        acc = 0.0
+        for c in range(n):
+            acc += ah[c, i] * tmp_n[c, i]
+        gain = z[2 * n, i] + acc
+        for r in range(q):
+            gp[r, i] = gain * pi[r, i]
+    # v' = (A + BK) v + F ((c + mu) pi): Mz holds A + BK, FF holds F
+    matvec(mats, Mz, m, v, rv, lo, hi)
+    matvec(mats, FF, m, gp, dv, lo, hi)
+    for c in range(n):
+        for i in range(lo, hi):
+            dz[c, i] = rv[c, i] + dv[c, i]
+    # xhat' = A xhat + B K v + F (C xhat - (yh_i - yh_0)) (every follower hears the leader)
+    matvec(mats, A, m, xhat, rv, lo, hi)
+    matvec(mats, B, m, kv, bu, lo, hi)
+    matvec(mats, C, m, xhat, cv, lo, hi)
+    for r in range(q):
+        for i in range(lo, hi):
+            gp[r, i] = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
+    matvec(mats, FF, m, gp, dv, lo, hi)
+    for c in range(n):
+        for i in range(lo, hi):
+            dz[n + c, i] = rv[c, i] + bu[c, i] + dv[c, i]
+    matvec(mats, C, m, v, cv, lo, hi)
+    for i in range(lo, hi):
+        acc = 0.0
+        for r in range(q):
+            d = cv[r, i] - (msg[n + r, i] - msg[n + r, (i // N1m) * N1m])
+            acc += d * d
+        dz[2 * n, i] = acc
+    for r in range(p):
+        for i in range(lo, hi):
+            U[r, i] = ur[r, i] + kv[r, i]
+
+
+@njit(cache=True)
+def _edge_law(m, n, p, q, z, dz, U, ce, dce, mats, indptr, src, w, eidx, kgain, work, lo, hi):
+    """The edge-based adaptive protocol (4.11)."""
+    Mz, FF = 5, 6
+    msg, rel, rates, drive, kv, ur = work[3], work[4], work[6], work[7], work[8], work[10]
+    # (4.11): per in-edge weights c_ij, drive_i = sum_e (s_i - s_j) a_e c_e
+    dr = rel[:q]
+    for i in range(lo, hi):
+        for r in range(q):
+            acc = 0.0
+            for e in range(indptr[i], indptr[i + 1]):
+                acc += (msg[r, i] - msg[r, src[e]]) * (w[e] * ce[eidx[e]])
+            dr[r, i] = acc
+        for e in range(indptr[i], indptr[i + 1]):
+            acc = 0.0
+            for r in range(q):
+                d = msg[r, i] - msg[r, src[e]]
+                acc += d * d
+            dce[eidx[e]] = kgain * w[e] * acc
+    rv = rates[:n]
+    dv = drive[:n]
+    matvec(mats, Mz, m, z[:n], rv, lo, hi)
+    matvec(mats, FF, m, dr, dv, lo, hi)
+    for c in range(n):
+        for i in range(lo, hi):
+            dz[c, i] = rv[c, i] + dv[c, i]
+    for r in range(p):
+        for i in range(lo, hi):
+            U[r, i] = ur[r, i] + kv[r, i]
 
 
 # ------------------------------------------------------------------------------------- quadrotor plants
@@ -921,70 +949,14 @@ def _second_pass(
         _advance(stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, N1, N1m, E, graph[0], graph[3], lo, hi)
 
 
-@njit(cache=True, parallel=True)
-def _evaluate(
-    mode,
-    m,
-    n,
-    p,
-    q,
-    N1,
-    X,
-    dX,
-    U,
-    h,
-    hd,
-    u0,
-    N1m,
-    active,
-    use_hold,
-    save_hold,
-    held_z,
-    held_w,
-    mats,
-    indptr,
-    src,
-    w,
-    eidx,
-    alpha,
-    eps,
-    kgain,
-    work,
-    plant,
-    ns,
-    qp,
-    alt,
-    xq,
-    stage,
-    Xb,
-    Xs,
-    A1,
-    A2,
-    dt,
-    limit,
-    bad,
-    E,
-    threads,
-):
-    """The closed-loop derivative of block ``m`` at one stage: writes ``dX`` and the node inputs ``U (p, N1)``.
+@njit(cache=True, inline="always")
+def _stage_views(mode, plant, n, N1, ns, X, dX, xq):
+    """Block views of one stage's state ``X`` and derivative ``dX``: ``(P, dx, x, z, dz, ce, dce)``.
 
-    A block is one run or several stacked on the node axis (block-diagonal graph), ``N1m`` nodes
-    each, leaders at columns ``0, N1m, 2 N1m, ...``.  ``h``, ``hd`` ``(n, N1)`` (leader columns zero),
-    ``u0 (runs, p)`` at the stage time; ``active``: the protocol has started.  With ``use_hold`` the
-    switching terms (4.58) are ``held_z``, ``held_w``; with ``save_hold`` they are computed and stored
-    there.  The messages of every node come first (the sums need them all); then tile after tile of
-    nodes, protocol and plant together (:func:`_tile`).  With ``threads``, from :data:`PARALLEL_NODES`
-    nodes on, the tiles run on numba's threads: a tile writes only its own columns, so the result is
-    the same bit for bit whatever the number of threads.
-
-    ``plant`` (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) says what the first ``ns`` rows
-    of a node are: the model state itself (``ns = n``), or a quadrotor with its cascade, whose
-    formation state ``[X, Y, Xd, Yd]`` is gathered into ``xq (n, N1)``, flown with the block's
-    parameters ``qp`` and each run's altitude references ``alt (runs, 3)`` (``Z_r, Zd_r, Zdd_r``).
-
-    With ``stage`` 1-4 each tile then advances RK4 (:func:`_advance`: the step's base state ``Xb``,
-    the stage state ``Xs``, which may be ``X`` itself, accumulators ``A1``, ``A2``, step ``dt``);
-    ``stage = 0`` only evaluates.
+    ``P``, ``dx`` are the first ``ns`` rows of every node, the plant's (``plant``: :data:`LINEAR`,
+    :data:`QUAD_THESIS`, :data:`QUAD_RIGID`); ``x`` is the protocol's model state, ``P`` itself for linear
+    agents (``ns = n``) or the quadrotors' formation state ``[X, Y, Xd, Yd]`` gathered into ``xq (n, N1)``;
+    ``z``, ``dz`` the protocol rows; ``ce``, ``dce`` the per-edge states of (4.11).
     """
     nN = ns * N1
     wz = 2 * n + 1 if mode != EDGE else n
@@ -993,83 +965,7 @@ def _evaluate(
     x = P if plant == LINEAR else xq
     z = X[nN : nN + wz * N1].reshape((wz, N1))
     dz = dX[nN : nN + wz * N1].reshape((wz, N1))
-    ce = X[nN + wz * N1 :]
-    dce = dX[nN + wz * N1 :]
-    tiles = (N1 + TILE - 1) // TILE
-    holds = (use_hold, save_hold, held_z, held_w)
-    graph = (indptr, src, w, eidx)
-    gains = (alpha, eps, kgain)
-    rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, ns + wz, E)
-    if threads and N1 >= PARALLEL_NODES:
-        for t in prange(tiles):
-            _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
-        for t in prange(tiles):
-            _second_pass(
-                mode,
-                m,
-                n,
-                p,
-                q,
-                x,
-                P,
-                z,
-                dx,
-                dz,
-                U,
-                ce,
-                dce,
-                h,
-                hd,
-                u0,
-                N1m,
-                active,
-                holds,
-                mats,
-                graph,
-                gains,
-                work,
-                plant,
-                qp,
-                alt,
-                rk,
-                t,
-                N1,
-            )
-    else:
-        for t in range(tiles):
-            _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1)
-        for t in range(tiles):
-            _second_pass(
-                mode,
-                m,
-                n,
-                p,
-                q,
-                x,
-                P,
-                z,
-                dx,
-                dz,
-                U,
-                ce,
-                dce,
-                h,
-                hd,
-                u0,
-                N1m,
-                active,
-                holds,
-                mats,
-                graph,
-                gains,
-                work,
-                plant,
-                qp,
-                alt,
-                rk,
-                t,
-                N1,
-            )
+    return P, dx, x, z, dz, X[nN + wz * N1 :], dX[nN + wz * N1 :]
 
 
 @njit(cache=True)
@@ -1097,272 +993,272 @@ def _stack(Xb, Xm, b, n, wz, N1m, nb, E, size, to_block):
             Xm[em + e] = Xb[eb + e]
 
 
-@njit(cache=True, nogil=True)
-def run_chunk(
-    mode,
-    n,
-    p,
-    q,
-    N1m,
-    E,
-    Xall,
-    xoff,
-    runs_ptr,
-    runs,
-    tt,
-    hstep,
-    n_steps,
-    final,
-    slot,
-    H,
-    Hd,
-    refidx,
-    U0,
-    u0idx,
-    start,
-    alpha,
-    eps,
-    kgain,
-    smooth,
-    limit,
-    mats,
-    indptr_all,
-    iptr,
-    src,
-    w,
-    eidx,
-    rec_X,
-    rec_u,
-    bad_step,
-    bad_X,
-    k0,
-    plant,
-    ns,
-    QP,
-    ALT,
-    altidx,
-    threads,
-):
-    """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
-    evaluation at the run's last time that is only recorded).
+@functools.cache
+def chunk_kernel(mode: int, plant: int, threaded: bool):
+    """The kernel of one protocol ``mode``, plant kind ``plant`` and tile schedule: ``run_chunk(n, p, q, ...)``.
 
-    Parameters
-    ----------
-    N1m, E : int
-        Nodes and (for (4.11)) in-edges of one run.
-    Xall : (sum of block sizes,) array
-        Blocks' states in block layout (see :func:`_stack`), block ``g`` at ``xoff[g]:xoff[g+1]``;
-        updated in place.
-    runs_ptr, runs : int arrays
-        Block ``g`` stacks the runs ``runs[runs_ptr[g]:runs_ptr[g+1]]`` (indices into the per-run arrays).
-    tt : (2 n_steps + 1,) array
-        Stage times: ``tt[2j]`` the start of local step ``j``, ``tt[2j+1]`` its midpoint.
-    hstep : (n_steps,) array
-        ``t_{k+1} - t_k`` of each step.
-    slot : (n_steps + 1,) int array
-        Record slot of the state at the start of each local step, or -1.
-    H, Hd : (R, 2 n_steps + 1, n, N1m) arrays
-        ``h`` and ``h'`` (leader columns zero) of the distinct formations; ``refidx[run]`` picks one.
-        A time axis of length 1 holds time-invariant formations, the same at every stage.
-    U0 : (R0, 2 n_steps + 1, p) array
-        ``u_0`` of the distinct leader inputs; ``u0idx[run]`` picks one.
-    start, alpha, eps, kgain : (G,) arrays
-        Per block: ``protocol.start``, the switching gain and boundary layer of (4.56), ``k`` of (4.11).
-    mats : triplet store (see :func:`matvec`)
-        Matrices ``C, A, B, K, Q, Mz, FF, B^+, B^T S, B^T Q`` (kinds 0-9) of every block (its runs share them).
-    indptr_all, iptr : int arrays
-        Block ``g``'s node-indexed CSR pointers are ``indptr_all[iptr[g]:iptr[g+1]]``.
-    rec_X, rec_u : (runs, S, size), (runs, S, p, N1m) arrays
-        Saved states (each run in its own layout) and node inputs (leader column 0).
-    bad_step : (runs,) int array
-        -1 while a run is fine; the global step after which its state was bad, and ``bad_X`` that state.
-    k0 : int
-        Global index of the chunk's first step.
-    plant, ns : int
-        The plant kind (:data:`LINEAR`, :data:`QUAD_THESIS`, :data:`QUAD_RIGID`) and its state rows per node.
-    QP : (G, QP_SIZE) array
-        Per block: the quadrotors' parameters (unused for linear plants).
-    ALT : (RA, 2 n_steps + 1, 3) array
-        ``Z_r, Zd_r, Zdd_r`` of the distinct altitude profiles; ``altidx[run]`` picks one.
-    threads : bool
-        Blocks of :data:`PARALLEL_NODES` nodes or more may run their tiles on numba's threads.
+    Each triple is its own specialization: its values are constants of the closure, so numba prunes
+    the other protocols' and plants' branches of the inlined helpers before it compiles, and a run
+    compiles only the code it uses.  ``threaded`` kernels run the tiles of blocks of
+    :data:`PARALLEL_NODES` nodes or more on numba's threads (``parallel=True``); the others run every
+    tile on the calling thread and are compiled without numba's parallel passes, so a fleet below
+    ``PARALLEL_NODES`` never compiles a threaded kernel.  numba caches a closure on disk per value of
+    what it closes over: each triple compiles once per machine (``formationkit warmup`` compiles them
+    up front).
     """
-    G = xoff.size - 1
-    hT = H.shape[1]
-    kmsg = q + n if mode == LEADER_INPUT else (n + q if mode == FULL_ACCESS else q)
-    wz = 2 * n + 1 if mode != EDGE else n
-    size = rec_X.shape[2]
-    for g in range(G):
-        r_lo = runs_ptr[g]
-        nb = runs_ptr[g + 1] - r_lo
-        alive = 0
-        for b in range(nb):
-            if bad_step[runs[r_lo + b]] < 0:
-                alive += 1
-        if alive == 0:
-            continue
-        N1 = nb * N1m
-        work = (
-            np.empty((n, N1)),
-            np.empty((q, N1)),
-            np.empty((q, N1)),
-            np.empty((kmsg, N1)),
-            np.empty((kmsg, N1)),
-            np.empty((n, N1)),
-            np.empty((2 * n, N1)),
-            np.empty((2 * n, N1)),
-            np.empty((p, N1)),
-            np.empty((n, N1)),
-            np.empty((p, N1)),
-            np.empty((max(p, q), N1)),
-            np.empty((p, N1)),
-            np.empty((p, N1)),
-            np.empty((n, N1)),
-            np.empty((n, N1)),
-            np.empty((2, N1)),
-        )
-        held_z = np.zeros((p, N1))
-        held_w = np.zeros((p, N1))
-        X = Xall[xoff[g] : xoff[g + 1]].copy()
-        bsize = X.size
-        Xt = np.empty(bsize)
-        K = np.empty(bsize)
-        A1 = np.empty(bsize)
-        A2 = np.empty(bsize)
-        U = np.empty((p, N1))
-        Uj = np.empty((p, N1))
-        hs = np.zeros((3, n, N1))
-        hds = np.zeros((3, n, N1))
-        u0s = np.zeros((3, nb, p))
-        alts = np.zeros((3, nb, 3))
-        xq = np.empty((n, N1))
-        bad = np.zeros(nb, dtype=np.bool_)
-        Xm = np.empty(size)
-        ip = indptr_all[iptr[g] : iptr[g + 1]]
-        for j in range(n_steps + 1):
-            if j == n_steps and not final:
-                break
-            last = 1 if j == n_steps else 3
-            for a in range(last):  # this step's references, each run's columns
-                ti = 2 * j + a
-                th = ti if hT > 1 else 0
+
+    @njit(cache=True, nogil=True, parallel=threaded)
+    def run_chunk(
+        n,
+        p,
+        q,
+        N1m,
+        E,
+        Xall,
+        xoff,
+        runs_ptr,
+        runs,
+        tt,
+        hstep,
+        n_steps,
+        final,
+        slot,
+        H,
+        Hd,
+        refidx,
+        U0,
+        u0idx,
+        start,
+        alpha,
+        eps,
+        kgain,
+        smooth,
+        limit,
+        mats,
+        indptr_all,
+        iptr,
+        src,
+        w,
+        eidx,
+        rec_X,
+        rec_u,
+        bad_step,
+        bad_X,
+        k0,
+        ns,
+        QP,
+        ALT,
+        altidx,
+    ):
+        """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
+        evaluation at the run's last time that is only recorded).
+
+        Parameters
+        ----------
+        N1m, E : int
+            Nodes and (for (4.11)) in-edges of one run.
+        Xall : (sum of block sizes,) array
+            Blocks' states in block layout (see :func:`_stack`), block ``g`` at ``xoff[g]:xoff[g+1]``;
+            updated in place.
+        runs_ptr, runs : int arrays
+            Block ``g`` stacks the runs ``runs[runs_ptr[g]:runs_ptr[g+1]]`` (indices into the per-run arrays).
+        tt : (2 n_steps + 1,) array
+            Stage times: ``tt[2j]`` the start of local step ``j``, ``tt[2j+1]`` its midpoint.
+        hstep : (n_steps,) array
+            ``t_{k+1} - t_k`` of each step.
+        slot : (n_steps + 1,) int array
+            Record slot of the state at the start of each local step, or -1.
+        H, Hd : (R, 2 n_steps + 1, n, N1m) arrays
+            ``h`` and ``h'`` (leader columns zero) of the distinct formations; ``refidx[run]`` picks one.
+            A time axis of length 1 holds time-invariant formations, the same at every stage.
+        U0 : (R0, 2 n_steps + 1, p) array
+            ``u_0`` of the distinct leader inputs; ``u0idx[run]`` picks one.
+        start, alpha, eps, kgain : (G,) arrays
+            Per block: ``protocol.start``, the switching gain and boundary layer of (4.56), ``k`` of (4.11).
+        mats : triplet store (see :func:`matvec`)
+            Matrices ``C, A, B, K, Q, Mz, FF, B^+, B^T S, B^T Q`` (kinds 0-9) of every block (its runs share them).
+        indptr_all, iptr : int arrays
+            Block ``g``'s node-indexed CSR pointers are ``indptr_all[iptr[g]:iptr[g+1]]``.
+        rec_X, rec_u : (runs, S, size), (runs, S, p, N1m) arrays
+            Saved states (each run in its own layout) and node inputs (leader column 0).
+        bad_step : (runs,) int array
+            -1 while a run is fine; the global step after which its state was bad, and ``bad_X`` that state.
+        k0 : int
+            Global index of the chunk's first step.
+        ns : int
+            The plant's state rows per node (``n`` for linear agents).
+        QP : (G, QP_SIZE) array
+            Per block: the quadrotors' parameters (unused for linear plants).
+        ALT : (RA, 2 n_steps + 1, 3) array
+            ``Z_r, Zd_r, Zdd_r`` of the distinct altitude profiles; ``altidx[run]`` picks one.
+        """
+        G = xoff.size - 1
+        hT = H.shape[1]
+        kmsg = q + n if mode == LEADER_INPUT else (n + q if mode == FULL_ACCESS else q)
+        wz = 2 * n + 1 if mode != EDGE else n
+        size = rec_X.shape[2]
+        for g in range(G):
+            r_lo = runs_ptr[g]
+            nb = runs_ptr[g + 1] - r_lo
+            alive = 0
+            for b in range(nb):
+                if bad_step[runs[r_lo + b]] < 0:
+                    alive += 1
+            if alive == 0:
+                continue
+            N1 = nb * N1m
+            work = (
+                np.empty((n, N1)),
+                np.empty((q, N1)),
+                np.empty((q, N1)),
+                np.empty((kmsg, N1)),
+                np.empty((kmsg, N1)),
+                np.empty((n, N1)),
+                np.empty((2 * n, N1)),
+                np.empty((2 * n, N1)),
+                np.empty((p, N1)),
+                np.empty((n, N1)),
+                np.empty((p, N1)),
+                np.empty((max(p, q), N1)),
+                np.empty((p, N1)),
+                np.empty((p, N1)),
+                np.empty((n, N1)),
+                np.empty((n, N1)),
+                np.empty((2, N1)),
+            )
+            held_z = np.zeros((p, N1))
+            held_w = np.zeros((p, N1))
+            bsize = xoff[g + 1] - xoff[g]
+            X = np.empty(bsize)
+            for e in range(bsize):  # (element by element: parallel=True would launch threads for an array copy)
+                X[e] = Xall[xoff[g] + e]
+            tiles = (N1 + TILE - 1) // TILE
+            Xt = np.empty(bsize)
+            K = np.empty(bsize)
+            A1 = np.empty(bsize)
+            A2 = np.empty(bsize)
+            U = np.empty((p, N1))
+            Uj = np.empty((p, N1))
+            hs = np.zeros((3, n, N1))
+            hds = np.zeros((3, n, N1))
+            u0s = np.zeros((3, nb, p))
+            alts = np.zeros((3, nb, 3))
+            xq = np.empty((n, N1))
+            bad = np.zeros(nb, dtype=np.bool_)
+            Xm = np.empty(size)
+            ip = indptr_all[iptr[g] : iptr[g + 1]]
+            for j in range(n_steps + 1):
+                if j == n_steps and not final:
+                    break
+                last = 1 if j == n_steps else 3
+                for a in range(last):  # this step's references, each run's columns
+                    ti = 2 * j + a
+                    th = ti if hT > 1 else 0
+                    for b in range(nb):
+                        run = runs[r_lo + b]
+                        if nb > 1 and (hT > 1 or j == 0):  # one run reads its references in place (below)
+                            hr = H[refidx[run], th]
+                            hdr = Hd[refidx[run], th]
+                            for c in range(n):
+                                for i in range(N1m):
+                                    hs[a, c, b * N1m + i] = hr[c, i]
+                                    hds[a, c, b * N1m + i] = hdr[c, i]
+                        for r in range(p):
+                            u0s[a, b, r] = U0[u0idx[run], ti, r]
+                        for r in range(3):
+                            alts[a, b, r] = ALT[altidx[run], ti, r]
+                if nb == 1:
+                    ri = refidx[runs[r_lo]]
+                    if hT == 1:
+                        h0, hd0 = H[ri, 0], Hd[ri, 0]
+                        h1, hd1, h2, hd2 = h0, hd0, h0, hd0
+                    else:
+                        h0, hd0 = H[ri, 2 * j], Hd[ri, 2 * j]
+                        if j < n_steps:
+                            h1, hd1, h2, hd2 = H[ri, 2 * j + 1], Hd[ri, 2 * j + 1], H[ri, 2 * j + 2], Hd[ri, 2 * j + 2]
+                        else:
+                            h1, hd1, h2, hd2 = h0, hd0, h0, hd0
+                elif hT == 1:
+                    h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[0], hds[0], hs[0], hds[0]
+                else:
+                    h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[1], hds[1], hs[2], hds[2]
+                dt = hstep[j] if j < n_steps else 0.0
+                hold = (not smooth) and tt[2 * j] >= start[
+                    g
+                ]  # (a variable: numba takes no control flow in a long call)
+                # one call site of _evaluate for the four stages (each call site would be compiled apart): stage 1
+                # evaluates at the step's start (and, at the run's last time, stage 0 only records), 2 and 3 at its
+                # midpoint, 4 at its end
+                stages = 4 if j < n_steps else 1
+                for si in range(stages):
+                    if si == 0:
+                        Xe, Ue, he, hde, u0e, alte = X, U, h0, hd0, u0s[0], alts[0]
+                        active = tt[2 * j] >= start[g]
+                        use_hold, save_hold = False, hold
+                        stage = 1 if j < n_steps else 0  # the last evaluation is only recorded
+                    elif si < 3:
+                        Xe, Ue, he, hde, u0e, alte = Xt, Uj, h1, hd1, u0s[1], alts[1]
+                        active = tt[2 * j + 1] >= start[g]
+                        use_hold, save_hold = hold, False
+                        stage = si + 1
+                    else:
+                        Xe, Ue, he, hde, u0e, alte = Xt, Uj, h2, hd2, u0s[2], alts[2]
+                        active = tt[2 * j + 2] >= start[g]
+                        use_hold, save_hold = hold, False
+                        stage = 4
+                        for b in range(nb):
+                            bad[b] = False
+                    P, dx, x, z, dz, ce, dce = _stage_views(mode, plant, n, N1, ns, Xe, K, xq)
+                    holds = (use_hold, save_hold, held_z, held_w)
+                    graph = (ip, src, w, eidx)
+                    gains = (alpha[g], eps[g], kgain[g])
+                    rk = (stage, X, Xt, K, A1, A2, dt, limit, bad, ns + wz, E)
+                    # the messages of every node first (the sums need them all), then tile after tile of nodes,
+                    # protocol, plant and RK4 update together; from PARALLEL_NODES nodes on, in a threaded kernel, the
+                    # tiles run on numba's threads: a tile writes only its own columns, so the result is the same
+                    # bit for bit whatever the number of threads
+                    if threaded and N1 >= PARALLEL_NODES:
+                        for t in prange(tiles):
+                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1)
+                        for t in prange(tiles):
+                            _second_pass(
+                                mode, g, n, p, q, x, P, z, dx, dz, Ue, ce, dce, he, hde, u0e, N1m, active, holds,
+                                mats, graph, gains, work, plant, QP[g], alte, rk, t, N1,
+                            )  # fmt: skip
+                    else:
+                        for t in range(tiles):
+                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1)
+                        for t in range(tiles):
+                            _second_pass(
+                                mode, g, n, p, q, x, P, z, dx, dz, Ue, ce, dce, he, hde, u0e, N1m, active, holds,
+                                mats, graph, gains, work, plant, QP[g], alte, rk, t, N1,
+                            )  # fmt: skip
+                    if si == 0:
+                        s = slot[j]
+                        if s >= 0:
+                            for b in range(nb):
+                                run = runs[r_lo + b]
+                                if bad_step[run] >= 0:
+                                    continue
+                                _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
+                                for e in range(size):
+                                    rec_X[run, s, e] = Xm[e]
+                                for r in range(p):
+                                    for i in range(N1m):
+                                        rec_u[run, s, r, i] = U[r, b * N1m + i]
+                if j == n_steps:
+                    break
                 for b in range(nb):
                     run = runs[r_lo + b]
-                    if nb > 1 and (hT > 1 or j == 0):  # one run reads its references in place (below)
-                        hr = H[refidx[run], th]
-                        hdr = Hd[refidx[run], th]
-                        for c in range(n):
-                            for i in range(N1m):
-                                hs[a, c, b * N1m + i] = hr[c, i]
-                                hds[a, c, b * N1m + i] = hdr[c, i]
-                    for r in range(p):
-                        u0s[a, b, r] = U0[u0idx[run], ti, r]
-                    for r in range(3):
-                        alts[a, b, r] = ALT[altidx[run], ti, r]
-            if nb == 1:
-                ri = refidx[runs[r_lo]]
-                if hT == 1:
-                    h0, hd0 = H[ri, 0], Hd[ri, 0]
-                    h1, hd1, h2, hd2 = h0, hd0, h0, hd0
-                else:
-                    h0, hd0 = H[ri, 2 * j], Hd[ri, 2 * j]
-                    if j < n_steps:
-                        h1, hd1, h2, hd2 = H[ri, 2 * j + 1], Hd[ri, 2 * j + 1], H[ri, 2 * j + 2], Hd[ri, 2 * j + 2]
-                    else:
-                        h1, hd1, h2, hd2 = h0, hd0, h0, hd0
-            elif hT == 1:
-                h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[0], hds[0], hs[0], hds[0]
-            else:
-                h0, hd0, h1, hd1, h2, hd2 = hs[0], hds[0], hs[1], hds[1], hs[2], hds[2]
-            dt = hstep[j] if j < n_steps else 0.0
-            hold = (not smooth) and tt[2 * j] >= start[g]  # (a variable: numba takes no control flow in a long call)
-            # one call site of _evaluate for the four stages (each call site would be compiled apart): stage 1
-            # evaluates at the step's start (and, at the run's last time, stage 0 only records), 2 and 3 at its
-            # midpoint, 4 at its end
-            stages = 4 if j < n_steps else 1
-            for si in range(stages):
-                if si == 0:
-                    Xe, Ue, he, hde, u0e, alte = X, U, h0, hd0, u0s[0], alts[0]
-                    active = tt[2 * j] >= start[g]
-                    use_hold, save_hold = False, hold
-                    stage = 1 if j < n_steps else 0  # the last evaluation is only recorded
-                elif si < 3:
-                    Xe, Ue, he, hde, u0e, alte = Xt, Uj, h1, hd1, u0s[1], alts[1]
-                    active = tt[2 * j + 1] >= start[g]
-                    use_hold, save_hold = hold, False
-                    stage = si + 1
-                else:
-                    Xe, Ue, he, hde, u0e, alte = Xt, Uj, h2, hd2, u0s[2], alts[2]
-                    active = tt[2 * j + 2] >= start[g]
-                    use_hold, save_hold = hold, False
-                    stage = 4
-                    for b in range(nb):
-                        bad[b] = False
-                _evaluate(
-                    mode,
-                    g,
-                    n,
-                    p,
-                    q,
-                    N1,
-                    Xe,
-                    K,
-                    Ue,
-                    he,
-                    hde,
-                    u0e,
-                    N1m,
-                    active,
-                    use_hold,
-                    save_hold,
-                    held_z,
-                    held_w,
-                    mats,
-                    ip,
-                    src,
-                    w,
-                    eidx,
-                    alpha[g],
-                    eps[g],
-                    kgain[g],
-                    work,
-                    plant,
-                    ns,
-                    QP[g],
-                    alte,
-                    xq,
-                    stage,
-                    X,
-                    Xt,
-                    A1,
-                    A2,
-                    dt,
-                    limit,
-                    bad,
-                    E,
-                    threads,
-                )
-                if si == 0:
-                    s = slot[j]
-                    if s >= 0:
-                        for b in range(nb):
-                            run = runs[r_lo + b]
-                            if bad_step[run] >= 0:
-                                continue
-                            _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
-                            rec_X[run, s] = Xm
-                            for r in range(p):
-                                for i in range(N1m):
-                                    rec_u[run, s, r, i] = U[r, b * N1m + i]
-            if j == n_steps:
-                break
-            for b in range(nb):
-                run = runs[r_lo + b]
-                if bad[b] and bad_step[run] < 0:
-                    bad_step[run] = k0 + j
-                    _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
-                    bad_X[run] = Xm
-                    alive -= 1
-            if alive == 0:
-                break
-        Xall[xoff[g] : xoff[g + 1]] = X
+                    if bad[b] and bad_step[run] < 0:
+                        bad_step[run] = k0 + j
+                        _stack(X, Xm, b, ns, wz, N1m, nb, E, size, False)
+                        for e in range(size):
+                            bad_X[run, e] = Xm[e]
+                        alive -= 1
+                if alive == 0:
+                    break
+            for e in range(bsize):
+                Xall[xoff[g] + e] = X[e]
+
+    return run_chunk
