@@ -43,6 +43,7 @@ lock: $(STAMP)
 	  --python-platform linux --no-header --annotation-style line --output-file $(LOCK)
 
 demo: $(STAMP)
+	$(VENV)/bin/formationkit warmup demo
 	$(VENV)/bin/formationkit run demo -o out/demo --overwrite
 	$(VENV)/bin/formationkit animate out/demo --overwrite
 	$(VENV)/bin/formationkit view out/demo --overwrite

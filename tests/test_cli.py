@@ -351,3 +351,20 @@ def test_run_unknown_scenario(tmp_path):
     assert result.exit_code == 2
     assert "built-in names" in result.stderr
     assert not out_dir.exists()
+
+
+def test_warmup_compiles_the_kernels_the_scenarios_use():
+    """One line per distinct kernel: ch4-ex1 and fleet-20 are linear agents under (4.34) and (4.56);
+    ch2-uav-ugv runs on NumPy and needs none."""
+    result = invoke("warmup", "ch4-ex1", "fleet-20", "ch4-ex1-designed", "ch2-uav-ugv")
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("kernel ")]
+    assert len(lines) == 2
+    assert "(4.34)" in lines[0] and "(4.56)" in lines[1] and all("linear agents" in line for line in lines)
+    assert "2 kernel(s) ready" in result.output
+
+
+def test_warmup_refuses_an_unknown_scenario():
+    result = invoke("warmup", "no-such-scenario")
+    assert result.exit_code == 2
+    assert "no-such-scenario" in result.output
