@@ -117,13 +117,14 @@ def simulate_ensemble(plans: Sequence, progress: Callable[[int, int], None] | No
             groups.setdefault(key, []).append(k)
     done = 0
     for members in groups.values():
+        indexes: dict = {}  # the members' coordinate indexes (times, agents, components), made once
         per_batch = max(1, RECORD_FLOATS // max(1, _record_floats(plans[members[0]])))
         for lo in range(0, len(members), per_batch):
             batch = members[lo : lo + per_batch]
             built = [build_runtime(plans[k]) for k in batch]
             recordings = CompiledBatch(built, plans[batch[0]].settings).run()
             for k, (runtime, _), rec in zip(batch, built, recordings):
-                out[k] = trajectory_of(plans[k], runtime, rec)
+                out[k] = trajectory_of(plans[k], runtime, rec, indexes)
             done += len(batch)
             if progress is not None:
                 progress(done, total)

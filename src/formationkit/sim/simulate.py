@@ -59,10 +59,11 @@ def simulate(
     return trajectory_of(plan, runtime, rec)
 
 
-def trajectory_of(plan, runtime: Runtime, rec: Recording) -> Trajectory:
-    """The :class:`Trajectory` of a run from its runtime and recording (shared with ensembles)."""
+def trajectory_of(plan, runtime: Runtime, rec: Recording, indexes: dict | None = None) -> Trajectory:
+    """The :class:`Trajectory` of a run from its runtime and recording (shared with ensembles, whose
+    members share their coordinate ``indexes``: see :func:`~formationkit.sim.trajectory.assemble_dataset`)."""
     attrs = _base_attrs(plan) | ATTRS[plan.scenario.mission_kind](plan)
-    return Trajectory(build_dataset(runtime, rec, attrs), rec.status, _network(plan, runtime, rec))
+    return Trajectory(build_dataset(runtime, rec, attrs, indexes), rec.status, _network(plan, runtime, rec))
 
 
 def _network(plan, runtime: Runtime, rec: Recording) -> dict | None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 import xarray as xr
+from xarray.indexes import PandasIndex
 
 from .engine import Recording, RunStatus
 from .runtime import Runtime
 
-__all__ = ["Trajectory", "build_dataset", "add_signals", "assemble_dataset"]
+__all__ = ["Trajectory", "build_dataset", "dataset_variables", "add_signals", "assemble_dataset"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,14 +35,23 @@ class Trajectory:
     network: dict | None = None
 
 
-def build_dataset(runtime: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
+def build_dataset(runtime: Runtime, rec: Recording, attrs: dict, indexes: dict | None = None) -> xr.Dataset:
     """Assemble a run's Dataset from its recording (post-processing, not in the time loop), in any chapter.
 
     Every run has ``time`` and ``agent`` (``kind`` and ``group`` label every agent), the links' states at
     the saved times (``link_state``, as the channel recorded them) and each signal the team's plants
     declare, as a variable ``(time, agent[, dim])`` carrying its declaration (NaN for nodes whose plant
     lacks it).  The mission's closed loop adds its own variables (:meth:`ClosedLoop.record`).
+
+    ``indexes``: the coordinate indexes of runs built before (see :func:`assemble_dataset`), e.g. an
+    ensemble's, whose members share their times and axes.
     """
+    data, coords = dataset_variables(runtime, rec)
+    return assemble_dataset(data, coords, attrs, rec.status, indexes)
+
+
+def dataset_variables(runtime: Runtime, rec: Recording) -> tuple[dict, dict]:
+    """``(data, coords)`` of a run's Dataset (see :func:`build_dataset`), before :func:`assemble_dataset`."""
     times = np.asarray(rec.times)
     kinds, groups = runtime.node_kinds()
     coords = {"time": times, "agent": np.arange(runtime.n_nodes), "kind": ("agent", kinds), "group": ("agent", groups)}
@@ -54,7 +65,7 @@ def build_dataset(runtime: Runtime, rec: Recording, attrs: dict) -> xr.Dataset:
     links, link_coords = runtime.channel.link_record(times, runtime.topology, faults=faults).to_variables()
     data.update(links)
     coords.update(link_coords)
-    return assemble_dataset(data, coords, attrs, rec.status)
+    return data, coords
 
 
 def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None:
@@ -68,12 +79,48 @@ def add_signals(data: dict, coords: dict, signals, per_time: list[dict]) -> None
             coords[sig.dim] = list(sig.components)
 
 
-def assemble_dataset(data: dict, coords: dict, attrs: dict, status: RunStatus) -> xr.Dataset:
-    """The Dataset of ``{name: (dims, values, attrs)}`` with the run's attributes and its status."""
-    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords)
-    ds.time.attrs["units"] = "s"
-    ds.attrs.update({k: ("" if v is None else v) for k, v in attrs.items()})
-    ds.attrs.update(
+#: Attributes of coordinates, by name (what ``assemble_dataset`` sets on them).
+COORD_ATTRS = {"time": {"units": "s"}}
+
+# xarray's own constructor of a Dataset from checked parts (what its methods build their results with);
+# private, hence looked up once and replaced by the public constructor where an xarray lacks it
+_construct_direct = getattr(xr.Dataset, "_construct_direct", None)
+
+
+def assemble_dataset(
+    data: dict, coords: dict, attrs: dict, status: RunStatus, indexes: dict | None = None
+) -> xr.Dataset:
+    """The Dataset of ``{name: (dims, values, attrs)}`` with the run's attributes and its status.
+
+    Built in one go from the finished arrays: each variable is made once, each dimension
+    coordinate's index once from its values, and the Dataset from both, without the alignment
+    and merge of ``xarray.Dataset(data_vars, coords)`` (nothing here needs aligning: every array
+    was cut to the run's dimensions).  The result is the one that constructor gives (variables
+    in the order ``data`` then ``coords``; ``tests/test_trajectory_dataset.py`` checks it).
+
+    Parameters
+    ----------
+    data : dict
+        ``{name: (dims, values[, attrs])}``, the data variables.
+    coords : dict
+        ``{name: values}`` (a dimension coordinate) or ``{name: (dims, values[, attrs])}``.
+    attrs : dict
+        The run's attributes (None is written as "").
+    status : RunStatus
+    indexes : dict, optional
+        Indexes of dimension coordinates made before, by name and values: one whose values equal
+        this run's is reused (an index is immutable, so Datasets may share it), new ones are added.
+    """
+    variables = {name: _variable(*spec) for name, spec in data.items()}
+    own = {}
+    for name, spec in coords.items():
+        var = _variable(*spec) if isinstance(spec, tuple) else _variable((name,), spec, COORD_ATTRS.get(name))
+        if var.dims == (name,):  # a dimension coordinate: indexed, as xarray does by default
+            index = own[name] = _index(name, var, indexes)
+            var = index.create_variables({name: var})[name]
+        variables[name] = var
+    meta = {k: ("" if v is None else v) for k, v in attrs.items()}
+    meta.update(
         {
             "status": status.status.value,
             "status_message": status.message,
@@ -81,4 +128,31 @@ def assemble_dataset(data: dict, coords: dict, attrs: dict, status: RunStatus) -
             "status_agent": -1 if status.agent is None else status.agent,
         }
     )
-    return ds
+    if _construct_direct is None:  # an xarray without it: the public constructor (slower, the same Dataset)
+        data_vars = {k: v for k, v in variables.items() if k not in coords}
+        return xr.Dataset(data_vars, coords=xr.Coordinates({k: variables[k] for k in coords}, own), attrs=meta)
+    return _construct_direct(variables, set(coords), None, meta, own)
+
+
+def _variable(dims, values, attrs=None) -> xr.Variable:
+    """A Variable; a plain array of numbers or strings as it is (what xarray would convert it to)."""
+    plain = type(values) is np.ndarray and values.dtype.kind not in "OMm"
+    return xr.Variable(dims, values, attrs, fastpath=plain)
+
+
+def _index(name: str, var: xr.Variable, known: dict | None) -> PandasIndex:
+    """The default index of a dimension coordinate (``PandasIndex.from_variables`` without its checks),
+    from ``known`` when it holds one of the same values."""
+    values = var.values
+    key = None
+    if known is not None and values.dtype.kind != "O":
+        key = (name, values.dtype.str, values.shape, values.tobytes())
+        found = known.get(key)
+        if found is not None:
+            return found
+    index = pd.Index(values, dtype=object) if values.dtype.kind == "O" else pd.Index(values)
+    index.name = name
+    made = PandasIndex(index, name, coord_dtype=var.dtype)
+    if key is not None:
+        known[key] = made
+    return made

@@ -195,7 +195,9 @@ class TvfLoop:
         T = times.size
         x = np.stack([self.formation_states(X).T for X in rec.states]) if T else np.zeros((0, N1, n))
         z = np.stack([layout.law_states(X).T for X in rec.states]) if T else np.zeros((0, N1, layout.width_z))
-        h = np.stack([self.references(float(t))[0].T for t in times]) if T else np.zeros((0, N1, n))
+        h = np.zeros((T, N1, n))  # h_0 = 0; the followers' offsets only (not the references' u_r)
+        for k, t in enumerate(times):
+            h[k, 1:] = self.formation.evaluate(float(t))[0].T
         y = x @ a.C.T
         state_error = _leader_nan(x - x[:, :1, :] - h)
         output_error = _leader_nan(y - y[:, :1, :] - h @ a.C.T)
@@ -235,7 +237,11 @@ class TvfLoop:
                 err,
                 {"long_name": "local observer error w_i - q_i (4.54)"},
             )
-        per_time = [self.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
+        per_time = (  # only plants that declare signals have any to record
+            [self.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
+            if self.runtime.signals()
+            else []
+        )
         if layout.width_e:
             edges = (
                 np.stack([layout.edge_states(X).T for X in rec.states])
