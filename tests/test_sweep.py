@@ -7,12 +7,17 @@ from __future__ import annotations
 
 import importlib.machinery
 import json
+import os
+import shutil
+import subprocess
 import sys
 import types
 
 import pytest
 from typer.testing import CliRunner
 
+import formationkit
+from conftest import HANG_WATCHDOG_S
 from formationkit.cli import app
 from formationkit.errors import FormationError, ScenarioError
 from formationkit.studies import runs as runs_module
@@ -285,3 +290,138 @@ def test_a_scheduler_without_workers_is_refused_not_waited_for():
     with distributed.LocalCluster(n_workers=0, dashboard_address=None) as cluster:
         with pytest.raises(FormationError, match="has no workers"):
             open_pool(scheduler=cluster.scheduler_address, timeout=0.5)
+
+
+# ---------------------------------------------------------------------------- reruns (issue 21)
+FOUR = """
+scenario = "ch4-ex1"
+seeds = 2
+[set]
+"simulation.t_end" = 0.2
+[grid]
+"protocol.c0" = [0.5, 1.0]
+"""
+
+
+def _files(out) -> dict:
+    """Every file and folder of a sweep directory with its inode and modification time [ns]."""
+    return {p.relative_to(out).as_posix(): (p.stat().st_ino, p.stat().st_mtime_ns) for p in [out, *out.rglob("*")]}
+
+
+def _no_cluster_and_no_run(monkeypatch) -> None:
+    """Starting a Dask cluster or client, or computing a run, fails the test."""
+    distributed = pytest.importorskip("distributed")
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a rerun with nothing missing started a cluster or computed a run")
+
+    monkeypatch.setattr(distributed, "LocalCluster", refuse)
+    monkeypatch.setattr(distributed, "Client", refuse)
+    monkeypatch.setattr(runs_module, "run_chunk", refuse)
+
+
+def test_a_finished_sweep_reruns_at_once_without_a_cluster_and_rewrites_nothing(tmp_path, monkeypatch):
+    path, out = write(tmp_path, FOUR), tmp_path / "out"
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    before = _files(out)
+    assert any(name.startswith("figures/") for name in before)
+    _no_cluster_and_no_run(monkeypatch)
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    assert "4 runs (4 from earlier): 4 finished" in res.output and "sweep: 4 runs" in res.output, res.output
+    assert _files(out) == before, "no row, table, figure or spec file is written again"
+
+
+def test_a_rerun_reads_what_is_done_without_importing_dask_or_the_simulation(tmp_path):
+    path, out = write(tmp_path, FOUR), tmp_path / "out"
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "1", "--no-figures"])
+    assert res.exit_code == 0, res.output
+    script = (
+        "import json, sys\n"
+        "from formationkit.cli import app\n"
+        f"sys.argv = ['formationkit', 'sweep', {str(path)!r}, '-o', {str(out)!r}, '--no-figures']\n"
+        "try:\n    app()\nexcept SystemExit as exc:\n    code = exc.code\n"
+        "heavy = ('dask', 'distributed', 'numba', 'xarray', 'matplotlib', 'pyarrow', 'sympy', 'scipy',\n"
+        "         'formationkit.sim', 'formationkit.synthesis.plan', 'formationkit.analysis', 'formationkit.viz')\n"
+        "print(json.dumps([code, sorted(m for m in sys.modules if m.split('.')[0] in heavy or m.startswith(heavy))]))\n"
+    )
+    src = str(os.path.dirname(os.path.dirname(formationkit.__file__)))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([src, os.environ.get("PYTHONPATH", "")]))
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=HANG_WATCHDOG_S
+    )
+    code, imported = json.loads(done.stdout.strip().splitlines()[-1])
+    assert code in (0, None), done.stderr
+    assert imported == [], f"a rerun with nothing missing imported {imported}"
+    assert "4 runs (4 from earlier)" in done.stdout
+
+
+def test_a_rerun_with_runs_missing_computes_those_only_and_consolidates_again(tmp_path, monkeypatch):
+    path, out = write(tmp_path, FOUR), tmp_path / "out"
+    assert runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "1"]).exit_code == 0
+    table = read_table(out / "results.parquet")
+    lost = out / "rows" / f"{table[2]['key']}.json"
+    lost.unlink()
+    before = _files(out)
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(distributed, "LocalCluster", lambda *a, **k: pytest.fail("one run needs no cluster"))
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "2"])
+    assert res.exit_code == 0 and "4 runs (3 from earlier): 4 finished" in res.output, res.output
+    after = _files(out)
+    rows = {name for name in after if name.startswith("rows/")}
+    assert {name for name in rows if after[name] != before.get(name)} == {f"rows/{lost.name}"}
+    assert after["results.parquet"] != before["results.parquet"] and read_table(out / "results.parquet") == table
+    figures = [name for name in after if name.endswith(".png")]
+    assert figures and all(after[name] != before[name] for name in figures), "the figures are drawn again"
+
+
+def test_a_table_or_figures_older_than_the_rows_are_written_again(tmp_path, monkeypatch):
+    path, out = write(tmp_path, FOUR), tmp_path / "out"
+    assert runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "1", "--no-figures"]).exit_code == 0
+    table = read_table(out / "results.parquet")
+    assert not (out / "figures").exists()
+    _no_cluster_and_no_run(monkeypatch)
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "2"])  # figures asked for now
+    assert res.exit_code == 0, res.output
+    assert list((out / "figures").glob("*.png"))
+    (out / "results.parquet").unlink()  # as if the process died between its last row and the table
+    shutil.rmtree(out / "figures")
+    rows = {k: v for k, v in _files(out).items() if k.startswith("rows/")}
+    res = runner.invoke(app, ["sweep", str(path), "-o", str(out), "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    assert read_table(out / "results.parquet") == table and list((out / "figures").glob("*.png"))
+    assert {k: v for k, v in _files(out).items() if k.startswith("rows/")} == rows
+
+
+def test_the_pool_fits_the_runs_left():
+    distributed = pytest.importorskip("distributed")
+    started = []
+
+    class Cluster:
+        def __init__(self, n_workers, **kwargs):
+            started.append(n_workers)
+
+        def close(self):
+            pass
+
+    class Client:
+        def __init__(self, cluster):
+            pass
+
+        def scheduler_info(self):
+            return {"workers": dict.fromkeys(range(started[-1]))}
+
+        def close(self):
+            pass
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(distributed, "LocalCluster", Cluster)
+        mp.setattr(distributed, "Client", Client)
+        assert isinstance(open_pool(4, runs=0), InProcessPool)
+        assert isinstance(open_pool(4, scheduler="tcp://127.0.0.1:1", runs=0), InProcessPool), "not contacted"
+        assert isinstance(open_pool(4, runs=1), InProcessPool)
+        assert open_pool(4, runs=3).workers == 3 and open_pool(2, runs=30).workers == 2
+        assert open_pool(4).workers == 4
+    assert started == [3, 2, 4]
+    assert [t.key for t in runs_module.missing([], RowStore(None))] == []

@@ -71,12 +71,13 @@ class SweepBar:
             self.bar = None
 
 
-def open_pool_or_fail(workers: int, scheduler: str | None):
-    """The study's pool (see :func:`formationkit.studies.runs.open_pool`), or a clean exit."""
+def open_pool_or_fail(workers: int, scheduler: str | None, runs: int | None = None):
+    """The study's pool (see :func:`formationkit.studies.runs.open_pool`; ``runs``: how many are left to
+    compute, when known), or a clean exit."""
     from ..studies.runs import open_pool
 
     try:
-        return open_pool(workers, scheduler)
+        return open_pool(workers, scheduler, runs=runs)
     except FormationError as exc:
         fail(exc)
 
@@ -118,8 +119,10 @@ def sweep(
     Writes DIR/sweep.toml (the resolved spec), DIR/results.parquet and DIR/figures/*.png.  Each
     finished run is kept at once (DIR/rows/); rerunning the same sweep computes only what is
     missing, and a directory holding another sweep is refused.  Every run's scenario is checked
-    before the first one starts.
+    before the first one starts.  A rerun with nothing missing prints the table at once: it starts
+    no cluster and simulates nothing.
     """
+    from ..studies.runs import missing
     from ..studies.sweep import base_document, load_sweep, prepare, run_sweep, summarize, sweep_directory
 
     try:
@@ -129,7 +132,8 @@ def sweep(
         directory = sweep_directory(output, resolved)
     except FormationError as exc:
         fail(exc)
-    pool = open_pool_or_fail(workers, scheduler)
+    # what is left decides the pool: none when nothing is (the rows on disk are read, nothing is started)
+    pool = open_pool_or_fail(workers, scheduler, runs=len(missing(tasks, directory.store(trajectories))))
     bar = SweepBar(f"sweep {sweep_file.name}")
     try:
         rows = run_sweep(resolved, directory, pool, tasks, progress=bar, trajectories=trajectories, figures=figures)

@@ -11,6 +11,9 @@ Runs that share their structure are integrated together through
 :func:`formationkit.sim.ensemble.simulate_ensemble` when that module exists (grouped by its
 ``batch_key``); its results equal separate runs bit for bit, so a row never depends on how its run
 was batched.
+
+The design, simulation and metrics layers are imported where runs are computed (:func:`run_chunk`), not
+with this module: telling what a study has left to do (:func:`missing`) reads its rows and nothing more.
 """
 
 from __future__ import annotations
@@ -26,14 +29,15 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import urlparse
 
-from ..analysis.metrics import evaluate
 from ..errors import FormationError
 from ..io.atomic import write_json
-from ..scenarios.schema import Scenario
-from ..sim.simulate import simulate
-from ..synthesis.plan import Plan, design
+
+if TYPE_CHECKING:  # the simulation layers are imported where runs are computed, not to read what is done
+    from ..scenarios.schema import Scenario
+    from ..synthesis.plan import Plan
 
 __all__ = [
     "RunTask",
@@ -43,6 +47,7 @@ __all__ = [
     "InProcessPool",
     "DaskPool",
     "open_pool",
+    "missing",
     "execute",
     "run_chunk",
     "FAILED_STATUSES",
@@ -146,6 +151,8 @@ def _failure_row(task: RunTask, status: str, exc: BaseException | str) -> dict:
 
 
 def _result_row(task: RunTask, plan, trajectory) -> dict:
+    from ..analysis.metrics import evaluate
+
     metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
     row = {
         **_base_row(task, plan.scenario.seed),
@@ -179,6 +186,8 @@ def _batches(designed: list[tuple[RunTask, object]]) -> list[list[tuple[RunTask,
 
 def _simulate_batch(batch: list[tuple[RunTask, object]]) -> list[tuple[RunTask, object, object]]:
     """``(task, plan, trajectory or FormationError)`` for every run of a batch."""
+    from ..sim.simulate import simulate
+
     if len(batch) > 1:
         ensemble = importlib.import_module(ENSEMBLE_MODULE)
         try:
@@ -202,6 +211,8 @@ def run_chunk(tasks: Sequence[RunTask], keep_trajectories: bool = False) -> list
     whose simulation raises it a ``failed`` row, both with the message; a diverged run is a
     ``diverged`` row with its metrics.  Other exceptions are bugs and propagate.
     """
+    from ..synthesis.plan import design
+
     results: dict[str, tuple[dict, object]] = {}
     designed = []
     for task in tasks:
@@ -352,7 +363,9 @@ def _require_reachable(address: str, timeout: float) -> None:
         ) from None
 
 
-def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = CONNECT_TIMEOUT_S) -> Pool:
+def open_pool(
+    workers: int = 0, scheduler: str | None = None, timeout: float = CONNECT_TIMEOUT_S, runs: int | None = None
+) -> Pool:
     """The pool a study runs on.
 
     Parameters
@@ -364,6 +377,10 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
         ``tcp://HOST:PORT`` of an existing cluster (``workers`` is then ignored).
     timeout : float
         Seconds the scheduler may take to answer [s].
+    runs : int, optional
+        How many runs are left to compute (:func:`missing`), when known: none, and the pool is this
+        process (no cluster is started, no scheduler contacted); a local cluster gets at most one
+        worker per run (a single run is computed in this process).
 
     Raises
     ------
@@ -372,6 +389,8 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
     """
     if workers < 0:
         raise FormationError(f"--workers = {workers}: expected 0 (one per core), 1 (in-process) or more")
+    if runs is not None and runs <= 0:
+        return InProcessPool()  # nothing to compute: nothing to start
     if scheduler is not None:
         _require_reachable(scheduler, timeout)
         from distributed import Client
@@ -390,6 +409,8 @@ def open_pool(workers: int = 0, scheduler: str | None = None, timeout: float = C
             ) from None
         return DaskPool(client)
     n = workers or machine_workers()
+    if runs is not None:
+        n = min(n, runs)  # a worker per run at most: more would wait for nothing
     if n == 1:
         return InProcessPool()
     import logging
@@ -416,6 +437,15 @@ def _chunks(tasks: list[RunTask], workers: int) -> list[tuple[RunTask, ...]]:
         return [(t,) for t in tasks]
     size = 64 if workers == 1 else max(1, min(64, math.ceil(len(tasks) / (4 * workers))))
     return [tuple(tasks[i : i + size]) for i in range(0, len(tasks), size)]
+
+
+def missing(tasks: Iterable[RunTask], store: RowStore | None) -> list[RunTask]:
+    """The tasks whose rows ``store`` does not hold yet (each content key once, in order): what a study
+    has left to compute.  Reads the stored rows only; nothing is imported, started or written."""
+    unique = {t.key: t for t in tasks}
+    if store is None:
+        return list(unique.values())
+    return [task for key, task in unique.items() if store.get(key) is None]
 
 
 def execute(
@@ -446,21 +476,20 @@ def execute(
     store = store if store is not None else RowStore(None)
     unique = {t.key: t for t in tasks}
     state = SweepProgress(total=len(unique))
-    pending = []
-    for key, task in unique.items():
-        row = store.get(key)
-        if row is None:
-            pending.append(task)
-        else:
+    pending = missing(unique.values(), store)
+    left = {t.key for t in pending}
+    for key in unique:
+        if key not in left:
             state.done += 1
             state.reused += 1
-            state.failed += row.get("status") in FAILED_STATUSES
+            state.failed += store.get(key).get("status") in FAILED_STATUSES
     state.started = time.perf_counter()
     if progress is not None:
         progress(state)
     keep = keep_trajectories and store.trajectories is not None
     fn = _ChunkRunner(keep)
-    for chunk, result in pool.map_unordered(fn, _chunks(pending, pool.workers)):
+    chunks = _chunks(pending, pool.workers) if pending else []  # nothing missing: the pool is not asked
+    for chunk, result in pool.map_unordered(fn, chunks):
         if isinstance(result, BaseException):
             result = [
                 (_failure_row(t, "failed", f"the worker running it died ({type(result).__name__}: {result})"), None)

@@ -30,6 +30,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,10 +44,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ..errors import FormationError, ScenarioError
 from ..io.atomic import atomic_file, write_text
+from ..scenarios.key import scenario_key
 from ..scenarios.load import builtin_names, parse_scenario
 from ..scenarios.overrides import apply_values
-from ..synthesis.specs import scenario_key
-from .runs import Pool, RowStore, RunTask, SweepProgress, execute
+from .runs import Pool, RowStore, RunTask, SweepProgress, execute, missing
 
 __all__ = [
     "Distribution",
@@ -537,6 +538,27 @@ class SweepDirectory:
     def store(self, trajectories: bool = False) -> RowStore:
         return RowStore(self.rows, self.runs if trajectories else None)
 
+    def table_is_current(self, keys: list[str]) -> bool:
+        """Whether ``results.parquet`` was written after the row of every key in ``keys`` (all stored):
+        consolidating them again would write the same table."""
+        try:
+            written = self.table.stat().st_mtime_ns
+            return all((self.rows / f"{key}.json").stat().st_mtime_ns <= written for key in keys)
+        except FileNotFoundError:
+            return False
+
+    def figures_are_current(self) -> bool:
+        """Whether ``figures/`` was drawn after ``results.parquet`` was written (see :meth:`figures_drawn`)."""
+        try:
+            return self.figures.stat().st_mtime_ns >= self.table.stat().st_mtime_ns
+        except FileNotFoundError:
+            return False
+
+    def figures_drawn(self) -> None:
+        """Mark ``figures/`` as drawn from the table now (its time stamp; also when there was nothing to draw)."""
+        self.figures.mkdir(parents=True, exist_ok=True)
+        os.utime(self.figures)
+
 
 def _text_hash(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
@@ -571,9 +593,13 @@ def run_sweep(
     """Run the prepared ``tasks`` of ``spec`` and write the directory's table (and figures).
 
     The table is consolidated atomically even when the sweep is interrupted, from the rows
-    finished so far, so ``results.parquet`` never holds a half-written run.
+    finished so far, so ``results.parquet`` never holds a half-written run.  A rerun with nothing
+    left to compute touches neither ``pool`` nor the simulation layers, and rewrites the table and
+    the figures only where they are older than the rows (an earlier run stopped before writing them).
     """
     store = directory.store(trajectories) if directory is not None else None
+    keys = list(dict.fromkeys(t.key for t in tasks))
+    resumed = directory is not None and not missing(tasks, store)
     if directory is not None:
         directory.create()
     leading = (
@@ -591,13 +617,14 @@ def run_sweep(
         rows = execute(tasks, pool, store, progress, keep_trajectories=trajectories)
         finished = True
     finally:
-        if directory is not None:
+        if directory is not None and not (resumed and directory.table_is_current(keys)):
             done = [(i, store.get(t.key)) for i, t in enumerate(tasks)]
             table_rows = [{"run": i, **row} for i, row in done if row is not None]
             write_table(table_rows, directory.table, leading)
     rows = [{"run": i, **row} for i, row in enumerate(rows)]
-    if finished and figures and directory is not None:
+    if finished and figures and directory is not None and not directory.figures_are_current():
         from ..viz.studies import plot_sweep
 
         plot_sweep(rows, [*spec.grid, *(spec.random.keys if spec.random else ())], directory.figures)
+        directory.figures_drawn()
     return rows

@@ -8,8 +8,6 @@ and is shared between threads; the runtime is built from it for each run.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,14 +16,17 @@ from ..enums import Engine, Integrator
 from ..errors import SimulationError
 from ..expressions import ExpressionVector
 from ..plants.base import Plant
+from ..scenarios import key as _key
 
 __all__ = ["Plan", "SimulationSettings", "GroupSpec", "InitialStates", "ExplicitStates", "scenario_key", "law_dict"]
 
 
 def scenario_key(scenario) -> str:
-    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in)."""
-    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in).
+
+    Computed by :func:`formationkit.scenarios.key.scenario_key`, below the design, so that a study can key
+    its runs without importing this module."""
+    return _key.scenario_key(scenario)
 
 
 #: Most fixed steps of a run (``t_end / dt``); larger counts are not exact in a double.
