@@ -135,7 +135,11 @@ def assemble_dataset(
 
 
 def _variable(dims, values, attrs=None) -> xr.Variable:
-    """A Variable; a plain array of numbers or strings as it is (what xarray would convert it to)."""
+    """A Variable; a plain array (or list) of numbers or strings as it is (what xarray would convert it to,
+    without its checks for other array types, which import Dask the first time)."""
+    if isinstance(values, list):
+        array = np.asarray(values)
+        values = array if array.dtype.kind not in "OMm" else values
     plain = type(values) is np.ndarray and values.dtype.kind not in "OMm"
     return xr.Variable(dims, values, attrs, fastpath=plain)
 
