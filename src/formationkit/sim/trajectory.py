@@ -108,16 +108,16 @@ def assemble_dataset(
         The run's attributes (None is written as "").
     status : RunStatus
     indexes : dict, optional
-        Indexes of dimension coordinates made before, by name and values: one whose values equal
-        this run's is reused (an index is immutable, so Datasets may share it), new ones are added.
+        Dimension coordinates made before (their indexes and index variables), by name and values:
+        one whose values equal this run's is reused (an index is immutable, so Datasets may share it;
+        each Dataset gets its own coordinate variable), new ones are added.
     """
     variables = {name: _variable(*spec) for name, spec in data.items()}
     own = {}
     for name, spec in coords.items():
         var = _variable(*spec) if isinstance(spec, tuple) else _variable((name,), spec, COORD_ATTRS.get(name))
         if var.dims == (name,):  # a dimension coordinate: indexed, as xarray does by default
-            index = own[name] = _index(name, var, indexes)
-            var = index.create_variables({name: var})[name]
+            own[name], var = _indexed(name, var, indexes)
         variables[name] = var
     meta = {k: ("" if v is None else v) for k, v in attrs.items()}
     meta.update(
@@ -144,19 +144,25 @@ def _variable(dims, values, attrs=None) -> xr.Variable:
     return xr.Variable(dims, values, attrs, fastpath=plain)
 
 
-def _index(name: str, var: xr.Variable, known: dict | None) -> PandasIndex:
-    """The default index of a dimension coordinate (``PandasIndex.from_variables`` without its checks),
-    from ``known`` when it holds one of the same values."""
+def _indexed(name: str, var: xr.Variable, known: dict | None) -> tuple[PandasIndex, xr.IndexVariable]:
+    """The default index of a dimension coordinate and its coordinate variable (what
+    ``PandasIndex.from_variables`` and ``create_variables`` make, without their checks).
+
+    With ``known``, an index of the same values made before is reused, and so is its coordinate
+    variable's data (a copy of the variable with its own attributes: both wrap one immutable
+    ``pandas.Index``, as ``IndexVariable.copy`` does)."""
     values = var.values
     key = None
     if known is not None and values.dtype.kind != "O":
         key = (name, values.dtype.str, values.shape, values.tobytes())
         found = known.get(key)
-        if found is not None:
-            return found
+        if found is not None and found[1].attrs == var.attrs:
+            return found[0], found[1].copy(deep=False)
     index = pd.Index(values, dtype=object) if values.dtype.kind == "O" else pd.Index(values)
     index.name = name
     made = PandasIndex(index, name, coord_dtype=var.dtype)
-    if key is not None:
-        known[key] = made
-    return made
+    coordinate = made.create_variables({name: var})[name]
+    if key is None:
+        return made, coordinate
+    known[key] = (made, coordinate)  # kept as made: each Dataset gets a copy
+    return made, coordinate.copy(deep=False)
