@@ -30,7 +30,7 @@ def warmup(
     per kernel, for the given scenarios or every built-in.
     """
     from ..scenarios.load import builtin_names, load_scenario
-    from ..sim.compiled import warm_up
+    from ..sim.warmup import warm_up
     from ..synthesis.plan import design
 
     names = scenarios or builtin_names()
