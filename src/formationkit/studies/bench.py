@@ -37,12 +37,35 @@ engine, against the same runs integrated one after the other by the NumPy refere
 (``sequential_compiled_agent_steps_per_s``); ``end_to_end_speedup`` compares
 :func:`~formationkit.sim.ensemble.simulate_ensemble` with one :func:`~formationkit.simulate` per run
 (NumPy engine), trajectories (xarray Datasets) included.
+
+What users run (issue 21), three more entries measured only when asked for:
+
+* ``kind = "example"`` (:func:`bench_example`, ``formationkit bench --examples``): each of the thesis's
+  examples (:data:`EXAMPLES`) as a user runs it, ``formationkit run NAME -o DIR`` end to end in a
+  subprocess (numba's cache warm), and ``simulate`` of its plan in this process, each against the same
+  with ``--set 'simulation.engine="numpy"'``;
+* ``kind = "cold-start"`` (:func:`bench_cold_start`, ``--cold``, minutes): the first ``simulate`` of
+  ``ch4-ex1`` in a fresh process whose ``NUMBA_CACHE_DIR`` is an empty temporary directory, against the
+  same process once that cache is written;
+* the ``contended`` mode (``--contended``): everything measured with one CPU-bound busy process beside
+  the bench (:func:`busy_process`), and each compiled row's compiled engine also timed in fresh processes
+  on numba's default threads and on one thread (``NUMBA_NUM_THREADS=1``): ``thread_ratio``, default over
+  one, which issue 21 asks to be at least :data:`THREAD_RATIO_TARGET`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -61,7 +84,15 @@ from .naive_space import simulate_naive_space
 from .naive_unicycles import simulate_naive_unicycles
 
 __all__ = [
+    "BUSY_CODE",
+    "COLD_CASE",
+    "COLD_SCENARIO",
+    "COMPILED_RATES",
+    "ENSEMBLE_CASE",
     "ENSEMBLE_RUNS",
+    "EXAMPLES",
+    "EXAMPLE_CASE",
+    "NUMPY_OVERRIDE",
     "OBSERVER_CASE",
     "OBSERVER_SIZES",
     "QUADROTOR_CASE",
@@ -69,14 +100,20 @@ __all__ = [
     "SPACE_CASE",
     "SPACE_SIZES",
     "UNICYCLE_CASE",
+    "THREAD_RATIO_TARGET",
     "UNICYCLE_SIZES",
+    "bench_cold_start",
     "bench_ensemble",
+    "bench_example",
     "bench_quadrotor_scenario",
     "bench_scenario",
     "bench_space_scenario",
     "bench_unicycle_scenario",
+    "busy_process",
     "run_bench",
     "seed_variants",
+    "start_busy_process",
+    "stop_busy_process",
 ]
 
 OBSERVER_CASE = "observer-4.34"
@@ -114,6 +151,20 @@ QUADROTOR_SIZES = (6, 6000)
 QUADROTOR_DT = 0.005
 #: Runs of the ``ensemble`` entry (copies of the 10-agent observer scenario, one seed each).
 ENSEMBLE_RUNS = 1000
+ENSEMBLE_CASE = "ensemble-observer-4.34"
+#: The thesis's examples of the ``example`` entry, one built-in scenario each (chapters 2, 3 and 4).
+EXAMPLES = ("ch2-uav-ugv", "ch3-ex1", "ch3-ex2", "ch4-ex1", "ch4-ex2")
+EXAMPLE_CASE = "example"
+#: What ``formationkit run`` is given to run an example on the NumPy reference engine.
+NUMPY_OVERRIDE = 'simulation.engine="numpy"'
+COLD_CASE = "cold-start"
+#: The scenario of the ``cold-start`` entry: a compiled chapter-4 example.
+COLD_SCENARIO = "ch4-ex1"
+#: Issue 21's target for ``thread_ratio`` in the ``contended`` mode: numba's default threads at least
+#: 0.8 times as fast as one thread when one busy process shares the machine.
+THREAD_RATIO_TARGET = 0.8
+#: ``formationkit`` as its console script runs it (``formationkit.cli:app``), for a ``python -c``.
+_CLI = "import sys; from formationkit.cli import app; sys.argv[0] = 'formationkit'; sys.exit(app())"
 
 
 def bench_scenario(n_followers: int, *, seed: int = 0, mean_in_degree: float = 4.0) -> dict:
@@ -253,7 +304,8 @@ def _row(case: str, n: int, engine_rate: float, naive_rate: float) -> dict:
     }
 
 
-def _observer_row(n: int, min_seconds: float) -> dict:
+def _observer_compiled(n: int):
+    """The compiled part of an ``observer-4.34`` row: (runtime, X0, settings, agent-steps of one call)."""
     plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
     loop, X0 = build_runtime(plan, np.random.default_rng(0))
     steps = int(np.clip(2e6 / n, 20, 2000)) // 10 * 10  # 200 steps at N = 1e4: long enough to pipeline
@@ -261,6 +313,18 @@ def _observer_row(n: int, min_seconds: float) -> dict:
     status = integrate(loop, X0, settings).status
     if status.status.value != "finished":
         raise RuntimeError(f"benchmark run for N = {n} did not finish: {status.message}")
+    return loop, X0, settings, n * steps
+
+
+def _observer_rate(n: int, min_seconds: float) -> float:
+    """Agent-steps per second of the compiled engine on the ``observer-4.34`` fleet of ``n`` followers."""
+    loop, X0, settings, work = _observer_compiled(n)
+    t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
+    return work / t_engine
+
+
+def _observer_row(n: int, min_seconds: float) -> dict:
+    loop, X0, settings, work = _observer_compiled(n)
     t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
     naive_steps = max(1, int(2e3 / n))
     t_naive, _ = _time(lambda: simulate_naive(loop, X0, 0.01, naive_steps), min_seconds)
@@ -268,7 +332,7 @@ def _observer_row(n: int, min_seconds: float) -> dict:
     reference = SimulationSettings(t_end=numpy_steps * 0.01, dt=0.01, save_every=0.1, engine=Engine.NUMPY)
     t_numpy, _ = _time(lambda: integrate(loop, X0, reference), min_seconds)
     numpy_rate = n * numpy_steps / t_numpy
-    row = _row(OBSERVER_CASE, n, n * steps / t_engine, n * naive_steps / t_naive)
+    row = _row(OBSERVER_CASE, n, work / t_engine, n * naive_steps / t_naive)
     return {**row, "numpy_agent_steps_per_s": numpy_rate, "ratio_to_numpy": row["agent_steps_per_s"] / numpy_rate}
 
 
@@ -301,22 +365,31 @@ def bench_quadrotor_scenario(n_followers: int, seed: int = 0) -> dict:
     return d
 
 
+def _quadrotor_runtime(n: int):
+    plan = design(parse_scenario(bench_quadrotor_scenario(n), source=f"bench-quadrotors-{n}"))
+    return build_runtime(plan, np.random.default_rng(0))
+
+
+def _quadrotor_rate(n: int, min_seconds: float, engine: Engine = Engine.COMPILED, runtime=None) -> float:
+    """Vehicle-steps per second of the ``quadrotor-fleet`` of ``n`` on ``engine`` (the compiled one by default)."""
+    loop, X0 = _quadrotor_runtime(n) if runtime is None else runtime
+    budget = 1e6 if engine == Engine.COMPILED else 2e4
+    steps = int(np.clip(budget / n, 20, 2000)) // 10 * 10
+    settings = SimulationSettings(
+        t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT, engine=engine
+    )
+    status = integrate(loop, X0, settings).status
+    if status.status.value != "finished":
+        raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
+    t_engine, _ = _time(lambda: integrate(loop, X0, settings), min_seconds)
+    return n * steps / t_engine
+
+
 def _quadrotor_row(n: int, min_seconds: float) -> dict:
     """Vehicle-steps per second of a quadrotor fleet: the compiled engine against the NumPy reference, same runs."""
-    plan = design(parse_scenario(bench_quadrotor_scenario(n), source=f"bench-quadrotors-{n}"))
-    loop, X0 = build_runtime(plan, np.random.default_rng(0))
-    rates = {}
-    for engine, budget in ((Engine.COMPILED, 1e6), (Engine.NUMPY, 2e4)):
-        steps = int(np.clip(budget / n, 20, 2000)) // 10 * 10
-        settings = SimulationSettings(
-            t_end=steps * QUADROTOR_DT, dt=QUADROTOR_DT, save_every=10 * QUADROTOR_DT, engine=engine
-        )
-        status = integrate(loop, X0, settings).status
-        if status.status.value != "finished":
-            raise RuntimeError(f"quadrotor benchmark run for N = {n} did not finish: {status.message}")
-        t_engine, _ = _time(lambda s=settings: integrate(loop, X0, s), min_seconds)
-        rates[engine] = n * steps / t_engine
-    compiled, numpy_rate = rates[Engine.COMPILED], rates[Engine.NUMPY]
+    runtime = _quadrotor_runtime(n)
+    compiled = _quadrotor_rate(n, min_seconds, Engine.COMPILED, runtime)
+    numpy_rate = _quadrotor_rate(n, min_seconds, Engine.NUMPY, runtime)
     return {
         "kind": "quadrotor-fleet",
         "case": QUADROTOR_CASE,
@@ -340,18 +413,15 @@ def seed_variants(plan, seeds):
     return out
 
 
-def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float = 0.5, sample: int = 20) -> dict:
-    """The ``ensemble`` entry: ``runs`` seeds of the ``n``-agent observer scenario, batched and one by one.
-
-    Each run is 100 RK4 steps (``t_end = 1 s``, ``dt = 0.01 s``, recording every 0.1 s).  The batch is
-    timed once (runtimes built beforehand, as for the other entries); the sequential baselines on
-    ``sample`` of the runs (the NumPy reference) and ``5 * sample`` (the compiled engine alone).
-    """
+def _ensemble_members(runs: int, n: int):
+    """The ensemble entry's plan, its ``runs`` seed variants and their runtimes."""
     plan = design(parse_scenario(bench_scenario(n), source=f"bench-{n}"))
     plans = seed_variants(plan, range(runs))
-    steps = plan.settings.n_steps
-    agent_steps = runs * n * steps
-    members = [build_runtime(p) for p in plans]
+    return plan, plans, [build_runtime(p) for p in plans]
+
+
+def _ensemble_batch_rate(plan, members, n: int) -> float:
+    """Agent-steps per second of ``members`` integrated as one compiled batch (timed once, the kernel loaded)."""
     CompiledBatch(members[:2], plan.settings).run()  # load the kernel
     start = time.perf_counter()
     recordings = CompiledBatch(members, plan.settings).run()
@@ -359,6 +429,25 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
     bad = [r.status.message for r in recordings if r.status.status.value != "finished"]
     if bad:
         raise RuntimeError(f"ensemble benchmark: {len(bad)} runs did not finish: {bad[0]}")
+    return len(members) * n * plan.settings.n_steps / t_batch
+
+
+def _ensemble_rate(runs: int, min_seconds: float, n: int = 10) -> float:
+    """The ensemble entry's batched agent-steps per second alone (``min_seconds`` unused: the batch is timed once)."""
+    plan, _, members = _ensemble_members(runs, n)
+    return _ensemble_batch_rate(plan, members, n)
+
+
+def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float = 0.5, sample: int = 20) -> dict:
+    """The ``ensemble`` entry: ``runs`` seeds of the ``n``-agent observer scenario, batched and one by one.
+
+    Each run is 100 RK4 steps (``t_end = 1 s``, ``dt = 0.01 s``, recording every 0.1 s).  The batch is
+    timed once (runtimes built beforehand, as for the other entries); the sequential baselines on
+    ``sample`` of the runs (the NumPy reference) and ``5 * sample`` (the compiled engine alone).
+    """
+    plan, plans, members = _ensemble_members(runs, n)
+    steps = plan.settings.n_steps
+    rate = _ensemble_batch_rate(plan, members, n)
     numpy_settings = dataclasses.replace(plan.settings, engine=Engine.NUMPY)
 
     def sequential(settings, count):
@@ -370,7 +459,6 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
     kc = min(5 * sample, runs)
     t_compiled, _ = _time(lambda: sequential(plan.settings, kc), min_seconds)
     numpy_rate = k * n * steps / t_numpy
-    rate = agent_steps / t_batch
     # end to end: trajectories included, on a tenth of the runs (each one's Dataset dominates a short run)
     m = max(1, runs // 10)
     start = time.perf_counter()
@@ -383,7 +471,7 @@ def bench_ensemble(runs: int = ENSEMBLE_RUNS, n: int = 10, *, min_seconds: float
     t_seq = (time.perf_counter() - start) / k
     return {
         "kind": "ensemble",
-        "case": "ensemble-observer-4.34",
+        "case": ENSEMBLE_CASE,
         "runs": runs,
         "n": n,
         "steps": steps,
@@ -448,6 +536,294 @@ def _space_row(n: int, min_seconds: float) -> dict:
     }
 
 
+# ------------------------------------------------------------------------ what users run: the thesis examples
+def _child_env(**extra: str) -> dict:
+    """The environment of a measuring subprocess: this process's, with this ``formationkit`` first on the path."""
+    import formationkit
+
+    env = dict(os.environ)
+    root = str(Path(formationkit.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    env.update(extra)
+    return env
+
+
+def _check_child(proc: subprocess.CompletedProcess, what: str, ok=(0,)) -> None:
+    if proc.returncode not in ok:
+        tail = "\n".join((proc.stderr or "").strip().splitlines()[-15:])
+        raise RuntimeError(f"{what} exited with code {proc.returncode}:\n{tail}")
+
+
+def _child_json(code: str, args, what: str, env: dict) -> dict:
+    """Run ``python -c code *args`` and return the JSON document its last line of output holds."""
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+    )
+    _check_child(proc, what)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _vehicles(plan) -> int:
+    """The vehicles a plan integrates: the nodes its team's groups hold (a virtual leader is none)."""
+    return int(sum(len(group.nodes) for group in plan.team))
+
+
+def _example_plan(name: str, overrides=()):
+    from ..scenarios.load import load_scenario
+
+    return design(load_scenario(name, list(overrides)))
+
+
+def _warm_up(name: str, overrides, plan) -> None:
+    """One short run of the example: numba's cache loaded (or compiled), the first calls of every path made.
+
+    The plan shortened to two saved intervals, so that a warm-up costs no more than a fraction of a
+    second, however long the example (``ch4-ex2`` simulates 45 s in about a minute on NumPy).
+    """
+    short = 2 * plan.settings.save_every
+    if short < plan.settings.t_end:
+        plan = _example_plan(name, (*overrides, f"simulation.t_end={short!r}"))
+    status = simulate(plan).status
+    if status.status.value != "finished":
+        raise RuntimeError(f"{name}: the warm-up run did not finish ({status.message})")
+
+
+def _simulate_seconds(name: str, overrides, min_seconds: float) -> tuple[object, float]:
+    """The plan of the example and the seconds of one ``simulate(plan)``, after one (short) warm-up run."""
+    plan = _example_plan(name, overrides)
+    _warm_up(name, overrides, plan)
+    seconds, _ = _time(lambda: simulate(plan), min_seconds)
+    return plan, seconds
+
+
+def _example_rate(name: str, min_seconds: float, overrides=()) -> float:
+    """Vehicle-steps per second of ``simulate`` on the built-in example ``name`` (its own engine)."""
+    plan, seconds = _simulate_seconds(name, overrides, min_seconds)
+    return _vehicles(plan) * plan.settings.n_steps / seconds
+
+
+def _run_seconds(name: str, directory: Path, overrides=(), repeats: int = 1, **env: str) -> tuple[float, int]:
+    """Wall seconds of ``formationkit run NAME -o DIR`` in a subprocess, as a user runs it (best of ``repeats``).
+
+    Returns the seconds and the exit code (0, or 1 for a run that diverged or was degraded: it was still
+    written).  Figures are written, as ``run`` does by default.
+    """
+    best, code = math.inf, 0
+    for _ in range(repeats):
+        target = Path(tempfile.mkdtemp(prefix=f"{name}-", dir=directory)) / "run"
+        sets = [a for o in overrides for a in ("--set", o)]
+        start = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-c", _CLI, "run", name, "-o", str(target), *sets],
+            env=_child_env(**env),
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+        )
+        seconds = time.perf_counter() - start
+        _check_child(proc, f"formationkit run {name}", ok=(0, 1))
+        best, code = min(best, seconds), proc.returncode
+        shutil.rmtree(target.parent, ignore_errors=True)
+    return best, code
+
+
+def bench_example(name: str, *, min_seconds: float = 0.5, overrides=(), run_repeats: int = 1) -> dict:
+    """One ``example`` row: the built-in ``name`` as users run it, on its own engine and on the NumPy engine.
+
+    ``run_s`` is the wall time of ``formationkit run NAME -o DIR`` in a subprocess (best of
+    ``run_repeats``; numba's cache warm: the in-process runs before it loaded or compiled the kernel),
+    ``simulate_s`` that of ``simulate(design(load_scenario(NAME)))`` in this process (the plan designed
+    once, repeated calls for at least ``min_seconds``) after one warm-up run (the same example, two
+    saved intervals long); ``numpy_*`` the same with ``--set 'simulation.engine="numpy"'``.  The ratios
+    are NumPy's seconds over the default's (above 1: the default is faster); the rates are
+    vehicle-steps per second (steps x the vehicles the team's groups hold) of ``simulate``.
+    ``overrides`` are ``--set`` values for both (the tests shorten the runs with them).
+    """
+    from ..sim.compiled import uses_compiled
+
+    numpy_overrides = (*overrides, NUMPY_OVERRIDE)
+    plan, simulate_s = _simulate_seconds(name, overrides, min_seconds)
+    _, numpy_simulate_s = _simulate_seconds(name, numpy_overrides, min_seconds)
+    vehicles, steps = _vehicles(plan), plan.settings.n_steps
+    with tempfile.TemporaryDirectory(prefix="formationkit-bench-") as tmp:
+        run_s, code = _run_seconds(name, Path(tmp), overrides, run_repeats)
+        numpy_run_s, numpy_code = _run_seconds(name, Path(tmp), numpy_overrides, run_repeats)
+    return {
+        "kind": "example",
+        "case": name,
+        "engine": "compiled" if uses_compiled(plan) else "numpy",
+        "vehicles": vehicles,
+        "steps": steps,
+        "run_s": run_s,
+        "numpy_run_s": numpy_run_s,
+        "run_ratio_to_numpy": numpy_run_s / run_s,
+        "run_exit_codes": [code, numpy_code],
+        "simulate_s": simulate_s,
+        "numpy_simulate_s": numpy_simulate_s,
+        "ratio_to_numpy": numpy_simulate_s / simulate_s,
+        "vehicle_steps_per_s": vehicles * steps / simulate_s,
+        "numpy_vehicle_steps_per_s": vehicles * steps / numpy_simulate_s,
+    }
+
+
+# ------------------------------------------------------------------------------------------ cold start
+_COLD_SCRIPT = """\
+import json, sys, time
+start = time.perf_counter()
+from formationkit import design, load_scenario, simulate
+plan = design(load_scenario(sys.argv[1], json.loads(sys.argv[2])))
+designed = time.perf_counter()
+status = simulate(plan).status
+done = time.perf_counter()
+print(json.dumps({"setup_s": designed - start, "simulate_s": done - designed, "status": status.status.value}))
+"""
+
+
+def bench_cold_start(name: str = COLD_SCENARIO, *, overrides=()) -> dict:
+    """The ``cold-start`` row: the first ``simulate`` of ``name`` in a fresh process, numba's cache empty and warm.
+
+    The same subprocess runs twice with one temporary ``NUMBA_CACHE_DIR``: the first finds it empty
+    and compiles every kernel it calls (minutes on the project's machine), the second loads what the
+    first wrote.  Each reports the seconds of its first ``simulate`` (``*_simulate_s``) and of its
+    imports and ``design`` (``*_setup_s``); ``*_process_s`` is the whole process's wall time.
+    ``compile_s`` is the cold first simulate's seconds less the warm one's; ``cache_files`` the files
+    numba wrote (none for a scenario that runs on NumPy).
+    """
+    with tempfile.TemporaryDirectory(prefix="formationkit-numba-cache-") as cache:
+        env = _child_env(NUMBA_CACHE_DIR=cache)
+        runs = []
+        for _ in range(2):
+            start = time.perf_counter()
+            doc = _child_json(_COLD_SCRIPT, [name, json.dumps(list(overrides))], f"the cold-start run of {name}", env)
+            runs.append({**doc, "process_s": time.perf_counter() - start})
+        cache_files = sum(len(files) for _, _, files in os.walk(cache))
+    cold, warm = runs
+    if cold["status"] != "finished" or warm["status"] != "finished":
+        raise RuntimeError(f"the cold-start run of {name} did not finish: {cold['status']}, {warm['status']}")
+    return {
+        "kind": "cold-start",
+        "case": COLD_CASE,
+        "scenario": name,
+        "cold_simulate_s": cold["simulate_s"],
+        "warm_simulate_s": warm["simulate_s"],
+        "compile_s": cold["simulate_s"] - warm["simulate_s"],
+        "cold_setup_s": cold["setup_s"],
+        "warm_setup_s": warm["setup_s"],
+        "cold_process_s": cold["process_s"],
+        "warm_process_s": warm["process_s"],
+        "cache_files": cache_files,
+    }
+
+
+# ------------------------------------------------------------------------------------------- contended
+#: The busy process of ``--contended``: a pure-Python loop, one core's worth of work, that ends itself
+#: within milliseconds once the process that started it (its first argument: a pid) is no longer its
+#: parent, so a bench killed without stopping it leaves nothing spinning.  The pid is passed rather
+#: than read at start: a bench that died before the loop started would leave it a parent to wait for.
+BUSY_CODE = """\
+import os, sys
+parent = int(sys.argv[1])
+while os.getppid() == parent:
+    for _ in range(200_000):
+        pass
+"""
+
+
+def start_busy_process() -> subprocess.Popen:
+    """Start the CPU-bound busy process of the ``contended`` mode (stop it with :func:`stop_busy_process`)."""
+    return subprocess.Popen(
+        [sys.executable, "-c", BUSY_CODE, str(os.getpid())],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def stop_busy_process(proc: subprocess.Popen) -> None:
+    """Kill and reap the busy process (nothing if it is gone already)."""
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait()
+
+
+@contextlib.contextmanager
+def busy_process():
+    """One CPU-bound busy process for the duration of the block, killed however the block ends."""
+    proc = start_busy_process()
+    try:
+        yield proc
+    finally:
+        stop_busy_process(proc)
+
+
+#: The compiled measurement of each compiled row, by ``case``, that ``--contended`` repeats in fresh
+#: processes on numba's default threads and on one thread; each returns the row's rate.
+COMPILED_RATES = {
+    OBSERVER_CASE: lambda n, s, _o: _observer_rate(int(n), s),
+    QUADROTOR_CASE: lambda n, s, _o: _quadrotor_rate(int(n), s),
+    ENSEMBLE_CASE: lambda n, s, _o: _ensemble_rate(int(n), s),
+    EXAMPLE_CASE: lambda name, s, o: _example_rate(str(name), s, o),
+}
+
+_RATE_SCRIPT = """\
+import json, sys
+import numba
+from formationkit.studies.bench import COMPILED_RATES
+case, key, seconds, overrides = json.loads(sys.argv[1])
+rate = COMPILED_RATES[case](key, seconds, overrides)
+print(json.dumps({"rate": rate, "threads": numba.get_num_threads()}))
+"""
+
+
+def _rate_in_child(case: str, key, min_seconds: float, overrides=(), **env: str) -> dict:
+    request = json.dumps([case, key, min_seconds, list(overrides)])
+    return _child_json(_RATE_SCRIPT, [request], f"the {case} measurement ({key})", _child_env(**env))
+
+
+def _thread_columns(case: str, key, min_seconds: float, overrides=()) -> dict:
+    """A compiled row's rate in fresh processes on numba's default threads and on one (``NUMBA_NUM_THREADS=1``).
+
+    ``thread_ratio`` is the first over the second; issue 21 asks that it be at least
+    :data:`THREAD_RATIO_TARGET` with one busy process beside the bench (the ``contended`` mode).
+    """
+    default = _rate_in_child(case, key, min_seconds, overrides)
+    one = _rate_in_child(case, key, min_seconds, overrides, NUMBA_NUM_THREADS="1")
+    return {
+        "default_threads": default["threads"],
+        "default_threads_rate": default["rate"],
+        "one_thread_rate": one["rate"],
+        "thread_ratio": default["rate"] / one["rate"],
+    }
+
+
+def _one_thread_run(row: dict, overrides=()) -> dict:
+    """An example row's end-to-end run with ``NUMBA_NUM_THREADS=1`` (``run_thread_ratio``: its seconds over the default's)."""
+    with tempfile.TemporaryDirectory(prefix="formationkit-bench-") as tmp:
+        seconds, _ = _run_seconds(row["case"], Path(tmp), overrides, 1, NUMBA_NUM_THREADS="1")
+    return {"one_thread_run_s": seconds, "run_thread_ratio": seconds / row["run_s"]}
+
+
+def _contended_columns(row: dict, min_seconds: float, example_overrides=()) -> dict:
+    """The ``contended`` mode's columns of ``row``: the thread comparison of a compiled row, nothing for the others."""
+    case, kind = row["case"], row.get("kind")
+    if kind == "example":
+        if row["engine"] != "compiled":
+            return {}
+        return {
+            **_thread_columns(EXAMPLE_CASE, case, min_seconds, example_overrides),
+            **_one_thread_run(row, example_overrides),
+        }
+    if kind == "ensemble":
+        return _thread_columns(ENSEMBLE_CASE, row["runs"], min_seconds)
+    if case in (OBSERVER_CASE, QUADROTOR_CASE):
+        return _thread_columns(case, row["n"], min_seconds)
+    return {}
+
+
 def run_bench(
     sizes=OBSERVER_SIZES,
     *,
@@ -455,6 +831,11 @@ def run_bench(
     space_sizes=(),
     ensemble_runs: int = 0,
     quadrotor_sizes=(),
+    examples=(),
+    example_overrides=(),
+    cold: str | None = None,
+    cold_overrides=(),
+    contended: bool = False,
     min_seconds: float = 0.5,
     progress=None,
 ) -> list[dict]:
@@ -474,6 +855,22 @@ def run_bench(
         Runs of the ``ensemble`` entry (:func:`bench_ensemble`); 0 (the default) skips it.
     quadrotor_sizes : iterable of int
         Fleet sizes of the ``quadrotor-fleet`` entry (:func:`bench_quadrotor_scenario`); empty by default.
+    examples : iterable of str
+        Built-in scenarios of the ``example`` entry (:func:`bench_example`, e.g. :data:`EXAMPLES`); empty
+        by default.
+    example_overrides : iterable of str
+        ``--set`` values applied to every example (shorter runs, say); none by default.
+    cold : str, optional
+        The scenario of the ``cold-start`` entry (:func:`bench_cold_start`, e.g. :data:`COLD_SCENARIO`);
+        None (the default) skips it: it compiles the kernel from nothing, minutes.
+    cold_overrides : iterable of str
+        ``--set`` values of the cold-start runs.
+    contended : bool
+        Measure everything with one CPU-bound busy process beside the bench (:func:`busy_process`,
+        killed when the bench returns or raises), and give each compiled row the rate of its compiled
+        engine on numba's default threads and on one thread, each in a fresh process, and their
+        ``thread_ratio`` (issue 21's target: at least :data:`THREAD_RATIO_TARGET`).  Every row then
+        has ``contended: true``.
     min_seconds : float
         Minimum timing of each measurement [s] (repeated calls until then).
     progress : callable, optional
@@ -484,21 +881,31 @@ def run_bench(
     list of dict
         One row per case and size: ``case``, ``n``, ``agent_steps_per_s`` (engine),
         ``naive_agent_steps_per_s`` and their ``ratio`` (the ``space-deployment`` rows also
-        ``design_s`` and ``neighbour_share``); the observer rows first, then the unicycles, then space.
+        ``design_s`` and ``neighbour_share``); the observer rows first, then the unicycles, space,
+        the quadrotor fleets, the ensemble, the examples (``kind = "example"``, no ``n``) and the cold
+        start (``kind = "cold-start"``).
     """
-    rows = []
-    for ns, measure in (
-        (sizes, _observer_row),
-        (unicycle_sizes, _unicycle_row),
-        (space_sizes, _space_row),
-        (quadrotor_sizes, _quadrotor_row),
-    ):
-        for n in ns:
-            rows.append(measure(int(n), min_seconds))
-            if progress is not None:
-                progress(rows[-1])
+    measures = [
+        *((_observer_row, int(n)) for n in sizes),
+        *((_unicycle_row, int(n)) for n in unicycle_sizes),
+        *((_space_row, int(n)) for n in space_sizes),
+        *((_quadrotor_row, int(n)) for n in quadrotor_sizes),
+    ]
     if ensemble_runs:
-        rows.append(bench_ensemble(int(ensemble_runs), min_seconds=min_seconds))
-        if progress is not None:
-            progress(rows[-1])
+        measures.append((lambda runs, s: bench_ensemble(runs, min_seconds=s), int(ensemble_runs)))
+    measures += [
+        (lambda name, s: bench_example(name, min_seconds=s, overrides=tuple(example_overrides)), str(name))
+        for name in examples
+    ]
+    if cold is not None:
+        measures.append((lambda name, _s: bench_cold_start(name, overrides=tuple(cold_overrides)), str(cold)))
+    rows = []
+    with busy_process() if contended else contextlib.nullcontext():
+        for measure, key in measures:
+            row = measure(key, min_seconds)
+            if contended:
+                row = {**row, "contended": True, **_contended_columns(row, min_seconds, tuple(example_overrides))}
+            rows.append(row)
+            if progress is not None:
+                progress(row)
     return rows
