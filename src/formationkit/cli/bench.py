@@ -101,7 +101,8 @@ def _print_contended(rows: list[dict]) -> None:
         return
     table = Table(
         title="contended (one busy process beside the bench): the compiled engine on numba's default threads "
-        f"against one thread (NUMBA_NUM_THREADS=1), fresh processes; target ratio >= {THREAD_RATIO_TARGET}"
+        f"against one thread (NUMBA_NUM_THREADS=1), fresh processes, in agent- or vehicle-steps/s (`formationkit "
+        f"run`: seconds); ratio: default threads' speed over one thread's, target >= {THREAD_RATIO_TARGET}"
     )
     table.add_column("row", no_wrap=True)
     for col in ("threads", "default threads", "one thread", "ratio", "target"):
@@ -275,7 +276,7 @@ def bench(
         fail(
             FormationError(
                 "nothing to measure: --sizes, --unicycle-sizes, --space-sizes and --quadrotor-sizes are all empty, "
-                "--ensemble-runs is 0 and neither --examples nor --cold is given"
+                "--ensemble-runs is 0 and none of --examples, --example and --cold is given"
             )
         )
     rows = run_bench(
@@ -293,6 +294,8 @@ def bench(
     if json_output:
         sys.stdout.write(json.dumps(rows, indent=2) + "\n")
         return
+    if contended:
+        out.print("contended: every figure below was measured with one CPU-bound busy process beside the bench")
     for case, title in _TITLES.items():
         case_rows = [r for r in rows if r["case"] == case]
         if not case_rows:
