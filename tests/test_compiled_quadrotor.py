@@ -184,7 +184,8 @@ def test_timing_the_threads_changes_nothing_bit_for_bit(monkeypatch):
     on the calling thread alone."""
     from formationkit.sim import compiled, kernels
 
-    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.1))  # 20 steps: 2 + 2 + 16
+    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.1))  # 20 steps: 1 + 1 + 18
+    monkeypatch.setattr(compiled, "THREADED_MIN_SECONDS", 0.0)  # a short run: time the threads all the same
     calls = []
     choose = compiled.TileThreads.choose
     monkeypatch.setattr(compiled.TileThreads, "choose", lambda self: calls.append(choose(self)) or calls[-1])
@@ -195,19 +196,21 @@ def test_timing_the_threads_changes_nothing_bit_for_bit(monkeypatch):
     loop, X0 = build_runtime(plan)
     serial = integrate(loop, X0, plan.settings)
     if compiled._thread_count() > 1:
-        assert probe_calls[:2] == [True, False] and len(probe_calls) == 3
+        assert probe_calls[:2] == [False, True] and len(probe_calls) == 3
     np.testing.assert_array_equal(probed.states, serial.states)
     np.testing.assert_array_equal(probed.inputs, serial.inputs)
 
 
-def test_the_faster_tile_mode_is_kept_and_the_other_timed_again_at_a_bounded_cost():
+def test_the_faster_tile_mode_is_kept_and_the_other_timed_again_at_a_bounded_cost(monkeypatch):
+    from formationkit.sim import compiled
     from formationkit.sim.compiled import TileThreads
 
-    choice = TileThreads(True, overhead=0.1)
+    monkeypatch.setattr(compiled, "_launch_threads", lambda: None)
+    choice = TileThreads(True, steps=1000, overhead=0.1)
+    assert choice.choose() is False
+    choice.record(False, 10, 1.0)  # 0.1 s per step on one thread: 99 s left, threads are worth a try
     assert choice.choose() is True
     choice.record(True, 10, 3.0)  # 0.3 s per step on threads
-    assert choice.choose() is False
-    choice.record(False, 10, 1.0)  # 0.1 s per step on one thread: kept
     modes = []
     for _ in range(40):
         mode = choice.choose()
@@ -215,7 +218,18 @@ def test_the_faster_tile_mode_is_kept_and_the_other_timed_again_at_a_bounded_cos
         choice.record(mode, 10, 3.0 if mode else 1.0)
     # timing threads again costs 3 s: once every 30 s spent on one thread (10 % of the run)
     assert [i for i, m in enumerate(modes) if m] == [30]
-    assert TileThreads(False).choose() is False
+    assert TileThreads(False, steps=1000).choose() is False
+
+
+def test_a_short_run_never_starts_threads(monkeypatch):
+    from formationkit.sim import compiled
+    from formationkit.sim.compiled import TileThreads
+
+    monkeypatch.setattr(compiled, "_launch_threads", lambda: pytest.fail("threads started for a short run"))
+    choice = TileThreads(True, steps=100)
+    assert choice.choose() is False
+    choice.record(False, 1, 0.001)  # 99 steps left at 1 ms: 0.1 s, under THREADED_MIN_SECONDS
+    assert [choice.choose() for _ in range(5)] == [False] * 5
 
 
 def test_layouts_agree_with_the_kernel():

@@ -65,8 +65,10 @@ __all__ = [
 CHUNK_FLOATS = 1_000_000
 #: Most steps one kernel call integrates (a progress report between calls).
 CHUNK_STEPS = 2000
-#: Steps of each of the two short chunks that time the tiles on threads against one thread (:class:`TileThreads`).
+#: Steps of each of the two short chunks that time the tiles on one thread and on threads (:class:`TileThreads`).
 PROBE_STEPS = 1
+#: A run whose steps would take less than this on one thread [s] never starts threads (:class:`TileThreads`).
+THREADED_MIN_SECONDS = 1.0
 
 #: Largest fleet of linear agents (nodes, leader included) that ``engine = "auto"`` integrates on the
 #: kernel.  Measured on the project's 2-core machine (protocol (4.34), double integrators, wall clock, two
@@ -117,36 +119,44 @@ class TileThreads:
 
     Threads pay on free cores; with a core busy with another process, each of a step's eight parallel
     regions waits at its barrier for a descheduled thread (measured: 15x slower than one thread at
-    N = 1e4 on the project's 2-core machine with one busy process).  So a run times two short
-    chunks of :data:`PROBE_STEPS` steps, one on threads and one on the calling thread, keeps the faster,
-    and times the other again once the time spent since its last timing is ``1 / overhead`` times what
-    that timing would cost (so timing the slower mode costs at most ``overhead`` of the run), since
-    the load on a machine changes.  The results are the same bit for bit either way (a tile writes
-    only its own columns): the choice changes the speed of a run, never its numbers.
+    N = 1e4 on the project's 2-core machine with one busy process).  So a run times a short chunk of
+    :data:`PROBE_STEPS` steps on the calling thread first.  If the rest of the run would take less than
+    :data:`THREADED_MIN_SECONDS` there, it stays there: starting numba's threads (a few hundred ms in a
+    fresh process) and timing them could cost more than they save.  Otherwise it starts the threads
+    (untimed), times a chunk on them, keeps the faster, and times the other again once the time spent
+    since its last timing is ``1 / overhead`` times what that timing would cost (so timing the slower
+    mode costs at most ``overhead`` of the run), since the load on a machine changes.  The results are
+    the same bit for bit either way (a tile writes only its own columns): the choice changes the speed
+    of a run, never its numbers.
 
     Parameters
     ----------
     allowed : bool
         Whether threads may run at all (:func:`parallel_tiles`, a block large enough, more than one thread).
+    steps : int
+        The run's steps.
     overhead : float
         The largest share of a run spent timing the mode not in use.
     """
 
-    def __init__(self, allowed: bool, overhead: float = 0.05) -> None:
+    def __init__(self, allowed: bool, steps: int, overhead: float = 0.05) -> None:
         self.allowed = allowed
         self.overhead = overhead
+        self.left = steps
         self.per_step = {True: math.inf, False: math.inf}
         self._since = 0.0  # seconds spent in the chosen mode since the other was last timed
         self._steps = 1
 
     def choose(self) -> bool:
-        """The mode of the next call: threads, then one thread, then the faster, the other now and then."""
-        if not self.allowed:
+        """The mode of the next call: one thread first, then threads, then the faster, the other now and then."""
+        if not self.allowed or math.isinf(self.per_step[False]):
             return False
         if math.isinf(self.per_step[True]):
+            if self.per_step[False] * self.left < THREADED_MIN_SECONDS:
+                self.allowed = False  # a short run: threads cannot pay
+                return False
+            _launch_threads()
             return True
-        if math.isinf(self.per_step[False]):
-            return False
         best = self.per_step[True] <= self.per_step[False]
         cost = self.per_step[not best] * self._steps
         return (not best) if self._since * self.overhead >= cost else best
@@ -157,8 +167,16 @@ class TileThreads:
             return
         best = self.per_step[True] <= self.per_step[False]
         self.per_step[threads] = seconds / steps
+        self.left -= steps
         self._steps = steps
         self._since = self._since + seconds if threads == best else 0.0
+
+
+def _launch_threads() -> None:
+    """Start numba's thread pool now, so that a timing of the threaded tiles does not include it."""
+    from numba.np.ufunc import parallel
+
+    parallel._launch_threads()
 
 
 def protocol_mode(protocol) -> int | None:
@@ -585,7 +603,7 @@ class CompiledBatch:
         M = len(self.loops)
         rec_X = np.empty((M, S, self.size))
         rec_u = np.empty((M, S, self.p, self.N1))
-        threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1)
+        threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1, n_total)
         chunks = self._chunks(n_total, probes=threads.allowed)
         grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
         # the next chunk's references are evaluated (NumPy, another thread) while the kernel integrates
