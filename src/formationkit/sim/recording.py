@@ -64,6 +64,8 @@ class Recording:
         As the plants received them (input delay).
     heard : (T, size) array
         What the law used of the network (the evaluation's ``heard``), for laws that report it.
+    signals : (T, size) array
+        What the law computed that the recording keeps (the evaluation's ``signals``), for laws that report it.
     status : RunStatus
     """
 
@@ -75,6 +77,7 @@ class Recording:
         self._inputs: np.ndarray | None = None
         self._applied: np.ndarray | None = None
         self._heard: np.ndarray | None = None
+        self._signals: np.ndarray | None = None
         self.status = RunStatus(Status.FINISHED)
 
     @classmethod
@@ -98,6 +101,8 @@ class Recording:
             self._applied = np.empty((self.capacity, p, n_followers + 1))
             if ev.heard is not None:
                 self._heard = np.empty((self.capacity, sum(np.size(a) for a in ev.heard)))
+            if ev.signals is not None:
+                self._signals = np.empty((self.capacity, sum(np.size(a) for a in ev.signals)))
         if k >= self.capacity:
             raise RuntimeError(f"recording is full ({self.capacity} saved times)")
         self._times[k] = t
@@ -108,6 +113,8 @@ class Recording:
         self._applied[k, :, 1:] = ev.applied
         if self._heard is not None:  # flattened here, at saved times only
             self._heard[k] = np.concatenate([np.ravel(a) for a in ev.heard])
+        if self._signals is not None:
+            self._signals[k] = np.concatenate([np.ravel(a) for a in ev.signals])
         self.count = k + 1
 
     @property
@@ -130,6 +137,11 @@ class Recording:
     def heard(self) -> np.ndarray:
         """``(T, size)``: what the law used of the network at each saved time (laws that report it)."""
         return np.zeros((0, 0)) if self._heard is None else self._heard[: self.count]
+
+    @property
+    def signals(self) -> np.ndarray:
+        """``(T, size)``: what the law computed at each saved time that the recording keeps (laws that report it)."""
+        return np.zeros((0, 0)) if self._signals is None else self._signals[: self.count]
 
 
 def divergence_status(loop, X: np.ndarray, t: float, limit: float, scheme: Integrator) -> RunStatus:

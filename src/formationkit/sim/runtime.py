@@ -45,6 +45,9 @@ class Evaluation(NamedTuple):
     # arrays: what the law used of the network at this evaluation, recorded flat; they may be views of the
     # run's message buffers, valid until the next evaluation (the engine records an evaluation at once)
     heard: tuple | None = None
+    # arrays: what the law computed at this evaluation that the recording keeps (its terms), recorded flat,
+    # so that a saved time's signals are not computed a second time when the Dataset is built
+    signals: tuple | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -95,24 +95,22 @@ class SpaceLoop:
 
     def derivative(self, t: float, X: np.ndarray, held: object, step: object) -> Evaluation:
         V, _ = self.views(X)
-        u, _, _, heard, P = self.rates(t, X)
+        u, terms, _, heard, P = self.rates(t, X)
         dX = np.empty_like(X)
         self.plant.derivative_into(t, self.views(dX)[0], V, u)
-        return Evaluation(dX, u, np.zeros(3), None, u, (P, heard))
+        return Evaluation(dX, u, np.zeros(3), None, u, (P, heard), terms)
 
     # ------------------------------------------------------------------ recording
     def centre(self, t: float) -> np.ndarray:
         f = self.law.frame
         return self.law.H.p.copy() if f.center is None else np.asarray(f.center(float(t)), dtype=float)
 
-    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray, heard: np.ndarray) -> dict[str, np.ndarray]:
-        """What a saved time records, from the saved state and what the robots used then: ``heard``, as the
-        run recorded it, is their own measured points ``(3, N)`` and their neighbours' as delivered
-        ``(3, N, k)``, flattened."""
+    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray, terms: np.ndarray) -> dict[str, np.ndarray]:
+        """What a saved time records, from the saved state and what the robots computed then: ``terms``, as
+        the run recorded them, the three terms of (3.10) ``(3, 3, N)`` from the points the robots measured
+        and heard (delays, losses and noise included), flattened."""
         V, P = self.views(X)
-        N, k = self.N, self.law.neighbours
-        measured = heard[: 3 * N].reshape(3, N)
-        u_par, u_nor, u_coo, _ = self.law.terms(t, measured, heard[3 * N :].reshape(3, N, k))
+        u_par, u_nor, u_coo = terms.reshape(3, 3, self.N)
         pos = V[:3]
 
         def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
@@ -146,8 +144,8 @@ class SpaceLoop:
         coordinates, and the plants' signals at every saved time."""
         times = np.asarray(rec.times)
         snaps = [
-            self.snapshot(float(t), X, u[:, 1:], heard)
-            for t, X, u, heard in zip(times, rec.states, rec.applied, rec.heard)
+            self.snapshot(float(t), X, u[:, 1:], terms)
+            for t, X, u, terms in zip(times, rec.states, rec.applied, rec.signals)
         ]
         coords = {"axis": ["x", "y", "z"], "xyz": ["X", "Y", "Z"]}
         data = {}
