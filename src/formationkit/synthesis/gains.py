@@ -2,13 +2,15 @@
 
 The thesis writes ``u = K v`` with ``A + BK`` Hurwitz, so the gain returned
 here is the *negative* of python-control's convention ``A - BK``.
+
+python-control is imported only when a gain is designed (pole placement or LQR): a scenario
+that gives ``K`` is verified with NumPy alone, and importing python-control costs about 1.5 s.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from ..errors import DesignError
@@ -69,6 +71,8 @@ def feedback_gain(
             raise DesignError(f"gains.poles has {poles.size} entries: expected n = {A.shape[0]}")
         if np.any(np.real(poles) >= 0):
             raise DesignError(f"gains.poles = {poles.tolist()}: every pole must have a negative real part")
+        import control
+
         try:
             gain = -np.asarray(control.place(A, B, poles), float)
         except Exception as exc:  # python-control raises ValueError for impossible multiplicities
@@ -81,6 +85,8 @@ def feedback_gain(
         n, p = A.shape[0], B.shape[1]
         Qx, R = lqr_weights if lqr_weights is not None else (np.eye(n), np.eye(p))
         _check_lqr_weights(np.asarray(Qx, float), np.asarray(R, float), n, p)
+        import control
+
         try:
             gain = -np.asarray(control.lqr(A, B, np.asarray(Qx, float), np.asarray(R, float))[0], float)
         except Exception as exc:

@@ -13,13 +13,15 @@ second step matters: the max-margin ``Q`` alone is nearly singular, which
 makes ``F = -Q^-1 C^T`` huge and the fixed-step simulation stiff.  (4.59) is homogeneous in ``S``; ``S >= I`` fixes
 the scale and ``trace(S)`` is minimised.  The returned margins are the
 eigenvalues checked afterwards in NumPy, not the solver's claims.
+
+CVXPY is imported only by the solvers: a given ``Q`` or ``S`` is verified with NumPy alone, and
+importing CVXPY costs about a second.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 
 from ..errors import AssumptionError, DesignError
@@ -46,7 +48,10 @@ class LmiSolution:
     min_eigenvalue: float
 
 
-def _solve(problem: cp.Problem, what: str) -> None:
+def _solve(problem, what: str) -> None:
+    """Solve the CVXPY ``problem`` with Clarabel; a solver failure is a DesignError naming ``what``."""
+    import cvxpy as cp
+
     try:
         problem.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:
@@ -70,6 +75,8 @@ def solve_observer_lmi(A: np.ndarray, C: np.ndarray, *, q_min: float = 1e-6) -> 
     DesignError
         If no strictly feasible ``Q`` exists: (A, C) is not detectable (Assumption 4.13).
     """
+    import cvxpy as cp
+
     A = np.asarray(A, float)
     C = np.asarray(C, float)
     n = A.shape[0]
@@ -107,6 +114,8 @@ def solve_lyapunov_lmi(Acl: np.ndarray) -> LmiSolution:
     DesignError
         If ``Acl`` is not Hurwitz (no solution exists).
     """
+    import cvxpy as cp
+
     Acl = np.asarray(Acl, float)
     n = Acl.shape[0]
     S = cp.Variable((n, n), symmetric=True)
