@@ -127,6 +127,25 @@ def test_explicit_initial_states(ex1_dict):
         design(parse_scenario(ex1_dict, source="test"))
 
 
+def test_moving_average_is_scipy_uniform_filter_bit_for_bit():
+    """``chattering_index`` smooths without importing scipy.ndimage, with its arithmetic (the goldens' metrics)."""
+    from scipy.ndimage import uniform_filter1d
+
+    from formationkit.analysis.metrics import moving_average
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        T = int(rng.integers(3, 3000 if trial % 10 == 0 else 300))
+        width = max(3, int(rng.integers(1, 2 * T if trial % 5 == 0 else 60)) | 1)  # wider than the run too
+        u = rng.normal(size=(T, int(rng.integers(1, 9)), int(rng.integers(1, 4)))) * 10 ** rng.uniform(-8, 8)
+        if trial % 3 == 0:
+            u = np.cumsum(u, axis=0)
+        if trial % 7 == 0:
+            u[rng.integers(T)] = np.nan
+        expected = uniform_filter1d(u, size=width, axis=0, mode="nearest")
+        assert np.array_equal(moving_average(u, width), expected, equal_nan=True), (T, width)
+
+
 def test_chattering_index_separates_switching_from_smooth_inputs():
     from formationkit.analysis.metrics import chattering_index
 

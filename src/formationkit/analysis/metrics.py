@@ -22,10 +22,35 @@ __all__ = [
     "evaluate",
     "settling_time",
     "chattering_index",
+    "moving_average",
     "degradation",
     "MIN_DELIVERED_FRACTION",
     "MAX_SATURATION_FRACTION",
 ]
+
+
+def moving_average(u: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving average of ``u`` along its first axis over an odd ``width`` of samples, the ends
+    extended by their first and last values.
+
+    The arithmetic of ``scipy.ndimage.uniform_filter1d(u, width, axis=0, mode="nearest")``, bit for bit
+    (tested): a running sum, advanced one sample at a time, divided by ``width``.  Importing
+    ``scipy.ndimage`` for it cost a tenth of a short ``run``.
+
+    Parameters
+    ----------
+    u : (T, ...) array
+    width : int
+        Odd number of samples averaged, ``>= 1``.
+
+    Returns
+    -------
+    (T, ...) array
+    """
+    half = width // 2
+    padded = np.concatenate([np.repeat(u[:1], half, axis=0), u, np.repeat(u[-1:], half, axis=0)], axis=0)
+    first = np.cumsum(padded[:width], axis=0)[-1:]  # summed in order, as the running sum starts
+    return np.cumsum(np.concatenate([first, padded[width:] - padded[:-width]], axis=0), axis=0) / width
 
 
 def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: float = 1.0) -> float:
@@ -40,11 +65,9 @@ def chattering_index(t: np.ndarray, u: np.ndarray, window: float = 0.2, span: fl
     """
     if t.size < 3:
         return 0.0
-    from scipy.ndimage import uniform_filter1d
-
     step = float(np.median(np.diff(t)))
     width = max(3, round(window / step) | 1)
-    residual = u - uniform_filter1d(u, size=width, axis=0, mode="nearest")
+    residual = u - moving_average(u, width)
     tv = np.linalg.norm(np.diff(residual, axis=0), axis=-1)  # (T-1, N)
     bins = np.floor((t[1:] - t[0]) / span).astype(int)
     sums = np.zeros((bins.max() + 1, tv.shape[1]))

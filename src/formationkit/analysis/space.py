@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
 from ..enums import MissionKind
 from ..scenarios.schema import MetricsTable
@@ -71,6 +70,8 @@ def evaluate_space(trajectory: Trajectory, options: MetricsTable | None = None) 
                 attitude_error_final=None if att_err is None else float(np.abs(att_err[-1, j]).max()),
             )
         )
+    from scipy.spatial.distance import pdist  # chapter 3 only
+
     separations = np.array([pdist(p).min() if p.shape[0] > 1 else np.inf for p in pos])
     coordination = np.linalg.norm(ds["u_coordination"].values[:, 1:, :], axis=-1)
     arrive = [a.time_to_curve for a in agents]

@@ -44,8 +44,30 @@ def write_dataset(ds: xr.Dataset, path: str | Path) -> Path:
     """Write a run's Dataset to ``path`` (``trajectory.nc``), atomically, large variables chunked and
     compressed (:func:`encoding_of`)."""
     with atomic_file(path, ".nc") as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding_of(ds))
+        _to_netcdf(ds, tmp, encoding_of(ds))
     return Path(path)
+
+
+def _to_netcdf(ds: xr.Dataset, path: str | Path, encoding: dict) -> None:
+    """``ds.to_netcdf(path, engine="h5netcdf", encoding=encoding)``, without asking dask for a scheduler.
+
+    ``Dataset.to_netcdf`` asks dask which scheduler is active, to choose its file locks, and that
+    imports ``dask.distributed`` (0.4 s of CPU, a sixth of a short ``run``) for a Dataset held in memory.
+    The store ``to_netcdf`` would write is opened here with xarray's own HDF5 lock instead, and the
+    Dataset is written into it by the same encoder (``Dataset.dump_to_store``): the file is the same
+    (``tests/test_compiled_netcdf.py`` compares them).  A Dataset holding dask arrays takes ``to_netcdf``.
+    """
+    if any(var.chunks is not None for var in ds.variables.values()):
+        ds.to_netcdf(path, engine="h5netcdf", encoding=encoding)
+        return
+    from xarray.backends import H5NetCDFStore
+    from xarray.backends.locks import HDF5_LOCK
+
+    store = H5NetCDFStore.open(path, mode="w", lock=HDF5_LOCK)
+    try:
+        ds.dump_to_store(store, encoding=encoding)
+    finally:
+        store.close()
 
 
 def read_dataset(path: str | Path) -> xr.Dataset:

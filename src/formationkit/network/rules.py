@@ -20,7 +20,6 @@ from __future__ import annotations
 from typing import Protocol as TypingProtocol
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..graphs import Topology, nearest_neighbours
 from .schedule import TopologySchedule
@@ -105,6 +104,8 @@ class RangeLinks:
     def at(self, t: float, outputs: np.ndarray) -> Topology:
         y = outputs
         radius, hysteresis = self.radius, self.hysteresis
+        from scipy.spatial import cKDTree  # only where range links are flown (0.2 s to import)
+
         pts = y[:2].T if y.shape[0] >= 2 else np.column_stack([y[0], np.zeros(y.shape[1])])
         pairs = cKDTree(pts).query_pairs(radius + hysteresis, output_type="ndarray")
         d = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1)

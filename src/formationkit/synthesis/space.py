@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..enums import Integrator
 from ..errors import AssumptionError, FormationError, ScenarioError
@@ -212,6 +211,8 @@ def design_space(scenario: Scenario) -> Plan:
 
 
 def _check_starts(starts: np.ndarray, law: SpaceDeploymentLaw, curve: PlanarEFD3D, ms, settings, warnings) -> None:
+    from scipy.spatial import cKDTree  # chapter 3 only: a chapter-4 run does not import scipy.spatial
+
     N = starts.shape[1]
     tree = cKDTree(starts.T)
     pairs = sorted(tree.query_pairs(1e-9))

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..controllers.path import PathJump, PiecewisePath
 from ..controllers.unicycle import TrackingGains
@@ -182,6 +181,8 @@ def _deployment_ends(H, efd: EFD, starts: np.ndarray, lambda1: float, epsilon: f
     with np.errstate(all="ignore"):  # a flow that overflows is refused below, not warned about
         ends = flow_endpoints(H, starts, lambda1, epsilon)
     require_finite_flow(ends, starts, "(2.22)", _size(efd))
+    from scipy.spatial import cKDTree  # chapter 2 only: a chapter-4 run does not import scipy.spatial
+
     curve = cKDTree(efd.points(np.linspace(0, 2 * np.pi, 4096, endpoint=False)))
     return ends, curve.query(ends.T)[0]
 
