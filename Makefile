@@ -44,7 +44,7 @@ lock: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/formationkit warmup demo
-	$(VENV)/bin/formationkit run demo -o out/demo --overwrite
+	$(VENV)/bin/formationkit run demo -o out/demo --overwrite --figures all
 	$(VENV)/bin/formationkit animate out/demo --overwrite
 	$(VENV)/bin/formationkit view out/demo --overwrite
 	$(VENV)/bin/formationkit report out/demo --overwrite

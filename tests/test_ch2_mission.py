@@ -125,7 +125,9 @@ def test_check_and_run_through_the_cli(tmp_path):
     res = runner.invoke(app, ["check", "ch2-uav-ugv"])
     assert res.exit_code == 0, res.output
     assert "Assumption 5" in res.output and "path jumps" in res.output
-    res = runner.invoke(app, ["run", "ch2-uav-ugv", "-o", str(tmp_path / "run"), "--set", "simulation.t_end=6"])
+    res = runner.invoke(
+        app, ["run", "ch2-uav-ugv", "-o", str(tmp_path / "run"), "--set", "simulation.t_end=6", "--figures", "all"]
+    )
     assert res.exit_code == 0, res.output
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert set(metrics["followers"][0]["tvf"]) >= {"mean_abs_ex", "mean_abs_ey", "ex_overshoot", "ey_overshoot"}

@@ -192,7 +192,7 @@ def test_run_ex1_exit_and_files(ex1_run):
         assert (out_dir / name).is_file(), name
         assert (out_dir / name).stat().st_size > 0, name
     figures = sorted((out_dir / "figures").glob("*.png"))
-    assert figures
+    assert {f.stem for f in figures} == {"trajectories", "tracking_errors"}  # the summary, run's default
     for fig in figures:
         assert fig.read_bytes()[:8] == PNG_SIGNATURE, fig
 

@@ -94,7 +94,7 @@ def test_a_registered_plant_runs_end_to_end(lagged_kind, tmp_path):
     path = tmp_path / "lagged.toml"
     path.write_text(tomli_w.dumps(_scenario()))
     runner = CliRunner()
-    res = runner.invoke(app, ["run", str(path), "-o", str(tmp_path / "run")])
+    res = runner.invoke(app, ["run", str(path), "-o", str(tmp_path / "run"), "--figures", "all"])
     assert res.exit_code == 0, res.output
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert {f["kind"] for f in metrics["followers"]} == {"lagged-point"}

@@ -1,11 +1,14 @@
-"""Tests of :mod:`formationkit.plotting` on small synthetic run datasets."""
+"""Tests of :mod:`formationkit.viz` figures on small synthetic run datasets."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import xarray as xr
 
+from formationkit.enums import FigureSet
 from formationkit.viz.figures import plot_run
+from formationkit.viz.plots import MAX_POINTS, _decimate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ALL = {"trajectories", "tracking_errors", "observer", "local_observer", "coupling", "inputs"}
@@ -102,3 +105,65 @@ def test_many_followers_and_divergence(tmp_path):
     ds["output_error"][-1, 1:] = np.nan
     ds.attrs["status"] = "diverged"
     _check(plot_run(ds, tmp_path), tmp_path, ALL)
+
+
+def test_summary_and_none_select_from_the_full_set(tmp_path):
+    """``--figures summary`` is trajectories and tracking errors, drawn as in the full set; ``none`` writes
+    nothing and creates no directory."""
+    ds = _run()
+    summary = plot_run(ds, tmp_path / "summary", "summary")
+    _check(summary, tmp_path / "summary", {"trajectories", "tracking_errors"})
+    full = plot_run(ds, tmp_path / "all", FigureSet.ALL)
+    for path in summary:
+        assert path.read_bytes() == (tmp_path / "all" / path.name).read_bytes(), path.name
+    assert {p.stem for p in full} == ALL
+    assert plot_run(ds, tmp_path / "none", FigureSet.NONE) == []
+    assert not (tmp_path / "none").exists()
+
+
+def test_decimation_keeps_every_peak_and_both_ends():
+    """A long series is drawn from each bucket's extremes: a one-sample spike survives, the ends are
+    drawn, short series are drawn as they are, and a bucket of NaN stays a gap."""
+    n = 200_003
+    t = np.linspace(0.0, 100.0, n)
+    y = np.column_stack([np.sin(t), np.cos(3 * t)])
+    y[123_457, 0] = 50.0  # one sample
+    y[7, 1] = -40.0
+    y[150_000:150_500, 1] = np.nan  # wider than a bucket
+    x, d = _decimate(t, y)
+    assert x.shape == d.shape and x.shape[0] <= MAX_POINTS + 2
+    assert np.nanmax(d[:, 0]) == 50.0 and np.nanmin(d[:, 1]) == -40.0
+    assert np.nanmax(d[:, 1]) == np.nanmax(y[:, 1]) and np.nanmin(d[:, 0]) == np.nanmin(y[:, 0])
+    assert (x[0] == t[0]).all() and (x[-1] == t[-1]).all()
+    assert (d[0] == y[0]).all() and (d[-1] == y[-1]).all()
+    assert (np.diff(x, axis=0) >= 0).all()  # each line in time order
+    assert np.isnan(d[:, 1]).any() and not np.isnan(d[:, 0]).any()
+    for k in range(2):  # every drawn point is a sample of its line
+        i = np.searchsorted(t, x[:, k])
+        assert np.array_equal(y[i, k], d[:, k], equal_nan=True)
+    x1, d1 = _decimate(t, y[:, 0])
+    assert x1.ndim == d1.ndim == 1 and np.array_equal(d1, d[:, 0])
+    short = np.arange(MAX_POINTS, dtype=float)
+    assert _decimate(short, short)[1] is short
+
+
+def test_a_long_run_is_drawn(tmp_path):
+    _check(plot_run(_run(steps=20_000), tmp_path), tmp_path, ALL)
+
+
+@pytest.mark.parametrize(
+    "name, summary",
+    [("ch2-uav-ugv", {"paths", "tracking_errors"}), ("ch3-ex1", {"snapshots", "ipf_plane"})],
+)
+def test_each_mission_summary_is_part_of_its_full_set(tmp_path, name, summary):
+    from formationkit.scenarios.load import load_scenario
+    from formationkit.sim.simulate import simulate
+    from formationkit.synthesis.plan import design
+
+    ds = simulate(design(load_scenario(name, overrides=("simulation.t_end=1.0",)))).dataset
+    first = plot_run(ds, tmp_path / "summary", FigureSet.SUMMARY)
+    assert {p.stem for p in first} == summary
+    full = {p.stem for p in plot_run(ds, tmp_path / "all")}
+    assert summary < full
+    for path in first:
+        assert path.read_bytes() == (tmp_path / "all" / path.name).read_bytes(), path.name

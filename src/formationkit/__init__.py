@@ -35,6 +35,7 @@ _EXPORTS = {
     "animate_run": "formationkit.viz.animation",
     "RunDirectory": "formationkit.io.run_directory",
     "MissionKind": "formationkit.enums",
+    "FigureSet": "formationkit.enums",
     "register_plant": "formationkit.plants.registry",
     "PlantEntry": "formationkit.plants.registry",
     "Signal": "formationkit.plants.base",

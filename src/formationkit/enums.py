@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from enum import Enum
 
-__all__ = ["Integrator", "Engine", "MissionKind"]
+__all__ = ["Integrator", "Engine", "MissionKind", "FigureSet"]
 
 
 class Integrator(str, Enum):
@@ -60,3 +60,18 @@ class MissionKind(str, Enum):
         MissionKind
         """
         return cls(str(attrs.get("mission") or cls.TVF.value))
+
+
+class FigureSet(str, Enum):
+    """Which PNG figures of a run are written (``formationkit run --figures``, :func:`formationkit.plot_run`).
+
+    Each figure costs about half a second of matplotlib, so ``run`` writes the summary by default.
+    """
+
+    NONE = "none"
+    """No figures (``run`` then writes no ``figures/`` directory)."""
+    SUMMARY = "summary"
+    """The mission's first figures, those looked at first: chapter 4's trajectories and tracking errors,
+    chapter 2's paths and tracking errors, chapter 3's snapshots and ``|H|``/plane distances."""
+    ALL = "all"
+    """Every figure of the mission and every figure its plants declare."""

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ..enums import MissionKind
+from ..enums import FigureSet, MissionKind
 from ..errors import FormationError, OutputError
 from ..io.run_directory import RunDirectory
 from .common import (
@@ -359,18 +359,32 @@ def _print_degraded(metrics_dict: dict) -> None:
 def run(
     scenario: ScenarioArg,
     output: Annotated[str, typer.Option("-o", "--output", help="run directory to write")] = "out/run",
-    figures: Annotated[bool, typer.Option(help="write figures/*.png")] = True,
+    figures: Annotated[
+        FigureSet,
+        typer.Option(
+            "--figures",
+            case_sensitive=False,
+            help="figures/*.png to write: summary (the mission's first two, e.g. trajectories and tracking "
+            "errors), all (every figure, about half a second each) or none",
+        ),
+    ] = FigureSet.SUMMARY,
+    no_figures: Annotated[
+        bool, typer.Option("--no-figures", help="write no figures (the same as --figures none)")
+    ] = False,
     overwrite: OverwriteOption = False,
     sets: SetOption = None,
 ) -> None:
     """Simulate a scenario, print its metrics and write a run directory.
 
     The directory holds scenario.resolved.toml, plan.json, trajectory.nc,
-    metrics.json and figures/*.png.  An existing non-empty directory (or file)
-    is refused unless --overwrite; the output is checked before simulating,
-    built under a temporary name and renamed into place at the end.  Exit
-    code 1 when the run diverged or was degraded, 2 on bad input.
+    metrics.json and figures/*.png: the mission's summary figures, every figure
+    with --figures all, none with --figures none (or --no-figures).  An
+    existing non-empty directory (or file) is refused unless --overwrite; the
+    output is checked before simulating, built under a temporary name and
+    renamed into place at the end.  Exit code 1 when the run diverged or was
+    degraded, 2 on bad input.
     """
+    which = FigureSet.NONE if no_figures else figures
     sc = load(scenario, sets)
     from ..analysis.metrics import evaluate
     from ..io.atomic import atomic_directory, write_json
@@ -409,10 +423,10 @@ def run(
         write_json(files.plan, plan.to_dict())
         write_dataset(trajectory.dataset, files.trajectory)
         write_json(files.metrics, doc)
-        if figures:
-            from ..viz.figures import plot_run
+        if which is not FigureSet.NONE:
+            from ..viz.figures import plot_run  # matplotlib only when figures are written
 
-            plot_run(trajectory.dataset, files.figures)
+            plot_run(trajectory.dataset, files.figures, which)
     _print_metrics(metrics, plan.scenario.mission_kind)
     out.print(f"wrote {escape(str(target))}/", highlight=False)
     if trajectory.status.status.value != "finished":

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import xarray as xr
 
-from ..enums import MissionKind
+from ..enums import FigureSet, MissionKind
 from .plots import plot_tvf_run
 from .space import plot_space
 from .uav_ugv import plot_uav_ugv
@@ -15,7 +15,9 @@ from .uav_ugv import plot_uav_ugv
 __all__ = ["plot_run"]
 
 
-def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+def plot_run(
+    ds: xr.Dataset, directory: pathlib.Path | str, which: FigureSet | str = FigureSet.ALL
+) -> list[pathlib.Path]:
     """Write the PNG figures of one run into ``directory`` and return their paths.
 
     The figures are the mission's (:data:`FIGURES`, by ``ds.attrs["mission"]``): chapter 4's
@@ -27,19 +29,23 @@ def plot_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path
     ds : xarray.Dataset
         The run's record (``Trajectory.dataset``, or ``trajectory.nc`` opened).
     directory : str or pathlib.Path
-        Where the figures are written; created if missing.
+        Where the figures are written; created if missing (not when nothing is written).
+    which : FigureSet or str
+        ``"all"`` (the default: every figure of the mission and of its plants), ``"summary"`` (the
+        mission's first two, about half a second each: see :class:`~formationkit.enums.FigureSet`) or
+        ``"none"``.
 
     Returns
     -------
     list of pathlib.Path
         The files written.
     """
-    return FIGURES[MissionKind.of(ds.attrs)](ds, directory)
+    return FIGURES[MissionKind.of(ds.attrs)](ds, directory, FigureSet(which))
 
 
-FIGURES: dict[MissionKind, Callable[[xr.Dataset, pathlib.Path | str], list[pathlib.Path]]] = {
+FIGURES: dict[MissionKind, Callable[..., list[pathlib.Path]]] = {
     MissionKind.TVF: plot_tvf_run,
     MissionKind.UAV_UGV: plot_uav_ugv,
     MissionKind.SPACE_CURVE: plot_space,
 }
-"""The figures of each mission (the run's ``attrs["mission"]``)."""
+"""The figures of each mission (the run's ``attrs["mission"]``): ``FIGURES[kind](ds, directory, which)``."""

@@ -5,8 +5,15 @@ agent trajectories, TVF tracking errors, distributed observer states,
 local-observer errors, adaptive coupling weights and control inputs.
 
 The module depends only on numpy, xarray and matplotlib.  It builds
-:class:`matplotlib.figure.Figure` objects directly (rendered by Agg when
-saved), so no global pyplot state or interactive backend is involved.
+:class:`matplotlib.figure.Figure` objects directly on an Agg canvas, so no
+global pyplot state or interactive backend is involved.
+
+Drawing costs what a line has points, and a figure about 1000 pixels wide shows
+no more than a few thousand of them: a time series longer than `MAX_POINTS`
+samples is drawn from the smallest and the largest value of each of
+``MAX_POINTS // 2`` runs of consecutive samples (:func:`_decimate`), so a peak,
+however short, is still drawn at its height; paths in the plane or in space are
+thinned evenly (:func:`_thin`).  Shorter runs are drawn sample for sample.
 """
 
 from __future__ import annotations
@@ -17,30 +24,35 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba_array
 from matplotlib.figure import Figure
 
+from ..enums import FigureSet
 from ..io.atomic import atomic_file
 from ..plants.base import SignalRole, declared_signals
 from ..plants.registry import plant_entry, registered_kinds
 from .positions import world_positions
 
-__all__ = ["plot_tvf_run", "plot_delay_margin", "declared_figures"]
+__all__ = ["plot_tvf_run", "plot_delay_margin", "declared_figures", "SUMMARY"]
 
 MAX_LINES = 50
 """Most followers (or edges) drawn in one figure; more are evenly subsampled."""
 MAX_LEGEND = 12
 """A legend is drawn only when at most this many lines are shown."""
-MAX_SAMPLES = 5000
-"""Longer runs are thinned in time (the final sample is always kept)."""
+MAX_POINTS = 4000
+"""Most points drawn per line: longer time series are decimated by their extremes (:func:`_decimate`),
+longer paths thinned evenly (:func:`_thin`); the first and the last sample are always drawn."""
 DPI = 120
+SUMMARY = ("trajectories", "tracking_errors")
+"""The figures of :attr:`~formationkit.enums.FigureSet.SUMMARY` (Figs. 4.7 and 4.8)."""
 
 
 @dataclass(frozen=True)
 class _View:
     """What every figure needs: the (thinned) run and the followers shown."""
 
-    ds: xr.Dataset  # the leader (position 0 along ``agent``) and the followers drawn
+    ds: xr.Dataset  # the leader (position 0 along ``agent``) and the followers drawn, every saved time
     t: np.ndarray
     labels: list[str]  # one per follower drawn
     note: str  # e.g. "50 of 10000 followers shown", or ""
@@ -55,6 +67,61 @@ def _pick(count: int) -> np.ndarray:
 
 def _note(shown: int, count: int, what: str) -> str:
     return f"{shown} of {count} {what} shown, evenly chosen" if shown < count else ""
+
+
+def _decimate(t: np.ndarray, y: np.ndarray, points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` that draw the time series ``y`` against ``t`` with at most about ``points`` points per line.
+
+    Parameters
+    ----------
+    t : (T,) array
+        Times [s].
+    y : (T,) or (T, L) array
+        One series per column; NaN where nothing is drawn.
+    points : int
+        The most points drawn per line (plus the first and last sample).
+
+    Returns
+    -------
+    x, y : arrays
+        ``t, y`` themselves when ``T <= points``.  Otherwise the samples are cut into
+        ``points // 2`` buckets of consecutive times and each line keeps, per bucket, its smallest
+        and its largest value in time order (NaN only where a bucket holds nothing else), then
+        the first and last sample: ``(2 * buckets + 2,)`` or ``(2 * buckets + 2, L)`` arrays, ``x``
+        column-matched to ``y`` (each line has its own times).  A bucket is narrower than a
+        pixel of the figure, so the line's envelope, its peaks included, is drawn as is.
+    """
+    n = len(t)
+    if n <= points:
+        return t, y
+    one = y.ndim == 1
+    y2 = y[:, None] if one else y
+    width = -(-n // max(1, points // 2))  # samples per bucket
+    buckets = -(-n // width)
+    padded = np.full((buckets * width, y2.shape[1]), np.nan)
+    padded[:n] = y2
+    blocks = padded.reshape(buckets, width, y2.shape[1])
+    finite = np.isfinite(blocks)
+    low = np.where(finite, blocks, np.inf).argmin(axis=1)  # (buckets, L); an all-NaN bucket gives 0
+    high = np.where(finite, blocks, -np.inf).argmax(axis=1)
+    start = (np.arange(buckets) * width)[:, None]
+    first, second = start + np.minimum(low, high), start + np.maximum(low, high)
+    idx = np.stack([first, second], axis=1).reshape(2 * buckets, y2.shape[1])
+    idx = np.clip(idx, 0, n - 1)
+    edge = np.zeros((1, y2.shape[1]), dtype=idx.dtype)
+    idx = np.concatenate([edge, idx, edge + n - 1])
+    x_out = np.asarray(t)[idx]
+    y_out = np.take_along_axis(y2, idx, axis=0)
+    return (x_out[:, 0], y_out[:, 0]) if one else (x_out, y_out)
+
+
+def _thin(path: np.ndarray, points: int = MAX_POINTS) -> np.ndarray:
+    """At most about ``points`` evenly spaced samples of ``path(time, ...)`` (a path in the plane or in
+    space, where extremes in time mean nothing), the last sample always kept."""
+    n = len(path)
+    if n <= points:
+        return path
+    return path[np.unique(np.r_[np.arange(0, n, -(-n // points)), n - 1])]
 
 
 def _values(da: xr.DataArray, *dims: str) -> np.ndarray:
@@ -103,7 +170,7 @@ def _snapshots(v: _View, count: int = 4) -> Figure:
     fig = _figure(v, "Position snapshots of the fleet and the target (cf. Fig. 4.13)", 1, width=4.0 * len(idx))
     for k, ti in enumerate(idx):
         ax = fig.add_subplot(1, len(idx), k + 1, projection="3d")
-        ax.plot(*pos[: ti + 1, 0].T, "k-", lw=1)
+        ax.plot(*_thin(pos[: ti + 1, 0]).T, "k-", lw=1)
         ax.scatter(*pos[ti, 0], c="k", marker="*", s=80, label="target")
         ax.scatter(
             *pos[ti, 1:].T,
@@ -127,10 +194,6 @@ _COLORS = [f"C{k}" for k in range(10)]
 
 
 def _view(ds: xr.Dataset) -> _View:
-    steps = ds.sizes["time"]
-    if steps > MAX_SAMPLES:
-        keep = np.unique(np.r_[np.arange(0, steps, -(-steps // MAX_SAMPLES)), steps - 1])
-        ds = ds.isel(time=keep)
     followers = ds.sizes["agent"] - 1
     shown = 1 + _pick(followers)
     ds = ds.isel(agent=np.r_[0, shown])  # leader + drawn followers: keeps large runs cheap
@@ -148,12 +211,16 @@ def _figure(v: _View, title: str, rows: int, width: float = 8.0, note: str | Non
     run = f"{attrs.get('scenario', '')}, protocol {attrs.get('protocol', '?')}, {attrs.get('status', '?')}"
     note = v.note if note is None else note
     fig = Figure(figsize=(width, 1.2 + 2.2 * rows), layout="constrained")
+    FigureCanvasAgg(fig)  # rendered by Agg, whatever backend the process has chosen
     fig.suptitle(f"{title}\n{run}" + (f" ({note})" if note else ""))
     return fig
 
 
 def _lines(ax: Axes, x: np.ndarray, y: np.ndarray, labels: list[str]) -> list:
-    """Draw one line per column of `y` (against `x`, 1-D or column-matched 2-D)."""
+    """Draw one line per column of `y`: a time series against the times `x` (1-D, decimated by
+    :func:`_decimate`), or a path whose coordinates are the column-matched `x` and `y` (2-D, thinned by
+    :func:`_thin`)."""
+    x, y = _decimate(x, y) if np.ndim(x) == 1 else (_thin(x), _thin(y))
     lines = ax.plot(x, y, lw=0.8 if len(labels) > MAX_LEGEND else 1.3)
     for line, label in zip(lines, labels):
         line.set_label(label)
@@ -179,7 +246,7 @@ def _component_figure(v: _View, name: str, title: str, symbol: str, *, leader: b
     for j, ax in enumerate(axes[:count]):
         _lines(ax, v.t, vals[:, 1:, j], v.labels)
         if leader:
-            ax.plot(v.t, vals[:, 0, j], "k--", lw=2, label="leader")
+            ax.plot(*_decimate(v.t, vals[:, 0, j]), "k--", lw=2, label="leader")
         ax.set_ylabel(f"${symbol}[{j}]$ [{_unit(v.ds, name, j)}]")
         ax.grid(alpha=0.3)
     _legend(axes[0], len(v.labels))
@@ -208,7 +275,7 @@ def _trajectories(v: _View) -> Figure:
     desired = y[-1, 1:] - _values(ds["output_error"], "time", "agent", "output")[-1, 1:]  # y_0 + C h_i
     if y.shape[2] >= 2:
         colors = to_rgba_array([line.get_color() for line in _lines(ax, y[:, 1:, 0], y[:, 1:, 1], v.labels)])
-        ax.plot(y[:, 0, 0], y[:, 0, 1], "k-", lw=2.5, label="leader")
+        ax.plot(*_thin(y[:, 0, :2]).T, "k-", lw=2.5, label="leader")
         _endpoints(ax, y[:, :, :2], np.vstack([to_rgba_array("k"), colors]))
         _formation(ax, desired[:, :2], colors)
         unit = _unit(ds, "y")
@@ -216,7 +283,7 @@ def _trajectories(v: _View) -> Figure:
         ax.set_aspect("equal", adjustable="datalim")
     else:
         colors = to_rgba_array([line.get_color() for line in _lines(ax, v.t, y[:, 1:, 0], v.labels)])
-        ax.plot(v.t, y[:, 0, 0], "k-", lw=2.5, label="leader")
+        ax.plot(*_decimate(v.t, y[:, 0, 0]), "k-", lw=2.5, label="leader")
         ax.scatter(
             np.full(len(v.labels), v.t[-1]),
             desired[:, 0],
@@ -234,8 +301,8 @@ def _trajectories(v: _View) -> Figure:
         ax3 = fig.add_subplot(1, 2, 2, projection="3d")
         x = _values(ds["x"], "time", "agent", "component")
         for k, color in enumerate(colors, start=1):
-            ax3.plot(*x[:, k].T, color=color, lw=1.0)
-        ax3.plot(*x[:, 0].T, "k-", lw=2.5)
+            ax3.plot(*_thin(x[:, k]).T, color=color, lw=1.0)
+        ax3.plot(*_thin(x[:, 0]).T, "k-", lw=2.5)
         _endpoints(ax3, x, np.vstack([to_rgba_array("k"), colors]))
         _formation(ax3, x[-1, 0] + _values(ds["h"], "time", "agent", "component")[-1, 1:], colors)  # x_0 + h_i
         ax3.set(
@@ -299,7 +366,28 @@ def _save(fig: Figure, path: pathlib.Path, overwrite: bool = True) -> pathlib.Pa
     return path
 
 
-def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
+def write_figures(
+    figures: list, directory: pathlib.Path | str, which: FigureSet | str, summary: tuple[str, ...]
+) -> list[pathlib.Path]:
+    """Draw and write the figures ``(stem, present, make)`` that ``which`` selects, in their order.
+
+    :attr:`~formationkit.enums.FigureSet.ALL` writes every present figure, ``SUMMARY`` those whose stem is
+    in ``summary``, ``NONE`` nothing (and creates no directory).  Only the figures written are drawn.
+    """
+    which = FigureSet(which)
+    chosen = [(name, make) for name, present, make in figures if present]
+    if which is not FigureSet.ALL:
+        chosen = [(name, make) for name, make in chosen if which is FigureSet.SUMMARY and name in summary]
+    if not chosen:
+        return []
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    return [_save(make(), directory / f"{name}.png") for name, make in chosen]
+
+
+def plot_tvf_run(
+    ds: xr.Dataset, directory: pathlib.Path | str, which: FigureSet | str = FigureSet.ALL
+) -> list[pathlib.Path]:
     """Write the PNG figures of one simulation run.
 
     Parameters
@@ -313,6 +401,9 @@ def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
     directory : pathlib.Path or str
         Output directory; created if missing.  Existing files are replaced
         atomically.
+    which : FigureSet or str
+        ``"all"`` (the default), ``"summary"`` (:data:`SUMMARY`: trajectories and
+        tracking errors) or ``"none"``.
 
     Returns
     -------
@@ -326,11 +417,9 @@ def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
     Notes
     -----
     With more than `MAX_LINES` followers (or edges) only that many, evenly
-    chosen, are drawn, and the figure title says so.  Runs longer than
-    `MAX_SAMPLES` time steps are thinned in time for drawing.
+    chosen, are drawn, and the figure title says so.  Time series longer than
+    `MAX_POINTS` samples are decimated by their extremes (:func:`_decimate`).
     """
-    directory = pathlib.Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     v = _view(ds)
     figures = [
         ("trajectories", True, lambda: _trajectories(v)),
@@ -351,7 +440,7 @@ def plot_tvf_run(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
         ("inputs", True, lambda: _component_figure(v, "u", "Control inputs $u_i$ (cf. Fig. 4.12)", "u_i", leader=True)),
     ]
     figures += declared_figures(v)
-    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+    return write_figures(figures, directory, which, SUMMARY)
 
 
 def declared_figures(v: _View) -> list:

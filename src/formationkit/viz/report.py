@@ -209,7 +209,7 @@ def _figures(paths) -> str:
             f'<figure><img alt="{escape(p.stem)}" src="data:image/png;base64,{data}">'
             f"<figcaption>{escape(p.name)}</figcaption></figure>"
         )
-    return "".join(items) or "<p>no figures (the run was written with --no-figures)</p>"
+    return "".join(items) or "<p>no figures (the run was written with --figures none)</p>"
 
 
 def _run_report(run: RunFiles, decimation: Decimation) -> str:

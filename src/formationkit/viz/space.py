@@ -16,9 +16,13 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from .plots import _component_figure, _figure, _legend, _lines, _save, _view, declared_figures
+from ..enums import FigureSet
+from .plots import _component_figure, _decimate, _figure, _legend, _lines, _thin, _view, declared_figures, write_figures
 
-__all__ = ["plot_space"]
+__all__ = ["plot_space", "SUMMARY"]
+
+SUMMARY = ("snapshots", "ipf_plane")
+"""The figures of :attr:`~formationkit.enums.FigureSet.SUMMARY` (Figs. 3.6 and 3.8)."""
 
 VIEWS = ((25, -60), (5, 0), (80, -90), (25, 120))
 """(elevation, azimuth) of the snapshot panels [deg]."""
@@ -42,7 +46,7 @@ def _snapshots(v) -> Figure:
         ring = np.vstack([curve[k], curve[k][:1]])
         ax.plot(*ring.T, "k:", lw=1.2)
         for j in range(1, pos.shape[1]):
-            (line,) = ax.plot(*pos[:, j].T, lw=1)
+            (line,) = ax.plot(*_thin(pos[:, j]).T, lw=1)
             ax.scatter(*pos[-1, j], color=line.get_color(), s=20)
             ax.scatter(*pos[0, j], color=line.get_color(), s=12, marker="o", alpha=0.5)
         ax.view_init(elev=elev, azim=azim)
@@ -74,7 +78,7 @@ def _control_terms(v, robot: int) -> Figure:
     for ax, name, label in zip(axes, ("u_parallel", "u_normal", "u_coordination"), ("$u^{DP}$", "$u^{DN}$", "$u^{C}$")):
         values = ds[name].sel(agent=robot).values
         for c, comp in enumerate("xyz"):
-            ax.plot(v.t, values[:, c], label=comp)
+            ax.plot(*_decimate(v.t, values[:, c]), label=comp)
         ax.set_ylabel(f"{label} [m/s]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize="small")
@@ -82,10 +86,11 @@ def _control_terms(v, robot: int) -> Figure:
     return fig
 
 
-def plot_space(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
-    """Write the PNG figures of a chapter-3 run (see the module docstring); returns the files written."""
-    directory = pathlib.Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+def plot_space(
+    ds: xr.Dataset, directory: pathlib.Path | str, which: FigureSet | str = FigureSet.ALL
+) -> list[pathlib.Path]:
+    """Write the PNG figures of a chapter-3 run (see the module docstring; ``which``: all, :data:`SUMMARY`
+    or none); returns the files written."""
     v = _view(ds)
     robot = int(ds["agent"].values[min(2, ds.sizes["agent"] - 1)])
     quad = "attitude_error" in ds
@@ -109,4 +114,4 @@ def plot_space(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Pa
         ),
     ]
     figures += [f for f in declared_figures(v) if f[0] != "snapshots"]
-    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+    return write_figures(figures, directory, which, SUMMARY)

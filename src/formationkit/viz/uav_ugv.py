@@ -17,9 +17,13 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from .plots import _component_figure, _figure, _legend, _lines, _save, _view, declared_figures
+from ..enums import FigureSet
+from .plots import _component_figure, _decimate, _figure, _legend, _lines, _thin, _view, declared_figures, write_figures
 
-__all__ = ["plot_uav_ugv"]
+__all__ = ["plot_uav_ugv", "SUMMARY"]
+
+SUMMARY = ("paths", "tracking_errors")
+"""The figures of :attr:`~formationkit.enums.FigureSet.SUMMARY` (Figs. 2.11 and 2.14)."""
 
 
 def _paths(v) -> Figure:
@@ -30,7 +34,7 @@ def _paths(v) -> Figure:
     fig = _figure(v, "Paths of the leader and the ground robots, with the desired curve (cf. Fig. 2.11)", 2, width=8.0)
     ax = fig.add_subplot()
     lines = _lines(ax, pose[:, 1:, 0], pose[:, 1:, 1], v.labels)
-    ax.plot(pose[:, 0, 0], pose[:, 0, 1], "k-", lw=2.5, label="leader")
+    ax.plot(*_thin(pose[:, 0, :2]).T, "k-", lw=2.5, label="leader")
     switch = int(np.argmax(task == 2)) if (task == 2).any() else len(task) - 1
     for k in sorted({0, switch, (switch + len(task) - 1) // 2, len(task) - 1}):
         ring = np.vstack([curve[k], curve[k][:1]])
@@ -55,7 +59,7 @@ def _ipf(v) -> Figure:
     _lines(ax, v.t, H, v.labels)
     lam = float(ds.attrs.get("lambda1", np.nan))
     if np.isfinite(lam) and np.isfinite(H[0]).any():
-        ax.plot(v.t, np.nanmax(H[0]) * np.exp(-lam * v.t), "k--", lw=1, label="$|H_0| e^{-\\lambda_1 t}$")
+        ax.plot(*_decimate(v.t, np.nanmax(H[0]) * np.exp(-lam * v.t)), "k--", lw=1, label="$|H_0| e^{-\\lambda_1 t}$")
     ax.axvline(float(ds.attrs.get("switch_time", np.nan)), color="0.5", lw=1, ls=":")
     ax.set(xlabel="time [s]", ylabel="$|H|$ [m]", yscale="log")
     ax.grid(alpha=0.3, which="both")
@@ -63,10 +67,11 @@ def _ipf(v) -> Figure:
     return fig
 
 
-def plot_uav_ugv(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.Path]:
-    """Write the PNG figures of a mission run (see the module docstring); returns the files written."""
-    directory = pathlib.Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+def plot_uav_ugv(
+    ds: xr.Dataset, directory: pathlib.Path | str, which: FigureSet | str = FigureSet.ALL
+) -> list[pathlib.Path]:
+    """Write the PNG figures of a mission run (see the module docstring; ``which``: all, :data:`SUMMARY`
+    or none); returns the files written."""
     v = _view(ds)
     figures = [
         ("paths", True, lambda: _paths(v)),
@@ -83,4 +88,4 @@ def plot_uav_ugv(ds: xr.Dataset, directory: pathlib.Path | str) -> list[pathlib.
         ),
     ]
     figures += declared_figures(v)
-    return [_save(make(), directory / f"{name}.png") for name, present, make in figures if present]
+    return write_figures(figures, directory, which, SUMMARY)
