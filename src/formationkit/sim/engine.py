@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..enums import Engine
 from ..errors import SimulationError
@@ -91,6 +90,8 @@ def integrate(
 
 
 def _integrate_adaptive(loop, X0, settings, progress) -> Recording:
+    from scipy.integrate import solve_ivp  # (scipy.optimize and scipy.spatial with it: only for this scheme)
+
     limit = settings.divergence_limit
 
     def rhs(t, X):
