@@ -184,7 +184,7 @@ def test_timing_the_threads_changes_nothing_bit_for_bit(monkeypatch):
     on the calling thread alone."""
     from formationkit.sim import compiled, kernels
 
-    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.1))  # 20 steps: 1 + 1 + 18
+    plan = _plan(_bench_fleet(kernels.PARALLEL_NODES + 100, t_end=0.1))  # 20 steps: 1 + 1 + 1 + 1 + 16
     monkeypatch.setattr(compiled, "THREADED_MIN_SECONDS", 0.0)  # a short run: time the threads all the same
     calls = []
     choose = compiled.TileThreads.choose
@@ -196,7 +196,7 @@ def test_timing_the_threads_changes_nothing_bit_for_bit(monkeypatch):
     loop, X0 = build_runtime(plan)
     serial = integrate(loop, X0, plan.settings)
     if compiled._thread_count() > 1:
-        assert probe_calls[:2] == [False, True] and len(probe_calls) == 3
+        assert probe_calls[:4] == [False, False, True, True] and len(probe_calls) == 5
     np.testing.assert_array_equal(probed.states, serial.states)
     np.testing.assert_array_equal(probed.inputs, serial.inputs)
 
@@ -207,10 +207,10 @@ def test_the_faster_tile_mode_is_kept_and_the_other_timed_again_at_a_bounded_cos
 
     monkeypatch.setattr(compiled, "_launch_threads", lambda: None)
     choice = TileThreads(True, steps=1000, overhead=0.1)
-    assert choice.choose() is False
-    choice.record(False, 10, 1.0)  # 0.1 s per step on one thread: 99 s left, threads are worth a try
-    assert choice.choose() is True
-    choice.record(True, 10, 3.0)  # 0.3 s per step on threads
+    for mode, seconds in ((False, 9.0), (False, 1.0), (True, 9.0), (True, 3.0)):  # each mode's first call untimed
+        assert choice.choose() is mode
+        choice.record(mode, 10, seconds)
+    assert choice.per_step == {False: 0.1, True: 0.3}  # 0.1 s per step on one thread, 0.3 s on threads
     modes = []
     for _ in range(40):
         mode = choice.choose()
@@ -227,8 +227,9 @@ def test_a_short_run_never_starts_threads(monkeypatch):
 
     monkeypatch.setattr(compiled, "_launch_threads", lambda: pytest.fail("threads started for a short run"))
     choice = TileThreads(True, steps=100)
-    assert choice.choose() is False
-    choice.record(False, 1, 0.001)  # 99 steps left at 1 ms: 0.1 s, under THREADED_MIN_SECONDS
+    for _ in range(2):
+        assert choice.choose() is False
+        choice.record(False, 1, 0.001)  # 98 steps left at 1 ms: 0.1 s, under THREADED_MIN_SECONDS
     assert [choice.choose() for _ in range(5)] == [False] * 5
 
 

@@ -65,7 +65,8 @@ __all__ = [
 CHUNK_FLOATS = 1_000_000
 #: Most steps one kernel call integrates (a progress report between calls).
 CHUNK_STEPS = 2000
-#: Steps of each of the two short chunks that time the tiles on one thread and on threads (:class:`TileThreads`).
+#: Steps of each of the four short chunks that load and time the tiles on one thread and on threads
+#: (:class:`TileThreads`).
 PROBE_STEPS = 1
 #: A run whose steps would take less than this on one thread [s] never starts threads (:class:`TileThreads`).
 THREADED_MIN_SECONDS = 1.0
@@ -120,10 +121,11 @@ class TileThreads:
     Threads pay on free cores; with a core busy with another process, each of a step's eight parallel
     regions waits at its barrier for a descheduled thread (measured: 15x slower than one thread at
     N = 1e4 on the project's 2-core machine with one busy process).  So a run times a short chunk of
-    :data:`PROBE_STEPS` steps on the calling thread first.  If the rest of the run would take less than
-    :data:`THREADED_MIN_SECONDS` there, it stays there: starting numba's threads (a few hundred ms in a
-    fresh process) and timing them could cost more than they save.  Otherwise it starts the threads
-    (untimed), times a chunk on them, keeps the faster, and times the other again once the time spent
+    :data:`PROBE_STEPS` steps on the calling thread first (after one untimed chunk there: a mode's first
+    call loads its kernel, or compiles it on a machine's first run).  If the rest of the run would take
+    less than :data:`THREADED_MIN_SECONDS` there, it stays there: loading the threaded kernel and starting
+    numba's threads (a few hundred ms in a fresh process) could cost more than they save.  Otherwise it
+    starts the threads, times a chunk on them (again after an untimed one), keeps the faster, and times the other again once the time spent
     since its last timing is ``1 / overhead`` times what that timing would cost (so timing the slower
     mode costs at most ``overhead`` of the run), since the load on a machine changes.  The results are
     the same bit for bit either way (a tile writes only its own columns): the choice changes the speed
@@ -144,6 +146,7 @@ class TileThreads:
         self.overhead = overhead
         self.left = steps
         self.per_step = {True: math.inf, False: math.inf}
+        self._calls = {True: 0, False: 0}
         self._since = 0.0  # seconds spent in the chosen mode since the other was last timed
         self._steps = 1
 
@@ -162,12 +165,13 @@ class TileThreads:
         return (not best) if self._since * self.overhead >= cost else best
 
     def record(self, threads: bool, steps: int, seconds: float) -> None:
-        """The time one call with ``threads`` took for ``steps`` steps."""
-        if steps <= 0:
+        """The time one call with ``threads`` took for ``steps`` steps (a mode's first call is not timed)."""
+        self.left -= steps
+        self._calls[threads] += 1
+        if steps <= 0 or self._calls[threads] == 1:
             return
         best = self.per_step[True] <= self.per_step[False]
         self.per_step[threads] = seconds / steps
-        self.left -= steps
         self._steps = steps
         self._since = self._since + seconds if threads == best else 0.0
 
@@ -536,7 +540,7 @@ class CompiledBatch:
         return any(len(b) * self.N1 >= PARALLEL_NODES for b in self.blocks)
 
     def _chunks(self, n_total: int, probes: bool) -> list[tuple[int, int]]:
-        """The kernel calls' step ranges ``(k0, k1)``: two probes of :data:`PROBE_STEPS` first where ``probes``.
+        """The kernel calls' step ranges ``(k0, k1)``: four probes of :data:`PROBE_STEPS` first where ``probes``.
 
         Where a run is cut does not change its results (the references are functions of the stage
         times, the saved states those of the steps).
@@ -544,7 +548,7 @@ class CompiledBatch:
         chunk = self._chunk_steps()
         bounds = [0]
         if probes:
-            bounds += [min(n_total, PROBE_STEPS), min(n_total, 2 * PROBE_STEPS)]
+            bounds += [min(n_total, k * PROBE_STEPS) for k in range(1, 5)]
         while bounds[-1] < n_total:
             bounds.append(min(n_total, bounds[-1] + chunk))
         spans = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
