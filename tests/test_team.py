@@ -45,7 +45,11 @@ def test_followers_that_do_not_hear_another_group_are_unaffected_by_it():
     comes back), so they must evolve exactly as in ch4-ex2-designed (the same gains), where 4-6 are quadrotors too."""
     runs = []
     for name in ("mixed-fleet", "ch4-ex2-designed"):
-        sc = load_scenario(name, overrides=["simulation.t_end=6", "simulation.save_every=0.05"])
+        # both on the NumPy engine: a team of several groups is not compiled, and ch4-ex2-designed would be
+        # (its switching function makes the compiled engine its reference), agreeing only to rounding
+        sc = load_scenario(
+            name, overrides=["simulation.t_end=6", "simulation.save_every=0.05", 'simulation.engine="numpy"']
+        )
         runs.append(simulate(design(sc)).dataset)
     mixed, quads = runs
     np.testing.assert_array_equal(mixed["x"].values[:, :4], quads["x"].values[:, :4])
