@@ -98,3 +98,25 @@ def test_shared_indexes_are_reused_only_for_equal_values():
     assert_same_dataset(again, reference_dataset(data, coords, {}, rec.status))
     again.time.attrs["note"] = "mine"  # a Dataset's coordinate variables are its own
     assert "note" not in first.time.attrs
+
+
+@pytest.mark.parametrize("model", ["thesis", "rigid-body"])
+def test_quadrotor_signals_of_all_saved_times_at_once_equal_them_time_by_time(model):
+    """``QuadrotorPlant.records_many`` (the Dataset's path) gives each saved time what ``records`` gives it
+    alone, bit for bit: the times are folded into columns, and each column's arithmetic is its own."""
+    from formationkit.plants.base import records_over_time
+
+    overrides = ["simulation.t_end=1.0", "simulation.engine='numpy'", f"agents.quadrotor.model='{model}'"]
+    plan = design(load_scenario("ch4-ex2-designed", overrides=overrides))
+    loop, X0 = build_runtime(plan)
+    rec = integrate(loop, X0, plan.settings)
+    (block,) = loop.layout.blocks
+    plant, T = block.plant, rec.times.size
+    X = rec.states[:, block.start : block.stop].reshape(T, plant.n_states, block.nodes.size)
+    u = rec.applied[:, :, block.nodes]
+    many = records_over_time(plant, rec.times, X, u)
+    assert set(many) == {s.name for s in plant.signals}
+    for k, t in enumerate(rec.times):
+        one = plant.records(float(t), X[k], u[k])
+        for name, values in one.items():
+            np.testing.assert_array_equal(many[name][k], values, err_msg=f"{name} at t = {t}")

@@ -195,3 +195,17 @@ class Plant(TypingProtocol):
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """The declared signals at one saved time, each ``(size, m)``."""
+
+
+def records_over_time(plant, times: np.ndarray, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+    """The declared signals of ``plant`` at every saved time, each ``(T, size, m)``.
+
+    ``X (T, n_states, m)`` are the plant states and ``u (T, p, m)`` the model inputs at the saved
+    ``times (T,)``.  A plant that batches them over time offers ``records_many(times, X, u)``; any other
+    gives :meth:`Plant.records` time after time.
+    """
+    many = getattr(plant, "records_many", None)
+    if many is not None:
+        return many(times, X, u)
+    per_time = [plant.records(float(t), X[k], u[k]) for k, t in enumerate(times)]
+    return {name: np.stack([r[name] for r in per_time]) for name in per_time[0]} if per_time else {}

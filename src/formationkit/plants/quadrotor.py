@@ -255,11 +255,26 @@ class QuadrotorPlant:
         out[:] = self.controller.closed_loop_derivative(t, X, self.references(t, u))
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        return self._signals(X, self.references(t, u))
+
+    def records_many(self, times: np.ndarray, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`records` at every saved time at once: ``X (T, n_states, m)``, ``u (T, p, m)``; each ``(T, size, m)``.
+
+        The cascade is time invariant, so the saved times enter only through the references; the
+        vehicles of all times are evaluated together as ``T m`` columns, each column's arithmetic that of
+        its time alone.
+        """
+        T, _, m = X.shape
+        refs = np.stack([self.references(float(t), u[k]) for k, t in enumerate(times)])
+        out = self._signals(_columns(X), _columns(refs))
+        return {name: v.reshape(v.shape[0], T, m).transpose(1, 0, 2) for name, v in out.items()}
+
+    def _signals(self, X: np.ndarray, refs: np.ndarray) -> dict[str, np.ndarray]:
+        """The declared signals of plant states ``X (n_states, m)`` under cascade references ``refs``."""
         c = self.controller
         n = self.quadrotor.n
-        refs = self.references(t, u)
         E = self.euler_view(X)
-        ctrl = c.control(t, E, X[n:], refs)
+        ctrl = c.control(math.nan, E, X[n:], refs)  # (the time: unused, the controller is time invariant)
         attitude_error = E[6:9] - ctrl.attitude_reference
         # the yaw error wrapped to [-pi, pi), as the yaw loop sees it: the rigid body's yaw is reported
         # in (-pi, pi] while a yaw reference may ramp past pi (the chapter-2 leader)
@@ -273,6 +288,11 @@ class QuadrotorPlant:
             "rotor_saturated": ctrl.saturated.astype(float)[None, :],
             "rotor_saturation_time": X[n + SATURATION_CLOCK_ROW][None, :],
         }
+
+
+def _columns(A: np.ndarray) -> np.ndarray:
+    """``(T, rows, m)`` as ``(rows, T m)``: time after time, each time's ``m`` columns together."""
+    return A.transpose(1, 0, 2).reshape(A.shape[1], A.shape[0] * A.shape[2])
 
 
 def _require_builtin_plant(params: Mapping, role: str) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..network.history import History
+from ..plants.base import records_over_time
 from ..plants.linear import LinearPlant
 from ..protocols.base import Measurements
 from .recording import Recording
@@ -166,23 +167,26 @@ class TvfLoop:
         return Evaluation(dX, u, u0, held, applied)
 
     # ------------------------------------------------------------------ recording
-    def records(self, t: float, X: np.ndarray, inputs: np.ndarray) -> dict[str, np.ndarray]:
-        """Declared signals at one saved time, each ``(size, N+1)``; NaN for nodes of plants without it.
+    def records(self, times: np.ndarray, states: np.ndarray, inputs: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """Declared signals at every saved time, one ``{name: (size, N+1)}`` per time; NaN for nodes of plants
+        without it.  Each group's are computed for all times at once (:func:`records_over_time`).
 
-        ``inputs (p, N+1)`` are the model inputs the plants received (leader in column 0).
+        ``states (T, size)``; ``inputs (T, p, N+1)`` are the model inputs the plants received (leader in column 0).
         """
+        T = times.size
         out: dict[str, np.ndarray] = {}
         sizes = {s.name: s.size for s in self.runtime.signals()}
         for b in self.layout.blocks:
             if not b.plant.signals:
                 continue
-            values = b.plant.records(t, b.view(X), inputs[:, b.nodes])
+            X = states[:, b.start : b.stop].reshape(T, b.plant.n_states, b.nodes.size)
+            values = records_over_time(b.plant, times, X, inputs[:, :, b.nodes])
             for name, v in values.items():
                 full = out.get(name)
                 if full is None:
-                    full = out[name] = np.full((sizes[name], self.n_nodes), np.nan)
-                full[:, b.nodes] = v
-        return out
+                    full = out[name] = np.full((T, sizes[name], self.n_nodes), np.nan)
+                full[:, :, b.nodes] = v
+        return [{name: full[k] for name, full in out.items()} for k in range(T)]
 
     def record(self, rec: Recording) -> tuple[dict, dict, list[dict]]:
         """The formation-level variables (``x``, ``y``, ``h``, ``u``, the errors (4.13) and of Definition 4.10,
@@ -237,11 +241,8 @@ class TvfLoop:
                 err,
                 {"long_name": "local observer error w_i - q_i (4.54)"},
             )
-        per_time = (  # only plants that declare signals have any to record
-            [self.records(float(t), X, inputs) for t, X, inputs in zip(times, rec.states, rec.applied)]
-            if self.runtime.signals()
-            else []
-        )
+        # only plants that declare signals have any to record
+        per_time = self.records(times, rec.states, rec.applied) if self.runtime.signals() and T else []
         if layout.width_e:
             edges = (
                 np.stack([layout.edge_states(X).T for X in rec.states])
