@@ -214,7 +214,7 @@ def _protocol(
     Node-indexed throughout (every array ``(rows, N+1)``, contiguous rows): the leader's column, when
     in the tile, is computed like a follower's (its protocol state, offset and sums are zero) and
     overwritten by the caller.  ``N1m`` is the nodes of one run: node ``i``'s leader is column
-    ``(i // N1m) N1m`` (several runs stacked in one block, see :func:`_evaluate`).
+    ``(i // N1m) N1m`` (several runs stacked in one block, see :func:`chunk_kernel`).
     """
     A, K, Bp = 1, 3, 7  # the triplet store's matrices (see _observer_law for all ten)
     msg, rel, kv, ah, ur = work[3], work[4], work[8], work[9], work[10]
@@ -696,7 +696,7 @@ def _tile(
     lo,
     hi,
 ):
-    """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of :func:`_evaluate`, inlined there:
+    """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of a stage of :func:`chunk_kernel`, inlined there:
     a call would pass, and count references to, some forty arrays per tile).
 
     ``holds = (use_hold, save_hold, held_z, held_w)``, ``graph = (indptr, src, w, eidx)``,
@@ -870,7 +870,7 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
 
 @njit(cache=True, inline="always")
 def _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1):
-    """Tile ``t``'s first pass of :func:`_evaluate`: the quadrotors' formation state, then its messages."""
+    """Tile ``t``'s first pass of a stage (:func:`chunk_kernel`): the quadrotors' formation state, then its messages."""
     lo = t * TILE
     hi = min(N1, lo + TILE)
     if plant != LINEAR:
@@ -910,7 +910,7 @@ def _second_pass(
     t,
     N1,
 ):
-    """Tile ``t``'s second pass of :func:`_evaluate`: :func:`_tile`, then its RK4 update
+    """Tile ``t``'s second pass of a stage (:func:`chunk_kernel`): :func:`_tile`, then its RK4 update
     (``rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E)``, none at stage 0)."""
     lo = t * TILE
     hi = min(N1, lo + TILE)
@@ -1186,7 +1186,7 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
                 hold = (not smooth) and tt[2 * j] >= start[
                     g
                 ]  # (a variable: numba takes no control flow in a long call)
-                # one call site of _evaluate for the four stages (each call site would be compiled apart): stage 1
+                # one call site of the stage for the four stages (each call site would be compiled apart): stage 1
                 # evaluates at the step's start (and, at the run's last time, stage 0 only records), 2 and 3 at its
                 # midpoint, 4 at its end
                 stages = 4 if j < n_steps else 1
