@@ -102,9 +102,23 @@ class SpaceDeploymentLaw:
             q = _rotate_about(self.H.normal, -float(f.spin(float(t))[0]), q)
         return q + c0
 
+    def to_body_many(self, times: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """:meth:`to_body` at every saved time: ``p (T, 3, m)`` at ``times (T,)`` -> ``(T, 3, m)``.
+
+        The curve in force is the fixed curve moved rigidly, so distances to it, ``H`` and the plane
+        distance at ``p`` are those of the fixed curve at these points.
+        """
+        if not self.frame.moving:
+            return p
+        return np.stack([self.to_body(p[k], float(t)) for k, t in enumerate(times)]) if len(times) else p
+
     def curve_points(self, t: float, delta: np.ndarray, curve) -> np.ndarray:
         """The curve ``(3, k)`` in force at ``t`` from the fixed curve's points ``curve.points(delta)``."""
-        pts = curve.points(delta).T
+        return self.move_curve(t, curve.points(delta).T)
+
+    def move_curve(self, t: float, pts: np.ndarray) -> np.ndarray:
+        """Points ``(3, k)`` of the fixed curve carried to where the curve is at ``t`` (the inverse of
+        :meth:`to_body`)."""
         f = self.frame
         if not f.moving:
             return pts

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..network.rules import NearestLinks
+from ..plants.base import records_over_time
 from ..plants.kinds import VIRTUAL
 from ..shapes.geometry import distance_to_closed_curve
 from ..synthesis.specs import Plan
@@ -105,63 +106,74 @@ class SpaceLoop:
         f = self.law.frame
         return self.law.H.p.copy() if f.center is None else np.asarray(f.center(float(t)), dtype=float)
 
-    def snapshot(self, t: float, X: np.ndarray, applied: np.ndarray, terms: np.ndarray) -> dict[str, np.ndarray]:
-        """What a saved time records, from the saved state and what the robots computed then: ``terms``, as
-        the run recorded them, the three terms of (3.10) ``(3, 3, N)`` from the points the robots measured
-        and heard (delays, losses and noise included), flattened."""
-        V, P = self.views(X)
-        u_par, u_nor, u_coo = terms.reshape(3, 3, self.N)
-        pos = V[:3]
-
-        def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
-            out = np.full((values.shape[0], self.n_nodes), np.nan)
-            out[:, 0] = leader
-            out[:, 1:] = values
-            return out
-
-        out = {
-            "ipf": nodes(self.law.ipf(pos, t)[None, :]),
-            "plane_distance": nodes(self.law.plane_distance(pos, t)[None, :]),
-            "u_parallel": nodes(u_par),
-            "u_normal": nodes(u_nor),
-            "u_coordination": nodes(u_coo),
-            "reference": nodes(P),
-            "distance_to_curve": nodes(
-                distance_to_closed_curve(pos.T, self.law.curve_points(t, _DENSE, self.plan.design.curve).T)[None, :]
-            ),
-            "curve": self.law.curve_points(
-                t, np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False), self.plan.design.curve
-            ),
-        }
-        records = self.plant.records(t, V, applied)
-        for name, values in records.items():
-            out[name] = nodes(values)
-        out["position"][:, 0] = self.centre(t)
-        return out
-
     def record(self, rec: Recording) -> tuple[dict, dict, list[dict]]:
         """The mission's variables (H, plane distances, the three terms, the curve in force), their
-        coordinates, and the plants' signals at every saved time."""
+        coordinates, and the plants' signals at every saved time.
+
+        Computed for all saved times at once: the curve in force is the fixed curve moved rigidly
+        (:meth:`~formationkit.protocols.space_deployment.SpaceDeploymentLaw.to_body_many`), so ``H``, the
+        plane distance and the distance to the curve are evaluated once, at every robot's position at
+        every time carried into the fixed curve's frame.  The three terms of (3.10) are those the robots
+        computed (``rec.signals``: from the points they measured and heard, delays, losses and noise
+        included).
+        """
         times = np.asarray(rec.times)
-        snaps = [
-            self.snapshot(float(t), X, u[:, 1:], terms)
-            for t, X, u, terms in zip(times, rec.states, rec.applied, rec.signals)
-        ]
+        T, N = times.size, self.N
+        b = self._block
+        V = np.asarray(rec.states).reshape(T, -1)[:, b.start : b.stop].reshape(T, self.plant.n_states, N)
+        pos = V[:, :3]
+        body = self.law.to_body_many(times, pos)
+        flat = body.transpose(0, 2, 1).reshape(-1, 3)
+        design_curve = self.plan.design.curve
+        H = self.law.H
+
+        def nodes(values: np.ndarray, leader=np.nan) -> np.ndarray:
+            """``(T, k, N)`` -> ``(T, N+1, k)``, the leader's column first."""
+            out = np.full((T, self.n_nodes, values.shape[1]), np.nan)
+            out[:, 0] = leader
+            out[:, 1:] = values.transpose(0, 2, 1)
+            return out
+
+        def scalar(values: np.ndarray) -> np.ndarray:
+            return nodes(values.reshape(T, 1, N))[:, :, 0]
+
+        terms = np.asarray(rec.signals).reshape(T, 3, 3, N)
+        centres = np.stack([self.centre(float(t)) for t in times]) if T else np.zeros((0, 3))
+        values = {
+            "ipf": scalar(H.value(flat)),
+            "plane_distance": scalar(H.plane_distance(flat)),
+            "u_parallel": nodes(terms[:, 0]),
+            "u_normal": nodes(terms[:, 1]),
+            "u_coordination": nodes(terms[:, 2]),
+            "reference": nodes(self.plant.point(V.transpose(1, 0, 2)).transpose(1, 0, 2)),
+            "distance_to_curve": scalar(distance_to_closed_curve(flat, design_curve.points(_DENSE))),
+        }
         coords = {"axis": ["x", "y", "z"], "xyz": ["X", "Y", "Z"]}
         data = {}
         for name, (dim, units, text) in _VARS.items():
-            values = np.stack([s[name] for s in snaps]).transpose(0, 2, 1)
-            data[name] = (
-                ("time", "agent") if dim is None else ("time", "agent", dim),
-                values[:, :, 0] if dim is None else values,
-                {"long_name": text, "units": units},
-            )
+            v = values[name]
+            dims = ("time", "agent") if dim is None else ("time", "agent", dim)
+            data[name] = (dims, v, {"long_name": text, "units": units})
+        along = np.linspace(0, 2 * np.pi, CURVE_POINTS, endpoint=False)
+        if self.law.frame.moving:
+            fixed = design_curve.points(along).T
+            curve = np.stack([self.law.move_curve(float(t), fixed) for t in times]) if T else np.zeros((0, 3, 0))
+        else:
+            curve = np.broadcast_to(design_curve.points(along).T, (T, 3, CURVE_POINTS))
         data["curve"] = (
             ("time", "curve_point", "xyz"),
-            np.stack([s["curve"].T for s in snaps]),
+            np.ascontiguousarray(curve.transpose(0, 2, 1)),
             {"long_name": "the desired curve in force (3.1)", "units": "m"},
         )
-        return data, coords, snaps
+        applied = np.asarray(rec.applied)[:, :, 1:] if T else np.zeros((0, 3, N))
+        signals = {}
+        for name, v in records_over_time(self.plant, times, V, applied).items():
+            full = np.full((T, v.shape[1], self.n_nodes), np.nan)
+            full[:, :, 1:] = v
+            signals[name] = full
+        if "position" in signals:
+            signals["position"][:, :, 0] = centres
+        return data, coords, [{name: v[k] for name, v in signals.items()} for k in range(T)]
 
 
 _VARS = {
