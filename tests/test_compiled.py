@@ -129,6 +129,21 @@ def _leader_input(epsilon: float) -> dict:
     return d
 
 
+def _scheduled(t_end: float = 1.0) -> dict:
+    """``double-integrator-switching`` with the boundary layer (smooth), its schedule compressed into ``t_end``:
+    a new graph every ``t_end / 5`` s, one without a spanning tree among them."""
+    d = _leader_input(0.05)
+    sched = builtin_dict("double-integrator-switching")["network"]["schedule"]
+    d["graph"] = builtin_dict("double-integrator-switching")["graph"]
+    d["initial"] = builtin_dict("double-integrator-switching")["initial"]
+    scale = t_end / 50.0  # the built-in's 50 s into t_end
+    d["network"] = {
+        "schedule": [{**piece, **{k: piece[k] * scale for k in ("start", "end") if k in piece}} for piece in sched]
+    }
+    d["simulation"]["t_end"] = t_end
+    return d
+
+
 CASES = {
     "observer (4.34), polygon": lambda: _short(bench_scenario(12), 1.0),
     "observer (4.34), ch4-ex1 with a late start": lambda: {
@@ -138,6 +153,7 @@ CASES = {
     "leader input (4.56), boundary layer": lambda: _short(builtin_dict("fleet-20")),
     "full access (4.25)": lambda: _short(_full_access(builtin_dict("ch4-ex1"))),
     "edge-adaptive (4.11)": lambda: _short(_undirected_followers(builtin_dict("ch4-ex1"))),
+    "leader input (4.56), boundary layer, topology schedule": _scheduled,
 }
 
 
@@ -182,6 +198,25 @@ def test_compiled_engine_refuses_what_it_does_not_cover():
     d["simulation"].update(engine="compiled", integrator="euler")
     with pytest.raises(SimulationError, match="integrator = 'euler'"):
         simulate(_plan(d))
+
+
+def test_a_topology_schedule_is_compiled_and_its_traffic_counted_as_on_numpy():
+    """The kernel integrates each step on the graph in force at its start (chunks are cut at the switches), and
+    the channel counts the same traffic, topologies in force and cut-off intervals as on the NumPy engine."""
+    plan = _plan(_scheduled())
+    assert plan.network.schedule is not None and len(plan.network.schedule.topologies) == 5
+    assert uses_compiled(plan)
+    channels = []
+    for engine in (Engine.COMPILED, Engine.NUMPY):
+        loop, X0 = build_runtime(plan)
+        integrate(loop, X0, dataclasses.replace(plan.settings, engine=engine))
+        channels.append(loop.channel)
+    compiled, reference = channels
+    for counter in ("floats_sent", "floats_delivered", "link_steps", "link_steps_delivered"):
+        assert getattr(compiled, counter) == getattr(reference, counter) > 0, counter
+    assert [(t, g.n_edges) for t, g in compiled.topology_log] == [(t, g.n_edges) for t, g in reference.topology_log]
+    assert len(compiled.topology_log) == 5
+    assert compiled.links_ever_delivered() == reference.links_ever_delivered()
 
 
 def test_divergence_status_equals_reference():

@@ -282,6 +282,21 @@ class NetworkChannel:
         self.floats_delivered += per_msg * delivered
         self._commit_at = t
 
+    def hold_links(self, t: float, steps: int) -> None:
+        """Account for ``steps`` steps from ``t`` on the links the rule puts in force at ``t``, as that many
+        :meth:`begin_step` calls would (the compiled engine, which integrates them itself).  Only for a
+        rule that ignores the outputs (a schedule) and a channel without loss or noise."""
+        if self.loss is not None or self.noise_effect is not None or self.rule.ranged:
+            raise ValueError("hold_links needs a channel without loss or noise, on links that ignore the outputs")
+        self.begin_step(t, np.zeros((0, 0)))
+        n_nodes = (self.base or self.links.topology).n_nodes
+        more = steps - 1
+        self.link_steps += self.links.src.size * more
+        self.link_steps_delivered += self.links.src.size * more
+        self.floats_sent += sum(m.size for m in self._messages) * n_nodes * more
+        self.floats_delivered += sum(m.size for m in self._messages) * self.links.src.size * more
+        self._commit_at = None
+
     def _fold_deliveries(self) -> None:
         """Add the links in force that delivered since the last switch (under loss: the others all do)."""
         if self.loss is not None:

@@ -116,6 +116,10 @@ class TopologySchedule:
     def index(self, t: float) -> int:
         return int(np.searchsorted(self._starts, t, side="right"))
 
+    def index_many(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`index` at every time of ``times``, ``(T,)`` ints."""
+        return np.searchsorted(self._starts, np.asarray(times, dtype=float), side="right")
+
     def at(self, t: float) -> Topology:
         return self.topologies[self.index(t)]
 

@@ -10,9 +10,12 @@ outside the kernel.
 
 It covers (:func:`compiled_support` says why not otherwise): RK4; one group on every node, of
 linear agents (4.4) or of Example-2's quadrotors with their cascade in acceleration mode (4.74)-(4.77),
-on the thesis model (2.9) or the rigid body (2.6)-(2.7) (not RotorPy's); a perfect network (no
-``[network]`` effects, no input delay); protocols (4.34), (4.56) (switching or boundary layer),
-(4.25) and (4.11).  Anything else runs on the NumPy reference (``simulation.engine = "auto"``).
+on the thesis model (2.9) or the rigid body (2.6)-(2.7) (not RotorPy's); a perfect network or one
+whose only effect is a topology schedule (``network.schedule``, faults folded in: the run is cut into
+chunks where a graph changes, each integrated on the graph in force at its steps' starts, and the
+channel counts the traffic as the NumPy engine's would); protocols (4.34), (4.56) (switching or
+boundary layer), (4.25) and (4.11).  Anything else (delays, loss, noise, range links, input delays)
+runs on the NumPy reference (``simulation.engine = "auto"``).
 A quadrotor's altitude references ``Z_r, Zd_r, Zdd_r`` are evaluated per chunk like ``h``.
 
 A batch (:class:`CompiledBatch`) is several runs of the same structure (fleet size, protocol kind,
@@ -202,13 +205,30 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
     if reason is not None:
         return reason
     spec = plan.network
-    if spec is not None and (spec.channel_effects or spec.input_delay is not None):
-        return "the [network] table has effects (schedule, range, delay, loss, noise or input delay)"
+    if spec is not None and (_effects_beyond_schedule(spec) or spec.input_delay is not None):
+        return "the [network] table has effects beyond a schedule (range, delay, loss, noise or input delay)"
     if protocol_mode(plan.protocol) is None:
         return f"protocol {plan.protocol.equation} of type {type(plan.protocol).__name__} has no kernel"
     if plan.design.leader_input is not None and len(plan.design.leader_input) != plan.design.agent.p:
         return "the leader input has entries beyond the model's p"
     return None
+
+
+def _effects_beyond_schedule(spec) -> bool:
+    """Whether ``[network]`` does more to messages than switch the graph on a schedule (faults folded in)."""
+    delay = spec.output_delay
+    return (
+        spec.link_range is not None
+        or (delay is not None and delay.active)
+        or spec.loss is not None
+        or spec.noise_std > 0
+    )
+
+
+def _schedule_of(loop: Runtime):
+    """The run's topology schedule (:class:`~formationkit.network.schedule.TopologySchedule`), None for a fixed graph."""
+    spec = loop.plan.network
+    return None if spec is None else spec.schedule
 
 
 def plant_kind(plant) -> int | None:
@@ -284,7 +304,7 @@ def compiled_support(loop, settings: SimulationSettings) -> str | None:
     if loop.plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     reason = plan_support(loop.plan, settings)
-    if reason is None and (loop.stepped or loop.layout.single is None):
+    if reason is None and (loop.mission.stepped or loop.layout.single is None):
         reason = "the runtime has run state the kernel does not model"
     return reason
 
@@ -483,32 +503,22 @@ class CompiledBatch:
         self.qp = np.array([np.zeros(1) if vehicles[h] is None else vehicles[h] for h in heads])
         # block layout: [x (n, nb N1) | z (width, nb N1) | edges (nb E)], run b on columns b N1 ... (see kernels._stack)
         rows = self.size - self.E
-        states, indptrs, srcs, ws, eidxs = [], [], [], [], []
-        edge_base = 0
+        states = []
         for block in self.blocks:
             nb = len(block)
             Xb = np.empty(nb * self.size)
             node = Xb[: rows * nb].reshape(rows // self.N1, nb * self.N1)
-            ptr = [np.zeros(1, dtype=np.int64)]
             for b, k in enumerate(block):
                 X0 = X0s[k]
                 node[:, b * self.N1 : (b + 1) * self.N1] = X0[:rows].reshape(rows // self.N1, self.N1)
                 Xb[rows * nb + b * self.E : rows * nb + (b + 1) * self.E] = X0[rows:]
-                indptr, src, w, order = _csr(self.loops[k].topology)
-                ptr.append(indptr[1:] + edge_base)
-                srcs.append(src + b * self.N1)
-                ws.append(w)
-                eidxs.append(order + b * self.E)
-                edge_base += src.size
             states.append(Xb)
-            indptrs.append(np.concatenate(ptr))
         self.X = np.concatenate(states)
         self.xoff = np.cumsum([0] + [s.size for s in states]).astype(np.int64)
-        self.indptr = _unsigned(np.concatenate(indptrs))
-        self.iptr = np.cumsum([0] + [i.size for i in indptrs]).astype(np.int64)
-        self.src = _unsigned(np.concatenate(srcs))
-        self.w = np.concatenate(ws)
-        self.eidx = _unsigned(np.concatenate(eidxs))
+        self._schedules = [_schedule_of(loop) for loop in self.loops]
+        self._pack_links(
+            [loop.topology if sch is None else sch.topologies[0] for loop, sch in zip(self.loops, self._schedules)]
+        )
         self._refs: dict[str, int] = {}
         self.refidx = np.array(
             [self._refs.setdefault(_formation_key(loop), len(self._refs)) for loop in self.loops], dtype=np.int64
@@ -529,6 +539,39 @@ class CompiledBatch:
         self.bad_step = np.full(M, -1, dtype=np.int64)
         self.bad_X = np.zeros((M, self.size))
 
+    def _pack_links(self, topologies: Sequence) -> None:
+        """The kernel's in-edge arrays (``indptr``, ``iptr``, ``src``, ``w``, ``eidx``) for one graph per member."""
+        indptrs, srcs, ws, eidxs = [], [], [], []
+        edge_base = 0
+        for block in self.blocks:
+            ptr = [np.zeros(1, dtype=np.int64)]
+            for b, k in enumerate(block):
+                indptr, src, w, order = _csr(topologies[k])
+                ptr.append(indptr[1:] + edge_base)
+                srcs.append(src + b * self.N1)
+                ws.append(w)
+                eidxs.append(order + b * self.E)
+                edge_base += src.size
+            indptrs.append(np.concatenate(ptr))
+        self.topologies = list(topologies)
+        self.indptr = _unsigned(np.concatenate(indptrs))
+        self.iptr = np.cumsum([0] + [i.size for i in indptrs]).astype(np.int64)
+        self.src = _unsigned(np.concatenate(srcs))
+        self.w = np.concatenate(ws)
+        self.eidx = _unsigned(np.concatenate(eidxs))
+
+    def _graph_steps(self, n_total: int) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """The steps at which some member's scheduled graph changes, and each member's graph index per step.
+
+        A step integrates on the graph in force at its start ``t_k = k dt`` (as
+        :meth:`~formationkit.network.channel.NetworkChannel.begin_step` takes it on the NumPy engine).
+        """
+        t = np.arange(n_total) * self.settings.dt
+        per_member = [None if sch is None else sch.index_many(t) for sch in self._schedules]
+        changes = [np.flatnonzero(np.diff(idx)) + 1 for idx in per_member if idx is not None]
+        steps = np.unique(np.concatenate(changes)) if changes else np.zeros(0, dtype=np.int64)
+        return steps, per_member
+
     def _chunk_steps(self) -> int:
         per_step = 2 * len(self._refs) * 2 * self.n * self.N1
         return int(max(1, min(CHUNK_STEPS, CHUNK_FLOATS // max(1, per_step))))
@@ -539,19 +582,22 @@ class CompiledBatch:
 
         return any(len(b) * self.N1 >= PARALLEL_NODES for b in self.blocks)
 
-    def _chunks(self, n_total: int, probes: bool) -> list[tuple[int, int]]:
-        """The kernel calls' step ranges ``(k0, k1)``: four probes of :data:`PROBE_STEPS` first where ``probes``.
+    def _chunks(self, n_total: int, probes: bool, switches: np.ndarray = ()) -> list[tuple[int, int]]:
+        """The kernel calls' step ranges ``(k0, k1)``: four probes of :data:`PROBE_STEPS` first where ``probes``,
+        and a cut at every step in ``switches`` (a graph in force changes there).
 
         Where a run is cut does not change its results (the references are functions of the stage
         times, the saved states those of the steps).
         """
         chunk = self._chunk_steps()
+        cuts = sorted({int(k) for k in switches if 0 < k < n_total} | {n_total})
         bounds = [0]
         if probes:
             bounds += [min(n_total, k * PROBE_STEPS) for k in range(1, 5)]
-        while bounds[-1] < n_total:
-            bounds.append(min(n_total, bounds[-1] + chunk))
-        spans = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
+        for cut in cuts:
+            while bounds[-1] < cut:
+                bounds.append(min(cut, bounds[-1] + chunk))
+        spans = [(a, b) for a, b in itertools.pairwise(sorted(set(bounds))) if b > a]
         return spans or [(0, 0)]
 
     def _formation_references(self, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -577,6 +623,28 @@ class CompiledBatch:
             if self.plant != LINEAR:
                 ALT[r] = np.broadcast_to(loop.blocks[0].plant.altitude.stacked(tt), (3, T)).T
         return H, Hd, U0, ALT
+
+    def _links_for(self, k0: int, k1: int, graph_index: list[np.ndarray | None]) -> None:
+        """Pack the graphs in force over steps ``k0 .. k1 - 1``, one per member (chunks are cut where one changes)."""
+        if k1 <= k0:
+            return
+        wanted = [
+            self.topologies[m] if idx is None else sch.topologies[idx[k0]]
+            for m, (sch, idx) in enumerate(zip(self._schedules, graph_index))
+        ]
+        if any(a is not b for a, b in zip(wanted, self.topologies)):
+            self._pack_links(wanted)
+
+    def _account_links(self, k0: int, k1: int, graph_index: list[np.ndarray | None], alive: np.ndarray) -> None:
+        """Let each scheduled member's channel count the steps ``k0 ..`` it integrated in this chunk: to
+        ``k1 - 1``, or to the step after which it diverged (the NumPy engine begins that step and stops)."""
+        for m, (loop, idx) in enumerate(zip(self.loops, graph_index)):
+            if idx is None or not alive[m]:
+                continue
+            kb = int(self.bad_step[m])
+            last = k1 - 1 if kb < 0 else min(k1 - 1, kb)
+            if last >= k0:
+                loop.channel.hold_links(k0 * self.settings.dt, last - k0 + 1)
 
     @staticmethod
     def _grid(k0: int, k1: int, dt: float, stride: int, S: int, final: bool):
@@ -608,7 +676,8 @@ class CompiledBatch:
         rec_X = np.empty((M, S, self.size))
         rec_u = np.empty((M, S, self.p, self.N1))
         threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1, n_total)
-        chunks = self._chunks(n_total, probes=threads.allowed)
+        switches, graph_index = self._graph_steps(n_total)
+        chunks = self._chunks(n_total, probes=threads.allowed, switches=switches)
         grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
         # the next chunk's references are evaluated (NumPy, another thread) while the kernel integrates
         # this one (it releases the GIL): they are pure functions of the stage times, so nothing changes
@@ -618,6 +687,8 @@ class CompiledBatch:
                 H, Hd, U0, ALT = pending.result()
                 if c + 1 < len(chunks):
                     pending = pool.submit(self._references, grids[c + 1][0])
+                self._links_for(k0, k1, graph_index)
+                alive = self.bad_step < 0
                 use_threads = threads.choose()
                 began = time.perf_counter()
                 chunk_kernel(self.mode, self.plant, use_threads)(
@@ -663,6 +734,7 @@ class CompiledBatch:
                     self.altidx,
                 )
                 threads.record(use_threads, k1 - k0, time.perf_counter() - began)
+                self._account_links(k0, k1, graph_index, alive)
                 if progress is not None:
                     progress(float(k1 * dt))
                 if np.all(self.bad_step >= 0):
