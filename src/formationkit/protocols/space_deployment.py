@@ -56,7 +56,10 @@ def _rotate_about(axis: np.ndarray, angle: float, vectors: np.ndarray) -> np.nda
     """Rodrigues' rotation of ``vectors (3, m)`` by ``angle`` about the unit ``axis``."""
     c, s = np.cos(angle), np.sin(angle)
     k = axis[:, None]
-    cross = np.cross(axis, vectors.T).T
+    a0, a1, a2 = axis
+    v0, v1, v2 = vectors
+    # axis x vectors, written out: numpy.cross's products and differences, without its per-call axis handling
+    cross = np.stack((a1 * v2 - a2 * v1, a2 * v0 - a0 * v2, a0 * v1 - a1 * v0))
     return vectors * c + cross * s + k * (k * vectors).sum(axis=0) * (1 - c)
 
 
