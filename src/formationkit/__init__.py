@@ -28,6 +28,8 @@ _EXPORTS = {
     "Diagnostics": "formationkit.synthesis.plan",
     "with_network": "formationkit.synthesis.plan",
     "simulate": "formationkit.sim.simulate",
+    "Simulator": "formationkit.sim.simulator",
+    "Observation": "formationkit.sim.simulator",
     "Trajectory": "formationkit.sim.trajectory",
     "evaluate": "formationkit.analysis.metrics",
     "Metrics": "formationkit.analysis.metrics",

@@ -538,6 +538,7 @@ class CompiledBatch:
         self._alt_loops = {r: loop for loop, r in zip(self.loops, self.altidx)}
         self.bad_step = np.full(M, -1, dtype=np.int64)
         self.bad_X = np.zeros((M, self.size))
+        self._begin()
 
     def _pack_links(self, topologies: Sequence) -> None:
         """The kernel's in-edge arrays (``indptr``, ``iptr``, ``src``, ``w``, ``eidx``) for one graph per member."""
@@ -666,19 +667,43 @@ class CompiledBatch:
 
         ``progress`` is called with the simulated time [s] after each chunk.
         """
+        self.advance(self.settings.n_steps, progress)
+        return self.recordings()
+
+    def _begin(self) -> None:
+        """The run's record arrays, thread choice, graph switches and kernel calls still to make."""
+        s = self.settings
+        S, M = s.save_times.size, len(self.loops)
+        self.k = 0
+        self.rec_X = np.empty((M, S, self.size))
+        self.rec_u = np.empty((M, S, self.p, self.N1))
+        self._threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1, s.n_steps)
+        switches, self._graph_index = self._graph_steps(s.n_steps)
+        self._pending_chunks = self._chunks(s.n_steps, probes=self._threads.allowed, switches=switches)
+
+    def advance(self, k_target: int, progress: Callable[[float], None] | None = None) -> None:
+        """Integrate every member from its current step to step ``k_target`` (at most ``n_steps``; at ``n_steps``
+        the final time is recorded too).  Where the run is cut does not change its results (see :meth:`_chunks`),
+        so advancing in several calls gives the recording of one."""
         from .kernels import chunk_kernel  # numba is imported (and the kernel loaded) on first use
 
         s = self.settings
         dt, n_total, stride = s.dt, s.n_steps, s.save_stride
-        save_times = s.save_times
-        S = save_times.size
-        M = len(self.loops)
-        rec_X = np.empty((M, S, self.size))
-        rec_u = np.empty((M, S, self.p, self.N1))
-        threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1, n_total)
-        switches, graph_index = self._graph_steps(n_total)
-        chunks = self._chunks(n_total, probes=threads.allowed, switches=switches)
+        S = s.save_times.size
+        k_target = min(int(k_target), n_total)
+        chunks = []
+        while self._pending_chunks and self._pending_chunks[0][0] < k_target:
+            k0, k1 = self._pending_chunks.pop(0)
+            if k1 > k_target:  # cut here, the rest stays for a later call
+                self._pending_chunks.insert(0, (k_target, k1))
+                k1 = k_target
+            chunks.append((k0, k1))
+        if not chunks and n_total == 0 and self._pending_chunks:  # a run of no steps: the final time only
+            chunks = [self._pending_chunks.pop(0)]
+        if not chunks:
+            return
         grids = [self._grid(k0, k1, dt, stride, S, k1 == n_total) for k0, k1 in chunks]
+        threads, graph_index, rec_X, rec_u = self._threads, self._graph_index, self.rec_X, self.rec_u
         # the next chunk's references are evaluated (NumPy, another thread) while the kernel integrates
         # this one (it releases the GIL): they are pure functions of the stage times, so nothing changes
         with ThreadPoolExecutor(max_workers=1) as pool:
@@ -735,20 +760,36 @@ class CompiledBatch:
                 )
                 threads.record(use_threads, k1 - k0, time.perf_counter() - began)
                 self._account_links(k0, k1, graph_index, alive)
+                self.k = k1
                 if progress is not None:
                     progress(float(k1 * dt))
                 if np.all(self.bad_step >= 0):
+                    self._pending_chunks = []
                     break
+
+    @property
+    def done(self) -> bool:
+        """Every member reached ``t_end`` or diverged."""
+        return not self._pending_chunks or bool(np.all(self.bad_step >= 0))
+
+    def recordings(self) -> list[Recording]:
+        """What every member has recorded so far, one :class:`Recording` each, in order (the whole run once
+        :attr:`done`)."""
+        s = self.settings
+        dt, stride, save_times = s.dt, s.save_stride, s.save_times
+        S = save_times.size
+        finished = not self._pending_chunks
         out = []
         for m, loop in enumerate(self.loops):
             kb = int(self.bad_step[m])
-            if kb < 0:
-                count, status = S, RunStatus(Status.FINISHED)
-            else:
+            if kb >= 0:
                 count = kb // stride + 1
                 status = divergence_status(loop, self.bad_X[m], kb * dt + dt, s.divergence_limit, Integrator.RK4)
-            inputs = rec_u[m, :count]
-            out.append(Recording.from_arrays(save_times[:count].copy(), rec_X[m, :count], inputs, inputs, status))
+            else:
+                count = S if finished else (0 if self.k == 0 else (self.k - 1) // stride + 1)
+                status = RunStatus(Status.FINISHED)
+            inputs = self.rec_u[m, :count]
+            out.append(Recording.from_arrays(save_times[:count].copy(), self.rec_X[m, :count], inputs, inputs, status))
         return out
 
 

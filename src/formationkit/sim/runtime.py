@@ -192,6 +192,7 @@ class Runtime:
             plan.topology, self.law, plan.network, dt=plan.settings.dt, rng=rng, rule=loop.link_rule
         )
         self.step: object = None
+        self.commands: dict[int, np.ndarray] = {}  # node -> a command that replaces its law's (Simulator.set_command)
         loop.bind(self)
         self.stepped = self.channel.stepped or loop.stepped
         self.smooth = loop.smooth
@@ -261,6 +262,16 @@ class Runtime:
         here when None and the law is not smooth).
         """
         return self.mission.derivative(t, X, held, self.step)
+
+    def commanded(self, u: np.ndarray) -> np.ndarray:
+        """The followers' commands ``u (p, N)`` with those set in :attr:`commands` in their columns (``u`` itself
+        when none is set)."""
+        if not self.commands:
+            return u
+        u = u.copy()
+        for node, value in self.commands.items():
+            u[:, node - 1] = value
+        return u
 
     # ------------------------------------------------------------------ recording
     def signals(self) -> list[Signal]:

@@ -44,6 +44,7 @@ class SpaceLoop:
     smooth = True
     discontinuity = ""
     ungrouped = (VIRTUAL, "centre")
+    command_size = 3  # a robot's command, its point's velocity (3.5) (which a Simulator may set)
 
     def __init__(self, plan: Plan) -> None:
         self.plan = plan
@@ -92,7 +93,7 @@ class SpaceLoop:
         P = sent[:, 1:]
         heard = self.channel.receive(t, {"position": sent}).heard_at("position", self.rule.slots)
         u_par, u_nor, u_coo, H = self.law.terms(t, P, heard)
-        return u_par + u_nor + u_coo, (u_par, u_nor, u_coo), H, heard, P
+        return self.runtime.commanded(u_par + u_nor + u_coo), (u_par, u_nor, u_coo), H, heard, P
 
     def derivative(self, t: float, X: np.ndarray, held: object, step: object) -> Evaluation:
         V, _ = self.views(X)

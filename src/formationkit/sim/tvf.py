@@ -53,6 +53,11 @@ class TvfLoop:
         self.smooth = proto.smooth
         self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
 
+    @property
+    def command_size(self) -> int:
+        """The size of a follower's command, its model input ``u_i`` of (4.4) (which a Simulator may set)."""
+        return self.agent.p
+
     def bind(self, runtime: Runtime) -> None:
         self.runtime = runtime
         self.layout = runtime.layout
@@ -151,6 +156,7 @@ class TvfLoop:
             if held is None and not proto.smooth:
                 held = proto.hold(own_f, zf, ze, received)
             u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
+        u = self.runtime.commanded(u)
         u0 = self.leader_u(t)
         dX = np.zeros(X.shape)  # the leader's protocol rows stay zero
         applied = u if self._input_history is None else self._applied_input(t, u)
