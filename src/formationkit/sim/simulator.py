@@ -131,6 +131,11 @@ class Simulator:
     def step(self, n: int = 1) -> int:
         """Take ``n`` steps (fewer where the run ends first); the number taken.
 
+        Parameters
+        ----------
+        n : int
+            Steps of ``simulation.dt`` to take.
+
         Raises
         ------
         ValueError
@@ -202,6 +207,11 @@ class Simulator:
     def observation(self, i: int) -> Observation:
         """What follower ``i`` received at the start of the last step taken (delays, losses and noise included).
 
+        Parameters
+        ----------
+        i : int
+            The follower, ``1..N``.
+
         Raises
         ------
         SimulationError
@@ -227,6 +237,13 @@ class Simulator:
 
         The command is what the law would output: the model input ``u_i`` of (4.4) in chapter 4 (before
         any input delay), the point's velocity (3.5) in chapter 3.
+
+        Parameters
+        ----------
+        i : int
+            The follower, ``1..N``.
+        u : array_like or None
+            The command (``p`` numbers in chapter 4, 3 in chapter 3), or None to give the command back to the law.
 
         Raises
         ------
