@@ -30,6 +30,7 @@ LAYERS: list[list[str]] = [
     ["io"],
     ["viz"],
     ["studies"],
+    ["lab"],
     ["cli"],
 ]
 PACKAGE = "formationkit"

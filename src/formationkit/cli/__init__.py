@@ -28,6 +28,7 @@ import typer
 from .bench import bench
 from .common import FormationGroup, set_debug
 from .compare import compare_runs_command
+from .lab import export, import_command
 from .run import animate, check, list_command, run
 from .shape import shape_app
 from .studies import compare_protocols, delay_margin, study_app
@@ -79,6 +80,8 @@ app.add_typer(study_app, name="study")
 app.command()(view)
 app.command()(report)
 app.command()(warmup)
+app.command()(export)
+app.command("import")(import_command)
 
 
 def main() -> None:  # pragma: no cover

@@ -71,8 +71,10 @@ def compare_runs_command(
     )
     for tag in ("a", "b"):
         s = cmp[tag]
+        origin = f", imported from the flight log {escape(str(s['log']))}" if s.get("source") == "flight log" else ""
         out.print(
-            f"[bold]{tag.upper()}[/]: {escape(cmp['run_' + tag])} (status {s['status']}, {s['followers']} followers)",
+            f"[bold]{tag.upper()}[/]: {escape(cmp['run_' + tag])} (status {s['status']}, {s['followers']} "
+            f"followers{origin})",
             highlight=False,
         )
     followers = cmp["followers"]
@@ -103,6 +105,13 @@ def compare_runs_command(
         out.print(f"[yellow]note:[/] followers only in B: {ids(cmp['followers_only_in_b'])}", highlight=False)
     only_a = sorted({m for f in followers for m in f["only_in_a"]} | set(cmp["summary_only_in_a"]))
     only_b = sorted({m for f in followers for m in f["only_in_b"]} | set(cmp["summary_only_in_b"]))
+    for tag in ("a", "b"):
+        if cmp[tag].get("not_in_log"):
+            out.print(
+                f"[yellow]note:[/] {tag.upper()} is a flight log: {escape(', '.join(cmp[tag]['not_in_log']))} "
+                "are not in it ('-')",
+                highlight=False,
+            )
     if only_a:
         out.print(f"[yellow]note:[/] metrics only in A (not compared): {escape(', '.join(only_a))}", highlight=False)
     if only_b:

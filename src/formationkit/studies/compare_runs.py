@@ -151,7 +151,8 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
     -------
     dict
         ``ratio`` (the string ``"|B| / |A|"``), ``family``, ``a``/``b`` (``status``,
-        ``family``, ``followers``: count), ``summary`` (rows ``{"metric", "a", "b", "diff",
+        ``family``, ``followers``: count, ``source``: ``simulation`` or ``flight log``, ``log`` and
+        ``not_in_log``: the metrics a flight log cannot give, null in an imported run), ``summary`` (rows ``{"metric", "a", "b", "diff",
         "ratio"}``), ``summary_only_in_a``/``_b`` (metric names), ``followers`` (one per
         follower both runs have, in A's order: ``id``, ``kind_a``, ``kind_b``, ``metrics``
         (rows as in ``summary``), ``only_in_a``/``only_in_b``), ``followers_only_in_a``/``_b``
@@ -197,7 +198,16 @@ def compare_runs(metrics_a: dict, metrics_b: dict, *, labels: tuple[str, str] = 
     )
 
     def side(m: dict) -> dict:
-        return {"status": m.get("status"), "family": fam_a, "followers": len(m.get("followers", []))}
+        # a run imported from a flight log (``formationkit import``) says so, with the metrics it cannot hold
+        source = m.get("source") if isinstance(m.get("source"), dict) else {}
+        return {
+            "status": m.get("status"),
+            "family": fam_a,
+            "followers": len(m.get("followers", [])),
+            "source": source.get("kind", "simulation"),
+            "log": source.get("log"),
+            "not_in_log": list(source.get("not_in_a_log", [])),
+        }
 
     return {
         "ratio": RATIO,
