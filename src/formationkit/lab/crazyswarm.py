@@ -52,6 +52,8 @@ class VehiclePolynomial:
     velocity_deviation : float
         Largest ``||v_poly(t) - v_sim(t)||`` [m/s] over the saved times.
     within_tolerance : bool
+    worst_time : float
+        Time [s] of the largest position deviation.
     """
 
     agent: int
@@ -59,6 +61,7 @@ class VehiclePolynomial:
     position_deviation: float
     velocity_deviation: float
     within_tolerance: bool
+    worst_time: float = 0.0
 
 
 def fit_vehicles(tracks: Tracks, *, tolerance: float, max_pieces: int) -> list[VehiclePolynomial]:
@@ -82,7 +85,7 @@ def fit_vehicles(tracks: Tracks, *, tolerance: float, max_pieces: int) -> list[V
         poly = fit.polynomial
         dp = np.linalg.norm(poly.evaluate(t - t[0])[:, :3] - tracks.positions[:, a], axis=1).max()
         dv = np.linalg.norm(poly.evaluate(t - t[0], 1)[:, :3] - tracks.velocities[:, a], axis=1).max()
-        fits.append(VehiclePolynomial(a, poly, float(dp), float(dv), bool(dp <= tolerance)))
+        fits.append(VehiclePolynomial(a, poly, float(dp), float(dv), bool(dp <= tolerance), t[0] + fit.worst_time))
     return fits
 
 
@@ -127,12 +130,14 @@ def write_crazyswarm(tracks: Tracks, directory: Path, *, tolerance: float, max_p
             more = _pieces_needed(tracks, f.agent, tolerance, max_pieces)
             budget = f"--max-pieces {more} fits" if more else f"more than {4 * max_pieces} pieces would be needed"
             hints.append(
-                f"{agent_name(f.agent)} deviates {f.position_deviation:.4g} m with {f.polynomial.durations.size} "
-                f"pieces ({budget}; --tolerance {f.position_deviation:.3g} fits this budget)"
+                f"{agent_name(f.agent)} deviates {f.position_deviation:.4g} m at t = {f.worst_time:.3g} s with "
+                f"{f.polynomial.durations.size} pieces ({budget}; --tolerance {f.position_deviation:.3g} fits this "
+                "budget)"
             )
         raise FormationError(
             f"{tracks.run}: the polynomials cannot follow the simulation within --tolerance {tolerance:g} m in "
-            f"--max-pieces {max_pieces}: " + "; ".join(hints)
+            f"--max-pieces {max_pieces} (pieces continuous to the 6th derivative follow a step in the acceleration, "
+            "such as the protocol's start or a formation switch, only with short pieces around it): " + "; ".join(hints)
         )
     t = tracks.times
     vehicles = []

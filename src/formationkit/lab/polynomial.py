@@ -79,11 +79,14 @@ class PolynomialFit:
     position_deviation : float
         Largest Euclidean distance [m] between the polynomial and the samples (the first three dimensions).
     within_tolerance : bool
+    worst_time : float
+        The sample time [s] of the largest deviation.
     """
 
     polynomial: PiecewisePolynomial
     position_deviation: float
     within_tolerance: bool
+    worst_time: float = 0.0
 
 
 def _spline(t: np.ndarray, values: np.ndarray, interior: np.ndarray):
@@ -158,4 +161,4 @@ def fit_piecewise(t: np.ndarray, values: np.ndarray, *, tolerance: float, max_pi
         if split is None:
             break
         interior = np.sort(np.append(interior, split))
-    return PolynomialFit(_to_pieces(spline, t[0]), worst, worst <= tolerance)
+    return PolynomialFit(_to_pieces(spline, t[0]), worst, worst <= tolerance, float(t[int(np.argmax(error))]))
