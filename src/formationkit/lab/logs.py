@@ -202,7 +202,7 @@ def _read_csv(path: Path) -> tuple[dict, dict]:
         key = str(agent).strip()
         n = numbers.loc[rows.index]
         yaw = n["yaw"].to_numpy() if "yaw" in n else np.zeros(len(n))
-        q = Rotation.from_euler("z", yaw).as_quat().reshape(-1, 4)
+        q = Rotation.from_euler("z", yaw[:, None]).as_quat().reshape(-1, 4)
         sources[key] = Samples(key, "csv", n["t"].to_numpy(float), n[["x", "y", "z"]].to_numpy(float), q, None)
     return sources, {}
 
