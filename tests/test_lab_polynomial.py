@@ -4,6 +4,8 @@ evaluates it."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -73,7 +75,7 @@ def test_pieces_are_continuous_to_the_jerk_and_beyond():
     fit = fit_piecewise(t, p, tolerance=1e-5, max_pieces=31)
     rows = polynomial_rows(fit.polynomial)
     assert rows.shape[0] > 3
-    for left, right in zip(rows[:-1], rows[1:]):
+    for left, right in itertools.pairwise(rows):
         for axis in range(4):
             cl = left[1 + 8 * axis : 9 + 8 * axis]
             cr = right[1 + 8 * axis : 9 + 8 * axis]

@@ -234,7 +234,9 @@ def test_round_trip_through_a_pose_csv_filters_the_velocities(runs, tmp_path):
     )
     table.to_csv(tmp_path / "log.csv", index=False, float_format="%.17g")
     maps = [arg for a in range(n) for arg in ("--map", f"cf{a + 1}={a}")]
-    r = invoke("import", tmp_path / "log.csv", "--scenario", run / "scenario.resolved.toml", "-o", tmp_path / "real", *maps)
+    r = invoke(
+        "import", tmp_path / "log.csv", "--scenario", run / "scenario.resolved.toml", "-o", tmp_path / "real", *maps
+    )
     assert r.exit_code == 0, r.output
     assert "Savitzky-Golay" in r.output
     b = read_dataset(tmp_path / "real" / "trajectory.nc")

@@ -186,7 +186,8 @@ def import_command(
     if result.unmapped:
         out.print(f"  unmapped: {escape(', '.join(result.unmapped))}", highlight=False)
     s = result.metrics["summary"]
+    out.print(f"max final output error {s['output_error_final_max']:.3e} m over {s['t_end']:g} s", highlight=False)
     out.print(
-        f"max final output error {s['output_error_final_max']:.3e} m over {s['t_end']:g} s", highlight=False
+        f"wrote {escape(str(target))}/ (compare it: formationkit compare SIM_RUN {escape(str(target))})",
+        highlight=False,
     )
-    out.print(f"wrote {escape(str(target))}/ (compare it: formationkit compare SIM_RUN {escape(str(target))})", highlight=False)

@@ -223,7 +223,9 @@ def _signals(tracks: Tracks, k: int) -> dict:
             if np.all(np.isfinite(err[k, a]))
         }
         out["formation_error_norm"] = {
-            agent_name(a): float(np.linalg.norm(err[k, a])) for a in range(tracks.n_nodes) if np.all(np.isfinite(err[k, a]))
+            agent_name(a): float(np.linalg.norm(err[k, a]))
+            for a in range(tracks.n_nodes)
+            if np.all(np.isfinite(err[k, a]))
         }
     return out
 

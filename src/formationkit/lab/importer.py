@@ -233,9 +233,15 @@ def imported_dataset(plan, times, positions, quats, velocities, attrs: dict):
     euler = Rotation.from_quat(quats.reshape(-1, 4)).as_euler("ZYX")[:, ::-1].reshape(T, n_nodes, 3)
     runtime, _ = build_runtime(plan)
     kinds, groups = runtime.node_kinds()
-    position = Signal("position", "position X, Y, Z [m] (from the log)", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION)
+    position = Signal(
+        "position", "position X, Y, Z [m] (from the log)", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION
+    )
     data = {
-        "x": (("time", "agent", "component"), x, {"long_name": "state x_i = [p_i, p_i'] (from the log)", "units": "SI"}),
+        "x": (
+            ("time", "agent", "component"),
+            x,
+            {"long_name": "state x_i = [p_i, p_i'] (from the log)", "units": "SI"},
+        ),
         "y": (("time", "agent", "output"), y, {"long_name": "output y_i = C x_i", "units": "SI"}),
         "h": (("time", "agent", "component"), h, {"long_name": "formation offset h_i(t)", "units": "SI"}),
         "u": (

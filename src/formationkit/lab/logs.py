@@ -116,7 +116,9 @@ def _stamp(header) -> float:
 
 def _add_message(collectors: dict, topic: str, msgtype: str, msg) -> None:
     if msgtype == POSE:
-        collectors.setdefault(topic, _Collector(topic, POSE)).add(_stamp(msg.header), msg.pose.position, msg.pose.orientation)
+        collectors.setdefault(topic, _Collector(topic, POSE)).add(
+            _stamp(msg.header), msg.pose.position, msg.pose.orientation
+        )
     elif msgtype == ODOMETRY:
         pose, twist = msg.pose.pose, msg.twist.twist
         collectors.setdefault(topic, _Collector(topic, ODOMETRY)).add(

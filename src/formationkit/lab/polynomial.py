@@ -153,9 +153,10 @@ def fit_piecewise(t: np.ndarray, values: np.ndarray, *, tolerance: float, max_pi
         for k in np.argsort(per_piece)[::-1]:
             mid = 0.5 * (bounds[k] + bounds[k + 1])
             inside = (t >= bounds[k]) & (t < bounds[k + 1])
-            if np.count_nonzero(inside & (t < mid)) >= MIN_SAMPLES_PER_PIECE and np.count_nonzero(
-                inside & (t >= mid)
-            ) >= MIN_SAMPLES_PER_PIECE:
+            if (
+                np.count_nonzero(inside & (t < mid)) >= MIN_SAMPLES_PER_PIECE
+                and np.count_nonzero(inside & (t >= mid)) >= MIN_SAMPLES_PER_PIECE
+            ):
                 split = mid
                 break
         if split is None:
