@@ -126,14 +126,20 @@ def write_crazyswarm(tracks: Tracks, directory: Path, *, tolerance: float, max_p
     failed = [f for f in fits if not f.within_tolerance]
     if failed:
         hints = []
+        needed = []
         for f in failed:
             more = _pieces_needed(tracks, f.agent, tolerance, max_pieces)
+            needed.append(more)
             budget = f"--max-pieces {more} fits" if more else f"more than {4 * max_pieces} pieces would be needed"
             hints.append(
                 f"{agent_name(f.agent)} deviates {f.position_deviation:.4g} m at t = {f.worst_time:.3g} s with "
                 f"{f.polynomial.durations.size} pieces ({budget}; --tolerance {f.position_deviation:.3g} fits this "
                 "budget)"
             )
+        fits_all = f"--tolerance {max(f.position_deviation for f in failed):.3g}"
+        if all(n is not None for n in needed):
+            fits_all += f" or --max-pieces {max(needed)}"
+        hints.append(f"for every vehicle: {fits_all}")
         raise FormationError(
             f"{tracks.run}: the polynomials cannot follow the simulation within --tolerance {tolerance:g} m in "
             f"--max-pieces {max_pieces} (pieces continuous to the 6th derivative follow a step in the acceleration, "
