@@ -379,7 +379,7 @@ def import_run(log: Path, plan, scenario_label: str, mapping: dict[str, int], ta
         "protocol": plan.protocol.equation,
         "source": "flight log",
         "log": str(log),
-        "log_start_stamp": t0,
+        "log_start_stamp_ns": int(contents.start_ns + round(t0 * 1e9)),
         "velocity": f"Odometry twists where the log has them, else Savitzky-Golay (cubic, {VELOCITY_WINDOW:g} s)",
     }
     ds = imported_dataset(plan, times, positions, quats, velocities, attrs)

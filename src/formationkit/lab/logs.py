@@ -42,7 +42,7 @@ class Samples:
     msgtype : str
         The message type (``csv`` for a CSV table).
     t : (K,) array
-        Header stamps [s].
+        Header stamps [s], from the log's earliest stamp (:attr:`LogContents.start_ns`; a CSV's own times).
     position : (K, 3) array
         [m], in the world frame.
     orientation : (K, 4) array
@@ -70,11 +70,15 @@ class LogContents:
         ``{source: Samples}`` of every source of a readable type (empty ones included: ``t`` of size 0).
     others : dict
         ``{topic: message type}`` of the topics of other types.
+    start_ns : int
+        The earliest header stamp of the log's pose sources [ns] (0 for a CSV): the samples' time origin, kept in
+        integer nanoseconds so that stamps of the Unix epoch lose no precision.
     """
 
     path: Path
     sources: dict[str, Samples]
     others: dict[str, str]
+    start_ns: int = 0
 
 
 class _Collector:
@@ -82,19 +86,19 @@ class _Collector:
 
     def __init__(self, source: str, msgtype: str) -> None:
         self.source, self.msgtype = source, msgtype
-        self.t: list[float] = []
+        self.t: list[int] = []
         self.p: list[tuple] = []
         self.q: list[tuple] = []
         self.v: list[tuple] = []
 
-    def add(self, t: float, p, q, v=None) -> None:
+    def add(self, t: int, p, q, v=None) -> None:
         self.t.append(t)
         self.p.append((p.x, p.y, p.z))
         self.q.append((q.x, q.y, q.z, q.w))
         if v is not None:
             self.v.append((v.x, v.y, v.z))
 
-    def samples(self) -> Samples:
+    def samples(self, start_ns: int) -> Samples:
         q = np.array(self.q, dtype=float).reshape(-1, 4)
         vel = None
         if self.msgtype == ODOMETRY:
@@ -103,15 +107,15 @@ class _Collector:
         return Samples(
             self.source,
             self.msgtype,
-            np.array(self.t, dtype=float),
+            (np.array(self.t, dtype=np.int64) - start_ns) * 1e-9,
             np.array(self.p, dtype=float).reshape(-1, 3),
             q,
             vel,
         )
 
 
-def _stamp(header) -> float:
-    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+def _stamp(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def _add_message(collectors: dict, topic: str, msgtype: str, msg) -> None:
@@ -244,8 +248,10 @@ def read_log(path: str | Path) -> LogContents:
         raise
     except Exception as exc:  # each reader's own errors: truncated, corrupt, undecodable messages
         raise FormationError(f"{path}: cannot be read as a {kind}: {type(exc).__name__}: {exc}") from None
-    sources = {k: (v.samples() if isinstance(v, _Collector) else v) for k, v in found.items()}
-    return LogContents(path, sources, others)
+    firsts = [v.t[0] for v in found.values() if isinstance(v, _Collector) and v.t]
+    start = min(firsts) if firsts else 0
+    sources = {k: (v.samples(start) if isinstance(v, _Collector) else v) for k, v in found.items()}
+    return LogContents(path, sources, others, start)
 
 
 def check_samples(log: Path, s: Samples) -> None:
