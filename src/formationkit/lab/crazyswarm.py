@@ -128,9 +128,17 @@ def write_crazyswarm(tracks: Tracks, directory: Path, *, tolerance: float, max_p
         hints = []
         needed = []
         for f in failed:
-            more = _pieces_needed(tracks, f.agent, tolerance, max_pieces)
+            more, exhausted = _pieces_needed(tracks, f.agent, tolerance, max_pieces)
             needed.append(more)
-            budget = f"--max-pieces {more} fits" if more else f"more than {4 * max_pieces} pieces would be needed"
+            if more:
+                budget = f"--max-pieces {more} fits"
+            elif exhausted:
+                budget = (
+                    f"its {tracks.times.size} saved times support no finer fit: save more often "
+                    "(simulation.save_every) or accept a larger tolerance"
+                )
+            else:
+                budget = f"more than {4 * max_pieces} pieces would be needed"
             hints.append(
                 f"{agent_name(f.agent)} deviates {f.position_deviation:.4g} m at t = {f.worst_time:.3g} s with "
                 f"{f.polynomial.durations.size} pieces ({budget}; --tolerance {f.position_deviation:.3g} fits this "
@@ -170,7 +178,11 @@ def write_crazyswarm(tracks: Tracks, directory: Path, *, tolerance: float, max_p
             continue
         name = agent_name(a)
         body = tracks.body_velocity
-        v = body[:, a] if body is not None else np.full((t.size, 2), np.nan)
+        if body is not None and np.all(np.isfinite(body[:, a])):
+            v = body[:, a]
+        else:  # a node without recorded body velocities: speed and turn rate of its recorded motion
+            heading = np.unwrap(tracks.euler[:, a, 2])
+            v = np.column_stack([np.linalg.norm(tracks.velocities[:, a, :2], axis=1), np.gradient(heading, t)])
         pose = np.column_stack([t, tracks.positions[:, a, :2], tracks.euler[:, a, 2], v])
         _csv(directory / f"{name}.csv", POSE_HEADER, pose)
         vehicles.append(
@@ -202,9 +214,10 @@ def write_crazyswarm(tracks: Tracks, directory: Path, *, tolerance: float, max_p
     return manifest
 
 
-def _pieces_needed(tracks: Tracks, agent: int, tolerance: float, max_pieces: int) -> int | None:
-    """The smallest budget (up to four times ``max_pieces``) whose fit meets ``tolerance``; None if none does."""
+def _pieces_needed(tracks: Tracks, agent: int, tolerance: float, max_pieces: int) -> tuple[int | None, bool]:
+    """The smallest budget (up to four times ``max_pieces``) whose fit meets ``tolerance`` (None if none does),
+    and whether the samples ran out before that budget."""
     t = tracks.times
     samples = np.column_stack([tracks.positions[:, agent], np.unwrap(tracks.euler[:, agent, 2])])
     fit = fit_piecewise(t - t[0], samples, tolerance=tolerance, max_pieces=4 * max_pieces)
-    return int(fit.polynomial.durations.size) if fit.within_tolerance else None
+    return (int(fit.polynomial.durations.size) if fit.within_tolerance else None), fit.exhausted

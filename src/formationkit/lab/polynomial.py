@@ -18,8 +18,10 @@ __all__ = ["DEGREE", "PiecewisePolynomial", "PolynomialFit", "fit_piecewise"]
 
 #: Degree of every piece (Crazyswarm's ``poly4d`` holds 8 coefficients per axis).
 DEGREE = 7
-#: Fewest samples a piece keeps when it is split (more than the degree, for a well-posed fit).
-MIN_SAMPLES_PER_PIECE = DEGREE + 2
+#: Fewest samples each half of a split piece keeps: more than the degree while some piece allows it (short
+#: pieces around a kink would otherwise take the budget), else 2 (the least-squares fit stays well posed as
+#: long as the samples interlace the B-splines (Schoenberg-Whitney); a split scipy refuses is not made).
+MIN_SAMPLES_PER_PIECE = (DEGREE + 2, 2)
 
 
 @dataclass(frozen=True)
@@ -81,12 +83,15 @@ class PolynomialFit:
     within_tolerance : bool
     worst_time : float
         The sample time [s] of the largest deviation.
+    exhausted : bool
+        True when no piece could be split further (too few samples), before the budget was spent.
     """
 
     polynomial: PiecewisePolynomial
     position_deviation: float
     within_tolerance: bool
     worst_time: float = 0.0
+    exhausted: bool = False
 
 
 def _spline(t: np.ndarray, values: np.ndarray, interior: np.ndarray):
@@ -138,10 +143,10 @@ def fit_piecewise(t: np.ndarray, values: np.ndarray, *, tolerance: float, max_pi
     if t.size < DEGREE + 1:
         raise ValueError(f"{t.size} samples: a degree-{DEGREE} fit needs at least {DEGREE + 1}")
     interior = np.empty(0)
+    spline = _spline(t, values, interior)
+    exhausted = False
     while True:
-        spline = _spline(t, values, interior)
-        fitted = spline(t)
-        error = np.linalg.norm(fitted[:, :3] - values[:, :3], axis=1)
+        error = np.linalg.norm(spline(t)[:, :3] - values[:, :3], axis=1)
         worst = float(error.max())
         if worst <= tolerance or interior.size + 1 >= max_pieces:
             break
@@ -150,16 +155,26 @@ def fit_piecewise(t: np.ndarray, values: np.ndarray, *, tolerance: float, max_pi
         per_piece = np.full(bounds.size - 1, -1.0)
         np.maximum.at(per_piece, piece, error)
         split = None
-        for k in np.argsort(per_piece)[::-1]:
-            mid = 0.5 * (bounds[k] + bounds[k + 1])
-            inside = (t >= bounds[k]) & (t < bounds[k + 1])
-            if (
-                np.count_nonzero(inside & (t < mid)) >= MIN_SAMPLES_PER_PIECE
-                and np.count_nonzero(inside & (t >= mid)) >= MIN_SAMPLES_PER_PIECE
-            ):
-                split = mid
+        for fewest in MIN_SAMPLES_PER_PIECE:
+            for k in np.argsort(per_piece)[::-1]:
+                mid = 0.5 * (bounds[k] + bounds[k + 1])
+                inside = (t >= bounds[k]) & (t < bounds[k + 1])
+                if min(np.count_nonzero(inside & (t < mid)), np.count_nonzero(inside & (t >= mid))) < fewest:
+                    continue
+                trial = np.sort(np.append(interior, mid))
+                try:
+                    candidate = _spline(t, values, trial)
+                except (ValueError, np.linalg.LinAlgError):  # the samples no longer interlace the B-splines
+                    continue
+                if np.all(np.isfinite(candidate.c)):
+                    split = (trial, candidate)
+                    break
+            if split is not None:
                 break
         if split is None:
+            exhausted = True
             break
-        interior = np.sort(np.append(interior, split))
-    return PolynomialFit(_to_pieces(spline, t[0]), worst, worst <= tolerance, float(t[int(np.argmax(error))]))
+        interior, spline = split
+    return PolynomialFit(
+        _to_pieces(spline, t[0]), worst, worst <= tolerance, float(t[int(np.argmax(error))]), exhausted
+    )

@@ -20,8 +20,10 @@ from ..io.run_directory import RunDirectory
 
 __all__ = ["Tracks", "read_tracks", "agent_name", "GROUND_KINDS"]
 
-#: Vehicle kinds that drive on the ground (exported as pose CSVs, not as flight polynomials).
-GROUND_KINDS = frozenset({"unicycle", "robotino", "holonomic"})
+#: Vehicle kinds that drive on the ground (exported as pose CSVs, not as flight polynomials): the wheeled
+#: robots of chapter 2 (2.11) and the virtual leader moving along its ground path.  Chapter 3's holonomic
+#: points move in space (3.4) and fly as polynomials.
+GROUND_KINDS = frozenset({"unicycle", "virtual"})
 
 
 def agent_name(agent: int) -> str:
