@@ -100,3 +100,13 @@ def test_budget_too_small_is_reported_not_hidden():
     fit = fit_piecewise(t, p, tolerance=1e-6, max_pieces=3)
     assert not fit.within_tolerance and fit.polynomial.durations.size <= 3
     assert fit.position_deviation > 1e-6 and t[0] <= fit.worst_time <= t[-1]
+
+
+def test_sparse_samples_run_out_before_the_budget():
+    """With few saved times, pieces are split down to two samples each, then the fit says it ran out."""
+    t = np.linspace(0.0, 2.0, 41)
+    p = np.column_stack([np.abs(t - 1.05), 0 * t, 0 * t, 0 * t])  # a kink: no C6 spline follows it exactly
+    fit = fit_piecewise(t, p, tolerance=1e-9, max_pieces=31)
+    assert fit.exhausted and not fit.within_tolerance
+    assert 4 < fit.polynomial.durations.size < 31
+    assert fit.polynomial.durations.size + DEGREE <= t.size  # no more coefficients than samples

@@ -87,6 +87,11 @@ def test_ch2_leader_polynomial_and_robot_pose_csvs(runs, tmp_path):
     kinds = {v["agent"]: v["format"] for v in manifest["vehicles"]}
     assert kinds[0] == "uav_trajectory" and {kinds[j] for j in kinds if j} == {"pose"}
     ds = read_dataset(run / "trajectory.nc")
+    leader = np.loadtxt(tmp_path / "cf" / "agent0.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert leader.shape[0] <= 31
+    t = ds["time"].values
+    values = np.array([evaluate_rows(leader, tk - t[0]) for tk in t])
+    assert np.linalg.norm(values[:, :3] - ds["position"].values[:, 0], axis=1).max() <= 0.01
     for j in range(1, ds.sizes["agent"]):
         table = pd.read_csv(tmp_path / "cf" / f"agent{j}.csv")
         assert list(table.columns) == ["t", "x", "y", "theta", "v", "w"]

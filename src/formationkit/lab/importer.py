@@ -246,8 +246,8 @@ def imported_dataset(plan, times, positions, quats, velocities, attrs: dict):
         "h": (("time", "agent", "component"), h, {"long_name": "formation offset h_i(t)", "units": "SI"}),
         "u": (
             ("time", "agent", "input"),
-            np.zeros((T, n_nodes, a.p)),
-            {"long_name": "control input u_i: not in a flight log (zero; its metrics are null)"},
+            np.full((T, n_nodes, a.p), np.nan),
+            {"long_name": "control input u_i: not in a flight log (NaN; its metrics are null)"},
         ),
         "state_error": (
             ("time", "agent", "component"),
