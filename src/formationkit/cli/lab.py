@@ -68,7 +68,7 @@ def export(
     when --max-pieces cannot meet --tolerance.  rosbag2: /agentI/pose (PoseStamped), /agentI/odom (Odometry),
     /formation_error (Float64MultiArray).  mcap: the same ROS 2 topics plus Foxglove scene entities (/scene)
     and plots (/signals).  csv: one tidy table time, agent, signal, component, value.  mat: scipy.io.savemat.
-    rosbag2 and mcap need formationkit[ros].
+    rosbag2 and mcap need the optional extra "ros" of formationkit (rosbags, mcap).
     """
     from ..io.atomic import atomic_directory, atomic_file
 
@@ -136,7 +136,8 @@ def import_command(
         typer.Option("--map", help="SOURCE=AGENT (repeatable): a topic, tf frame or CSV agent to a node id"),
     ] = None,
     map_file: Annotated[
-        Path | None, typer.Option("--map-file", help='TOML file with a [map] table: "/cf3/pose" = 2')
+        Path | None,
+        typer.Option("--map-file", help='TOML file whose table "map" maps sources to node ids, e.g. "/cf3/pose" = 2'),
     ] = None,
     overwrite: OverwriteOption = False,
     sets: SetOption = None,
