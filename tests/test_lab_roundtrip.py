@@ -250,3 +250,23 @@ def test_round_trip_through_a_pose_csv_filters_the_velocities(runs, tmp_path):
     assert np.nanmax(vel_error) > 0  # filtered, not copied
     quats = quaternions(b["attitude"].values)
     assert np.allclose(np.linalg.norm(quats, axis=-1), 1.0)
+
+
+def test_an_existing_output_needs_overwrite_and_ch2_errors_are_labelled(runs, tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    run = runs["ch2-uav-ugv"]
+    target = tmp_path / "bag"
+    assert invoke("export", run, "--format", "rosbag2", "-o", target).exit_code == 0
+    again = invoke("export", run, "--format", "rosbag2", "-o", target)
+    assert again.exit_code == 2 and "--overwrite" in again.output
+    assert invoke("export", run, "--format", "rosbag2", "-o", target, "--overwrite").exit_code == 0
+    assert sorted(p.name for p in target.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    ds = read_dataset(run / "trajectory.nc")
+    with Reader(target) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == "/formation_error"]
+        _, _, raw = next(reader.messages(connections=[conn]))
+        msg = typestore().deserialize_cdr(raw, conn.msgtype)
+    assert [d.label for d in msg.layout.dim] == ["agent", "e_x,e_y,e_theta"]
+    np.testing.assert_array_equal(msg.data.reshape(-1, 3)[1:], ds["tracking_error"].values[0, 1:])
+    assert not list(tmp_path.glob(".*"))
