@@ -131,9 +131,15 @@ def test_check_and_run_through_the_cli(tmp_path):
     assert res.exit_code == 0, res.output
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert set(metrics["followers"][0]["tvf"]) >= {"mean_abs_ex", "mean_abs_ey", "ex_overshoot", "ey_overshoot"}
-    assert set(metrics["followers"][0]["deployment"]) == {"ipf_log_slope", "error_at_switch"}
+    assert set(metrics["followers"][0]["deployment"]) == {
+        "ipf_log_slope",
+        "error_before_switch",
+        "curve_distance_at_switch",
+        "time_to_curve",
+    }
     figures = {p.stem for p in (tmp_path / "run" / "figures").iterdir()}
     assert {"paths", "ipf", "tracking_errors", "ugv_velocities", "ugv_torques", "thrust_torques"} <= figures
+    assert {"attitude_errors", "altitude_errors"} <= figures
     res = runner.invoke(app, ["animate", str(tmp_path / "run"), "--frames", "3"])
     assert res.exit_code == 0, res.output
 

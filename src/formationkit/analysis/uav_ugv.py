@@ -11,13 +11,60 @@ from ..scenarios.schema import MetricsTable
 from ..sim.trajectory import Trajectory
 from .run_metrics import Metrics, run_metrics
 
-__all__ = ["RobotMetrics", "evaluate_uav_ugv", "signed_peak"]
+__all__ = ["RobotMetrics", "evaluate_uav_ugv", "signed_peak", "distance_to_polygon", "time_to_stay_within"]
+
+#: Distance to the desired curve that counts as "on the curve" for ``time_to_curve`` [m] (the 5 cm of
+#: chapter 3's ``time_to_curve``).
+ON_CURVE = 0.05
 
 
 def signed_peak(values: np.ndarray) -> float:
     """The value of largest magnitude, with its sign (the "overshoot" rows of Table 2.2)."""
     finite = values[np.isfinite(values)]
     return float(finite[np.argmax(np.abs(finite))]) if finite.size else float("nan")
+
+
+def distance_to_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Distance from every point to a closed polygon, at every time.
+
+    Parameters
+    ----------
+    points : (T, m, 2) array
+        The points (robots' positions) at every time.
+    polygon : (T, P, 2) array
+        The closed polygon (the recorded desired curve, last vertex joined to the first) at every time.
+
+    Returns
+    -------
+    (T, m) array
+        The Euclidean distance to the nearest segment [m].  On the recorded 96-vertex curve this
+        overestimates the distance to the true curve by at most the polygon's sagitta (mm for the
+        built-ins' curves).
+    """
+    a = polygon[:, None, :, :]  # (T, 1, P, 2)
+    ab = np.roll(polygon, -1, axis=1)[:, None, :, :] - a
+    ap = points[:, :, None, :] - a  # (T, m, P, 2)
+    length2 = np.maximum((ab**2).sum(axis=-1), np.finfo(float).tiny)
+    s = np.clip((ap * ab).sum(axis=-1) / length2, 0.0, 1.0)
+    return np.sqrt(((ap - s[..., None] * ab) ** 2).sum(axis=-1)).min(axis=-1)
+
+
+def time_to_stay_within(t: np.ndarray, distance: np.ndarray, tol: float) -> float | None:
+    """The first time from which ``distance`` stays ``<= tol`` to the end (None if it ends above ``tol``).
+
+    Parameters
+    ----------
+    t : (T,) array
+        Saved times [s].
+    distance : (T,) array
+        The distance at those times [m].
+    tol : float
+        The bound [m].
+    """
+    above = np.flatnonzero(~(distance <= tol))
+    if above.size == 0:
+        return float(t[0]) if t.size else None
+    return float(t[above[-1] + 1]) if above[-1] + 1 < t.size else None
 
 
 @dataclass(frozen=True)
@@ -27,8 +74,13 @@ class RobotMetrics:
     ``tvf`` (over task 2): ``mean_abs_ex``, ``mean_abs_ey`` [m] (time averages of the robot-frame
     errors (2.23)), ``ex_overshoot``, ``ey_overshoot`` [m] (signed peaks), ``final_error`` [m].
     ``deployment`` (over task 1): ``ipf_log_slope`` [1/s], the least-squares slope of ``ln |H|`` at
-    the robot (the flow (2.22) gives ``-lambda_1`` for the reference particle), and
-    ``error_at_switch`` [m], ``||(e_x, e_y)||`` when task 2 starts.
+    the robot (the flow (2.22) gives ``-lambda_1`` for the reference particle);
+    ``error_before_switch`` [m], ``||(e_x, e_y)||`` against the deployment reference at the last saved time
+    before task 2 (the thesis's "almost nil at t = 4.9 s", Fig. 2.14); ``curve_distance_at_switch`` [m], the
+    robot's distance to the desired curve then (what the reference jumps by when task 2 starts: it sets
+    the first e_x peak of task 2); ``time_to_curve`` [s], the first time from which the robot stays within
+    :data:`ON_CURVE` of the desired curve in force (task 1's fixed curve, then the curve carried by the
+    leader) to the end of the run (None if it does not).
     """
 
     id: int
@@ -54,6 +106,8 @@ def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsTable | None = None
     e = ds["tracking_error"].values  # (T, N+1, 3)
     H = np.abs(ds["ipf"].values)  # (T, N+1)
     kinds = ds["kind"].values
+    distance = distance_to_polygon(ds["pose"].values[:, 1:, :2], ds["curve"].values)  # (T, N)
+    last1 = np.flatnonzero(task1)[-1] if task1.any() else None
     robots = []
     for j in range(1, ds.sizes["agent"]):
         ex, ey = e[:, j, 0], e[:, j, 1]
@@ -66,8 +120,14 @@ def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsTable | None = None
         }
         fit = task1 & (H[:, j] > 0)
         slope = float(np.polyfit(t[fit], np.log(H[fit, j]), 1)[0]) if fit.sum() >= 3 else None
-        at_switch = float(np.hypot(ex[task2][0], ey[task2][0])) if task2.any() else None
-        robots.append(RobotMetrics(j, str(kinds[j]), tvf, {"ipf_log_slope": slope, "error_at_switch": at_switch}))
+        switched = task2.any() and last1 is not None
+        deployment = {
+            "ipf_log_slope": slope,
+            "error_before_switch": float(np.hypot(ex[last1], ey[last1])) if switched else None,
+            "curve_distance_at_switch": float(distance[last1, j - 1]) if switched else None,
+            "time_to_curve": time_to_stay_within(t, distance[:, j - 1], ON_CURVE),
+        }
+        robots.append(RobotMetrics(j, str(kinds[j]), tvf, deployment))
 
     def worst(key: str, group: str) -> float | None:
         values = [abs(getattr(r, group)[key]) for r in robots if getattr(r, group)[key] is not None]
@@ -79,7 +139,11 @@ def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsTable | None = None
         "tvf_mean_abs_ex_max": worst("mean_abs_ex", "tvf"),
         "tvf_mean_abs_ey_max": worst("mean_abs_ey", "tvf"),
         "tvf_final_error_max": worst("final_error", "tvf"),
-        "deployment_error_at_switch_max": worst("error_at_switch", "deployment"),
+        "deployment_error_before_switch_max": worst("error_before_switch", "deployment"),
+        "curve_distance_at_switch_max": worst("curve_distance_at_switch", "deployment"),
+        "time_to_curve_max": None
+        if any(r.deployment["time_to_curve"] is None for r in robots)
+        else worst("time_to_curve", "deployment"),
         "floats_sent_by_leader_step": int(ds.attrs.get("floats_sent_by_leader_step", 0)),
     }
     return run_metrics(trajectory, MissionKind.UAV_UGV, summary, robots)

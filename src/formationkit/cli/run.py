@@ -220,7 +220,9 @@ def _uav_ugv_table(metrics):
         (
             "robot",
             "ln|H| slope [1/s]",
-            "error at switch [m]",
+            "error before switch [m]",
+            "off curve at switch [m]",
+            "time to curve [s]",
             "mean |e_x| [m]",
             "mean |e_y| [m]",
             "e_x peak [m]",
@@ -231,7 +233,9 @@ def _uav_ugv_table(metrics):
         table.add_row(
             str(r.id),
             num(r.deployment["ipf_log_slope"]),
-            num(r.deployment["error_at_switch"]),
+            num(r.deployment["error_before_switch"]),
+            num(r.deployment["curve_distance_at_switch"]),
+            num(r.deployment["time_to_curve"]),
             num(r.tvf["mean_abs_ex"]),
             num(r.tvf["mean_abs_ey"]),
             num(r.tvf["ex_overshoot"]),

@@ -6,7 +6,9 @@
   of the reference flow for comparison;
 * ``tracking_errors.png`` (Fig. 2.14): the robot-frame errors (2.23) ``e_x``, ``e_y``, ``e_theta``;
 * the figures the plants declare: UGV velocities (Fig. 2.15) and torques (Fig. 2.16), the quadrotor's
-  altitude and attitude errors and its thrust and torques (Fig. 2.13).
+  altitude and attitude errors and its thrust and torques (Fig. 2.13).  A declared figure of a signal only
+  the leader records (the quadrotor's altitude and attitude errors: the robots have no attitude) is drawn
+  for the leader, not for the followers (whose lines would all be missing).
 """
 
 from __future__ import annotations
@@ -18,7 +20,20 @@ import xarray as xr
 from matplotlib.figure import Figure
 
 from ..enums import FigureSet
-from .plots import _component_figure, _decimate, _figure, _legend, _lines, _thin, _view, declared_figures, write_figures
+from ..plants.base import declared_signals
+from .plots import (
+    _component_figure,
+    _decimate,
+    _figure,
+    _legend,
+    _lines,
+    _thin,
+    _unit,
+    _values,
+    _view,
+    declared_figures,
+    write_figures,
+)
 
 __all__ = ["plot_uav_ugv", "SUMMARY"]
 
@@ -67,6 +82,34 @@ def _ipf(v) -> Figure:
     return fig
 
 
+def _leader_only(ds: xr.Dataset) -> dict[str, str]:
+    """``{figure stem: signal}`` of the declared figures whose signal has values for the leader only."""
+    out = {}
+    for signal in declared_signals(ds.data_vars):
+        values = ds[signal.name].values
+        if signal.figure is not None and np.isfinite(values[:, 0]).any() and not np.isfinite(values[:, 1:]).any():
+            out[signal.figure.stem] = signal.name
+    return out
+
+
+def _leader_figure(v, name: str, title: str, symbol: str) -> Figure:
+    """One subplot per component of the leader's signal ``name`` (cf. Fig. 2.13: the UAV leader's errors)."""
+    da = v.ds[name]
+    dims = [d for d in da.dims if d not in ("time", "agent")]
+    vals = _values(da, "time", "agent", *dims) if dims else _values(da, "time", "agent")[:, :, None]
+    title = title.split(" (cf.")[0] + " of the quadrotor leader (cf. Fig. 2.13)"
+    fig = _figure(v, title, vals.shape[2], note="")
+    axes = fig.subplots(vals.shape[2], 1, sharex=True, squeeze=False)[:, 0]
+    labels = [str(c) for c in da[dims[0]].values] if dims else [name]
+    for j, ax in enumerate(axes):
+        ax.plot(*_decimate(v.t, vals[:, 0, j]), "k-", lw=1.3, label="leader")
+        ax.set_ylabel(f"${symbol}[{j}]$ [{_unit(v.ds, name, j)}]\n({labels[j]})")
+        ax.axvline(float(v.ds.attrs.get("switch_time", np.nan)), color="0.5", lw=1, ls=":")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
 def plot_uav_ugv(
     ds: xr.Dataset, directory: pathlib.Path | str, which: FigureSet | str = FigureSet.ALL
 ) -> list[pathlib.Path]:
@@ -87,5 +130,11 @@ def plot_uav_ugv(
             ),
         ),
     ]
-    figures += declared_figures(v)
+    leader_only = _leader_only(v.ds)
+    signals = {s.figure.stem: s for s in declared_signals(v.ds.data_vars) if s.figure is not None}
+    for stem, present, make in declared_figures(v):
+        if stem in leader_only:
+            f = signals[stem].figure
+            make = lambda name=leader_only[stem], f=f: _leader_figure(v, name, f.title, f.symbol)  # noqa: E731
+        figures.append((stem, present, make))
     return write_figures(figures, directory, which, SUMMARY)
