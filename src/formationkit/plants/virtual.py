@@ -1,8 +1,12 @@
 """A virtual leader: a reference point that moves exactly along its path (the Robotino experiments, L855-863).
 
 State ``(8, 1)``: ``[x, y, z, psi, x', y', z', psi']`` [m, rad, m/s, rad/s], whose
-derivative is the path's velocity and acceleration, so the state is the path
-itself (to the integrator's accuracy) and the broadcast is exact.
+derivative is the path's velocity and acceleration, so the positions are the path
+itself (to the integrator's accuracy).  The velocity states are not: the point rests at the path's start
+until ``path_start`` and a path may start moving at once (``ch2-robotino-tvf``'s arc starts at 0.1 m/s and
+0.1 rad/s), a jump that integrating the acceleration cannot make, so they stay off by the path's initial
+velocity.  The broadcast therefore takes the velocities from the path (the derivative's position rows),
+which makes it exact.
 """
 
 from __future__ import annotations
@@ -47,8 +51,10 @@ class VirtualLeader:
         out[4:] = a[:, None]
 
     def broadcast(self, X: np.ndarray, dX: np.ndarray) -> np.ndarray:
-        """``[x, y, psi, x', y', psi', x'', y'', psi'']`` (see ``protocols/uav_ugv.LEADER_BROADCAST``)."""
-        return np.array([X[0, 0], X[1, 0], X[3, 0], X[4, 0], X[5, 0], X[7, 0], dX[4, 0], dX[5, 0], dX[7, 0]])
+        """``[x, y, psi, x', y', psi', x'', y'', psi'']`` (see ``protocols/uav_ugv.LEADER_BROADCAST``): the pose
+        from the state, the velocities and accelerations from the path (``dX``, :meth:`derivative_into`; the
+        velocity states miss a jump of the path's velocity at its start, see the module docstring)."""
+        return np.array([X[0, 0], X[1, 0], X[3, 0], dX[0, 0], dX[1, 0], dX[3, 0], dX[4, 0], dX[5, 0], dX[7, 0]])
 
     def records(self, t: float, X: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         return {"position": X[:3]}

@@ -82,6 +82,20 @@ def _ipf(v) -> Figure:
     return fig
 
 
+def _tracking_errors(v) -> Figure:
+    """The robot-frame errors (2.23), one subplot per component, labelled with their own units (m, m, rad)."""
+    fig = _component_figure(
+        v,
+        "tracking_error",
+        "Robot-frame tracking errors $e_x, e_y$ [m], $e_\\theta$ [rad] (2.23) (cf. Fig. 2.14)",
+        "e_j",
+    )
+    units = [u.strip() for u in str(v.ds["tracking_error"].attrs.get("units", "")).split(",")]
+    for ax, label, unit in zip(fig.axes, ("e_x", "e_y", "e_\\theta"), units):
+        ax.set_ylabel(f"${label}$ [{unit}]")
+    return fig
+
+
 def _leader_only(ds: xr.Dataset) -> dict[str, str]:
     """``{figure stem: signal}`` of the declared figures whose signal has values for the leader only."""
     out = {}
@@ -119,16 +133,7 @@ def plot_uav_ugv(
     figures = [
         ("paths", True, lambda: _paths(v)),
         ("ipf", True, lambda: _ipf(v)),
-        (
-            "tracking_errors",
-            True,
-            lambda: _component_figure(
-                v,
-                "tracking_error",
-                "Robot-frame tracking errors $e_x, e_y$ [m], $e_\\theta$ [rad] (2.23) (cf. Fig. 2.14)",
-                "e_j",
-            ),
-        ),
+        ("tracking_errors", True, lambda: _tracking_errors(v)),
     ]
     leader_only = _leader_only(v.ds)
     signals = {s.figure.stem: s for s in declared_signals(v.ds.data_vars) if s.figure is not None}
