@@ -14,16 +14,20 @@ import numpy as np
 import pytest
 import sympy as sp
 import typer
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import fsolve
 from typer.testing import CliRunner
 
 from formationkit.cli.shape import shape_app
 from formationkit.errors import ScenarioError
+from formationkit.shapes.double_points import parametric_acnodes
 from formationkit.shapes.efd import EFD, PlanarEFD3D
 from formationkit.shapes.implicit import (
     AcnodeWarning,
     CriticalPoint,
     PlanarImplicit3D,
+    acnode_search_bound,
     acnodes,
     critical_points,
     extraneous_branches,
@@ -124,10 +128,14 @@ def test_thesis_shape_critical_points_and_its_acnode(thesis):
     }
 
 
-def test_small_box_misses_it():
+def test_a_small_box_of_critical_points_misses_it_but_the_parametric_search_does_not():
+    """The Newton search on grad H = 0 covers a box (``margin`` curve sizes); the curve's parametrization
+    finds the acnode wherever it is (issue 22: ch3-ex2's third acnode, 352.9 m away, was outside the box)."""
     H = implicitize(THESIS)
-    assert acnodes(H, THESIS, margin=1.0) == ()
-    assert len(acnodes(H, THESIS, margin=4.0)) == 1
+    assert not [cp for cp in critical_points(H, THESIS, margin=1.0) if cp.is_extremum and abs(cp.value) < 1e-6]
+    for margin in (1.0, 4.0):
+        (a,) = acnodes(H, THESIS, margin=margin)
+        np.testing.assert_allclose(a.position, ACNODE, atol=1e-6)
 
 
 def real_critical_points_by_resultant(H):
@@ -163,14 +171,16 @@ def test_cross_check_exact_resultant(thesis):
     np.testing.assert_allclose(acnode, ACNODE, atol=1e-8)
 
 
-def real_points_of_complex_parameters(e):
+def real_points_of_complex_parameters(e, b_starts=(0.3, 1.0, 2.0)):
     """Real points reached by complex parameters delta = a + ib, b != 0 (and by their conjugates): double
-    points of the curve that are not on the real trace.  Uses the EFD alone, not H."""
+    points of the curve that are not on the real trace.  Uses the EFD alone, not H (scipy's fsolve on the
+    complex series, independently of formationkit's search)."""
 
     def xy(z):
         k = np.arange(1, e.n_harmonics + 1)
-        c, s = np.cos(np.multiply.outer(z, k)), np.sin(np.multiply.outer(z, k))
-        return e.center[0] + c @ e.A + s @ e.B, e.center[1] + c @ e.C + s @ e.D
+        with np.errstate(all="ignore"):  # fsolve may wander to huge b: those starts fail, quietly
+            c, s = np.cos(np.multiply.outer(z, k)), np.sin(np.multiply.outer(z, k))
+            return e.center[0] + c @ e.A + s @ e.B, e.center[1] + c @ e.C + s @ e.D
 
     def f(ab):  # Im / b: removes the trivial solutions b = 0 (the real curve itself)
         x, y = xy(ab[0] + 1j * ab[1])
@@ -178,7 +188,7 @@ def real_points_of_complex_parameters(e):
 
     points = []
     for a0 in np.linspace(0, 2 * np.pi, 24, endpoint=False):
-        for b0 in (0.3, 1.0, 2.0):
+        for b0 in b_starts:
             ab, _, ier, _ = fsolve(f, [a0, b0], full_output=True)
             if ier == 1 and abs(ab[1]) > 1e-6 and np.max(np.abs(f(ab))) < 1e-9:
                 x, y = xy(ab[0] + 1j * ab[1])
@@ -206,12 +216,15 @@ def test_random_two_harmonic_shapes_match_the_parametrization(seed):
         warnings.simplefilter("ignore")
         H = implicitize(e)
     found = np.array([a.position for a in acnodes(H, e)]).reshape(-1, 2)
-    expected = real_points_of_complex_parameters(e)
-    expected = expected[np.all((expected > lo - 8 * size) & (expected < hi + 8 * size), axis=1)]  # the box
-    for q in expected:
-        assert np.min(np.linalg.norm(found - q, axis=1), initial=np.inf) < 1e-6 * size
-    for q in found:
-        assert np.min(np.linalg.norm(expected - q, axis=1), initial=np.inf) < 1e-6 * size
+    bound = acnode_search_bound(e)
+    b_max = float(np.arccosh(bound.c_max)) if bound.c_max > 1 else 0.1
+    expected = real_points_of_complex_parameters(e, np.linspace(0.1, b_max, 12))
+    expected = expected[np.linalg.norm(expected - e.center, axis=1) <= bound.listed]
+    for q in expected:  # nothing fsolve finds is missed, wherever it is
+        assert np.linalg.norm(q - e.center) <= bound.radius * (1 + 1e-9)
+        assert np.min(np.linalg.norm(found - q, axis=1), initial=np.inf) < 1e-6 * max(size, np.linalg.norm(q))
+    for q in found:  # and every acnode listed is a real point of complex parameters
+        assert np.min(np.linalg.norm(expected - q, axis=1), initial=np.inf) < 1e-6 * max(size, np.linalg.norm(q))
 
 
 def test_cross_check_brute_force_grid(thesis):
@@ -312,3 +325,47 @@ def test_cli_fit_writes_acnodes_and_warns(tmp_path):
     r = CliRunner().invoke(app, ["shape", "show", str(out), "-o", str(png)])
     assert r.exit_code == 0 and png.exists()
     assert "acnode) at [-3.6319, -41.7895]" in " ".join(r.output.split())
+
+
+# ----------------------------------------------------------------- the parametric search and its bound (issue 22)
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=8, max_size=8),
+    st.floats(0.2, 1.0),
+)
+def test_every_real_point_of_complex_parameters_is_found_within_the_proven_bound(c, top):
+    """Property: for a 2-harmonic curve with a non-flat second harmonic, every real point reached by complex
+    parameters (found independently by fsolve from many starts) lies within the proven radius and is listed."""
+    A, B, C, D = (np.array(c[2 * i : 2 * i + 2]) for i in range(4))
+    A[0], D[0] = A[0] + 3.0, D[0] + 3.0
+    # a second harmonic with semi-axes of at least top/4: the bound is proven
+    A[1], B[1], C[1], D[1] = top, 0.25 * top * np.sign(B[1] or 1.0), 0.0, top
+    e = EFD([0.0, 0.0], A, B, C, D)
+    bound = acnode_search_bound(e)
+    assert bound.proven
+    found, _ = parametric_acnodes(e)
+    b_max = float(np.arccosh(bound.c_max)) if bound.c_max > 1 else 0.1
+    expected = real_points_of_complex_parameters(e, np.linspace(0.05, b_max, 10))
+    size = float(np.ptp(e.points(np.linspace(0, 2 * np.pi, 512)), axis=0).max())
+    for q in expected:
+        assert np.linalg.norm(q - e.center) <= bound.radius * (1 + 1e-9) + 1e-9
+        if np.linalg.norm(q - e.center) <= bound.listed:
+            assert np.min(np.linalg.norm(found - q, axis=1), initial=np.inf) < 1e-6 * max(size, np.linalg.norm(q))
+
+
+def test_ch3_ex2_has_three_acnodes_and_all_are_found():
+    """ch3-ex2's in-plane quartic: 16.1 m, 258.3 m and 352.9 m from the curve (the last beyond the former box)."""
+    from formationkit.scenarios.load import load_scenario
+    from formationkit.synthesis.plan import design
+
+    plan = design(load_scenario("ch3-ex2"))
+    found = acnodes(plan.law.H, plan.design.curve)
+    np.testing.assert_allclose([a.distance_to_curve for a in found], [16.14, 258.32, 352.89], atol=0.01)
+    bound = acnode_search_bound(plan.design.curve)
+    assert bound.proven and all(np.linalg.norm(a.position - plan.design.curve.p) <= bound.radius for a in found)
+
+
+def test_a_flat_last_harmonic_has_no_proven_bound():
+    e = EFD([0.0, 0.0], [3.0, 0.5], [0.0, 0.0], [0.0, 0.5], [3.0, 0.0])  # second harmonic: a segment
+    bound = acnode_search_bound(e)
+    assert not bound.proven and "no bound is proven" in bound.describe()

@@ -201,3 +201,74 @@ def test_dynamic_efd_thesis_task2_and_exact_time_derivative():
         DynamicEFD.from_strings(["0", "0"], A=["1"], B=["0"], C=["0"])
     dyn3 = DynamicEFD.from_strings(["0", "0", "t"], A=["1"], B=["0"], C=["0"], D=["cos(t)"], E=["0"], F=["t**2"])
     np.testing.assert_allclose(dyn3.velocity(np.array([np.pi / 2]), 2.0), [[0, -np.sin(2.0), 1 + 4.0]], atol=1e-12)
+
+
+# ------------------------------------------------------------------ the geometric fit (issue 22)
+THESIS_ACNODE = np.array([-3.6319, -41.7895])
+
+
+def _spacings(e, m=200, seed=3):
+    """``m`` points of ``e``: equal steps of delta, equal steps of arc length, random parameters."""
+    dense = np.linspace(0, 2 * np.pi, 40_001)
+    Q = e.points(dense)
+    s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))))
+    rng = np.random.default_rng(seed)
+    return {
+        "delta": e.points(2 * np.pi * np.arange(m) / m),
+        "arc length": e.points(np.interp(np.linspace(0, s[-1], m, endpoint=False), s, dense)),
+        "random": e.points(np.sort(rng.uniform(0, 2 * np.pi, m))),
+    }
+
+
+def _same_curve(a, b, tol):
+    """Every point of ``a`` within ``tol`` of the curve ``b`` and back (the curves, not their parametrizations)."""
+    grid = 2 * np.pi * np.arange(2000) / 2000
+    return (
+        max(
+            b.reconstruction_errors(a.points(grid), "geometric").max(),
+            a.reconstruction_errors(b.points(grid), "geometric").max(),
+        )
+        <= tol
+    )
+
+
+@pytest.mark.parametrize("spacing", ["delta", "arc length", "random"])
+def test_geometric_fit_reproduces_the_thesis_curve_and_its_acnode_however_spaced(spacing):
+    """(2.1) fitted to 200 points of the thesis's chapter-2 curve: the geometric fit is that curve to 1e-9 m
+    and its implicit polynomial has the thesis shape's acnode to 1e-3 m, whatever the points' spacing."""
+    from formationkit.shapes.implicit import acnodes, implicitize
+
+    P = _spacings(THESIS)[spacing]
+    fit = EFD.fit(P, 2, "geometric")
+    assert fit.reconstruction_error < 1e-9
+    assert _same_curve(fit, THESIS, 1e-8)
+    (a,) = acnodes(implicitize(fit), fit)
+    np.testing.assert_allclose(a.position, THESIS_ACNODE, atol=1e-3)
+
+
+def test_uniform_and_arclength_fit_other_parametrizations_and_say_so():
+    """uniform (2.2) is exact only on points at equal steps of delta; arclength (Kuhl-Giardina) fits the
+    arc-length parametrization, another curve with 2 harmonics: its reconstruction error says it (0.74 m)."""
+    from formationkit.shapes.implicit import acnodes, implicitize
+
+    pts = _spacings(THESIS)
+    uniform = EFD.fit(pts["delta"], 2, "uniform")
+    assert uniform.reconstruction_error < 1e-12
+    (a,) = acnodes(implicitize(uniform), uniform)
+    np.testing.assert_allclose(a.position, THESIS_ACNODE, atol=1e-3)
+    for spacing in ("arc length", "random"):
+        assert EFD.fit(pts[spacing], 2, "uniform").reconstruction_error > 0.5
+    for P in pts.values():
+        assert EFD.fit(P, 2, "arclength").reconstruction_error > 0.5
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(1, 3), st.integers(0, 2**31 - 1))
+def test_geometric_fit_of_points_on_a_curve_is_that_curve(n, seed):
+    """Property: random parameters on a random (simple, smooth) EFD curve, fitted with its own number of
+    harmonics: the geometric fit reproduces the points to 1e-6 of the curve's size."""
+    rng = np.random.default_rng(seed)
+    e = random_efd(rng, n)
+    P = e.points(np.sort(rng.uniform(0, 2 * np.pi, 40 * e.n_harmonics + 20)))
+    size = float(np.ptp(P, axis=0).max())
+    assert EFD.fit(P, e.n_harmonics, "geometric").reconstruction_error <= 1e-6 * size

@@ -63,7 +63,7 @@ def test_fit_npy_arclength_and_show(tmp_path, thesis_csv):
     f = tmp_path / "c.npy"
     np.save(f, P[::-1])  # clockwise: normalized to counter-clockwise
     out = tmp_path / "s.json"
-    assert invoke("shape", "fit", f, "--harmonics", 4, "-o", out).exit_code == 0
+    assert invoke("shape", "fit", f, "--harmonics", 4, "--method", "arclength", "-o", out).exit_code == 0
     e = EFD.from_dict(json.loads(out.read_text())["efd"])
     assert e.method.value == "arclength" and e.is_counter_clockwise
     png = tmp_path / "fig" / "s.png"
@@ -200,3 +200,51 @@ def test_show_draws_3d_points_in_the_shapes_plane(tmp_path, monkeypatch):
     curve = drawn["efd"].points(np.linspace(0, 2 * np.pi, 4000, endpoint=False))
     gap = np.linalg.norm(drawn["P"][:, None, :] - curve[None, :, :], axis=2).min(axis=1)
     assert gap.max() < 1e-2 * np.ptp(curve, axis=0).max()
+
+
+# ------------------------------------------------------------------ issue 22: the default fit; issue 26: bounds
+def test_the_default_fit_reproduces_the_thesis_curve_and_its_acnode(tmp_path):
+    """200 points of the thesis's chapter-2 curve, default options: the curve itself (not 0.743 m off, as
+    the former default arclength fit), its acnode at (-3.632, -41.790), and the search's proven bound."""
+    f = tmp_path / "thesis.csv"
+    np.savetxt(f, THESIS.points(2 * np.pi * np.arange(200) / 200), delimiter=",")
+    out = tmp_path / "s.json"
+    r = invoke("shape", "fit", f, "-o", out)
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert doc["efd"]["method"] == "geometric" and doc["efd"]["reconstruction_error"] < 1e-9
+    assert doc["implicit"]["degree"] == 4
+    (a,) = doc["implicit"]["acnodes"]
+    np.testing.assert_allclose(a["position"], [-3.632, -41.790], atol=1e-3)
+    search = doc["implicit"]["acnode_search"]
+    assert search["complete"] is True and np.hypot(*(np.array(a["position"]) - [10, 20])) <= search["radius"]
+    assert "reconstruction error" in r.output and "search complete" in r.output
+
+
+def test_a_fit_far_from_its_contour_is_reported(tmp_path):
+    f = tmp_path / "thesis.csv"
+    np.savetxt(f, THESIS.points(2 * np.pi * np.arange(200) / 200), delimiter=",")
+    r = invoke("shape", "fit", f, "-n", 2, "--method", "arclength", "-o", tmp_path / "s.json")
+    assert r.exit_code == 0, r.output
+    assert "0.743 m off the contour" in r.output and "those of the fitted curve" in r.output
+
+
+def test_bounded_work_is_refused_with_its_bound(tmp_path):
+    """Issue 26: --harmonics 50 used to hang (degree 100), a 1e6-point contour to grow to 24 GB."""
+    from formationkit.cli.shape import MAX_CONTOUR_POINTS, MAX_HARMONICS
+
+    f = tmp_path / "thesis.csv"
+    np.savetxt(f, THESIS.points(2 * np.pi * np.arange(200) / 200), delimiter=",")
+    r = invoke("shape", "fit", f, "-n", 50, "-o", tmp_path / "s.json")
+    assert r.exit_code == 2 and f"at most {MAX_HARMONICS} harmonics" in r.output and "degree 100" in r.output
+    big = tmp_path / "big.csv"
+    m = MAX_CONTOUR_POINTS + 1
+    np.savetxt(big, THESIS.points(2 * np.pi * np.arange(m) / m), delimiter=",")
+    r = invoke("shape", "fit", big, "-n", 2, "-o", tmp_path / "s.json")
+    assert r.exit_code == 2 and f"at most {MAX_CONTOUR_POINTS}" in r.output and "--resample" in r.output
+    r = invoke("shape", "fit", big, "-n", 2, "--resample", m, "-o", tmp_path / "s.json")
+    assert r.exit_code == 2 and "--resample" in r.output
+    assert not (tmp_path / "s.json").exists()
+    r = invoke("shape", "fit", big, "-n", 2, "--resample", 400, "-o", tmp_path / "s.json")
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "s.json").read_text())["efd"]["reconstruction_error"] < 1e-3

@@ -4,9 +4,27 @@
 descriptors (2.1)/(3.1) and implicitizes them (2.5), and writes ``shape.json``::
 
     {"efd": {"center": [a0, c0], "A": [...], "B": [...], "C": [...], "D": [...],
-             "method": "arclength", "n_harmonics": 4, "reconstruction_error": 0.01},
+             "method": "geometric", "n_harmonics": 4, "reconstruction_error": 0.01},
      "implicit": {"degree": 8, "terms": [{"i": 0, "j": 0, "coefficient": ...}, ...],
-                  "acnodes": [{"position": [x, y], "distance_to_curve": d}, ...]}}
+                  "acnodes": [{"position": [x, y], "distance_to_curve": d}, ...],
+                  "acnode_search": {"complete": true, "radius": R}}}
+
+The default method, ``geometric``, fits the curve nearest to the points (coefficients and every point's
+parameter, :class:`~formationkit.shapes.efd.FitMethod`): it reproduces points of an EFD curve however they are
+spaced (the thesis's chapter-2 curve, on 200 points: to 1e-14 m, with its acnode at (-3.632, -41.790)), where
+``uniform`` (2.2) needs points at equal steps of the parameter and ``arclength`` (Kuhl-Giardina) fits another
+parametrization of the curve (0.743 m off on the same points with 2 harmonics).  The reconstruction error (the
+largest distance from a point to the fitted curve) is printed every time, with a warning when it exceeds
+1 % of the contour's size: the implicit polynomial and its acnodes are then those of the fitted curve.
+The acnodes are found from the fitted curve's parametrization wherever they are, with a proven radius
+beyond which there is none (``acnode_search``, :mod:`formationkit.shapes.double_points`), and from the
+critical points of ``H`` near the curve; they do not depend on the method beyond the curve it fits.
+
+Bounded work: a contour of more than :data:`MAX_CONTOUR_POINTS` points is refused (its self-intersection
+check grows with the square of the points) unless ``--resample`` brings it down to at most that many
+first; more than :data:`MAX_HARMONICS` harmonics are refused (the implicit polynomial of ``n_h`` harmonics
+has degree ``2 n_h`` and ``(2 n_h + 1)(2 n_h + 2) / 2`` coefficients, found by an SVD of six times as many
+curve points: degree 100 would take minutes and gigabytes).
 
 (3-D contours: ``center`` has three entries, ``E`` and ``F`` are added, the
 terms carry ``k`` for ``z^k`` and acnode positions have three entries: the
@@ -40,8 +58,19 @@ __all__ = ["shape_app"]
 class Method(str, enum.Enum):
     """The choices of :class:`formationkit.shapes.efd.FitMethod`, here so that the start does not import SymPy."""
 
+    GEOMETRIC = "geometric"
     UNIFORM = "uniform"
     ARCLENGTH = "arclength"
+
+
+MAX_CONTOUR_POINTS = 10_000
+"""Most contour points ``shape fit`` takes (after ``--resample``)."""
+
+MAX_HARMONICS = 10
+"""Most harmonics ``shape fit`` implicitizes (degree 20, 231 coefficients)."""
+
+RECONSTRUCTION_WARNING = 0.01
+"""Reconstruction error, relative to the contour's size, above which ``shape fit`` warns."""
 
 
 shape_app = typer.Typer(
@@ -70,14 +99,46 @@ def _implicit_with_warnings(make, curve, lift=None):
     return H, found
 
 
+def _check_bounds(n_points: int, harmonics: int, resample: int | None, contour: Path) -> None:
+    """Refuse work beyond :data:`MAX_CONTOUR_POINTS` and :data:`MAX_HARMONICS`, naming the bound and why."""
+    if harmonics > MAX_HARMONICS:
+        d = 2 * harmonics
+        fail(
+            FormationError(
+                f"--harmonics = {harmonics}: shape fit implicitizes at most {MAX_HARMONICS} harmonics (degree "
+                f"{2 * MAX_HARMONICS}); {harmonics} harmonics give an implicit polynomial of degree {d} with "
+                f"{(d + 1) * (d + 2) // 2} coefficients, found by an SVD of {6 * (d + 1) * (d + 2) // 2} curve points "
+                "(minutes and gigabytes); use fewer harmonics"
+            )
+        )
+    if resample is not None and resample > MAX_CONTOUR_POINTS:
+        fail(
+            FormationError(
+                f"--resample = {resample}: shape fit takes at most {MAX_CONTOUR_POINTS} points (the contour's "
+                "self-intersection check grows with the square of the points); resample to fewer"
+            )
+        )
+    if n_points > MAX_CONTOUR_POINTS and resample is None:
+        fail(
+            FormationError(
+                f"{contour}: {n_points} points: shape fit takes at most {MAX_CONTOUR_POINTS} (the contour's "
+                f"self-intersection check grows with the square of the points); pass --resample N with "
+                f"N <= {MAX_CONTOUR_POINTS} (e.g. --resample 2000) to fit N points equally spaced along it"
+            )
+        )
+
+
 @shape_app.command("fit")
 def fit_command(
     contour: Annotated[Path, typer.Argument(help="contour file: .csv (x,y[,z] per line), .npy or .svg")],
     harmonics: Annotated[int, typer.Option("--harmonics", "-n", help="number of harmonics n_h")] = 4,
     method: Annotated[
         Method,
-        typer.Option(help="uniform: points equally spaced in delta, (2.2) with its factor 2; arclength: Kuhl-Giardina"),
-    ] = Method.ARCLENGTH,
+        typer.Option(
+            help="geometric: the curve nearest to the points (any spacing); uniform: points equally spaced in "
+            "delta, (2.2) with its factor 2; arclength: Kuhl-Giardina"
+        ),
+    ] = Method.GEOMETRIC,
     output: Annotated[str, typer.Option("--output", "-o", help="shape.json to write")] = "shape.json",
     resample: Annotated[
         int | None,
@@ -107,11 +168,14 @@ def fit_command(
     from ..io.atomic import write_text
     from ..io.contour import read_contour, resample_closed, validate_contour
     from ..shapes.efd import EFD, FitMethod, PlanarEFD3D, choose_n_harmonics
-    from ..shapes.implicit import PlanarImplicit3D, implicitize
+    from ..shapes.implicit import PlanarImplicit3D, acnode_search_bound, implicitize
 
     method = FitMethod(method.value)
     try:
         P = read_contour(contour, samples=samples)
+        _check_bounds(P.shape[0], harmonics, resample, contour)
+        if resample is not None and P.shape[0] > MAX_CONTOUR_POINTS:
+            P = resample_closed(P, resample, source=str(contour))  # first, so that the checks stay bounded
         P = validate_contour(P, source=str(contour), n_harmonics=1 if max_error is not None else harmonics)
         if resample is not None:
             P = resample_closed(P, resample)
@@ -120,7 +184,7 @@ def fit_command(
         with Busy(f"fitting {contour} and implicitizing{degree}"):
             if P.shape[1] == 2:
                 if max_error is not None:
-                    efd = choose_n_harmonics(P, max_error, method)
+                    efd = choose_n_harmonics(P, max_error, method, n_max=min(MAX_HARMONICS, (P.shape[0] - 1) // 2))
                 else:
                     efd = EFD.fit(P, harmonics, method)
                 H, found = _implicit_with_warnings(lambda: implicitize(efd), efd)
@@ -129,15 +193,25 @@ def fit_command(
                 planar = PlanarEFD3D.fit(P, harmonics, method)
                 H, found = _implicit_with_warnings(lambda: PlanarImplicit3D.of(planar), planar)
                 doc = {"efd": planar.to_efd3d().to_dict(), "implicit": H.to_dict()}
+        bound = acnode_search_bound(efd if P.shape[1] == 2 else planar)
         doc["implicit"]["acnodes"] = [cp.to_dict() for cp in found]
+        doc["implicit"]["acnode_search"] = {"complete": bound.proven, "radius": bound.radius}
+        size = float((P.max(axis=0) - P.min(axis=0)).max())
+        error = doc["efd"]["reconstruction_error"]
+        if error is not None and error > RECONSTRUCTION_WARNING * size:
+            warn(
+                f"the fit is {error:.3g} m off the contour ({100 * error / size:.2g} % of its size {size:.3g}): the "
+                "implicit polynomial and its acnodes are those of the fitted curve; use more harmonics or "
+                + ("--method geometric" if method.value != "geometric" else "check the contour")
+            )
         write_text(target, json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
     except IsADirectoryError:
         fail(InputFileError(f"{contour} is a directory; expected a contour file (.csv, .npy or .svg)"))
     e = doc["efd"]
     typer.echo(
         f"wrote {target}: {e['n_harmonics']} harmonics ({e['method']}), reconstruction error "
-        f"{e['reconstruction_error']:.3g}, implicit degree {doc['implicit']['degree']}, "
-        f"{len(found)} acnode(s)"
+        f"{e['reconstruction_error']:.3g} m, implicit degree {doc['implicit']['degree']}, "
+        f"{len(found)} acnode(s) (search {bound.describe()})"
     )
 
 

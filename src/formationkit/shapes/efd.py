@@ -43,6 +43,18 @@ Fitting (:class:`FitMethod`)
     ``pyefd.elliptic_fourier_descriptors`` computes (implemented here
     independently; ``pyefd`` is only a test cross-check).  Unevenly spaced
     points are fine.
+``GEOMETRIC`` (the default of ``formationkit shape fit``)
+    The curve (2.1) nearest to the points: least squares over the coefficients *and* every point's
+    parameter ``delta_p`` (orthogonal distance regression), by alternating the linear least-squares fit of
+    the coefficients for fixed parameters with the projection of every point onto the curve (Gauss-Newton
+    on ``(r(delta) - p) . r'(delta) = 0``), started from the uniform and from the arc-length parameters
+    (the better result is kept).  Neither of the two above is (2.1)'s parametrization in general: a curve
+    sampled at equal steps of ``delta`` is reproduced by ``UNIFORM`` only, and the truncated Fourier series
+    of the arc-length parametrization (``ARCLENGTH``) is another curve (on 200 points of the thesis's
+    chapter-2 curve, 2 harmonics: 0.743 m off, without its acnode), while points of an ``n_h``-harmonic
+    curve, evenly spaced or not, are reproduced by ``GEOMETRIC`` (to rounding when the uniform start
+    fits them, else to the tolerance of the iteration).  Its ``reconstruction_error`` is the largest
+    distance from a point to the fitted curve.
 
 Errors raise :class:`formationkit.errors.ScenarioError`.
 """
@@ -66,6 +78,8 @@ __all__ = [
     "PlanarEFD3D",
     "DynamicEFD",
     "parameter_values",
+    "project_parameters",
+    "nearest_parameters",
     "choose_n_harmonics",
 ]
 
@@ -77,6 +91,7 @@ class FitMethod(str, enum.Enum):
 
     UNIFORM = "uniform"
     ARCLENGTH = "arclength"
+    GEOMETRIC = "geometric"
 
 
 def _vector(value, name: str, n: int | None = None) -> np.ndarray:
@@ -163,8 +178,157 @@ def _fit_arclength(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return center, cos_c, sin_c
 
 
+#: Iterations of :func:`_fit_geometric` (each one linear least squares and a projection of every point).
+GEOMETRIC_ITERATIONS = 200
+
+
+def _harmonics_matrix(delta: np.ndarray, n: int) -> np.ndarray:
+    """``[1, cos(k delta), sin(k delta)]`` for k = 1..n, ``(M, 2 n + 1)``: the linear model (2.1) in its coefficients."""
+    kd = delta[:, None] * np.arange(1, n + 1)
+    return np.hstack([np.ones((delta.size, 1)), np.cos(kd), np.sin(kd)])
+
+
+def _least_squares(P: np.ndarray, delta: np.ndarray, n: int):
+    """Centre ``(d,)``, cos ``(n, d)``, sin ``(n, d)`` of the series (2.1) closest to ``P`` at the parameters ``delta``."""
+    coef, *_ = np.linalg.lstsq(_harmonics_matrix(delta, n), P, rcond=None)
+    return coef[0], coef[1 : n + 1], coef[n + 1 :]
+
+
+def project_parameters(center, cos_c, sin_c, P: np.ndarray, delta: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """Each point's parameter on the series moved to its (locally) nearest curve point.
+
+    Gauss-Newton on ``f(delta) = (r(delta) - p) . r'(delta) = 0`` from ``delta``, each step capped at 0.25 rad
+    and halved (up to 4 times) until the point's distance does not grow.
+
+    Parameters
+    ----------
+    center, cos_c, sin_c : arrays
+        The series (2.1): ``(d,)``, ``(n, d)``, ``(n, d)``.
+    P : (M, d) array
+        The points.
+    delta : (M,) array
+        Their current parameters.
+    iterations : int
+        Gauss-Newton steps.
+    """
+    delta = np.array(delta, dtype=float)
+    dist = ((_series(center, cos_c, sin_c, delta, 0) - P) ** 2).sum(axis=1)
+    for _ in range(int(iterations)):
+        r = _series(center, cos_c, sin_c, delta, 0) - P
+        d1 = _series(center, cos_c, sin_c, delta, 1)
+        speed2 = np.maximum((d1**2).sum(axis=1), np.finfo(float).tiny)
+        step = np.clip((r * d1).sum(axis=1) / speed2, -0.25, 0.25)
+        todo = np.ones(delta.size, dtype=bool)
+        for _ in range(5):
+            trial = delta - step
+            d_trial = ((_series(center, cos_c, sin_c, trial, 0) - P) ** 2).sum(axis=1)
+            better = todo & (d_trial <= dist)
+            delta[better], dist[better] = trial[better], d_trial[better]
+            todo &= ~better
+            if not todo.any():
+                break
+            step = 0.5 * step
+    return delta
+
+
+def _gauss_newton_step(P: np.ndarray, delta: np.ndarray, coef: np.ndarray, n: int, damping: float):
+    """One damped Gauss-Newton step of the orthogonal distance fit: ``(coef + dc, delta + d_delta)``.
+
+    Every point's parameter is eliminated (its block of the normal equations is the scalar ``|r'|^2``), so
+    the coefficient step solves the least squares of the residuals projected off the curve's tangent,
+    ``N_p (r_p + G_p dc)`` with ``N_p = I - t_p t_p^T / |t_p|^2``, and the parameter steps follow from it.
+    """
+    M, d = P.shape
+    K = 2 * n + 1
+    G = _harmonics_matrix(delta, n)  # (M, K)
+    r = G @ coef - P
+    t = _series(coef[0], coef[1 : n + 1], coef[n + 1 :], delta, 1)
+    t2 = np.maximum((t**2).sum(axis=1), np.finfo(float).tiny)
+    N = np.eye(d)[None] - t[:, :, None] * t[:, None, :] / t2[:, None, None]  # (M, d, d)
+    A = (N[:, :, :, None] * G[:, None, None, :]).transpose(0, 1, 3, 2).reshape(M * d, K * d)  # column (k, j)
+    b = -np.einsum("pij,pj->pi", N, r).reshape(M * d)
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    A = np.vstack([A / scale, np.sqrt(damping) * np.eye(K * d)])
+    step, *_ = np.linalg.lstsq(A, np.concatenate([b, np.zeros(K * d)]), rcond=None)
+    dc = (step / scale).reshape(K, d)
+    d_delta = -((r + G @ dc) * t).sum(axis=1) / t2
+    return coef + dc, delta + np.clip(d_delta, -0.25, 0.25)
+
+
+def _cost(P: np.ndarray, delta: np.ndarray, coef: np.ndarray, n: int) -> float:
+    return float(((_harmonics_matrix(delta, n) @ coef - P) ** 2).sum())
+
+
+def _fit_geometric(P: np.ndarray, n: int):
+    """The series nearest to ``P`` over coefficients and parameters (see :class:`FitMethod`); returns
+    ``(center, cos, sin, max distance)``, the better of the uniform and the arc-length starts.
+
+    Levenberg-Marquardt on the coefficients and every point's parameter (:func:`_gauss_newton_step`),
+    each accepted step followed by a projection of the points (:func:`project_parameters`), until the
+    cost stops decreasing (relative 1e-12) or the points are reproduced to rounding.
+    """
+    size = float(np.ptp(P, axis=0).max())
+    floor = (1e-13 * size) ** 2 * P.shape[0]
+    best = None
+    for start in (FitMethod.UNIFORM, FitMethod.ARCLENGTH):
+        delta = parameter_values(P, start)
+        coef = np.vstack(_least_squares(P, delta, n))
+        cost = _cost(P, delta, coef, n)
+        damping = 1e-6
+        for _ in range(GEOMETRIC_ITERATIONS):
+            if cost <= floor:
+                break
+            coef_t, delta_t = _gauss_newton_step(P, delta, coef, n, damping)
+            delta_t = project_parameters(coef_t[0], coef_t[1 : n + 1], coef_t[n + 1 :], P, delta_t, iterations=2)
+            cost_t = _cost(P, delta_t, coef_t, n)
+            if cost_t < cost:
+                converged = cost - cost_t <= 1e-12 * cost
+                coef, delta, cost = coef_t, delta_t, cost_t
+                damping = max(damping / 10.0, 1e-12)
+                if converged:
+                    break
+            else:
+                damping *= 10.0
+                if damping > 1e6:
+                    break
+        fit = (coef[0], coef[1 : n + 1], coef[n + 1 :])
+        error = float(np.sqrt(((_series(*fit, delta, 0) - P) ** 2).sum(axis=1)).max())
+        if best is None or error < best[3]:
+            best = (*fit, error)
+        if error <= 1e-12 * size:
+            break  # the uniform start reproduced the points
+    return best
+
+
+def nearest_parameters(center, cos_c, sin_c, P: np.ndarray, samples: int | None = None) -> np.ndarray:
+    """Each point's parameter at its nearest curve point: the nearest of ``samples`` equally spaced curve
+    points (in chunks of points, so memory stays bounded), refined by :func:`project_parameters`.
+
+    Parameters
+    ----------
+    center, cos_c, sin_c : arrays
+        The series (2.1).
+    P : (M, d) array
+    samples : int, optional
+        Curve points searched (default ``max(256, 128 n)``).
+    """
+    n = cos_c.shape[0]
+    m = int(samples) if samples is not None else max(256, 128 * n)
+    grid = TWO_PI * np.arange(m) / m
+    C = _series(center, cos_c, sin_c, grid, 0)
+    delta = np.empty(P.shape[0])
+    chunk = max(1, 2**22 // m)
+    for i in range(0, P.shape[0], chunk):
+        d2 = ((P[i : i + chunk, None, :] - C[None, :, :]) ** 2).sum(axis=2)
+        delta[i : i + chunk] = grid[np.argmin(d2, axis=1)]
+    return project_parameters(center, cos_c, sin_c, P, delta)
+
+
 def _fit(P: np.ndarray, n: int, method: FitMethod):
     method = FitMethod(method)
+    if method is FitMethod.GEOMETRIC:
+        return _fit_geometric(P, n)[:3]
     return _fit_uniform(P, n) if method is FitMethod.UNIFORM else _fit_arclength(P, n)
 
 
@@ -345,7 +509,7 @@ class EFD:
             Needs ``M >= 2 n_harmonics + 1``.
         method : FitMethod or {"uniform", "arclength"}
             See the module docstring: ``uniform`` is (2.2) with its factor 2
-            restored, ``arclength`` is Kuhl-Giardina.
+            restored, ``arclength`` is Kuhl-Giardina, ``geometric`` the curve nearest to the points.
         counter_clockwise : bool
             Reverse a clockwise result (``B, D -> -B, -D``) so that the curve runs counter-clockwise.
         normalize_start : bool
@@ -387,6 +551,9 @@ class EFD:
         """
         P = np.asarray(points, dtype=float)
         method = FitMethod(method or self.method or FitMethod.ARCLENGTH)
+        if method is FitMethod.GEOMETRIC:
+            cc, sc = self.cos_coefficients, self.sin_coefficients
+            return np.linalg.norm(self.points(nearest_parameters(self.center, cc, sc, P)) - P, axis=1)
         return np.linalg.norm(self.points(parameter_values(P, method)) - P, axis=1)
 
     # --------------------------------------------------------------- implicit

@@ -104,6 +104,7 @@ import numpy as np
 from numpy.polynomial import chebyshev as npcheb
 
 from ..errors import ScenarioError
+from .double_points import acnode_bound, parametric_acnodes
 from .efd import EFD
 
 __all__ = [
@@ -117,6 +118,7 @@ __all__ = [
     "AcnodeWarning",
     "critical_points",
     "acnodes",
+    "acnode_search_bound",
     "warn_acnodes",
 ]
 
@@ -905,7 +907,11 @@ def _planar_parts(H, efd):
         raise ScenarioError(f"critical points need an ImplicitPolynomial or PlanarImplicit3D, got {type(H).__name__}")
     if not isinstance(efd, EFD):
         raise ScenarioError(f"critical points of a 2-D implicit polynomial need its 2-D EFD, got {type(efd).__name__}")
-    return H, efd, (lambda uv: uv)
+    return H, efd, _identity
+
+
+def _identity(uv):
+    return uv
 
 
 def critical_points(
@@ -1103,7 +1109,7 @@ def acnodes(
         Sorted by distance to the curve.  Empty for a circle or an ellipse (the only critical point
         is the centre, where ``H < 0``).
     """
-    _H2, curve, _ = _planar_parts(H, efd)
+    H2, curve, lift = _planar_parts(H, efd)
     if points is None:
         points = critical_points(H, efd, **search)
     m = max(2000, 1000 * curve.n_harmonics)
@@ -1116,7 +1122,33 @@ def acnodes(
         lam = float(np.abs(cp.hessian_eigenvalues).min())
         if math.sqrt(2.0 * abs(cp.value) / lam) <= radius_tol * size:
             found.append(cp)
-    return tuple(found)
+    # the curve's own acnodes, from its parametrization, wherever they are (the box above is finite)
+    extra, _ = parametric_acnodes(curve)
+    if extra.shape[0]:
+        dist = _curve_distance(curve, extra)
+        known = [cp.position for cp in found]
+        for p, d in zip(extra, dist):
+            world = lift(p)
+            if d <= on_curve_tol * size or any(np.linalg.norm(world - q) <= 1e-6 * max(size, d) for q in known):
+                continue
+            z = (p - H2.center) / H2.scale
+            with np.errstate(all="ignore"):  # far away the scaled basis may overflow: H is then not evaluated
+                Hv, G, K, _ = H2._scaled_derivatives(z[None, 0], z[None, 1])
+                eig = np.linalg.eigvalsh(np.nan_to_num(K[0])) / H2.scale**2
+            kind = _classify(eig, 1e-9) if np.all(np.isfinite(K[0])) else "minimum"  # isolated: an extremum
+            found.append(CriticalPoint(world, Hv[0], np.linalg.norm(G[0]) / H2.scale, eig, d, kind))
+    return tuple(sorted(found, key=lambda cp: cp.distance_to_curve))
+
+
+def acnode_search_bound(efd):
+    """How far :func:`acnodes` finds the curve's acnodes (:class:`~formationkit.shapes.double_points.AcnodeBound`).
+
+    Parameters
+    ----------
+    efd : EFD or PlanarEFD3D
+        The curve (a planar 3-D one is searched in its plane; the radius is the same in space).
+    """
+    return acnode_bound(efd if isinstance(efd, EFD) else efd.efd)
 
 
 def warn_acnodes(found: Sequence[CriticalPoint], *, stacklevel: int = 2) -> None:
