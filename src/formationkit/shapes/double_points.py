@@ -181,7 +181,7 @@ def _point(efd: EFD, a: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 def parametric_acnodes(
-    efd: EFD, *, starts_a: int | None = None, starts_b: int = 24, max_iter: int = 80, tol: float = 1e-11
+    efd: EFD, *, starts_a: int | None = None, starts_b: int = 16, max_iter: int = 80, tol: float = 1e-11
 ) -> tuple[np.ndarray, AcnodeBound]:
     """The real points ``r(a +- i b)``, ``b > 0``, of the curve: its acnodes (module docstring).
 

@@ -135,6 +135,8 @@ def parameter_values(points, method: FitMethod) -> np.ndarray:
     """
     P = np.asarray(points, dtype=float)
     M = P.shape[0]
+    if FitMethod(method) is FitMethod.GEOMETRIC:
+        raise ScenarioError("parameter_values: the geometric fit's parameters come with the fit (nearest_parameters)")
     if FitMethod(method) is FitMethod.UNIFORM:
         return TWO_PI * np.arange(M) / M
     seg = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
@@ -679,7 +681,7 @@ class EFD3D:
 
     @classmethod
     def fit(cls, points, n_harmonics: int, method: FitMethod | str = FitMethod.ARCLENGTH) -> EFD3D:
-        """The extended (2.2) (``uniform``, factor 2 restored) or Kuhl-Giardina fit of 3-D points."""
+        """The extended (2.2) (``uniform``, factor 2 restored), Kuhl-Giardina or geometric fit of 3-D points."""
         try:
             method = FitMethod(method)
         except ValueError:
@@ -687,7 +689,11 @@ class EFD3D:
         P = _check_points(points, 3, n_harmonics)
         center, cc, sc = _fit(P, int(n_harmonics), method)
         efd = cls(center, cc[:, 0], sc[:, 0], cc[:, 1], sc[:, 1], cc[:, 2], sc[:, 2], method=method)
-        err = np.linalg.norm(efd.points(parameter_values(P, method)) - P, axis=1).max()
+        if method is FitMethod.GEOMETRIC:
+            delta = nearest_parameters(efd.center, efd.cos_coefficients, efd.sin_coefficients, P)
+        else:
+            delta = parameter_values(P, method)
+        err = np.linalg.norm(efd.points(delta) - P, axis=1).max()
         return cls(efd.center, efd.A, efd.B, efd.C, efd.D, efd.E, efd.F, method=method, reconstruction_error=float(err))
 
     def to_dict(self) -> dict:
