@@ -58,9 +58,9 @@ __all__ = ["shape_app"]
 class Method(str, enum.Enum):
     """The choices of :class:`formationkit.shapes.efd.FitMethod`, here so that the start does not import SymPy."""
 
-    GEOMETRIC = "geometric"
     UNIFORM = "uniform"
     ARCLENGTH = "arclength"
+    GEOMETRIC = "geometric"
 
 
 MAX_CONTOUR_POINTS = 10_000
