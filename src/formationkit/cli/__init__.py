@@ -28,6 +28,7 @@ import typer
 from .bench import bench
 from .common import FormationGroup, set_debug
 from .compare import compare_runs_command
+from .reproduce import reproduce
 from .run import animate, check, list_command, run
 from .shape import shape_app
 from .studies import compare_protocols, delay_margin, study_app
@@ -75,6 +76,7 @@ app.command("compare")(compare_runs_command)
 app.command()(animate)
 app.add_typer(shape_app, name="shape")
 app.command()(sweep)
+app.command()(reproduce)
 app.add_typer(study_app, name="study")
 app.command()(view)
 app.command()(report)
