@@ -195,9 +195,9 @@ class ClaimsFile(_Strict):
         twice = sorted({n for n in numbers if numbers.count(n) > 1})
         if twice:
             raise ValueError(f"figure numbers must be unique: {twice} appear more than once")
-        unknown = sorted({c.figure for c in self.claims if c.figure is not None} - set(numbers))
+        unknown = [f"{c.id} (figure {c.figure!r})" for c in self.claims if c.figure not in (None, *numbers)]
         if unknown:
-            raise ValueError(f"claims name figures that [[figures]] does not list: {unknown}")
+            raise ValueError(f"claims name figures that [[figures]] does not list: {', '.join(unknown)}")
         return self
 
     def figure(self, number: str | None) -> FigureRef | None:
@@ -224,7 +224,8 @@ def _format(source: str, err: ValidationError, data: dict) -> str:
             name = entry.get("id") or entry.get("number")
             if name is not None:
                 where = f"{loc[0]}[{name!r}]" + "".join(f".{p}" for p in loc[2:])
-        lines.append(f"  {where}: {e['msg'].removeprefix('Value error, ')}")
+        message = e["msg"].removeprefix("Value error, ")
+        lines.append(f"  {where}: {message}" if where else f"  {message}")
     return f"{source}: invalid claims file\n" + "\n".join(lines)
 
 
