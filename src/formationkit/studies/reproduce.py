@@ -33,7 +33,7 @@ from ..io.atomic import atomic_directory, write_json, write_text
 from ..scenarios.key import scenario_key
 from ..scenarios.load import builtin_names, load_scenario
 from .claims import Claim, ClaimsFile, FigureRef
-from .runs import Pool, RunTask, SweepProgress, execute, missing
+from .runs import FAILED_STATUSES, Pool, RunTask, SweepProgress, execute, missing
 from .sweep import SweepDirectory
 from .verdicts import VERDICTS, Verdict, judge
 
@@ -125,11 +125,16 @@ def run_documents(plan, trajectory) -> dict:
     Returns
     -------
     dict
-        ``{"metrics": dict, "plan": dict}`` (stored as JSON text in the row).
+        ``{"metrics": dict, "plan": dict}`` (stored as JSON text in the row); the metrics include the
+        Lyapunov monitor of :func:`formationkit.analysis.lyapunov.monitor_lyapunov`, whose signal is
+        added to the trajectory.
     """
+    from ..analysis.lyapunov import monitor_lyapunov
     from ..analysis.metrics import evaluate
 
-    return {"metrics": evaluate(trajectory, plan.scenario.metrics).to_dict(), "plan": plan.to_dict()}
+    metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
+    monitor_lyapunov(plan, trajectory, metrics)  # Theorem 4.22's function, where the run's protocol is (4.34)
+    return {"metrics": metrics, "plan": plan.to_dict()}
 
 
 def prepare(names: Sequence[str], overrides: Sequence[str] = ()) -> list[RunTask]:
@@ -180,9 +185,29 @@ def run_reproduction(
     progress: Callable[[SweepProgress], None] | None = None,
 ) -> list[dict]:
     """The rows of ``tasks``: stored ones reused, the missing ones computed on ``pool`` and stored with
-    their trajectories (:func:`~formationkit.studies.runs.execute`)."""
+    their trajectories (:func:`~formationkit.studies.runs.execute`).
+
+    In this process (``--workers 1``) the runs are executed one at a time, so each is kept the moment it
+    ends (``execute`` would compute them as one chunk: the thesis's examples share no structure to batch).
+    """
     directory.create()
-    return execute(tasks, pool, directory.store(trajectories=True), progress, keep_trajectories=True)
+    store = directory.store(trajectories=True)
+    if pool.workers > 1 or len(tasks) < 2:
+        return execute(tasks, pool, store, progress, keep_trajectories=True)
+    total = SweepProgress(total=len({t.key for t in tasks}))
+    if progress is not None:
+        progress(total)
+    rows = []
+    for task in tasks:
+        seen = store.get(task.key) is not None
+        (row,) = execute([task], pool, store, None, keep_trajectories=True)
+        total.done += 1
+        total.reused += seen
+        total.failed += row.get("status") in FAILED_STATUSES
+        if progress is not None:
+            progress(total)
+        rows.append(row)
+    return rows
 
 
 def documents_of(tasks: Sequence[RunTask], rows: Sequence[dict | None]) -> dict[str, dict]:

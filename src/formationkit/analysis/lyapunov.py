@@ -1,0 +1,173 @@
+"""Lyapunov monitors: a theorem's Lyapunov function evaluated along a run, and where it rose.
+
+Theorem 4.22 (protocol (4.34), zero leader input) is proved with
+
+.. math::
+
+    V_3(t) = \\tfrac12 \\sum_i g_i (2 c_i + \\mu_i) \\mu_i + \\tfrac12 \\sum_i g_i (c_i - \\delta)^2
+    \\qquad (4.45)
+
+with :math:`\\mu_i = q_i^T Q q_i` (Algorithm 4.21, step 4), :math:`q_i` of (4.38) (the run records it as
+``w_i - (w_i - q_i)``: ``w`` and ``local_observer_error``), :math:`g = \\tilde L_1^{-T} 1` (Lemma 4.2 with
+the README's correction: the printed :math:`\\tilde L_1^{-1} 1` does not make :math:`\\lambda_0 > 0` on
+directed graphs) and :math:`\\delta = 5 g_s / (2 \\lambda_0)`, the smallest constant the proof allows after
+(4.51) (:math:`g_s = \\max_i g_i`).  The proof shows :math:`\\dot V_3 \\le 0` (4.52) for the coupling
+:math:`\\mu_i` built from the true :math:`q_i`; the protocol builds it from the local observer
+:math:`w_i` (Remark 4.23), so :math:`V_3` may rise while :math:`w_i` has not converged: the monitor says
+where, which is what a reader of the proof wants to know.
+
+:func:`theorem_4_22` evaluates (4.45) on the saved times; :func:`monitor` summarises any such signal
+(fraction of the saved steps after tracking starts where it did not rise beyond a tolerance, and the
+intervals where it did); :func:`monitor_lyapunov` is the hook that records the signal on the run
+(``lyapunov_4_22``) and adds the summary to its metrics (``summary.lyapunov_4_22_*``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LyapunovMonitor", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL"]
+
+RTOL = 1e-6
+"""A rise of the function smaller than ``RTOL`` times its largest value after tracking starts is taken as
+integration error, not an increase: RK4's local error at the built-ins' steps is far below it."""
+
+SIGNAL = "lyapunov_4_22"
+
+
+@dataclass(frozen=True)
+class LyapunovMonitor:
+    """A Lyapunov function along a run, summarised.
+
+    Attributes
+    ----------
+    nonincreasing_fraction : float
+        Of the saved steps after ``start``, the fraction where the function did not rise by more than
+        ``tolerance``.
+    increase_intervals : list of dict
+        ``{"start", "end", "rise"}`` [s, s, the function's units] for each run of consecutive steps where it
+        rose by more than ``tolerance``.
+    tolerance : float
+        The rise taken as integration error (``RTOL`` times the function's largest value after ``start``).
+    start : float
+        When the check starts [s] (tracking's start).
+    largest_rise : float
+        The largest change from one saved time to the next after ``start`` (negative: it fell at every step).
+    """
+
+    nonincreasing_fraction: float
+    increase_intervals: list
+    tolerance: float
+    start: float
+    largest_rise: float
+
+
+def theorem_4_22(q: np.ndarray, c: np.ndarray, Q: np.ndarray, g: np.ndarray, lambda0: float) -> np.ndarray:
+    """The Lyapunov function (4.45) of Theorem 4.22 at every saved time.
+
+    Parameters
+    ----------
+    q : (T, N, n) array
+        The followers' :math:`q_i` of (4.38).
+    c : (T, N) array
+        Their coupling weights :math:`c_i` of (4.34).
+    Q : (n, n) array
+        The solution of LMI (4.41).
+    g : (N,) array
+        Lemma 4.2's :math:`g_i` (positive).
+    lambda0 : float
+        Lemma 4.2's :math:`\\lambda_0 > 0`; sets :math:`\\delta = 5 \\max g / (2 \\lambda_0)`.
+
+    Returns
+    -------
+    (T,) array
+    """
+    delta = 5.0 * float(np.max(g)) / (2.0 * lambda0)
+    mu = np.einsum("tia,ab,tib->ti", q, Q, q)
+    return 0.5 * np.sum(g * (2.0 * c + mu) * mu, axis=1) + 0.5 * np.sum(g * (c - delta) ** 2, axis=1)
+
+
+def monitor(t: np.ndarray, V: np.ndarray, start: float = 0.0, rtol: float = RTOL) -> LyapunovMonitor:
+    """Where a Lyapunov function ``V(t)`` rose after ``start``.
+
+    Parameters
+    ----------
+    t : (T,) array
+        Saved times [s].
+    V : (T,) array
+        The function at those times (NaN where not computable: not counted).
+    start : float
+        Check from this time on [s].
+    rtol : float
+        Rises below ``rtol * max V`` (after ``start``) are integration error.
+
+    Returns
+    -------
+    LyapunovMonitor
+    """
+    keep = (t >= start) & np.isfinite(V)
+    tk, Vk = t[keep], V[keep]
+    if tk.size < 2:
+        return LyapunovMonitor(1.0, [], 0.0, float(start), 0.0)
+    tol = rtol * float(np.max(np.abs(Vk)))
+    steps = np.diff(Vk)
+    rise = steps > tol
+    intervals = []
+    k = 0
+    while k < rise.size:
+        if rise[k]:
+            j = k
+            while j + 1 < rise.size and rise[j + 1]:
+                j += 1
+            intervals.append({"start": float(tk[k]), "end": float(tk[j + 1]), "rise": float(Vk[j + 1] - Vk[k])})
+            k = j + 1
+        else:
+            k += 1
+    return LyapunovMonitor(float(1.0 - rise.mean()), intervals, tol, float(start), float(steps.max()))
+
+
+def monitor_lyapunov(plan, trajectory, metrics) -> None:
+    """Record Theorem 4.22's function on a run of protocol (4.34) and summarise it in its metrics.
+
+    Adds ``lyapunov_4_22`` (time) to ``trajectory.dataset`` and ``lyapunov_4_22_nonincreasing_fraction``,
+    ``lyapunov_4_22_increase_intervals``, ``lyapunov_4_22_tolerance``, ``lyapunov_4_22_start`` and
+    ``lyapunov_4_22_largest_rise`` to
+    ``metrics.summary`` (a :class:`~formationkit.analysis.run_metrics.Metrics` or its ``to_dict()``).
+    Does nothing for other protocols, or when the run lacks a term (``w``, ``local_observer_error``, ``c``)
+    or the design lacks ``Q``, ``G`` or ``lambda_0``.
+
+    Parameters
+    ----------
+    plan : Plan
+        The run's design (``plan.to_dict()`` gives ``gains.Q``, ``topology.G``, ``topology.lambda0``).
+    trajectory : Trajectory
+    metrics : Metrics or dict
+    """
+    ds = trajectory.dataset
+    if ds.attrs.get("protocol") != "(4.34)" or not {"w", "local_observer_error", "c"} <= set(ds.data_vars):
+        return
+    doc = plan.to_dict()
+    Q = (doc.get("gains") or {}).get("Q")
+    topology = doc.get("topology") or {}
+    if Q is None or topology.get("G") is None or not topology.get("lambda0"):
+        return
+    w = ds["w"].values[:, 1:, :]
+    q = w - ds["local_observer_error"].values[:, 1:, :]
+    V = theorem_4_22(
+        q, ds["c"].values[:, 1:], np.asarray(Q, float), np.asarray(topology["G"], float), topology["lambda0"]
+    )
+    start = float(getattr(plan.scenario.protocol, "start", 0.0) or 0.0)
+    result = monitor(ds["time"].values, V, start)
+    ds[SIGNAL] = (("time",), V, {"long_name": "Lyapunov function V_3 of Theorem 4.22 (4.45)"})
+    summary = metrics["summary"] if isinstance(metrics, dict) else metrics.summary
+    summary.update(
+        {
+            f"{SIGNAL}_nonincreasing_fraction": result.nonincreasing_fraction,
+            f"{SIGNAL}_increase_intervals": result.increase_intervals,
+            f"{SIGNAL}_tolerance": result.tolerance,
+            f"{SIGNAL}_start": result.start,
+            f"{SIGNAL}_largest_rise": result.largest_rise,
+        }
+    )
