@@ -257,8 +257,14 @@ def load_claims(path: str | Path | None = None) -> ClaimsFile:
         If the file is missing, is not TOML or does not match the schema.
     """
     if path is None:
-        source, text = f"formationkit/studies/{CLAIMS_FILE}", resources.files(__package__).joinpath(CLAIMS_FILE)
-        text = text.read_text(encoding="utf-8")
+        source = f"formationkit/studies/{CLAIMS_FILE}"
+        try:
+            text = resources.files(__package__).joinpath(CLAIMS_FILE).read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise FormationError(
+                f"{source} is not installed with formationkit: pyproject.toml's [tool.setuptools.package-data] "
+                "must list studies/claims.toml"
+            ) from None
     else:
         source = str(path)
         try:
