@@ -79,13 +79,14 @@ def test_theorem_4_22_holds_along_example_1():
     assert V.shape == trajectory.dataset["time"].shape and np.all(np.isfinite(V)) and V[0] > V[-1] > 0
 
 
-def test_other_protocols_are_left_alone():
+@pytest.mark.parametrize("protocol", ["(4.9)", "(4.56)"])
+def test_other_protocols_and_runs_without_the_terms_are_left_alone(protocol):
     class Plan:
         def to_dict(self):
             raise AssertionError("not read")
 
     class Trajectory:
-        dataset = __import__("xarray").Dataset(attrs={"protocol": "(4.56)"})
+        dataset = __import__("xarray").Dataset(attrs={"protocol": protocol})  # no w, c: nothing to evaluate
 
     metrics = {"summary": {}}
     monitor_lyapunov(Plan(), Trajectory(), metrics)

@@ -19,7 +19,8 @@ where, which is what a reader of the proof wants to know.
 :func:`theorem_4_22` evaluates (4.45) on the saved times; :func:`monitor` summarises any such signal
 (fraction of the saved steps after tracking starts where it did not rise beyond a tolerance, and the
 intervals where it did); :func:`monitor_lyapunov` is the hook that records the signal on the run
-(``lyapunov_4_22``) and adds the summary to its metrics (``summary.lyapunov_4_22_*``).
+(``lyapunov_4_22``; on protocol (4.56) runs ``lyapunov_4_27_v3``, the part of Theorem 4.27's function whose
+derivative (4.69) bounds) and adds the summary to its metrics (``summary.lyapunov_4_22_*``).
 """
 
 from __future__ import annotations
@@ -28,13 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LyapunovMonitor", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL"]
+__all__ = ["LyapunovMonitor", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL", "SIGNALS"]
 
 RTOL = 1e-6
 """A rise of the function smaller than ``RTOL`` times its largest value after tracking starts is taken as
 integration error, not an increase: RK4's local error at the built-ins' steps is far below it."""
-
-SIGNAL = "lyapunov_4_22"
 
 
 @dataclass(frozen=True)
@@ -128,15 +127,28 @@ def monitor(t: np.ndarray, V: np.ndarray, start: float = 0.0, rtol: float = RTOL
     return LyapunovMonitor(float(1.0 - rise.mean()), intervals, tol, float(start), float(steps.max()))
 
 
-def monitor_lyapunov(plan, trajectory, metrics) -> None:
-    """Record Theorem 4.22's function on a run of protocol (4.34) and summarise it in its metrics.
+SIGNALS = {
+    "(4.34)": ("lyapunov_4_22", "Lyapunov function V_3 (4.45) of Theorem 4.22"),
+    "(4.56)": (
+        "lyapunov_4_27_v3",
+        "V_3 (4.45), the part of Theorem 4.27's V_4 (4.64) whose derivative (4.69) is <= 0 (V_4's gamma is "
+        "left undetermined by the proof, so V_4 itself is not computed)",
+    ),
+}
+"""The signal each protocol's run gets: ``{protocol: (name, description)}``."""
 
-    Adds ``lyapunov_4_22`` (time) to ``trajectory.dataset`` and ``lyapunov_4_22_nonincreasing_fraction``,
-    ``lyapunov_4_22_increase_intervals``, ``lyapunov_4_22_tolerance``, ``lyapunov_4_22_start`` and
-    ``lyapunov_4_22_largest_rise`` to
-    ``metrics.summary`` (a :class:`~formationkit.analysis.run_metrics.Metrics` or its ``to_dict()``).
-    Does nothing for other protocols, or when the run lacks a term (``w``, ``local_observer_error``, ``c``)
-    or the design lacks ``Q``, ``G`` or ``lambda_0``.
+
+def monitor_lyapunov(plan, trajectory, metrics) -> None:
+    """Record a theorem's Lyapunov function on a run of its protocol and summarise it in the run's metrics.
+
+    Protocol (4.34): Theorem 4.22's V_3 (4.45), as ``lyapunov_4_22``.  Protocol (4.56): the same V_3, which
+    Theorem 4.27's proof shows non-increasing (4.69) once ``alpha >= sup ||u_0||``, as ``lyapunov_4_27_v3``
+    (its V_4 (4.64) adds ``sum zeta_i^T S zeta_i`` with a constant gamma the proof does not fix).  Adds the
+    signal (time) to ``trajectory.dataset`` and ``<name>_nonincreasing_fraction``,
+    ``<name>_increase_intervals``, ``<name>_tolerance``, ``<name>_start`` (the protocol's start) and
+    ``<name>_largest_rise`` to ``metrics.summary`` (a :class:`~formationkit.analysis.run_metrics.Metrics`
+    or its ``to_dict()``).  Does nothing for other protocols, or when the run lacks a term (``w``,
+    ``local_observer_error``, ``c``) or the design lacks ``Q``, ``G`` or ``lambda_0``.
 
     Parameters
     ----------
@@ -146,8 +158,10 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
     metrics : Metrics or dict
     """
     ds = trajectory.dataset
-    if ds.attrs.get("protocol") != "(4.34)" or not {"w", "local_observer_error", "c"} <= set(ds.data_vars):
+    protocol = ds.attrs.get("protocol")
+    if protocol not in SIGNALS or not {"w", "local_observer_error", "c"} <= set(ds.data_vars):
         return
+    name, description = SIGNALS[protocol]
     doc = plan.to_dict()
     Q = (doc.get("gains") or {}).get("Q")
     topology = doc.get("topology") or {}
@@ -160,14 +174,14 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
     )
     start = float(getattr(plan.scenario.protocol, "start", 0.0) or 0.0)
     result = monitor(ds["time"].values, V, start)
-    ds[SIGNAL] = (("time",), V, {"long_name": "Lyapunov function V_3 of Theorem 4.22 (4.45)"})
+    ds[name] = (("time",), V, {"long_name": description})
     summary = metrics["summary"] if isinstance(metrics, dict) else metrics.summary
     summary.update(
         {
-            f"{SIGNAL}_nonincreasing_fraction": result.nonincreasing_fraction,
-            f"{SIGNAL}_increase_intervals": result.increase_intervals,
-            f"{SIGNAL}_tolerance": result.tolerance,
-            f"{SIGNAL}_start": result.start,
-            f"{SIGNAL}_largest_rise": result.largest_rise,
+            f"{name}_nonincreasing_fraction": result.nonincreasing_fraction,
+            f"{name}_increase_intervals": result.increase_intervals,
+            f"{name}_tolerance": result.tolerance,
+            f"{name}_start": result.start,
+            f"{name}_largest_rise": result.largest_rise,
         }
     )
