@@ -108,7 +108,7 @@ def report_markdown(title: str, selection, rows: Sequence, figures: dict[str, Pa
         lines.append(f"### {f.label} (thesis line {f.line}): {f.caption}")
         path = figures.get(f.number)
         if path is None:
-            lines.append(f"\nnot drawn ({f.scenario} did not run, or its run has no {f.file})\n")
+            lines.append(f"\nnot drawn (figures off, {f.scenario} did not run, or its run has no {f.file})\n")
         else:
             rel = os.path.relpath(path, root)
             lines.append(f"\n![{f.label}: {f.scenario} {f.file}]({rel})\n")
@@ -119,7 +119,7 @@ def _figure_html(f, path: Path | None) -> str:
     anchor = f"fig-{f.number.replace('.', '-')}"
     caption = f"thesis {f.label} (line {f.line}): {f.caption} — ours: {f.scenario}, {f.file}"
     if path is None:
-        return f'<p id="{anchor}">{escape(caption)}: not drawn ({escape(f.scenario)} did not run)</p>'
+        return f'<p id="{anchor}">{escape(caption)}: not drawn (figures off, or the run did not draw it)</p>'
     data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
     return (
         f'<figure id="{anchor}"><img alt="{escape(f.label)}" src="data:image/png;base64,{data}">'
