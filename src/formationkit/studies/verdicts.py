@@ -170,6 +170,15 @@ def _pairs(measured, value, check: Check) -> list[tuple[object, object]]:
     return [(measured, value)]
 
 
+def _tolerance_text(claim: Claim) -> str:
+    """``within ±0.05 of``, ``within 30 % of`` or ``within ±(0.05 + 25 %) of``."""
+    if not claim.rel_tolerance:
+        return f"within ±{claim.tolerance:g} of"
+    if not claim.tolerance:
+        return f"within {100 * claim.rel_tolerance:g} % of"
+    return f"within ±({claim.tolerance:g} + {100 * claim.rel_tolerance:g} %) of"
+
+
 def _compare(claim: Claim, measured) -> Verdict:
     check, value = claim.check, claim.value
     if check is Check.EQUALS:
@@ -186,8 +195,7 @@ def _compare(claim: Claim, measured) -> Verdict:
         return Verdict(NOT_CHECKABLE, measured, "the metric is not a number")
     failing = [k for k, (m, v) in enumerate(pairs) if not _holds(check, m, v, claim)]
     text = {
-        Check.CLOSE: f"within {claim.tolerance:g}"
-        + (f" + {claim.rel_tolerance:g}·|value|" if claim.rel_tolerance else ""),
+        Check.CLOSE: _tolerance_text(claim),
         Check.AT_MOST: "at most",
         Check.AT_LEAST: "at least",
         Check.BETWEEN: "between",
