@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from formationkit.analysis.lyapunov import monitor, monitor_lyapunov, theorem_4_22
+from formationkit.analysis.lyapunov import monitor, monitor_lyapunov, theorem_2_6, theorem_4_22
 
 
 def test_v3_is_the_formula_of_4_45():
@@ -32,6 +32,42 @@ def test_with_q_zero_only_the_coupling_term_is_left():
     c = np.full((2, 2), 1.0)
     V = theorem_4_22(np.zeros((2, 2, 3)), c, np.eye(3), np.array([2.0, 2.0]), 1.0)  # delta = 5
     assert V.tolist() == [0.5 * 2 * 16 * 2] * 2
+
+
+def test_q_of_2_34():
+    e = np.array([[[0.0, 0.0, 0.0], [3.0, 4.0, np.pi]]])  # (1 time, 2 robots, 3)
+    Q = theorem_2_6(e, Ky=2.0)
+    assert Q[0, 0] == 0.0
+    assert Q[0, 1] == pytest.approx(12.5 + 2.0 / 2.0)
+
+
+def test_chapter_2_runs_get_q_per_robot_over_task_2():
+    import xarray as xr
+
+    t = np.linspace(0.0, 10.0, 11)
+    err = np.zeros((11, 3, 3))
+    err[:, 1:, 0] = np.exp(-t)[:, None]  # both robots' e_x decays ...
+    err[7, 2, 0] = 1.0  # ... but robot 2's jumps at t = 7 s
+    err[:, 0, :] = np.nan  # the leader has none
+    ds = xr.Dataset({"tracking_error": (("time", "agent", "error"), err)}, coords={"time": t})
+    ds.attrs["mission"] = "uav-ugv"
+
+    class Plan:
+        def to_dict(self):
+            return {"gains": {"Ky": 1.2, "switch_time": 2.0}}
+
+    class Trajectory:
+        dataset = ds
+
+    metrics = {"summary": {}}
+    monitor_lyapunov(Plan(), Trajectory(), metrics)
+    s = metrics["summary"]
+    assert s["lyapunov_2_34_start"] == 2.0
+    assert s["lyapunov_2_34_increase_intervals"] == [
+        {"robot": 2, "start": 6.0, "end": 7.0, "rise": pytest.approx(0.5 - 0.5 * np.exp(-12.0))}
+    ]
+    assert s["lyapunov_2_34_nonincreasing_fraction"] == pytest.approx(1 - 1 / 8)
+    assert np.isnan(ds["lyapunov_2_34"].values[:, 0]).all()
 
 
 def test_monitor_finds_the_interval_of_increase():

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LyapunovMonitor", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL", "SIGNALS"]
+__all__ = ["LyapunovMonitor", "theorem_2_6", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL", "SIGNALS"]
 
 RTOL = 1e-6
 """A rise of the function smaller than ``RTOL`` times its largest value after tracking starts is taken as
@@ -88,6 +88,26 @@ def theorem_4_22(q: np.ndarray, c: np.ndarray, Q: np.ndarray, g: np.ndarray, lam
     return 0.5 * np.sum(g * (2.0 * c + mu) * mu, axis=1) + 0.5 * np.sum(g * (c - delta) ** 2, axis=1)
 
 
+def theorem_2_6(error: np.ndarray, Ky: float) -> np.ndarray:
+    """The Lyapunov function (2.34) of Theorem 2.6 for each robot at every saved time.
+
+    .. math:: Q_j = \\tfrac12 \\left((e_j^x)^2 + (e_j^y)^2\\right) + (1 - \\cos e_j^\\theta) / K_y
+
+    Parameters
+    ----------
+    error : (T, N, 3) array
+        The robots' tracking errors ``(e_x, e_y, e_theta)`` of (2.23).
+    Ky : float
+        The gain ``K_y`` of (2.31)-(2.33).
+
+    Returns
+    -------
+    (T, N) array
+    """
+    ex, ey, eth = error[..., 0], error[..., 1], error[..., 2]
+    return 0.5 * (ex**2 + ey**2) + (1.0 - np.cos(eth)) / Ky
+
+
 def monitor(t: np.ndarray, V: np.ndarray, start: float = 0.0, rtol: float = RTOL) -> LyapunovMonitor:
     """Where a Lyapunov function ``V(t)`` rose after ``start``.
 
@@ -141,7 +161,9 @@ SIGNALS = {
 def monitor_lyapunov(plan, trajectory, metrics) -> None:
     """Record a theorem's Lyapunov function on a run of its protocol and summarise it in the run's metrics.
 
-    Protocol (4.34): Theorem 4.22's V_3 (4.45), as ``lyapunov_4_22``.  Protocol (4.56): the same V_3, which
+    Protocol (4.34): Theorem 4.22's V_3 (4.45), as ``lyapunov_4_22``.  Chapter 2's missions: Theorem 2.6's
+    Q_j (2.34) per robot over task 2, as ``lyapunov_2_34`` (the summary's fraction is the smallest robot's,
+    its intervals name the robot).  Protocol (4.56): the same V_3, which
     Theorem 4.27's proof shows non-increasing (4.69) once ``alpha >= sup ||u_0||``, as ``lyapunov_4_27_v3``
     (its V_4 (4.64) adds ``sum zeta_i^T S zeta_i`` with a constant gamma the proof does not fix).  Adds the
     signal (time) to ``trajectory.dataset`` and ``<name>_nonincreasing_fraction``,
@@ -158,6 +180,9 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
     metrics : Metrics or dict
     """
     ds = trajectory.dataset
+    if ds.attrs.get("mission") == "uav-ugv":
+        _monitor_theorem_2_6(plan, ds, metrics)
+        return
     protocol = ds.attrs.get("protocol")
     if protocol not in SIGNALS or not {"w", "local_observer_error", "c"} <= set(ds.data_vars):
         return
@@ -173,6 +198,8 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
         q, ds["c"].values[:, 1:], np.asarray(Q, float), np.asarray(topology["G"], float), topology["lambda0"]
     )
     start = float(getattr(plan.scenario.protocol, "start", 0.0) or 0.0)
+    if ds["time"].size < 2 or start >= ds["time"].values[-1]:
+        return  # tracking never started
     result = monitor(ds["time"].values, V, start)
     ds[name] = (("time",), V, {"long_name": description})
     summary = metrics["summary"] if isinstance(metrics, dict) else metrics.summary
@@ -183,5 +210,34 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
             f"{name}_tolerance": result.tolerance,
             f"{name}_start": result.start,
             f"{name}_largest_rise": result.largest_rise,
+        }
+    )
+
+
+def _monitor_theorem_2_6(plan, ds, metrics) -> None:
+    """Theorem 2.6's Q_j (2.34) per robot over task 2 (from ``switch_time``): ``lyapunov_2_34``."""
+    gains = plan.to_dict().get("gains") or {}
+    if "tracking_error" not in ds or not gains.get("Ky"):
+        return
+    t = ds["time"].values
+    error = ds["tracking_error"].values  # (time, agent, 3); the leader's is NaN
+    V = np.full(error.shape[:2], np.nan)
+    V[:, 1:] = theorem_2_6(error[:, 1:, :], float(gains["Ky"]))
+    start = float(gains.get("switch_time") or 0.0)
+    if t.size < 2 or start >= t[-1]:
+        return  # no task 2 in this run (e.g. experiment 1): nothing the theorem speaks of
+    results = [monitor(t, V[:, j], start) for j in range(1, V.shape[1])]
+    name = "lyapunov_2_34"
+    ds[name] = (("time", "agent"), V, {"long_name": "Lyapunov function Q_j (2.34) of Theorem 2.6, per robot"})
+    summary = metrics["summary"] if isinstance(metrics, dict) else metrics.summary
+    summary.update(
+        {
+            f"{name}_nonincreasing_fraction": min(r.nonincreasing_fraction for r in results),
+            f"{name}_increase_intervals": [
+                {"robot": j + 1, **iv} for j, r in enumerate(results) for iv in r.increase_intervals
+            ],
+            f"{name}_tolerance": max(r.tolerance for r in results),
+            f"{name}_start": start,
+            f"{name}_largest_rise": max(r.largest_rise for r in results),
         }
     )
