@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..enums import MissionKind
+
 __all__ = ["LyapunovMonitor", "theorem_2_6", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL", "SIGNALS"]
 
 RTOL = 1e-6
@@ -180,7 +182,7 @@ def monitor_lyapunov(plan, trajectory, metrics) -> None:
     metrics : Metrics or dict
     """
     ds = trajectory.dataset
-    if ds.attrs.get("mission") == "uav-ugv":
+    if MissionKind.of(ds.attrs) is MissionKind.UAV_UGV:
         _monitor_theorem_2_6(plan, ds, metrics)
         return
     protocol = ds.attrs.get("protocol")
