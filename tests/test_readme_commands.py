@@ -36,6 +36,7 @@ CONSOLE_SCRIPT = Path(sys.executable).with_name("formationkit")
 QUICK = {
     "run": ["--set", "simulation.t_end=2"],
     "check": ["--set", "simulation.t_end=2"],
+    "reproduce": ["--set", "simulation.t_end=2"],
     "compare-protocols": ["--set", "simulation.t_end=2"],
     "delay-margin": ["--set", "simulation.t_end=2", "--band", "10"],
     "animate": ["--frames", "10"],
