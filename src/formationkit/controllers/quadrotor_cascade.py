@@ -29,10 +29,19 @@ Attitude references, one of two :class:`AttitudeMap`:
   for other yaw angles this keeps (4.77) exact instead of wrong).
 
 Both maps make ``Xdd = a_x``, ``Ydd = a_y`` exactly when the attitude equals
-its reference and drag is neglected.  The references are clipped to
-``+-(max_tilt - tilt_margin)``: ``max_tilt`` bounds the vehicle's attitude,
-and the margin absorbs what the models' coupling terms add to the attitude
-loop's (monotone) response.  Inner attitude loops on
+its reference and drag is neglected.  Both turn the same desired thrust
+direction ``[a_x, a_y, v]`` into angles (``v = g + a_z`` for (2.47), ``v = g``
+for (4.76)), whose angle from the vertical is the *combined tilt*
+``acos(cos phi cos theta)`` of the references.  That direction is clipped
+first to the cone ``max_tilt - tilt_margin`` around the vertical, keeping
+its azimuth (:func:`limit_tilt`: ``(a_x, a_y)`` scaled down, ``v`` kept):
+``max_tilt`` bounds the vehicle's combined tilt, and the margin absorbs what
+the models' coupling terms add to the attitude loop's (monotone) response.
+Clipping roll and pitch apart would let the combined tilt reach
+``acos(cos^2 max_tilt)`` (0.81 rad for 0.6 rad).  The cone is convex in
+``(phi, theta)`` (``log cos phi + log cos theta`` is concave), so identical
+roll and pitch loops with a non-negative impulse response keep an attitude that
+starts inside it inside it.  Inner attitude loops on
 ``(phi_r - phi, theta_r - theta)`` give ``u_phi = I_x a_phi``,
 ``u_theta = I_y a_theta`` on the thesis model (2.9); on the rigid body the
 body torques whose roll and pitch Euler-angle accelerations, through the
@@ -118,6 +127,8 @@ __all__ = [
     "ControlOutput",
     "attitude_reference_thrust_direction",
     "attitude_reference_feedback_linearized",
+    "limit_tilt",
+    "combined_tilt",
     "RK4_STABILITY_LIMIT",
     "DEFAULT_ATTITUDE_GAINS",
     "SATURATION_CLOCK_ROW",
@@ -241,6 +252,58 @@ def attitude_reference_thrust_direction(ax, ay, az, psi, g):
     return phi_r, theta_r
 
 
+def limit_tilt(hx, hy, v, max_tilt):
+    """Clip the direction ``[h_x, h_y, v]`` to the cone of half-angle ``max_tilt`` around the vertical.
+
+    The horizontal part is scaled by ``s = min(1, max(v, 0) tan(max_tilt) / |h|)``, ``v`` is kept:
+    the azimuth ``atan2(h_y, h_x)`` is unchanged, a direction inside the cone is returned as it is
+    (bit for bit), and one outside lands on its boundary, ``atan2(|s h|, v) = max_tilt``.  A
+    direction at or below the horizontal (``v <= 0``, no lift to tilt) is made vertical.  Scaling is
+    rotation invariant, so clipping world-frame and yaw-frame accelerations is the same.
+
+    Parameters
+    ----------
+    hx, hy : (m,) arrays
+        Horizontal components, e.g. the desired accelerations ``a_x``, ``a_y`` [m/s^2].
+    v : float or (m,) array
+        Vertical component, ``g + a_z`` for (2.47) and ``g`` for (4.76) [m/s^2].
+    max_tilt : float
+        Half-angle of the cone [rad], in ``(0, pi/2)``.
+
+    Returns
+    -------
+    hx, hy : (m,) arrays
+        The clipped horizontal components.
+    """
+    h = np.sqrt(hx * hx + hy * hy)
+    bound = np.maximum(v, 0.0) * math.tan(max_tilt)
+    outside = h > bound
+    s = np.where(outside, bound / np.where(outside, h, 1.0), 1.0)
+    return hx * s, hy * s
+
+
+def combined_tilt(phi, theta):
+    """The angle between the body z axis (the thrust axis) and the vertical [rad], of Z-Y-X Euler angles.
+
+    ``R e_z`` has the vertical component ``cos phi cos theta`` and the horizontal magnitude
+    ``sqrt(sin^2 phi + cos^2 phi sin^2 theta)`` for any yaw (2.7); their ``atan2`` is accurate
+    at small angles, where ``acos(cos phi cos theta)`` is not.
+
+    Parameters
+    ----------
+    phi, theta : arrays
+        Roll and pitch [rad].
+
+    Returns
+    -------
+    array
+        The combined tilt in ``[0, pi]`` [rad].
+    """
+    sphi, cphi = np.sin(phi), np.cos(phi)
+    sth = np.sin(theta)
+    return np.arctan2(np.sqrt(sphi * sphi + (cphi * sth) ** 2), cphi * np.cos(theta))
+
+
 def attitude_reference_feedback_linearized(ux, uy, psi, g):
     """(4.76): ``theta_r = atan(u_x/g)``, ``phi_r = atan(-u_y cos(theta_r)/g)``.
 
@@ -303,9 +366,11 @@ class CascadeController:
         position PD ``omega_n = 1.41 rad/s``, ``zeta = 0.92`` (no integral:
         nothing pushes a hovering vehicle sideways in the model).
     max_tilt : float
-        Bound on the attitude ``|phi|``, ``|theta|`` [rad], in ``(0, pi/2)``.
+        Bound on the combined tilt ``acos(cos phi cos theta)`` (the thrust axis from the vertical)
+        [rad], in ``(0, pi/2)``.
     tilt_margin : float
-        The references are clipped to ``|phi_r|, |theta_r| <= max_tilt - tilt_margin`` [rad],
+        The desired thrust direction is clipped to ``max_tilt - tilt_margin`` from the vertical
+        (:func:`limit_tilt`), so that the references' combined tilt is at most that [rad],
         ``0 <= tilt_margin < max_tilt``.  The default attitude loop approaches a reference step
         from below (:data:`DEFAULT_ATTITUDE_GAINS`), so the margin only has to cover the coupling
         terms of the vehicle model (Coriolis, gyroscopic, the kinematics (2.7) at large roll and
@@ -377,7 +442,7 @@ class CascadeController:
 
     @property
     def reference_tilt(self) -> float:
-        """The bound ``max_tilt - tilt_margin`` [rad] on ``|phi_r|``, ``|theta_r|``."""
+        """The bound ``max_tilt - tilt_margin`` [rad] on the references' combined tilt."""
         return self.max_tilt - self.tilt_margin
 
     # ----------------------------------------------------------------- states
@@ -466,14 +531,13 @@ class CascadeController:
             axy = r[0:2]
             dpos = np.zeros_like(z[_POS])
 
-        # attitude references
+        # attitude references: the thrust direction [a_x, a_y, v] clipped to the tilt cone, then the map
         if self.attitude_map is AttitudeMap.THRUST_DIRECTION:
-            phi_r, theta_r = attitude_reference_thrust_direction(axy[0], axy[1], az[0], psi, g)
+            ax, ay = limit_tilt(axy[0], axy[1], g + az[0], self.reference_tilt)
+            phi_r, theta_r = attitude_reference_thrust_direction(ax, ay, az[0], psi, g)
         else:
-            phi_r, theta_r = attitude_reference_feedback_linearized(axy[0], axy[1], psi, g)
-        tilt = self.reference_tilt
-        phi_r = np.minimum(np.maximum(phi_r, -tilt), tilt)
-        theta_r = np.minimum(np.maximum(theta_r, -tilt), tilt)
+            ax, ay = limit_tilt(axy[0], axy[1], g, self.reference_tilt)
+            phi_r, theta_r = attitude_reference_feedback_linearized(ax, ay, psi, g)
         psi_r = r[3]
 
         # yaw and attitude loops (D on the measured rates; yaw: on psid_r - psid with its feed-forward)

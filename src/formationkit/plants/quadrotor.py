@@ -32,7 +32,13 @@ import sympy
 
 from ..controllers.path import PiecewisePath
 from ..controllers.pid import PidGains
-from ..controllers.quadrotor_cascade import SATURATION_CLOCK_ROW, AttitudeMap, CascadeController, GuidanceMode
+from ..controllers.quadrotor_cascade import (
+    SATURATION_CLOCK_ROW,
+    AttitudeMap,
+    CascadeController,
+    GuidanceMode,
+    combined_tilt,
+)
 from ..dynamics.linear import LinearAgent
 from ..dynamics.quadrotor import (
     N_STATES,
@@ -82,6 +88,12 @@ QUADROTOR_SIGNALS = (
         _ANGLES,
         "angle",
         summaries=(Summary("peak_tilt_rad", Reduction.PEAK_ABS, (0, 1)),),
+    ),
+    Signal(
+        "tilt",
+        "combined tilt: the angle between the thrust axis and the vertical, acos(cos phi cos theta) [rad]",
+        "rad",
+        summaries=(Summary("peak_combined_tilt_rad", Reduction.PEAK_ABS),),
     ),
     Signal(
         "attitude_error",
@@ -283,6 +295,7 @@ class QuadrotorPlant:
             "position": X[:3],
             "altitude_error": (X[2] - refs[2])[None, :],
             "attitude": E[6:9],
+            "tilt": combined_tilt(E[6], E[7])[None, :],
             "attitude_error": attitude_error,
             "thrust_torques": ctrl.achieved,
             "rotor_saturated": ctrl.saturated.astype(float)[None, :],

@@ -407,7 +407,7 @@ def _edge_law(m, n, p, q, z, dz, U, ce, dce, mats, indptr, src, w, eidx, kgain, 
 LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
 
 #: Entries of a quadrotor block's parameter vector (see :func:`formationkit.sim.compiled.quadrotor_parameters`):
-#: the vehicle, the reference tilt bound, then the altitude, yaw and attitude PIDs, :data:`PID_SIZE` each.
+#: the vehicle, the reference tilt bound (the cone of :func:`~formationkit.controllers.quadrotor_cascade.limit_tilt`), then the altitude, yaw and attitude PIDs, :data:`PID_SIZE` each.
 (
     QP_MASS,
     QP_G,
@@ -517,15 +517,19 @@ def _cascade_column(kind, qp, P, dP, i, ux, uy, zr, zdr, zddr):
     az_u = _pid_output(qp, QP_ALT, ez, P[c + 4, i], P[c + 5, i], rz)
     az_pid = _pid_saturate(qp, QP_ALT, az_u)
     az = az_pid + zddr
-    # ---- (4.76) in the yaw frame, clipped to the reference tilt
+    # ---- the thrust direction [u_x, u_y, g] clipped to the reference tilt cone (limit_tilt), then (4.76)
+    # in the yaw frame
+    hxy = math.sqrt(ux * ux + uy * uy)
+    bound = g * math.tan(qp[QP_TILT])
+    if hxy > bound:
+        s_tilt = bound / hxy
+        ux = ux * s_tilt
+        uy = uy * s_tilt
     cpsi, spsi = math.cos(psi), math.sin(psi)
     uxb = cpsi * ux + spsi * uy
     uyb = cpsi * uy - spsi * ux
     theta_r = math.atan(uxb / g)
     phi_r = math.atan(-uyb * math.cos(theta_r) / g)
-    tilt = qp[QP_TILT]
-    phi_r = min(max(phi_r, -tilt), tilt)
-    theta_r = min(max(theta_r, -tilt), tilt)
     # ---- yaw (psi_r = 0) and attitude loops
     epsi = np.remainder(0.0 - psi + math.pi, 2.0 * math.pi) - math.pi
     rpsi = -psid
