@@ -374,8 +374,10 @@ class CascadeController:
         ``0 <= tilt_margin < max_tilt``.  The default attitude loop approaches a reference step
         from below (:data:`DEFAULT_ATTITUDE_GAINS`), so the margin only has to cover the coupling
         terms of the vehicle model (Coriolis, gyroscopic, the kinematics (2.7) at large roll and
-        pitch): in ``ch4-ex2``, whose protocol start steps both references to the limit, they add
-        at most 5e-4 rad; the default 0.01 rad is twenty times that.
+        pitch): in ``ch4-ex2``, whose protocol start steps both references to the limit, they added
+        at most 5e-4 rad to roll or pitch under the former per-axis clip, and the flown combined tilt
+        stays below ``max_tilt - tilt_margin`` under the cone (0.58998 rad for 0.59); the default
+        0.01 rad leaves twenty times that.
 
     Raises
     ------
