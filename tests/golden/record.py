@@ -38,7 +38,7 @@ NAMES = (
     "ch4-ex1-designed",
     "ch4-ex2-designed",
     "ch4-ex3-delays-designed",
-    "ch4-ex3-switching",
+    "ch4-ex3-switching-designed",
     "demo",
     "double-integrator-delays",
     "double-integrator-leader-input",
