@@ -11,9 +11,9 @@ from __future__ import annotations
 from formationkit.scenarios.load import load_scenario
 from formationkit.synthesis.plan import design
 
-#: ``|lambda| = |FC| (c_i + mu_i) d_i`` at its peak in ch4-ex2 / ch4-ex3-switching with the tilt cone
-#: (7.97 s, follower 1, measured; see the scenario's description) [rad/s].
-MEASURED_OBSERVER_MODE = 1247.0
+#: ``|lambda| = |FC| (c_i + mu_i) d_i`` at its peak in ch4-ex3-switching with the tilt cone (7.91 s, follower 1,
+#: measured on the run at 1 ms; see the scenario's description) [rad/s].
+MEASURED_OBSERVER_MODE = 1328.0
 
 
 def test_scenario_1_keeps_example_2s_printed_parameters():
@@ -34,7 +34,7 @@ def test_agents_3_5_and_6_are_cut_off_during_30_to_40_s():
 
 
 def test_the_step_keeps_rk4_stable_on_the_observer_mode():
-    """2.5 ms has ``dt |lambda| = 3.1`` at the peak (beyond RK4's 2.785: it diverges at 7.72 s); the step chosen
+    """2.5 ms has ``dt |lambda| = 3.3`` at the peak (beyond RK4's 2.785: it diverges at 7.72 s); the step chosen
     keeps the peak at half the limit or less."""
     dt = load_scenario("ch4-ex3-switching").simulation.dt
     assert dt * MEASURED_OBSERVER_MODE <= 0.5 * 2.785
