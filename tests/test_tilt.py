@@ -168,3 +168,18 @@ def test_compiled_kernel_clips_as_the_numpy_cascade():
     g = plan.team[0].plant.quadrotor.params.g
     bound = g * math.tan(plan.team[0].plant.controller.reference_tilt)
     assert np.hypot(u[:, 0], u[:, 1]).max() > bound
+
+
+def test_chapter_3s_tracking_plant_clips_to_the_missions_limit():
+    """ch3-ex2's quadrotors: ``mission.max_tilt`` (30 deg) is the cone of their cascade (thrust-direction map (2.47))."""
+    from formationkit.plants.quadrotor import tracking_quadrotor_plant
+
+    plant = tracking_quadrotor_plant({}, 2.0, 3.0, 0.5236)
+    c = plant.controller
+    assert c.max_tilt == 0.5236 and c.attitude_map is AttitudeMap.THRUST_DIRECTION
+    x, refs = _rich_state(30, 3)
+    refs = np.concatenate([refs, np.zeros((6, 30))])  # the particle layout (10 rows)
+    refs[:2] = 30.0 * refs[:2]  # waypoints 300-1200 m off: the position PID saturates beyond the cone
+    out = c.control(0.0, x, c.initial_state(30), refs)
+    tilt = combined_tilt(out.attitude_reference[0], out.attitude_reference[1])
+    assert tilt.max() <= c.reference_tilt + 1e-12 and tilt.max() >= c.reference_tilt - 1e-12
