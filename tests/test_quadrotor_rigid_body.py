@@ -12,6 +12,7 @@ from formationkit.controllers.quadrotor_cascade import (
     SATURATION_CLOCK_ROW,
     CascadeController,
     GuidanceMode,
+    combined_tilt,
 )
 from formationkit.dynamics.quadrotor import (
     N_RIGID_BODY_STATES,
@@ -300,14 +301,16 @@ def test_the_attitude_loop_has_real_poles_and_a_monotone_step_response():
 
 @pytest.mark.parametrize("model", [Quadrotor, RigidBodyQuadrotor])
 def test_a_reference_beyond_the_limit_on_both_axes_keeps_the_attitude_inside(model):
-    # what the protocol's start does in ch4-ex2: (u_x, u_y) jump far beyond the tilt limit at once
+    # what the protocol's start does in ch4-ex2: (u_x, u_y) jump far beyond the tilt limit at once; the
+    # combined tilt (the thrust axis from the vertical) is what the cone bounds (issue 22)
     c = CascadeController(model(P), mode=GuidanceMode.ACCELERATION)
     x = c.initial_joint_state(_euler(Z=10.0))
     ref = np.array([[15.0], [-15.0], [10.0], [0.0]])
     tilt = [0.0]
 
     def record(s):
-        tilt[0] = max(tilt[0], np.abs(c.quadrotor.euler_state(s[: c.quadrotor.n])[6:8, 0]).max())
+        e = c.quadrotor.euler_state(s[: c.quadrotor.n])
+        tilt[0] = max(tilt[0], float(combined_tilt(e[6, 0], e[7, 0])))
 
     _rk4(lambda t, s: c.closed_loop_derivative(t, s, ref), x, 0.0025, 400, record)
     assert c.reference_tilt - 0.01 < tilt[0] < c.max_tilt
