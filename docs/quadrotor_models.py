@@ -8,9 +8,10 @@ It uses the public pipeline for ch4-ex2 (``load_scenario`` with ``--set``-style 
 ``simulate``, ``evaluate``; the scenario's seed makes it reproducible bit for bit) and the cascade
 controller directly for a manoeuvre of growing amplitude.  Panels:
 
-(a) peak tilt ``max_i max(|phi_i|, |theta_i|)`` over the followers of ch4-ex2, both models, around
-    the protocol start at 7 s (the only time the tilt limit is reached), with the limit 0.6 rad and
-    the reference bound ``max_tilt - tilt_margin``;
+(a) the combined tilt ``max_i tilt_i`` (the thrust axis from the vertical, the recorded ``tilt``) over
+    the followers of ch4-ex2, both models, around the protocol start at 7 s (the only time the tilt
+    limit is reached), with the limit 0.6 rad and the cone ``max_tilt - tilt_margin`` of the thrust
+    direction;
 (b) ``max_i |p_i^rigid - p_i^thesis|`` over the whole run of ch4-ex2;
 (c) the largest position difference of the two models under one cascade and one manoeuvre
     (virtual accelerations ``(a, 0.7 a)`` for 1 s, then the opposite for 1 s), against the
@@ -77,8 +78,9 @@ def main(output: Path) -> None:
     t = ds["thesis"]["time"].values
     for m in MODELS:
         s = runs[m][1]
-        print(f"ch4-ex2 {m:10s}: final x-y error {s['output_error_final_max']:.4f} m, peak tilt "
-              f"{s['peak_tilt_rad']:.4f} rad, rotor saturation {s['rotor_saturation_time']:.4f} s")
+        print(f"ch4-ex2 {m:10s}: final x-y error {s['output_error_final_max']:.4f} m, peak roll or pitch "
+              f"{s['peak_tilt_rad']:.4f} rad, combined tilt {s['peak_combined_tilt_rad']:.4f} rad, "
+              f"rotor saturation {s['rotor_saturation_time']:.4f} s")
     dpos = np.linalg.norm(ds["rigid-body"]["position"].values[:, 1:] - ds["thesis"]["position"].values[:, 1:], axis=-1)
     dmax = dpos.max(axis=1)
     print(f"ch4-ex2 position difference: max {dmax.max():.4f} m at t = {t[dmax.argmax()]:.2f} s, "
@@ -97,12 +99,12 @@ def main(output: Path) -> None:
     ax = axes[0]
     window = (t >= 6.5) & (t <= 10.0)
     for m, style in zip(MODELS, ("-", "--")):
-        tilt = np.abs(ds[m]["attitude"].values[:, 1:, :2]).max(axis=(1, 2))
-        ax.plot(t[window], tilt[window], style, label=f"{m} (peak {runs[m][1]['peak_tilt_rad']:.4f} rad)")
+        tilt = ds[m]["tilt"].values[:, 1:].max(axis=1)
+        ax.plot(t[window], tilt[window], style, label=f"{m} (peak {runs[m][1]['peak_combined_tilt_rad']:.4f} rad)")
     c = CascadeController()
     ax.axhline(c.max_tilt, color="k", lw=0.8, label=f"max_tilt = {c.max_tilt} rad")
     ax.axhline(c.reference_tilt, color="k", lw=0.8, ls=":", label=f"reference bound {c.reference_tilt:.2f} rad")
-    ax.set(xlabel="t [s]", ylabel="max over followers of |phi|, |theta| [rad]",
+    ax.set(xlabel="t [s]", ylabel="max over followers of the combined tilt [rad]",
            title="(a) ch4-ex2: tilt at the protocol start")
     ax.legend(fontsize=8, loc="lower center")
     ax = axes[1]
