@@ -183,3 +183,17 @@ def test_chapter_3s_tracking_plant_clips_to_the_missions_limit():
     out = c.control(0.0, x, c.initial_state(30), refs)
     tilt = combined_tilt(out.attitude_reference[0], out.attitude_reference[1])
     assert tilt.max() <= c.reference_tilt + 1e-12 and tilt.max() >= c.reference_tilt - 1e-12
+
+
+def test_chapter_2s_leader_reports_its_combined_tilt():
+    """The chapter-2 quadrotor leads (it is no follower): its peak combined tilt is reported apart, within the limit."""
+    import formationkit as fk
+
+    d = builtin_dict("ch2-uav-ugv")
+    d["simulation"]["t_end"] = 6.0
+    plan = fk.design(parse_scenario(d, source="test"))
+    run = fk.simulate(plan)
+    s = fk.evaluate(run).to_dict()["summary"]
+    tilt = np.asarray(run.dataset["tilt"])[:, 0]
+    assert s["leader_peak_combined_tilt_rad"] == float(np.nanmax(tilt))
+    assert 0.0 < s["leader_peak_combined_tilt_rad"] <= 0.6

@@ -82,4 +82,6 @@ def evaluate_uav_ugv(trajectory: Trajectory, options: MetricsTable | None = None
         "deployment_error_at_switch_max": worst("error_at_switch", "deployment"),
         "floats_sent_by_leader_step": int(ds.attrs.get("floats_sent_by_leader_step", 0)),
     }
+    if "tilt" in ds:  # the leading quadrotor's combined tilt, the thrust axis from the vertical (issue 22)
+        summary["leader_peak_combined_tilt_rad"] = float(np.nanmax(ds["tilt"].values[:, 0]))
     return run_metrics(trajectory, MissionKind.UAV_UGV, summary, robots)
