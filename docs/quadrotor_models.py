@@ -15,7 +15,8 @@ controller directly for a manoeuvre of growing amplitude.  Panels:
 (b) ``max_i |p_i^rigid - p_i^thesis|`` over the whole run of ch4-ex2;
 (c) the largest position difference of the two models under one cascade and one manoeuvre
     (virtual accelerations ``(a, 0.7 a)`` for 1 s, then the opposite for 1 s), against the
-    manoeuvre's peak tilt: third order at small angles, 0.15 m at 0.55 rad.
+    manoeuvre's peak tilt: third order at small angles, 0.11 m at 0.51 rad (the largest manoeuvre is
+    clipped to the tilt cone).
 
 The numbers it prints are the ones quoted in the README.
 """
