@@ -407,7 +407,9 @@ def _edge_law(m, n, p, q, z, dz, U, ce, dce, mats, indptr, src, w, eidx, kgain, 
 LINEAR, QUAD_THESIS, QUAD_RIGID = 0, 1, 2
 
 #: Entries of a quadrotor block's parameter vector (see :func:`formationkit.sim.compiled.quadrotor_parameters`):
-#: the vehicle, the reference tilt bound (the cone of :func:`~formationkit.controllers.quadrotor_cascade.limit_tilt`), then the altitude, yaw and attitude PIDs, :data:`PID_SIZE` each.
+#: the vehicle, the reference tilt bound (the half-angle of the thrust-direction cone of
+#: :func:`~formationkit.controllers.quadrotor_cascade.limit_tilt`), then the altitude, yaw and attitude PIDs,
+#: :data:`PID_SIZE` each.
 (
     QP_MASS,
     QP_G,
