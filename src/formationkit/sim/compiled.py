@@ -41,6 +41,7 @@ from ..controllers.pid import PidGains
 from ..controllers.quadrotor_cascade import AttitudeMap, CascadeController, GuidanceMode
 from ..dynamics.quadrotor import RotationalModel
 from ..enums import Engine, Integrator, MissionKind
+from ..network.channel import Links
 from ..plants.linear import LinearPlant
 from ..plants.quadrotor import QuadrotorPlant
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
@@ -55,6 +56,7 @@ __all__ = [
     "CHUNK_FLOATS",
     "CompiledBatch",
     "compiled_support",
+    "has_delays",
     "integrate_compiled",
     "plan_support",
     "plant_kind",
@@ -205,24 +207,30 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
     if reason is not None:
         return reason
     spec = plan.network
-    if spec is not None and (_effects_beyond_schedule(spec) or spec.input_delay is not None):
-        return "the [network] table has effects beyond a schedule (range, delay, loss, noise or input delay)"
+    if spec is not None and _effects_beyond_schedule_and_delays(spec):
+        return "the [network] table has effects beyond a schedule and delays (range links, loss or noise)"
     if protocol_mode(plan.protocol) is None:
         return f"protocol {plan.protocol.equation} of type {type(plan.protocol).__name__} has no kernel"
+    if has_delays(plan) and protocol_mode(plan.protocol) == _MODES[EdgeAdaptiveProtocol]:
+        return "protocol (4.11) reads its neighbours per link, which the kernel does not delay"
     if plan.design.leader_input is not None and len(plan.design.leader_input) != plan.design.agent.p:
         return "the leader input has entries beyond the model's p"
     return None
 
 
-def _effects_beyond_schedule(spec) -> bool:
-    """Whether ``[network]`` does more to messages than switch the graph on a schedule (faults folded in)."""
-    delay = spec.output_delay
-    return (
-        spec.link_range is not None
-        or (delay is not None and delay.active)
-        or spec.loss is not None
-        or spec.noise_std > 0
-    )
+def _effects_beyond_schedule_and_delays(spec) -> bool:
+    """Whether ``[network]`` does more to messages than switch the graph on a schedule (faults folded in) and
+    delay them (``output_delay``, ``input_delay``)."""
+    return spec.link_range is not None or spec.loss is not None or spec.noise_std > 0
+
+
+def has_delays(plan) -> bool:
+    """Whether ``plan``'s network delays messages or commands at some time (``network.output_delay``,
+    ``network.input_delay``)."""
+    spec = plan.network
+    if spec is None:
+        return False
+    return any(d is not None and d.active for d in (spec.output_delay, spec.input_delay))
 
 
 def _schedule_of(loop: Runtime):
@@ -304,7 +312,7 @@ def compiled_support(loop, settings: SimulationSettings) -> str | None:
     if loop.plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
     reason = plan_support(loop.plan, settings)
-    if reason is None and (loop.mission.stepped or loop.layout.single is None):
+    if reason is None and loop.layout.single is None:
         reason = "the runtime has run state the kernel does not model"
     return reason
 
@@ -515,6 +523,9 @@ class CompiledBatch:
             states.append(Xb)
         self.X = np.concatenate(states)
         self.xoff = np.cumsum([0] + [s.size for s in states]).astype(np.int64)
+        self.delays = any(has_delays(loop.plan) for loop in self.loops)
+        if self.delays and M > 1:
+            raise ValueError("runs with delays are compiled one per batch (their histories are their own)")
         self._schedules = [_schedule_of(loop) for loop in self.loops]
         self._pack_links(
             [loop.topology if sch is None else sch.topologies[0] for loop, sch in zip(self.loops, self._schedules)]
@@ -555,6 +566,9 @@ class CompiledBatch:
                 edge_base += src.size
             indptrs.append(np.concatenate(ptr))
         self.topologies = list(topologies)
+        self.deg = np.zeros(self.N1)  # the in-degrees of the one run with delays (its messages' relative sums)
+        if self.delays:
+            self.deg[1:] = Links(topologies[0]).degree
         self.indptr = _unsigned(np.concatenate(indptrs))
         self.iptr = np.cumsum([0] + [i.size for i in indptrs]).astype(np.int64)
         self.src = _unsigned(np.concatenate(srcs))
@@ -636,11 +650,11 @@ class CompiledBatch:
         if any(a is not b for a, b in zip(wanted, self.topologies)):
             self._pack_links(wanted)
 
-    def _account_links(self, k0: int, k1: int, graph_index: list[np.ndarray | None], alive: np.ndarray) -> None:
-        """Let each scheduled member's channel count the steps ``k0 ..`` it integrated in this chunk: to
+    def _account_links(self, k0: int, k1: int, alive: np.ndarray) -> None:
+        """Let each member's network channel (a schedule, delays) count the steps ``k0 ..`` it integrated in this chunk: to
         ``k1 - 1``, or to the step after which it diverged (the NumPy engine begins that step and stops)."""
-        for m, (loop, idx) in enumerate(zip(self.loops, graph_index)):
-            if idx is None or not alive[m]:
+        for m, loop in enumerate(self.loops):
+            if not loop.channel.stepped or not alive[m]:
                 continue
             kb = int(self.bad_step[m])
             last = k1 - 1 if kb < 0 else min(k1 - 1, kb)
@@ -680,6 +694,43 @@ class CompiledBatch:
         self._threads = TileThreads(parallel_tiles() and self._threaded_blocks() and _thread_count() > 1, s.n_steps)
         switches, self._graph_index = self._graph_steps(s.n_steps)
         self._pending_chunks = self._chunks(s.n_steps, probes=self._threads.allowed, switches=switches)
+        self.rec_a = np.empty_like(self.rec_u) if self.delays else self.rec_u
+        self._histories = self._empty_histories()
+
+    def _delay_functions(self) -> tuple:
+        """``(tau_out, tau_in)`` of the one run (:class:`~formationkit.network.history.PiecewiseDelay`, None where absent)."""
+        loop = self.loops[0]
+        out = getattr(loop.channel, "output_delay", None)
+        return (None if out is None else out.delay), loop.mission.input_delay
+
+    def _empty_histories(self) -> tuple:
+        """The delays' rings, sized as :class:`~formationkit.network.history.History` sizes them (one sample where a
+        delay is absent), and their commit counts; see ``kernels.chunk_kernel``."""
+        s = self.settings
+        loop = self.loops[0]
+        spec = loop.plan.network
+        out, inp = self._delay_functions() if self.delays else (None, None)
+        k = sum(m.size for m in loop.protocol.messages)
+        cap_out = int(np.ceil(spec.horizon / s.dt)) + 3 if out is not None and out.active else 1
+        cap_in = int(np.ceil(spec.input_horizon / s.dt)) + 3 if inp is not None and inp.active else 1
+        return (
+            np.full(cap_out, np.nan),
+            np.zeros((cap_out, k, self.N1)),
+            np.full(cap_in, np.nan),
+            np.zeros((cap_in, self.p, self.N1)),
+            np.zeros(2, dtype=np.int64),
+        )
+
+    def _kernel_histories(self, tt: np.ndarray) -> tuple:
+        """The ``histories`` argument of a chunk with stage times ``tt`` (the delays at those times)."""
+        oh_t, oh_v, ih_t, ih_v, counts = self._histories
+        if self.delays:
+            out, inp = self._delay_functions()
+            tau_out = np.array([out(float(t)) for t in tt]) if out is not None else np.zeros(tt.size)
+            tau_in = np.array([inp(float(t)) for t in tt]) if inp is not None else np.zeros(tt.size)
+        else:
+            tau_out = tau_in = np.zeros(1)
+        return (tau_out, tau_in, self.deg, oh_t, oh_v, ih_t, ih_v, counts)
 
     def advance(self, k_target: int, progress: Callable[[float], None] | None = None) -> None:
         """Integrate every member from its current step to step ``k_target`` (at most ``n_steps``; at ``n_steps``
@@ -716,7 +767,7 @@ class CompiledBatch:
                 alive = self.bad_step < 0
                 use_threads = threads.choose()
                 began = time.perf_counter()
-                chunk_kernel(self.mode, self.plant, use_threads)(
+                chunk_kernel(self.mode, self.plant, use_threads, self.delays)(
                     self.n,
                     self.p,
                     self.q,
@@ -757,9 +808,11 @@ class CompiledBatch:
                     self.qp,
                     ALT,
                     self.altidx,
+                    self._kernel_histories(tt),
+                    self.rec_a,
                 )
                 threads.record(use_threads, k1 - k0, time.perf_counter() - began)
-                self._account_links(k0, k1, graph_index, alive)
+                self._account_links(k0, k1, alive)
                 self.k = k1
                 if progress is not None:
                     progress(float(k1 * dt))
@@ -789,7 +842,8 @@ class CompiledBatch:
                 count = S if finished else (0 if self.k == 0 else (self.k - 1) // stride + 1)
                 status = RunStatus(Status.FINISHED)
             inputs = self.rec_u[m, :count]
-            out.append(Recording.from_arrays(save_times[:count].copy(), self.rec_X[m, :count], inputs, inputs, status))
+            applied = self.rec_a[m, :count]
+            out.append(Recording.from_arrays(save_times[:count].copy(), self.rec_X[m, :count], inputs, applied, status))
         return out
 
 

@@ -22,7 +22,7 @@ from collections.abc import Callable, Hashable, Sequence
 
 from ..enums import MissionKind
 from ..synthesis.plan import Plan
-from .compiled import CompiledBatch, plant_kind, protocol_mode, uses_compiled
+from .compiled import CompiledBatch, has_delays, plant_kind, protocol_mode, uses_compiled
 from .simulate import build_runtime, simulate, trajectory_of
 from .trajectory import Trajectory
 
@@ -50,8 +50,8 @@ def batch_key(plan) -> Hashable | None:
     -------
     hashable or None
     """
-    if plan.scenario.mission_kind is not MissionKind.TVF or not uses_compiled(plan):
-        return None
+    if plan.scenario.mission_kind is not MissionKind.TVF or not uses_compiled(plan) or has_delays(plan):
+        return None  # (a run with delays is compiled one per kernel call: its histories are its own)
     a = plan.design.agent
     proto = plan.protocol
     s = plan.settings

@@ -116,6 +116,87 @@ def relative_sums(indptr, src, w, s, out, lo, hi):
 
 
 @njit(cache=True)
+def delayed_relative_sums(indptr, src, w, deg, s, d, out, lo, hi):
+    """The relative sums under an output delay, ``s_i deg_i - sum_j a_ij d_j`` of every message, nodes ``lo..hi-1``.
+
+    ``s (k, N+1)`` are the messages as sent now (a node's own), ``d (k, N+1)`` as they arrive delayed
+    (the neighbours'), ``deg (N+1,)`` the in-degrees ``sum_j a_ij``: the arithmetic of
+    :class:`~formationkit.network.channel.NetworkChannel` when messages are delayed (each sum over the
+    in-edges in order).
+    """
+    k = s.shape[0]
+    for r in range(k):
+        row = d[r]
+        o = out[r]
+        for i in range(lo, hi):
+            acc = 0.0
+            for e in range(indptr[i], indptr[i + 1]):
+                acc += w[e] * row[src[e]]
+            o[i] = s[r, i] * deg[i] - acc
+
+
+@njit(cache=True)
+def history_plan(times, count, t_query, t_now):
+    """Where :meth:`formationkit.network.history.History.at` finds ``t_query`` among the ``count`` samples
+    committed at ``times`` (a ring of ``times.size``), ``t_now`` being the current time: ``(case, a, b, w)``.
+
+    Cases: 0 the current value; 1 sample ``a``; 2 from sample ``a`` towards the current value by ``w``;
+    3 sample ``a`` (before the first sample kept); 4 from sample ``a`` to sample ``b`` by ``w``.  The same
+    comparisons, search and weight as the NumPy history, so the same doubles.
+    """
+    cap = times.size
+    if count == 0 or t_query >= t_now:
+        return 0, 0, 0, 0.0
+    last = count - 1
+    t_last = times[last % cap]
+    if t_query >= t_last:
+        if t_now == t_last:
+            return 1, last % cap, 0, 0.0
+        return 2, last % cap, 0, (t_query - t_last) / (t_now - t_last)
+    first = max(0, count - cap)
+    if t_query <= times[first % cap]:
+        return 3, first % cap, 0, 0.0
+    lo, hi = first, last
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if times[mid % cap] <= t_query:
+            lo = mid
+        else:
+            hi = mid
+    t0 = times[lo % cap]
+    t1 = times[hi % cap]
+    return 4, lo % cap, hi % cap, (t_query - t0) / (t1 - t0)
+
+
+@njit(cache=True)
+def history_values(plan, values, current, out, lo, hi):
+    """The values :func:`history_plan`'s ``plan`` finds, columns ``lo..hi-1`` of ``current (rows, N+1)`` into ``out``
+    (``values (cap, rows, N+1)`` the committed samples); elementwise as the NumPy history interpolates."""
+    case, a, b, w = plan
+    for r in range(current.shape[0]):
+        for i in range(lo, hi):
+            c = current[r, i]
+            if case == 0:
+                out[r, i] = c
+            elif case == 1 or case == 3:
+                out[r, i] = values[a, r, i]
+            elif case == 2:
+                v = values[a, r, i]
+                out[r, i] = v + w * (c - v)
+            else:
+                v = values[a, r, i]
+                out[r, i] = v + w * (values[b, r, i] - v)
+
+
+@njit(cache=True)
+def history_commit(values, slot, current, lo, hi):
+    """Commit columns ``lo..hi-1`` of ``current (rows, N+1)`` into sample ``slot`` of ``values``."""
+    for r in range(current.shape[0]):
+        for i in range(lo, hi):
+            values[slot, r, i] = current[r, i]
+
+
+@njit(cache=True)
 def unit_columns(zv, eps, out, lo, hi, acc):
     """(4.58) per column ``lo..hi-1``: ``z / ||z||`` (0 at 0), or ``z / (||z|| + eps)`` for ``eps > 0``.
 
@@ -208,8 +289,12 @@ def _protocol(
     lo,
     hi,
     N1m,
+    delays,
+    out_delay,
 ):
     """The protocol's inputs ``U`` and state rates ``dz`` of nodes ``lo..hi-1``.
+
+    ``out_delay = (on, deg, delayed messages)``, read where ``delays`` (a kernel's constant) and ``on``.
 
     Node-indexed throughout (every array ``(rows, N+1)``, contiguous rows): the leader's column, when
     in the tile, is computed like a follower's (its protocol state, offset and sums are zero) and
@@ -220,7 +305,10 @@ def _protocol(
     msg, rel, kv, ah, ur = work[3], work[4], work[8], work[9], work[10]
     L = hi - lo
     if mode != EDGE:
-        relative_sums(indptr, src, w, msg, rel, lo, hi)
+        if delays and out_delay[0]:  # the neighbours' messages as the delay delivers them
+            delayed_relative_sums(indptr, src, w, out_delay[1], msg, out_delay[2], rel, lo, hi)
+        else:
+            relative_sums(indptr, src, w, msg, rel, lo, hi)
     # u_r = B^+ (h' - A h) (4.5)
     matvec(mats, A, m, h, ah, lo, hi)
     for c in range(n):
@@ -695,17 +783,24 @@ def _tile(
     alt,
     lo,
     hi,
+    delays,
+    delay,
 ):
     """Protocol, leaders and plant of the nodes ``lo..hi-1`` (one tile of a stage of :func:`chunk_kernel`, inlined there:
     a call would pass, and count references to, some forty arrays per tile).
 
     ``holds = (use_hold, save_hold, held_z, held_w)``, ``graph = (indptr, src, w, eidx)``,
-    ``gains = (alpha, eps, kgain)``: bundled, so that the call stays short enough to inline.
+    ``gains = (alpha, eps, kgain)``: bundled, so that the call stays short enough to inline.  Where
+    ``delays`` (a kernel's constant), ``delay = (out_delay, in_delay)``: the output delay's ``(on, deg,
+    delayed messages)`` and the input delay's ``(commit, slot, on, plan, samples, applied)``: the
+    followers' commands are committed at a step's start, and the plants receive them as the input
+    delay delivers them (:meth:`~formationkit.sim.tvf.TvfLoop._applied_input`).
     """
     A, B = 1, 2
     use_hold, save_hold, held_z, held_w = holds
     indptr, src, w, eidx = graph
     alpha, eps, kgain = gains
+    out_delay, in_delay = delay
     wz = 2 * n + 1 if mode != EDGE else n
     if active:
         _protocol(
@@ -737,6 +832,8 @@ def _tile(
             lo,
             hi,
             N1m,
+            delays,
+            out_delay,
         )
     else:  # before protocol.start: no input, the protocol at rest
         for c in range(wz):
@@ -755,11 +852,26 @@ def _tile(
             U[r, col] = u0[b, r]
         for c in range(wz):
             dz[c, col] = 0.0
+    Uin = U
+    if delays:
+        commit, slot, on, plan, samples, Ua = in_delay
+        if commit:
+            history_commit(samples, slot, U, lo, hi)
+        if on:
+            history_values(plan, samples, U, Ua, lo, hi)
+            for b in range((lo + N1m - 1) // N1m, (hi + N1m - 1) // N1m):  # the leaders' u_0 is not delayed
+                for r in range(p):
+                    Ua[r, b * N1m] = U[r, b * N1m]
+        else:
+            for r in range(p):
+                for i in range(lo, hi):
+                    Ua[r, i] = U[r, i]
+        Uin = Ua
     if plant == LINEAR:
         # the linear plant (4.4) of the tile's nodes: x' = A x + B u
         bu = work[14]
         matvec(mats, A, m, x, dx, lo, hi)
-        matvec(mats, B, m, U, bu, lo, hi)
+        matvec(mats, B, m, Uin, bu, lo, hi)
         for c in range(n):
             o, a = dx[c, lo:hi], bu[c, lo:hi]
             for i in range(hi - lo):
@@ -767,7 +879,7 @@ def _tile(
     else:
         for i in range(lo, hi):
             r = i // N1m
-            _cascade_column(plant, qp, P, dx, i, U[0, i], U[1, i], alt[r, 0], alt[r, 1], alt[r, 2])
+            _cascade_column(plant, qp, P, dx, i, Uin[0, i], Uin[1, i], alt[r, 0], alt[r, 1], alt[r, 2])
 
 
 @njit(cache=True)
@@ -869,13 +981,21 @@ def _advance(stage, X, Xs, K, A1, A2, dt, limit, bad, rows, N1, N1m, E, indptr, 
 
 
 @njit(cache=True, inline="always")
-def _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1):
-    """Tile ``t``'s first pass of a stage (:func:`chunk_kernel`): the quadrotors' formation state, then its messages."""
+def _first_pass(mode, m, n, q, plant, P, x, z, h, mats, work, t, N1, delays, out_history):
+    """Tile ``t``'s first pass of a stage (:func:`chunk_kernel`): the quadrotors' formation state, then its messages;
+    where ``delays``, ``out_history = (commit, slot, on, plan, samples, delayed)`` commits them at a step's start
+    and finds them as the output delay delivers them (:class:`~formationkit.network.effects.OutputDelay`)."""
     lo = t * TILE
     hi = min(N1, lo + TILE)
     if plant != LINEAR:
         _gather_formation(P, x, lo, hi)
     _messages(mode, m, n, q, x, z, h, mats, work, lo, hi)
+    if delays:
+        commit, slot, on, plan, samples, delayed = out_history
+        if commit:
+            history_commit(samples, slot, work[3], lo, hi)
+        if on:
+            history_values(plan, samples, work[3], delayed, lo, hi)
 
 
 @njit(cache=True, inline="always")
@@ -907,11 +1027,14 @@ def _second_pass(
     qp,
     alt,
     rk,
-    t,
-    N1,
+    tile,
+    delays,
+    delay,
 ):
-    """Tile ``t``'s second pass of a stage (:func:`chunk_kernel`): :func:`_tile`, then its RK4 update
-    (``rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E)``, none at stage 0)."""
+    """Tile ``t``'s second pass of a stage (:func:`chunk_kernel`, ``tile = (t, N1)``): :func:`_tile`, then its RK4
+    update (``rk = (stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E)``, none at stage 0).  (At most 30
+    arguments: a longer call compiles to ``CALL_FUNCTION_EX``, which numba does not inline.)"""
+    t, N1 = tile
     lo = t * TILE
     hi = min(N1, lo + TILE)
     _tile(
@@ -943,6 +1066,8 @@ def _second_pass(
         alt,
         lo,
         hi,
+        delays,
+        delay,
     )
     stage, Xb, Xs, dX, A1, A2, dt, limit, bad, rows, E = rk
     if stage > 0:
@@ -994,8 +1119,11 @@ def _stack(Xb, Xm, b, n, wz, N1m, nb, E, size, to_block):
 
 
 @functools.cache
-def chunk_kernel(mode: int, plant: int, threaded: bool):
-    """The kernel of one protocol ``mode``, plant kind ``plant`` and tile schedule: ``run_chunk(n, p, q, ...)``.
+def chunk_kernel(mode: int, plant: int, threaded: bool, delays: bool = False):
+    """The kernel of one protocol ``mode``, plant kind ``plant``, tile schedule and delays: ``run_chunk(n, p, q, ...)``.
+
+    ``delays``: the run has an output or an input delay (``network.output_delay``, ``input_delay``; one
+    run per call), whose histories the kernel keeps as the NumPy engine's do (see ``run_chunk``).
 
     Each triple is its own specialization: its values are constants of the closure, so numba prunes
     the other protocols' and plants' branches of the inlined helpers before it compiles, and a run
@@ -1049,6 +1177,8 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
         QP,
         ALT,
         altidx,
+        histories,
+        rec_a,
     ):
         """Integrate every block over one chunk of ``n_steps`` RK4 steps (plus, with ``final``, the
         evaluation at the run's last time that is only recorded).
@@ -1091,6 +1221,16 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
             Per block: the quadrotors' parameters (unused for linear plants).
         ALT : (RA, 2 n_steps + 1, 3) array
             ``Z_r, Zd_r, Zdd_r`` of the distinct altitude profiles; ``altidx[run]`` picks one.
+        histories : tuple
+            With ``delays`` (one run, one block): ``(tau_out, tau_in, deg, out_times, out_samples, in_times,
+            in_samples, counts)``: the output and input delays at the stage times ``(2 n_steps + 1,)``, the
+            in-degrees ``(N1m,)``, the two histories' rings of commit times and samples (messages
+            ``(cap, k, N1m)``, commands ``(cap, p, N1m)``) and their commit counts ``(2,)``, carried from
+            chunk to chunk.  A step's start commits the messages and commands of stage 1; every stage
+            reads the neighbours' messages at ``t - tau_out(t)`` and applies the commands of ``t - tau_in(t)``,
+            interpolated as :class:`~formationkit.network.history.History` does.
+        rec_a : (runs, S, p, N1m) array
+            The node inputs as the plants received them (with ``delays``; else unused).
         """
         G = xoff.size - 1
         hT = H.shape[1]
@@ -1144,6 +1284,10 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
             u0s = np.zeros((3, nb, p))
             alts = np.zeros((3, nb, 3))
             xq = np.empty((n, N1))
+            tau_out, tau_in, deg, oh_t, oh_v, ih_t, ih_v, counts = histories
+            dmsg = np.empty((kmsg, N1))
+            Ua = np.empty((p, N1))
+            Uaj = np.empty((p, N1))
             bad = np.zeros(nb, dtype=np.bool_)
             Xm = np.empty(size)
             ip = indptr_all[iptr[g] : iptr[g + 1]]
@@ -1208,6 +1352,27 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
                         stage = 4
                         for b in range(nb):
                             bad[b] = False
+                    no_plan = (0, 0, 0, 0.0)
+                    out_history = (False, 0, False, no_plan, oh_v, dmsg)
+                    delay = ((False, deg, dmsg), (False, 0, False, no_plan, ih_v, Ua))
+                    if delays:
+                        ti = 2 * j if si == 0 else (2 * j + 1 if si < 3 else 2 * j + 2)
+                        ts = tt[ti]
+                        commit = stage == 1
+                        oslot = counts[0] % oh_t.size
+                        islot = counts[1] % ih_t.size
+                        if commit:
+                            oh_t[oslot] = ts
+                            ih_t[islot] = ts
+                            counts[0] += 1
+                            counts[1] += 1
+                        otau = tau_out[ti]
+                        itau = tau_in[ti]
+                        oplan = history_plan(oh_t, counts[0], ts - otau, ts) if otau > 0 else no_plan
+                        iplan = history_plan(ih_t, counts[1], ts - itau, ts) if itau > 0 else no_plan
+                        Uae = Ua if si == 0 else Uaj
+                        out_history = (commit, oslot, otau > 0, oplan, oh_v, dmsg)
+                        delay = ((otau > 0, deg, dmsg), (commit, islot, itau > 0, iplan, ih_v, Uae))
                     P, dx, x, z, dz, ce, dce = _stage_views(mode, plant, n, N1, ns, Xe, K, xq)
                     holds = (use_hold, save_hold, held_z, held_w)
                     graph = (ip, src, w, eidx)
@@ -1219,19 +1384,19 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
                     # bit for bit whatever the number of threads
                     if threaded and N1 >= PARALLEL_NODES:
                         for t in prange(tiles):
-                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1)
+                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1, delays, out_history)
                         for t in prange(tiles):
                             _second_pass(
                                 mode, g, n, p, q, x, P, z, dx, dz, Ue, ce, dce, he, hde, u0e, N1m, active, holds,
-                                mats, graph, gains, work, plant, QP[g], alte, rk, t, N1,
+                                mats, graph, gains, work, plant, QP[g], alte, rk, (t, N1), delays, delay,
                             )  # fmt: skip
                     else:
                         for t in range(tiles):
-                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1)
+                            _first_pass(mode, g, n, q, plant, P, x, z, he, mats, work, t, N1, delays, out_history)
                         for t in range(tiles):
                             _second_pass(
                                 mode, g, n, p, q, x, P, z, dx, dz, Ue, ce, dce, he, hde, u0e, N1m, active, holds,
-                                mats, graph, gains, work, plant, QP[g], alte, rk, t, N1,
+                                mats, graph, gains, work, plant, QP[g], alte, rk, (t, N1), delays, delay,
                             )  # fmt: skip
                     if si == 0:
                         s = slot[j]
@@ -1246,6 +1411,10 @@ def chunk_kernel(mode: int, plant: int, threaded: bool):
                                 for r in range(p):
                                     for i in range(N1m):
                                         rec_u[run, s, r, i] = U[r, b * N1m + i]
+                                if delays:
+                                    for r in range(p):
+                                        for i in range(N1m):
+                                            rec_a[run, s, r, i] = Ua[r, b * N1m + i]
                 if j == n_steps:
                     break
                 for b in range(nb):
