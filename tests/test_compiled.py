@@ -144,6 +144,20 @@ def _scheduled(t_end: float = 1.0) -> dict:
     return d
 
 
+def _delayed(name: str, t_end: float = 2.0) -> dict:
+    """Built-in ``name`` for ``t_end`` with an output delay over its first half and an input delay over its
+    second (as ``double-integrator-delays`` has them), each a few steps long and varying in time, so that the
+    histories interpolate between and towards their samples."""
+    d = _short(builtin_dict(name), t_end)
+    d["protocol"]["start"] = 0.0
+    half = t_end / 2
+    d["network"] = {
+        "output_delay": [{"start": 0.0, "end": half, "delay": "0.03 + 0.01*sin(7*t)"}],
+        "input_delay": [{"start": half, "end": t_end, "delay": "0.02 + 0.004*t"}],
+    }
+    return d
+
+
 CASES = {
     "observer (4.34), polygon": lambda: _short(bench_scenario(12), 1.0),
     "observer (4.34), ch4-ex1 with a late start": lambda: {
@@ -154,6 +168,9 @@ CASES = {
     "full access (4.25)": lambda: _short(_full_access(builtin_dict("ch4-ex1"))),
     "edge-adaptive (4.11)": lambda: _short(_undirected_followers(builtin_dict("ch4-ex1"))),
     "leader input (4.56), boundary layer, topology schedule": _scheduled,
+    "observer (4.34), output then input delay": lambda: _delayed("ch4-ex1"),
+    "leader input (4.56), boundary layer, output then input delay": lambda: _delayed("fleet-20"),
+    "quadrotors, output then input delay": lambda: _delayed("ch4-ex2-designed", t_end=1.0),
 }
 
 
@@ -182,7 +199,10 @@ def test_auto_uses_the_kernel_for_smooth_runs_of_one_group():
     large = _plan(_short(bench_scenario(AUTO_MAX_NODES), 0.1))  # N + 1 nodes: NumPy is as fast there
     assert plan_support(large) is None and not uses_compiled(large)
     assert uses_compiled(large, dataclasses.replace(large.settings, engine=Engine.COMPILED))
-    assert not uses_compiled(design(load_scenario("double-integrator-delays")))  # network effects
+    assert uses_compiled(design(load_scenario("double-integrator-delays")))  # output and input delays
+    lossy = _short(builtin_dict("ch4-ex1"), 0.1)
+    lossy["network"] = {"loss": {"probability": 0.2}}
+    assert not uses_compiled(_plan(lossy))  # loss: NumPy
     assert "several groups" in plan_support(design(load_scenario("mixed-fleet")))  # vehicle groups
     d = _short(builtin_dict("ch4-ex1"))
     d["simulation"]["engine"] = "numpy"
@@ -190,9 +210,10 @@ def test_auto_uses_the_kernel_for_smooth_runs_of_one_group():
 
 
 def test_compiled_engine_refuses_what_it_does_not_cover():
-    d = _short(builtin_dict("double-integrator-delays"), 0.1)
+    d = _short(builtin_dict("ch4-ex1"), 0.1)
+    d["network"] = {"loss": {"probability": 0.2}}
     d["simulation"]["engine"] = "compiled"
-    with pytest.raises(SimulationError, match=r"simulation.engine = 'compiled'.*\[network\]"):
+    with pytest.raises(SimulationError, match=r"simulation.engine = 'compiled'.*\[network\].*loss"):
         simulate(_plan(d))
     d = _short(builtin_dict("ch4-ex1"), 0.1)
     d["simulation"].update(engine="compiled", integrator="euler")
@@ -217,6 +238,23 @@ def test_a_topology_schedule_is_compiled_and_its_traffic_counted_as_on_numpy():
     assert [(t, g.n_edges) for t, g in compiled.topology_log] == [(t, g.n_edges) for t, g in reference.topology_log]
     assert len(compiled.topology_log) == 5
     assert compiled.links_ever_delivered() == reference.links_ever_delivered()
+
+
+def test_delays_are_compiled_and_their_traffic_counted_as_on_numpy():
+    """Messages delayed then commands delayed: the kernel keeps both histories as the NumPy engine does (what the
+    plants receive differs from what the law commands), and the channel counts the same traffic."""
+    plan = _plan(_delayed("ch4-ex1"))
+    assert uses_compiled(plan)
+    runs = []
+    for engine in (Engine.COMPILED, Engine.NUMPY):
+        loop, X0 = build_runtime(plan)
+        runs.append((integrate(loop, X0, dataclasses.replace(plan.settings, engine=engine)), loop.channel))
+    (compiled, c_channel), (reference, r_channel) = runs
+    assert np.abs(reference.applied - reference.inputs).max() > 1e-3  # the input delay acts
+    _, u_tol = rounding_tolerance(plan, reference)
+    np.testing.assert_allclose(compiled.applied, reference.applied, rtol=0, atol=u_tol)
+    for counter in ("floats_sent", "floats_delivered", "link_steps", "link_steps_delivered"):
+        assert getattr(c_channel, counter) == getattr(r_channel, counter) > 0, counter
 
 
 def test_divergence_status_equals_reference():

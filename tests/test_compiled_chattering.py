@@ -3,21 +3,24 @@
 The switching function (4.58) flips its sign on rounding-level differences once the switching terms
 are near zero, so the two engines' states part by far more than rounding (here about 1e-5 relative
 by 45 s) while both stay in the same sliding band.  ``engine = "auto"`` compiles these runs, so the
-golden files of ``double-integrator-leader-input`` and ``double-integrator-switching`` hold the compiled
-engine's results; this test states how far the NumPy engine may be from them, on the quantities a user
-reads off a run.
+golden files of ``double-integrator-leader-input``, ``-switching`` and ``-delays`` hold the compiled engine's
+results; this test states how far the NumPy engine may be from them, on the quantities a user reads off a
+run.
 
-Stated tolerances (measured on the project's machine, full runs, in brackets: ``-leader-input`` 2026-12-18,
-``-switching`` (its topology schedule compiled) 2026-12-23):
+Stated tolerances (measured on the project's machine, full runs, in brackets: ``-leader-input`` 2026-12-18;
+``-switching`` (its topology schedule compiled) and ``-delays`` (its output and input delays compiled)
+2026-12-23):
 
-* peak output error, equal to 1e-9 relative: it is set before the chattering begins [equal; equal];
+* peak output error, equal to 1e-9 relative: it is set before the chattering begins [equal; equal; equal];
 * every follower's settling time into the 0.05 m band: within one save interval, or both never
-  (``-switching``'s followers 3, 5 and 6, cut off in 30-40 s, have not settled by 50 s) [equal; equal];
-* final output and state errors: within 2 % of the settling band, 1 mm [9e-6 m, 5e-5 m; 1.9e-5 m, 1.7e-4 m];
-* final coupling gains ``c_i``: 1e-5 relative [3e-7; 1.1e-6]; the control effort: 1e-3 relative [3e-5; 5e-5];
-* the chattering index (how much the inputs switch): within 10 % [1.7 %] for ``-leader-input``; within
-  50 % for ``-switching`` [0.088 against 0.061], whose followers slide for the last 10 s, where the index
-  counts sign flips of rounding-sized switching terms.
+  (``-switching``'s followers 3, 5 and 6, cut off in 30-40 s, have not settled by 50 s) [equal; equal; equal];
+* final output and state errors: within 2 % of the settling band, 1 mm [9e-6 m, 5e-5 m; 1.9e-5 m, 1.7e-4 m;
+  2.5e-5 m, 2.5e-5 m];
+* final coupling gains ``c_i``: 1e-5 relative [3e-7; 1.1e-6; 2.6e-7]; the control effort: 1e-3 relative
+  [3e-5; 5e-5; 7e-6];
+* the chattering index (how much the inputs switch): within 10 % [1.7 %; -; 4.9 %] for ``-leader-input`` and
+  ``-delays``; within 50 % for ``-switching`` [0.088 against 0.061], whose followers slide for the last 10 s,
+  where the index counts sign flips of rounding-sized switching terms.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ pytest.importorskip("formationkit.sim.kernels")
 CASES = {
     "double-integrator-leader-input": {"chatters_above": 0.1, "chattering_rel": 0.10},
     "double-integrator-switching": {"chatters_above": 0.05, "chattering_rel": 0.5},
+    "double-integrator-delays": {"chatters_above": 0.1, "chattering_rel": 0.10},
 }
 
 

@@ -26,16 +26,20 @@ def _same_dataset(a, b) -> None:
     assert a.attrs == b.attrs
 
 
-# chapter 4 on the kernel and on NumPy (a delayed network), chapters 3 and 2 on NumPy
+# chapter 4 on the kernel (its histories carried across the cuts with delays) and on NumPy (a delayed network),
+# chapters 3 and 2 on NumPy
 CASES = [
     ("ch4-ex1", 3.0, {}),
     ("double-integrator-delays", 2.0, {}),
+    ("double-integrator-delays", 2.0, {"engine": "numpy"}),
     ("ch3-ex1", 2.0, {}),
     ("ch2-uav-ugv", 1.0, {}),
 ]
 
 
-@pytest.mark.parametrize(("name", "t_end", "simulation"), CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize(
+    ("name", "t_end", "simulation"), CASES, ids=[c[0] + "".join(f"-{v}" for v in c[2].values()) for c in CASES]
+)
 def test_stepping_in_uneven_chunks_gives_simulate_bit_for_bit(name, t_end, simulation):
     plan = _plan(name, t_end, **simulation)
     reference = simulate(plan)
