@@ -13,9 +13,11 @@ linear agents (4.4) or of Example-2's quadrotors with their cascade in accelerat
 on the thesis model (2.9) or the rigid body (2.6)-(2.7) (not RotorPy's); a perfect network or one
 whose only effect is a topology schedule (``network.schedule``, faults folded in: the run is cut into
 chunks where a graph changes, each integrated on the graph in force at its steps' starts, and the
-channel counts the traffic as the NumPy engine's would); protocols (4.34), (4.56) (switching or
-boundary layer), (4.25) and (4.11).  Anything else (delays, loss, noise, range links, input delays)
-runs on the NumPy reference (``simulation.engine = "auto"``).
+channel counts the traffic as the NumPy engine's would) or delays (``network.output_delay``,
+``input_delay``: the kernel keeps both histories as the NumPy engine does, one run per call);
+protocols (4.34), (4.56) (switching or boundary layer), (4.25) and (4.11) (not on schedules or
+delays).  Anything else (loss, noise, range links) runs on the NumPy reference
+(``simulation.engine = "auto"``).
 A quadrotor's altitude references ``Z_r, Zd_r, Zdd_r`` are evaluated per chunk like ``h``.
 
 A batch (:class:`CompiledBatch`) is several runs of the same structure (fleet size, protocol kind,
