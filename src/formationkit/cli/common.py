@@ -138,8 +138,50 @@ def _os_message(exc: OSError) -> str:
     return f"{name}: {what}"
 
 
+def _usage_error_types() -> tuple[type, ...]:
+    """Click's exception classes, which Typer's ``main`` reports itself (``Usage: ...``, ``Error: ...``, exit 2).
+
+    Typer 0.29 raises those of its vendored click (``typer._click.exceptions``); older Typers, and
+    code calling click directly, raise ``click.exceptions``: both are usage errors, never a bug.
+    """
+    types: list[type] = []
+    try:
+        from typer._click.exceptions import ClickException as vendored
+
+        types.append(vendored)
+    except ImportError:  # a Typer without a vendored click
+        pass
+    if "click" in sys.modules:  # an exception of click's can only come from a loaded click
+        from click.exceptions import ClickException
+
+        types.append(ClickException)
+    return tuple(types)
+
+
+def _debug_first(args: list[str]) -> list[str]:
+    """``run --debug x`` -> ``--debug run x``: ``--debug`` is the root group's option, wherever it is typed.
+
+    Only words before a ``--`` are moved; an option value that happens to read ``--debug`` is not
+    a case anyone types.
+    """
+    end = args.index("--") if "--" in args else len(args)
+    head = [a for a in args[:end] if a != "--debug"]
+    if len(head) == end or (args and args[0] == "--debug" and args[:end].count("--debug") == 1):
+        return args
+    return ["--debug", *head, *args[end:]]
+
+
 class FormationGroup(TyperGroup):
-    """The root command group: every exception that ends a command goes through :meth:`invoke`."""
+    """The root command group: every exception that ends a command goes through :meth:`invoke`.
+
+    A usage error (unknown option or command, missing argument, bad choice) is click's exception and
+    is passed on to Typer's ``main``, which prints click's message and suggestion and exits 2.
+    """
+
+    def parse_args(self, ctx, args):
+        if ctx.parent is None:  # the root group only: a --debug typed after the command is moved before it
+            args = _debug_first(list(args))
+        return super().parse_args(ctx, args)
 
     def invoke(self, ctx):
         try:
@@ -147,9 +189,7 @@ class FormationGroup(TyperGroup):
         except (typer.Exit, typer.Abort, SystemExit):
             raise
         except Exception as exc:  # click's own usage errors pass through unchanged
-            from click.exceptions import ClickException
-
-            if isinstance(exc, ClickException):
+            if isinstance(exc, _usage_error_types()):
                 raise
             _report(exc)
         except KeyboardInterrupt:
