@@ -414,7 +414,7 @@ def test_bad_input(case, tmp_path, monkeypatch):
 # ---------------------------------------------------------------------------------------------- runs
 def test_overwrite_replaces_a_directory_atomically(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    mkdir("out", "keep.txt")
+    mkdir("out", "plan.json", "metrics.json", "figures/old.png")  # a run directory's layout
     result = invoke(["run", "ch4-ex1", "-o", "out", "--overwrite", *QUICK])
     assert_clean_exit(result)
     assert result.exit_code == 0, result.stderr
@@ -449,12 +449,12 @@ def _umask() -> int:
     return mask
 
 
-def test_overwrite_replaces_a_file_and_an_empty_directory_needs_no_flag(tmp_path, monkeypatch):
+def test_overwrite_refuses_a_file_and_an_empty_directory_needs_no_flag(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     write("out", "a file where the run goes")
     result = invoke(["run", "ch4-ex1", "-o", "out", "--overwrite", *QUICK])
-    assert result.exit_code == 0, result.stderr
-    assert Path("out").is_dir() and hidden(tmp_path) == []
+    assert result.exit_code == 2 and "out is a file, not a run directory" in result.stderr
+    assert Path("out").read_text() == "a file where the run goes" and hidden(tmp_path) == []
     mkdir("empty")
     result = invoke(["run", "ch4-ex1", "-o", "empty", *QUICK])
     assert result.exit_code == 0, result.stderr
@@ -465,7 +465,7 @@ def test_ctrl_c_during_a_run_leaves_the_old_output_and_no_temporary(tmp_path, mo
     import formationkit.sim.simulate as sim
 
     monkeypatch.chdir(tmp_path)
-    mkdir("out", "keep.txt")
+    mkdir("out", "plan.json")
 
     def interrupted(plan, **kwargs):
         assert any(p.name.startswith(".out.") for p in tmp_path.iterdir())  # the temporary exists meanwhile
@@ -484,7 +484,7 @@ def test_a_crash_while_writing_is_an_internal_error_and_keeps_the_old_output(tmp
     from formationkit.io import netcdf
 
     monkeypatch.chdir(tmp_path)
-    mkdir("out", "keep.txt")
+    mkdir("out", "plan.json")
 
     def broken(ds, path):
         Path(path).write_bytes(b"half a file")

@@ -27,6 +27,7 @@ Rich markup escaped, so ``[nan, 1.0]`` in a message is shown as written.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import sys
@@ -64,6 +65,7 @@ __all__ = [
     "escape",
     "debug_enabled",
     "set_debug",
+    "Terminated",
 ]
 
 #: Exit codes (also in README's "When something goes wrong").
@@ -184,19 +186,97 @@ class FormationGroup(TyperGroup):
         return super().parse_args(ctx, args)
 
     def invoke(self, ctx):
-        try:
+        if ctx.parent is not None:  # a group inside the app: the root's invoke handles everything
             return super().invoke(ctx)
+        try:
+            with _terminations_as_interrupts(), _warnings_as_messages():
+                return super().invoke(ctx)
         except (typer.Exit, typer.Abort, SystemExit):
             raise
         except Exception as exc:  # click's own usage errors pass through unchanged
             if isinstance(exc, _usage_error_types()):
                 raise
             _report(exc)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if debug_enabled():
                 traceback.print_exc(file=sys.stderr)
+            if isinstance(exc, Terminated):
+                err.print(f"[bold red]terminated[/] by {exc.name} (nothing partial was left behind)", highlight=False)
+                raise typer.Exit(128 + exc.signum) from None
             err.print("[bold red]interrupted[/] (nothing partial was left behind)", highlight=False)
             raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread like a Ctrl-C, so that every temporary is removed.
+
+    ``timeout``, Slurm, systemd and ``docker stop`` send SIGTERM; closing a terminal sends SIGHUP.  The
+    command exits ``128 + signum`` (143 for SIGTERM, 129 for SIGHUP), as the shell reports a process
+    the signal ended.
+    """
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.name = signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def _terminations_as_interrupts():
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the command runs."""
+    import signal
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            signum = getattr(signal, name, None)
+            if signum is None:
+                continue
+            with contextlib.suppress(ValueError, OSError):  # no signals here
+                previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+@contextlib.contextmanager
+def _warnings_as_messages():
+    """Python warnings printed as one ``warning: ...`` line each, without the source line and path.
+
+    The filters are left as they are (``-W error`` and pytest's still turn warnings into errors); a
+    library's warning names its category and the package it came from, e.g. ``warning: numpy
+    RuntimeWarning: overflow encountered in multiply``.
+    """
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        if not issubclass(category, UserWarning) or "formationkit" not in filename:
+            package = _package_of(filename)
+            text = f"{package + ' ' if package else ''}{category.__name__}: {text}"
+        warn(text)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+def _package_of(filename: str) -> str:
+    """``.../site-packages/numpy/core/x.py`` -> ``numpy``; ``''`` when not in an installed package."""
+    parts = Path(filename).parts
+    for marker in ("site-packages", "dist-packages"):
+        if marker in parts:
+            i = parts.index(marker)
+            if i + 1 < len(parts):
+                return parts[i + 1].removesuffix(".py")
+    return "formationkit" if "formationkit" in parts else ""
 
 
 def _report(exc: Exception) -> None:
@@ -226,10 +306,31 @@ def _report(exc: Exception) -> None:
 
 
 def output_directory(path: str | Path, overwrite: bool, option: str = "-o") -> Path:
-    """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`)."""
-    from ..io.atomic import check_output
+    """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`).
 
-    return check_output(path, overwrite=overwrite, directory=True, option=option)
+    ``--overwrite`` replaces a directory only if formationkit wrote it: one holding anything but a run
+    directory's files (:meth:`~formationkit.io.run_directory.RunDirectory.foreign_entries`) is refused,
+    naming what would have been deleted.
+    """
+    from ..errors import OutputError
+    from ..io.atomic import check_output
+    from ..io.run_directory import RunDirectory
+
+    target = check_output(path, overwrite=overwrite, directory=True, option=option)
+    if overwrite and (target.is_symlink() or (target.exists() and not target.is_dir())):
+        raise OutputError(
+            f"{target} is a {'symlink' if target.is_symlink() else 'file'}, not a run directory formationkit "
+            "wrote: --overwrite would delete it; nothing was changed (choose another path)"
+        )
+    if overwrite and target.is_dir() and not target.is_symlink():
+        foreign = RunDirectory(target).foreign_entries()
+        if foreign:
+            shown = ", ".join(foreign[:8]) + (f" and {len(foreign) - 8} more" if len(foreign) > 8 else "")
+            raise OutputError(
+                f"{target} is not a run directory formationkit wrote: --overwrite would delete {shown}; "
+                "nothing was changed (move those away, or choose another path)"
+            )
+    return target
 
 
 def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: str = "output") -> Path:

@@ -25,6 +25,7 @@ from .common import (
     out,
     output_directory,
     output_file,
+    warn,
 )
 
 __all__ = ["list_command", "check", "run", "animate"]
@@ -356,6 +357,14 @@ def _print_degraded(metrics_dict: dict) -> None:
     err.print('  (status = "degraded" in metrics.json; exit code 1)', highlight=False)
 
 
+_REMAKE = {
+    "viewer.html": "'formationkit view {}'",
+    "report.html": "'formationkit report {}'",
+    "animation.gif": "'formationkit animate {}'",
+    "animation.mp4": "'formationkit animate {}'",
+}
+
+
 def run(
     scenario: ScenarioArg,
     output: Annotated[str, typer.Option("-o", "--output", help="run directory to write")] = "out/run",
@@ -397,7 +406,7 @@ def run(
         plan = design(sc)
     except FormationError as exc:
         fail(f"{scenario}: {exc}")
-    target = output_directory(output, overwrite)  # before the simulation, after the input's errors
+    target = Path(output)
     source = Path(scenario)
     if overwrite and source.is_file() and source.resolve() == target.resolve():
         fail(
@@ -413,6 +422,8 @@ def run(
                 "the directory: write the run elsewhere"
             )
         )
+    target = output_directory(output, overwrite)  # before the simulation, after the input's errors
+    derived = RunDirectory(target).derived_files() if overwrite and target.is_dir() else ()
     with atomic_directory(target, overwrite=overwrite) as tmp:
         with LazyProgress(plan.settings.t_end, f"simulating {sc.name}") as bar:
             trajectory = simulate(plan, progress=bar)
@@ -429,6 +440,11 @@ def run(
             plot_run(trajectory.dataset, files.figures, which)
     _print_metrics(metrics, plan.scenario.mission_kind)
     out.print(f"wrote {escape(str(target))}/", highlight=False)
+    if derived:
+        warn(
+            f"{', '.join(p.name for p in derived)} of the previous run in {target} went with it; remake "
+            + " and ".join(sorted({_REMAKE[p.name].format(target) for p in derived}))
+        )
     if trajectory.status.status.value != "finished":
         err.print(
             f"[bold red]run {trajectory.status.status.value}:[/] {escape(trajectory.status.message)}",

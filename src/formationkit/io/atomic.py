@@ -10,8 +10,14 @@ The one place formationkit writes results.  Three rules:
   directory is swapped with ``renameat2(RENAME_EXCHANGE)`` where the kernel offers it,
   else moved aside and removed in a ``finally``, so no ``.old`` copy survives.
 * **Every temporary is removed on every failure**, a Ctrl-C (``KeyboardInterrupt``)
-  included, and so are the parent directories created for the output.  A Ctrl-C during
-  the final rename is deferred until the rename is done.
+  included, and so are the parent directories created for the output.  A Ctrl-C (or the
+  SIGTERM and SIGHUP the command line turns into one) during the final rename is deferred
+  until the rename is done.
+* **What a killed process left is removed by the next write there.**  A temporary's name
+  carries the id of the process writing it (``.NAME.fk<pid>-XXXXXXXX.tmp``); the next write of
+  ``NAME`` removes those whose process is gone (SIGKILL, a crash, a power cut), and those of the
+  earlier naming without a process id (``.NAME.XXXXXXXX.tmp``), which no running formationkit
+  writes any more (:func:`remove_stale_temporaries`).
 
 Errors are :class:`~formationkit.errors.OutputError` naming the path the user gave,
 never a temporary name.
@@ -25,16 +31,28 @@ import ctypes.util
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import tempfile
 import threading
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import OutputError
 
-__all__ = ["check_output", "atomic_directory", "atomic_file", "write_text", "write_json"]
+__all__ = [
+    "check_output",
+    "atomic_directory",
+    "atomic_file",
+    "write_text",
+    "write_json",
+    "remove_stale_temporaries",
+    "temporary_prefix",
+    "is_temporary_name",
+    "check_removable",
+]
 
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -55,6 +73,67 @@ def _output_error(target: Path, exc: OSError, doing: str = "cannot write") -> Ou
     elif exc.errno in (errno.ENOTDIR, errno.ENOENT):
         hint = "; a component of the path is not a directory or cannot be created"
     return OutputError(f"{doing} {target}: {_describe(exc)}{hint}")
+
+
+def temporary_prefix(name: str) -> str:
+    """The start of a temporary's name for output ``name``: ``.NAME.fk<pid>-`` (the process writing it)."""
+    return f".{name}.fk{os.getpid()}-"
+
+
+_TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?:fk(?P<pid>\d+)-)?[a-z0-9_]{8}\.(?:tmp.*|probe|old)")
+
+
+def is_temporary_name(name: str) -> bool:
+    """Whether ``name`` is of formationkit's temporaries' naming (``.NAME.fk<pid>-XXXXXXXX.tmp`` and the like)."""
+    return _TEMPORARY.fullmatch(name) is not None
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):  # exists, someone else's
+        return True
+    return True
+
+
+def remove_stale_temporaries(target: str | Path) -> list[Path]:
+    """Remove the temporaries of ``target``'s name in its directory that no live process is writing.
+
+    Parameters
+    ----------
+    target : str or Path
+        The output about to be written; ``.NAME.fk<pid>-XXXXXXXX.tmp*`` (and ``.probe``, ``.old``)
+        beside it whose process no longer exists are removed, and so are ``.NAME.XXXXXXXX.tmp*`` of
+        the naming before process ids.
+
+    Returns
+    -------
+    list of Path
+        What was removed (for the caller to report); nothing that cannot be removed is reported.
+    """
+    target = Path(target)
+    directory = target.parent
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return []
+    removed = []
+    for entry in entries:
+        match = _TEMPORARY.fullmatch(entry.name)
+        if match is None or match["name"] != target.name:
+            continue
+        pid = match["pid"]
+        if pid is not None and _process_alive(int(pid)):
+            continue
+        path = Path(entry.path)
+        _remove(path)
+        if not (path.is_symlink() or path.exists()):
+            removed.append(path)
+    return removed
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -114,6 +193,8 @@ def check_output(
                         f"{path} already exists and is not empty; pass --overwrite to replace it "
                         "(atomically, when the new output is complete), or choose another path"
                     )
+                if overwrite:
+                    check_removable(path)
             elif not overwrite:
                 raise OutputError(
                     f"{path} already exists and is not a directory; pass --overwrite to replace it "
@@ -128,6 +209,30 @@ def check_output(
     return path
 
 
+def check_removable(path: str | Path) -> None:
+    """Check that ``path`` (a directory to replace) and everything in it can be removed.
+
+    Parameters
+    ----------
+    path : str or Path
+        The directory ``--overwrite`` would replace.
+
+    Raises
+    ------
+    OutputError
+        Naming the first directory whose entries cannot be removed (no write or search permission):
+        the replacement would otherwise succeed and leave the old output behind in a hidden directory.
+    """
+    path = Path(path)
+    for dirpath, dirnames, _ in os.walk(path):
+        if not os.access(dirpath, os.W_OK | os.X_OK):
+            raise OutputError(
+                f"cannot replace {path}: {dirpath} is not writable, so the old output could not be removed; "
+                "nothing was changed (make it writable or choose another path)"
+            )
+        dirnames[:] = [d for d in dirnames if not Path(dirpath, d).is_symlink()]
+
+
 def _probe(path: Path) -> None:
     """Create and remove a temporary file where ``path`` will be written (and any parents made for it)."""
     parent = next((p for p in (path.parent, *path.parent.parents) if p.exists()), _existing_ancestor(path.parent))
@@ -136,7 +241,7 @@ def _probe(path: Path) -> None:
     created: list[Path] = []
     try:
         created = _make_parents(path.parent)
-        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+        fd, name = tempfile.mkstemp(prefix=temporary_prefix(path.name), suffix=".probe", dir=path.parent)
         os.close(fd)
         os.unlink(name)
     except OSError as exc:
@@ -170,24 +275,42 @@ def _remove_created(created: list[Path]) -> None:
             d.rmdir()
 
 
+_DEFERRED_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
 @contextlib.contextmanager
 def _interrupts_deferred() -> Iterator[None]:
-    """Hold a Ctrl-C (SIGINT) until the block is done, then raise it (main thread only)."""
+    """Hold a Ctrl-C (SIGINT), SIGTERM or SIGHUP until the block is done, then deliver it (main thread only).
+
+    The signal is delivered to the handler that was in place (the command line's, which raises
+    :class:`KeyboardInterrupt` or its subclass for SIGTERM); a default handler gets the signal re-raised.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list[int] = []
+    previous: dict[int, object] = {}
     try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+        for signum in _DEFERRED_SIGNALS:
+            previous[signum] = signal.signal(signum, lambda signum, frame: caught.append(signum))
     except (ValueError, OSError):  # no signals here (embedded interpreter)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     if caught:
-        raise KeyboardInterrupt
+        signum = caught[0]
+        handler = previous.get(signum)
+        if callable(handler):
+            handler(signum, None)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        signal.raise_signal(signum)
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -229,8 +352,14 @@ def _replace(tmp: Path, target: Path, overwrite: bool) -> None:
         return
     if _exchange(tmp, target):  # tmp now holds the old output
         _remove(tmp)
+        if tmp.is_symlink() or tmp.exists():
+            warnings.warn(
+                f"{target} was replaced, but the previous output could not be removed entirely; what is "
+                f"left of it is {tmp} (the next write of {target.name} removes it)",
+                stacklevel=3,
+            )
         return
-    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+    aside = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=".old", dir=target.parent))
     aside.rmdir()
     os.rename(target, aside)
     try:
@@ -241,12 +370,25 @@ def _replace(tmp: Path, target: Path, overwrite: bool) -> None:
     _remove(aside)
 
 
+def _named_for_user(exc: OutputError, tmp: Path, target: Path) -> OutputError:
+    """An error of a write inside the temporary ``tmp``, naming ``target`` instead (``.out.fk1-x.tmp/a`` -> ``out/a``)."""
+    text = str(exc)
+    return OutputError(text.replace(str(tmp), str(target))) if str(tmp) in text else exc
+
+
 @contextlib.contextmanager
 def _staged(target: Path, make, overwrite: bool) -> Iterator[Path]:
     created: list[Path] = []
     tmp: Path | None = None
     try:
         created = _make_parents(target.parent)
+        stale = remove_stale_temporaries(target)
+        if stale:
+            warnings.warn(
+                f"removed {len(stale)} temporary output{'s' * (len(stale) > 1)} of {target} left by an "
+                f"interrupted formationkit ({', '.join(p.name for p in stale)})",
+                stacklevel=3,
+            )
         tmp = make(target)
     except OSError as exc:
         _remove_created(created)
@@ -262,7 +404,11 @@ def _staged(target: Path, make, overwrite: bool) -> Iterator[Path]:
         _remove(tmp)
         _remove_created(created)
         if isinstance(exc, OSError) and (exc.filename is None or str(exc.filename).startswith(str(tmp))):
-            raise _output_error(target, exc) from exc
+            name = os.fsdecode(exc.filename) if exc.filename is not None else ""
+            inside = Path(name.replace(str(tmp), str(target), 1)) if name.startswith(str(tmp)) else target
+            raise _output_error(inside, exc) from None
+        if isinstance(exc, OutputError):
+            raise _named_for_user(exc, tmp, target) from None
         raise
 
 
@@ -273,7 +419,7 @@ def _umask() -> int:
 
 
 def _make_directory(target: Path) -> Path:
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=".tmp", dir=target.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; the result gets the usual mode
     return tmp
 
@@ -308,7 +454,7 @@ def atomic_file(target: str | Path, suffix: str = "", *, overwrite: bool = True)
     """
 
     def make(t: Path) -> Path:
-        fd, name = tempfile.mkstemp(prefix=f".{t.name}.", suffix=f".tmp{suffix}", dir=t.parent)
+        fd, name = tempfile.mkstemp(prefix=temporary_prefix(t.name), suffix=f".tmp{suffix}", dir=t.parent)
         os.close(fd)
         os.chmod(name, 0o666 & ~_umask())  # mkstemp makes 0600; the result gets the usual mode
         return Path(name)

@@ -42,13 +42,25 @@ def encoding_of(ds: xr.Dataset) -> dict:
 
 def write_dataset(ds: xr.Dataset, path: str | Path) -> Path:
     """Write a run's Dataset to ``path`` (``trajectory.nc``), atomically, large variables chunked and
-    compressed (:func:`encoding_of`)."""
-    with atomic_file(path, ".nc") as tmp:
-        _to_netcdf(ds, tmp, encoding_of(ds))
+    compressed (:func:`encoding_of`).
+
+    The HDF5 file is built in memory and then written with one plain ``write``: HDF5 that meets a
+    full disk (``ENOSPC``) or an I/O error mid-file raises from deep inside h5py, and the library,
+    left with a half-written file open, crashes the interpreter (a segmentation fault) when its
+    objects are freed.  Written from memory, a full disk is an ordinary ``OSError`` that
+    :func:`~formationkit.io.atomic.atomic_file` reports naming ``path`` and cleans up after.  The
+    cost is one copy of the compressed file in memory, at most the size of the Dataset already held.
+    """
+    import io
+
+    buffer = io.BytesIO()
+    _to_netcdf(ds, buffer, encoding_of(ds))
+    with atomic_file(path, ".nc") as tmp, open(tmp, "wb") as f:
+        f.write(buffer.getbuffer())
     return Path(path)
 
 
-def _to_netcdf(ds: xr.Dataset, path: str | Path, encoding: dict) -> None:
+def _to_netcdf(ds: xr.Dataset, path, encoding: dict) -> None:
     """``ds.to_netcdf(path, engine="h5netcdf", encoding=encoding)``, without asking dask for a scheduler.
 
     ``Dataset.to_netcdf`` asks dask which scheduler is active, to choose its file locks, and that
@@ -56,6 +68,7 @@ def _to_netcdf(ds: xr.Dataset, path: str | Path, encoding: dict) -> None:
     The store ``to_netcdf`` would write is opened here with xarray's own HDF5 lock instead, and the
     Dataset is written into it by the same encoder (``Dataset.dump_to_store``): the file is the same
     (``tests/test_compiled_netcdf.py`` compares them).  A Dataset holding dask arrays takes ``to_netcdf``.
+    ``path`` is a file name or a writable binary file object (``io.BytesIO``).
     """
     if any(var.chunks is not None for var in ds.variables.values()):
         ds.to_netcdf(path, engine="h5netcdf", encoding=encoding)
