@@ -418,6 +418,7 @@ def test_the_pool_fits_the_runs_left():
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(distributed, "LocalCluster", Cluster)
         mp.setattr(distributed, "Client", Client)
+        mp.setattr(runs_module, "machine_workers", lambda: 8)  # workers beyond the cores are capped
         assert isinstance(open_pool(4, runs=0), InProcessPool)
         assert isinstance(open_pool(4, scheduler="tcp://127.0.0.1:1", runs=0), InProcessPool), "not contacted"
         assert isinstance(open_pool(4, runs=1), InProcessPool)

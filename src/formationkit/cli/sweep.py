@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from ..errors import FormationError
-from .common import err, fail, out
+from .common import Terminated, err, fail, out
 
 __all__ = ["sweep", "SweepBar", "WorkersOption", "SchedulerOption", "open_pool_or_fail"]
 
@@ -137,13 +137,24 @@ def sweep(
     bar = SweepBar(f"sweep {sweep_file.name}")
     try:
         rows = run_sweep(resolved, directory, pool, tasks, progress=bar, trajectories=trajectories, figures=figures)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
-        err.print(f"interrupted: the finished runs are kept in {output}/; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        pool.close()  # the cluster's worker processes stop before this one does
+        what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
+        err.print(f"{what}: the finished runs are kept in {output}/; rerun the same command to resume", soft_wrap=True)
+        raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else 130) from None
     finally:
         bar.close()
         pool.close()
+    statuses = summarize(rows)
+    if rows and set(statuses) <= {"refused"}:
+        first = next((r.get("message") for r in rows if r.get("message")), "")
+        fail(
+            FormationError(
+                f"{sweep_file}: every one of the {len(rows)} runs was refused; nothing was simulated "
+                f"(the first: {first}); the rows are in {output}/rows/"
+            )
+        )
     keys = [k for k in ("variant", *spec.grid, *(spec.random.keys if spec.random else ())) if k in rows[0]]
     out.print(_summary_table(rows, keys))
     counts = ", ".join(f"{n} {s}" for s, n in sorted(summarize(rows).items()))

@@ -254,7 +254,9 @@ class RowStore:
             return self._memory[key]
         if self.directory is None or not self._path(key).is_file():
             return None
-        row = json.loads(self._path(key).read_text())
+        row = self._read(key)
+        if row is None:
+            return None
         if (
             self.trajectories is not None
             and not (self.trajectories / f"{key}.nc").is_file()
@@ -263,6 +265,31 @@ class RowStore:
             return None
         self._memory[key] = row
         return row
+
+    def _read(self, key: str) -> dict | None:
+        """The row file of ``key``, or None (with a warning: the run is computed again) if it is not a row.
+
+        A row file truncated or garbled (a disk that filled, a hand edit) must not stop every resume:
+        it is reported, naming the file and what is wrong, and the run counts as missing.
+        """
+        import warnings
+
+        path = self._path(key)
+        try:
+            row = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            problem = f"not readable JSON ({exc})"
+        else:
+            if not isinstance(row, dict):
+                problem = f"a JSON {type(row).__name__}, expected an object"
+            elif row.get("key") != key:
+                problem = f"its key is {row.get('key')!r}, expected {key!r}"
+            elif not isinstance(row.get("status"), str):
+                problem = "it has no status"
+            else:
+                return row
+        warnings.warn(f"{path}: {problem}; that run is computed again", stacklevel=3)
+        return None
 
     def put(self, row: dict, dataset=None) -> None:
         """Persist one row (its trajectory first: the row file is what marks the run as done)."""
@@ -349,9 +376,14 @@ def machine_workers() -> int:
 
 
 def _require_reachable(address: str, timeout: float) -> None:
-    parsed = urlparse(address if "://" in address else f"tcp://{address}")
-    if parsed.scheme not in ("tcp", "tls") or not parsed.hostname or parsed.port is None:
-        raise FormationError(f"--scheduler {address!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    expected = f"--scheduler {address!r}: expected tcp://HOST:PORT with a port 1-65535, e.g. tcp://127.0.0.1:8786"
+    try:
+        parsed = urlparse(address if "://" in address else f"tcp://{address}")
+        port = parsed.port  # ValueError for a port out of range or not a number
+    except ValueError as exc:
+        raise FormationError(f"{expected} ({exc})") from None
+    if parsed.scheme not in ("tcp", "tls") or not parsed.hostname or port is None or port == 0:
+        raise FormationError(expected)
     try:
         with socket.create_connection((parsed.hostname, parsed.port), timeout=timeout):
             pass
@@ -408,7 +440,17 @@ def open_pool(
                 f"{timeout:g} s; start some with 'dask worker {scheduler}'"
             ) from None
         return DaskPool(client)
-    n = workers or machine_workers()
+    cores = machine_workers()
+    n = workers or cores
+    if n > cores:
+        import warnings
+
+        warnings.warn(
+            f"--workers = {workers}: this machine gives formationkit {cores} core{'s' * (cores > 1)}; "
+            f"using {cores} worker{'s' * (cores > 1)} (more would only wait for each other)",
+            stacklevel=2,
+        )
+        n = cores
     if runs is not None:
         n = min(n, runs)  # a worker per run at most: more would wait for nothing
     if n == 1:
