@@ -66,6 +66,8 @@ __all__ = [
     "debug_enabled",
     "set_debug",
     "Terminated",
+    "not_an_input",
+    "interrupted_exit",
 ]
 
 #: Exit codes (also in README's "When something goes wrong").
@@ -207,6 +209,14 @@ class FormationGroup(TyperGroup):
             raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
+def interrupted_exit(exc: KeyboardInterrupt, where: str = "") -> None:
+    """End a command that a Ctrl-C, SIGTERM or SIGHUP stopped: one line (``where``: what was kept), exit
+    130 or ``128 + signum``."""
+    what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
+    err.print(f"{what}{escape(where)}", highlight=False, soft_wrap=True)
+    raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else EXIT_INTERRUPTED) from None
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM or SIGHUP, raised in the main thread like a Ctrl-C, so that every temporary is removed.
 
@@ -339,6 +349,47 @@ def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: 
     from ..io.atomic import check_output
 
     return check_output(path, overwrite=overwrite, directory=False, option=option, file_name=Path(default).name)
+
+
+def not_an_input(target: str | Path, inputs, option: str = "-o") -> None:
+    """Refuse an output that is one of the files the command reads, or a directory holding one.
+
+    Parameters
+    ----------
+    target : str or Path
+        The output path given (``-o``, ``--plot``).
+    inputs : iterable of str or Path
+        The files the command reads; those that do not exist are ignored.
+    option : str
+        The option's name, used in the message.
+
+    Raises
+    ------
+    OutputError
+        If ``target`` resolves to one of ``inputs`` (a symlink to it included) or is a directory
+        that holds one: ``--overwrite`` would replace what the command is reading.
+    """
+    from ..errors import OutputError
+
+    path = Path(target)
+    if not (path.exists() or path.is_symlink()):
+        return
+    where = path.resolve()
+    for item in inputs:
+        item = Path(item)
+        if not item.exists():
+            continue
+        read = item.resolve()
+        if read == where:
+            what = "a file this command reads" if item == path else f"{item}, which this command reads"
+            raise OutputError(
+                f"{option} {path} is {what}; writing there would replace its own input: choose another output path"
+            )
+        if where.is_dir() and read.is_relative_to(where):
+            raise OutputError(
+                f"{option} {path} holds {item}, which this command reads; replacing it would delete its own "
+                "input: choose another output path"
+            )
 
 
 def load(scenario: str, sets: list[str] | None):

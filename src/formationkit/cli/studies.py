@@ -15,7 +15,18 @@ import typer
 from rich.table import Table
 
 from ..errors import FormationError
-from .common import OverwriteOption, ScenarioArg, SetOption, err, escape, fail, load, out, output_file
+from .common import (
+    OverwriteOption,
+    ScenarioArg,
+    SetOption,
+    escape,
+    fail,
+    interrupted_exit,
+    load,
+    not_an_input,
+    out,
+    output_file,
+)
 from .sweep import SchedulerOption, SweepBar, open_pool_or_fail
 
 __all__ = ["compare_protocols", "delay_margin", "study_app"]
@@ -31,10 +42,15 @@ SmallWorkersOption = Annotated[
 ]
 
 
-def _study_directory(path: Path | None, study: str, parameters: dict):
-    """The study's directory (refusing one that holds another study), or None without ``-o``."""
+def _study_directory(path: Path | None, study: str, parameters: dict, reads: tuple = ()):
+    """The study's directory (refusing one that holds another study, or a file in ``reads``), or None
+    without ``-o``."""
     if path is None:
         return None
+    try:
+        not_an_input(path, reads)
+    except FormationError as exc:
+        fail(exc)
     import hashlib
 
     import tomli_w
@@ -58,11 +74,11 @@ def _run_study(directory, workers: int, scheduler: str | None, label: str, work)
         store = directory.store()
     try:
         return work(pool, store, bar)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
+        pool.close()  # the cluster's worker processes stop before this one does
         where = f"; the finished runs are kept in {directory.path}/, rerun to resume" if directory else ""
-        err.print(f"interrupted{where}")
-        raise typer.Exit(130) from None
+        interrupted_exit(exc, where)
     finally:
         bar.close()
         pool.close()
@@ -86,7 +102,7 @@ def compare_protocols(
     from ..studies.compare import compare_protocols as compare
 
     base = load(scenario, sets).model_dump(mode="json", exclude_none=True)
-    directory = _study_directory(output, "compare-protocols", {"scenario": base})
+    directory = _study_directory(output, "compare-protocols", {"scenario": base}, reads=(scenario,))
     rows = _run_study(
         directory,
         workers,
@@ -157,6 +173,8 @@ def delay_margin(
         fail(FormationError(f"--upper = {upper} and --iterations = {iterations}: expected > 0 and >= 1"))
     if band is not None and not band > 0:
         fail(FormationError(f"--band = {band}: expected a positive final error [m]"))
+    if plot is not None:
+        not_an_input(plot, [scenario], option="--plot")
     plot_path = None if plot is None else output_file(plot, overwrite, option="--plot", default="delay_margin.png")
     from ..studies.delay_margin import delay_margins
     from ..synthesis.plan import design
@@ -176,6 +194,7 @@ def delay_margin(
             "iterations": iterations,
             "scenario": sc.model_dump(mode="json", exclude_none=True),
         },
+        reads=(scenario,),
     )
 
     def work(pool, store, bar):

@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from ..errors import FormationError
-from .common import Terminated, err, fail, out
+from .common import err, fail, interrupted_exit, not_an_input, out
 
 __all__ = ["sweep", "SweepBar", "WorkersOption", "SchedulerOption", "open_pool_or_fail"]
 
@@ -129,6 +129,7 @@ def sweep(
         spec = load_sweep(sweep_file)
         tasks = prepare(spec, source=str(sweep_file), limit=limit, yes=yes)
         resolved = spec.resolved(base_document(spec))
+        not_an_input(output, [sweep_file], option="-o")
         directory = sweep_directory(output, resolved)
     except FormationError as exc:
         fail(exc)
@@ -140,9 +141,7 @@ def sweep(
     except KeyboardInterrupt as exc:
         bar.close()
         pool.close()  # the cluster's worker processes stop before this one does
-        what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
-        err.print(f"{what}: the finished runs are kept in {output}/; rerun the same command to resume", soft_wrap=True)
-        raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else 130) from None
+        interrupted_exit(exc, f": the finished runs are kept in {output}/; rerun the same command to resume")
     finally:
         bar.close()
         pool.close()

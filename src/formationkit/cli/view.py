@@ -9,7 +9,7 @@ import typer
 
 from ..errors import FormationError
 from ..io.run_directory import RunDirectory
-from .common import fail, out
+from .common import fail, not_an_input, out
 
 __all__ = ["parse_agents", "report", "view"]
 
@@ -46,8 +46,12 @@ def parse_agents(text: str | None) -> tuple[int, ...] | None:
 
 
 def _target(output: Path | None, directory: Path, name: str, overwrite: bool) -> Path:
+    """The page to write; one of the directory's own files (what the page is made of) is refused."""
     from ..io.atomic import check_output
 
+    if output is not None and directory.is_dir():
+        kept = set(RunDirectory.DERIVED)
+        not_an_input(output, [p for p in directory.rglob("*") if p.is_file() and p.name not in kept])
     return check_output(
         output if output is not None else directory / name, overwrite=overwrite, directory=False, file_name=name
     )
