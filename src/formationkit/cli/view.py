@@ -78,6 +78,8 @@ def view(
                 "its results; 'formationkit view' one of its runs"
             )
         decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
+        if RunDirectory(run_dir).looks_like_a_run():
+            RunDirectory(run_dir).validate(complete=False)
         run = read_run(run_dir)
         target = _target(output, run_dir, "viewer.html", overwrite)
         html = viewer_html(run, decimation)
@@ -102,7 +104,8 @@ def report(
 
     try:
         decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
-        directory_kind(run_dir)  # a run or a sweep, before anything else
+        if directory_kind(run_dir) == "run":  # a run or a sweep, before anything else
+            RunDirectory(run_dir).validate()
         target = _target(output, run_dir, "report.html", overwrite)
         html = report_html(run_dir, decimation)
         write_text(target, html, overwrite=overwrite)

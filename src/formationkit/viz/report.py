@@ -15,7 +15,7 @@ from html import escape
 from pathlib import Path
 
 from ..errors import InputFileError
-from ..io.run_directory import RunDirectory
+from ..io.run_directory import RunDirectory, safe_figures
 from .viewer import (
     RUN_FILES,
     SWEEP_FILES,
@@ -278,7 +278,7 @@ def _sweep_report(d: Path) -> str:
         parts.append(f"<p>{len(rows)} runs; click a column to sort</p>" + _table(rows, sortable=True))
     else:
         parts.append("<p>no results.parquet yet</p>")
-    figures = sorted((d / "figures").glob("*.png")) if (d / "figures").is_dir() else []
+    figures = safe_figures(d / "figures", d)  # regular PNG files inside the directory only
     parts.append("<h2>Figures</h2>" + _figures(figures))
     spec = d / "sweep.toml"
     if spec.is_file():
