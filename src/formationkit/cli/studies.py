@@ -64,6 +64,22 @@ def _study_directory(path: Path | None, study: str, parameters: dict, reads: tup
         fail(exc)
 
 
+_CHAPTER = {"tvf": "a chapter-4 scenario", "uav-ugv": "a chapter-2 mission", "space-curve": "a chapter-3 deployment"}
+
+
+def _chapter_4_only(sc, command: str, scenario: str) -> None:
+    """Refuse a scenario that is not chapter 4's (a ``[formation]``): the study's protocols and delays are (4.x)."""
+    kind = sc.mission_kind.value
+    if kind != "tvf":
+        fail(
+            FormationError(
+                f"{command} {scenario}: {scenario} is {_CHAPTER.get(kind, kind)} ([mission] kind = {kind!r}); "
+                f"{command} takes chapter-4 scenarios (a [formation] table), e.g. ch4-ex1, ch4-ex2, "
+                "ch4-ex3-delays (see 'formationkit list')"
+            )
+        )
+
+
 def _run_study(directory, workers: int, scheduler: str | None, label: str, work):
     """Run ``work(pool, store, progress)`` with a progress bar, in ``directory`` when given."""
     pool = open_pool_or_fail(workers, scheduler)
@@ -101,7 +117,9 @@ def compare_protocols(
     """
     from ..studies.compare import compare_protocols as compare
 
-    base = load(scenario, sets).model_dump(mode="json", exclude_none=True)
+    sc = load(scenario, sets)
+    _chapter_4_only(sc, "compare-protocols", scenario)
+    base = sc.model_dump(mode="json", exclude_none=True)
     directory = _study_directory(output, "compare-protocols", {"scenario": base}, reads=(scenario,))
     rows = _run_study(
         directory,
@@ -180,6 +198,7 @@ def delay_margin(
     from ..synthesis.plan import design
 
     sc = load(scenario, sets)
+    _chapter_4_only(sc, "delay-margin", scenario)
     band_v = band if band is not None else sc.metrics.settling_band
     try:
         plan = design(sc)  # once: the delays change only the network
@@ -340,7 +359,9 @@ def delay_margins_study(
     from ..studies.topology import delay_margin_study
     from ..viz.studies import plot_delay_margins
 
-    base = load(scenario, sets).model_dump(mode="json", exclude_none=True)
+    sc = load(scenario, sets)
+    _chapter_4_only(sc, "compare-protocols", scenario)
+    base = sc.model_dump(mode="json", exclude_none=True)
     params = {
         "graphs": graphs,
         "seed": seed,
