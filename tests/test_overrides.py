@@ -303,6 +303,8 @@ def test_any_float_round_trips_through_apply(value):
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.floats(min_value=0.0, exclude_min=True, allow_nan=False, allow_infinity=False))
+@given(
+    st.floats(min_value=0.0, max_value=1e5, exclude_min=True, allow_nan=False, allow_infinity=False)
+)  # t_end / dt <= MAX_STEPS
 def test_any_positive_float_round_trips_through_load(value):
     assert load_scenario("ch4-ex1", overrides=[f"simulation.t_end={value!r}"]).simulation.t_end == value

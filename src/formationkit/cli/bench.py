@@ -131,11 +131,19 @@ def _print_contended(rows: list[dict]) -> None:
     out.print(table)
 
 
+MAX_MIN_SECONDS = 60.0
+"""Longest ``--min-seconds``: a bench repeats every measurement at least this long."""
+MAX_SIZE = 1_000_000
+"""Largest fleet a bench entry builds (a million agents already take gigabytes)."""
+
+
 def _sizes(option: str, text: str, minimum: int = 1) -> list[int]:
     try:
         ns = [int(s) for s in text.split(",") if s.strip()]
         if ns and min(ns) < minimum:
             raise ValueError
+        if ns and max(ns) > MAX_SIZE:
+            fail(FormationError(f"{option} = {text!r}: at most {MAX_SIZE:,} agents per fleet"))
     except ValueError:
         what = "positive integers" if minimum == 1 else f"integers >= {minimum}"
         fail(
@@ -262,8 +270,13 @@ def bench(
         ensemble_runs = ENSEMBLE_RUNS
     if ensemble_runs is not None and ensemble_runs < 0:
         fail(FormationError(f"--ensemble-runs = {ensemble_runs}: expected 0 (skip) or a positive number of runs"))
-    if not min_seconds > 0 or min_seconds == float("inf"):
-        fail(FormationError(f"--min-seconds = {min_seconds}: expected a positive, finite number of seconds"))
+    if not 0 < min_seconds <= MAX_MIN_SECONDS:
+        fail(
+            FormationError(
+                f"--min-seconds = {min_seconds}: expected seconds in (0, {MAX_MIN_SECONDS:g}] (each measurement "
+                "repeats until it has run this long, so a bench takes many times it)"
+            )
+        )
     ns = _sizes("--sizes", sizes or "")
     us = _sizes("--unicycle-sizes", unicycle_sizes or "")
     ss = _sizes("--space-sizes", space_sizes or "", minimum=2)

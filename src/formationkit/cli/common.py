@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import sys
 import threading
 import time
@@ -67,6 +68,8 @@ __all__ = [
     "set_debug",
     "Terminated",
     "not_an_input",
+    "printable",
+    "check_environment",
     "interrupted_exit",
 ]
 
@@ -112,6 +115,15 @@ def debug_enabled() -> bool:
     return _debug["on"]
 
 
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def printable(text: str) -> str:
+    """``text`` with its control characters (an ESC that would drive the terminal) shown as ``\\x1b``;
+    newlines and tabs are kept."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
     """Print ``error: <message>`` once on stderr (markup escaped) and exit with ``code`` (2: bad input)."""
     if debug_enabled():
@@ -119,13 +131,13 @@ def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
             traceback.print_exception(exc, file=sys.stderr)
         elif sys.exc_info()[1] is not None:  # called while handling the error it reports
             traceback.print_exc(file=sys.stderr)
-    err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(printable(str(exc)))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
 def warn(text: str) -> None:
     """Print ``warning: <text>`` on stderr (markup escaped)."""
-    err.print(f"[yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+    err.print(f"[yellow]warning:[/] {escape(printable(text))}", highlight=False, soft_wrap=True)
 
 
 def _os_message(exc: OSError) -> str:
@@ -140,6 +152,44 @@ def _os_message(exc: OSError) -> str:
     if exc.errno == errno.ENOENT:
         return f"{name}: no such file or directory"
     return f"{name}: {what}"
+
+
+def check_environment(environ=None) -> None:
+    """Refuse environment variables that would crash a command later (exit 2, naming the variable).
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        The environment (default ``os.environ``).
+
+    Raises
+    ------
+    FormationError
+        ``NUMBA_NUM_THREADS`` not a whole number >= 1, ``MPLBACKEND`` not a backend matplotlib
+        knows (checked only when set, importing ``matplotlib.rcsetup``).
+    """
+    env = os.environ if environ is None else environ
+    threads = env.get("NUMBA_NUM_THREADS")
+    if threads is not None:
+        try:
+            ok = int(threads) >= 1
+        except ValueError:
+            ok = False
+        if not ok:
+            raise FormationError(
+                f"NUMBA_NUM_THREADS = {threads!r}: expected a whole number of threads >= 1 (or unset it)"
+            )
+    backend = env.get("MPLBACKEND")
+    if backend:
+        try:  # matplotlib reads MPLBACKEND when imported: an unknown one fails there already
+            from matplotlib import rcsetup
+
+            rcsetup.validate_backend(backend)
+        except (ValueError, TypeError, KeyError):
+            raise FormationError(
+                f"MPLBACKEND = {backend!r}: not a matplotlib backend; formationkit writes files and needs none "
+                "(unset it, or set MPLBACKEND=Agg)"
+            ) from None
 
 
 def _usage_error_types() -> tuple[type, ...]:
@@ -192,6 +242,7 @@ class FormationGroup(TyperGroup):
             return super().invoke(ctx)
         try:
             with _terminations_as_interrupts(), _warnings_as_messages():
+                check_environment()
                 return super().invoke(ctx)
         except (typer.Exit, typer.Abort, SystemExit):
             raise
@@ -303,7 +354,7 @@ def _report(exc: Exception) -> None:
         )
         code = EXIT_BAD_INPUT
     else:
-        text = f"{type(exc).__name__}: {exc}"
+        text = printable(f"{type(exc).__name__}: {exc}")
         hint = "" if debug_enabled() else "; rerun with 'formationkit --debug ...' to see the traceback"
         err.print(
             f"[bold red]internal error[/] (a bug in formationkit, please report it): {escape(text)}{hint}",
@@ -311,7 +362,7 @@ def _report(exc: Exception) -> None:
             soft_wrap=True,
         )
         raise typer.Exit(EXIT_INTERNAL) from None
-    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(printable(message))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code) from None
 
 
@@ -424,7 +475,7 @@ class LazyProgress:
         terminal: bool | None = None,
         unit: str = "t = {done:.4g} of {total:g} s",
     ) -> None:
-        self.total, self.label, self.unit = float(total), label, unit
+        self.total, self.label, self.unit = float(total), printable(label), unit
         self.start = time.perf_counter()
         self.first, self.interval = first, interval
         self.terminal = err.is_terminal if terminal is None else terminal

@@ -80,6 +80,39 @@ def _chapter_4_only(sc, command: str, scenario: str) -> None:
         )
 
 
+MAX_ITERATIONS = 30
+"""Most bisection steps: 30 bracket a margin to ``upper / 1e9``, below what a simulated error resolves."""
+
+LimitOption = Annotated[int, typer.Option(help="largest study run without --yes")]
+YesOption = Annotated[bool, typer.Option("--yes", help="run a study larger than --limit")]
+
+
+def _bounded(*, iterations: int | None = None, seed: int | None = None, graphs: int | None = None) -> None:
+    """Refuse a study's sizes that would crash later or never end (exit 2, naming the option and its bound)."""
+    if iterations is not None and iterations > MAX_ITERATIONS:
+        fail(
+            FormationError(
+                f"--iterations = {iterations}: at most {MAX_ITERATIONS} (they bracket a margin to --upper / 2^30, "
+                "finer than a simulated error can tell)"
+            )
+        )
+    if seed is not None and seed < 0:
+        fail(FormationError(f"--seed = {seed}: expected a seed >= 0"))
+    if graphs is not None and graphs < 1:
+        fail(FormationError(f"--graphs = {graphs}: expected at least 1 graph"))
+
+
+def _within_limit(runs: int, limit: int, yes: bool, what: str) -> None:
+    """Refuse a study of more than ``limit`` runs unless ``--yes`` (as ``sweep`` does)."""
+    if runs > limit and not yes:
+        fail(
+            FormationError(
+                f"{what}: the study plans up to {runs} runs, more than the limit of {limit}: pass --yes to run "
+                "it (or --limit N), or make it smaller"
+            )
+        )
+
+
 def _run_study(directory, workers: int, scheduler: str | None, label: str, work):
     """Run ``work(pool, store, progress)`` with a progress bar, in ``directory`` when given."""
     pool = open_pool_or_fail(workers, scheduler)
@@ -189,6 +222,7 @@ def delay_margin(
     """
     if upper <= 0 or iterations < 1:
         fail(FormationError(f"--upper = {upper} and --iterations = {iterations}: expected > 0 and >= 1"))
+    _bounded(iterations=iterations)
     if band is not None and not band > 0:
         fail(FormationError(f"--band = {band}: expected a positive final error [m]"))
     if plot is not None:
@@ -281,12 +315,17 @@ def convergence(
     max_degree: Annotated[float, typer.Option(help="largest mean in-degree of the family")] = 3.5,
     workers: Annotated[int, typer.Option(help="worker processes: 0 = one per core, 1 = in this process")] = 0,
     scheduler: SchedulerOption = None,
+    limit: LimitOption = 1000,
+    yes: YesOption = False,
 ) -> None:
     """Convergence rate of the tracking error against lambda_0 of Lemma 4.2 over random graphs (Remark 4.28).
 
     A sweep with one variant per graph: DIR/sweep.toml, DIR/results.parquet (lambda0, g_min, g_max,
     mean_in_degree, convergence_rate, ...) and DIR/figures/convergence.png.
     """
+    _bounded(seed=seed, graphs=graphs)
+    if not t_end > 0 or t_end == float("inf"):
+        fail(FormationError(f"--t-end = {t_end}: expected a positive, finite simulated time [s]"))
     from ..studies.sweep import base_document, prepare, run_sweep, sweep_directory
     from ..studies.topology import convergence_study, rank_correlation, topology_measures
     from ..viz.studies import plot_convergence
@@ -295,7 +334,9 @@ def convergence(
         base = load(scenario, None)
         spec = convergence_study(scenario, graphs, seed, t_end, max_degree, base.graph.followers)
         resolved = spec.resolved(base_document(spec))
-        tasks = prepare(resolved, source=f"study convergence ({scenario})", measures=(topology_measures,))
+        tasks = prepare(
+            resolved, source=f"study convergence ({scenario})", limit=limit, yes=yes, measures=(topology_measures,)
+        )
         directory = sweep_directory(output, resolved)
     except FormationError as exc:
         fail(exc)
@@ -347,6 +388,8 @@ def delay_margins_study(
     sets: SetOption = None,
     workers: Annotated[int, typer.Option(help="worker processes: 0 = one per core, 1 = in this process")] = 0,
     scheduler: SchedulerOption = None,
+    limit: LimitOption = 1000,
+    yes: YesOption = False,
 ) -> None:
     """Output- and input-delay margins over a family of random leader-rooted graphs.
 
@@ -355,12 +398,14 @@ def delay_margins_study(
     """
     if upper <= 0 or iterations < 1:
         fail(FormationError(f"--upper = {upper} and --iterations = {iterations}: expected > 0 and >= 1"))
+    _bounded(iterations=iterations, seed=seed, graphs=graphs)
+    _within_limit(graphs * (2 * iterations + 1), limit, yes, "study delay-margins")
     from ..studies.sweep import write_table
     from ..studies.topology import delay_margin_study
     from ..viz.studies import plot_delay_margins
 
     sc = load(scenario, sets)
-    _chapter_4_only(sc, "compare-protocols", scenario)
+    _chapter_4_only(sc, "study delay-margins", scenario)
     base = sc.model_dump(mode="json", exclude_none=True)
     params = {
         "graphs": graphs,

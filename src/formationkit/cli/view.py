@@ -45,6 +45,17 @@ def parse_agents(text: str | None) -> tuple[int, ...] | None:
     return tuple(ids)
 
 
+def _decimation(max_frames: int, max_size_mb: float, agents: str | None):
+    """The page's budget, refused unless finite (``--max-size-mb inf`` would crash while decimating)."""
+    import math
+
+    from ..viz.viewer import Decimation
+
+    if not math.isfinite(max_size_mb):
+        raise FormationError(f"--max-size-mb = {max_size_mb}: expected a positive, finite size [MB]")
+    return Decimation(max_frames, max_size_mb, parse_agents(agents))
+
+
 def _target(output: Path | None, directory: Path, name: str, overwrite: bool) -> Path:
     """The page to write; one of the directory's own files (what the page is made of) is refused."""
     from ..io.atomic import check_output
@@ -69,7 +80,7 @@ def view(
 ) -> None:
     """Write an interactive viewer of a saved run: one HTML file that opens offline from disk."""
     from ..io.atomic import write_text
-    from ..viz.viewer import Decimation, is_sweep_directory, read_run, viewer_html
+    from ..viz.viewer import is_sweep_directory, read_run, viewer_html
 
     try:
         if is_sweep_directory(run_dir) and not RunDirectory(run_dir).trajectory.exists():
@@ -77,7 +88,7 @@ def view(
                 f"{run_dir} is a sweep directory, not a run: 'formationkit report {run_dir}' shows "
                 "its results; 'formationkit view' one of its runs"
             )
-        decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
+        decimation = _decimation(max_frames, max_size_mb, agents)
         if RunDirectory(run_dir).looks_like_a_run():
             RunDirectory(run_dir).validate(complete=False)
         run = read_run(run_dir)
@@ -100,10 +111,9 @@ def report(
     """Write the report of a run (summary, checks, gains, metrics, figures, the viewer) or of a sweep."""
     from ..io.atomic import write_text
     from ..viz.report import directory_kind, report_html
-    from ..viz.viewer import Decimation
 
     try:
-        decimation = Decimation(max_frames, max_size_mb, parse_agents(agents))
+        decimation = _decimation(max_frames, max_size_mb, agents)
         if directory_kind(run_dir) == "run":  # a run or a sweep, before anything else
             RunDirectory(run_dir).validate()
         target = _target(output, run_dir, "report.html", overwrite)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -14,7 +15,7 @@ from pydantic import ValidationError
 
 from ..errors import ScenarioError
 from .overrides import apply_overrides
-from .schema import Scenario
+from .schema import Scenario, known_keys
 
 __all__ = ["load_scenario", "builtin_names", "list_scenarios", "scenario_to_toml"]
 
@@ -55,6 +56,10 @@ def _format_validation(source: str, err: ValidationError) -> str:
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check its spelling; see the built-in scenarios for the known keys)"
+            key = str(parts[-1]) if parts else ""
+            near = difflib.get_close_matches(key, sorted(known_keys() - {key}), n=1, cutoff=0.7)
+            if near:
+                msg = f"unknown key; did you mean {near[0]!r}? (see the built-in scenarios for the known keys)"
         elif e["type"] == "missing":
             shown = "(missing)"
             msg = "required key is missing"
@@ -81,6 +86,8 @@ def parse_scenario(data: dict, *, source: str) -> Scenario:
         return Scenario.model_validate(data)
     except ValidationError as err:
         raise ScenarioError(_format_validation(source, err)) from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply for a scenario") from None
 
 
 def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Scenario:
@@ -133,6 +140,8 @@ def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Sc
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply for a scenario") from None
     if overrides:
         try:
             data = apply_overrides(data, overrides)

@@ -37,6 +37,9 @@ Expr = str | float | int
 
 #: Largest magnitude of a matrix entry: squares and products of a few such entries stay finite.
 MAX_MATRIX_ENTRY = 1e100
+#: Most integration steps (``t_end / dt``) a scenario may ask for: 1e8 steps of a small fleet already take
+#: hours; a typo such as ``dt = 1e-9`` would otherwise start a run that never ends.
+MAX_STEPS = 1e8
 
 
 def _rectangular(rows: list[list[float]]) -> list[list[float]]:
@@ -70,9 +73,49 @@ Matrix = Annotated[list[list[float]], AfterValidator(_rectangular)]
 Edges = Annotated[list[list[Number]], AfterValidator(_edge_rows)]
 
 
+def known_keys() -> frozenset[str]:
+    """Every key name of every table of the schema (for "did you mean" on an unknown key)."""
+    names: set[str] = set()
+    stack = [_Strict]
+    while stack:
+        cls = stack.pop()
+        names.update(cls.model_fields)
+        stack.extend(cls.__subclasses__())
+    return frozenset(names)
+
+
+def _numbers_only(annotation) -> bool:
+    """Whether a field's type takes numbers and nothing else (``int``, ``float``, optionally None)."""
+    import types
+    import typing
+
+    if annotation in (int, float):
+        return True
+    origin = typing.get_origin(annotation)
+    if origin is Annotated:
+        return _numbers_only(typing.get_args(annotation)[0])
+    if origin in (typing.Union, types.UnionType):
+        members = [a for a in typing.get_args(annotation) if a is not type(None)]
+        return bool(members) and all(_numbers_only(a) for a in members)
+    return False
+
+
 class _Strict(BaseModel):
     # NaN and infinities are refused in every float, list and matrix (TOML has nan and inf literals)
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _a_number_is_a_number(cls, value, info):
+        """A number field refuses a string (``followers = "8"``) and a boolean (``followers = true``),
+        which pydantic would otherwise read as 8 and 1."""
+        if isinstance(value, (str, bool)):
+            field = cls.model_fields.get(info.field_name) if info.field_name else None
+            if field is not None and _numbers_only(field.annotation):
+                if isinstance(value, bool):
+                    raise ValueError("expected a number, not a boolean")
+                raise ValueError("expected a number, not a string (write it without quotes)")
+        return value
 
 
 def _nonfinite_path(value: Any, path: str = "") -> str | None:
@@ -188,6 +231,17 @@ class LeaderTable(_Strict):
     x0: list[Number]
     input: list[Expr] | None = Field(default=None, description="u_0(t): p expressions in t; omitted means zero")
 
+    @field_validator("x0")
+    @classmethod
+    def _moderate(cls, v):
+        for k, x in enumerate(v):
+            if abs(x) > MAX_MATRIX_ENTRY:
+                raise ValueError(
+                    f"leader.x0[{k}] = {x:g}: larger than {MAX_MATRIX_ENTRY:g} in magnitude (its squares would "
+                    "overflow the metrics)"
+                )
+        return v
+
 
 class PhaseTable(_Strict):
     """One phase of the formation schedule, valid until ``until`` (the last one: for ever)."""
@@ -278,6 +332,21 @@ class SimulationTable(_Strict):
     atol: PositiveFloat = 1e-9
     divergence_limit: PositiveFloat = 1e8
     engine: Engine = Field(default=Engine.AUTO, description="auto | numpy (reference) | compiled (numba kernel)")
+
+    @model_validator(mode="after")
+    def _bounded(self):
+        steps = self.t_end / self.dt
+        if steps > MAX_STEPS:
+            raise ValueError(
+                f"simulation.t_end / simulation.dt = {self.t_end:g} / {self.dt:g} = {steps:.3g} steps, more than "
+                f"the {MAX_STEPS:.0e} a run may take: raise simulation.dt or shorten simulation.t_end"
+            )
+        if self.save_every is not None and self.t_end / self.save_every > MAX_STEPS:
+            raise ValueError(
+                f"simulation.t_end / simulation.save_every = {self.t_end / self.save_every:.3g} saved times, more "
+                f"than {MAX_STEPS:.0e}: raise simulation.save_every"
+            )
+        return self
 
 
 class MetricsTable(_Strict):

@@ -334,7 +334,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ScenarioError(f"{path}: no such sweep file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     spec = parse_sweep(data, source=str(path))
     if spec.base is None and spec.scenario not in builtin_names():
@@ -364,7 +364,7 @@ def base_document(spec: SweepSpec) -> dict:
         )
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 
 

@@ -305,7 +305,9 @@ def build_network(scenario: Scenario, topology: Topology, protocol, settings: Si
             high, low = d.maximum(settings.t_end)
             if low < 0:
                 raise ScenarioError(f"network.{name} becomes negative ({low:g} s): a delay must be >= 0")
-            horizons[name] = high
+            # a delay longer than the run reaches back before t = 0, where a history holds its first sample:
+            # t_end / dt samples hold the whole run, so a longer buffer (1e6 s of delay) is never needed
+            horizons[name] = min(high, settings.t_end)
     time_varying = schedule is not None or net.range is not None
     if net.schedule is not None and net.schedule[-1].end is not None and net.schedule[-1].end < settings.t_end:
         raise ScenarioError(
