@@ -201,6 +201,16 @@ CASES = [
         lambda: ["sweep", write("s.toml", SWEEP), "-o", "sw", "--scheduler", "tcp://[::1"],
         ("--scheduler", "tcp://HOST:PORT"),
     ),
+    Case(
+        "sweep-key-given-twice",
+        lambda: [
+            "sweep",
+            write("s.toml", SWEEP + '[grid]\n"protocol.c0" = [0.5, 1.0]\n[grid.protocol]\nc0 = [2.0]\n'),
+            "-o",
+            "sw",
+        ],
+        ("'protocol.c0' is given twice",),
+    ),
     # ---- the environment and the terminal
     Case(
         "numba-threads-zero", lambda: ["check", "ch4-ex1"], ("NUMBA_NUM_THREADS = '0'",), env={"NUMBA_NUM_THREADS": "0"}
@@ -310,3 +320,19 @@ def test_library_warnings_are_one_line_without_a_source_path(capsys):
     err = capsys.readouterr().err
     assert "warning: numpy RuntimeWarning: overflow encountered" in err
     assert "a.py" not in err
+
+
+def test_a_port_that_is_no_dask_scheduler_is_refused_in_seconds():
+    """Something listens (accepts, never answers): refused after the connect timeout, not hung."""
+    import socket
+
+    from formationkit.errors import FormationError
+    from formationkit.studies.runs import open_pool
+
+    pytest.importorskip("distributed")
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(4)
+        port = server.getsockname()[1]
+        with pytest.raises(FormationError, match="does not answer as a Dask scheduler|cannot connect"):
+            open_pool(1, f"tcp://127.0.0.1:{port}", timeout=1.0, runs=3)

@@ -375,6 +375,38 @@ def machine_workers() -> int:
         return os.cpu_count() or 1
 
 
+def _connect(scheduler: str, timeout: float):
+    """A ``distributed.Client`` of ``scheduler``, or FormationError within about ``timeout`` seconds.
+
+    A port that accepts connections but is no Dask scheduler (a web server, ``nc -l``) never answers
+    the handshake, and ``Client`` then waits for ever whatever its ``timeout``: the client is made in
+    a daemon thread, and given up on when it has not connected in time.
+    """
+    import threading
+
+    from distributed import Client
+
+    box: dict = {}
+
+    def make() -> None:
+        try:
+            box["client"] = Client(scheduler, timeout=f"{timeout}s")
+        except Exception as exc:  # reported below
+            box["error"] = exc
+
+    thread = threading.Thread(target=make, daemon=True, name="formationkit-connect")
+    thread.start()
+    thread.join(timeout + 1)
+    if "client" in box:
+        return box["client"]
+    if "error" in box:
+        raise FormationError(f"--scheduler {scheduler}: cannot connect ({box['error']})")
+    raise FormationError(
+        f"--scheduler {scheduler}: something listens there but does not answer as a Dask scheduler within "
+        f"{timeout + 1:g} s; check the address (a scheduler's is printed by 'dask scheduler')"
+    )
+
+
 def _require_reachable(address: str, timeout: float) -> None:
     expected = f"--scheduler {address!r}: expected tcp://HOST:PORT with a port 1-65535, e.g. tcp://127.0.0.1:8786"
     try:
@@ -425,12 +457,7 @@ def open_pool(
         return InProcessPool()  # nothing to compute: nothing to start
     if scheduler is not None:
         _require_reachable(scheduler, timeout)
-        from distributed import Client
-
-        try:
-            client = Client(scheduler, timeout=f"{timeout}s")
-        except Exception as exc:
-            raise FormationError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        client = _connect(scheduler, timeout)
         try:
             client.wait_for_workers(1, timeout=timeout)  # a cluster without workers would wait for ever
         except (TimeoutError, OSError):

@@ -86,10 +86,15 @@ def flatten(table: dict, leaf: Callable[[str, Any], bool], prefix: str = "") -> 
     out: dict[str, Any] = {}
     for k, v in table.items():
         key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict) and not leaf(key, v) and not _is_dotted(str(k)):
-            out.update(flatten(v, leaf, key))
-        else:
-            out[key] = v
+        found = (
+            flatten(v, leaf, key) if isinstance(v, dict) and not leaf(key, v) and not _is_dotted(str(k)) else {key: v}
+        )
+        for name, value in found.items():
+            if name in out:  # "a.b" = ... and [a] b = ... name one key twice: refuse, never merge
+                raise ValueError(
+                    f"key {name!r} is given twice (once as a quoted dotted key, once in a table); give it once"
+                )
+            out[name] = value
     return out
 
 
