@@ -28,12 +28,20 @@ def builtin_names() -> list[str]:
 
 
 def list_scenarios() -> list[tuple[str, str]]:
-    """``(name, first line of description)`` of every built-in scenario."""
+    """``(name, first sentence of description)`` of every built-in scenario (a sentence wrapped over
+    lines is joined, never cut mid-sentence)."""
     out = []
     for name in builtin_names():
         sc = load_scenario(name)
-        out.append((name, sc.description.strip().splitlines()[0] if sc.description.strip() else ""))
+        out.append((name, first_sentence(sc.description)))
     return out
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text``'s first paragraph, its wrapped lines joined (``e.g.`` does not end it)."""
+    paragraph = " ".join(text.strip().split("\n\n")[0].split())
+    end = re.search(r"(?<!e\.g)(?<!i\.e)(?<![A-Z])[.!?](?=\s+[A-Z(])", paragraph)
+    return paragraph[: end.end()] if end else paragraph
 
 
 #: Location parts pydantic adds for the members of a union (``leader.x0[1].float``): not scenario keys.
