@@ -117,3 +117,58 @@ def test_debug_after_the_command_turns_tracebacks_on(tmp_path, monkeypatch):
 )
 def test_debug_is_moved_before_the_command(args, expected):
     assert _debug_first(args) == expected
+
+
+# ---------------------------------------------------------------------------------------------- a campaign
+_WORDS = ["nope", "x.toml", "", "-", "ch4-ex1x", "bad\x1b[31mname", "../..", "/dev/null", "1e309", "-1", "nan", "--"]
+_FAST = {  # commands whose every argument below fails fast (no simulation can start: no valid scenario or run)
+    "check": ["--json", "--set"],
+    "view": ["-o", "--max-frames", "--max-size-mb", "--agents", "--overwrite"],
+    "report": ["-o", "--max-frames", "--max-size-mb", "--agents"],
+    "compare": ["--json"],
+    "animate": ["--frames", "--fps", "--no-mp4", "--overwrite"],
+    "delay-margin": ["--band", "--upper", "--iterations", "--plot", "--set", "--workers"],
+    "compare-protocols": ["--set", "--workers", "-o"],
+}
+
+
+def _campaign():
+    from hypothesis import strategies as st
+
+    word = st.sampled_from(_WORDS) | st.text(max_size=6)
+
+    @st.composite
+    def command_line(draw):
+        name = draw(st.sampled_from(sorted(_FAST)))
+        tokens = draw(st.lists(st.sampled_from(_FAST[name]) | word, max_size=5))
+        env = draw(
+            st.dictionaries(
+                st.sampled_from(["NUMBA_NUM_THREADS", "MPLBACKEND", "FORMATIONKIT_DEBUG"]),
+                st.sampled_from(["0", "-3", "x", "agg", "nonsense", "1", ""]),
+                max_size=2,
+            )
+        )
+        return [name, *tokens], env
+
+    return command_line()
+
+
+def test_no_command_line_is_an_internal_error(tmp_path, monkeypatch):
+    """Hypothesis over arguments and environment variables: exit 0, 1 or 2, never 3, no traceback."""
+    from hypothesis import HealthCheck, given, settings
+
+    monkeypatch.chdir(tmp_path)
+
+    @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(_campaign())
+    def check(case):
+        args, env = case
+        result = runner.invoke(app, args, env={"FORMATIONKIT_DEBUG": "", **env})
+        output = result.output
+        assert result.exit_code in (0, 1, 2), (args, env, result.exit_code, output)
+        if env.get("FORMATIONKIT_DEBUG", "") in ("", "0"):
+            assert "Traceback" not in output, (args, env, output)
+        assert "\x1b[31mname" not in output, (args, output)  # the user's ESC is shown escaped, never raw
+        assert list(tmp_path.iterdir()) == [], (args, env, sorted(tmp_path.iterdir()))
+
+    check()
