@@ -252,10 +252,11 @@ def test_run_short_no_figures_replaces_existing_output(tmp_path):
     path = write_scenario(tmp_path / "short.toml", t_end=1.0)
     out_dir = tmp_path / "out" / "short"
     out_dir.mkdir(parents=True)
-    (out_dir / "stale.txt").write_text("from an earlier run")
+    (out_dir / "figures").mkdir()  # an earlier run's (issue 26: --overwrite replaces only a run directory)
+    (out_dir / "figures" / "stale.png").write_text("from an earlier run")
     refused = invoke("run", path, "-o", out_dir, "--no-figures")  # issue 13: only when asked to
     assert refused.exit_code == 2 and "--overwrite" in refused.stderr
-    assert sorted(p.name for p in out_dir.iterdir()) == ["stale.txt"]
+    assert sorted(p.name for p in out_dir.iterdir()) == ["figures"]
     result = invoke("run", path, "-o", out_dir, "--no-figures", "--overwrite")
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(RUN_FILES)  # no stale file, no figures/
