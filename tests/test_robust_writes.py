@@ -148,7 +148,7 @@ def test_a_signal_during_a_run_is_a_clean_exit(tmp_path, delay, sig):
     )
     time.sleep(delay)
     process.send_signal(sig)
-    stdout, stderr = process.communicate(timeout=120)
+    _, stderr = process.communicate(timeout=120)
     assert process.returncode in (128 + sig, -sig), (process.returncode, stderr)
     if process.returncode == 128 + sig:  # the handler was installed: one line, no traceback
         assert f"terminated by {signal.Signals(sig).name}" in stderr
@@ -290,8 +290,33 @@ def test_overwrite_that_could_not_remove_the_old_output_refuses_first(tmp_path, 
     before = snapshot(tmp_path)
     locked = str(tmp_path / "out" / "figures")
     real = os.access
-    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if os.path.abspath(p) == locked else real(p, mode, **k))
+    monkeypatch.setattr(
+        os, "access", lambda p, mode, **k: False if os.path.abspath(p) == locked else real(p, mode, **k)
+    )
     result = runner.invoke(app, ["run", "ch4-ex1", "-o", "out", "--overwrite", *QUICK])
     assert result.exit_code == 2, result.output
     assert "cannot replace out" in result.stderr and "figures is not writable" in result.stderr
     assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("delay", [1.0, 8.0], ids=["preparing", "running"])
+def test_sigterm_during_a_sweep_keeps_finished_rows_and_leaves_no_temporary(tmp_path, delay):
+    (tmp_path / "s.toml").write_text(
+        'scenario = "ch4-ex1"\nseeds = 6\n[set]\n"simulation.t_end" = 30.0\n"simulation.engine" = "numpy"\n'
+    )
+    env = {**os.environ, "PYTHONPATH": SRC}
+    args = ["sweep", "s.toml", "-o", "sw", "--workers", "1", "--no-figures"]
+    process = subprocess.Popen(
+        [sys.executable, "-c", _MAIN, *args], cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True
+    )
+    time.sleep(delay)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=180)
+    assert process.returncode in (143, 0), (process.returncode, stderr)  # 0: it finished first
+    assert "Traceback" not in stderr and "leaked" not in stderr, stderr
+    leftovers = [p for p in tmp_path.rglob(".*") if atomic.is_temporary_name(p.name)]
+    assert leftovers == []
+    if process.returncode == 143:
+        assert "terminated by SIGTERM" in stderr
+        if (tmp_path / "sw").exists():
+            assert "rerun the same command to resume" in stderr
