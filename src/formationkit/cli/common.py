@@ -238,10 +238,11 @@ class FormationGroup(TyperGroup):
         return super().parse_args(ctx, args)
 
     def invoke(self, ctx):
-        if ctx.parent is not None:  # a group inside the app: the root's invoke handles everything
+        if _handled_above(ctx):  # a group inside the app: the outermost FormationGroup handles everything
             return super().invoke(ctx)
         try:
             with _terminations_as_interrupts(), _warnings_as_messages():
+                set_debug(bool(ctx.params.get("debug")))  # this command line's --debug, before anything can fail
                 check_environment()
                 return super().invoke(ctx)
         except (typer.Exit, typer.Abort, SystemExit):
@@ -266,6 +267,16 @@ def interrupted_exit(exc: KeyboardInterrupt, where: str = "") -> None:
     what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
     err.print(f"{what}{escape(where)}", highlight=False, soft_wrap=True)
     raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else EXIT_INTERRUPTED) from None
+
+
+def _handled_above(ctx) -> bool:
+    """Whether a :class:`FormationGroup` above ``ctx`` already turns errors into messages."""
+    parent = ctx.parent
+    while parent is not None:
+        if isinstance(parent.command, FormationGroup):
+            return True
+        parent = parent.parent
+    return False
 
 
 class Terminated(KeyboardInterrupt):
