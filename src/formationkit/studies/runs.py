@@ -396,14 +396,14 @@ def _connect(scheduler: str, timeout: float):
 
     thread = threading.Thread(target=make, daemon=True, name="formationkit-connect")
     thread.start()
-    thread.join(timeout + 1)
+    thread.join(timeout + 2)  # past the client's own timeout, which reports a real scheduler's failure
     if "client" in box:
         return box["client"]
     if "error" in box:
         raise FormationError(f"--scheduler {scheduler}: cannot connect ({box['error']})")
     raise FormationError(
         f"--scheduler {scheduler}: something listens there but does not answer as a Dask scheduler within "
-        f"{timeout + 1:g} s; check the address (a scheduler's is printed by 'dask scheduler')"
+        f"{timeout + 2:g} s; check the address (a scheduler's is printed by 'dask scheduler')"
     )
 
 
