@@ -232,6 +232,10 @@ class FormationGroup(TyperGroup):
     is passed on to Typer's ``main``, which prints click's message and suggestion and exits 2.
     """
 
+    def main(self, *args, **kwargs):
+        _hide_flag_metavars(self)
+        return super().main(*args, **kwargs)
+
     def parse_args(self, ctx, args):
         if ctx.parent is None:  # the root group only: a --debug typed after the command is moved before it
             args = _debug_first(list(args))
@@ -267,6 +271,15 @@ def interrupted_exit(exc: KeyboardInterrupt, where: str = "") -> None:
     what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
     err.print(f"{what}{escape(where)}", highlight=False, soft_wrap=True)
     raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else EXIT_INTERRUPTED) from None
+
+
+def _hide_flag_metavars(command) -> None:
+    """Show a flag (``--overwrite``) in ``--help`` without Typer's ``<bool>``: a flag takes no value."""
+    for sub in getattr(command, "commands", {}).values():
+        _hide_flag_metavars(sub)
+    for param in getattr(command, "params", ()):
+        if getattr(param, "is_flag", False) and getattr(param, "metavar", None) is None:
+            param.metavar = ""
 
 
 def _handled_above(ctx) -> bool:
