@@ -55,6 +55,13 @@ def test_unknown_option(path):
 
 
 @pytest.mark.parametrize("path", sorted(COMMANDS), ids=" ".join)
+def test_help_shows_flags_without_a_value(path):
+    result = runner.invoke(app, [*path, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "<bool>" not in result.output  # a flag takes no value (Typer's default shows one)
+
+
+@pytest.mark.parametrize("path", sorted(COMMANDS), ids=" ".join)
 def test_missing_argument(path):
     required = [p for p in COMMANDS[path].params if p.required]
     if not required:
