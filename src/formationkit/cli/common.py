@@ -181,10 +181,22 @@ def check_environment(environ=None) -> None:
             )
     backend = env.get("MPLBACKEND")
     if backend:
-        try:  # matplotlib reads MPLBACKEND when imported: an unknown one fails there already
-            from matplotlib import rcsetup
+        import sys
 
-            rcsetup.validate_backend(backend)
+        if "matplotlib" not in sys.modules and environ is None:
+            # matplotlib reads MPLBACKEND when first imported and, for an unknown one, fails half-way,
+            # leaving its submodules behind; import it without the variable, then apply what it would have
+            os.environ.pop("MPLBACKEND")
+            try:
+                import matplotlib
+            finally:
+                os.environ["MPLBACKEND"] = backend
+        else:
+            import matplotlib
+        from matplotlib import rcsetup
+
+        try:
+            matplotlib.rcParams["backend"] = rcsetup.validate_backend(backend)
         except (ValueError, TypeError, KeyError):
             raise FormationError(
                 f"MPLBACKEND = {backend!r}: not a matplotlib backend; formationkit writes files and needs none "
@@ -280,6 +292,17 @@ def _hide_flag_metavars(command) -> None:
     for param in getattr(command, "params", ()):
         if getattr(param, "is_flag", False) and getattr(param, "metavar", None) is None:
             param.metavar = ""
+    made = getattr(command, "get_help_option", None)
+    if made is not None and not getattr(made, "_formationkit", False):  # --help is made when help is shown
+
+        def get_help_option(ctx, made=made):
+            option = made(ctx)
+            if option is not None and getattr(option, "metavar", None) is None:
+                option.metavar = ""
+            return option
+
+        get_help_option._formationkit = True
+        command.get_help_option = get_help_option
 
 
 def _handled_above(ctx) -> bool:
