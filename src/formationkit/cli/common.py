@@ -27,8 +27,10 @@ Rich markup escaped, so ``[nan, 1.0]`` in a message is shown as written.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
+import re
 import sys
 import threading
 import time
@@ -64,6 +66,11 @@ __all__ = [
     "escape",
     "debug_enabled",
     "set_debug",
+    "Terminated",
+    "not_an_input",
+    "printable",
+    "check_environment",
+    "interrupted_exit",
 ]
 
 #: Exit codes (also in README's "When something goes wrong").
@@ -108,6 +115,15 @@ def debug_enabled() -> bool:
     return _debug["on"]
 
 
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def printable(text: str) -> str:
+    """``text`` with its control characters (an ESC that would drive the terminal) shown as ``\\x1b``;
+    newlines and tabs are kept."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
     """Print ``error: <message>`` once on stderr (markup escaped) and exit with ``code`` (2: bad input)."""
     if debug_enabled():
@@ -115,13 +131,13 @@ def fail(exc: Exception | str, code: int = EXIT_BAD_INPUT) -> None:
             traceback.print_exception(exc, file=sys.stderr)
         elif sys.exc_info()[1] is not None:  # called while handling the error it reports
             traceback.print_exc(file=sys.stderr)
-    err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(printable(str(exc)))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
 def warn(text: str) -> None:
     """Print ``warning: <text>`` on stderr (markup escaped)."""
-    err.print(f"[yellow]warning:[/] {escape(text)}", highlight=False, soft_wrap=True)
+    err.print(f"[yellow]warning:[/] {escape(printable(text))}", highlight=False, soft_wrap=True)
 
 
 def _os_message(exc: OSError) -> str:
@@ -138,25 +154,237 @@ def _os_message(exc: OSError) -> str:
     return f"{name}: {what}"
 
 
+def check_environment(environ=None) -> None:
+    """Refuse environment variables that would crash a command later (exit 2, naming the variable).
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        The environment (default ``os.environ``).
+
+    Raises
+    ------
+    FormationError
+        ``NUMBA_NUM_THREADS`` not a whole number >= 1, ``MPLBACKEND`` not a backend matplotlib
+        knows (checked only when set, importing ``matplotlib.rcsetup``).
+    """
+    env = os.environ if environ is None else environ
+    threads = env.get("NUMBA_NUM_THREADS")
+    if threads is not None:
+        try:
+            ok = int(threads) >= 1
+        except ValueError:
+            ok = False
+        if not ok:
+            raise FormationError(
+                f"NUMBA_NUM_THREADS = {threads!r}: expected a whole number of threads >= 1 (or unset it)"
+            )
+    backend = env.get("MPLBACKEND")
+    if backend:
+        import sys
+
+        if "matplotlib" not in sys.modules and environ is None:
+            # matplotlib reads MPLBACKEND when first imported and, for an unknown one, fails half-way,
+            # leaving its submodules behind; import it without the variable, then apply what it would have
+            os.environ.pop("MPLBACKEND")
+            try:
+                import matplotlib
+            finally:
+                os.environ["MPLBACKEND"] = backend
+        else:
+            import matplotlib
+        from matplotlib import rcsetup
+
+        try:
+            matplotlib.rcParams["backend"] = rcsetup.validate_backend(backend)
+        except (ValueError, TypeError, KeyError):
+            raise FormationError(
+                f"MPLBACKEND = {backend!r}: not a matplotlib backend; formationkit writes files and needs none "
+                "(unset it, or set MPLBACKEND=Agg)"
+            ) from None
+
+
+def _usage_error_types() -> tuple[type, ...]:
+    """Click's exception classes, which Typer's ``main`` reports itself (``Usage: ...``, ``Error: ...``, exit 2).
+
+    Typer 0.29 raises those of its vendored click (``typer._click.exceptions``); older Typers, and
+    code calling click directly, raise ``click.exceptions``: both are usage errors, never a bug.
+    """
+    types: list[type] = []
+    try:
+        from typer._click.exceptions import ClickException as vendored
+
+        types.append(vendored)
+    except ImportError:  # a Typer without a vendored click
+        pass
+    if "click" in sys.modules:  # an exception of click's can only come from a loaded click
+        from click.exceptions import ClickException
+
+        types.append(ClickException)
+    return tuple(types)
+
+
+def _debug_first(args: list[str]) -> list[str]:
+    """``run --debug x`` -> ``--debug run x``: ``--debug`` is the root group's option, wherever it is typed.
+
+    Only words before a ``--`` are moved; an option value that happens to read ``--debug`` is not
+    a case anyone types.
+    """
+    end = args.index("--") if "--" in args else len(args)
+    head = [a for a in args[:end] if a != "--debug"]
+    if len(head) == end or (args and args[0] == "--debug" and args[:end].count("--debug") == 1):
+        return args
+    return ["--debug", *head, *args[end:]]
+
+
 class FormationGroup(TyperGroup):
-    """The root command group: every exception that ends a command goes through :meth:`invoke`."""
+    """The root command group: every exception that ends a command goes through :meth:`invoke`.
+
+    A usage error (unknown option or command, missing argument, bad choice) is click's exception and
+    is passed on to Typer's ``main``, which prints click's message and suggestion and exits 2.
+    """
+
+    def main(self, *args, **kwargs):
+        _hide_flag_metavars(self)
+        return super().main(*args, **kwargs)
+
+    def parse_args(self, ctx, args):
+        if ctx.parent is None:  # the root group only: a --debug typed after the command is moved before it
+            args = _debug_first(list(args))
+        return super().parse_args(ctx, args)
 
     def invoke(self, ctx):
-        try:
+        if _handled_above(ctx):  # a group inside the app: the outermost FormationGroup handles everything
             return super().invoke(ctx)
+        try:
+            with _terminations_as_interrupts(), _warnings_as_messages():
+                set_debug(bool(ctx.params.get("debug")))  # this command line's --debug, before anything can fail
+                check_environment()
+                return super().invoke(ctx)
         except (typer.Exit, typer.Abort, SystemExit):
             raise
         except Exception as exc:  # click's own usage errors pass through unchanged
-            from click.exceptions import ClickException
-
-            if isinstance(exc, ClickException):
+            if isinstance(exc, _usage_error_types()):
                 raise
             _report(exc)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if debug_enabled():
                 traceback.print_exc(file=sys.stderr)
+            if isinstance(exc, Terminated):
+                err.print(f"[bold red]terminated[/] by {exc.name} (nothing partial was left behind)", highlight=False)
+                raise typer.Exit(128 + exc.signum) from None
             err.print("[bold red]interrupted[/] (nothing partial was left behind)", highlight=False)
             raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def interrupted_exit(exc: KeyboardInterrupt, where: str = "") -> None:
+    """End a command that a Ctrl-C, SIGTERM or SIGHUP stopped: one line (``where``: what was kept), exit
+    130 or ``128 + signum``."""
+    what = f"terminated by {exc.name}" if isinstance(exc, Terminated) else "interrupted"
+    err.print(f"{what}{escape(where)}", highlight=False, soft_wrap=True)
+    raise typer.Exit(128 + exc.signum if isinstance(exc, Terminated) else EXIT_INTERRUPTED) from None
+
+
+def _hide_flag_metavars(command) -> None:
+    """Show a flag (``--overwrite``) in ``--help`` without Typer's ``<bool>``: a flag takes no value."""
+    for sub in getattr(command, "commands", {}).values():
+        _hide_flag_metavars(sub)
+    for param in getattr(command, "params", ()):
+        if getattr(param, "is_flag", False) and getattr(param, "metavar", None) is None:
+            param.metavar = ""
+    made = getattr(command, "get_help_option", None)
+    if made is not None and not getattr(made, "_formationkit", False):  # --help is made when help is shown
+
+        def get_help_option(ctx, made=made):
+            option = made(ctx)
+            if option is not None and getattr(option, "metavar", None) is None:
+                option.metavar = ""
+            return option
+
+        get_help_option._formationkit = True
+        command.get_help_option = get_help_option
+
+
+def _handled_above(ctx) -> bool:
+    """Whether a :class:`FormationGroup` above ``ctx`` already turns errors into messages."""
+    parent = ctx.parent
+    while parent is not None:
+        if isinstance(parent.command, FormationGroup):
+            return True
+        parent = parent.parent
+    return False
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread like a Ctrl-C, so that every temporary is removed.
+
+    ``timeout``, Slurm, systemd and ``docker stop`` send SIGTERM; closing a terminal sends SIGHUP.  The
+    command exits ``128 + signum`` (143 for SIGTERM, 129 for SIGHUP), as the shell reports a process
+    the signal ended.
+    """
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.name = signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def _terminations_as_interrupts():
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the command runs."""
+    import signal
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            signum = getattr(signal, name, None)
+            if signum is None:
+                continue
+            with contextlib.suppress(ValueError, OSError):  # no signals here
+                previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+@contextlib.contextmanager
+def _warnings_as_messages():
+    """Python warnings printed as one ``warning: ...`` line each, without the source line and path.
+
+    The filters are left as they are (``-W error`` and pytest's still turn warnings into errors); a
+    library's warning names its category and the package it came from, e.g. ``warning: numpy
+    RuntimeWarning: overflow encountered in multiply``.
+    """
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        if not issubclass(category, UserWarning) or "formationkit" not in filename:
+            package = _package_of(filename)
+            text = f"{package + ' ' if package else ''}{category.__name__}: {text}"
+        warn(text)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+def _package_of(filename: str) -> str:
+    """``.../site-packages/numpy/core/x.py`` -> ``numpy``; ``''`` when not in an installed package."""
+    parts = Path(filename).parts
+    for marker in ("site-packages", "dist-packages"):
+        if marker in parts:
+            i = parts.index(marker)
+            if i + 1 < len(parts):
+                return parts[i + 1].removesuffix(".py")
+    return "formationkit" if "formationkit" in parts else ""
 
 
 def _report(exc: Exception) -> None:
@@ -173,7 +401,7 @@ def _report(exc: Exception) -> None:
         )
         code = EXIT_BAD_INPUT
     else:
-        text = f"{type(exc).__name__}: {exc}"
+        text = printable(f"{type(exc).__name__}: {exc}")
         hint = "" if debug_enabled() else "; rerun with 'formationkit --debug ...' to see the traceback"
         err.print(
             f"[bold red]internal error[/] (a bug in formationkit, please report it): {escape(text)}{hint}",
@@ -181,15 +409,36 @@ def _report(exc: Exception) -> None:
             soft_wrap=True,
         )
         raise typer.Exit(EXIT_INTERNAL) from None
-    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(printable(message))}", highlight=False, soft_wrap=True)
     raise typer.Exit(code) from None
 
 
 def output_directory(path: str | Path, overwrite: bool, option: str = "-o") -> Path:
-    """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`)."""
-    from ..io.atomic import check_output
+    """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`).
 
-    return check_output(path, overwrite=overwrite, directory=True, option=option)
+    ``--overwrite`` replaces a directory only if formationkit wrote it: one holding anything but a run
+    directory's files (:meth:`~formationkit.io.run_directory.RunDirectory.foreign_entries`) is refused,
+    naming what would have been deleted.
+    """
+    from ..errors import OutputError
+    from ..io.atomic import check_output
+    from ..io.run_directory import RunDirectory
+
+    target = check_output(path, overwrite=overwrite, directory=True, option=option)
+    if overwrite and (target.is_symlink() or (target.exists() and not target.is_dir())):
+        raise OutputError(
+            f"{target} is a {'symlink' if target.is_symlink() else 'file'}, not a run directory formationkit "
+            "wrote: --overwrite would delete it; nothing was changed (choose another path)"
+        )
+    if overwrite and target.is_dir() and not target.is_symlink():
+        foreign = RunDirectory(target).foreign_entries()
+        if foreign:
+            shown = ", ".join(foreign[:8]) + (f" and {len(foreign) - 8} more" if len(foreign) > 8 else "")
+            raise OutputError(
+                f"{target} is not a run directory formationkit wrote: --overwrite would delete {shown}; "
+                "nothing was changed (move those away, or choose another path)"
+            )
+    return target
 
 
 def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: str = "output") -> Path:
@@ -198,6 +447,47 @@ def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: 
     from ..io.atomic import check_output
 
     return check_output(path, overwrite=overwrite, directory=False, option=option, file_name=Path(default).name)
+
+
+def not_an_input(target: str | Path, inputs, option: str = "-o") -> None:
+    """Refuse an output that is one of the files the command reads, or a directory holding one.
+
+    Parameters
+    ----------
+    target : str or Path
+        The output path given (``-o``, ``--plot``).
+    inputs : iterable of str or Path
+        The files the command reads; those that do not exist are ignored.
+    option : str
+        The option's name, used in the message.
+
+    Raises
+    ------
+    OutputError
+        If ``target`` resolves to one of ``inputs`` (a symlink to it included) or is a directory
+        that holds one: ``--overwrite`` would replace what the command is reading.
+    """
+    from ..errors import OutputError
+
+    path = Path(target)
+    if not (path.exists() or path.is_symlink()):
+        return
+    where = path.resolve()
+    for item in inputs:
+        item = Path(item)
+        if not item.exists():
+            continue
+        read = item.resolve()
+        if read == where:
+            what = "a file this command reads" if item == path else f"{item}, which this command reads"
+            raise OutputError(
+                f"{option} {path} is {what}; writing there would replace its own input: choose another output path"
+            )
+        if where.is_dir() and read.is_relative_to(where):
+            raise OutputError(
+                f"{option} {path} holds {item}, which this command reads; replacing it would delete its own "
+                "input: choose another output path"
+            )
 
 
 def load(scenario: str, sets: list[str] | None):
@@ -232,7 +522,7 @@ class LazyProgress:
         terminal: bool | None = None,
         unit: str = "t = {done:.4g} of {total:g} s",
     ) -> None:
-        self.total, self.label, self.unit = float(total), label, unit
+        self.total, self.label, self.unit = float(total), printable(label), unit
         self.start = time.perf_counter()
         self.first, self.interval = first, interval
         self.terminal = err.is_terminal if terminal is None else terminal

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -14,7 +15,7 @@ from pydantic import ValidationError
 
 from ..errors import ScenarioError
 from .overrides import apply_overrides
-from .schema import Scenario
+from .schema import Scenario, known_keys
 
 __all__ = ["load_scenario", "builtin_names", "list_scenarios", "scenario_to_toml"]
 
@@ -27,12 +28,20 @@ def builtin_names() -> list[str]:
 
 
 def list_scenarios() -> list[tuple[str, str]]:
-    """``(name, first line of description)`` of every built-in scenario."""
+    """``(name, first sentence of description)`` of every built-in scenario (a sentence wrapped over
+    lines is joined, never cut mid-sentence)."""
     out = []
     for name in builtin_names():
         sc = load_scenario(name)
-        out.append((name, sc.description.strip().splitlines()[0] if sc.description.strip() else ""))
+        out.append((name, first_sentence(sc.description)))
     return out
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text``'s first paragraph, its wrapped lines joined (``e.g.`` does not end it)."""
+    paragraph = " ".join(text.strip().split("\n\n")[0].split())
+    end = re.search(r"(?<!e\.g)(?<!i\.e)(?<![A-Z])[.!?](?=\s+[A-Z(])", paragraph)
+    return paragraph[: end.end()] if end else paragraph
 
 
 #: Location parts pydantic adds for the members of a union (``leader.x0[1].float``): not scenario keys.
@@ -55,6 +64,10 @@ def _format_validation(source: str, err: ValidationError) -> str:
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check its spelling; see the built-in scenarios for the known keys)"
+            key = str(parts[-1]) if parts else ""
+            near = difflib.get_close_matches(key, sorted(known_keys() - {key}), n=1, cutoff=0.7)
+            if near:
+                msg = f"unknown key; did you mean {near[0]!r}? (see the built-in scenarios for the known keys)"
         elif e["type"] == "missing":
             shown = "(missing)"
             msg = "required key is missing"
@@ -81,6 +94,8 @@ def parse_scenario(data: dict, *, source: str) -> Scenario:
         return Scenario.model_validate(data)
     except ValidationError as err:
         raise ScenarioError(_format_validation(source, err)) from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply for a scenario") from None
 
 
 def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Scenario:
@@ -133,6 +148,8 @@ def load_scenario(path_or_name: str | Path, overrides: Sequence[str] = ()) -> Sc
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply for a scenario") from None
     if overrides:
         try:
             data = apply_overrides(data, overrides)

@@ -86,10 +86,15 @@ def flatten(table: dict, leaf: Callable[[str, Any], bool], prefix: str = "") -> 
     out: dict[str, Any] = {}
     for k, v in table.items():
         key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict) and not leaf(key, v) and not _is_dotted(str(k)):
-            out.update(flatten(v, leaf, key))
-        else:
-            out[key] = v
+        found = (
+            flatten(v, leaf, key) if isinstance(v, dict) and not leaf(key, v) and not _is_dotted(str(k)) else {key: v}
+        )
+        for name, value in found.items():
+            if name in out:  # "a.b" = ... and [a] b = ... name one key twice: refuse, never merge
+                raise ValueError(
+                    f"key {name!r} is given twice (once as a quoted dotted key, once in a table); give it once"
+                )
+            out[name] = value
     return out
 
 
@@ -334,7 +339,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ScenarioError(f"{path}: no such sweep file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     spec = parse_sweep(data, source=str(path))
     if spec.base is None and spec.scenario not in builtin_names():
@@ -364,7 +369,7 @@ def base_document(spec: SweepSpec) -> dict:
         )
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 
 
