@@ -100,6 +100,16 @@ CASES = [
         ("-o s.toml is a file this command reads",),
     ),
     Case(
+        "shape-fit-over-its-contour",
+        lambda: ["shape", "fit", write("c.csv", "0,0\n1,0\n1,1\n0,1\n0.5,1.5\n"), "-o", "c.csv", "--overwrite"],
+        ("-o c.csv is a file this command reads",),
+    ),
+    Case(
+        "shape-show-over-its-shape",
+        lambda: ["shape", "show", write("shape.json", "{}"), "-o", "shape.json", "--overwrite"],
+        ("-o shape.json is a file this command reads",),
+    ),
+    Case(
         "view-over-its-trajectory",
         lambda: ["view", run_directory(), "-o", "run/trajectory.nc", "--overwrite"],
         ("run/trajectory.nc is a file this command reads",),

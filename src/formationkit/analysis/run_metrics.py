@@ -188,7 +188,8 @@ def _reduce(values: np.ndarray, t: np.ndarray, summary: Summary) -> float:
 def declared_summaries(ds: xr.Dataset) -> dict[str, float]:
     """The summary metrics the plants declare with their signals (:class:`~formationkit.plants.base.Summary`).
 
-    For quadrotors ``peak_tilt_rad`` (max |roll|, |pitch|), ``rotor_saturation_time`` (the longest time any
+    For quadrotors ``peak_tilt_rad`` (max |roll|, |pitch|), ``peak_combined_tilt_rad`` (the largest angle between
+    a thrust axis and the vertical, which ``max_tilt`` bounds), ``rotor_saturation_time`` (the longest time any
     follower had a saturated rotor, integrated on the save grid) and the final altitude and attitude errors.
     Followers whose plant lacks a signal do not count; a signal no follower has (chapter 2's leader's) gives none.
 

@@ -50,7 +50,7 @@ from typing import Annotated
 import typer
 
 from ..errors import FormationError, InputFileError
-from .common import Busy, FormationGroup, OverwriteOption, fail, output_file, warn
+from .common import Busy, FormationGroup, OverwriteOption, fail, not_an_input, output_file, warn
 
 __all__ = ["shape_app"]
 
@@ -165,6 +165,7 @@ def fit_command(
     if max_error is not None and not max_error > 0:
         fail(FormationError(f"--max-error = {max_error}: expected a positive number"))
     target = output_file(output, overwrite, default="shape.json")
+    not_an_input(target, [contour])
     from ..io.atomic import write_text
     from ..io.contour import read_contour, resample_closed, validate_contour
     from ..shapes.efd import EFD, FitMethod, PlanarEFD3D, choose_n_harmonics
@@ -262,6 +263,7 @@ def show_command(
     An existing output file is refused unless --overwrite.
     """
     target = output_file(output, overwrite, default="shape.png")
+    not_an_input(target, [shape] + ([points] if points is not None else []))
     from ..io.contour import read_contour
     from ..shapes.implicit import implicitize
     from ..viz.shapes import save_png, shape_figure

@@ -589,7 +589,10 @@ class SpaceMissionTable(_Strict):
     epsilon: NonNegativeFloat = Field(default=1e-6, description="regularization of |grad H|^2 in (3.11)")
     KP: PositiveFloat = Field(default=1.0, description="quadrotors: PD (3.16) position gain [1/s^2]")
     KD: PositiveFloat = Field(default=2.0, description="quadrotors: PD (3.16) velocity gain [1/s]")
-    max_tilt: PositiveFloat = Field(default=0.5236, description="quadrotors: tilt limit [rad] (30 deg, spec M3)")
+    max_tilt: PositiveFloat = Field(
+        default=0.5236,
+        description="quadrotors: the largest angle between the commanded thrust and the vertical [rad] (30 deg, spec M3)",
+    )
     shape: Shape3DTable
     motion: MotionTable | None = None
 
