@@ -266,3 +266,54 @@ def test_planar_3d_implicit_function():
     )
     np.testing.assert_allclose(naive, H3.value(x), atol=1e-8)
     assert all(set(t) == {"i", "j", "k", "coefficient"} for t in H3.to_dict()["terms"])
+
+
+def _reference_value_and_gradient(H, x, y):
+    """The NumPy form of ``ImplicitPolynomial.value_and_gradient`` the compiled one replaced: the recurrences of
+    ``_cheb_basis`` over all points, ``W = cT @ T(u)`` and ``sum_j W_j T_j(v)`` summed term by term from the first."""
+    from formationkit.shapes.implicit import _cheb_basis
+
+    u = (np.asarray(x, float) - H.center[0]) / H.scale
+    v = (np.asarray(y, float) - H.center[1]) / H.scale
+    cT = H.chebyshev.T
+    Tu, dTu = _cheb_basis(u, H.degree, True)
+    Tv, dTv = _cheb_basis(v, H.degree, True)
+
+    def combine(T):
+        out = cT[:, :1] * T[0]
+        for i in range(1, T.shape[0]):
+            out = out + cT[:, i : i + 1] * T[i]
+        return out
+
+    def dot_rows(W, T):
+        out = W[0] * T[0]
+        for j in range(1, W.shape[0]):
+            out = out + W[j] * T[j]
+        return out
+
+    W, Wu = combine(Tu), combine(dTu)
+    G = np.stack([dot_rows(Wu, Tv), dot_rows(W, dTv)], axis=-1) / H.scale
+    return dot_rows(W, Tv), G
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    degree=st.integers(0, 10),
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.floats(1e-3, 1e3),
+)
+def test_the_compiled_evaluation_is_the_numpy_form_bit_for_bit(degree, seed, spread):
+    """``value_and_gradient`` (numba, point by point) gives the very doubles of the NumPy form, at any degree,
+    scale and point, one point or many: its operations are the same, in the same order."""
+    rng = np.random.default_rng(seed)
+    c = rng.normal(size=(degree + 1, degree + 1))
+    i, j = np.indices(c.shape)
+    c[i + j > degree] = 0.0
+    H = ImplicitPolynomial(c, rng.normal(size=2) * spread, float(rng.uniform(0.1, 10.0) * spread))
+    x, y = rng.normal(size=(2, 37)) * spread
+    value, grad = H.value_and_gradient(x, y)
+    ref_value, ref_grad = _reference_value_and_gradient(H, x, y)
+    np.testing.assert_array_equal(value, ref_value)
+    np.testing.assert_array_equal(grad, ref_grad)
+    one_value, one_grad = H.value_and_gradient(x[5], y[5])
+    assert one_value == value[5] and np.array_equal(one_grad, grad[5])

@@ -133,26 +133,6 @@ class AcnodeWarning(UserWarning):
     """H has isolated real zeros (acnodes) off the curve: the deployment flow (2.22) can converge to them."""
 
 
-def _combine(M: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """``M @ T`` for a small ``M (k, d+1)`` and ``T (d+1, n)``, summed term by term in a fixed order.
-
-    Unlike a BLAS product, every column's rounding is then independent of ``n``: a fleet evaluated
-    together gets exactly what each robot would get alone (the chapter-2 laws are tested bit for bit).
-    """
-    out = M[:, :1] * T[0]
-    for i in range(1, T.shape[0]):
-        out = out + M[:, i : i + 1] * T[i]
-    return out
-
-
-def _dot_rows(W: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """``sum_j W[j] T[j]`` per column, term by term in a fixed order (see :func:`_combine`)."""
-    out = W[0] * T[0]
-    for j in range(1, W.shape[0]):
-        out = out + W[j] * T[j]
-    return out
-
-
 def _cheb_basis(u: np.ndarray, d: int, with_derivative: bool):
     """T_0..T_d at u (shape (d+1,) + u.shape), and T_k' if asked, by the three-term recurrences."""
     T = np.empty((d + 1,) + u.shape)
@@ -265,6 +245,7 @@ class ImplicitPolynomial:
             raise ScenarioError("implicit coefficients contain NaN or infinity")
         c.setflags(write=False)
         object.__setattr__(self, "chebyshev", c)
+        object.__setattr__(self, "_cT", np.ascontiguousarray(c.T))  # the compiled evaluation's layout
         center = np.array(self.center, dtype=float).reshape(-1)
         if center.shape != (2,) or not np.all(np.isfinite(center)):
             raise ScenarioError(f"implicit center = {center.tolist()}: expected two finite numbers")
@@ -292,24 +273,15 @@ class ImplicitPolynomial:
         H : array, broadcast shape
         grad : array, broadcast shape + (2,)
         """
+        from .implicit_kernel import value_and_gradient  # numba, loaded on first use
+
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = x.shape
-        u = ((x - self.center[0]) / self.scale).reshape(-1)
-        v = ((y - self.center[1]) / self.scale).reshape(-1)
-        H = np.empty(u.size)
-        G = np.empty((u.size, 2))
-        cT = self.chebyshev.T
-        d = self.degree
-        for s in range(0, u.size, _CHUNK):
-            sl = slice(s, s + _CHUNK)
-            Tu, dTu = _cheb_basis(u[sl], d, True)
-            Tv, dTv = _cheb_basis(v[sl], d, True)
-            W = _combine(cT, Tu)  # W[j] = sum_i c_ij T_i(u)
-            Wu = _combine(cT, dTu)
-            H[sl] = _dot_rows(W, Tv)
-            G[sl, 0] = _dot_rows(Wu, Tv)
-            G[sl, 1] = _dot_rows(W, dTv)
-        G /= self.scale
+        H = np.empty(x.size)
+        G = np.empty((x.size, 2))
+        value_and_gradient(
+            self._cT, float(self.center[0]), float(self.center[1]), self.scale, x.reshape(-1), y.reshape(-1), H, G
+        )
         return H.reshape(shape), G.reshape(shape + (2,))
 
     def value(self, x, y) -> np.ndarray:
@@ -752,7 +724,7 @@ class PlanarImplicit3D:
 
     def _uvw(self, points) -> np.ndarray:
         d = np.asarray(points, dtype=float) - self.p
-        R = self.R  # (d @ R) term by term: each point's rounding independent of the batch (see _combine)
+        R = self.R  # (d @ R) term by term: each point's rounding independent of the batch
         return np.stack([d[..., 0] * R[0, k] + d[..., 1] * R[1, k] + d[..., 2] * R[2, k] for k in range(3)], axis=-1)
 
     def value(self, points) -> np.ndarray:
