@@ -31,6 +31,7 @@ LAYERS: list[list[str]] = [
     ["viz"],
     ["studies"],
     ["lab"],
+    ["envs"],
     ["cli"],
 ]
 PACKAGE = "formationkit"
