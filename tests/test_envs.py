@@ -103,6 +103,30 @@ def test_the_protocol_policy_is_the_scenarios_run_bit_for_bit(name, t_end, actio
         np.testing.assert_allclose([-rewards[a] for a in env.possible_agents], np.linalg.norm(error, axis=1))
 
 
+@pytest.mark.parametrize("name", ["ch4-ex1", "ch3-ex1"])
+def test_the_protocol_policy_is_formationkit_run_bit_for_bit(name, tmp_path):
+    """``formationkit run`` on the NumPy engine writes, in trajectory.nc, the environment's episode."""
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from formationkit.cli import app
+
+    sets = ["simulation.t_end=0.5", "simulation.engine='numpy'"]
+    args = ["run", name, "-o", str(tmp_path / "run"), "--figures", "none"]
+    result = CliRunner().invoke(app, args + [a for s in sets for a in ("--set", s)])
+    assert result.exit_code == 0, result.output
+    env = FormationEnv(name, overrides=sets)
+    policy = protocol_policy(env)
+    obs, _ = env.reset()
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+    ours = env.trajectory().dataset
+    with xr.open_dataset(tmp_path / "run" / "trajectory.nc") as written:
+        for var in ours.data_vars:
+            x, y = ours[var].values, written[var].values
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), var
+
+
 def test_the_centralized_protocol_policy_is_the_scenarios_run_bit_for_bit():
     env = CentralizedEnv("ch4-ex1", overrides=["simulation.t_end=0.5"])
     policy = protocol_policy(env)
