@@ -16,9 +16,11 @@ pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-from formationkit import simulate
+from conftest import builtin_dict
+from formationkit import load_scenario, simulate
 from formationkit.envs import CentralizedEnv, FormationEnv, formation_error, protocol_policy
 from formationkit.errors import SimulationError
+from formationkit.scenarios.load import builtin_names, parse_scenario
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "formationkit"
 
@@ -125,6 +127,60 @@ def test_the_protocol_policy_is_formationkit_run_bit_for_bit(name, tmp_path):
         for var in ours.data_vars:
             x, y = ours[var].values, written[var].values
             assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), var
+
+
+STEPPABLE = [n for n in builtin_names() if load_scenario(n).mission_kind.value != "uav-ugv"]
+
+
+@pytest.mark.parametrize("name", STEPPABLE)
+def test_every_chapter_3_and_4_builtin_passes_the_api_test_and_runs_bit_for_bit(name):
+    """Mixed fleets, delays, schedules, loss, a moving curve: the protocol policy is ``simulate`` there too."""
+    env = _env(name, 0.1)
+    policy = protocol_policy(env)
+    obs, _ = env.reset()
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+    _same_dataset(env.trajectory().dataset, simulate(env.plan).dataset)
+    parallel_api_test(env, num_cycles=30)
+
+
+def _ring(d: dict) -> dict:
+    edges = [[0, 1, 1.0], [0, 5, 1.0]]
+    for i in range(1, 9):
+        j = i % 8 + 1
+        edges += [[i, j, 1.0], [j, i, 1.0]]
+    d["graph"]["edges"] = edges
+    d["protocol"] = {"kind": "edge-adaptive", "c0": 0.5}
+    return d
+
+
+def _full_access(d: dict) -> dict:
+    d["graph"]["edges"] += [[0, i, 1.0] for i in range(2, 9)]
+    d["protocol"] = {"kind": "full-access", "c0": 0.5}
+    return d
+
+
+@pytest.mark.parametrize("variant", [_ring, _full_access], ids=["edge-adaptive", "full-access"])
+def test_the_other_protocols_from_a_parsed_scenario(variant):
+    """(4.25)'s per-edge couplings c_ij of agent i's in-edges are in its observation, as recorded."""
+    d = builtin_dict("ch4-ex1")
+    d["simulation"]["t_end"] = 0.3
+    env = FormationEnv(parse_scenario(variant(d), source="ch4-ex1 variant (test)"), action_steps=4)
+    policy = protocol_policy(env)
+    obs, _ = env.reset()
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+    ds = env.trajectory().dataset
+    _same_dataset(ds, simulate(env.plan).dataset)
+    topo = env.plan.topology
+    for n, agent in enumerate(env.possible_agents, start=1):  # at t_end, the recorded protocol states
+        layout = env.layout(agent)
+        into = np.flatnonzero(topo.targets == n)
+        assert sum(k.startswith("edge.") for k in layout) == (into.size if "c_edge" in ds else 0)
+        for e in into if "c_edge" in ds else ():
+            assert obs[agent][layout[f"edge.c_edge.{int(topo.sources[e])}"]] == ds.c_edge.values[-1, e]
+        for f in env.plan.protocol.fields:
+            assert np.array_equal(obs[agent][layout[f"field.{f.name}"]], np.ravel(ds[f.name].values[-1, n]))
 
 
 def test_the_centralized_protocol_policy_is_the_scenarios_run_bit_for_bit():
