@@ -20,6 +20,10 @@ slice in :attr:`~AgentObservation.layout`):
 
 Only the simulator's state columns of node ``i`` (its plant, its fields, its in-edges) and the channel's
 delivery to ``i`` are read: locality by construction (tests perturb a non-neighbour and check it).
+
+Not yet observed: the per-edge views of (4.11) (``m_i - m_j`` per in-edge) and (4.25) (``m_i - m_0``), which
+the channel keeps apart from ``heard`` only for laws that read their neighbours one by one; those laws' agents
+observe the relative sums (and, under loss, ``delivered`` reads True for every link in force).
 """
 
 from __future__ import annotations
@@ -88,7 +92,13 @@ class AgentObservation:
         self.size = start
 
     def own(self, sim) -> dict[str, np.ndarray]:
-        """Part 1, the agent's own measurement at ``sim.t`` (name -> values)."""
+        """Part 1, the agent's own measurement at ``sim.t`` (name -> values).
+
+        Parameters
+        ----------
+        sim : Simulator
+            The run (NumPy engine).
+        """
         i, mission, t = self.agent, sim.runtime.mission, sim.t
         out = {"t": np.array([t])}
         if self.kind == MissionKind.TVF:
@@ -102,7 +112,13 @@ class AgentObservation:
         return out
 
     def protocol_state(self, sim) -> dict[str, np.ndarray]:
-        """Part 2, the agent's column of the law's fields and its in-edges' states (name -> values)."""
+        """Part 2, the agent's column of the law's fields and its in-edges' states (name -> values).
+
+        Parameters
+        ----------
+        sim : Simulator
+            The run (NumPy engine).
+        """
         i, layout = self.agent, sim.runtime.layout
         z = layout.law_states(sim.state)
         out = {f"field.{name}": z[rows, i] for name, rows in layout.field_rows().items()}
@@ -116,7 +132,13 @@ class AgentObservation:
         return out
 
     def messages(self, sim) -> dict[str, np.ndarray]:
-        """Part 3, what the agent received at the last step's start (name -> values; none before a step)."""
+        """Part 3, what the agent received at the last step's start (name -> values; none before a step).
+
+        Parameters
+        ----------
+        sim : Simulator
+            The run (NumPy engine).
+        """
         if sim.k == 0:
             return {}
         got = sim.observation(self.agent)
@@ -132,7 +154,13 @@ class AgentObservation:
         return out
 
     def __call__(self, sim) -> np.ndarray:
-        """The agent's observation vector of the run ``sim`` (a :class:`~formationkit.Simulator`)."""
+        """The agent's observation vector of the run ``sim`` (a :class:`~formationkit.Simulator`).
+
+        Parameters
+        ----------
+        sim : Simulator
+            The run (NumPy engine).
+        """
         vector = np.zeros(self.size)
         for part in (self.own(sim), self.protocol_state(sim), self.messages(sim)):
             for name, values in part.items():
