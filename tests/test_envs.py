@@ -361,3 +361,13 @@ def test_only_formationkit_envs_imports_pettingzoo_and_gymnasium():
             )
             offenders += [f"{path}:{node.lineno}" for n in names if n.split(".")[0] in ("pettingzoo", "gymnasium")]
     assert offenders == []
+
+
+def test_without_the_extra_the_import_names_it():
+    """With PettingZoo missing, ``import formationkit.envs`` says which extra to install."""
+    import subprocess
+    import sys
+
+    code = "import sys; sys.modules['pettingzoo'] = None\ntry:\n    import formationkit.envs\nexcept ImportError as e:\n    print(e)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=SRC.parents[1])
+    assert "pip install 'formationkit[envs]'" in out.stdout and "pettingzoo" in out.stdout
