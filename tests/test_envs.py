@@ -76,9 +76,14 @@ def test_pettingzoo_seed_test():
     parallel_seed_test(lambda: _env("ch3-lossy-neighbours", 0.05), num_cycles=20)
 
 
-@pytest.mark.parametrize(("name", "t_end"), [("ch4-ex1", 0.1), ("ch3-ex1", 0.1)])
-def test_gymnasium_check_env(name, t_end):
-    check_env(CentralizedEnv(name, overrides=[f"simulation.t_end={t_end}"]), skip_render_check=True)
+@pytest.mark.parametrize(
+    ("name", "t_end", "bound"), [("ch4-ex1", 0.1, None), ("ch4-ex1", 0.1, 1.0), ("ch3-ex1", 0.1, None)]
+)
+def test_gymnasium_check_env(name, t_end, bound):
+    env = CentralizedEnv(name, overrides=[f"simulation.t_end={t_end}"], action_bound=bound)
+    check_env(env, skip_render_check=True)
+    if bound is not None:
+        assert np.all(env.action_space.high == bound) and np.all(env.action_space.low == -bound)
 
 
 # ---------------------------------------------------------------------------------------------------- protocol policy
