@@ -39,7 +39,7 @@ format: $(STAMP)
 # Renew the lock after changing a dependency in pyproject.toml, or to move to newer releases on purpose:
 # then re-record the golden files (tests/golden/record.py) if, and only if, a golden test says the results moved.
 lock: $(STAMP)
-	$(VENV)/bin/uv pip compile pyproject.toml --extra dev --extra rotorpy --extra ros --python-version 3.11 \
+	$(VENV)/bin/uv pip compile pyproject.toml --extra dev --extra rotorpy --extra ros --extra envs --python-version 3.11 \
 	  --python-platform linux --no-header --annotation-style line --output-file $(LOCK)
 
 demo: $(STAMP)
