@@ -145,3 +145,23 @@ def test_bad_requests_are_refused_clearly():
         Simulator(_plan("ch2-uav-ugv", 0.1)).set_command(1, [0.0, 0.0])
     with pytest.raises(SimulationError, match="adaptive"):
         Simulator(_plan("ch4-ex1", 0.2, integrator="adaptive"))
+
+
+def test_an_observation_says_which_links_lost_their_message():
+    """Under loss, the links that delivered this step are the channel's draw, for a law that reads only sums."""
+    d = builtin_dict("ch4-ex1")
+    d["simulation"]["t_end"] = 0.5
+    d["network"] = {"loss": {"probability": 0.5}}
+    plan = design(parse_scenario(d, source="lossy ch4-ex1 (test)"))
+    sim = Simulator(plan)
+    lost = 0
+    for _ in range(20):
+        sim.step()
+        mask = sim.runtime.channel.loss.mask
+        links = sim.runtime.channel.links
+        for i in range(1, 9):
+            into = np.flatnonzero(links.dst == i)
+            obs = sim.observation(i)
+            assert obs.delivered == {int(links.src[e]): bool(mask[e]) for e in into}
+            lost += sum(not v for v in obs.delivered.values())
+    assert lost > 0

@@ -228,7 +228,11 @@ class Simulator:
         into = np.flatnonzero(links.dst == i)
         sources = [int(j) for j in links.src[into]]
         heard = {name: {j: v[:, e].copy() for j, e in zip(sources, into)} for name, v in got.heard.items()}
-        delivered = {j: True if got.delivered is None else bool(got.delivered[e]) for j, e in zip(sources, into)}
+        mask = got.delivered
+        if mask is None:  # a law that reads only sums: the channel's draw of this step says which links delivered
+            loss = getattr(self.runtime.channel, "loss", None)
+            mask = None if loss is None else loss.mask
+        delivered = {j: True if mask is None else bool(mask[e]) for j, e in zip(sources, into)}
         relative = {name: v[:, i - 1].copy() for name, v in got.relative.items()}
         return Observation(agent=i, t=float(t), relative=relative, heard=heard, delivered=delivered)
 
