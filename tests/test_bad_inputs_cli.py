@@ -593,6 +593,21 @@ def test_progress_lines_when_stderr_is_not_a_terminal(capsys):
     assert lines[1].startswith("simulating demo: t = 30 of 40 s (75 %)") and "left" in lines[1]
 
 
+def test_the_time_left_is_estimated_from_the_rate_since_the_work_began(capsys, monkeypatch):
+    """A first compile of 100 s before the first step says nothing about the steps: after it, 1 s of simulated
+    time in 10 s leaves 38 s of simulated time for 380 s (6.3 min), not the 35 min the whole elapsed time gives."""
+    from formationkit.cli import common
+
+    clock = iter([0.0, 100.0, 110.0])
+    monkeypatch.setattr(common.time, "perf_counter", lambda: next(clock))
+    bar = common.LazyProgress(40.0, "simulating demo", first=0.0, interval=0.0, terminal=False)
+    bar(1.0)  # the first advance, after the compile: no rate yet
+    bar(2.0)
+    first, second = capsys.readouterr().err.strip().splitlines()
+    assert "left" not in first
+    assert second.endswith("110 s elapsed, about 6.3 min left")
+
+
 def test_fit_method_choices_match_the_shape_layer():
     from formationkit.cli.shape import Method
     from formationkit.shapes.efd import FitMethod

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+import warnings
 from importlib import resources
 
 import control
@@ -395,3 +396,26 @@ def test_design_refuses_unstabilizable_and_undetectable_agents():
     data["agents"]["C"] = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
     with pytest.raises(AssumptionError, match="not detectable"):
         _design_dict(data)
+
+
+@pytest.mark.parametrize("eps", [1e-6, 1e-9, 1e-12])
+def test_pole_placement_that_does_not_reach_its_poles_is_refused(eps):
+    """A nearly uncontrollable pair: the placed eigenvalues miss the requested poles (K ~ 1/eps), which a design
+    must say instead of passing the gain on (scipy's "Convergence was not reached" warning alone did not)."""
+    from formationkit.synthesis.gains import feedback_gain
+
+    A = np.diag([1.0, 1.0 + eps])
+    B = np.array([[1.0], [1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no raw library warning reaches the user either
+        with pytest.raises(DesignError, match=r"gains.poles = \[-1.0, -2.0\] did not converge"):
+            feedback_gain(A, B, poles=np.array([-1.0, -2.0]))
+
+
+def test_pole_placement_reaches_repeated_poles_up_to_the_rank_of_b():
+    from formationkit.synthesis.gains import feedback_gain
+
+    A = np.array([[0.0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]])
+    B = np.array([[0.0, 0], [1, 0], [0, 0], [0, 1]])
+    design = feedback_gain(A, B, poles=np.array([-1.0, -1.0, -1.6, -1.6]))
+    np.testing.assert_allclose(np.sort_complex(design.eigenvalues), [-1.6, -1.6, -1.0, -1.0], atol=1e-9)

@@ -529,17 +529,30 @@ class LazyProgress:
         self.next_line = self.start + first
         self.bar = None
         self.task = None
+        self._since: tuple[float, float] | None = (
+            None  # (time, progress) of the first advance: the rate is taken from it
+        )
+
+    def _left(self, now: float, t: float) -> str:
+        """``", about 14 s left"`` at the rate since the work first advanced (what came before, a first
+        compile or imports, says nothing about the rest); empty until that rate is measured."""
+        since_time, since_t = self._since
+        if t <= since_t or now <= since_time:
+            return ""
+        return f", about {_fmt_seconds((now - since_time) * (self.total - t) / (t - since_t))} left"
 
     def __call__(self, t: float, total: float | None = None) -> None:
         if total is not None:
             self.total = float(total)
         now = time.perf_counter()
+        if self._since is None and t > 0:
+            self._since = (now, float(t))
         if not self.terminal:
             if now >= self.next_line:
                 self.next_line = now + self.interval
                 elapsed = now - self.start
                 frac = min(max(t / self.total, 0.0), 1.0) if self.total > 0 else 1.0
-                left = f", about {_fmt_seconds(elapsed * (1 - frac) / frac)} left" if 0 < frac < 1 else ""
+                left = self._left(now, t) if 0 < frac < 1 else ""
                 print(
                     f"{self.label}: {self.unit.format(done=t, total=self.total)} ({100 * frac:.0f} %), "
                     f"{_fmt_seconds(elapsed)} elapsed{left}",

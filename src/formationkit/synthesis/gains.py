@@ -71,15 +71,27 @@ def feedback_gain(
             raise DesignError(f"gains.poles has {poles.size} entries: expected n = {A.shape[0]}")
         if np.any(np.real(poles) >= 0):
             raise DesignError(f"gains.poles = {poles.tolist()}: every pole must have a negative real part")
+        import warnings
+
         import control
 
         try:
-            gain = -np.asarray(control.place(A, B, poles), float)
+            with warnings.catch_warnings():  # scipy's "Convergence was not reached": checked below instead
+                warnings.simplefilter("ignore")
+                gain = -np.asarray(control.place(A, B, poles), float)
         except Exception as exc:  # python-control raises ValueError for impossible multiplicities
             raise DesignError(
                 f"pole placement at {poles.tolist()} failed ({exc}); a pole may not be repeated more often "
                 "than rank(B), or (A, B) is not controllable: choose distinct poles or use LQR"
             ) from None
+        placed = np.sort_complex(np.linalg.eigvals(A + B @ gain))
+        wanted = np.sort_complex(poles.astype(complex))
+        if not np.all(np.isfinite(gain)) or np.max(np.abs(placed - wanted) / np.maximum(1.0, np.abs(wanted))) > 1e-6:
+            raise DesignError(
+                f"pole placement at gains.poles = {poles.tolist()} did not converge (A + B K has eigenvalues "
+                f"{np.round(placed, 6).tolist()}, |K| = {np.abs(gain).max():.3g}): (A, B) may be nearly "
+                "uncontrollable for these poles; choose other poles or use gains.lqr"
+            )
         method = "place"
     else:
         n, p = A.shape[0], B.shape[1]
