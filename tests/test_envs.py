@@ -21,6 +21,7 @@ from formationkit import load_scenario, simulate
 from formationkit.envs import CentralizedEnv, FormationEnv, formation_error, protocol_policy
 from formationkit.errors import SimulationError
 from formationkit.scenarios.load import builtin_names, parse_scenario
+from test_protocols import _full_access, _undirected_followers
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "formationkit"
 
@@ -149,23 +150,7 @@ def test_every_chapter_3_and_4_builtin_passes_the_api_test_and_runs_bit_for_bit(
     parallel_api_test(env, num_cycles=30)
 
 
-def _ring(d: dict) -> dict:
-    edges = [[0, 1, 1.0], [0, 5, 1.0]]
-    for i in range(1, 9):
-        j = i % 8 + 1
-        edges += [[i, j, 1.0], [j, i, 1.0]]
-    d["graph"]["edges"] = edges
-    d["protocol"] = {"kind": "edge-adaptive", "c0": 0.5}
-    return d
-
-
-def _full_access(d: dict) -> dict:
-    d["graph"]["edges"] += [[0, i, 1.0] for i in range(2, 9)]
-    d["protocol"] = {"kind": "full-access", "c0": 0.5}
-    return d
-
-
-@pytest.mark.parametrize("variant", [_ring, _full_access], ids=["edge-adaptive", "full-access"])
+@pytest.mark.parametrize("variant", [_undirected_followers, _full_access], ids=["edge-adaptive", "full-access"])
 def test_the_other_protocols_from_a_parsed_scenario(variant):
     """(4.25)'s per-edge couplings c_ij of agent i's in-edges are in its observation, as recorded."""
     d = builtin_dict("ch4-ex1")

@@ -21,18 +21,9 @@ import pytest
 from typer.testing import CliRunner
 
 from formationkit.cli import app
+from test_bad_inputs_cli import write
 
 runner = CliRunner()
-
-
-def write(name: str, content: str | bytes) -> str:
-    p = Path(name)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if isinstance(content, bytes):
-        p.write_bytes(content)
-    else:
-        p.write_text(content)
-    return name
 
 
 def run_directory(name: str = "run", plan=None, metrics=None, trajectory: bool = True) -> str:
