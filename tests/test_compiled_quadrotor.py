@@ -113,10 +113,11 @@ def test_the_other_models_keep_their_own_batches():
     assert batch_key(thesis) != batch_key(rigid)
 
 
-def test_auto_compiles_quadrotor_fleets_on_a_perfect_network():
+def test_auto_compiles_quadrotor_fleets_on_perfect_scheduled_and_delayed_networks():
     assert uses_compiled(design(load_scenario("demo")))  # boundary layer
     assert uses_compiled(design(load_scenario("ch4-ex2")))  # the switching function (4.58)
-    assert not uses_compiled(design(load_scenario("ch4-ex3-delays")))  # network delays
+    assert uses_compiled(design(load_scenario("ch4-ex3-delays")))  # output and input delays
+    assert uses_compiled(design(load_scenario("ch4-ex3-switching")))  # a topology schedule
     reason = plan_support(design(load_scenario("mixed-fleet")))
     assert reason is not None and "several groups" in reason
 

@@ -262,6 +262,10 @@ def test_an_existing_output_needs_overwrite_and_ch2_errors_are_labelled(runs, tm
     assert again.exit_code == 2 and "--overwrite" in again.output
     assert invoke("export", run, "--format", "rosbag2", "-o", target, "--overwrite").exit_code == 0
     assert sorted(p.name for p in target.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    (target / "notes.txt").write_text("mine")  # not an export's: --overwrite refuses to delete it
+    refused = invoke("export", run, "--format", "rosbag2", "-o", target, "--overwrite")
+    assert refused.exit_code == 2 and "would delete notes.txt" in refused.output
+    assert (target / "notes.txt").read_text() == "mine" and (target / "bag.mcap").is_file()
     ds = read_dataset(run / "trajectory.nc")
     with Reader(target) as reader:
         (conn,) = [c for c in reader.connections if c.topic == "/formation_error"]

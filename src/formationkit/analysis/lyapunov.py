@@ -31,7 +31,7 @@ import numpy as np
 
 from ..enums import MissionKind
 
-__all__ = ["LyapunovMonitor", "theorem_2_6", "theorem_4_22", "monitor", "monitor_lyapunov", "RTOL", "SIGNALS"]
+__all__ = ["LyapunovMonitor", "theorem_2_6", "theorem_4_22", "monitor", "monitor_lyapunov", "evaluate_run", "RTOL", "SIGNALS"]
 
 RTOL = 1e-6
 """A rise of the function smaller than ``RTOL`` times its largest value after tracking starts is taken as
@@ -158,6 +158,27 @@ SIGNALS = {
     ),
 }
 """The signal each protocol's run gets: ``{protocol: (name, description)}``."""
+
+
+def evaluate_run(plan, trajectory):
+    """The metrics of a run of ``plan`` as every command reports them (``run``, sweeps, ``reproduce``):
+    :func:`~formationkit.analysis.metrics.evaluate` with the scenario's metrics table, then the theorems'
+    Lyapunov monitors (:func:`monitor_lyapunov`, which add their signals to ``trajectory``).
+
+    Parameters
+    ----------
+    plan : Plan
+    trajectory : Trajectory
+
+    Returns
+    -------
+    Metrics
+    """
+    from .metrics import evaluate
+
+    metrics = evaluate(trajectory, plan.scenario.metrics)
+    monitor_lyapunov(plan, trajectory, metrics)
+    return metrics
 
 
 def monitor_lyapunov(plan, trajectory, metrics) -> None:

@@ -413,12 +413,13 @@ def _report(exc: Exception) -> None:
     raise typer.Exit(code) from None
 
 
-def output_directory(path: str | Path, overwrite: bool, option: str = "-o") -> Path:
+def output_directory(path: str | Path, overwrite: bool, option: str = "-o", layout: tuple[str, ...] = ()) -> Path:
     """A run directory to write, checked before any work (:func:`formationkit.io.atomic.check_output`).
 
     ``--overwrite`` replaces a directory only if formationkit wrote it: one holding anything but a run
-    directory's files (:meth:`~formationkit.io.run_directory.RunDirectory.foreign_entries`) is refused,
-    naming what would have been deleted.
+    directory's files (:meth:`~formationkit.io.run_directory.RunDirectory.foreign_entries`), or, where the
+    command writes another kind of directory, anything but plain files matching its ``layout`` (glob
+    patterns, e.g. an export's ``("*.mcap", "metadata.yaml")``), is refused, naming what would have been deleted.
     """
     from ..errors import OutputError
     from ..io.atomic import check_output
@@ -431,14 +432,27 @@ def output_directory(path: str | Path, overwrite: bool, option: str = "-o") -> P
             "wrote: --overwrite would delete it; nothing was changed (choose another path)"
         )
     if overwrite and target.is_dir() and not target.is_symlink():
-        foreign = RunDirectory(target).foreign_entries()
+        foreign = _foreign_to(target, layout) if layout else RunDirectory(target).foreign_entries()
         if foreign:
             shown = ", ".join(foreign[:8]) + (f" and {len(foreign) - 8} more" if len(foreign) > 8 else "")
+            what = "an output" if layout else "a run directory"
             raise OutputError(
-                f"{target} is not a run directory formationkit wrote: --overwrite would delete {shown}; "
+                f"{target} is not {what} formationkit wrote: --overwrite would delete {shown}; "
                 "nothing was changed (move those away, or choose another path)"
             )
     return target
+
+
+def _foreign_to(directory: Path, layout: tuple[str, ...]) -> list[str]:
+    """The entries of ``directory`` that are not plain files named by one of the ``layout`` patterns (sorted)."""
+    from ..io.atomic import is_temporary_name
+
+    return [
+        e.name
+        for e in sorted(directory.iterdir())
+        if not is_temporary_name(e.name)
+        and not (e.is_file() and not e.is_symlink() and any(e.match(pattern) for pattern in layout))
+    ]
 
 
 def output_file(path: str | Path, overwrite: bool, option: str = "-o", default: str = "output") -> Path:

@@ -27,6 +27,11 @@ class ExportFormat(str, Enum):
 
 #: Formats written as a directory (the others are one file).
 DIRECTORY_FORMATS = (ExportFormat.CRAZYSWARM2, ExportFormat.ROSBAG2)
+#: What an export writes in its directory (``--overwrite`` replaces only a directory holding no more than that).
+DIRECTORY_LAYOUTS = {
+    ExportFormat.CRAZYSWARM2: ("agent*.csv", "manifest.json"),
+    ExportFormat.ROSBAG2: ("*.mcap", "*.db3", "metadata.yaml"),
+}
 #: Formats that need ``formationkit[ros]``.
 ROS_FORMATS = (ExportFormat.ROSBAG2, ExportFormat.MCAP)
 
@@ -84,7 +89,7 @@ def export(
         if format is ExportFormat.ROSBAG2 and storage not in ("mcap", "sqlite3"):
             raise FormationError(f"--storage {storage!r}: expected mcap or sqlite3")
         if format in DIRECTORY_FORMATS:
-            target = output_directory(output, overwrite)
+            target = output_directory(output, overwrite, layout=DIRECTORY_LAYOUTS[format])
         else:
             target = output_file(output, overwrite, default=f"run.{format.value}")
         from ..lab.tracks import read_tracks

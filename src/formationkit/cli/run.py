@@ -399,8 +399,7 @@ def run(
     """
     which = FigureSet.NONE if no_figures else figures
     sc = load(scenario, sets)
-    from ..analysis.lyapunov import monitor_lyapunov
-    from ..analysis.metrics import evaluate
+    from ..analysis.lyapunov import evaluate_run
     from ..io.atomic import atomic_directory, write_json
     from ..io.netcdf import write_dataset
     from ..scenarios.load import scenario_to_toml
@@ -432,8 +431,7 @@ def run(
     with atomic_directory(target, overwrite=overwrite) as tmp:
         with LazyProgress(plan.settings.t_end, f"simulating {sc.name}") as bar:
             trajectory = simulate(plan, progress=bar)
-        metrics = evaluate(trajectory, sc.metrics)
-        monitor_lyapunov(plan, trajectory, metrics)  # Theorem 4.22's V_3 (4.45) on protocol (4.34) runs
+        metrics = evaluate_run(plan, trajectory)  # with the theorems' Lyapunov monitors
         doc = metrics.to_dict()
         files = RunDirectory(tmp)
         files.scenario.write_text(scenario_to_toml(sc))

@@ -17,13 +17,9 @@ import numpy as np
 
 from ..errors import FormationError
 from ..io.run_directory import RunDirectory
+from ..plants.registry import ground_kinds
 
-__all__ = ["Tracks", "read_tracks", "agent_name", "GROUND_KINDS"]
-
-#: Vehicle kinds that drive on the ground (exported as pose CSVs, not as flight polynomials): the wheeled
-#: robots of chapter 2 (2.11) and the virtual leader moving along its ground path.  Chapter 3's holonomic
-#: points move in space (3.4) and fly as polynomials.
-GROUND_KINDS = frozenset({"unicycle", "virtual"})
+__all__ = ["Tracks", "read_tracks", "agent_name"]
 
 
 def agent_name(agent: int) -> str:
@@ -91,7 +87,7 @@ class Tracks:
 
     def is_ground(self, agent: int) -> bool:
         """True for a ground robot (exported as a pose CSV)."""
-        return self.kinds[agent] in GROUND_KINDS
+        return self.kinds[agent] in ground_kinds()
 
 
 def read_tracks(run_dir: str | Path) -> Tracks:
@@ -117,7 +113,7 @@ def read_tracks(run_dir: str | Path) -> Tracks:
         raise FormationError(f"{files.trajectory}: {t.size} saved time(s); an export needs at least two")
     pos, _ = world_positions(ds)
     T, n_nodes = pos.shape[:2]
-    kinds = tuple(str(k) for k in ds["kind"].values) if "kind" in ds.coords else ("linear",) * n_nodes
+    kinds = tuple(str(k) for k in ds["kind"].values) if "kind" in ds.coords else ("",) * n_nodes  # ("": unknown)
     vel = np.gradient(pos, t, axis=0)
     euler = np.zeros((T, n_nodes, 3))
     if "attitude" in ds:
@@ -126,7 +122,8 @@ def read_tracks(run_dir: str | Path) -> Tracks:
     body = None
     if "pose" in ds:  # chapter 2: [X, Y, psi] of the leader, [x, y, theta] of the robots
         pose = ds["pose"].transpose("time", "agent", ...).values
-        ground = np.array([k in GROUND_KINDS for k in kinds])
+        grounded = ground_kinds()  # the wheeled robots of chapter 2 (2.11), the virtual leader on its path
+        ground = np.array([k in grounded for k in kinds])
         euler[:, ground, 2] = pose[:, ground, 2]
     if "velocity" in ds and ds["velocity"].ndim == 3 and ds["velocity"].shape[2] == 2:
         body = ds["velocity"].transpose("time", "agent", ...).values

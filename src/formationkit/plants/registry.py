@@ -143,6 +143,9 @@ class PlantEntry:
         The formation-level model (4.4) the kind exposes is the double integrator of positions [m] and
         velocities [m/s] driven by accelerations [m/s^2] (figures then give SI units); False: the units
         of the agent's own matrices, which formationkit does not know.
+    grounded : bool
+        The vehicle moves on the ground plane (a pose track ``x, y, theta``, as it is exported to the lab);
+        False: it moves in space (exported as a flight trajectory).
     """
 
     kind: str
@@ -154,6 +157,7 @@ class PlantEntry:
     table: str | None = "params"
     params: type | None = None
     positions: bool = False
+    grounded: bool = False
 
 
 _PLANTS: Registry[PlantEntry] = Registry("vehicle kind", "formationkit.plants.registry.register_plant")
@@ -208,6 +212,11 @@ def capable_entry(kind: str, capability: str, *, where: str, role: str) -> Plant
             f"kinds that can: {able}"
         )
     return entry
+
+
+def ground_kinds() -> list[str]:
+    """The registered kinds that move on the ground plane (their entry is ``grounded``)."""
+    return [kind for kind in registered_kinds() if _PLANTS.get(kind, where="ground_kinds").grounded]
 
 
 def point_kinds() -> list[str]:
@@ -338,6 +347,7 @@ register_plant(
         "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)",
         build_ground=build_unicycle_plant,
         positions=True,
+        grounded=True,
     )
 )
 register_plant(
@@ -347,6 +357,7 @@ register_plant(
         "a virtual leader: a reference point moving exactly along chapter 2's path (the Robotino experiments)",
         build_path_leader=build_virtual_leader,
         positions=True,
+        grounded=True,
     )
 )
 register_plant(

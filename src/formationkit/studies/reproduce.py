@@ -129,12 +129,9 @@ def run_documents(plan, trajectory) -> dict:
         Lyapunov monitor of :func:`formationkit.analysis.lyapunov.monitor_lyapunov`, whose signal is
         added to the trajectory.
     """
-    from ..analysis.lyapunov import monitor_lyapunov
-    from ..analysis.metrics import evaluate
+    from ..analysis.lyapunov import evaluate_run
 
-    metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
-    monitor_lyapunov(plan, trajectory, metrics)  # Theorem 4.22's function, where the run's protocol is (4.34)
-    return {"metrics": metrics, "plan": plan.to_dict()}
+    return {"metrics": evaluate_run(plan, trajectory).to_dict(), "plan": plan.to_dict()}
 
 
 def prepare(names: Sequence[str], overrides: Sequence[str] = ()) -> list[RunTask]:

@@ -151,9 +151,9 @@ def _failure_row(task: RunTask, status: str, exc: BaseException | str) -> dict:
 
 
 def _result_row(task: RunTask, plan, trajectory) -> dict:
-    from ..analysis.metrics import evaluate
+    from ..analysis.lyapunov import evaluate_run
 
-    metrics = evaluate(trajectory, plan.scenario.metrics).to_dict()
+    metrics = evaluate_run(plan, trajectory).to_dict()
     row = {
         **_base_row(task, plan.scenario.seed),
         "status": metrics["status"],
