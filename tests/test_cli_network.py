@@ -40,9 +40,16 @@ def test_compare_protocols_json_counts_bytes(short_ex1):
     res = runner.invoke(app, ["compare-protocols", str(short_ex1), "--json"])
     assert res.exit_code == 0, res.output
     rows = {r["protocol"]: r for r in json.loads(res.stdout)}
-    assert set(rows) == {"(4.25)", "(4.34)", "(4.56)"}
+    assert set(rows) == {"(4.3)", "(4.9)", "(4.25)", "(4.34)", "(4.56)"}
     dt = 0.005
-    # (4.34) sends q = 2 floats; (4.25) sends v (n = 3) and y - C h (q = 2); (4.56) sends s (2) and x - h (3)
+    # (4.34) sends q = 2 floats; (4.25) sends v (n = 3) and y - C h (q = 2); (4.56) sends s (2) and x - h (3);
+    # the baselines (4.3) and (4.9) send x - h (3)
+    assert rows["(4.3)"]["bytes_per_agent_per_s"] == pytest.approx(3 * 8 / dt)
+    assert rows["(4.9)"]["bytes_per_agent_per_s"] == pytest.approx(3 * 8 / dt)
+    assert rows["(4.3)"]["global_information"] and "min Re lambda" in rows["(4.3)"]["needs"]
+    assert rows["(4.3)"]["closed_loop_rightmost"] < 0 and "c = 1 / min Re lambda(L1) = 4.08" in rows["(4.3)"]["note"]
+    assert rows["(4.34)"]["needs"] == "outputs only" and not rows["(4.34)"]["global_information"]
+    assert rows["(4.9)"]["needs"].startswith("full states") and "undirected" in rows["(4.9)"]["note"]
     assert rows["(4.34)"]["bytes_per_agent_per_s"] == pytest.approx(2 * 8 / dt)
     assert rows["(4.25)"]["bytes_per_agent_per_s"] == pytest.approx(5 * 8 / dt)
     assert rows["(4.56)"]["bytes_per_agent_per_s"] == pytest.approx(5 * 8 / dt)
@@ -122,4 +129,5 @@ def test_compare_protocols_refuses_cleanly_on_an_adjacency_graph(tmp_path):
     assert res.exit_code == 0, res.output
     rows = {r["protocol"]: r for r in json.loads(res.stdout)}
     assert rows["(4.25)"]["status"] == "refused" and "graph.edges" in rows["(4.25)"]["note"]
-    assert rows["(4.34)"]["status"] == "finished"
+    assert rows["(4.9)"]["status"] == "refused" and "graph.edges" in rows["(4.9)"]["note"]
+    assert rows["(4.34)"]["status"] == "finished" and rows["(4.3)"]["status"] == "finished"

@@ -104,9 +104,9 @@ def test_compare_protocols_with_a_directory_resumes(tmp_path):
     out = tmp_path / "cmp"
     first = runner.invoke(app, ["compare-protocols", str(path), "--json", "-o", str(out)])
     assert first.exit_code == 0, first.output
-    assert len(read_table(out / "results.parquet")) == 3 and len(list((out / "rows").glob("*.json"))) == 3
+    assert len(read_table(out / "results.parquet")) == 5 and len(list((out / "rows").glob("*.json"))) == 5
     again = runner.invoke(app, ["compare-protocols", str(path), "--json", "-o", str(out)])
-    assert again.exit_code == 0 and "(3 from earlier)" in again.stderr
+    assert again.exit_code == 0 and "(5 from earlier)" in again.stderr
     assert json.loads(again.stdout) == json.loads(first.stdout)
     d["simulation"]["t_end"] = 0.6
     path.write_text(tomli_w.dumps(d))

@@ -141,9 +141,10 @@ def compare_protocols(
     workers: SmallWorkersOption = 1,
     scheduler: SchedulerOption = None,
 ) -> None:
-    """Bytes each agent sends per second against the final tracking error, for (4.25), (4.34), (4.56).
+    """Bytes each agent sends per second against the final tracking error, for (4.3), (4.9), (4.25), (4.34), (4.56).
 
-    Measures the reduced-exchange claim of Remark 4.24 on one scenario.  Where
+    Measures the reduced-exchange claim of Remark 4.24 on one scenario, with the background protocols
+    (4.3) and (4.9) of section 4.2 as baselines; each row says what its protocol needs.  Where
     a protocol's assumption fails on it, the nearest variant that satisfies it
     is run, and the table says what was changed.  With -o DIR the rows are kept
     (DIR/results.parquet) and a rerun reuses them.
@@ -189,6 +190,9 @@ def compare_protocols(
             r["status"],
         )
     out.print(table)
+    for r in rows:
+        if r.get("needs"):
+            out.print(f"{r['protocol']} needs: {escape(r['needs'])}", highlight=False)
     for r in rows:
         if r["note"]:
             out.print(f"{r['protocol']} {r['kind']}: {escape(r['note'])}", highlight=False)

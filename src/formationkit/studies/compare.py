@@ -1,9 +1,17 @@
-"""Protocols against traffic on one scenario: the reduced-exchange claim of Remark 4.24, measured."""
+"""Protocols against traffic on one scenario: the reduced-exchange claim of Remark 4.24, measured.
+
+Besides chapter 4's protocols, the two background protocols that section 4.2 argues against run as
+baselines: (4.3) (static state consensus: needs full states and the whole graph's eigenvalues for its
+coupling gain) and (4.9) (relative states with adaptive weights: needs full states).  Each row says what
+its protocol needs (``needs``): full states or outputs only, every follower hearing the leader, global
+information."""
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
+
+import numpy as np
 
 from ..errors import FormationError
 from ..scenarios.load import parse_scenario
@@ -12,15 +20,38 @@ from .runs import InProcessPool, Pool, RowStore, RunTask, SweepProgress, execute
 
 __all__ = ["PROTOCOLS", "protocol_variant", "protocol_tasks", "compare_protocols"]
 
-PROTOCOLS = (("full-access", "(4.25)"), ("observer", "(4.34)"), ("observer-leader-input", "(4.56)"))
+PROTOCOLS = (
+    ("static-consensus", "(4.3)"),
+    ("adaptive-state", "(4.9)"),
+    ("full-access", "(4.25)"),
+    ("observer", "(4.34)"),
+    ("observer-leader-input", "(4.56)"),
+)
+
+
+def _graph_topology(d: dict):
+    """The scenario's graph (``graph.edges`` or ``graph.adjacency``) as a Topology."""
+    from ..graphs import Topology
+
+    g = d["graph"]
+    if g.get("edges") is not None:
+        return Topology.from_edges(int(g["followers"]), g["edges"])
+    return Topology.from_adjacency(np.asarray(g["adjacency"], float))
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def protocol_variant(data: dict, kind: str) -> tuple[dict, list[str]]:
     """The scenario with ``protocol.kind = kind``, adapted to that protocol's assumptions.
 
     (4.25) needs every follower to hear the leader: missing leader links are
-    added.  (4.56) needs ``c_i(0) >= 1`` and ``alpha > 0``.  Returns the new
-    dictionary and notes saying what was changed.
+    added.  (4.56) needs ``c_i(0) >= 1`` and ``alpha > 0``.  (4.3) gets the
+    coupling gain ``c = 1 / min Re lambda(L1)`` of [20], computed from the whole
+    graph (the global information it needs).  (4.9) needs an undirected follower
+    graph (the reverse follower links are added) and one number ``c_ij(0)``.
+    Returns the new dictionary and notes saying what was changed.
     """
     d = json.loads(json.dumps(data))
     notes = []
@@ -35,6 +66,36 @@ def protocol_variant(data: dict, kind: str) -> tuple[dict, list[str]]:
         if missing:
             edges += [[0, i, 1.0] for i in missing]
             notes.append(f"leader links added to {missing} ((4.25) needs every follower to hear the leader)")
+    if kind == "static-consensus":
+        from ..protocols.state_consensus import coupling_bound
+
+        try:
+            bound = coupling_bound(_graph_topology(d).L1)
+        except (FormationError, ValueError, np.linalg.LinAlgError) as exc:
+            raise FormationError(f"(4.3) needs the graph's Laplacian eigenvalues: {exc}") from None
+        proto["c0"] = bound
+        notes.append(
+            f"c = 1 / min Re lambda(L1) = {bound:.4g}, computed from the whole graph's Laplacian (global information)"
+        )
+    if kind == "adaptive-state":
+        edges = d["graph"].get("edges")
+        if edges is None:
+            raise FormationError("compare-protocols needs graph.edges (not an adjacency matrix) to add reverse links")
+        have = {(int(e[0]), int(e[1])) for e in edges}
+        added = []
+        for e in list(edges):
+            src, dst = int(e[0]), int(e[1])
+            if src != 0 and (dst, src) not in have:
+                edges.append([dst, src, float(e[2]) if len(e) > 2 else 1.0])
+                have.add((dst, src))
+                added.append((dst, src))
+        if added:
+            notes.append(
+                f"reverse follower links added to make the follower graph undirected: {len(added)} ((4.9) adapts one weight per undirected link)"
+            )
+        if not _number(proto.get("c0", 1.0)):
+            proto["c0"] = 1.0
+            notes.append("c_ij(0) = 1 (one number on every link)")
     if kind == "observer-leader-input":
         c0 = proto.get("c0", 1.0)
         if isinstance(c0, (int, float)) and c0 < 1:
@@ -46,7 +107,7 @@ def protocol_variant(data: dict, kind: str) -> tuple[dict, list[str]]:
     else:
         for key in ("alpha", "alpha_margin", "switching", "epsilon"):
             proto.pop(key, None)
-    if kind != "edge-adaptive":
+    if kind not in ("edge-adaptive", "adaptive-state"):
         proto.pop("k", None)
     return d, notes
 
@@ -71,9 +132,40 @@ def protocol_tasks(data: dict) -> tuple[list[RunTask], dict[str, dict]]:
                 label=f"{eq} {kind}",
                 scenario=scenario,
                 values={"protocol": eq, "kind": kind, "note": "; ".join(notes)},
+                measures=(information_needs,),
             )
         )
     return tasks, refused
+
+
+def information_needs(plan, trajectory) -> dict:
+    """What the run's protocol needs, as it declares it: ``needs`` (text) and, for (4.3), the rightmost
+    eigenvalue of its closed loop on this graph (``closed_loop_rightmost``, analytic).
+
+    Parameters
+    ----------
+    plan : Plan
+        The run's design.
+    trajectory : Trajectory
+        The run (unused: the needs are the protocol's declarations).
+
+    Returns
+    -------
+    dict
+    """
+    p = plan.protocol
+    needs = ["full states (its own and what it sends)" if p.uses_state else "outputs only"]
+    if p.needs_leader_difference:
+        needs.append("every follower hears the leader")
+    needs += list(getattr(p, "global_information", ()))
+    out = {"needs": "; ".join(needs), "global_information": bool(getattr(p, "global_information", ()))}
+    if p.equation == "(4.3)" and plan.topology.n_followers * p.n <= 2000:
+        from ..protocols.state_consensus import closed_loop_matrix
+
+        a = plan.design.agent
+        M = closed_loop_matrix(a.A, a.B @ p.K, p.c * plan.topology.L1)
+        out["closed_loop_rightmost"] = float(np.linalg.eigvals(M).real.max())
+    return out
 
 
 def _refused(eq: str, kind: str, note: str) -> dict:
@@ -120,6 +212,9 @@ def compare_protocols(
                 "floats_per_agent_step": floats,
                 "output_error_final_max": r["output_error_final_max"],
                 "status": r["status"],
+                "needs": r.get("needs", ""),
+                "global_information": r.get("global_information"),
+                "closed_loop_rightmost": r.get("closed_loop_rightmost"),
                 "note": r["note"],
             }
         )

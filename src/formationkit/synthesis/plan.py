@@ -348,7 +348,7 @@ def _design(scenario: Scenario) -> Plan:
             f"{scenario.protocol.kind!r}: omit it"
         )
     S_given = None if g.S is None else np.asarray(g.S, float)
-    built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0, S_given))
+    built = entry.build(ProtocolRequest(scenario.protocol, observer, agent, e0, S_given, topology))
     protocol = built.protocol
     coupling = ExpressionVector.from_strings([scenario.protocol.c0], symbols=("i", "eta"), where="protocol.c0")
     check_coupling_expression(coupling, scenario.graph.followers)

@@ -14,16 +14,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dynamics.linear import LinearAgent
-from ..errors import AssumptionError, ScenarioError
+from ..errors import AssumptionError, DesignError, ScenarioError
 from ..expressions import parse
 from ..graphs import Topology
 from ..protocols.common import ObserverGains
 from ..protocols.edge_adaptive import EdgeAdaptiveProtocol
 from ..protocols.full_access import FullAccessProtocol
 from ..protocols.observer_tvf import LeaderInputProtocol, ObserverProtocol
+from ..protocols.state_consensus import AdaptiveStateProtocol, StaticConsensusProtocol, coupling_bound
 from ..registry import Registry
 from ..scenarios.schema import ProtocolKind, ProtocolTable, SwitchingKind
-from .lmi import solve_lyapunov_lmi, verify_lyapunov_lmi
+from .lmi import solve_lyapunov_lmi, solve_observer_lmi, verify_lyapunov_lmi
 
 __all__ = [
     "ProtocolRequest",
@@ -32,6 +33,7 @@ __all__ = [
     "register_protocol",
     "protocol_entry",
     "registered_protocols",
+    "consensus_gain",
 ]
 
 
@@ -51,6 +53,9 @@ class ProtocolRequest:
         ``sup ||u_0(t)||`` on ``[0, t_end]`` (0 for no leader input).
     S : (n, n) array or None
         A given ``S`` of LMI (4.59) (verified instead of designed).
+    topology : Topology or None
+        The scenario's graph: only the baselines (4.3), whose gain bound needs the whole graph's
+        eigenvalues, read it (the fully distributed protocols never do).
     """
 
     table: ProtocolTable
@@ -58,6 +63,7 @@ class ProtocolRequest:
     agent: LinearAgent
     leader_input_bound: float
     S: np.ndarray | None = None
+    topology: Topology | None = None
 
 
 @dataclass(frozen=True)
@@ -249,6 +255,116 @@ def _leader_input(request: ProtocolRequest) -> ProtocolDesign:
     )
 
 
+def consensus_gain(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The state-feedback consensus gain of [20] (protocols (4.3), (4.9)): ``K = -B^T P^-1``, ``P > 0`` with
+    ``A P + P A^T - 2 B B^T < 0`` (the dual of LMI (4.41), solved by the same solver).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, p) array
+
+    Returns
+    -------
+    K : (p, n) array
+    P_inv : (n, n) array
+        ``P^-1``; (4.9)'s ``Gamma = P^-1 B B^T P^-1``.
+
+    Raises
+    ------
+    DesignError
+        ``(A, B)`` is not stabilizable.
+    """
+    try:
+        P = solve_observer_lmi(np.asarray(A, float).T, np.asarray(B, float).T).X
+    except DesignError as exc:
+        raise DesignError(
+            f"the consensus gain of (4.3)/(4.9): A P + P A^T - 2 B B^T < 0 has no solution P > 0, (A, B) is not "
+            f"stabilizable (Assumption 4.12) ({exc})"
+        ) from None
+    P_inv = np.linalg.inv(P)
+    return -B.T @ P_inv, P_inv
+
+
+def _static_consensus(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.3): :class:`StaticConsensusProtocol` with ``c = protocol.c0`` and [20]'s ``K`` (:func:`consensus_gain`).
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table (``c0`` is the constant ``c``), the team's model and its graph.
+
+    Returns
+    -------
+    ProtocolDesign
+        The protocol, with a warning when ``c`` is below ``1 / min Re lambda(L1)`` and another when the
+        closed loop (4.3) on this graph is unstable (its rightmost eigenvalue).
+
+    Raises
+    ------
+    ScenarioError
+        ``protocol.c0`` is not one positive number.
+    """
+    pc, agent = request.table, request.agent
+    c0 = parse(pc.c0, allowed=("i", "eta"), where="protocol.c0")
+    if not c0.is_number or float(c0) <= 0:
+        raise ScenarioError(
+            f"protocol.c0 = {pc.c0!r}: protocol (4.3) needs one number c > 0, its constant coupling gain"
+        )
+    c = float(c0)
+    K, _ = consensus_gain(agent.A, agent.B)
+    protocol = StaticConsensusProtocol(K, c, agent.n)
+    warnings = list(_zero_input_warnings(request))
+    if request.topology is not None:
+        bound = coupling_bound(request.topology.L1)
+        if c < bound:
+            warnings.append(
+                f"protocol (4.3): c = {c:g} is below 1 / min Re lambda(L1) = {bound:.4g}, the bound of [20] that "
+                "needs the whole graph's eigenvalues (global information)"
+            )
+        if request.topology.n_followers * agent.n <= 2000:
+            from ..protocols.state_consensus import closed_loop_matrix
+
+            rightmost = float(
+                np.linalg.eigvals(closed_loop_matrix(agent.A, agent.B @ K, c * request.topology.L1)).real.max()
+            )
+            if rightmost >= 0:
+                warnings.append(
+                    f"protocol (4.3) with c = {c:g} is unstable on this graph: the closed loop's rightmost eigenvalue "
+                    f"has real part {rightmost:.4g} >= 0"
+                )
+    return ProtocolDesign(protocol, warnings=tuple(warnings))
+
+
+def _adaptive_state(request: ProtocolRequest) -> ProtocolDesign:
+    """(4.9): :class:`AdaptiveStateProtocol` with [20]'s ``K_2`` and ``Gamma = P^-1 B B^T P^-1``, ``k = protocol.k``.
+
+    Parameters
+    ----------
+    request : ProtocolRequest
+        The scenario's ``[protocol]`` table (``c0``: ``c_ij(0)``, one number; ``k``) and the team's model.
+
+    Returns
+    -------
+    ProtocolDesign
+        The protocol, with a warning when the leader input is not zero.
+
+    Raises
+    ------
+    ScenarioError
+        ``protocol.c0`` is not one number (``c_ij(0) = c_ji(0)`` on every link).
+    """
+    pc, agent = request.table, request.agent
+    c0 = parse(pc.c0, allowed=("i", "eta"), where="protocol.c0")
+    if not c0.is_number:
+        raise ScenarioError(
+            f"protocol.c0 = {pc.c0!r}: protocol (4.9) needs one number, c_ij(0) = c_ji(0) on every link"
+        )
+    K, P_inv = consensus_gain(agent.A, agent.B)
+    Gamma = P_inv @ agent.B @ agent.B.T @ P_inv
+    return ProtocolDesign(AdaptiveStateProtocol(K, Gamma, k=pc.k), warnings=_zero_input_warnings(request))
+
+
 register_protocol(
     ProtocolEntry(
         ProtocolKind.EDGE_ADAPTIVE.value,
@@ -279,5 +395,21 @@ register_protocol(
         "bounded unknown leader input (4.56), Theorem 4.27",
         _any_topology,
         _leader_input,
+    )
+)
+register_protocol(
+    ProtocolEntry(
+        "static-consensus",
+        "baseline: static state consensus (4.3) of [20], constant c (needs the graph's eigenvalues)",
+        _any_topology,
+        _static_consensus,
+    )
+)
+register_protocol(
+    ProtocolEntry(
+        "adaptive-state",
+        "baseline: relative-state TVF protocol (4.9) of [36], edge-adaptive weights (needs full states)",
+        Topology.require_undirected_followers,
+        _adaptive_state,
     )
 )
