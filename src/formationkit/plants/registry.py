@@ -20,6 +20,7 @@ from .linear import build_linear_plant
 from .quadrotor import build_particle_quadrotor_plant, build_path_quadrotor_plant, build_quadrotor_plant
 from .quadrotor_params import QuadrotorParams
 from .rotorpy import rotorpy_plant
+from .ugv_leader import build_path_ugv_leader
 from .unicycle import build_unicycle_plant
 from .virtual import build_virtual_leader
 
@@ -337,6 +338,7 @@ register_plant(
         None,
         "wheeled ground robots (2.11)-(2.13) with a velocity-tracking inner loop (2.45)",
         build_ground=build_unicycle_plant,
+        build_path_leader=build_path_ugv_leader,  # Remark 2.7: a UGV leader
         positions=True,
     )
 )
