@@ -134,3 +134,10 @@ class _Links:
 
     def __init__(self, gather):
         self.gather = gather
+
+
+def test_adaptive_state_refuses_a_directed_follower_graph_naming_4_9():
+    from formationkit.errors import AssumptionError
+
+    with pytest.raises(AssumptionError, match=r"protocol \(4\.9\) needs an undirected follower graph"):
+        _plan("protocol.kind=adaptive-state")

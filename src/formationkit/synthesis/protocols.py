@@ -336,6 +336,25 @@ def _static_consensus(request: ProtocolRequest) -> ProtocolDesign:
     return ProtocolDesign(protocol, warnings=tuple(warnings))
 
 
+def _undirected_for_4_9(topology: Topology) -> None:
+    """(4.9)'s edge weights need an undirected follower graph, as (4.11)'s (the message names (4.9)).
+
+    Parameters
+    ----------
+    topology : Topology
+        The scenario's graph.
+
+    Raises
+    ------
+    AssumptionError
+        The follower graph is directed.
+    """
+    try:
+        topology.require_undirected_followers()
+    except AssumptionError as exc:
+        raise AssumptionError(str(exc).replace("protocol (4.11)", "protocol (4.9)")) from None
+
+
 def _adaptive_state(request: ProtocolRequest) -> ProtocolDesign:
     """(4.9): :class:`AdaptiveStateProtocol` with [20]'s ``K_2`` and ``Gamma = P^-1 B B^T P^-1``, ``k = protocol.k``.
 
@@ -409,7 +428,7 @@ register_protocol(
     ProtocolEntry(
         "adaptive-state",
         "baseline: relative-state TVF protocol (4.9) of [36], edge-adaptive weights (needs full states)",
-        Topology.require_undirected_followers,
+        _undirected_for_4_9,
         _adaptive_state,
     )
 )
