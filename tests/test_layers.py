@@ -25,6 +25,7 @@ LAYERS: list[list[str]] = [
     ["network"],
     ["scenarios"],
     ["synthesis"],
+    ["safety"],
     ["sim"],
     ["analysis"],
     ["io"],

@@ -16,6 +16,7 @@ import xarray as xr
 
 from ..enums import MissionKind
 from ..plants.base import Reduction, Summary, declared_signals
+from ..safety.monitor import collision_reason, separation_summary
 from ..sim.trajectory import Trajectory
 
 __all__ = [
@@ -50,7 +51,9 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
       leader through links that delivered (``network.cut_off_by_loss``);
     * some follower had a saturated rotor (``rotor_saturation_time``) for more than
       :data:`MAX_SATURATION_FRACTION` of the run: the feedback linearization (4.76) behind
-      the protocol's double integrator did not hold.
+      the protocol's double integrator did not hold;
+    * two vehicles collided (``first_collision``: closer than their collision radii's sum at a saved time,
+      :func:`formationkit.safety.monitor.separation_summary`).
 
     Parameters
     ----------
@@ -106,6 +109,9 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
             f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
             "feedback linearization (4.76) did not hold"
         )
+    collided = collision_reason(summary)
+    if collided is not None:
+        reasons.append(collided)
     return tuple(reasons)
 
 
@@ -232,7 +238,7 @@ def run_metrics(trajectory: Trajectory, mission: MissionKind, summary: dict, fol
     -------
     Metrics
     """
-    summary = summary | declared_summaries(trajectory.dataset)
+    summary = summary | separation_summary(trajectory.dataset) | declared_summaries(trajectory.dataset)
     status = trajectory.status.to_dict()
     return Metrics(
         mission=mission,

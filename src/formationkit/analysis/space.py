@@ -1,4 +1,7 @@
-"""Metrics of a chapter-3 deployment: distances to the curve and its plane, arrival times, separations."""
+"""Metrics of a chapter-3 deployment: distances to the curve and its plane, arrival times.
+
+The separations (``min_separation``, ``min_separation_final``, collisions) are every chapter's
+(:func:`formationkit.safety.monitor.separation_summary`, added by :func:`run_metrics`)."""
 
 from __future__ import annotations
 
@@ -70,9 +73,6 @@ def evaluate_space(trajectory: Trajectory, options: MetricsTable | None = None) 
                 attitude_error_final=None if att_err is None else float(np.abs(att_err[-1, j]).max()),
             )
         )
-    from scipy.spatial.distance import pdist  # chapter 3 only
-
-    separations = np.array([pdist(p).min() if p.shape[0] > 1 else np.inf for p in pos])
     coordination = np.linalg.norm(ds["u_coordination"].values[:, 1:, :], axis=-1)
     arrive = [a.time_to_curve for a in agents]
     summary = {
@@ -80,8 +80,6 @@ def evaluate_space(trajectory: Trajectory, options: MetricsTable | None = None) 
         "distance_to_curve_final_max": float(dist[-1].max()),
         "plane_distance_final_max": float(np.abs(plane[-1]).max()),
         "time_to_curve_max": None if any(a is None for a in arrive) else float(max(arrive)),
-        "min_separation": float(separations.min()),
-        "min_separation_final": float(separations[-1]),
         "coordination_active_fraction": float(np.mean(coordination > 0)),
         "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
     }

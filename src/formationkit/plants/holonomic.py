@@ -17,6 +17,7 @@ __all__ = ["HolonomicPlant", "build_holonomic_plant"]
 class HolonomicPlant:
     """Point robots in space with velocity inputs (3.4): state ``p (3, m)`` [m], input ``u (3, m)`` [m/s]."""
 
+    radius: float = 0.1  # collision_radius [m]: a stated default (a point robot has no footprint)
     n_states = 3
     n_vehicle_states = 3
     leader_extra_inputs = 0
@@ -24,6 +25,11 @@ class HolonomicPlant:
         Signal("position", "position X, Y, Z [m]", "m", ("X", "Y", "Z"), "xyz", role=SignalRole.POSITION),
         Signal("velocity", "velocity input u_i (3.4)", "m/s", ("x", "y", "z"), "axis"),
     )
+
+    @property
+    def collision_radius(self) -> float:
+        """The radius [m] of the sphere about the robot's position that encloses it (issue 25)."""
+        return float(self.radius)
 
     def check_step(self, dt: float) -> None:
         """Any step: (3.4) is integrated exactly for a constant input."""
@@ -46,12 +52,12 @@ class HolonomicPlant:
 
 
 def build_holonomic_plant(params: Mapping, context) -> HolonomicPlant:
-    """``kind = "holonomic"``: no parameters.
+    """``kind = "holonomic"``: one optional parameter, ``collision_radius`` [m] (default 0.1 m).
 
     Parameters
     ----------
     params : Mapping
-        The group's parameter table; must be empty.
+        The group's parameter table: nothing but ``collision_radius``.
     context : PlantContext
         Unused: the model (3.4) needs nothing besides the step.
 
@@ -62,8 +68,16 @@ def build_holonomic_plant(params: Mapping, context) -> HolonomicPlant:
     Raises
     ------
     ModelError
-        ``params`` names any parameter.
+        ``params`` names another parameter, or a radius that is not a finite number > 0.
     """
-    if params:
-        raise ModelError(f"{sorted(params)[0]} is not a holonomic-robot parameter: the model (3.4) has none")
-    return HolonomicPlant()
+    other = sorted(set(params) - {"collision_radius"})
+    if other:
+        raise ModelError(
+            f"{other[0]} is not a holonomic-robot parameter: the model (3.4) has none (only collision_radius)"
+        )
+    r = params.get("collision_radius")
+    if r is None:
+        return HolonomicPlant()
+    if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < float("inf"):
+        raise ModelError(f"collision_radius = {r!r}: expected a finite number > 0 [m]")
+    return HolonomicPlant(float(r))

@@ -127,7 +127,7 @@ QUADROTOR_SIGNALS = (
 )
 
 #: Keys of a quadrotor table that are not :class:`QuadrotorParams` fields.
-_NOT_PARAMS = ("altitude", "model", "plant")
+_NOT_PARAMS = ("altitude", "model", "plant", "collision_radius")
 
 
 def quadrotor_model(params: Mapping) -> QuadrotorBase:
@@ -150,6 +150,15 @@ def quadrotor_model(params: Mapping) -> QuadrotorBase:
     if model is RotationalModel.RIGID_BODY:  # said as the rigid body's condition, before the generic check
         check_rigid_body_inertia(*(overrides.get(k, getattr(QuadrotorParams, k)) for k in ("Ix", "Iy", "Iz")))
     return make_quadrotor(model, QuadrotorParams(**overrides))
+
+
+#: The default collision radius of a quadrotor in arm lengths: the arm and a rotor of radius arm/2 at its tip.
+ROTOR_SPAN = 1.5
+
+
+def _radius(params: Mapping) -> float | None:
+    r = params.get("collision_radius")
+    return None if r is None else float(r)
 
 
 def double_integrator_xy() -> LinearAgent:
@@ -202,6 +211,7 @@ class QuadrotorPlant:
     model: LinearAgent = field(default_factory=double_integrator_xy)
     path: PiecewisePath | None = None
     path_start: float = 0.0
+    radius: float | None = None  # the scenario's collision_radius; None: :data:`ROTOR_SPAN` arms
     n_vehicle_states = N_STATES
     leader_extra_inputs = 1
     signals = QUADROTOR_SIGNALS
@@ -218,6 +228,11 @@ class QuadrotorPlant:
     @property
     def quadrotor(self) -> QuadrotorBase:
         return self.controller.quadrotor
+
+    @property
+    def collision_radius(self) -> float:
+        """The radius [m] of the sphere about the vehicle's centre that encloses it (collisions, issue 25)."""
+        return float(self.radius) if self.radius is not None else ROTOR_SPAN * float(self.quadrotor.params.arm)
 
     @property
     def n_states(self) -> int:
@@ -327,7 +342,7 @@ def path_quadrotor_plant(params: Mapping, path: PiecewisePath, start: float) -> 
         raise ModelError("altitude is given by the leader's path (z): omit it")
     _require_builtin_plant(params, "a chapter-2 leader on its path")
     controller = CascadeController(quadrotor_model(params), mode=GuidanceMode.WAYPOINT)
-    return QuadrotorPlant(controller, None, path=path, path_start=float(start))
+    return QuadrotorPlant(controller, None, path=path, path_start=float(start), radius=_radius(params))
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,6 +373,11 @@ class ParticleQuadrotorPlant:
     @property
     def n_states(self) -> int:
         return self.tracker.n_states + 3
+
+    @property
+    def collision_radius(self) -> float:
+        """The vehicles' collision radius [m] (:attr:`QuadrotorPlant.collision_radius`)."""
+        return self.tracker.collision_radius
 
     def point(self, X: np.ndarray) -> np.ndarray:
         """The reference particles ``chi^r (3, m)`` [m]: where the law is evaluated and what it steers."""
@@ -448,7 +468,7 @@ def tracking_quadrotor_plant(params: Mapping, KP: float, KD: float, max_tilt: fl
         altitude=PidGains(**pd, u_min=-6.0, u_max=8.0, name="cascade.altitude"),
         max_tilt=max_tilt,
     )
-    return QuadrotorPlant(controller, None)
+    return QuadrotorPlant(controller, None, radius=_radius(params))
 
 
 def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
@@ -494,4 +514,4 @@ def build_quadrotor_plant(params: Mapping, context) -> QuadrotorPlant:
             "a quadrotor group without the leader needs its altitude reference: set "
             "altitude = <metres, an expression in t> in its parameters"
         )
-    return QuadrotorPlant(controller, altitude)
+    return QuadrotorPlant(controller, altitude, radius=_radius(params))

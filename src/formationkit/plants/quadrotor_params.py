@@ -40,6 +40,12 @@ class QuadrotorParams(BaseModel):
         default="formationkit",
         description="'rotorpy': fly each vehicle on RotorPy's Multirotor (pip install formationkit[rotorpy])",
     )
+    collision_radius: float | None = Field(
+        default=None,
+        gt=0,
+        description="radius of the sphere that encloses the vehicle [m]; default 1.5 arm (a rotor of radius arm/2 "
+        "at each arm's tip)",
+    )
     altitude: str | float | int | None = Field(
         default=None,
         description="Z_r(t) [m] of a quadrotor group without the leader (with the leader: set by its state and input)",

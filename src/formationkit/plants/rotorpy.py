@@ -359,6 +359,11 @@ class RotorPyQuadrotorPlant:
     vehicle: RotorPyQuadrotor = field(init=False, repr=False)
     n_vehicle_states = N_EULER_STATES
 
+    @property
+    def collision_radius(self) -> float:
+        """``base``'s collision radius [m]."""
+        return self.base.collision_radius
+
     def __post_init__(self) -> None:
         if not isinstance(self.base, QuadrotorPlant):
             raise ModelError(f"base = {self.base!r}: expected a QuadrotorPlant")

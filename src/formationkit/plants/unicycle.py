@@ -93,10 +93,25 @@ class UnicyclePlant:
     gains: TorqueGains = field(default_factory=TorqueGains)
     disturbed: bool = True
     omni: OmniWheels | None = None
+    radius: float | None = None  # the scenario's collision_radius; None: the footprint's
     n_states = 6
     n_vehicle_states = 3
     leader_extra_inputs = 0
     signals = _SIGNALS
+
+    @property
+    def collision_radius(self) -> float:
+        """The radius [m] of the circle about the controlled point c that encloses the robot (issue 25).
+
+        Default from the footprint: a differential-drive base is the circle through its wheels
+        (``half_track``) about the axle's centre, seen from c (``offset`` ahead): ``half_track + |offset|``;
+        a Robotino's base reaches its omni wheels, ``centre_distance + wheel_radius`` (2.53), plus ``|offset|``.
+        """
+        if self.radius is not None:
+            return float(self.radius)
+        p = self.model.params
+        body = self.omni.centre_distance + self.omni.wheel_radius if self.omni is not None else p.half_track
+        return float(body + abs(p.offset))
 
     def __post_init__(self) -> None:
         if self.loop is InnerLoop.ROBUST and self.disturbed:
@@ -183,11 +198,15 @@ class UnicyclePlant:
         }
 
 
+_OWN_KEYS = {"loop", "K4", "gamma", "boundary_layer", "disturbed", "omni", "collision_radius"}
+
+
 def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
     """``kind = "unicycle"``: ``[groups.params]`` keys ``mass``, ``inertia``, ``wheel_radius``,
     ``half_track``, ``offset``, ``body_mass``, ``wheel_inertia`` (:class:`UnicycleParams`), ``loop``
     (robust | servo | kinematic), ``K4``, ``gamma``, ``boundary_layer``, ``disturbed`` (bool) and
-    ``omni = {wheel_radius, centre_distance}`` for the Robotino's wheels (2.53).
+    ``omni = {wheel_radius, centre_distance}`` for the Robotino's wheels (2.53) and ``collision_radius`` [m]
+    (default: :attr:`UnicyclePlant.collision_radius`).
 
     Parameters
     ----------
@@ -211,12 +230,9 @@ def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
     """
     p = dict(params)
     known = set(UnicycleParams.__dataclass_fields__)
-    unknown = sorted(set(p) - known - {"loop", "K4", "gamma", "boundary_layer", "disturbed", "omni"})
+    unknown = sorted(set(p) - known - _OWN_KEYS)
     if unknown:
-        raise ModelError(
-            f"{unknown[0]} is not a unicycle parameter: expected some of "
-            f"{sorted(known | {'loop', 'K4', 'gamma', 'boundary_layer', 'disturbed', 'omni'})}"
-        )
+        raise ModelError(f"{unknown[0]} is not a unicycle parameter: expected some of {sorted(known | _OWN_KEYS)}")
     try:
         loop = InnerLoop(p.get("loop", "robust"))
     except ValueError:
@@ -234,4 +250,13 @@ def build_unicycle_plant(params: Mapping, context) -> UnicyclePlant:
         gains,
         bool(p.get("disturbed", True)),
         None if omni is None else OmniWheels(**omni),
+        _radius(p.get("collision_radius")),
     )
+
+
+def _radius(value) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or value == float("inf"):
+        raise ModelError(f"collision_radius = {value!r}: expected a finite number > 0 [m]")
+    return float(value)

@@ -358,6 +358,26 @@ class MetricsTable(_Strict):
     )
 
 
+class SafetyTable(_Strict):
+    """Separation of the vehicles (issue 25): how collisions are counted and the safety filter, if any.
+
+    Its presence also declares that linear agents' outputs ``y_i = C x_i`` (``q <= 3``) are positions [m],
+    so that their separation is checked (without it, linear agents' outputs have no known units).
+    """
+
+    filter: Literal["none", "cbf"] = Field(
+        default="none", description="'cbf': the distributed barrier-certificate filter (chapter-4 linear agents)"
+    )
+    distance: PositiveFloat = Field(default=0.5, description="the filter's safety distance D_s [m]")
+    gamma: PositiveFloat = Field(default=2.0, description="the barrier's class-K gain gamma [1/s]")
+    linear_radius: PositiveFloat = Field(default=0.1, description="collision radius of linear agents [m]")
+    collisions: Literal["degrade", "report"] = Field(
+        default="degrade",
+        description="'degrade': a collision makes the run degraded; 'report': only metrics.json reports it "
+        "(without a [safety] table collisions are reported only, so that the thesis's examples keep their status)",
+    )
+
+
 class TopologyIntervalTable(_Strict):
     """The graph in force on ``[start, end)`` (``end`` omitted: for ever)."""
 
@@ -643,6 +663,8 @@ class Scenario(_Strict):
         The channel (switching, delays, loss, faults, noise); None for a perfect network.
     metrics : MetricsTable
         ``settling_band`` [m] and ``coupling_rtol`` for :func:`formationkit.evaluate`.
+    safety : SafetyTable or None
+        Collision counting and the safety filter (``[safety]``); None: no filter, linear agents unchecked.
     """
 
     name: str
@@ -668,6 +690,7 @@ class Scenario(_Strict):
     simulation: SimulationTable
     network: NetworkTable | None = None
     metrics: MetricsTable = MetricsTable()
+    safety: SafetyTable | None = None
 
     @property
     def mission_kind(self) -> MissionKind:

@@ -9,6 +9,7 @@ import pandas as pd
 import xarray as xr
 from xarray.indexes import PandasIndex
 
+from ..safety.monitor import separation_variables
 from .engine import Recording, RunStatus
 from .runtime import Runtime
 
@@ -60,6 +61,8 @@ def dataset_variables(runtime: Runtime, rec: Recording) -> tuple[dict, dict]:
     signals = runtime.signals()
     if signals and times.size:
         add_signals(data, coords, signals, per_time)
+    if times.size:
+        data.update(separation_variables(runtime, data, kinds))  # issue 25: every chapter
     network = runtime.plan.scenario.network
     faults = network.faults if network is not None else ()
     links, link_coords = runtime.channel.link_record(times, runtime.topology, faults=faults).to_variables()
