@@ -16,7 +16,7 @@ import xarray as xr
 
 from ..enums import MissionKind
 from ..plants.base import Reduction, Summary, declared_signals
-from ..safety.monitor import collision_reason, separation_summary
+from ..safety.monitor import collision_reason, filter_summary, separation_summary
 from ..sim.trajectory import Trajectory
 
 __all__ = [
@@ -238,7 +238,8 @@ def run_metrics(trajectory: Trajectory, mission: MissionKind, summary: dict, fol
     -------
     Metrics
     """
-    summary = summary | separation_summary(trajectory.dataset) | declared_summaries(trajectory.dataset)
+    ds = trajectory.dataset
+    summary = summary | separation_summary(ds) | filter_summary(ds) | declared_summaries(ds)
     status = trajectory.status.to_dict()
     return Metrics(
         mission=mission,

@@ -20,7 +20,14 @@ import numpy as np
 from ..plants.kinds import LINEAR
 from .separation import collisions, nearest_vehicles
 
-__all__ = ["node_radii", "vehicle_positions", "separation_variables", "separation_summary", "collision_reason"]
+__all__ = [
+    "filter_summary",
+    "node_radii",
+    "vehicle_positions",
+    "separation_variables",
+    "separation_summary",
+    "collision_reason",
+]
 
 
 def node_radii(runtime) -> np.ndarray:
@@ -179,3 +186,21 @@ def collision_reason(summary: dict) -> str | None:
         f"their radii's sum {first['threshold']:.3g} m); {summary['collision_intervals']} collision interval(s) "
         "(summary.first_collision)"
     )
+
+
+def filter_summary(ds) -> dict:
+    """What the safety filter did (``safety_correction``, :mod:`formationkit.safety.cbf`): ``safety_correction_max``
+    (the largest ``|u_i - u_hat_i|`` over followers and saved times) and ``safety_active_fraction`` (the
+    fraction of follower-samples it changed); empty without a filter.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A run's record.
+    """
+    if "safety_correction" not in ds:
+        return {}
+    norm = np.linalg.norm(ds["safety_correction"].values[:, 1:], axis=-1)
+    if norm.size == 0:
+        return {}
+    return {"safety_correction_max": float(norm.max()), "safety_active_fraction": float(np.mean(norm > 0))}

@@ -200,6 +200,8 @@ def plan_support(plan, settings: SimulationSettings | None = None) -> str | None
     settings = plan.settings if settings is None else settings
     if plan.scenario.mission_kind is not MissionKind.TVF:
         return "only chapter-4 runs (not the chapter-2 and chapter-3 missions) are compiled"
+    if plan.scenario.safety is not None and plan.scenario.safety.filter != "none":
+        return "[safety] filter = 'cbf' (the barrier filter's per-agent QP is not compiled)"
     if settings.integrator != Integrator.RK4:
         return f"simulation.integrator = {settings.integrator.value!r} (the kernel is RK4)"
     team = plan.team

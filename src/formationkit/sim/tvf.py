@@ -14,6 +14,7 @@ from ..network.history import History
 from ..plants.base import records_over_time
 from ..plants.linear import LinearPlant
 from ..protocols.base import Measurements
+from ..safety.cbf import build_filter
 from .recording import Recording
 from .runtime import Evaluation, Runtime
 
@@ -49,6 +50,7 @@ class TvfLoop:
         if self.input_delay is not None:
             self._input_history = History((a.p, plan.topology.n_followers), spec.input_horizon, plan.settings.dt)
         self.stepped = self._input_history is not None
+        self.safety = build_filter(plan.scenario.safety, a)  # [safety] filter = "cbf": the commands' barrier filter
         self.start = float(plan.scenario.protocol.start)
         self.smooth = proto.smooth
         self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
@@ -157,6 +159,12 @@ class TvfLoop:
                 held = proto.hold(own_f, zf, ze, received)
             u, dz, dze = proto.derivative(own_f, zf, ze, received, held)
         u = self.runtime.commanded(u)
+        signals = None
+        if self.safety is not None:  # the barrier filter replaces the command as a set command does
+            links = self.channel.links
+            nominal = u
+            u, _ = self.safety.apply(x, nominal, links.src, links.dst)
+            signals = (u - nominal,)
         u0 = self.leader_u(t)
         dX = np.zeros(X.shape)  # the leader's protocol rows stay zero
         applied = u if self._input_history is None else self._applied_input(t, u)
@@ -170,7 +178,7 @@ class TvfLoop:
         layout.law_states(dX)[:, 1:] = dz
         if layout.width_e:
             dX[layout.node_size :] = dze.ravel()
-        return Evaluation(dX, u, u0, held, applied)
+        return Evaluation(dX, u, u0, held, applied, signals=signals)
 
     # ------------------------------------------------------------------ recording
     def records(self, times: np.ndarray, states: np.ndarray, inputs: np.ndarray) -> list[dict[str, np.ndarray]]:
@@ -246,6 +254,14 @@ class TvfLoop:
                 ("time", "agent", "component"),
                 err,
                 {"long_name": "local observer error w_i - q_i (4.54)"},
+            )
+        if self.safety is not None and T:
+            correction = np.full((T, N1, a.p), np.nan)
+            correction[:, 1:] = np.asarray(rec.signals).reshape(T, a.p, N1 - 1).transpose(0, 2, 1)
+            data["safety_correction"] = (
+                ("time", "agent", "input"),
+                correction,
+                {"long_name": "u_i - u_hat_i: how much the safety filter changed the command", "units": "SI"},
             )
         # only plants that declare signals have any to record
         per_time = self.records(times, rec.states, rec.applied) if self.runtime.signals() and T else []
