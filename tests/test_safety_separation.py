@@ -62,7 +62,23 @@ def test_blocks_give_the_same_answer(monkeypatch):
     radii = np.full(9, 0.4)
     one = sep.nearest_vehicles(points), sep.collisions(points, radii)
     monkeypatch.setattr(sep, "BLOCK_POINTS", 20)
+    monkeypatch.setattr(sep, "OWN_TREE_FROM", 10**9)
     many = sep.nearest_vehicles(points), sep.collisions(points, radii)
     for a, b in zip(one, many):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_one_tree_per_time_gives_the_same_answer(monkeypatch):
+    import formationkit.safety.separation as sep
+
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-3, 3, (12, 30, 2))
+    points[rng.random((12, 30)) < 0.1] = np.nan
+    radii = rng.uniform(0.1, 0.5, 30)
+    lifted = sep.nearest_vehicles(points), sep.collisions(points, radii)
+    monkeypatch.setattr(sep, "OWN_TREE_FROM", 1)
+    own = sep.nearest_vehicles(points), sep.collisions(points, radii)
+    for a, b in zip(lifted, own):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
