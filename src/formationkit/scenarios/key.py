@@ -11,8 +11,18 @@ import json
 
 __all__ = ["scenario_key"]
 
+_LATER_TABLES = ("safety",)
+
 
 def scenario_key(scenario) -> str:
-    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in)."""
-    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in).
+
+    Tables added after keys were first written (``safety``, issue 25) are left out when absent, so that a
+    scenario without them keeps the key it had.
+    """
+    data = scenario.model_dump(mode="json")
+    for name in _LATER_TABLES:
+        if data.get(name) is None:
+            data.pop(name, None)
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
