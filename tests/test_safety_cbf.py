@@ -120,3 +120,52 @@ def test_compiled_engine_refuses_the_filter():
     plan = fk.design(fk.load_scenario("fleet-crossing", ["safety.filter=cbf"]))
     assert "filter" in plan_support(plan)
     assert plan_support(fk.design(fk.load_scenario("fleet-crossing"))) is None
+
+
+def _crossing_with_a_pillar(filter_kind: str):
+    import tomllib
+    from importlib import resources
+
+    from formationkit.scenarios.load import parse_scenario
+
+    text = resources.files("formationkit.scenarios.builtin").joinpath("fleet-crossing.toml").read_text()
+    doc = tomllib.loads(text)
+    doc["obstacles"] = [{"kind": "cylinder", "centre": [0.0, -0.65, 0.0], "radius": 0.3}]  # on row 2's way
+    doc["simulation"]["t_end"] = 14.0
+    doc["safety"]["filter"] = filter_kind
+    plan = fk.design(parse_scenario(doc, source="fleet-crossing with a pillar"))
+    return plan, fk.evaluate(fk.simulate(plan)).to_dict()
+
+
+def test_the_filter_keeps_the_fleet_out_of_a_pillar():
+    plan, bare = _crossing_with_a_pillar("none")
+    first = bare["summary"]["first_obstacle_contact"]
+    assert first is not None and first["clearance"] < 0
+    assert any("entered an obstacle" in r for r in bare["degraded_reasons"])
+    plan, safe = _crossing_with_a_pillar("cbf")
+    s = plan.scenario.safety
+    # the barrier keeps every centre D_s/2 beyond the pillar's surface: clearance >= D_s/2 - r (RK4 to < 1 mm)
+    assert safe["summary"]["min_obstacle_clearance"] >= s.distance / 2 - s.linear_radius - 1e-3
+    assert safe["summary"]["first_obstacle_contact"] is None
+    assert safe["summary"]["first_collision"] is None
+    assert safe["status"] == "finished"
+
+
+def test_obstacle_clearance_against_its_definition():
+    from formationkit.safety.monitor import obstacle_clearance
+    from formationkit.scenarios.schema import ObstacleTable
+
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-5, 5, (7, 9, 3))
+    radii = rng.uniform(0.1, 0.4, 9)
+    obstacles = [
+        ObstacleTable(kind="sphere", centre=[1.0, 2.0, 0.5], radius=1.2),
+        ObstacleTable(kind="cylinder", centre=[-2.0, 0.0, 99.0], radius=0.7),
+    ]
+    got = obstacle_clearance(points, radii, obstacles)
+    for k in range(7):
+        for i in range(9):
+            p = points[k, i]
+            sphere = np.linalg.norm(p - [1.0, 2.0, 0.5]) - 1.2
+            cylinder = np.hypot(p[0] + 2.0, p[1]) - 0.7
+            assert np.isclose(got[k, i], min(sphere, cylinder) - radii[i])

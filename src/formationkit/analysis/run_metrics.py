@@ -16,7 +16,7 @@ import xarray as xr
 
 from ..enums import MissionKind
 from ..plants.base import Reduction, Summary, declared_signals
-from ..safety.monitor import collision_reason, filter_summary, separation_summary
+from ..safety.monitor import collision_reason, filter_summary, obstacle_reason, obstacle_summary, separation_summary
 from ..sim.trajectory import Trajectory
 
 __all__ = [
@@ -53,7 +53,8 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
       :data:`MAX_SATURATION_FRACTION` of the run: the feedback linearization (4.76) behind
       the protocol's double integrator did not hold;
     * two vehicles collided (``first_collision``: closer than their collision radii's sum at a saved time,
-      :func:`formationkit.safety.monitor.separation_summary`).
+      :func:`formationkit.safety.monitor.separation_summary`), or one entered an obstacle
+      (``first_obstacle_contact``), where the scenario asks for safety (``[safety]`` or ``[[obstacles]]``).
 
     Parameters
     ----------
@@ -109,9 +110,9 @@ def degradation(status: dict, summary: dict, network: dict | None) -> tuple[str,
             f"{100 * MAX_SATURATION_FRACTION:.0f} % of the run (summary.rotor_saturation_time): the "
             "feedback linearization (4.76) did not hold"
         )
-    collided = collision_reason(summary)
-    if collided is not None:
-        reasons.append(collided)
+    for reason in (collision_reason(summary), obstacle_reason(summary)):
+        if reason is not None:
+            reasons.append(reason)
     return tuple(reasons)
 
 
@@ -239,7 +240,7 @@ def run_metrics(trajectory: Trajectory, mission: MissionKind, summary: dict, fol
     Metrics
     """
     ds = trajectory.dataset
-    summary = summary | separation_summary(ds) | filter_summary(ds) | declared_summaries(ds)
+    summary = summary | separation_summary(ds) | obstacle_summary(ds) | filter_summary(ds) | declared_summaries(ds)
     status = trajectory.status.to_dict()
     return Metrics(
         mission=mission,

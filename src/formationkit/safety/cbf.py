@@ -12,6 +12,7 @@ systems", IEEE T-RO 2017).  With ``h_ij = |p_i - p_j|^2 - D_s^2`` (``D_s`` the s
   ``2 (p_i - p_j)^T (u_i - u_j) >= -(2 |v_i - v_j|^2 + 4 gamma (p_i - p_j)^T (v_i - v_j) + gamma^2 h_ij)``,
   which keeps ``h >= 0`` from any start with ``h >= 0`` and ``h' + gamma h >= 0``.
 
+Static obstacles (``[[obstacles]]``) add ``h = |p_i - c|^2 - (R + D_s/2)^2`` per follower, all of it its own.
 The pair's constraint is shared: each side takes half of its right-hand side when both hear each other
 and both filter (the Robotarium's decentralized split; the two halves add up to the pair's constraint);
 a follower takes all of it towards a node that does not hear it or does not filter (the leader, whose
@@ -35,7 +36,7 @@ message of the filter's own).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -176,7 +177,7 @@ def filter_commands(
     return u, infeasible
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BarrierFilter:
     """The filter of one run (see the module docstring).
 
@@ -190,12 +191,51 @@ class BarrierFilter:
         The safety distance ``D_s`` [m].
     gamma : float
         The barrier's gain ``gamma`` [1/s].
+    obstacle_centres : numpy.ndarray
+        ``(K, 3)`` static obstacles' centres [m].
+    obstacle_radii : numpy.ndarray
+        ``(K,)`` their radii [m].
+    obstacle_planar : numpy.ndarray
+        ``(K,)`` bool: measured in X-Y only (vertical cylinders; every obstacle of planar agents).
     """
 
     order: int
     dim: int
     distance: float
     gamma: float
+    obstacle_centres: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    obstacle_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obstacle_planar: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+    def obstacle_constraints(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dst, normals, bounds)`` of every follower's constraint against every static obstacle.
+
+        ``h = |p_i - c|^2 - (R + D_s / 2)^2`` (a vertical cylinder's, and any obstacle's for planar agents, in
+        X-Y), the barrier of the agents' order with the obstacle at rest, all of it the follower's.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            ``(n, N+1)`` the formation-level states, leader in column 0.
+        """
+        K, d, g = self.obstacle_radii.size, self.dim, self.gamma
+        N = x.shape[1] - 1
+        if K == 0 or N == 0:
+            return np.zeros(0, dtype=int), np.zeros((0, d)), np.zeros(0)
+        centre = np.zeros((K, d))
+        m = min(d, 3)
+        centre[:, :m] = self.obstacle_centres[:, :m]
+        keep = np.ones((K, d))
+        keep[self.obstacle_planar, 2:] = 0.0
+        dp = (x[:d, 1:].T[:, None, :] - centre[None]) * keep[None]  # (N, K, d)
+        h = np.einsum("nkd,nkd->nk", dp, dp) - (self.obstacle_radii + self.distance / 2) ** 2
+        if self.order == 1:
+            rhs = -g * h
+        else:
+            v = x[d : 2 * d, 1:].T[:, None, :] * keep[None]
+            rhs = -(2 * np.einsum("nkd,nkd->nk", v, v) + 4 * g * np.einsum("nkd,nkd->nk", dp, v) + g * g * h)
+        dst = np.repeat(np.arange(1, N + 1), K)
+        return dst, 2.0 * dp.reshape(N * K, d), rhs.reshape(N * K)
 
     def constraints(self, x: np.ndarray, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The normals ``(E, d)`` and bounds ``(E,)`` of the constraints of every link ``src -> dst``.
@@ -238,11 +278,14 @@ class BarrierFilter:
             ``(E,)`` the followers that hear them.
         """
         normals, bounds = self.constraints(x, src, dst)
+        if self.obstacle_radii.size:
+            od, on, ob = self.obstacle_constraints(x)
+            dst, normals, bounds = np.concatenate([dst, od]), np.vstack([normals, on]), np.concatenate([bounds, ob])
         return filter_commands(u_hat, dst, normals, bounds)
 
 
-def build_filter(safety, agent) -> BarrierFilter | None:
-    """The run's filter from ``[safety]`` and the model (4.4), or None without one.
+def build_filter(safety, agent, obstacles=None) -> BarrierFilter | None:
+    """The run's filter from ``[safety]``, the model (4.4) and the scenario's obstacles, or None without one.
 
     Parameters
     ----------
@@ -250,7 +293,18 @@ def build_filter(safety, agent) -> BarrierFilter | None:
         The scenario's ``[safety]`` table.
     agent : LinearAgent
         The formation-level model.
+    obstacles : sequence of ObstacleTable, optional
+        ``[[obstacles]]``: spheres and vertical cylinders (for planar agents both are discs in X-Y).
     """
     if safety is None or safety.filter == "none":
         return None
-    return BarrierFilter(barrier_order(agent.A, agent.B), agent.p, float(safety.distance), float(safety.gamma))
+    obstacles = tuple(obstacles or ())
+    return BarrierFilter(
+        barrier_order(agent.A, agent.B),
+        agent.p,
+        float(safety.distance),
+        float(safety.gamma),
+        np.array([ob.centre for ob in obstacles], dtype=float).reshape(len(obstacles), 3),
+        np.array([ob.radius for ob in obstacles], dtype=float),
+        np.array([ob.kind == "cylinder" or agent.p < 3 for ob in obstacles], dtype=bool),
+    )

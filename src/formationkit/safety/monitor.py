@@ -50,8 +50,8 @@ def node_radii(runtime) -> np.ndarray:
     return radii
 
 
-def vehicle_positions(position, y, radii: np.ndarray, kinds) -> np.ndarray | None:
-    """``(T, N+1, 3)`` positions [m] of the nodes with a radius (NaN elsewhere), or None when fewer than two.
+def vehicle_positions(position, y, radii: np.ndarray, kinds, least: int = 2) -> np.ndarray | None:
+    """``(T, N+1, 3)`` positions [m] of the nodes with a radius (NaN elsewhere), or None when fewer than ``least``.
 
     Parameters
     ----------
@@ -63,9 +63,11 @@ def vehicle_positions(position, y, radii: np.ndarray, kinds) -> np.ndarray | Non
         ``(N+1,)`` collision radii (:func:`node_radii`).
     kinds : array of str
         ``(N+1,)`` every node's vehicle kind.
+    least : int, optional
+        The fewest vehicles worth a result (2 for separations).
     """
     has = np.isfinite(radii)
-    if has.sum() < 2:
+    if has.sum() < least:
         return None
     T = (position if position is not None else y).shape[0]
     out = np.full((T, radii.size, 3), np.nan)
@@ -94,13 +96,23 @@ def separation_variables(runtime, data: dict, kinds) -> dict:
     """
     radii = node_radii(runtime)
     safety = runtime.plan.scenario.safety
-    degrade = safety is not None and safety.collisions == "degrade"
-    pos = vehicle_positions(_values(data, "position"), _values(data, "y"), radii, kinds)
+    # a scenario that asks for safety (a [safety] table, or obstacles) is degraded by a collision
+    degrade = safety.collisions == "degrade" if safety is not None else bool(runtime.plan.scenario.obstacles)
+    obstacles_given = bool(runtime.plan.scenario.obstacles)
+    pos = vehicle_positions(_values(data, "position"), _values(data, "y"), radii, kinds, 1 if obstacles_given else 2)
     if pos is None:
         return {}
+    obstacles = runtime.plan.scenario.obstacles or ()
+    extra = {}
+    if obstacles:
+        extra["obstacle_clearance"] = (
+            ("time", "agent"),
+            obstacle_clearance(pos, radii, obstacles),
+            {"long_name": "gap between the vehicle's sphere and the nearest obstacle (negative: inside)", "units": "m"},
+        )
     distance, _ = nearest_vehicles(pos)
     distance[:, ~np.isfinite(radii)] = np.nan
-    return {
+    return extra | {
         "collision_radius": (
             ("agent",),
             radii,
@@ -169,8 +181,8 @@ def separation_summary(ds) -> dict:
 def collision_reason(summary: dict) -> str | None:
     """The degraded reason of a run whose vehicles collided (None: they did not).
 
-    Only where the scenario's ``[safety] collisions = "degrade"`` (the default of a ``[safety]`` table):
-    without the table, or with ``"report"``, collisions are reported in the summary only.
+    Only where the scenario has a ``[safety]`` table with ``collisions = "degrade"`` (its default) or, without
+    one, obstacles; otherwise collisions are reported in the summary only.
 
     Parameters
     ----------
@@ -204,3 +216,74 @@ def filter_summary(ds) -> dict:
     if norm.size == 0:
         return {}
     return {"safety_correction_max": float(norm.max()), "safety_active_fraction": float(np.mean(norm > 0))}
+
+
+def obstacle_clearance(points: np.ndarray, radii: np.ndarray, obstacles) -> np.ndarray:
+    """``(T, M)``: every vehicle's gap [m] to the nearest obstacle's surface, its own radius taken off.
+
+    A sphere's surface is ``|p - c| = R``; a vertical cylinder's ``|(p - c)_XY| = R`` (every Z).  NaN for
+    absent vehicles.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        ``(T, M, 3)`` positions [m].
+    radii : numpy.ndarray
+        ``(M,)`` collision radii [m] (NaN: no vehicle).
+    obstacles : sequence of ObstacleTable
+        ``kind``, ``centre``, ``radius``.
+    """
+    gap = np.full(points.shape[:2], np.inf)
+    for ob in obstacles:
+        d = points - np.asarray(ob.centre, dtype=float)
+        if ob.kind == "cylinder":
+            d = d[..., :2]
+        gap = np.fmin(gap, np.linalg.norm(d, axis=-1) - float(ob.radius))
+    out = gap - radii
+    out[~np.isfinite(points).all(axis=-1)] = np.nan
+    return out
+
+
+def obstacle_summary(ds) -> dict:
+    """``min_obstacle_clearance`` [m], ``first_obstacle_contact`` (``{time, agent, clearance}`` or None) and
+    ``obstacle_contact_intervals`` of a run's Dataset; empty without obstacles.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A run's record.
+    """
+    if "obstacle_clearance" not in ds:
+        return {}
+    g = ds["obstacle_clearance"].values
+    finite = np.isfinite(g)
+    out: dict = {"min_obstacle_clearance": float(g[finite].min()) if finite.any() else None}
+    hit = np.where(finite, g, np.inf) < 0
+    steps = np.flatnonzero(hit.any(axis=1))
+    if steps.size:
+        k = int(steps[0])
+        i = int(np.argmin(np.where(hit[k], g[k], np.inf)))
+        out["first_obstacle_contact"] = {"time": float(ds["time"].values[k]), "agent": i, "clearance": float(g[k, i])}
+        out["obstacle_contact_intervals"] = int(1 + np.count_nonzero(np.diff(steps) > 1))
+    else:
+        out["first_obstacle_contact"] = None
+        out["obstacle_contact_intervals"] = 0
+    return out
+
+
+def obstacle_reason(summary: dict) -> str | None:
+    """The degraded reason of a run whose vehicles touched an obstacle (None: none did, or collisions are
+    only reported: ``[safety] collisions = "report"``).
+
+    Parameters
+    ----------
+    summary : dict
+        The run's summary (:func:`obstacle_summary`'s and :func:`separation_summary`'s entries).
+    """
+    first = summary.get("first_obstacle_contact")
+    if not first or summary.get("collisions_degrade") is False:
+        return None
+    return (
+        f"vehicle {first['agent']} entered an obstacle at t = {first['time']:g} s (clearance {first['clearance']:.3g} m); "
+        f"{summary['obstacle_contact_intervals']} contact interval(s) (summary.first_obstacle_contact)"
+    )

@@ -11,13 +11,13 @@ import json
 
 __all__ = ["scenario_key"]
 
-_LATER_TABLES = ("safety",)
+_LATER_TABLES = ("safety", "obstacles")
 
 
 def scenario_key(scenario) -> str:
     """A stable content key of a resolved scenario: SHA-256 of its canonical JSON (every default filled in).
 
-    Tables added after keys were first written (``safety``, issue 25) are left out when absent, so that a
+    Tables added after keys were first written (``safety``, ``obstacles``: issue 25) are left out when absent, so that a
     scenario without them keeps the key it had.
     """
     data = scenario.model_dump(mode="json")

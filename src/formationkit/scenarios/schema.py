@@ -378,6 +378,14 @@ class SafetyTable(_Strict):
     )
 
 
+class ObstacleTable(_Strict):
+    """A static obstacle (``[[obstacles]]``, issue 25): a sphere, or a vertical cylinder (infinite in Z)."""
+
+    kind: Literal["sphere", "cylinder"]
+    centre: list[float] = Field(min_length=3, max_length=3, description="X, Y, Z [m] (a cylinder's axis: X, Y)")
+    radius: PositiveFloat = Field(description="[m]")
+
+
 class TopologyIntervalTable(_Strict):
     """The graph in force on ``[start, end)`` (``end`` omitted: for ever)."""
 
@@ -665,6 +673,8 @@ class Scenario(_Strict):
         ``settling_band`` [m] and ``coupling_rtol`` for :func:`formationkit.evaluate`.
     safety : SafetyTable or None
         Collision counting and the safety filter (``[safety]``); None: no filter, linear agents unchecked.
+    obstacles : list of ObstacleTable or None
+        Static obstacles (``[[obstacles]]``): every vehicle's clearance to them is recorded, and the filter avoids them.
     """
 
     name: str
@@ -691,6 +701,7 @@ class Scenario(_Strict):
     network: NetworkTable | None = None
     metrics: MetricsTable = MetricsTable()
     safety: SafetyTable | None = None
+    obstacles: list[ObstacleTable] | None = None
 
     @property
     def mission_kind(self) -> MissionKind:

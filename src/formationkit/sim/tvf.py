@@ -50,7 +50,9 @@ class TvfLoop:
         if self.input_delay is not None:
             self._input_history = History((a.p, plan.topology.n_followers), spec.input_horizon, plan.settings.dt)
         self.stepped = self._input_history is not None
-        self.safety = build_filter(plan.scenario.safety, a)  # [safety] filter = "cbf": the commands' barrier filter
+        self.safety = build_filter(
+            plan.scenario.safety, a, plan.scenario.obstacles
+        )  # [safety] filter = "cbf": the commands' barrier filter
         self.start = float(plan.scenario.protocol.start)
         self.smooth = proto.smooth
         self.discontinuity = f"protocol {proto.equation} with the switching function (4.58)"
