@@ -16,7 +16,7 @@ Static obstacles (``[[obstacles]]``) add ``h = |p_i - c|^2 - (R + D_s/2)^2`` per
 The pair's constraint is shared: each side takes half of its right-hand side when both hear each other
 and both filter (the Robotarium's decentralized split; the two halves add up to the pair's constraint);
 a follower takes all of it towards a node that does not hear it or does not filter (the leader, whose
-input ``u_0`` is its own).  Each follower then solves ``min |u - u_hat|^2  s.t.  n_k^T u >= b_k`` over its
+input ``u_0`` is its own, taken as zero in the constraint: under (4.56) the followers do not know it).  Each follower then solves ``min |u - u_hat|^2  s.t.  n_k^T u >= b_k`` over its
 constraints, a projection onto a polyhedron:
 
 * with no violated constraint the answer is ``u_hat`` itself;
