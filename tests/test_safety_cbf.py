@@ -122,7 +122,7 @@ def test_compiled_engine_refuses_the_filter():
     assert plan_support(fk.design(fk.load_scenario("fleet-crossing"))) is None
 
 
-def _crossing_with_a_pillar(filter_kind: str):
+def _crossing_with_a_pillar(filter_kind: str, centre=(0.0, -0.65, 0.0)):
     import tomllib
     from importlib import resources
 
@@ -130,7 +130,7 @@ def _crossing_with_a_pillar(filter_kind: str):
 
     text = resources.files("formationkit.scenarios.builtin").joinpath("fleet-crossing.toml").read_text()
     doc = tomllib.loads(text)
-    doc["obstacles"] = [{"kind": "cylinder", "centre": [0.0, -0.65, 0.0], "radius": 0.3}]  # on row 2's way
+    doc["obstacles"] = [{"kind": "cylinder", "centre": list(centre), "radius": 0.3}]  # on row 2's way
     doc["simulation"]["t_end"] = 14.0
     doc["safety"]["filter"] = filter_kind
     plan = fk.design(parse_scenario(doc, source="fleet-crossing with a pillar"))
@@ -162,10 +162,35 @@ def test_obstacle_clearance_against_its_definition():
         ObstacleTable(kind="sphere", centre=[1.0, 2.0, 0.5], radius=1.2),
         ObstacleTable(kind="cylinder", centre=[-2.0, 0.0, 99.0], radius=0.7),
     ]
-    got = obstacle_clearance(points, radii, obstacles)
+    got = obstacle_clearance(points, radii, obstacles, np.arange(7.0))
     for k in range(7):
         for i in range(9):
             p = points[k, i]
             sphere = np.linalg.norm(p - [1.0, 2.0, 0.5]) - 1.2
             cylinder = np.hypot(p[0] + 2.0, p[1]) - 0.7
             assert np.isclose(got[k, i], min(sphere, cylinder) - radii[i])
+
+
+def test_the_filter_avoids_a_moving_pillar():
+    """The pillar drifts up across the rows (0.1 m/s) while they cross: its motion enters the barrier."""
+    centre = ("0", "-1.5 + 0.1*t", "0")
+    plan, bare = _crossing_with_a_pillar("none", centre)
+    assert bare["summary"]["first_obstacle_contact"] is not None
+    plan, safe = _crossing_with_a_pillar("cbf", centre)
+    s = plan.scenario.safety
+    assert safe["summary"]["min_obstacle_clearance"] >= s.distance / 2 - s.linear_radius - 1e-3
+    assert safe["summary"]["first_collision"] is None
+
+
+def test_obstacle_motion_derivatives_are_exact():
+    from formationkit.safety.obstacles import ObstacleMotion
+    from formationkit.scenarios.schema import ObstacleTable
+
+    motion = ObstacleMotion([ObstacleTable(kind="sphere", centre=["sin(t)", "t**2", 2.0], radius=1.0)])
+    t = np.array([0.0, 0.7, 2.0])
+    c, dc, ddc = motion.at(t)
+    np.testing.assert_allclose(c[:, 0], np.column_stack([np.sin(t), t**2, np.full(3, 2.0)]))
+    np.testing.assert_allclose(dc[:, 0], np.column_stack([np.cos(t), 2 * t, np.zeros(3)]))
+    np.testing.assert_allclose(ddc[:, 0], np.column_stack([-np.sin(t), np.full(3, 2.0), np.zeros(3)]))
+    one = motion.at(0.7)
+    np.testing.assert_allclose(one[1], dc[1])

@@ -12,7 +12,8 @@ systems", IEEE T-RO 2017).  With ``h_ij = |p_i - p_j|^2 - D_s^2`` (``D_s`` the s
   ``2 (p_i - p_j)^T (u_i - u_j) >= -(2 |v_i - v_j|^2 + 4 gamma (p_i - p_j)^T (v_i - v_j) + gamma^2 h_ij)``,
   which keeps ``h >= 0`` from any start with ``h >= 0`` and ``h' + gamma h >= 0``.
 
-Static obstacles (``[[obstacles]]``) add ``h = |p_i - c|^2 - (R + D_s/2)^2`` per follower, all of it its own.
+Obstacles (``[[obstacles]]``, at rest or moving) add ``h = |p_i - c(t)|^2 - (R + D_s/2)^2`` per follower, all of
+it its own, with the obstacle's motion ``c'``, ``c''`` in its derivatives.
 The pair's constraint is shared: each side takes half of its right-hand side when both hear each other
 and both filter (the Robotarium's decentralized split; the two halves add up to the pair's constraint);
 a follower takes all of it towards a node that does not hear it or does not filter (the leader, whose
@@ -36,11 +37,12 @@ message of the filter's own).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ScenarioError
+from .obstacles import ObstacleMotion
 
 __all__ = ["BarrierFilter", "barrier_order", "solve_agent_qp", "filter_commands"]
 
@@ -191,49 +193,53 @@ class BarrierFilter:
         The safety distance ``D_s`` [m].
     gamma : float
         The barrier's gain ``gamma`` [1/s].
-    obstacle_centres : numpy.ndarray
-        ``(K, 3)`` static obstacles' centres [m].
-    obstacle_radii : numpy.ndarray
-        ``(K,)`` their radii [m].
-    obstacle_planar : numpy.ndarray
-        ``(K,)`` bool: measured in X-Y only (vertical cylinders; every obstacle of planar agents).
+    obstacles : ObstacleMotion or None
+        The scenario's obstacles (:mod:`formationkit.safety.obstacles`).
+    planar : bool
+        Every obstacle measured in X-Y (planar agents); vertical cylinders always are.
     """
 
     order: int
     dim: int
     distance: float
     gamma: float
-    obstacle_centres: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    obstacle_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    obstacle_planar: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    obstacles: ObstacleMotion | None = None
+    planar: bool = False  # every obstacle seen in X-Y (planar agents, d < 3)
 
-    def obstacle_constraints(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(dst, normals, bounds)`` of every follower's constraint against every static obstacle.
+    def obstacle_constraints(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dst, normals, bounds)`` of every follower's constraint against every obstacle at ``t``.
 
         ``h = |p_i - c|^2 - (R + D_s / 2)^2`` (a vertical cylinder's, and any obstacle's for planar agents, in
-        X-Y), the barrier of the agents' order with the obstacle at rest, all of it the follower's.
+        X-Y), the barrier of the agents' order with the obstacle's own motion ``c'``, ``c''`` in it
+        (``h' = 2 (p - c)^T (v - c')``), all of it the follower's.
 
         Parameters
         ----------
+        t : float
+            The time [s].
         x : numpy.ndarray
             ``(n, N+1)`` the formation-level states, leader in column 0.
         """
-        K, d, g = self.obstacle_radii.size, self.dim, self.gamma
+        motion, d, g = self.obstacles, self.dim, self.gamma
         N = x.shape[1] - 1
+        K = 0 if motion is None else len(motion)
         if K == 0 or N == 0:
             return np.zeros(0, dtype=int), np.zeros((0, d)), np.zeros(0)
-        centre = np.zeros((K, d))
+        c, dc, ddc = (np.zeros((K, d)) for _ in range(3))
         m = min(d, 3)
-        centre[:, :m] = self.obstacle_centres[:, :m]
+        for full, part in zip(motion.at(float(t)), (c, dc, ddc)):
+            part[:, :m] = full[:, :m]
         keep = np.ones((K, d))
-        keep[self.obstacle_planar, 2:] = 0.0
-        dp = (x[:d, 1:].T[:, None, :] - centre[None]) * keep[None]  # (N, K, d)
-        h = np.einsum("nkd,nkd->nk", dp, dp) - (self.obstacle_radii + self.distance / 2) ** 2
+        keep[motion.cylinder | self.planar, 2:] = 0.0
+        dp = (x[:d, 1:].T[:, None, :] - c[None]) * keep[None]  # (N, K, d)
+        h = np.einsum("nkd,nkd->nk", dp, dp) - (motion.radii + self.distance / 2) ** 2
         if self.order == 1:
-            rhs = -g * h
+            rhs = 2 * np.einsum("nkd,kd->nk", dp, dc * keep) - g * h
         else:
-            v = x[d : 2 * d, 1:].T[:, None, :] * keep[None]
-            rhs = -(2 * np.einsum("nkd,nkd->nk", v, v) + 4 * g * np.einsum("nkd,nkd->nk", dp, v) + g * g * h)
+            dv = (x[d : 2 * d, 1:].T[:, None, :] - dc[None]) * keep[None]
+            rhs = 2 * np.einsum("nkd,kd->nk", dp, ddc * keep) - (
+                2 * np.einsum("nkd,nkd->nk", dv, dv) + 4 * g * np.einsum("nkd,nkd->nk", dp, dv) + g * g * h
+            )
         dst = np.repeat(np.arange(1, N + 1), K)
         return dst, 2.0 * dp.reshape(N * K, d), rhs.reshape(N * K)
 
@@ -262,7 +268,9 @@ class BarrierFilter:
         share = np.where(mutual & (src > 0), 0.5, 1.0)
         return 2.0 * dp, share * rhs
 
-    def apply(self, x: np.ndarray, u_hat: np.ndarray, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, int]:
+    def apply(
+        self, x: np.ndarray, u_hat: np.ndarray, src: np.ndarray, dst: np.ndarray, t: float = 0.0
+    ) -> tuple[np.ndarray, int]:
         """The filtered commands ``(d, N)`` of the nominal ``u_hat (d, N)`` with the links ``src -> dst`` heard,
         and the number of followers whose QP was infeasible.
 
@@ -276,10 +284,12 @@ class BarrierFilter:
             ``(E,)`` the nodes heard.
         dst : numpy.ndarray
             ``(E,)`` the followers that hear them.
+        t : float, optional
+            The time [s] (where moving obstacles are).
         """
         normals, bounds = self.constraints(x, src, dst)
-        if self.obstacle_radii.size:
-            od, on, ob = self.obstacle_constraints(x)
+        if self.obstacles is not None and len(self.obstacles):
+            od, on, ob = self.obstacle_constraints(t, x)
             dst, normals, bounds = np.concatenate([dst, od]), np.vstack([normals, on]), np.concatenate([bounds, ob])
         return filter_commands(u_hat, dst, normals, bounds)
 
@@ -304,7 +314,6 @@ def build_filter(safety, agent, obstacles=None) -> BarrierFilter | None:
         agent.p,
         float(safety.distance),
         float(safety.gamma),
-        np.array([ob.centre for ob in obstacles], dtype=float).reshape(len(obstacles), 3),
-        np.array([ob.radius for ob in obstacles], dtype=float),
-        np.array([ob.kind == "cylinder" or agent.p < 3 for ob in obstacles], dtype=bool),
+        ObstacleMotion(obstacles) if obstacles else None,
+        agent.p < 3,
     )

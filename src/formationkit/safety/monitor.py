@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..plants.kinds import LINEAR
+from .obstacles import ObstacleMotion
 from .separation import collisions, nearest_vehicles
 
 __all__ = [
@@ -82,8 +83,9 @@ def vehicle_positions(position, y, radii: np.ndarray, kinds, least: int = 2) -> 
     return out
 
 
-def separation_variables(runtime, data: dict, kinds) -> dict:
-    """``collision_radius`` and ``min_distance`` for a run's Dataset (empty without two vehicles).
+def separation_variables(runtime, data: dict, kinds, times: np.ndarray) -> dict:
+    """``collision_radius``, ``min_distance`` and with obstacles ``obstacle_clearance`` for a run's Dataset
+    (empty without two vehicles, or one and an obstacle).
 
     Parameters
     ----------
@@ -93,6 +95,8 @@ def separation_variables(runtime, data: dict, kinds) -> dict:
         The Dataset's variables so far (``{name: (dims, values, attrs)}``): ``position``, ``y``.
     kinds : array of str
         ``(N+1,)`` every node's vehicle kind.
+    times : numpy.ndarray
+        ``(T,)`` the saved times [s] (where moving obstacles are).
     """
     radii = node_radii(runtime)
     safety = runtime.plan.scenario.safety
@@ -107,7 +111,7 @@ def separation_variables(runtime, data: dict, kinds) -> dict:
     if obstacles:
         extra["obstacle_clearance"] = (
             ("time", "agent"),
-            obstacle_clearance(pos, radii, obstacles),
+            obstacle_clearance(pos, radii, obstacles, times),
             {"long_name": "gap between the vehicle's sphere and the nearest obstacle (negative: inside)", "units": "m"},
         )
     distance, _ = nearest_vehicles(pos)
@@ -218,11 +222,11 @@ def filter_summary(ds) -> dict:
     return {"safety_correction_max": float(norm.max()), "safety_active_fraction": float(np.mean(norm > 0))}
 
 
-def obstacle_clearance(points: np.ndarray, radii: np.ndarray, obstacles) -> np.ndarray:
+def obstacle_clearance(points: np.ndarray, radii: np.ndarray, obstacles, times: np.ndarray) -> np.ndarray:
     """``(T, M)``: every vehicle's gap [m] to the nearest obstacle's surface, its own radius taken off.
 
-    A sphere's surface is ``|p - c| = R``; a vertical cylinder's ``|(p - c)_XY| = R`` (every Z).  NaN for
-    absent vehicles.
+    A sphere's surface is ``|p - c(t)| = R``; a vertical cylinder's ``|(p - c(t))_XY| = R`` (every Z).  NaN
+    for absent vehicles.
 
     Parameters
     ----------
@@ -231,14 +235,18 @@ def obstacle_clearance(points: np.ndarray, radii: np.ndarray, obstacles) -> np.n
     radii : numpy.ndarray
         ``(M,)`` collision radii [m] (NaN: no vehicle).
     obstacles : sequence of ObstacleTable
-        ``kind``, ``centre``, ``radius``.
+        ``kind``, ``centre`` (numbers or expressions in ``t``), ``radius``.
+    times : numpy.ndarray
+        ``(T,)`` the times of ``points`` [s].
     """
+    motion = ObstacleMotion(obstacles)
+    centres = motion.at(np.asarray(times, dtype=float))[0]  # (T, K, 3)
     gap = np.full(points.shape[:2], np.inf)
-    for ob in obstacles:
-        d = points - np.asarray(ob.centre, dtype=float)
-        if ob.kind == "cylinder":
+    for k in range(len(motion)):
+        d = points - centres[:, k][:, None, :]
+        if motion.cylinder[k]:
             d = d[..., :2]
-        gap = np.fmin(gap, np.linalg.norm(d, axis=-1) - float(ob.radius))
+        gap = np.fmin(gap, np.linalg.norm(d, axis=-1) - motion.radii[k])
     out = gap - radii
     out[~np.isfinite(points).all(axis=-1)] = np.nan
     return out

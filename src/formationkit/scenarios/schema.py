@@ -379,11 +379,24 @@ class SafetyTable(_Strict):
 
 
 class ObstacleTable(_Strict):
-    """A static obstacle (``[[obstacles]]``, issue 25): a sphere, or a vertical cylinder (infinite in Z)."""
+    """An obstacle (``[[obstacles]]``, issue 25): a sphere, or a vertical cylinder (infinite in Z), at rest or
+    moving (its centre's entries expressions in ``t``)."""
 
     kind: Literal["sphere", "cylinder"]
-    centre: list[float] = Field(min_length=3, max_length=3, description="X, Y, Z [m] (a cylinder's axis: X, Y)")
+    centre: list[Expr] = Field(
+        min_length=3, max_length=3, description="X, Y, Z [m], numbers or expressions in t (a cylinder's axis: X, Y)"
+    )
     radius: PositiveFloat = Field(description="[m]")
+
+    @field_validator("centre")
+    @classmethod
+    def _in_t(cls, centre):
+        from ..expressions import parse
+
+        for k, entry in enumerate(centre):
+            if isinstance(entry, str):
+                parse(entry, allowed=("t",), where=f"centre[{k}]")
+        return centre
 
 
 class TopologyIntervalTable(_Strict):

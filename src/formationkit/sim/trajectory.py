@@ -62,7 +62,7 @@ def dataset_variables(runtime: Runtime, rec: Recording) -> tuple[dict, dict]:
     if signals and times.size:
         add_signals(data, coords, signals, per_time)
     if times.size:
-        data.update(separation_variables(runtime, data, kinds))  # issue 25: every chapter
+        data.update(separation_variables(runtime, data, kinds, times))  # issue 25: every chapter
     network = runtime.plan.scenario.network
     faults = network.faults if network is not None else ()
     links, link_coords = runtime.channel.link_record(times, runtime.topology, faults=faults).to_variables()

@@ -165,7 +165,7 @@ class TvfLoop:
         if self.safety is not None:  # the barrier filter replaces the command as a set command does
             links = self.channel.links
             nominal = u
-            u, _ = self.safety.apply(x, nominal, links.src, links.dst)
+            u, _ = self.safety.apply(x, nominal, links.src, links.dst, t)
             signals = (u - nominal,)
         u0 = self.leader_u(t)
         dX = np.zeros(X.shape)  # the leader's protocol rows stay zero
