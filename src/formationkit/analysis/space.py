@@ -80,6 +80,8 @@ def evaluate_space(trajectory: Trajectory, options: MetricsTable | None = None) 
         "distance_to_curve_final_max": float(dist[-1].max()),
         "plane_distance_final_max": float(np.abs(plane[-1]).max()),
         "time_to_curve_max": None if any(a is None for a in arrive) else float(max(arrive)),
+        "min_separation": np.inf,  # a lone robot's; with two or more, run_metrics gives every chapter's
+        "min_separation_final": np.inf,
         "coordination_active_fraction": float(np.mean(coordination > 0)),
         "floats_sent_per_agent_step": int(ds.attrs.get("floats_sent_per_agent_step", 0)),
     }

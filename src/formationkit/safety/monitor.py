@@ -160,8 +160,8 @@ def separation_summary(ds) -> dict:
     d = ds["min_distance"].values
     finite = np.isfinite(d)
     out: dict = {
-        "min_separation": float(d[finite].min()) if finite.any() else None,
-        "min_separation_final": float(np.nanmin(d[-1])) if finite[-1].any() else None,
+        "min_separation": float(d[finite].min()) if finite.any() else np.inf,  # inf: no two vehicles
+        "min_separation_final": float(np.nanmin(d[-1])) if finite[-1].any() else np.inf,
     }
     pairs, dist = collisions(pos, np.nan_to_num(radii, nan=0.0))
     t = ds["time"].values
