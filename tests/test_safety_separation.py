@@ -82,3 +82,39 @@ def test_one_tree_per_time_gives_the_same_answer(monkeypatch):
     for a, b in zip(lifted, own):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
+
+
+def test_bad_obstacles_and_radii_are_named():
+    import pytest
+
+    from formationkit.errors import ModelError, ScenarioError
+    from formationkit.plants.holonomic import build_holonomic_plant
+    from formationkit.scenarios.schema import ObstacleTable
+
+    with pytest.raises(ValueError, match="centre"):
+        ObstacleTable(kind="sphere", centre=["x + 1", 0, 0], radius=1.0)  # x is not t
+    with pytest.raises(ValueError):
+        ObstacleTable(kind="sphere", centre=[0, 0], radius=1.0)
+    with pytest.raises(ModelError, match="collision_radius = -1"):
+        build_holonomic_plant({"collision_radius": -1}, None)
+    assert build_holonomic_plant({"collision_radius": 0.3}, None).collision_radius == 0.3
+    assert issubclass(ScenarioError, ValueError)
+
+
+def test_default_collision_radii_follow_the_vehicles():
+    from formationkit.plants.registry import PlantContext, plant_entry
+    from formationkit.plants.unicycle import build_unicycle_plant
+
+    quad = plant_entry("quadrotor", where="kind").build({"altitude": 1.0}, PlantContext(dt=0.001))
+    assert quad.collision_radius == 1.5 * quad.quadrotor.params.arm
+    bigger = plant_entry("quadrotor", where="kind").build({"altitude": 1.0, "arm": 0.4}, PlantContext(dt=0.001))
+    assert bigger.collision_radius == 1.5 * 0.4
+    given = plant_entry("quadrotor", where="kind").build(
+        {"altitude": 1.0, "collision_radius": 0.9}, PlantContext(dt=0.001)
+    )
+    assert given.collision_radius == 0.9
+    robot = build_unicycle_plant({}, None)
+    p = robot.model.params
+    assert robot.collision_radius == p.half_track + abs(p.offset)
+    omni = build_unicycle_plant({"omni": {"wheel_radius": 0.04, "centre_distance": 0.13}}, None)
+    assert omni.collision_radius == 0.13 + 0.04 + abs(omni.model.params.offset)
