@@ -608,6 +608,25 @@ def test_the_time_left_is_estimated_from_the_rate_since_the_work_began(capsys, m
     assert second.endswith("110 s elapsed, about 6.3 min left")
 
 
+def test_a_run_that_has_not_advanced_yet_says_it_is_starting(capsys):
+    """Before the first advance (imports, a design, a first compile) the line still comes, and stops once the
+    work advances: a long first run never sits silent."""
+    import time
+
+    from formationkit.cli.common import LazyProgress
+
+    with LazyProgress(40.0, "simulating demo", first=0.01, interval=0.01, terminal=False, starting="compiling") as bar:
+        waited = 0.0
+        while "starting" not in capsys.readouterr().err and waited < 60.0:  # a thread's line: wait for it
+            time.sleep(0.01)
+            waited += 0.01
+        assert waited < 60.0, "no 'starting' line"
+        bar(1.0)
+        capsys.readouterr()
+        time.sleep(0.05)
+    assert "starting" not in capsys.readouterr().err  # the Busy stopped at the first advance
+
+
 def test_fit_method_choices_match_the_shape_layer():
     from formationkit.cli.shape import Method
     from formationkit.shapes.efd import FitMethod

@@ -523,7 +523,8 @@ class LazyProgress:
     then every ``interval`` seconds, e.g. ``simulating demo: t = 12.0 of 40 s (30 %), 6 s
     elapsed, about 14 s left``; ``unit`` formats ``done`` and ``total`` (default: simulated
     seconds).  Calling it with ``total`` updates the total.  Use as a context manager, or
-    call :meth:`close`.
+    call :meth:`close`; as a context manager with ``starting`` (a hint: why the start may take long), it
+    says the work is starting until it first advances (:class:`Busy`).
     """
 
     def __init__(
@@ -535,17 +536,20 @@ class LazyProgress:
         interval: float = 10.0,
         terminal: bool | None = None,
         unit: str = "t = {done:.4g} of {total:g} s",
+        starting: str | None = None,
     ) -> None:
         self.total, self.label, self.unit = float(total), printable(label), unit
+        self.starting = starting
         self.start = time.perf_counter()
         self.first, self.interval = first, interval
         self.terminal = err.is_terminal if terminal is None else terminal
         self.next_line = self.start + first
         self.bar = None
         self.task = None
-        self._since: tuple[float, float] | None = (
-            None  # (time, progress) of the first advance: the rate is taken from it
-        )
+        # (time, progress) of the first advance: the rate is taken from it; until then (imports, a design,
+        # a first run's kernel compile) a Busy says the work goes on
+        self._since: tuple[float, float] | None = None
+        self._starting: Busy | None = None
 
     def _left(self, now: float, t: float) -> str:
         """``", about 14 s left"`` at the rate since the work first advanced (what came before, a first
@@ -561,6 +565,7 @@ class LazyProgress:
         now = time.perf_counter()
         if self._since is None and t > 0:
             self._since = (now, float(t))
+            self._stop_starting()
         if not self.terminal:
             if now >= self.next_line:
                 self.next_line = now + self.interval
@@ -575,7 +580,7 @@ class LazyProgress:
                 )
             return
         if self.bar is None:
-            if now - self.start < 1.0:
+            if now - self.start < 1.0 or self._starting is not None:  # (one live display at a time)
                 return
             from rich.progress import (
                 BarColumn,
@@ -596,12 +601,27 @@ class LazyProgress:
             self.task = self.bar.add_task(escape(self.label), total=self.total)
         self.bar.update(self.task, completed=min(t, self.total))
 
+    def _stop_starting(self) -> None:
+        if self._starting is not None:
+            self._starting.__exit__(None, None, None)
+            self._starting = None
+
     def close(self) -> None:
+        self._stop_starting()
         if self.bar is not None:
             self.bar.stop()
             self.bar = None
 
     def __enter__(self) -> LazyProgress:
+        """With ``starting``, say until the work first advances that it is starting (from 3 s on, then every
+        ``interval``): a first compiled run on a machine compiles its kernel for a minute or more."""
+        if self.starting is not None:
+            self._starting = Busy(
+                f"{self.label}: starting ({self.starting})",
+                first=max(self.first, 3.0),
+                interval=self.interval,
+                terminal=self.terminal,
+            ).__enter__()
         return self
 
     def __exit__(self, *exc) -> None:

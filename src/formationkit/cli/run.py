@@ -429,7 +429,11 @@ def run(
     target = output_directory(output, overwrite)  # before the simulation, after the input's errors
     derived = RunDirectory(target).derived_files() if overwrite and target.is_dir() else ()
     with atomic_directory(target, overwrite=overwrite) as tmp:
-        with LazyProgress(plan.settings.t_end, f"simulating {sc.name}") as bar:
+        with LazyProgress(
+            plan.settings.t_end,
+            f"simulating {sc.name}",
+            starting="a first run on this machine compiles its kernel; 'formationkit warmup' does it ahead",
+        ) as bar:
             trajectory = simulate(plan, progress=bar)
         metrics = evaluate_run(plan, trajectory)  # with the theorems' Lyapunov monitors
         doc = metrics.to_dict()
